@@ -1,0 +1,147 @@
+//! MCAP input and output for ghlog: streaming reads of one or many logs as one timeline, and
+//! decoders and encoders for the image messages of ROS 2, ROS 1 and Foxglove.
+//!
+//! The decoders work on bytes and never read past them: every length in a message is checked,
+//! and a bad message is an error value, not a panic.
+//!
+//! ```
+//! use ghlog_mcap::image_msg::{classify, decode_image, encode_image, Family, ImageMessage, ImagePayload, RawImage, Stamp};
+//! use std::borrow::Cow;
+//!
+//! let msg = ImageMessage {
+//!     stamp: Stamp { sec: 1, nsec: 0 },
+//!     frame_id: Cow::Borrowed("camera"),
+//!     payload: ImagePayload::Raw(RawImage {
+//!         width: 1, height: 1, encoding: Cow::Borrowed("mono8"),
+//!         is_bigendian: false, step: 1, data: Cow::Borrowed(&[42]),
+//!     }),
+//! };
+//! let bytes = encode_image(Family::Ros2, &msg);
+//! let schema = classify("cdr", "sensor_msgs/msg/Image", "ros2msg").unwrap();
+//! assert_eq!(decode_image(schema, &bytes).unwrap(), msg);
+//! ```
+#![deny(missing_docs)]
+
+pub mod cdr;
+pub mod frame;
+pub mod image_msg;
+pub mod protobuf;
+pub mod read;
+pub mod ros1;
+pub mod schemas;
+
+use std::path::PathBuf;
+
+/// Why a message's bytes could not be read as an image.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum DecodeError {
+    /// A field runs past the end of the message.
+    #[error("`{field}` runs past the end of the message (at byte {offset})")]
+    Truncated {
+        /// The field being read.
+        field: &'static str,
+        /// Byte offset in the message.
+        offset: usize,
+    },
+    /// A field holds a value that cannot be right.
+    #[error("`{field}` at byte {offset}: {reason}")]
+    Invalid {
+        /// The field.
+        field: &'static str,
+        /// Byte offset in the message.
+        offset: usize,
+        /// What is wrong.
+        reason: String,
+    },
+    /// Raw image data shorter than its rows.
+    #[error("image data is {actual} bytes but {height} rows of step {step} need {expected} (claimed {width}x{height})")]
+    DataTooShort {
+        /// Claimed width.
+        width: u32,
+        /// Claimed height.
+        height: u32,
+        /// Claimed step.
+        step: u32,
+        /// `step * height`.
+        expected: u64,
+        /// Bytes present.
+        actual: u64,
+    },
+    /// `step` smaller than one row of pixels.
+    #[error("step {step} is smaller than a row of {width} `{encoding}` pixels ({row} bytes)")]
+    StepTooSmall {
+        /// Claimed step.
+        step: u32,
+        /// Claimed width.
+        width: u32,
+        /// The encoding.
+        encoding: String,
+        /// Bytes a row needs.
+        row: u64,
+    },
+    /// A raw encoding ghlog does not convert.
+    #[error("raw encoding `{encoding}` is not supported (supported: rgb8, bgr8, rgba8, bgra8, mono8, 8UC1, 8UC3, 8UC4, mono16, 16UC1)")]
+    UnsupportedEncoding {
+        /// The encoding.
+        encoding: String,
+    },
+    /// A compressed payload that is not JPEG, PNG or WebP.
+    #[error("compressed payload (format `{format}`) is not JPEG, PNG or WebP: it starts with `{magic}`")]
+    UnsupportedCompressed {
+        /// The message's format string.
+        format: String,
+        /// The first bytes, in hex.
+        magic: String,
+    },
+    /// The image codec failed on the payload.
+    #[error("cannot decode the compressed image: {0}")]
+    Codec(String),
+}
+
+/// Why a log could not be read.
+#[derive(Debug, thiserror::Error)]
+pub enum ReadError {
+    /// The file cannot be opened.
+    #[error("cannot open `{path}`")]
+    Open {
+        /// The file.
+        path: PathBuf,
+        /// The cause.
+        #[source]
+        source: std::io::Error,
+    },
+    /// A directory given as input holds no `.mcap` file.
+    #[error("directory `{path}` holds no `.mcap` file")]
+    EmptyDirectory {
+        /// The directory.
+        path: PathBuf,
+    },
+    /// The file is not MCAP.
+    #[error("`{path}` is not an MCAP file: {reason}")]
+    NotMcap {
+        /// The file.
+        path: PathBuf,
+        /// What was found instead.
+        reason: String,
+    },
+    /// The MCAP structure is broken (bad CRC, bad record, ...).
+    #[error("`{path}` is corrupt near byte {offset}: {source}")]
+    Mcap {
+        /// The file.
+        path: PathBuf,
+        /// Byte offset of the chunk, or bytes read so far in a linear scan.
+        offset: u64,
+        /// What the MCAP reader reported.
+        #[source]
+        source: mcap::McapError,
+    },
+    /// An I/O error while reading.
+    #[error("read error in `{path}`")]
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// The cause.
+        #[source]
+        source: std::io::Error,
+    },
+}
