@@ -107,6 +107,10 @@ pub struct LogSpec {
     pub chunked: bool,
     /// Also write a non-image status topic at 2 Hz.
     pub status_topic: bool,
+    /// Log time of the first frame.
+    pub start_ns: u64,
+    /// Chunk size in bytes (the writer closes a chunk once it holds this much).
+    pub chunk_size: u64,
 }
 
 impl LogSpec {
@@ -128,6 +132,8 @@ impl LogSpec {
             compression: Some(mcap::Compression::Zstd),
             chunked: true,
             status_topic: true,
+            start_ns: START_NS,
+            chunk_size: 1 << 20,
         }
     }
 
@@ -158,7 +164,7 @@ impl LogSpec {
 
     /// Log time of frame `i`.
     pub fn log_time(&self, i: u32) -> u64 {
-        START_NS + (f64::from(i) * 1e9 / self.hz).round() as u64
+        self.start_ns + (f64::from(i) * 1e9 / self.hz).round() as u64
     }
 }
 
@@ -327,7 +333,7 @@ pub fn write_log(path: &Path, spec: &LogSpec) -> anyhow::Result<BTreeMap<u64, Gr
     let file = fs_err::File::create(path)?;
     let options = mcap::WriteOptions::new()
         .compression(spec.compression)
-        .chunk_size(Some(1 << 20))
+        .chunk_size(Some(spec.chunk_size))
         .use_chunks(spec.chunked)
         .emit_summary_records(spec.chunked)
         .emit_summary_offsets(spec.chunked)

@@ -67,6 +67,10 @@ pub fn sniff_compressed(data: &[u8]) -> Option<CompressedFormat> {
     }
 }
 
+fn codec_error(e: image::ImageError) -> DecodeError {
+    DecodeError::Codec(e.to_string().split_whitespace().collect::<Vec<_>>().join(" "))
+}
+
 fn unknown_compressed(data: &[u8], format: &str) -> DecodeError {
     let head: Vec<String> = data.iter().take(8).map(|b| format!("{b:02x}")).collect();
     DecodeError::UnsupportedCompressed { format: format.to_string(), magic: head.join(" ") }
@@ -77,7 +81,7 @@ pub fn compressed_dimensions(data: &[u8], format: &str) -> Result<(u32, u32), De
     let kind = sniff_compressed(data).ok_or_else(|| unknown_compressed(data, format))?;
     image::ImageReader::with_format(std::io::Cursor::new(data), kind.image_format())
         .into_dimensions()
-        .map_err(|e| DecodeError::Codec(e.to_string()))
+        .map_err(codec_error)
 }
 
 /// Decodes a compressed payload to pixels.
@@ -88,7 +92,7 @@ pub fn decode_compressed(data: &[u8], format: &str) -> Result<DynamicImage, Deco
     let mut limits = image::Limits::default();
     limits.max_alloc = Some(1 << 30);
     reader.limits(limits);
-    reader.decode().map_err(|e| DecodeError::Codec(e.to_string()))
+    reader.decode().map_err(codec_error)
 }
 
 /// Converts raw pixels to an image without loss. BGR(A) is reordered to RGB(A); `8UC3` and

@@ -120,11 +120,14 @@ fn read_summary(file: &mut std::fs::File, size: u64) -> Result<Option<Summary>, 
     Ok(reader.finish())
 }
 
+/// Chooses channels to read.
+pub type ChannelPredicate = Arc<dyn Fn(&Channel<'_>) -> bool + Send + Sync>;
+
 /// Which messages to read.
-#[derive(Debug, Clone, Default)]
+#[derive(Clone, Default)]
 pub struct ReadFilter {
-    /// Exact topic names; `None` reads every topic.
-    pub topics: Option<HashSet<String>>,
+    /// Channels to read; `None` reads every channel.
+    pub channels: Option<ChannelPredicate>,
     /// First log time to read (inclusive), nanoseconds.
     pub start_ns: Option<u64>,
     /// Last log time to read (inclusive), nanoseconds.
@@ -136,8 +139,8 @@ impl ReadFilter {
         self.start_ns.is_none_or(|s| t >= s) && self.end_ns.is_none_or(|e| t <= e)
     }
 
-    fn wants_topic(&self, topic: &str) -> bool {
-        self.topics.as_ref().is_none_or(|t| t.contains(topic))
+    fn wants_channel(&self, channel: &Channel<'_>) -> bool {
+        self.channels.as_ref().is_none_or(|p| p(channel))
     }
 }
 
@@ -233,17 +236,31 @@ impl LogSet {
         self.files.iter().all(|f| f.summary.as_ref().is_some_and(|s| s.stats.is_some()))
     }
 
-    /// The earliest message log time according to the summaries, when every file has one.
-    pub fn start_time_from_summary(&self) -> Option<u64> {
-        if !self.all_summarized() {
-            return None;
+    /// The earliest message log time of all files: from the summaries, or for a file without
+    /// one, from its first message. `None` when no file holds a message.
+    pub fn start_time(&self) -> Result<Option<u64>, ReadError> {
+        let mut start: Option<u64> = None;
+        for (i, f) in self.files.iter().enumerate() {
+            let first = match f.summary.as_ref().and_then(|s| s.stats.as_ref()) {
+                Some(stats) if stats.message_count > 0 => Some(stats.message_start_time),
+                Some(_) => None,
+                None => {
+                    let mut stream = FileStream::new(i, f, ReadFilter::default())?;
+                    let mut first = None;
+                    while let Some(ev) = stream.next_event()? {
+                        if let ReadEvent::Message(m) = ev {
+                            first = Some(m.log_time);
+                            break;
+                        }
+                    }
+                    first
+                }
+            };
+            if let Some(t) = first {
+                start = Some(start.map_or(t, |s: u64| s.min(t)));
+            }
         }
-        self.files
-            .iter()
-            .filter_map(|f| f.summary.as_ref()?.stats.as_ref())
-            .filter(|s| s.message_count > 0)
-            .map(|s| s.message_start_time)
-            .min()
+        Ok(start)
     }
 
     /// Streams messages of all files merged by log time (ties keep file order).
@@ -344,6 +361,8 @@ enum Mode {
         reader: Box<MessageReader>,
         fed: u64,
         done: bool,
+        /// The filter's verdict per channel id, computed once.
+        verdicts: HashMap<u16, bool>,
     },
 }
 
@@ -364,11 +383,11 @@ impl<'a> FileStream<'a> {
             .map_err(|source| ReadError::Open { path: log.path.clone(), source })?;
         let mode = match &log.summary {
             Some(summary) if !summary.chunk_indexes.is_empty() => {
-                let wanted: Option<HashSet<u16>> = filter.topics.as_ref().map(|_| {
+                let wanted: Option<HashSet<u16>> = filter.channels.as_ref().map(|_| {
                     summary
                         .channels
                         .values()
-                        .filter(|c| filter.wants_topic(&c.topic))
+                        .filter(|c| filter.wants_channel(c))
                         .map(|c| c.id)
                         .collect()
                 });
@@ -403,6 +422,7 @@ impl<'a> FileStream<'a> {
                 )),
                 fed: 0,
                 done: false,
+                verdicts: HashMap::new(),
             },
         };
         Ok(Self {
@@ -520,7 +540,7 @@ impl<'a> FileStream<'a> {
 
     fn next_linear(&mut self) -> Result<Option<ReadEvent>, ReadError> {
         loop {
-            let Mode::Linear { reader, fed, done } = &mut self.mode else { return Ok(None) };
+            let Mode::Linear { reader, fed, done, verdicts } = &mut self.mode else { return Ok(None) };
             if *done {
                 return Ok(None);
             }
@@ -539,7 +559,10 @@ impl<'a> FileStream<'a> {
                     reader.notify_read(got);
                 }
                 Ok(MessageReadEvent::Message(m)) => {
-                    if !self.filter.wants_topic(&m.channel.topic) || !self.filter.wants_time(m.log_time) {
+                    let filter = &self.filter;
+                    let wanted =
+                        *verdicts.entry(m.channel.id).or_insert_with(|| filter.wants_channel(&m.channel));
+                    if !wanted || !filter.wants_time(m.log_time) {
                         continue;
                     }
                     return Ok(Some(ReadEvent::Message(LogMessage {

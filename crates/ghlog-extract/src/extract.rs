@@ -1,0 +1,618 @@
+//! `ghlog extract`: camera frames out of logs, exactly, in bounded memory.
+
+use std::collections::{BTreeMap, HashMap, HashSet};
+use std::io::Write as _;
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::{mpsc, Arc};
+use std::time::{Duration, Instant};
+
+use ghlog_mcap::frame::{decode_compressed, decode_raw, sniff_compressed, CompressedFormat};
+use ghlog_mcap::image_msg::{classify, decode_image, ImagePayload, ImageSchema};
+use ghlog_mcap::read::{LogMessage, LogSet, ReadEvent, ReadFilter};
+use ghlog_mcap::{DecodeError, ReadError};
+use image::DynamicImage;
+use rayon::prelude::*;
+use serde::Serialize;
+
+use crate::{topic_slug, Warning};
+
+/// Output file format.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum OutputFormat {
+    /// Compressed payloads byte for byte (extension from their magic bytes); raw frames as PNG.
+    Keep,
+    /// Everything as PNG, lossless (a JPEG source is decoded, then stored losslessly).
+    Png,
+    /// JPEG: JPEG payloads byte for byte, everything else encoded at `jpeg_quality` (lossy).
+    Jpeg,
+}
+
+/// A time bound: seconds from the start of the logs, or an absolute log time.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum TimeBound {
+    /// Seconds after the first message of all inputs.
+    Relative(f64),
+    /// Nanoseconds of log time.
+    Absolute(u64),
+}
+
+impl TimeBound {
+    /// Parses `12.5` / `12.5s` (seconds from the start), `1700000000000000000` (an integer of 13
+    /// digits or more: no log lasts 30,000 years, so it is an absolute log time) or
+    /// `1700000000000000000ns`.
+    pub fn parse(s: &str) -> Result<Self, String> {
+        let s = s.trim();
+        if let Some(ns) = s.strip_suffix("ns") {
+            return ns.trim().parse().map(TimeBound::Absolute).map_err(|e| format!("`{s}`: {e}"));
+        }
+        let secs = s.strip_suffix('s').unwrap_or(s);
+        if secs.len() >= 13 && secs.bytes().all(|b| b.is_ascii_digit()) {
+            return secs.parse().map(TimeBound::Absolute).map_err(|e| format!("`{s}`: {e}"));
+        }
+        match secs.parse::<f64>() {
+            Ok(v) if v.is_finite() && v >= 0.0 => Ok(TimeBound::Relative(v)),
+            _ => Err(format!(
+                "`{s}` is neither seconds from the log start (e.g. `12.5`) nor nanoseconds of log time (e.g. `1700000000000000000ns`)"
+            )),
+        }
+    }
+
+    fn resolve(self, start: u64) -> u64 {
+        match self {
+            TimeBound::Absolute(ns) => ns,
+            TimeBound::Relative(s) => start.saturating_add((s * 1e9).round() as u64),
+        }
+    }
+}
+
+/// Validated settings of one extraction.
+#[derive(Debug, Clone)]
+pub struct ExtractSettings {
+    /// Logs or directories of logs, read as one timeline.
+    pub inputs: Vec<PathBuf>,
+    /// Output directory.
+    pub out: PathBuf,
+    /// Topic globs; empty means every image topic.
+    pub topics: Vec<String>,
+    /// First log time to extract.
+    pub start: Option<TimeBound>,
+    /// Last log time to extract (inclusive).
+    pub end: Option<TimeBound>,
+    /// Keep every N-th frame of each topic (after `hz`).
+    pub every: u32,
+    /// Keep at most this many frames per second of each topic.
+    pub hz: Option<f64>,
+    /// Output format.
+    pub format: OutputFormat,
+    /// JPEG quality when encoding.
+    pub jpeg_quality: u8,
+    /// Write into a non-empty output directory.
+    pub overwrite: bool,
+}
+
+/// Why extraction stopped.
+#[derive(Debug, thiserror::Error)]
+pub enum ExtractError {
+    /// Reading the logs failed.
+    #[error(transparent)]
+    Read(#[from] ReadError),
+    /// The output directory has files in it.
+    #[error("output directory `{0}` is not empty")]
+    NotEmpty(PathBuf),
+    /// Cannot write output.
+    #[error("cannot write `{path}`")]
+    Write {
+        /// The file or directory.
+        path: PathBuf,
+        /// The cause.
+        #[source]
+        source: std::io::Error,
+    },
+    /// No image topic in the logs.
+    #[error("no image topic found; the logs hold: {}", if .topics.is_empty() { "no topics at all".to_string() } else { .topics.join(", ") })]
+    NoImageTopic {
+        /// `topic (schema)` of every channel.
+        topics: Vec<String>,
+    },
+    /// Topic globs that match no image topic.
+    #[error("`--topic {pattern}` matches no image topic; image topics: {}", if .image_topics.is_empty() { "none".to_string() } else { .image_topics.join(", ") })]
+    NoMatch {
+        /// The glob.
+        pattern: String,
+        /// Image topics present.
+        image_topics: Vec<String>,
+    },
+    /// A bad glob.
+    #[error("`--topic {pattern}` is not a valid glob: {reason}")]
+    BadGlob {
+        /// The glob.
+        pattern: String,
+        /// Why.
+        reason: String,
+    },
+}
+
+/// One line of `manifest.jsonl`.
+#[derive(Debug, Clone, Serialize, serde::Deserialize, PartialEq, Eq)]
+pub struct ManifestLine {
+    /// Topic.
+    pub topic: String,
+    /// Log time, ns.
+    pub log_time_ns: u64,
+    /// Publish time, ns.
+    pub publish_time_ns: u64,
+    /// Header stamp, ns.
+    pub header_stamp_ns: i64,
+    /// Header frame id.
+    pub frame_id: String,
+    /// Width in pixels.
+    pub width: u32,
+    /// Height in pixels.
+    pub height: u32,
+    /// Source encoding: the raw encoding, or the compressed message's format string.
+    pub encoding: String,
+    /// The written file, relative to the output directory.
+    pub file: String,
+    /// The log it came from.
+    pub source: String,
+}
+
+/// What an extraction did.
+#[derive(Debug, Default, Serialize)]
+pub struct ExtractReport {
+    /// Frames written per topic.
+    pub written: BTreeMap<String, u64>,
+    /// Frames left out by `--every` / `--hz`.
+    pub subsampled: u64,
+    /// Frames that could not be decoded, per topic.
+    pub skipped: BTreeMap<String, u64>,
+    /// Bytes of frame files written.
+    pub bytes_written: u64,
+    /// Bytes of message payloads read.
+    pub bytes_read: u64,
+    /// Selected topics that ghlog cannot read as images, with their schema.
+    pub unreadable_topics: Vec<String>,
+    /// Everything skipped or cut short, in log order.
+    pub warnings: Vec<Warning>,
+    /// Wall time.
+    #[serde(skip)]
+    pub elapsed: Duration,
+}
+
+impl ExtractReport {
+    /// Frames written in all.
+    pub fn frames(&self) -> u64 {
+        self.written.values().sum()
+    }
+}
+
+/// Progress counters the caller can poll (for a progress bar).
+#[derive(Debug, Default)]
+pub struct Progress {
+    /// Frames written so far.
+    pub frames: AtomicU64,
+    /// Frames expected, when the summaries tell (0 = unknown).
+    pub expected: AtomicU64,
+}
+
+struct Job {
+    message: LogMessage,
+    schema: ImageSchema,
+    file_name: String,
+    slug: String,
+}
+
+/// Per-topic subsampling state.
+#[derive(Default)]
+struct TopicState {
+    seen: u64,
+    last_kept: Option<u64>,
+    names: HashSet<String>,
+}
+
+fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), ExtractError> {
+    let name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+    let tmp = path.with_file_name(format!(".{name}.tmp"));
+    let err = |source| ExtractError::Write { path: path.to_path_buf(), source };
+    std::fs::write(&tmp, bytes).map_err(err)?;
+    std::fs::rename(&tmp, path).map_err(err)
+}
+
+fn png_bytes(img: &DynamicImage) -> Result<Vec<u8>, DecodeError> {
+    use image::codecs::png::{CompressionType, FilterType, PngEncoder};
+    use image::ImageEncoder as _;
+    let mut out = Vec::new();
+    // Fast deflate: lossless like the default level, several times quicker, files ~20% larger.
+    let enc = PngEncoder::new_with_quality(&mut out, CompressionType::Fast, FilterType::Adaptive);
+    enc.write_image(img.as_bytes(), img.width(), img.height(), img.color().into())
+        .map_err(|e| DecodeError::Codec(format!("PNG encoding failed: {e}")))?;
+    Ok(out)
+}
+
+fn jpeg_bytes(img: &DynamicImage, quality: u8) -> Result<Vec<u8>, DecodeError> {
+    let mut out = Vec::new();
+    let img = match img {
+        DynamicImage::ImageLuma8(_) => img.clone(),
+        DynamicImage::ImageLuma16(_) => DynamicImage::ImageLuma8(img.to_luma8()),
+        _ => DynamicImage::ImageRgb8(img.to_rgb8()),
+    };
+    image::codecs::jpeg::JpegEncoder::new_with_quality(&mut out, quality)
+        .encode_image(&img)
+        .map_err(|e| DecodeError::Codec(format!("JPEG encoding failed: {e}")))?;
+    Ok(out)
+}
+
+/// The converted frame: file bytes, extension and manifest fields.
+struct Converted {
+    bytes: Vec<u8>,
+    ext: &'static str,
+    width: u32,
+    height: u32,
+    stamp_ns: i64,
+    frame_id: String,
+    encoding: String,
+}
+
+fn convert(job: &Job, format: OutputFormat, quality: u8) -> Result<Converted, DecodeError> {
+    let msg = decode_image(job.schema, &job.message.data)?;
+    let (bytes, ext, width, height) = match &msg.payload {
+        ImagePayload::Raw(raw) => {
+            let img = decode_raw(raw)?;
+            match format {
+                OutputFormat::Jpeg => (jpeg_bytes(&img, quality)?, "jpg", raw.width, raw.height),
+                _ => (png_bytes(&img)?, "png", raw.width, raw.height),
+            }
+        }
+        ImagePayload::Compressed { format: fmt, data } => {
+            let kind = sniff_compressed(data);
+            match (format, kind) {
+                (OutputFormat::Keep, Some(k)) | (OutputFormat::Jpeg, Some(k @ CompressedFormat::Jpeg)) => {
+                    let (w, h) = ghlog_mcap::frame::compressed_dimensions(data, fmt)?;
+                    (data.to_vec(), k.extension(), w, h)
+                }
+                (OutputFormat::Jpeg, _) => {
+                    let img = decode_compressed(data, fmt)?;
+                    (jpeg_bytes(&img, quality)?, "jpg", img.width(), img.height())
+                }
+                _ => {
+                    let img = decode_compressed(data, fmt)?;
+                    (png_bytes(&img)?, "png", img.width(), img.height())
+                }
+            }
+        }
+    };
+    Ok(Converted {
+        bytes,
+        ext,
+        width,
+        height,
+        stamp_ns: msg.stamp.as_nanos(),
+        encoding: msg.source_encoding().to_string(),
+        frame_id: msg.frame_id.into_owned(),
+    })
+}
+
+fn channel_schema(c: &mcap::Channel<'_>) -> Option<ImageSchema> {
+    let s = c.schema.as_ref()?;
+    classify(&c.message_encoding, &s.name, &s.encoding)
+}
+
+fn describe(c: &mcap::Channel<'_>) -> String {
+    match &c.schema {
+        Some(s) => format!("{} ({}, {}/{})", c.topic, s.name, c.message_encoding, s.encoding),
+        None => format!("{} (no schema, {})", c.topic, c.message_encoding),
+    }
+}
+
+/// Frames in flight between the reader and the converters.
+const BATCH: usize = 32;
+
+/// Runs an extraction.
+pub fn extract(settings: &ExtractSettings, progress: &Progress) -> Result<ExtractReport, ExtractError> {
+    let started = Instant::now();
+    let set = LogSet::open(&settings.inputs)?;
+
+    let mut globs = Vec::new();
+    for pattern in &settings.topics {
+        let glob = globset::GlobBuilder::new(pattern)
+            .literal_separator(false)
+            .build()
+            .map_err(|e| ExtractError::BadGlob { pattern: pattern.clone(), reason: e.to_string() })?;
+        globs.push((pattern.clone(), glob.compile_matcher()));
+    }
+    let globs = Arc::new(globs);
+
+    // With summaries, the topics are known up front: check the selection before reading.
+    let mut report = ExtractReport::default();
+    let known = set.summary_channels();
+    let mut expected = 0u64;
+    if set.all_summarized() {
+        let image_topics: Vec<String> = {
+            let mut t: Vec<String> = known
+                .iter()
+                .filter(|(_, c)| channel_schema(c).is_some())
+                .map(|(_, c)| c.topic.clone())
+                .collect();
+            t.sort();
+            t.dedup();
+            t
+        };
+        if image_topics.is_empty() {
+            let mut all: Vec<String> = known.iter().map(|(_, c)| describe(c)).collect();
+            all.sort();
+            all.dedup();
+            return Err(ExtractError::NoImageTopic { topics: all });
+        }
+        for (pattern, m) in globs.iter() {
+            if !image_topics.iter().any(|t| m.is_match(t)) {
+                return Err(ExtractError::NoMatch { pattern: pattern.clone(), image_topics });
+            }
+        }
+        for (file, c) in &known {
+            let selected = globs.is_empty() || globs.iter().any(|(_, m)| m.is_match(&c.topic));
+            if !selected {
+                continue;
+            }
+            if channel_schema(c).is_none() {
+                if !globs.is_empty() {
+                    report.unreadable_topics.push(describe(c));
+                }
+                continue;
+            }
+            let f = &set.files()[*file];
+            if let Some(stats) = f.summary().and_then(|s| s.stats.as_ref()) {
+                expected += stats.channel_message_counts.get(&c.id).copied().unwrap_or(0);
+            }
+        }
+        report.unreadable_topics.sort();
+        report.unreadable_topics.dedup();
+    }
+    progress.expected.store(expected, Ordering::Relaxed);
+    prepare_out_dir(&settings.out, settings.overwrite)?;
+
+    let start_ns = set.start_time()?.unwrap_or(0);
+    let filter = ReadFilter {
+        channels: {
+            let globs = globs.clone();
+            Some(Arc::new(move |c: &mcap::Channel<'_>| {
+                globs.is_empty() || globs.iter().any(|(_, m)| m.is_match(&c.topic))
+            }))
+        },
+        start_ns: settings.start.map(|b| b.resolve(start_ns)),
+        end_ns: settings.end.map(|b| b.resolve(start_ns)),
+    };
+
+    let manifest_path = settings.out.join("manifest.jsonl");
+    let manifest_tmp = settings.out.join(".manifest.jsonl.tmp");
+    let manifest_file = std::fs::File::create(&manifest_tmp)
+        .map_err(|source| ExtractError::Write { path: manifest_tmp.clone(), source })?;
+    let mut manifest = std::io::BufWriter::new(manifest_file);
+    let mut topic_dirs: HashMap<String, String> = HashMap::new();
+    let mut unreadable_seen: HashSet<String> = report.unreadable_topics.iter().cloned().collect();
+    let mut read_error = None;
+    let mut any_image_channel = false;
+    let mut seen_channels: BTreeMap<String, String> = BTreeMap::new();
+
+    std::thread::scope(|scope| -> Result<(), ExtractError> {
+        let (tx, rx) = mpsc::sync_channel::<Result<ReadEvent, ReadError>>(BATCH * 2);
+        let set_ref = &set;
+        let filter_ref = &filter;
+        scope.spawn(move || {
+            let stream = match set_ref.read(filter_ref) {
+                Ok(s) => s,
+                Err(e) => {
+                    let _ = tx.send(Err(e));
+                    return;
+                }
+            };
+            for ev in stream {
+                let stop = ev.is_err();
+                if tx.send(ev).is_err() || stop {
+                    return;
+                }
+            }
+        });
+
+        let mut states: HashMap<String, TopicState> = HashMap::new();
+        let mut batch: Vec<Job> = Vec::with_capacity(BATCH);
+        let mut done = false;
+        while !done {
+            // Fill a batch from the reader.
+            while batch.len() < BATCH {
+                let Ok(ev) = rx.recv() else {
+                    done = true;
+                    break;
+                };
+                let message = match ev {
+                    Ok(ReadEvent::Message(m)) => m,
+                    Ok(ReadEvent::Truncated { path, offset, messages, reason }) => {
+                        report.warnings.push(Warning {
+                            file: path,
+                            topic: None,
+                            log_time_ns: None,
+                            message: format!(
+                                "log is truncated after byte {offset}; the {messages} complete messages before the cut were read: {reason}"
+                            ),
+                        });
+                        continue;
+                    }
+                    Err(e) => {
+                        read_error = Some(e);
+                        done = true;
+                        break;
+                    }
+                };
+                seen_channels.entry(message.channel.topic.clone()).or_insert_with(|| describe(&message.channel));
+                let Some(schema) = channel_schema(&message.channel) else {
+                    if !globs.is_empty() && unreadable_seen.insert(describe(&message.channel)) {
+                        report.unreadable_topics.push(describe(&message.channel));
+                    }
+                    continue;
+                };
+                any_image_channel = true;
+                report.bytes_read += message.data.len() as u64;
+                let topic = message.channel.topic.clone();
+                let state = states.entry(topic.clone()).or_default();
+                if let Some(hz) = settings.hz {
+                    // A 5% tolerance keeps jittery stamps from dropping every other frame.
+                    let period = 1e9 / hz;
+                    if let Some(last) = state.last_kept {
+                        if ((message.log_time.saturating_sub(last)) as f64) < period * 0.95 {
+                            report.subsampled += 1;
+                            continue;
+                        }
+                    }
+                }
+                let index = state.seen;
+                state.seen += 1;
+                if index % u64::from(settings.every.max(1)) != 0 {
+                    report.subsampled += 1;
+                    continue;
+                }
+                state.last_kept = Some(message.log_time);
+                let slug = match topic_dirs.get(&topic) {
+                    Some(s) => s.clone(),
+                    None => {
+                        let mut slug = topic_slug(&topic);
+                        let taken: HashSet<&String> = topic_dirs.values().collect();
+                        let base = slug.clone();
+                        let mut n = 2;
+                        while taken.contains(&slug) {
+                            slug = format!("{base}-{n}");
+                            n += 1;
+                        }
+                        let dir = settings.out.join(&slug);
+                        fs_err::create_dir_all(&dir)
+                            .map_err(|source| ExtractError::Write { path: dir.clone(), source })?;
+                        topic_dirs.insert(topic.clone(), slug.clone());
+                        slug
+                    }
+                };
+                // Two frames of a topic at the same log time (split bags overlap) get a suffix.
+                let mut file_name = message.log_time.to_string();
+                let mut n = 1;
+                while !state.names.insert(file_name.clone()) {
+                    file_name = format!("{}-{n}", message.log_time);
+                    n += 1;
+                }
+                batch.push(Job { message, schema, file_name, slug });
+            }
+            if batch.is_empty() {
+                continue;
+            }
+            let results: Vec<Outcome> = batch
+                .par_iter()
+                .map(|job| match convert(job, settings.format, settings.jpeg_quality) {
+                    Ok(c) => {
+                        let path = settings.out.join(&job.slug).join(format!("{}.{}", job.file_name, c.ext));
+                        match write_atomic(&path, &c.bytes) {
+                            Ok(()) => Outcome::Written(c),
+                            Err(e) => Outcome::Failed(e),
+                        }
+                    }
+                    Err(e) => Outcome::Skipped(e),
+                })
+                .collect();
+            for (job, result) in batch.drain(..).zip(results) {
+                let topic = job.message.channel.topic.clone();
+                match result {
+                    Outcome::Written(c) => {
+                        let n = c.bytes.len() as u64;
+                        let line = ManifestLine {
+                            topic: topic.clone(),
+                            log_time_ns: job.message.log_time,
+                            publish_time_ns: job.message.publish_time,
+                            header_stamp_ns: c.stamp_ns,
+                            frame_id: c.frame_id,
+                            width: c.width,
+                            height: c.height,
+                            encoding: c.encoding,
+                            file: format!("{}/{}.{}", job.slug, job.file_name, c.ext),
+                            source: set.files()[job.message.file].path().display().to_string(),
+                        };
+                        let text = serde_json::to_string(&line).map_err(|e| ExtractError::Write {
+                            path: manifest_tmp.clone(),
+                            source: std::io::Error::other(e),
+                        })?;
+                        writeln!(manifest, "{text}")
+                            .map_err(|source| ExtractError::Write { path: manifest_tmp.clone(), source })?;
+                        *report.written.entry(topic).or_default() += 1;
+                        report.bytes_written += n;
+                        progress.frames.fetch_add(1, Ordering::Relaxed);
+                    }
+                    Outcome::Skipped(reason) => {
+                        *report.skipped.entry(topic.clone()).or_default() += 1;
+                        report.warnings.push(Warning {
+                            file: set.files()[job.message.file].path().to_path_buf(),
+                            topic: Some(topic),
+                            log_time_ns: Some(job.message.log_time),
+                            message: format!("frame skipped: {reason}"),
+                        });
+                    }
+                    Outcome::Failed(e) => return Err(e),
+                }
+            }
+        }
+        Ok(())
+    })?;
+
+    manifest
+        .into_inner()
+        .map_err(|e| ExtractError::Write { path: manifest_tmp.clone(), source: e.into_error() })?
+        .sync_all()
+        .map_err(|source| ExtractError::Write { path: manifest_tmp.clone(), source })?;
+    std::fs::rename(&manifest_tmp, &manifest_path)
+        .map_err(|source| ExtractError::Write { path: manifest_path.clone(), source })?;
+    report.elapsed = started.elapsed();
+    if let Some(e) = read_error {
+        return Err(e.into());
+    }
+    if !any_image_channel && report.frames() == 0 && report.skipped.is_empty() {
+        if globs.is_empty() {
+            return Err(ExtractError::NoImageTopic { topics: seen_channels.into_values().collect() });
+        }
+        if !set.all_summarized() {
+            return Err(ExtractError::NoMatch {
+                pattern: settings.topics.join(", "),
+                image_topics: Vec::new(),
+            });
+        }
+    }
+    Ok(report)
+}
+
+/// What a converter did with one frame.
+enum Outcome {
+    Written(Converted),
+    /// The frame's bytes are bad: reported and skipped.
+    Skipped(DecodeError),
+    /// The output could not be written: the job stops.
+    Failed(ExtractError),
+}
+
+fn prepare_out_dir(out: &Path, overwrite: bool) -> Result<(), ExtractError> {
+    if out.exists() {
+        let mut entries = fs_err::read_dir(out).map_err(|source| ExtractError::Write { path: out.to_path_buf(), source })?;
+        if entries.next().is_some() && !overwrite {
+            return Err(ExtractError::NotEmpty(out.to_path_buf()));
+        }
+    }
+    fs_err::create_dir_all(out).map_err(|source| ExtractError::Write { path: out.to_path_buf(), source })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn time_bounds_parse_both_forms() {
+        assert_eq!(TimeBound::parse("12.5").unwrap(), TimeBound::Relative(12.5));
+        assert_eq!(TimeBound::parse("3s").unwrap(), TimeBound::Relative(3.0));
+        assert_eq!(TimeBound::parse("1700000000000000000").unwrap(), TimeBound::Absolute(1_700_000_000_000_000_000));
+        assert_eq!(TimeBound::parse("5ns").unwrap(), TimeBound::Absolute(5));
+        assert!(TimeBound::parse("-1").is_err());
+        assert!(TimeBound::parse("soon").is_err());
+        assert_eq!(TimeBound::Relative(1.5).resolve(1_000), 1_500_001_000);
+    }
+}

@@ -1,0 +1,233 @@
+//! `ghlog info`: channels, schemas, encodings, counts, time range, and which topics are images.
+
+use std::collections::{BTreeMap, HashMap};
+use std::path::PathBuf;
+use std::sync::Arc;
+
+use ghlog_mcap::frame::compressed_dimensions;
+use ghlog_mcap::image_msg::{classify, decode_image, Family, ImageKind, ImagePayload, ImageSchema};
+use ghlog_mcap::read::{LogSet, ReadEvent, ReadFilter};
+use ghlog_mcap::ReadError;
+use serde::Serialize;
+
+use crate::Warning;
+
+/// What `info` reports.
+#[derive(Debug, Serialize)]
+pub struct LogInfo {
+    /// The files read, in timeline order of their arguments.
+    pub files: Vec<FileInfo>,
+    /// Messages in all files.
+    pub message_count: u64,
+    /// First message log time, ns.
+    pub start_ns: Option<u64>,
+    /// Last message log time, ns.
+    pub end_ns: Option<u64>,
+    /// Channels, merged across files by topic, schema and encoding; sorted by topic.
+    pub channels: Vec<ChannelInfo>,
+    /// Problems met (truncated files, unreadable first frames).
+    pub warnings: Vec<Warning>,
+}
+
+/// One input file.
+#[derive(Debug, Serialize)]
+pub struct FileInfo {
+    /// Path.
+    pub path: PathBuf,
+    /// Size in bytes.
+    pub size: u64,
+    /// Whether it has a summary with a chunk index (otherwise it was scanned).
+    pub indexed: bool,
+}
+
+/// One topic.
+#[derive(Debug, Serialize)]
+pub struct ChannelInfo {
+    /// Topic.
+    pub topic: String,
+    /// Message encoding (`cdr`, `ros1`, `protobuf`, `json`).
+    pub message_encoding: String,
+    /// Schema name.
+    pub schema_name: String,
+    /// Schema encoding.
+    pub schema_encoding: String,
+    /// Messages on the topic.
+    pub message_count: u64,
+    /// Set when ghlog reads the topic as images.
+    pub image: Option<ImageTopicInfo>,
+}
+
+/// An image topic, described from its first message.
+#[derive(Debug, Serialize)]
+pub struct ImageTopicInfo {
+    /// Message family.
+    pub family: Family,
+    /// Raw or compressed.
+    pub kind: ImageKind,
+    /// Width of the first frame.
+    pub width: Option<u32>,
+    /// Height of the first frame.
+    pub height: Option<u32>,
+    /// Raw encoding or compressed format of the first frame.
+    pub encoding: Option<String>,
+    /// Why the first frame could not be read, if it could not.
+    pub error: Option<String>,
+}
+
+type Key = (String, String, String, String);
+
+fn key_of(c: &mcap::Channel<'_>) -> Key {
+    let (name, enc) = c.schema.as_ref().map(|s| (s.name.clone(), s.encoding.clone())).unwrap_or_default();
+    (c.topic.clone(), c.message_encoding.clone(), name, enc)
+}
+
+fn image_schema_of(c: &mcap::Channel<'_>) -> Option<ImageSchema> {
+    let s = c.schema.as_ref()?;
+    classify(&c.message_encoding, &s.name, &s.encoding)
+}
+
+/// Describes the logs. Counts and time range come from the summaries when every file has one;
+/// otherwise the files are scanned. Image topics are described by their first message.
+pub fn inspect(inputs: &[PathBuf]) -> Result<LogInfo, ReadError> {
+    let set = LogSet::open(inputs)?;
+    let mut warnings = Vec::new();
+    let mut counts: BTreeMap<Key, u64> = BTreeMap::new();
+    let mut examples: HashMap<Key, Arc<mcap::Channel<'static>>> = HashMap::new();
+    let (mut start, mut end, mut total) = (None::<u64>, None::<u64>, 0u64);
+    let mut note_time = |t: u64| {
+        start = Some(start.map_or(t, |s: u64| s.min(t)));
+        end = Some(end.map_or(t, |e: u64| e.max(t)));
+    };
+    if set.all_summarized() {
+        for f in set.files() {
+            let Some(s) = f.summary() else { continue };
+            let Some(stats) = &s.stats else { continue };
+            if stats.message_count > 0 {
+                note_time(stats.message_start_time);
+                note_time(stats.message_end_time);
+            }
+            total += stats.message_count;
+            for c in s.channels.values() {
+                let k = key_of(c);
+                *counts.entry(k.clone()).or_default() +=
+                    stats.channel_message_counts.get(&c.id).copied().unwrap_or(0);
+                examples.entry(k).or_insert_with(|| c.clone());
+            }
+        }
+    } else {
+        let mut stream = set.read(&ReadFilter::default())?;
+        for ev in stream.by_ref() {
+            match ev? {
+                ReadEvent::Message(m) => {
+                    total += 1;
+                    note_time(m.log_time);
+                    let k = key_of(&m.channel);
+                    *counts.entry(k.clone()).or_default() += 1;
+                    examples.entry(k).or_insert_with(|| m.channel.clone());
+                }
+                ReadEvent::Truncated { path, offset, messages, reason } => warnings.push(Warning {
+                    file: path,
+                    topic: None,
+                    log_time_ns: None,
+                    message: format!("truncated after byte {offset} ({messages} messages read): {reason}"),
+                }),
+            }
+        }
+    }
+
+    // First frame of each image topic.
+    let image_topics: Vec<String> = examples
+        .iter()
+        .filter(|(_, c)| image_schema_of(c).is_some())
+        .map(|(k, _)| k.0.clone())
+        .collect();
+    let mut firsts: HashMap<Key, ImageTopicInfo> = HashMap::new();
+    if !image_topics.is_empty() {
+        let wanted = image_topics.clone();
+        let filter = ReadFilter {
+            channels: Some(Arc::new(move |c: &mcap::Channel<'_>| {
+                wanted.contains(&c.topic) && image_schema_of(c).is_some()
+            })),
+            ..ReadFilter::default()
+        };
+        let image_keys = examples.keys().filter(|k| image_topics.contains(&k.0)).count();
+        let mut stream = set.read(&filter)?;
+        for ev in stream.by_ref() {
+            let ReadEvent::Message(m) = ev? else { continue };
+            let k = key_of(&m.channel);
+            if firsts.contains_key(&k) {
+                continue;
+            }
+            let Some(schema) = image_schema_of(&m.channel) else { continue };
+            let mut info = ImageTopicInfo {
+                family: schema.family,
+                kind: schema.kind,
+                width: None,
+                height: None,
+                encoding: None,
+                error: None,
+            };
+            match decode_image(schema, &m.data) {
+                Ok(msg) => {
+                    info.encoding = Some(msg.source_encoding().to_string());
+                    match &msg.payload {
+                        ImagePayload::Raw(raw) => {
+                            info.width = Some(raw.width);
+                            info.height = Some(raw.height);
+                        }
+                        ImagePayload::Compressed { data, format } => match compressed_dimensions(data, format) {
+                            Ok((w, h)) => {
+                                info.width = Some(w);
+                                info.height = Some(h);
+                            }
+                            Err(e) => info.error = Some(e.to_string()),
+                        },
+                    }
+                }
+                Err(e) => info.error = Some(e.to_string()),
+            }
+            if let Some(err) = &info.error {
+                warnings.push(Warning {
+                    file: set.files().get(m.file).map(|f| f.path().to_path_buf()).unwrap_or_default(),
+                    topic: Some(m.channel.topic.clone()),
+                    log_time_ns: Some(m.log_time),
+                    message: format!("first frame unreadable: {err}"),
+                });
+            }
+            firsts.insert(k, info);
+            if firsts.len() == image_keys {
+                break;
+            }
+        }
+    }
+
+    let channels = counts
+        .into_iter()
+        .map(|(k, message_count)| {
+            let image = firsts.remove(&k).or_else(|| {
+                examples.get(&k).and_then(|c| image_schema_of(c)).map(|s| ImageTopicInfo {
+                    family: s.family,
+                    kind: s.kind,
+                    width: None,
+                    height: None,
+                    encoding: None,
+                    error: None,
+                })
+            });
+            ChannelInfo {
+                topic: k.0,
+                message_encoding: k.1,
+                schema_name: k.2,
+                schema_encoding: k.3,
+                message_count,
+                image,
+            }
+        })
+        .collect();
+    let files = set
+        .files()
+        .iter()
+        .map(|f| FileInfo { path: f.path().to_path_buf(), size: f.size(), indexed: f.is_indexed() })
+        .collect();
+    Ok(LogInfo { files, message_count: total, start_ns: start, end_ns: end, channels, warnings })
+}

@@ -1,0 +1,112 @@
+//! `ghlog extract`.
+
+use std::sync::atomic::Ordering;
+use std::sync::Arc;
+use std::time::Duration;
+
+use ghlog_extract::extract::{extract, ExtractError, ExtractSettings, OutputFormat, Progress, TimeBound};
+
+use crate::cli::{ExtractArgs, FormatArg};
+use crate::{Hinted, Outcome};
+
+fn settings(args: &ExtractArgs) -> Result<ExtractSettings, Hinted> {
+    let bound = |name: &str, v: &Option<String>| -> Result<Option<TimeBound>, Hinted> {
+        v.as_deref()
+            .map(TimeBound::parse)
+            .transpose()
+            .map_err(|e| Hinted::usage(anyhow::anyhow!("invalid `--{name}`: {e}")))
+    };
+    if let Some(hz) = args.hz {
+        if !(hz.is_finite() && hz > 0.0) {
+            return Err(Hinted::usage(anyhow::anyhow!("invalid `--hz {hz}`: must be a positive rate")));
+        }
+    }
+    Ok(ExtractSettings {
+        inputs: args.logs.clone(),
+        out: args.out.clone(),
+        topics: args.topics.clone(),
+        start: bound("start", &args.start)?,
+        end: bound("end", &args.end)?,
+        every: args.every,
+        hz: args.hz,
+        format: match args.format {
+            FormatArg::Keep => OutputFormat::Keep,
+            FormatArg::Png => OutputFormat::Png,
+            FormatArg::Jpeg => OutputFormat::Jpeg,
+        },
+        jpeg_quality: args.jpeg_quality,
+        overwrite: args.overwrite,
+    })
+}
+
+pub fn run(args: ExtractArgs) -> Result<Outcome, Hinted> {
+    let settings = settings(&args)?;
+    let progress = Arc::new(Progress::default());
+    let bar = indicatif::ProgressBar::with_draw_target(None, indicatif::ProgressDrawTarget::stderr());
+    bar.set_style(
+        indicatif::ProgressStyle::with_template("{spinner} {pos}/{len} frames  {per_sec}  eta {eta}")
+            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+    );
+    let ticker = {
+        let (progress, bar) = (progress.clone(), bar.clone());
+        std::thread::spawn(move || loop {
+            let expected = progress.expected.load(Ordering::Relaxed);
+            if expected > 0 {
+                bar.set_length(expected);
+            }
+            bar.set_position(progress.frames.load(Ordering::Relaxed));
+            if bar.is_finished() {
+                return;
+            }
+            std::thread::sleep(Duration::from_millis(100));
+        })
+    };
+    let result = extract(&settings, &progress);
+    bar.finish_and_clear();
+    let _ = ticker.join();
+    let report = result.map_err(|e| match e {
+        ExtractError::NotEmpty(_) => {
+            Hinted::with_hint(e, "pass `--overwrite` to write into it anyway, or choose another `--out`")
+        }
+        ExtractError::NoImageTopic { .. } => Hinted::with_hint(
+            e,
+            "ghlog reads sensor_msgs/Image and CompressedImage (ROS 1 and 2) and foxglove.RawImage and CompressedImage",
+        ),
+        ExtractError::NoMatch { .. } => Hinted::with_hint(e, "`ghlog info LOG` lists the image topics"),
+        other => other.into(),
+    })?;
+
+    if args.json {
+        println!("{}", serde_json::to_string_pretty(&report)?);
+    }
+    let secs = report.elapsed.as_secs_f64();
+    eprintln!(
+        "extracted {} frames ({:.1} MB) to `{}` in {:.2} s ({:.1} frames/s)",
+        report.frames(),
+        report.bytes_written as f64 / 1e6,
+        settings.out.display(),
+        secs,
+        report.frames() as f64 / secs.max(1e-9)
+    );
+    for (topic, n) in &report.written {
+        eprintln!("  {topic}: {n} frames");
+    }
+    if report.subsampled > 0 {
+        eprintln!("  {} frames left out by --every/--hz", report.subsampled);
+    }
+    for t in &report.unreadable_topics {
+        eprintln!("notice: selected topic {t} is not an image topic ghlog reads; skipped");
+    }
+    const SHOWN: usize = 20;
+    for w in report.warnings.iter().take(SHOWN) {
+        eprintln!("warning: {w}");
+    }
+    if report.warnings.len() > SHOWN {
+        eprintln!("warning: ... and {} more", report.warnings.len() - SHOWN);
+    }
+    let skipped: u64 = report.skipped.values().sum();
+    if skipped > 0 {
+        eprintln!("warning: {skipped} frames could not be decoded and were skipped");
+    }
+    Ok(if report.warnings.is_empty() { Outcome::Ok } else { Outcome::Warnings })
+}

@@ -1,0 +1,9 @@
+//! One module per subcommand, each with one `run(args)`.
+
+pub mod extract;
+pub mod info;
+
+/// Formats a log time as seconds with nanosecond digits.
+pub fn seconds(ns: u64) -> String {
+    format!("{}.{:09}", ns / 1_000_000_000, ns % 1_000_000_000)
+}
