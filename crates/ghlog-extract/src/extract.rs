@@ -344,10 +344,15 @@ pub fn extract(settings: &ExtractSettings, progress: &Progress) -> Result<Extrac
             all.dedup();
             return Err(ExtractError::NoImageTopic { topics: all });
         }
+        // Every glob must match some topic, and together they must select an image topic; a
+        // glob that selects only non-image topics gets a notice in the report.
         for (pattern, m) in globs.iter() {
-            if !image_topics.iter().any(|t| m.is_match(t)) {
+            if !known.iter().any(|(_, c)| m.is_match(&c.topic)) {
                 return Err(ExtractError::NoMatch { pattern: pattern.clone(), image_topics });
             }
+        }
+        if !globs.is_empty() && !image_topics.iter().any(|t| globs.iter().any(|(_, m)| m.is_match(t))) {
+            return Err(ExtractError::NoMatch { pattern: settings.topics.join(" --topic "), image_topics });
         }
         for (file, c) in &known {
             let selected = globs.is_empty() || globs.iter().any(|(_, m)| m.is_match(&c.topic));

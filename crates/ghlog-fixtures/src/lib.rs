@@ -197,7 +197,7 @@ pub enum EncodedFrame {
 }
 
 /// Encodes a rendered frame.
-pub fn encode_frame(rgb: &RgbImage, encoding: FrameEncoding) -> anyhow::Result<EncodedFrame> {
+pub fn encode_frame(rgb: &RgbImage, encoding: FrameEncoding, family: Family) -> anyhow::Result<EncodedFrame> {
     let (w, h) = rgb.dimensions();
     let luma = DynamicImage::ImageRgb8(rgb.clone()).to_luma8();
     let pad = 2usize;
@@ -245,8 +245,9 @@ pub fn encode_frame(rgb: &RgbImage, encoding: FrameEncoding) -> anyhow::Result<E
                     (s, d, false)
                 }
                 "mono16" | "16UC1" => {
-                    // mono16 little endian, 16UC1 big endian: both byte orders get exercised.
-                    let be = enc == "16UC1";
+                    // ROS: mono16 little endian, 16UC1 big endian, so both byte orders get
+                    // exercised. foxglove.RawImage has no endianness field: little endian.
+                    let be = enc == "16UC1" && matches!(family, Family::Ros1 | Family::Ros2);
                     let (s, d) = rows(2, &|x, y, out| {
                         let v = u16::from(luma.get_pixel(x, y).0[0]) * 256 + u16::from(alpha_at(x, y));
                         out.extend_from_slice(&if be { v.to_be_bytes() } else { v.to_le_bytes() });
@@ -283,7 +284,7 @@ pub fn encode_frame(rgb: &RgbImage, encoding: FrameEncoding) -> anyhow::Result<E
 /// The image message of frame `i` of a log, and the hand label of that frame.
 pub fn frame(spec: &LogSpec, i: u32) -> anyhow::Result<(Vec<u8>, GrayImage)> {
     let (rgb, label) = scene::render(spec.seed, i, spec.width, spec.height);
-    let encoded = encode_frame(&rgb, spec.encoding)?;
+    let encoded = encode_frame(&rgb, spec.encoding, spec.family)?;
     let payload = match &encoded {
         EncodedFrame::Raw { encoding, step, is_bigendian, data } => ImagePayload::Raw(RawImage {
             width: spec.width,
