@@ -44,11 +44,18 @@ impl TimeBound {
     pub fn parse(s: &str) -> Result<Self, String> {
         let s = s.trim();
         if let Some(ns) = s.strip_suffix("ns") {
-            return ns.trim().parse().map(TimeBound::Absolute).map_err(|e| format!("`{s}`: {e}"));
+            return ns
+                .trim()
+                .parse()
+                .map(TimeBound::Absolute)
+                .map_err(|e| format!("`{s}`: {e}"));
         }
         let secs = s.strip_suffix('s').unwrap_or(s);
         if secs.len() >= 13 && secs.bytes().all(|b| b.is_ascii_digit()) {
-            return secs.parse().map(TimeBound::Absolute).map_err(|e| format!("`{s}`: {e}"));
+            return secs
+                .parse()
+                .map(TimeBound::Absolute)
+                .map_err(|e| format!("`{s}`: {e}"));
         }
         match secs.parse::<f64>() {
             Ok(v) if v.is_finite() && v >= 0.0 => Ok(TimeBound::Relative(v)),
@@ -212,9 +219,15 @@ struct TopicState {
 }
 
 fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), ExtractError> {
-    let name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+    let name = path
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_default();
     let tmp = path.with_file_name(format!(".{name}.tmp"));
-    let err = |source| ExtractError::Write { path: path.to_path_buf(), source };
+    let err = |source| ExtractError::Write {
+        path: path.to_path_buf(),
+        source,
+    };
     std::fs::write(&tmp, bytes).map_err(err)?;
     std::fs::rename(&tmp, path).map_err(err)
 }
@@ -225,8 +238,13 @@ fn png_bytes(img: &DynamicImage) -> Result<Vec<u8>, DecodeError> {
     let mut out = Vec::new();
     // Fast deflate: lossless like the default level, several times quicker, files ~20% larger.
     let enc = PngEncoder::new_with_quality(&mut out, CompressionType::Fast, FilterType::Adaptive);
-    enc.write_image(img.as_bytes(), img.width(), img.height(), img.color().into())
-        .map_err(|e| DecodeError::Codec(format!("PNG encoding failed: {e}")))?;
+    enc.write_image(
+        img.as_bytes(),
+        img.width(),
+        img.height(),
+        img.color().into(),
+    )
+    .map_err(|e| DecodeError::Codec(format!("PNG encoding failed: {e}")))?;
     Ok(out)
 }
 
@@ -267,7 +285,8 @@ fn convert(job: &Job, format: OutputFormat, quality: u8) -> Result<Converted, De
         ImagePayload::Compressed { format: fmt, data } => {
             let kind = sniff_compressed(data);
             match (format, kind) {
-                (OutputFormat::Keep, Some(k)) | (OutputFormat::Jpeg, Some(k @ CompressedFormat::Jpeg)) => {
+                (OutputFormat::Keep, Some(k))
+                | (OutputFormat::Jpeg, Some(k @ CompressedFormat::Jpeg)) => {
                     let (w, h) = ghlog_mcap::frame::compressed_dimensions(data, fmt)?;
                     (data.to_vec(), k.extension(), w, h)
                 }
@@ -300,16 +319,26 @@ fn channel_schema(c: &mcap::Channel<'_>) -> Option<ImageSchema> {
 
 fn describe(c: &mcap::Channel<'_>) -> String {
     match &c.schema {
-        Some(s) => format!("{} ({}, {}/{})", c.topic, s.name, c.message_encoding, s.encoding),
+        Some(s) => format!(
+            "{} ({}, {}/{})",
+            c.topic, s.name, c.message_encoding, s.encoding
+        ),
         None => format!("{} (no schema, {})", c.topic, c.message_encoding),
     }
 }
 
-/// Frames in flight between the reader and the converters.
+/// Frames converted in parallel at a time, at most.
 const BATCH: usize = 32;
+/// Bytes of message data in one batch, at most: memory stays bounded whatever the frame size.
+const BATCH_BYTES: usize = 24 << 20;
+/// Messages queued between the reader thread and the converters.
+const QUEUE: usize = 8;
 
 /// Runs an extraction.
-pub fn extract(settings: &ExtractSettings, progress: &Progress) -> Result<ExtractReport, ExtractError> {
+pub fn extract(
+    settings: &ExtractSettings,
+    progress: &Progress,
+) -> Result<ExtractReport, ExtractError> {
     let started = Instant::now();
     let set = LogSet::open(&settings.inputs)?;
 
@@ -318,7 +347,10 @@ pub fn extract(settings: &ExtractSettings, progress: &Progress) -> Result<Extrac
         let glob = globset::GlobBuilder::new(pattern)
             .literal_separator(false)
             .build()
-            .map_err(|e| ExtractError::BadGlob { pattern: pattern.clone(), reason: e.to_string() })?;
+            .map_err(|e| ExtractError::BadGlob {
+                pattern: pattern.clone(),
+                reason: e.to_string(),
+            })?;
         globs.push((pattern.clone(), glob.compile_matcher()));
     }
     let globs = Arc::new(globs);
@@ -348,11 +380,21 @@ pub fn extract(settings: &ExtractSettings, progress: &Progress) -> Result<Extrac
         // glob that selects only non-image topics gets a notice in the report.
         for (pattern, m) in globs.iter() {
             if !known.iter().any(|(_, c)| m.is_match(&c.topic)) {
-                return Err(ExtractError::NoMatch { pattern: pattern.clone(), image_topics });
+                return Err(ExtractError::NoMatch {
+                    pattern: pattern.clone(),
+                    image_topics,
+                });
             }
         }
-        if !globs.is_empty() && !image_topics.iter().any(|t| globs.iter().any(|(_, m)| m.is_match(t))) {
-            return Err(ExtractError::NoMatch { pattern: settings.topics.join(" --topic "), image_topics });
+        if !globs.is_empty()
+            && !image_topics
+                .iter()
+                .any(|t| globs.iter().any(|(_, m)| m.is_match(t)))
+        {
+            return Err(ExtractError::NoMatch {
+                pattern: settings.topics.join(" --topic "),
+                image_topics,
+            });
         }
         for (file, c) in &known {
             let selected = globs.is_empty() || globs.iter().any(|(_, m)| m.is_match(&c.topic));
@@ -367,7 +409,11 @@ pub fn extract(settings: &ExtractSettings, progress: &Progress) -> Result<Extrac
             }
             let f = &set.files()[*file];
             if let Some(stats) = f.summary().and_then(|s| s.stats.as_ref()) {
-                expected += stats.channel_message_counts.get(&c.id).copied().unwrap_or(0);
+                expected += stats
+                    .channel_message_counts
+                    .get(&c.id)
+                    .copied()
+                    .unwrap_or(0);
             }
         }
         report.unreadable_topics.sort();
@@ -390,8 +436,11 @@ pub fn extract(settings: &ExtractSettings, progress: &Progress) -> Result<Extrac
 
     let manifest_path = settings.out.join("manifest.jsonl");
     let manifest_tmp = settings.out.join(".manifest.jsonl.tmp");
-    let manifest_file = std::fs::File::create(&manifest_tmp)
-        .map_err(|source| ExtractError::Write { path: manifest_tmp.clone(), source })?;
+    let manifest_file =
+        std::fs::File::create(&manifest_tmp).map_err(|source| ExtractError::Write {
+            path: manifest_tmp.clone(),
+            source,
+        })?;
     let mut manifest = std::io::BufWriter::new(manifest_file);
     let mut topic_dirs: HashMap<String, String> = HashMap::new();
     let mut unreadable_seen: HashSet<String> = report.unreadable_topics.iter().cloned().collect();
@@ -400,7 +449,7 @@ pub fn extract(settings: &ExtractSettings, progress: &Progress) -> Result<Extrac
     let mut seen_channels: BTreeMap<String, String> = BTreeMap::new();
 
     std::thread::scope(|scope| -> Result<(), ExtractError> {
-        let (tx, rx) = mpsc::sync_channel::<Result<ReadEvent, ReadError>>(BATCH * 2);
+        let (tx, rx) = mpsc::sync_channel::<Result<ReadEvent, ReadError>>(QUEUE);
         let set_ref = &set;
         let filter_ref = &filter;
         scope.spawn(move || {
@@ -424,14 +473,20 @@ pub fn extract(settings: &ExtractSettings, progress: &Progress) -> Result<Extrac
         let mut done = false;
         while !done {
             // Fill a batch from the reader.
-            while batch.len() < BATCH {
+            let mut batch_bytes = 0usize;
+            while batch.len() < BATCH && batch_bytes < BATCH_BYTES {
                 let Ok(ev) = rx.recv() else {
                     done = true;
                     break;
                 };
                 let message = match ev {
                     Ok(ReadEvent::Message(m)) => m,
-                    Ok(ReadEvent::Truncated { path, offset, messages, reason }) => {
+                    Ok(ReadEvent::Truncated {
+                        path,
+                        offset,
+                        messages,
+                        reason,
+                    }) => {
                         report.warnings.push(Warning {
                             file: path,
                             topic: None,
@@ -448,7 +503,9 @@ pub fn extract(settings: &ExtractSettings, progress: &Progress) -> Result<Extrac
                         break;
                     }
                 };
-                seen_channels.entry(message.channel.topic.clone()).or_insert_with(|| describe(&message.channel));
+                seen_channels
+                    .entry(message.channel.topic.clone())
+                    .or_insert_with(|| describe(&message.channel));
                 let Some(schema) = channel_schema(&message.channel) else {
                     if !globs.is_empty() && unreadable_seen.insert(describe(&message.channel)) {
                         report.unreadable_topics.push(describe(&message.channel));
@@ -471,7 +528,7 @@ pub fn extract(settings: &ExtractSettings, progress: &Progress) -> Result<Extrac
                 }
                 let index = state.seen;
                 state.seen += 1;
-                if index % u64::from(settings.every.max(1)) != 0 {
+                if !index.is_multiple_of(u64::from(settings.every.max(1))) {
                     report.subsampled += 1;
                     continue;
                 }
@@ -488,8 +545,10 @@ pub fn extract(settings: &ExtractSettings, progress: &Progress) -> Result<Extrac
                             n += 1;
                         }
                         let dir = settings.out.join(&slug);
-                        fs_err::create_dir_all(&dir)
-                            .map_err(|source| ExtractError::Write { path: dir.clone(), source })?;
+                        fs_err::create_dir_all(&dir).map_err(|source| ExtractError::Write {
+                            path: dir.clone(),
+                            source,
+                        })?;
                         topic_dirs.insert(topic.clone(), slug.clone());
                         slug
                     }
@@ -501,23 +560,34 @@ pub fn extract(settings: &ExtractSettings, progress: &Progress) -> Result<Extrac
                     file_name = format!("{}-{n}", message.log_time);
                     n += 1;
                 }
-                batch.push(Job { message, schema, file_name, slug });
+                batch_bytes += message.data.len();
+                batch.push(Job {
+                    message,
+                    schema,
+                    file_name,
+                    slug,
+                });
             }
             if batch.is_empty() {
                 continue;
             }
             let results: Vec<Outcome> = batch
                 .par_iter()
-                .map(|job| match convert(job, settings.format, settings.jpeg_quality) {
-                    Ok(c) => {
-                        let path = settings.out.join(&job.slug).join(format!("{}.{}", job.file_name, c.ext));
-                        match write_atomic(&path, &c.bytes) {
-                            Ok(()) => Outcome::Written(c),
-                            Err(e) => Outcome::Failed(e),
+                .map(
+                    |job| match convert(job, settings.format, settings.jpeg_quality) {
+                        Ok(c) => {
+                            let path = settings
+                                .out
+                                .join(&job.slug)
+                                .join(format!("{}.{}", job.file_name, c.ext));
+                            match write_atomic(&path, &c.bytes) {
+                                Ok(()) => Outcome::Written(c),
+                                Err(e) => Outcome::Failed(e),
+                            }
                         }
-                    }
-                    Err(e) => Outcome::Skipped(e),
-                })
+                        Err(e) => Outcome::Skipped(e),
+                    },
+                )
                 .collect();
             for (job, result) in batch.drain(..).zip(results) {
                 let topic = job.message.channel.topic.clone();
@@ -536,12 +606,15 @@ pub fn extract(settings: &ExtractSettings, progress: &Progress) -> Result<Extrac
                             file: format!("{}/{}.{}", job.slug, job.file_name, c.ext),
                             source: set.files()[job.message.file].path().display().to_string(),
                         };
-                        let text = serde_json::to_string(&line).map_err(|e| ExtractError::Write {
+                        let text =
+                            serde_json::to_string(&line).map_err(|e| ExtractError::Write {
+                                path: manifest_tmp.clone(),
+                                source: std::io::Error::other(e),
+                            })?;
+                        writeln!(manifest, "{text}").map_err(|source| ExtractError::Write {
                             path: manifest_tmp.clone(),
-                            source: std::io::Error::other(e),
+                            source,
                         })?;
-                        writeln!(manifest, "{text}")
-                            .map_err(|source| ExtractError::Write { path: manifest_tmp.clone(), source })?;
                         *report.written.entry(topic).or_default() += 1;
                         report.bytes_written += n;
                         progress.frames.fetch_add(1, Ordering::Relaxed);
@@ -564,18 +637,28 @@ pub fn extract(settings: &ExtractSettings, progress: &Progress) -> Result<Extrac
 
     manifest
         .into_inner()
-        .map_err(|e| ExtractError::Write { path: manifest_tmp.clone(), source: e.into_error() })?
+        .map_err(|e| ExtractError::Write {
+            path: manifest_tmp.clone(),
+            source: e.into_error(),
+        })?
         .sync_all()
-        .map_err(|source| ExtractError::Write { path: manifest_tmp.clone(), source })?;
-    std::fs::rename(&manifest_tmp, &manifest_path)
-        .map_err(|source| ExtractError::Write { path: manifest_path.clone(), source })?;
+        .map_err(|source| ExtractError::Write {
+            path: manifest_tmp.clone(),
+            source,
+        })?;
+    std::fs::rename(&manifest_tmp, &manifest_path).map_err(|source| ExtractError::Write {
+        path: manifest_path.clone(),
+        source,
+    })?;
     report.elapsed = started.elapsed();
     if let Some(e) = read_error {
         return Err(e.into());
     }
     if !any_image_channel && report.frames() == 0 && report.skipped.is_empty() {
         if globs.is_empty() {
-            return Err(ExtractError::NoImageTopic { topics: seen_channels.into_values().collect() });
+            return Err(ExtractError::NoImageTopic {
+                topics: seen_channels.into_values().collect(),
+            });
         }
         if !set.all_summarized() {
             return Err(ExtractError::NoMatch {
@@ -598,12 +681,18 @@ enum Outcome {
 
 fn prepare_out_dir(out: &Path, overwrite: bool) -> Result<(), ExtractError> {
     if out.exists() {
-        let mut entries = fs_err::read_dir(out).map_err(|source| ExtractError::Write { path: out.to_path_buf(), source })?;
+        let mut entries = fs_err::read_dir(out).map_err(|source| ExtractError::Write {
+            path: out.to_path_buf(),
+            source,
+        })?;
         if entries.next().is_some() && !overwrite {
             return Err(ExtractError::NotEmpty(out.to_path_buf()));
         }
     }
-    fs_err::create_dir_all(out).map_err(|source| ExtractError::Write { path: out.to_path_buf(), source })
+    fs_err::create_dir_all(out).map_err(|source| ExtractError::Write {
+        path: out.to_path_buf(),
+        source,
+    })
 }
 
 #[cfg(test)]
@@ -614,7 +703,10 @@ mod tests {
     fn time_bounds_parse_both_forms() {
         assert_eq!(TimeBound::parse("12.5").unwrap(), TimeBound::Relative(12.5));
         assert_eq!(TimeBound::parse("3s").unwrap(), TimeBound::Relative(3.0));
-        assert_eq!(TimeBound::parse("1700000000000000000").unwrap(), TimeBound::Absolute(1_700_000_000_000_000_000));
+        assert_eq!(
+            TimeBound::parse("1700000000000000000").unwrap(),
+            TimeBound::Absolute(1_700_000_000_000_000_000)
+        );
         assert_eq!(TimeBound::parse("5ns").unwrap(), TimeBound::Absolute(5));
         assert!(TimeBound::parse("-1").is_err());
         assert!(TimeBound::parse("soon").is_err());

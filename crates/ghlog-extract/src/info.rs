@@ -77,7 +77,11 @@ pub struct ImageTopicInfo {
 type Key = (String, String, String, String);
 
 fn key_of(c: &mcap::Channel<'_>) -> Key {
-    let (name, enc) = c.schema.as_ref().map(|s| (s.name.clone(), s.encoding.clone())).unwrap_or_default();
+    let (name, enc) = c
+        .schema
+        .as_ref()
+        .map(|s| (s.name.clone(), s.encoding.clone()))
+        .unwrap_or_default();
     (c.topic.clone(), c.message_encoding.clone(), name, enc)
 }
 
@@ -109,8 +113,11 @@ pub fn inspect(inputs: &[PathBuf]) -> Result<LogInfo, ReadError> {
             total += stats.message_count;
             for c in s.channels.values() {
                 let k = key_of(c);
-                *counts.entry(k.clone()).or_default() +=
-                    stats.channel_message_counts.get(&c.id).copied().unwrap_or(0);
+                *counts.entry(k.clone()).or_default() += stats
+                    .channel_message_counts
+                    .get(&c.id)
+                    .copied()
+                    .unwrap_or(0);
                 examples.entry(k).or_insert_with(|| c.clone());
             }
         }
@@ -125,11 +132,18 @@ pub fn inspect(inputs: &[PathBuf]) -> Result<LogInfo, ReadError> {
                     *counts.entry(k.clone()).or_default() += 1;
                     examples.entry(k).or_insert_with(|| m.channel.clone());
                 }
-                ReadEvent::Truncated { path, offset, messages, reason } => warnings.push(Warning {
+                ReadEvent::Truncated {
+                    path,
+                    offset,
+                    messages,
+                    reason,
+                } => warnings.push(Warning {
                     file: path,
                     topic: None,
                     log_time_ns: None,
-                    message: format!("truncated after byte {offset} ({messages} messages read): {reason}"),
+                    message: format!(
+                        "truncated after byte {offset} ({messages} messages read): {reason}"
+                    ),
                 }),
             }
         }
@@ -150,7 +164,10 @@ pub fn inspect(inputs: &[PathBuf]) -> Result<LogInfo, ReadError> {
             })),
             ..ReadFilter::default()
         };
-        let image_keys = examples.keys().filter(|k| image_topics.contains(&k.0)).count();
+        let image_keys = examples
+            .keys()
+            .filter(|k| image_topics.contains(&k.0))
+            .count();
         let mut stream = set.read(&filter)?;
         for ev in stream.by_ref() {
             let ReadEvent::Message(m) = ev? else { continue };
@@ -158,7 +175,9 @@ pub fn inspect(inputs: &[PathBuf]) -> Result<LogInfo, ReadError> {
             if firsts.contains_key(&k) {
                 continue;
             }
-            let Some(schema) = image_schema_of(&m.channel) else { continue };
+            let Some(schema) = image_schema_of(&m.channel) else {
+                continue;
+            };
             let mut info = ImageTopicInfo {
                 family: schema.family,
                 kind: schema.kind,
@@ -175,20 +194,26 @@ pub fn inspect(inputs: &[PathBuf]) -> Result<LogInfo, ReadError> {
                             info.width = Some(raw.width);
                             info.height = Some(raw.height);
                         }
-                        ImagePayload::Compressed { data, format } => match compressed_dimensions(data, format) {
-                            Ok((w, h)) => {
-                                info.width = Some(w);
-                                info.height = Some(h);
+                        ImagePayload::Compressed { data, format } => {
+                            match compressed_dimensions(data, format) {
+                                Ok((w, h)) => {
+                                    info.width = Some(w);
+                                    info.height = Some(h);
+                                }
+                                Err(e) => info.error = Some(e.to_string()),
                             }
-                            Err(e) => info.error = Some(e.to_string()),
-                        },
+                        }
                     }
                 }
                 Err(e) => info.error = Some(e.to_string()),
             }
             if let Some(err) = &info.error {
                 warnings.push(Warning {
-                    file: set.files().get(m.file).map(|f| f.path().to_path_buf()).unwrap_or_default(),
+                    file: set
+                        .files()
+                        .get(m.file)
+                        .map(|f| f.path().to_path_buf())
+                        .unwrap_or_default(),
                     topic: Some(m.channel.topic.clone()),
                     log_time_ns: Some(m.log_time),
                     message: format!("first frame unreadable: {err}"),
@@ -205,14 +230,17 @@ pub fn inspect(inputs: &[PathBuf]) -> Result<LogInfo, ReadError> {
         .into_iter()
         .map(|(k, message_count)| {
             let image = firsts.remove(&k).or_else(|| {
-                examples.get(&k).and_then(|c| image_schema_of(c)).map(|s| ImageTopicInfo {
-                    family: s.family,
-                    kind: s.kind,
-                    width: None,
-                    height: None,
-                    encoding: None,
-                    error: None,
-                })
+                examples
+                    .get(&k)
+                    .and_then(|c| image_schema_of(c))
+                    .map(|s| ImageTopicInfo {
+                        family: s.family,
+                        kind: s.kind,
+                        width: None,
+                        height: None,
+                        encoding: None,
+                        error: None,
+                    })
             });
             ChannelInfo {
                 topic: k.0,
@@ -227,7 +255,18 @@ pub fn inspect(inputs: &[PathBuf]) -> Result<LogInfo, ReadError> {
     let files = set
         .files()
         .iter()
-        .map(|f| FileInfo { path: f.path().to_path_buf(), size: f.size(), indexed: f.is_indexed() })
+        .map(|f| FileInfo {
+            path: f.path().to_path_buf(),
+            size: f.size(),
+            indexed: f.is_indexed(),
+        })
         .collect();
-    Ok(LogInfo { files, message_count: total, start_ns: start, end_ns: end, channels, warnings })
+    Ok(LogInfo {
+        files,
+        message_count: total,
+        start_ns: start,
+        end_ns: end,
+        channels,
+        warnings,
+    })
 }

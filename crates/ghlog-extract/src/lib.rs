@@ -45,7 +45,13 @@ pub fn topic_slug(topic: &str) -> String {
     let slug: String = topic
         .trim_matches('/')
         .chars()
-        .map(|c| if c.is_ascii_alphanumeric() || c == '-' || c == '_' || c == '.' { c } else { '_' })
+        .map(|c| {
+            if c.is_ascii_alphanumeric() || c == '-' || c == '_' || c == '.' {
+                c
+            } else {
+                '_'
+            }
+        })
         .collect();
     let slug = slug.trim_start_matches('.').to_string();
     if slug.is_empty() {
@@ -61,7 +67,10 @@ mod tests {
 
     #[test]
     fn slugs_are_flat_and_safe() {
-        assert_eq!(topic_slug("/camera/image_raw/compressed"), "camera_image_raw_compressed");
+        assert_eq!(
+            topic_slug("/camera/image_raw/compressed"),
+            "camera_image_raw_compressed"
+        );
         assert_eq!(topic_slug("/../etc"), "_etc");
         assert_eq!(topic_slug("/"), "root");
         assert_eq!(topic_slug("/cam 1/img"), "cam_1_img");

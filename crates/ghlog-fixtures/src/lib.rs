@@ -24,7 +24,9 @@ use std::io::{BufWriter, Write as _};
 use std::path::Path;
 
 use anyhow::Context as _;
-use ghlog_mcap::image_msg::{encode_image, Family, ImageKind, ImageMessage, ImagePayload, RawImage, Stamp};
+use ghlog_mcap::image_msg::{
+    encode_image, Family, ImageKind, ImageMessage, ImagePayload, RawImage, Stamp,
+};
 use ghlog_mcap::schemas::image_schema;
 use image::{DynamicImage, GrayImage, RgbImage};
 use rayon::prelude::*;
@@ -197,7 +199,11 @@ pub enum EncodedFrame {
 }
 
 /// Encodes a rendered frame.
-pub fn encode_frame(rgb: &RgbImage, encoding: FrameEncoding, family: Family) -> anyhow::Result<EncodedFrame> {
+pub fn encode_frame(
+    rgb: &RgbImage,
+    encoding: FrameEncoding,
+    family: Family,
+) -> anyhow::Result<EncodedFrame> {
     let (w, h) = rgb.dimensions();
     let luma = DynamicImage::ImageRgb8(rgb.clone()).to_luma8();
     let pad = 2usize;
@@ -216,7 +222,9 @@ pub fn encode_frame(rgb: &RgbImage, encoding: FrameEncoding, family: Family) -> 
         FrameEncoding::Raw(enc) => {
             let (step, data, is_bigendian) = match enc {
                 "rgb8" | "8UC3" => {
-                    let (s, d) = rows(3, &|x, y, out| out.extend_from_slice(&rgb.get_pixel(x, y).0));
+                    let (s, d) = rows(3, &|x, y, out| {
+                        out.extend_from_slice(&rgb.get_pixel(x, y).0)
+                    });
                     (s, d, false)
                 }
                 "bgr8" => {
@@ -249,24 +257,39 @@ pub fn encode_frame(rgb: &RgbImage, encoding: FrameEncoding, family: Family) -> 
                     // exercised. foxglove.RawImage has no endianness field: little endian.
                     let be = enc == "16UC1" && matches!(family, Family::Ros1 | Family::Ros2);
                     let (s, d) = rows(2, &|x, y, out| {
-                        let v = u16::from(luma.get_pixel(x, y).0[0]) * 256 + u16::from(alpha_at(x, y));
+                        let v =
+                            u16::from(luma.get_pixel(x, y).0[0]) * 256 + u16::from(alpha_at(x, y));
                         out.extend_from_slice(&if be { v.to_be_bytes() } else { v.to_le_bytes() });
                     });
                     (s, d, be)
                 }
                 other => anyhow::bail!("fixtures do not write raw encoding `{other}`"),
             };
-            EncodedFrame::Raw { encoding: enc, step, is_bigendian, data }
+            EncodedFrame::Raw {
+                encoding: enc,
+                step,
+                is_bigendian,
+                data,
+            }
         }
         FrameEncoding::Jpeg => {
             let mut data = Vec::new();
             image::codecs::jpeg::JpegEncoder::new_with_quality(&mut data, 90).encode_image(rgb)?;
-            EncodedFrame::Compressed { format: "jpeg", data }
+            EncodedFrame::Compressed {
+                format: "jpeg",
+                data,
+            }
         }
         FrameEncoding::Png => {
             let mut data = Vec::new();
-            rgb.write_to(&mut std::io::Cursor::new(&mut data), image::ImageFormat::Png)?;
-            EncodedFrame::Compressed { format: "png", data }
+            rgb.write_to(
+                &mut std::io::Cursor::new(&mut data),
+                image::ImageFormat::Png,
+            )?;
+            EncodedFrame::Compressed {
+                format: "png",
+                data,
+            }
         }
         FrameEncoding::Webp => {
             let mut data = Vec::new();
@@ -276,7 +299,10 @@ pub fn encode_frame(rgb: &RgbImage, encoding: FrameEncoding, family: Family) -> 
                 h,
                 image::ExtendedColorType::Rgb8,
             )?;
-            EncodedFrame::Compressed { format: "webp", data }
+            EncodedFrame::Compressed {
+                format: "webp",
+                data,
+            }
         }
     })
 }
@@ -286,7 +312,12 @@ pub fn frame(spec: &LogSpec, i: u32) -> anyhow::Result<(Vec<u8>, GrayImage)> {
     let (rgb, label) = scene::render(spec.seed, i, spec.width, spec.height);
     let encoded = encode_frame(&rgb, spec.encoding, spec.family)?;
     let payload = match &encoded {
-        EncodedFrame::Raw { encoding, step, is_bigendian, data } => ImagePayload::Raw(RawImage {
+        EncodedFrame::Raw {
+            encoding,
+            step,
+            is_bigendian,
+            data,
+        } => ImagePayload::Raw(RawImage {
             width: spec.width,
             height: spec.height,
             encoding: Cow::Borrowed(encoding),
@@ -294,9 +325,10 @@ pub fn frame(spec: &LogSpec, i: u32) -> anyhow::Result<(Vec<u8>, GrayImage)> {
             step: *step,
             data: Cow::Borrowed(data),
         }),
-        EncodedFrame::Compressed { format, data } => {
-            ImagePayload::Compressed { format: Cow::Borrowed(format), data: Cow::Borrowed(data) }
-        }
+        EncodedFrame::Compressed { format, data } => ImagePayload::Compressed {
+            format: Cow::Borrowed(format),
+            data: Cow::Borrowed(data),
+        },
     };
     let msg = ImageMessage {
         stamp: Stamp::from_nanos(spec.log_time(i)),
@@ -306,17 +338,32 @@ pub fn frame(spec: &LogSpec, i: u32) -> anyhow::Result<(Vec<u8>, GrayImage)> {
     Ok((encode_image(spec.family, &msg), label))
 }
 
-fn status_message(family: Family, text: &str) -> Option<(&'static str, &'static str, Vec<u8>, &'static str, Vec<u8>)> {
+/// A status topic's schema (name, encoding, data), message encoding and one message.
+type StatusRecord = (&'static str, &'static str, Vec<u8>, &'static str, Vec<u8>);
+
+fn status_message(family: Family, text: &str) -> Option<StatusRecord> {
     match family {
         Family::Ros2 => {
             let mut w = ghlog_mcap::cdr::CdrWriter::new();
             w.string(text);
-            Some(("std_msgs/msg/String", "ros2msg", b"string data\n".to_vec(), "cdr", w.finish()))
+            Some((
+                "std_msgs/msg/String",
+                "ros2msg",
+                b"string data\n".to_vec(),
+                "cdr",
+                w.finish(),
+            ))
         }
         Family::Ros1 => {
             let mut w = ghlog_mcap::ros1::Ros1Writer::new();
             w.string(text);
-            Some(("std_msgs/String", "ros1msg", b"string data\n".to_vec(), "ros1", w.finish()))
+            Some((
+                "std_msgs/String",
+                "ros1msg",
+                b"string data\n".to_vec(),
+                "ros1",
+                w.finish(),
+            ))
         }
         Family::FoxgloveJson => Some((
             "ghlog.Status",
@@ -347,7 +394,12 @@ pub fn write_log(path: &Path, spec: &LogSpec) -> anyhow::Result<BTreeMap<u64, Gr
         .with_context(|| format!("cannot start an MCAP writer on `{}`", path.display()))?;
     let schema = image_schema(spec.family, spec.encoding.kind());
     let schema_id = writer.add_schema(schema.name, schema.encoding, &schema.data)?;
-    let camera = writer.add_channel(schema_id, &spec.topic, schema.message_encoding, &BTreeMap::new())?;
+    let camera = writer.add_channel(
+        schema_id,
+        &spec.topic,
+        schema.message_encoding,
+        &BTreeMap::new(),
+    )?;
     let status = match status_message(spec.family, "") {
         Some((name, enc, data, msg_enc, _)) if spec.status_topic => {
             let sid = writer.add_schema(name, enc, &data)?;
@@ -360,19 +412,28 @@ pub fn write_log(path: &Path, spec: &LogSpec) -> anyhow::Result<BTreeMap<u64, Gr
     let batch = 32u32;
     for first in (0..spec.frames).step_by(batch as usize) {
         let last = (first + batch).min(spec.frames);
-        let frames: Vec<_> = (first..last).into_par_iter().map(|i| frame(spec, i)).collect();
+        let frames: Vec<_> = (first..last)
+            .into_par_iter()
+            .map(|i| frame(spec, i))
+            .collect();
         for (i, rendered) in (first..last).zip(frames) {
             let (bytes, label) = rendered?;
             let t = spec.log_time(i);
             writer.write_to_known_channel(
-                &mcap::records::MessageHeader { channel_id: camera, sequence: i, log_time: t, publish_time: t },
+                &mcap::records::MessageHeader {
+                    channel_id: camera,
+                    sequence: i,
+                    log_time: t,
+                    publish_time: t,
+                },
                 &bytes,
             )?;
             labels.insert(t, label);
             if let Some(ch) = status {
                 if i % 5 == 0 {
                     let text = format!("driving row 3, frame {i}");
-                    let (.., data) = status_message(spec.family, &text).context("status message")?;
+                    let (.., data) =
+                        status_message(spec.family, &text).context("status message")?;
                     writer.write_to_known_channel(
                         &mcap::records::MessageHeader {
                             channel_id: ch,
@@ -398,7 +459,9 @@ pub fn write_labels(dir: &Path, labels: &BTreeMap<u64, GrayImage>) -> anyhow::Re
     fs_err::create_dir_all(dir)?;
     for (t, label) in labels {
         let path = dir.join(format!("{t}.png"));
-        label.save(&path).with_context(|| format!("cannot write `{}`", path.display()))?;
+        label
+            .save(&path)
+            .with_context(|| format!("cannot write `{}`", path.display()))?;
     }
     Ok(())
 }

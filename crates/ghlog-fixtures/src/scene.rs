@@ -39,7 +39,11 @@ fn class_colour(class: u8, n: u64) -> Rgb<u8> {
         }
         _ => (140 + j(20, 0), 185 + j(20, 8), 230 + j(20, 16)),
     };
-    Rgb([r.clamp(0, 255) as u8, g.clamp(0, 255) as u8, b.clamp(0, 255) as u8])
+    Rgb([
+        r.clamp(0, 255) as u8,
+        g.clamp(0, 255) as u8,
+        b.clamp(0, 255) as u8,
+    ])
 }
 
 /// The class of one pixel.
@@ -131,7 +135,11 @@ mod tests {
             counts[p.0[0] as usize] += 1;
         }
         for class in [PLANT, ARTIFICIAL, GROUND, OTHER] {
-            assert!(counts[class as usize] > 100, "class {class}: {}", counts[class as usize]);
+            assert!(
+                counts[class as usize] > 100,
+                "class {class}: {}",
+                counts[class as usize]
+            );
         }
         // Bottom centre is the path, bottom corners are plants.
         assert_eq!(label.get_pixel(80, 119).0[0], GROUND);

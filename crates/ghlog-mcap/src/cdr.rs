@@ -15,9 +15,10 @@ pub struct CdrReader<'a> {
 impl<'a> CdrReader<'a> {
     /// Parses the encapsulation header and positions the reader on the first field.
     pub fn new(bytes: &'a [u8]) -> Result<Self, DecodeError> {
-        let header = bytes
-            .get(..4)
-            .ok_or(DecodeError::Truncated { field: "CDR encapsulation header", offset: 0 })?;
+        let header = bytes.get(..4).ok_or(DecodeError::Truncated {
+            field: "CDR encapsulation header",
+            offset: 0,
+        })?;
         // Byte 0 is 0; byte 1 selects the representation: 0 = CDR big endian, 1 = CDR little
         // endian. Parameter-list and XCDR2 representations are not produced by ROS 2 for these
         // plain structs, so they are refused instead of misread.
@@ -34,7 +35,11 @@ impl<'a> CdrReader<'a> {
                 })
             }
         };
-        Ok(Self { body: &bytes[4..], pos: 0, little_endian })
+        Ok(Self {
+            body: &bytes[4..],
+            pos: 0,
+            little_endian,
+        })
     }
 
     /// Byte offset in the whole message (header included), for error messages.
@@ -50,9 +55,14 @@ impl<'a> CdrReader<'a> {
     }
 
     fn take(&mut self, n: usize, field: &'static str) -> Result<&'a [u8], DecodeError> {
-        let end = self.pos.checked_add(n).filter(|&end| end <= self.body.len()).ok_or(
-            DecodeError::Truncated { field, offset: self.offset() },
-        )?;
+        let end = self
+            .pos
+            .checked_add(n)
+            .filter(|&end| end <= self.body.len())
+            .ok_or(DecodeError::Truncated {
+                field,
+                offset: self.offset(),
+            })?;
         let out = &self.body[self.pos..end];
         self.pos = end;
         Ok(out)
@@ -63,7 +73,11 @@ impl<'a> CdrReader<'a> {
         self.align(4);
         let b = self.take(4, field)?;
         let arr = [b[0], b[1], b[2], b[3]];
-        Ok(if self.little_endian { u32::from_le_bytes(arr) } else { u32::from_be_bytes(arr) })
+        Ok(if self.little_endian {
+            u32::from_le_bytes(arr)
+        } else {
+            u32::from_be_bytes(arr)
+        })
     }
 
     /// An `int32`.
@@ -121,11 +135,13 @@ impl Default for CdrWriter {
 impl CdrWriter {
     /// A writer holding only the encapsulation header.
     pub fn new() -> Self {
-        Self { buf: vec![0, 1, 0, 0] }
+        Self {
+            buf: vec![0, 1, 0, 0],
+        }
     }
 
     fn align(&mut self, n: usize) {
-        while (self.buf.len() - 4) % n != 0 {
+        while !(self.buf.len() - 4).is_multiple_of(n) {
             self.buf.push(0);
         }
     }
@@ -172,7 +188,9 @@ mod tests {
     #[test]
     fn reads_aligned_fields_after_odd_offsets() {
         // header, u8 7, pad to 4, u32 0x01020304, string "ab"
-        let bytes = [0, 1, 0, 0, 7, 0, 0, 0, 4, 3, 2, 1, 3, 0, 0, 0, b'a', b'b', 0];
+        let bytes = [
+            0, 1, 0, 0, 7, 0, 0, 0, 4, 3, 2, 1, 3, 0, 0, 0, b'a', b'b', 0,
+        ];
         let mut r = CdrReader::new(&bytes).unwrap();
         assert_eq!(r.u8("a").unwrap(), 7);
         assert_eq!(r.u32("b").unwrap(), 0x0102_0304);
@@ -191,7 +209,13 @@ mod tests {
         let bytes = [0, 1, 0, 0, 0xff, 0xff, 0xff, 0xff, 1, 2];
         let mut r = CdrReader::new(&bytes).unwrap();
         let err = r.bytes("data").unwrap_err();
-        assert_eq!(err, DecodeError::Truncated { field: "data", offset: 8 });
+        assert_eq!(
+            err,
+            DecodeError::Truncated {
+                field: "data",
+                offset: 8
+            }
+        );
     }
 
     #[test]

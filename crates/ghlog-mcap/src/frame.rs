@@ -68,12 +68,20 @@ pub fn sniff_compressed(data: &[u8]) -> Option<CompressedFormat> {
 }
 
 fn codec_error(e: image::ImageError) -> DecodeError {
-    DecodeError::Codec(e.to_string().split_whitespace().collect::<Vec<_>>().join(" "))
+    DecodeError::Codec(
+        e.to_string()
+            .split_whitespace()
+            .collect::<Vec<_>>()
+            .join(" "),
+    )
 }
 
 fn unknown_compressed(data: &[u8], format: &str) -> DecodeError {
     let head: Vec<String> = data.iter().take(8).map(|b| format!("{b:02x}")).collect();
-    DecodeError::UnsupportedCompressed { format: format.to_string(), magic: head.join(" ") }
+    DecodeError::UnsupportedCompressed {
+        format: format.to_string(),
+        magic: head.join(" "),
+    }
 }
 
 /// Width and height of a compressed payload, read from its header only.
@@ -87,7 +95,8 @@ pub fn compressed_dimensions(data: &[u8], format: &str) -> Result<(u32, u32), De
 /// Decodes a compressed payload to pixels.
 pub fn decode_compressed(data: &[u8], format: &str) -> Result<DynamicImage, DecodeError> {
     let kind = sniff_compressed(data).ok_or_else(|| unknown_compressed(data, format))?;
-    let mut reader = image::ImageReader::with_format(std::io::Cursor::new(data), kind.image_format());
+    let mut reader =
+        image::ImageReader::with_format(std::io::Cursor::new(data), kind.image_format());
     // Frames from outside: cap the decoder's allocation instead of trusting header sizes.
     let mut limits = image::Limits::default();
     limits.max_alloc = Some(1 << 30);
@@ -113,29 +122,34 @@ pub fn decode_raw(raw: &RawImage<'_>) -> Result<DynamicImage, DecodeError> {
     let too_big = || DecodeError::Codec("image dimensions overflow".into());
     let image = match &*raw.encoding {
         "rgb8" | "8UC3" => DynamicImage::ImageRgb8(
-            ImageBuffer::<Rgb<u8>, _>::from_raw(raw.width, raw.height, packed).ok_or_else(too_big)?,
+            ImageBuffer::<Rgb<u8>, _>::from_raw(raw.width, raw.height, packed)
+                .ok_or_else(too_big)?,
         ),
         "bgr8" => {
             for px in packed.chunks_exact_mut(3) {
                 px.swap(0, 2);
             }
             DynamicImage::ImageRgb8(
-                ImageBuffer::<Rgb<u8>, _>::from_raw(raw.width, raw.height, packed).ok_or_else(too_big)?,
+                ImageBuffer::<Rgb<u8>, _>::from_raw(raw.width, raw.height, packed)
+                    .ok_or_else(too_big)?,
             )
         }
         "rgba8" | "8UC4" => DynamicImage::ImageRgba8(
-            ImageBuffer::<Rgba<u8>, _>::from_raw(raw.width, raw.height, packed).ok_or_else(too_big)?,
+            ImageBuffer::<Rgba<u8>, _>::from_raw(raw.width, raw.height, packed)
+                .ok_or_else(too_big)?,
         ),
         "bgra8" => {
             for px in packed.chunks_exact_mut(4) {
                 px.swap(0, 2);
             }
             DynamicImage::ImageRgba8(
-                ImageBuffer::<Rgba<u8>, _>::from_raw(raw.width, raw.height, packed).ok_or_else(too_big)?,
+                ImageBuffer::<Rgba<u8>, _>::from_raw(raw.width, raw.height, packed)
+                    .ok_or_else(too_big)?,
             )
         }
         "mono8" | "8UC1" => DynamicImage::ImageLuma8(
-            ImageBuffer::<Luma<u8>, _>::from_raw(raw.width, raw.height, packed).ok_or_else(too_big)?,
+            ImageBuffer::<Luma<u8>, _>::from_raw(raw.width, raw.height, packed)
+                .ok_or_else(too_big)?,
         ),
         _ => {
             // mono16 / 16UC1
@@ -150,7 +164,8 @@ pub fn decode_raw(raw: &RawImage<'_>) -> Result<DynamicImage, DecodeError> {
                 })
                 .collect();
             DynamicImage::ImageLuma16(
-                ImageBuffer::<Luma<u16>, _>::from_raw(raw.width, raw.height, values).ok_or_else(too_big)?,
+                ImageBuffer::<Luma<u16>, _>::from_raw(raw.width, raw.height, values)
+                    .ok_or_else(too_big)?,
             )
         }
     };
@@ -162,7 +177,14 @@ mod tests {
     use super::*;
     use std::borrow::Cow;
 
-    fn raw<'a>(encoding: &'a str, w: u32, h: u32, step: u32, data: &'a [u8], be: bool) -> RawImage<'a> {
+    fn raw<'a>(
+        encoding: &'a str,
+        w: u32,
+        h: u32,
+        step: u32,
+        data: &'a [u8],
+        be: bool,
+    ) -> RawImage<'a> {
         RawImage {
             width: w,
             height: h,
@@ -176,9 +198,14 @@ mod tests {
     #[test]
     fn bgr8_with_row_padding_becomes_rgb() {
         // 2x2, step 8 (2 bytes padding per row)
-        let data = [1, 2, 3, 4, 5, 6, 0xee, 0xee, 7, 8, 9, 10, 11, 12, 0xee, 0xee];
+        let data = [
+            1, 2, 3, 4, 5, 6, 0xee, 0xee, 7, 8, 9, 10, 11, 12, 0xee, 0xee,
+        ];
         let img = decode_raw(&raw("bgr8", 2, 2, 8, &data, false)).unwrap();
-        assert_eq!(img.to_rgb8().into_raw(), vec![3, 2, 1, 6, 5, 4, 9, 8, 7, 12, 11, 10]);
+        assert_eq!(
+            img.to_rgb8().into_raw(),
+            vec![3, 2, 1, 6, 5, 4, 9, 8, 7, 12, 11, 10]
+        );
     }
 
     #[test]
@@ -205,8 +232,14 @@ mod tests {
 
     #[test]
     fn sniffing_ignores_the_format_string() {
-        assert_eq!(sniff_compressed(&[0xff, 0xd8, 0xff, 0xe0]), Some(CompressedFormat::Jpeg));
-        assert_eq!(sniff_compressed(b"RIFF\0\0\0\0WEBPVP8 "), Some(CompressedFormat::Webp));
+        assert_eq!(
+            sniff_compressed(&[0xff, 0xd8, 0xff, 0xe0]),
+            Some(CompressedFormat::Jpeg)
+        );
+        assert_eq!(
+            sniff_compressed(b"RIFF\0\0\0\0WEBPVP8 "),
+            Some(CompressedFormat::Webp)
+        );
         assert_eq!(sniff_compressed(b"GIF89a"), None);
         let err = decode_compressed(b"GIF89a", "gif").unwrap_err();
         assert!(err.to_string().contains("47 49 46"), "{err}");
@@ -214,9 +247,12 @@ mod tests {
 
     #[test]
     fn png_payload_decodes_to_its_pixels() {
-        let img = DynamicImage::ImageRgb8(ImageBuffer::from_fn(3, 2, |x, y| Rgb([x as u8, y as u8, 7])));
+        let img = DynamicImage::ImageRgb8(ImageBuffer::from_fn(3, 2, |x, y| {
+            Rgb([x as u8, y as u8, 7])
+        }));
         let mut png = Vec::new();
-        img.write_to(&mut std::io::Cursor::new(&mut png), image::ImageFormat::Png).unwrap();
+        img.write_to(&mut std::io::Cursor::new(&mut png), image::ImageFormat::Png)
+            .unwrap();
         assert_eq!(compressed_dimensions(&png, "png").unwrap(), (3, 2));
         assert_eq!(decode_compressed(&png, "png").unwrap(), img);
     }

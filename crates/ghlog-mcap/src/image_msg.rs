@@ -58,7 +58,11 @@ pub struct ImageSchema {
 
 /// Recognises an image channel from its message encoding and its schema's name and encoding.
 /// Returns `None` for anything else (the caller reports it as not an image topic).
-pub fn classify(message_encoding: &str, schema_name: &str, schema_encoding: &str) -> Option<ImageSchema> {
+pub fn classify(
+    message_encoding: &str,
+    schema_name: &str,
+    schema_encoding: &str,
+) -> Option<ImageSchema> {
     let family = match (message_encoding, schema_encoding) {
         ("cdr", "ros2msg" | "ros2idl" | "omgidl") => Family::Ros2,
         ("ros1", "ros1msg") => Family::Ros1,
@@ -101,7 +105,10 @@ impl Stamp {
 
     /// The stamp for a nanosecond time.
     pub fn from_nanos(ns: u64) -> Self {
-        Self { sec: (ns / 1_000_000_000) as i64, nsec: (ns % 1_000_000_000) as u32 }
+        Self {
+            sec: (ns / 1_000_000_000) as i64,
+            nsec: (ns % 1_000_000_000) as u32,
+        }
     }
 }
 
@@ -207,7 +214,10 @@ fn decode_ros2(kind: ImageKind, bytes: &[u8]) -> Result<ImageMessage<'_>, Decode
     let sec = r.i32("header.stamp.sec")?;
     let nsec = r.u32("header.stamp.nanosec")?;
     let frame_id = r.string("header.frame_id")?;
-    let stamp = Stamp { sec: i64::from(sec), nsec };
+    let stamp = Stamp {
+        sec: i64::from(sec),
+        nsec,
+    };
     let payload = match kind {
         ImageKind::Raw => {
             let height = r.u32("height")?;
@@ -228,10 +238,17 @@ fn decode_ros2(kind: ImageKind, bytes: &[u8]) -> Result<ImageMessage<'_>, Decode
         ImageKind::Compressed => {
             let format = r.string("format")?;
             let data = r.bytes("data")?;
-            ImagePayload::Compressed { format: Cow::Borrowed(format), data: Cow::Borrowed(data) }
+            ImagePayload::Compressed {
+                format: Cow::Borrowed(format),
+                data: Cow::Borrowed(data),
+            }
         }
     };
-    Ok(ImageMessage { stamp, frame_id: Cow::Borrowed(frame_id), payload })
+    Ok(ImageMessage {
+        stamp,
+        frame_id: Cow::Borrowed(frame_id),
+        payload,
+    })
 }
 
 fn decode_ros1(kind: ImageKind, bytes: &[u8]) -> Result<ImageMessage<'_>, DecodeError> {
@@ -240,7 +257,10 @@ fn decode_ros1(kind: ImageKind, bytes: &[u8]) -> Result<ImageMessage<'_>, Decode
     let sec = r.u32("header.stamp.secs")?;
     let nsec = r.u32("header.stamp.nsecs")?;
     let frame_id = r.string("header.frame_id")?;
-    let stamp = Stamp { sec: i64::from(sec), nsec };
+    let stamp = Stamp {
+        sec: i64::from(sec),
+        nsec,
+    };
     let payload = match kind {
         ImageKind::Raw => {
             let height = r.u32("height")?;
@@ -261,10 +281,17 @@ fn decode_ros1(kind: ImageKind, bytes: &[u8]) -> Result<ImageMessage<'_>, Decode
         ImageKind::Compressed => {
             let format = r.string("format")?;
             let data = r.bytes("data")?;
-            ImagePayload::Compressed { format: Cow::Borrowed(format), data: Cow::Borrowed(data) }
+            ImagePayload::Compressed {
+                format: Cow::Borrowed(format),
+                data: Cow::Borrowed(data),
+            }
         }
     };
-    Ok(ImageMessage { stamp, frame_id: Cow::Borrowed(frame_id), payload })
+    Ok(ImageMessage {
+        stamp,
+        frame_id: Cow::Borrowed(frame_id),
+        payload,
+    })
 }
 
 fn proto_str<'a>(field: &'static str, value: Field<'a>, at: usize) -> Result<&'a str, DecodeError> {
@@ -278,7 +305,11 @@ fn proto_str<'a>(field: &'static str, value: Field<'a>, at: usize) -> Result<&'a
     }
 }
 
-fn proto_bytes<'a>(field: &'static str, value: Field<'a>, at: usize) -> Result<&'a [u8], DecodeError> {
+fn proto_bytes<'a>(
+    field: &'static str,
+    value: Field<'a>,
+    at: usize,
+) -> Result<&'a [u8], DecodeError> {
     match value {
         Field::Bytes(b) => Ok(b),
         _ => Err(wire_type_error(field, at)),
@@ -293,7 +324,11 @@ fn proto_u32(field: &'static str, value: Field<'_>, at: usize) -> Result<u32, De
 }
 
 fn wire_type_error(field: &'static str, offset: usize) -> DecodeError {
-    DecodeError::Invalid { field, offset, reason: "unexpected protobuf wire type or value".into() }
+    DecodeError::Invalid {
+        field,
+        offset,
+        reason: "unexpected protobuf wire type or value".into(),
+    }
 }
 
 fn proto_timestamp(bytes: &[u8], base: usize) -> Result<Stamp, DecodeError> {
@@ -303,9 +338,17 @@ fn proto_timestamp(bytes: &[u8], base: usize) -> Result<Stamp, DecodeError> {
         let (number, value, at) = field?;
         match number {
             // int64 seconds, int32 nanos: negative values are two's complement varints.
-            1 => stamp.sec = value.as_u64().ok_or_else(|| wire_type_error("timestamp.seconds", at))? as i64,
+            1 => {
+                stamp.sec = value
+                    .as_u64()
+                    .ok_or_else(|| wire_type_error("timestamp.seconds", at))?
+                    as i64
+            }
             2 => {
-                let nanos = value.as_u64().ok_or_else(|| wire_type_error("timestamp.nanos", at))? as i64;
+                let nanos = value
+                    .as_u64()
+                    .ok_or_else(|| wire_type_error("timestamp.nanos", at))?
+                    as i64;
                 stamp.nsec = u32::try_from(nanos)
                     .ok()
                     .filter(|&n| n < 1_000_000_000)
@@ -321,7 +364,10 @@ fn proto_timestamp(bytes: &[u8], base: usize) -> Result<Stamp, DecodeError> {
     Ok(stamp)
 }
 
-fn decode_foxglove_protobuf(kind: ImageKind, bytes: &[u8]) -> Result<ImageMessage<'_>, DecodeError> {
+fn decode_foxglove_protobuf(
+    kind: ImageKind,
+    bytes: &[u8],
+) -> Result<ImageMessage<'_>, DecodeError> {
     let mut stamp = Stamp::default();
     let mut frame_id = "";
     let mut r = FieldReader::new(bytes, 0);
@@ -409,16 +455,29 @@ struct JsonImage {
     data: String,
 }
 
-fn decode_foxglove_json(kind: ImageKind, bytes: &[u8]) -> Result<ImageMessage<'static>, DecodeError> {
+fn decode_foxglove_json(
+    kind: ImageKind,
+    bytes: &[u8],
+) -> Result<ImageMessage<'static>, DecodeError> {
     let msg: JsonImage = serde_json::from_slice(bytes).map_err(|e| DecodeError::Invalid {
         field: "json message",
         offset: e.column(),
         reason: e.to_string(),
     })?;
-    let data = base64::engine::general_purpose::STANDARD.decode(msg.data.as_bytes()).map_err(|e| {
-        DecodeError::Invalid { field: "data", offset: 0, reason: format!("not base64: {e}") }
-    })?;
-    let stamp = msg.timestamp.map(|t| Stamp { sec: t.sec, nsec: t.nsec }).unwrap_or_default();
+    let data = base64::engine::general_purpose::STANDARD
+        .decode(msg.data.as_bytes())
+        .map_err(|e| DecodeError::Invalid {
+            field: "data",
+            offset: 0,
+            reason: format!("not base64: {e}"),
+        })?;
+    let stamp = msg
+        .timestamp
+        .map(|t| Stamp {
+            sec: t.sec,
+            nsec: t.nsec,
+        })
+        .unwrap_or_default();
     let payload = match kind {
         ImageKind::Raw => ImagePayload::Raw(RawImage {
             width: msg.width,
@@ -428,11 +487,16 @@ fn decode_foxglove_json(kind: ImageKind, bytes: &[u8]) -> Result<ImageMessage<'s
             step: msg.step,
             data: Cow::Owned(data),
         }),
-        ImageKind::Compressed => {
-            ImagePayload::Compressed { format: Cow::Owned(msg.format), data: Cow::Owned(data) }
-        }
+        ImageKind::Compressed => ImagePayload::Compressed {
+            format: Cow::Owned(msg.format),
+            data: Cow::Owned(data),
+        },
     };
-    Ok(ImageMessage { stamp, frame_id: Cow::Owned(msg.frame_id), payload })
+    Ok(ImageMessage {
+        stamp,
+        frame_id: Cow::Owned(msg.frame_id),
+        payload,
+    })
 }
 
 /// Serializes an image message in the given family. Used to write fixtures and, later, label
@@ -534,7 +598,10 @@ mod tests {
 
     fn sample_raw() -> ImageMessage<'static> {
         ImageMessage {
-            stamp: Stamp { sec: 1_700_000_000, nsec: 123 },
+            stamp: Stamp {
+                sec: 1_700_000_000,
+                nsec: 123,
+            },
             frame_id: Cow::Borrowed("camera"),
             payload: ImagePayload::Raw(RawImage {
                 width: 2,
@@ -549,7 +616,10 @@ mod tests {
 
     fn sample_compressed() -> ImageMessage<'static> {
         ImageMessage {
-            stamp: Stamp { sec: 3, nsec: 999_999_999 },
+            stamp: Stamp {
+                sec: 3,
+                nsec: 999_999_999,
+            },
             frame_id: Cow::Borrowed(""),
             payload: ImagePayload::Compressed {
                 format: Cow::Borrowed("jpeg"),
@@ -560,8 +630,16 @@ mod tests {
 
     #[test]
     fn every_family_round_trips() {
-        for family in [Family::Ros2, Family::Ros1, Family::FoxgloveProtobuf, Family::FoxgloveJson] {
-            for (kind, msg) in [(ImageKind::Raw, sample_raw()), (ImageKind::Compressed, sample_compressed())] {
+        for family in [
+            Family::Ros2,
+            Family::Ros1,
+            Family::FoxgloveProtobuf,
+            Family::FoxgloveJson,
+        ] {
+            for (kind, msg) in [
+                (ImageKind::Raw, sample_raw()),
+                (ImageKind::Compressed, sample_compressed()),
+            ] {
                 let bytes = encode_image(family, &msg);
                 let back = decode_image(ImageSchema { family, kind }, &bytes)
                     .unwrap_or_else(|e| panic!("{family:?} {kind:?}: {e}"));
@@ -591,11 +669,16 @@ mod tests {
         let msg = decode_image(schema, &bytes).unwrap();
         assert_eq!(msg.stamp, Stamp { sec: 1, nsec: 2 });
         assert_eq!(msg.frame_id, "c");
-        let ImagePayload::Raw(raw) = msg.payload else { panic!("not raw") };
+        let ImagePayload::Raw(raw) = msg.payload else {
+            panic!("not raw")
+        };
         assert_eq!((raw.width, raw.height, raw.step), (1, 1, 1));
         assert_eq!(raw.encoding, "mono8");
         assert_eq!(&*raw.data, &[42]);
-        assert_eq!(encode_image(Family::Ros2, &decode_image(schema, &bytes).unwrap()), bytes);
+        assert_eq!(
+            encode_image(Family::Ros2, &decode_image(schema, &bytes).unwrap()),
+            bytes
+        );
     }
 
     #[test]
@@ -607,11 +690,23 @@ mod tests {
             raw.step = 1920;
         }
         let bytes = encode_image(Family::Ros2, &msg);
-        let err = decode_image(ImageSchema { family: Family::Ros2, kind: ImageKind::Raw }, &bytes)
-            .unwrap_err();
+        let err = decode_image(
+            ImageSchema {
+                family: Family::Ros2,
+                kind: ImageKind::Raw,
+            },
+            &bytes,
+        )
+        .unwrap_err();
         assert_eq!(
             err,
-            DecodeError::DataTooShort { width: 640, height: 480, step: 1920, expected: 921_600, actual: 14 }
+            DecodeError::DataTooShort {
+                width: 640,
+                height: 480,
+                step: 1920,
+                expected: 921_600,
+                actual: 14
+            }
         );
     }
 
@@ -622,24 +717,54 @@ mod tests {
             raw.step = 5; // 2 bgr8 pixels need 6
         }
         let bytes = encode_image(Family::Ros1, &msg);
-        let err = decode_image(ImageSchema { family: Family::Ros1, kind: ImageKind::Raw }, &bytes)
-            .unwrap_err();
-        assert!(matches!(err, DecodeError::StepTooSmall { step: 5, row: 6, .. }), "{err:?}");
+        let err = decode_image(
+            ImageSchema {
+                family: Family::Ros1,
+                kind: ImageKind::Raw,
+            },
+            &bytes,
+        )
+        .unwrap_err();
+        assert!(
+            matches!(
+                err,
+                DecodeError::StepTooSmall {
+                    step: 5,
+                    row: 6,
+                    ..
+                }
+            ),
+            "{err:?}"
+        );
     }
 
     #[test]
     fn every_truncation_of_a_message_is_an_error_not_a_panic() {
-        for family in [Family::Ros2, Family::Ros1, Family::FoxgloveProtobuf, Family::FoxgloveJson] {
-            for (kind, msg) in [(ImageKind::Raw, sample_raw()), (ImageKind::Compressed, sample_compressed())] {
+        for family in [
+            Family::Ros2,
+            Family::Ros1,
+            Family::FoxgloveProtobuf,
+            Family::FoxgloveJson,
+        ] {
+            for (kind, msg) in [
+                (ImageKind::Raw, sample_raw()),
+                (ImageKind::Compressed, sample_compressed()),
+            ] {
                 let bytes = encode_image(family, &msg);
                 for cut in 0..bytes.len() {
                     let r = decode_image(ImageSchema { family, kind }, &bytes[..cut]);
                     // Protobuf may legally end early (missing fields default); then the layout
                     // check must still catch a raw image without its data.
                     if let Ok(m) = r {
-                        assert!(family == Family::FoxgloveProtobuf, "{family:?} {kind:?} cut {cut}: {m:?}");
+                        assert!(
+                            family == Family::FoxgloveProtobuf,
+                            "{family:?} {kind:?} cut {cut}: {m:?}"
+                        );
                         if let ImagePayload::Raw(raw) = m.payload {
-                            assert!(raw.data.len() as u64 >= u64::from(raw.step) * u64::from(raw.height));
+                            assert!(
+                                raw.data.len() as u64
+                                    >= u64::from(raw.step) * u64::from(raw.height)
+                            );
                         }
                     }
                 }
@@ -651,11 +776,17 @@ mod tests {
     fn classify_knows_every_family_and_rejects_others() {
         assert_eq!(
             classify("ros1", "sensor_msgs/CompressedImage", "ros1msg"),
-            Some(ImageSchema { family: Family::Ros1, kind: ImageKind::Compressed })
+            Some(ImageSchema {
+                family: Family::Ros1,
+                kind: ImageKind::Compressed
+            })
         );
         assert_eq!(
             classify("json", "foxglove.RawImage", "jsonschema"),
-            Some(ImageSchema { family: Family::FoxgloveJson, kind: ImageKind::Raw })
+            Some(ImageSchema {
+                family: Family::FoxgloveJson,
+                kind: ImageKind::Raw
+            })
         );
         assert_eq!(classify("cdr", "std_msgs/msg/String", "ros2msg"), None);
         assert_eq!(classify("cdr", "sensor_msgs/msg/Image", "ros1msg"), None);

@@ -86,7 +86,9 @@ pub enum DecodeError {
         encoding: String,
     },
     /// A compressed payload that is not JPEG, PNG or WebP.
-    #[error("compressed payload (format `{format}`) is not JPEG, PNG or WebP: it starts with `{magic}`")]
+    #[error(
+        "compressed payload (format `{format}`) is not JPEG, PNG or WebP: it starts with `{magic}`"
+    )]
     UnsupportedCompressed {
         /// The message's format string.
         format: String,

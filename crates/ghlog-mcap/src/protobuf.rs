@@ -41,7 +41,11 @@ pub struct FieldReader<'a> {
 impl<'a> FieldReader<'a> {
     /// A reader over a message (or a sub-message at `base` bytes into the outer message).
     pub fn new(bytes: &'a [u8], base: usize) -> Self {
-        Self { bytes, pos: 0, base }
+        Self {
+            bytes,
+            pos: 0,
+            base,
+        }
     }
 
     /// The absolute offset of the reader.
@@ -53,10 +57,10 @@ impl<'a> FieldReader<'a> {
         let start = self.offset();
         let mut value: u64 = 0;
         for i in 0..10 {
-            let byte = *self
-                .bytes
-                .get(self.pos)
-                .ok_or(DecodeError::Truncated { field: "protobuf varint", offset: start })?;
+            let byte = *self.bytes.get(self.pos).ok_or(DecodeError::Truncated {
+                field: "protobuf varint",
+                offset: start,
+            })?;
             self.pos += 1;
             value |= u64::from(byte & 0x7f) << (7 * i);
             if byte & 0x80 == 0 {
@@ -71,9 +75,14 @@ impl<'a> FieldReader<'a> {
     }
 
     fn take(&mut self, n: usize) -> Result<&'a [u8], DecodeError> {
-        let end = self.pos.checked_add(n).filter(|&e| e <= self.bytes.len()).ok_or(
-            DecodeError::Truncated { field: "protobuf field", offset: self.offset() },
-        )?;
+        let end = self
+            .pos
+            .checked_add(n)
+            .filter(|&e| e <= self.bytes.len())
+            .ok_or(DecodeError::Truncated {
+                field: "protobuf field",
+                offset: self.offset(),
+            })?;
         let out = &self.bytes[self.pos..end];
         self.pos = end;
         Ok(out)
@@ -193,7 +202,10 @@ mod tests {
             fields.push((n, v));
         }
         assert_eq!(fields[0], (1, Field::Bytes(&[0x08, 0x05, 0x10, 0x07])));
-        assert_eq!(fields[1], (2, Field::Bytes(&[0xff, 0xd8, b'a', b'b', b'c'])));
+        assert_eq!(
+            fields[1],
+            (2, Field::Bytes(&[0xff, 0xd8, b'a', b'b', b'c']))
+        );
         assert_eq!(fields[2], (3, Field::Bytes(b"jpeg")));
         assert_eq!(fields[3], (4, Field::Bytes(b"cam")));
     }
@@ -217,14 +229,22 @@ mod tests {
     #[test]
     fn length_past_end_is_truncation() {
         let bytes = [0x32, 0x7f, 1, 2];
-        let err = FieldReader::new(&bytes, 0).next_field().unwrap().unwrap_err();
+        let err = FieldReader::new(&bytes, 0)
+            .next_field()
+            .unwrap()
+            .unwrap_err();
         assert!(matches!(err, DecodeError::Truncated { .. }));
     }
 
     #[test]
     fn endless_varint_is_refused() {
-        let bytes = [0x08, 0xff, 0xff, 0xff, 0xff, 0xff, 0xff, 0xff, 0xff, 0xff, 0xff, 0x01];
-        let err = FieldReader::new(&bytes, 0).next_field().unwrap().unwrap_err();
+        let bytes = [
+            0x08, 0xff, 0xff, 0xff, 0xff, 0xff, 0xff, 0xff, 0xff, 0xff, 0xff, 0x01,
+        ];
+        let err = FieldReader::new(&bytes, 0)
+            .next_field()
+            .unwrap()
+            .unwrap_err();
         assert!(err.to_string().contains("longer than 10"), "{err}");
     }
 }

@@ -32,7 +32,10 @@ pub struct LogFile {
 
 impl std::fmt::Debug for LogFile {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("LogFile").field("path", &self.path).field("size", &self.size).finish()
+        f.debug_struct("LogFile")
+            .field("path", &self.path)
+            .field("size", &self.size)
+            .finish()
     }
 }
 
@@ -41,9 +44,12 @@ impl LogFile {
     pub fn open(path: &Path) -> Result<Self, ReadError> {
         let mut file = fs_err::File::open(path).map_err(|source| ReadError::Open {
             path: path.to_path_buf(),
-            source: source.into(),
+            source,
         })?;
-        let io_err = |source: std::io::Error| ReadError::Io { path: path.to_path_buf(), source };
+        let io_err = |source: std::io::Error| ReadError::Io {
+            path: path.to_path_buf(),
+            source,
+        };
         let size = file.metadata().map_err(io_err)?.len();
         let mut magic = [0u8; 8];
         let got = read_up_to(&mut file, &mut magic).map_err(io_err)?;
@@ -64,7 +70,11 @@ impl LogFile {
         // A file without a readable footer and summary (cut short, or a footer that points
         // nowhere) is still readable by a linear scan, which reports what is wrong with it.
         let summary = read_summary(file.file_mut(), size).ok().flatten();
-        Ok(Self { path: path.to_path_buf(), size, summary })
+        Ok(Self {
+            path: path.to_path_buf(),
+            size,
+            summary,
+        })
     }
 
     /// The file's path.
@@ -84,7 +94,9 @@ impl LogFile {
 
     /// Whether reads go through the chunk index (otherwise they are a linear scan).
     pub fn is_indexed(&self) -> bool {
-        self.summary.as_ref().is_some_and(|s| !s.chunk_indexes.is_empty())
+        self.summary
+            .as_ref()
+            .is_some_and(|s| !s.chunk_indexes.is_empty())
     }
 }
 
@@ -194,20 +206,28 @@ impl LogSet {
         for input in inputs {
             if input.is_dir() {
                 let mut found: Vec<PathBuf> = fs_err::read_dir(input)
-                    .map_err(|e| ReadError::Open { path: input.clone(), source: e })?
+                    .map_err(|e| ReadError::Open {
+                        path: input.clone(),
+                        source: e,
+                    })?
                     .filter_map(|entry| entry.ok().map(|e| e.path()))
                     .filter(|p| p.extension().is_some_and(|e| e == "mcap") && p.is_file())
                     .collect();
                 if found.is_empty() {
-                    return Err(ReadError::EmptyDirectory { path: input.clone() });
+                    return Err(ReadError::EmptyDirectory {
+                        path: input.clone(),
+                    });
                 }
-                found.sort_by(|a, b| natural_key(a).cmp(&natural_key(b)));
+                found.sort_by_key(|p| natural_key(p));
                 paths.extend(found);
             } else {
                 paths.push(input.clone());
             }
         }
-        let files = paths.iter().map(|p| LogFile::open(p)).collect::<Result<Vec<_>, _>>()?;
+        let files = paths
+            .iter()
+            .map(|p| LogFile::open(p))
+            .collect::<Result<Vec<_>, _>>()?;
         Ok(Self { files })
     }
 
@@ -233,7 +253,9 @@ impl LogSet {
     /// Whether every file has a summary with statistics (so channels and counts are known
     /// without reading messages).
     pub fn all_summarized(&self) -> bool {
-        self.files.iter().all(|f| f.summary.as_ref().is_some_and(|s| s.stats.is_some()))
+        self.files
+            .iter()
+            .all(|f| f.summary.as_ref().is_some_and(|s| s.stats.is_some()))
     }
 
     /// The earliest message log time of all files: from the summaries, or for a file without
@@ -269,8 +291,12 @@ impl LogSet {
         for (i, f) in self.files.iter().enumerate() {
             streams.push(FileStream::new(i, f, filter.clone())?);
         }
-        let mut merged =
-            MergedStream { streams, heads: BinaryHeap::new(), pending: VecDeque::new(), error: None };
+        let mut merged = MergedStream {
+            streams,
+            heads: BinaryHeap::new(),
+            pending: VecDeque::new(),
+            error: None,
+        };
         for i in 0..merged.streams.len() {
             merged.advance(i)?;
         }
@@ -280,7 +306,10 @@ impl LogSet {
 
 /// Sorts `bag_10.mcap` after `bag_9.mcap`.
 fn natural_key(p: &Path) -> Vec<(String, u64)> {
-    let name = p.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+    let name = p
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_default();
     let mut out = Vec::new();
     let mut text = String::new();
     let mut num = String::new();
@@ -379,8 +408,10 @@ struct FileStream<'a> {
 
 impl<'a> FileStream<'a> {
     fn new(index: usize, log: &'a LogFile, filter: ReadFilter) -> Result<Self, ReadError> {
-        let file = std::fs::File::open(&log.path)
-            .map_err(|source| ReadError::Open { path: log.path.clone(), source })?;
+        let file = std::fs::File::open(&log.path).map_err(|source| ReadError::Open {
+            path: log.path.clone(),
+            source,
+        })?;
         let mode = match &log.summary {
             Some(summary) if !summary.chunk_indexes.is_empty() => {
                 let wanted: Option<HashSet<u16>> = filter.channels.as_ref().map(|_| {
@@ -437,7 +468,11 @@ impl<'a> FileStream<'a> {
     }
 
     fn mcap_error(&self, offset: u64, source: McapError) -> ReadError {
-        ReadError::Mcap { path: self.log.path.clone(), offset, source }
+        ReadError::Mcap {
+            path: self.log.path.clone(),
+            offset,
+            source,
+        }
     }
 
     fn next_event(&mut self) -> Result<Option<ReadEvent>, ReadError> {
@@ -453,11 +488,15 @@ impl<'a> FileStream<'a> {
 
     fn next_indexed(&mut self) -> Result<Option<LogMessage>, ReadError> {
         loop {
-            let Mode::Indexed { chunks, ready, .. } = &mut self.mode else { return Ok(None) };
+            let Mode::Indexed { chunks, ready, .. } = &mut self.mode else {
+                return Ok(None);
+            };
             if let Some(m) = ready.pop_front() {
                 return Ok(Some(m));
             }
-            let Some(chunk) = chunks.pop_front() else { return Ok(None) };
+            let Some(chunk) = chunks.pop_front() else {
+                return Ok(None);
+            };
             self.load_chunk(&chunk)?;
         }
     }
@@ -470,7 +509,10 @@ impl<'a> FileStream<'a> {
             .ok()
             .filter(|&l| l <= RECORD_LENGTH_LIMIT)
             .ok_or_else(|| self.mcap_error(offset, McapError::ChunkTooLarge(chunk.chunk_length)))?;
-        let io_err = |source| ReadError::Io { path: self.log.path.clone(), source };
+        let io_err = |source| ReadError::Io {
+            path: self.log.path.clone(),
+            source,
+        };
         self.file.seek(SeekFrom::Start(offset)).map_err(io_err)?;
         let mut reader = LinearReader::new_with_options(
             LinearReaderOptions::default()
@@ -482,7 +524,12 @@ impl<'a> FileStream<'a> {
         let mut remaining = len;
         let mut found = Vec::new();
         let (index, filter) = (self.index, &self.filter);
-        let Mode::Indexed { channels, wanted, .. } = &self.mode else { return Ok(()) };
+        let Mode::Indexed {
+            channels, wanted, ..
+        } = &self.mode
+        else {
+            return Ok(());
+        };
         while let Some(event) = reader.next_event() {
             let event = event.map_err(|e| ReadError::Mcap {
                 path: self.log.path.clone(),
@@ -500,14 +547,22 @@ impl<'a> FileStream<'a> {
                     remaining -= got;
                     reader.notify_read(got);
                 }
-                LinearReadEvent::Record { opcode: op::MESSAGE, data } => {
-                    let record = mcap::parse_record(op::MESSAGE, data).map_err(|e| ReadError::Mcap {
-                        path: self.log.path.clone(),
-                        offset,
-                        source: e,
-                    })?;
-                    let mcap::records::Record::Message { header, data } = record else { continue };
-                    if wanted.as_ref().is_some_and(|w| !w.contains(&header.channel_id))
+                LinearReadEvent::Record {
+                    opcode: op::MESSAGE,
+                    data,
+                } => {
+                    let record =
+                        mcap::parse_record(op::MESSAGE, data).map_err(|e| ReadError::Mcap {
+                            path: self.log.path.clone(),
+                            offset,
+                            source: e,
+                        })?;
+                    let mcap::records::Record::Message { header, data } = record else {
+                        continue;
+                    };
+                    if wanted
+                        .as_ref()
+                        .is_some_and(|w| !w.contains(&header.channel_id))
                         || !filter.wants_time(header.log_time)
                     {
                         continue;
@@ -540,7 +595,15 @@ impl<'a> FileStream<'a> {
 
     fn next_linear(&mut self) -> Result<Option<ReadEvent>, ReadError> {
         loop {
-            let Mode::Linear { reader, fed, done, verdicts } = &mut self.mode else { return Ok(None) };
+            let Mode::Linear {
+                reader,
+                fed,
+                done,
+                verdicts,
+            } = &mut self.mode
+            else {
+                return Ok(None);
+            };
             if *done {
                 return Ok(None);
             }
@@ -560,8 +623,9 @@ impl<'a> FileStream<'a> {
                 }
                 Ok(MessageReadEvent::Message(m)) => {
                     let filter = &self.filter;
-                    let wanted =
-                        *verdicts.entry(m.channel.id).or_insert_with(|| filter.wants_channel(&m.channel));
+                    let wanted = *verdicts
+                        .entry(m.channel.id)
+                        .or_insert_with(|| filter.wants_channel(&m.channel));
                     if !wanted || !filter.wants_time(m.log_time) {
                         continue;
                     }
@@ -574,14 +638,17 @@ impl<'a> FileStream<'a> {
                         data: m.data.into_owned(),
                     })));
                 }
-                Err(McapError::UnexpectedEof | McapError::UnexpectedEoc) if *fed >= self.log.size => {
+                Err(McapError::UnexpectedEof | McapError::UnexpectedEoc)
+                    if *fed >= self.log.size =>
+                {
                     *done = true;
                     let messages = self.yielded;
                     return Ok(Some(ReadEvent::Truncated {
                         path: self.log.path.clone(),
                         offset: *fed,
                         messages,
-                        reason: "the file ends in the middle of a record (recording cut short?)".into(),
+                        reason: "the file ends in the middle of a record (recording cut short?)"
+                            .into(),
                     }));
                 }
                 Err(e) => {

@@ -20,7 +20,10 @@ impl<'a> Ros1Reader<'a> {
             .pos
             .checked_add(n)
             .filter(|&end| end <= self.bytes.len())
-            .ok_or(DecodeError::Truncated { field, offset: self.pos })?;
+            .ok_or(DecodeError::Truncated {
+                field,
+                offset: self.pos,
+            })?;
         let out = &self.bytes[self.pos..end];
         self.pos = end;
         Ok(out)
@@ -106,6 +109,12 @@ mod tests {
     fn overlong_string_is_truncation() {
         let bytes = [9, 0, 0, 0, b'h'];
         let err = Ros1Reader::new(&bytes).string("frame_id").unwrap_err();
-        assert_eq!(err, DecodeError::Truncated { field: "frame_id", offset: 4 });
+        assert_eq!(
+            err,
+            DecodeError::Truncated {
+                field: "frame_id",
+                offset: 4
+            }
+        );
     }
 }

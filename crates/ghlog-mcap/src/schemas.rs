@@ -18,7 +18,8 @@ pub struct SchemaRecord {
     pub message_encoding: &'static str,
 }
 
-const SEP: &str = "================================================================================\n";
+const SEP: &str =
+    "================================================================================\n";
 
 /// The schema record for an image message of a family.
 pub fn image_schema(family: Family, kind: ImageKind) -> SchemaRecord {
@@ -127,7 +128,10 @@ fn foxglove_descriptor_set(kind: ImageKind) -> Vec<u8> {
         "google.protobuf",
         &[],
         "Timestamp",
-        &[field("seconds", 1, TYPE_INT64, None), field("nanos", 2, TYPE_INT32, None)],
+        &[
+            field("seconds", 1, TYPE_INT64, None),
+            field("nanos", 2, TYPE_INT32, None),
+        ],
     );
     let image = match kind {
         ImageKind::Raw => file(
@@ -206,13 +210,18 @@ mod tests {
         while let Some(f) = r.next_field() {
             let (n, v, _) = f.unwrap();
             assert_eq!(n, 1);
-            let Field::Bytes(file) = v else { panic!("file is not bytes") };
+            let Field::Bytes(file) = v else {
+                panic!("file is not bytes")
+            };
             let mut fr = FieldReader::new(file, 0);
             if let Some(Ok((1, Field::Bytes(name), _))) = fr.next_field() {
                 names.push(String::from_utf8(name.to_vec()).unwrap());
             }
         }
-        assert_eq!(names, ["google/protobuf/timestamp.proto", "foxglove/RawImage.proto"]);
+        assert_eq!(
+            names,
+            ["google/protobuf/timestamp.proto", "foxglove/RawImage.proto"]
+        );
     }
 
     #[test]

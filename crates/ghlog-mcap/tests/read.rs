@@ -1,6 +1,9 @@
 //! Reader behaviour on generated logs: indexed and scanned reads agree, truncated logs keep
 //! every complete message, corrupt chunks are errors, and a read-write-read round trip holds.
 
+// Test helpers outside #[test] fns: a failed unwrap is a failed test.
+#![allow(clippy::unwrap_used)]
+
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
@@ -8,15 +11,22 @@ use ghlog_fixtures::{write_log, FrameEncoding, LogSpec};
 use ghlog_mcap::image_msg::Family;
 use ghlog_mcap::read::{LogSet, ReadEvent, ReadFilter};
 
-fn read_all(paths: &[PathBuf], filter: &ReadFilter) -> (Vec<(String, u64, Vec<u8>)>, Vec<String>, Option<String>) {
+/// Messages as (topic, log time, bytes), warnings, and the error that ended the read.
+type ReadAll = (Vec<(String, u64, Vec<u8>)>, Vec<String>, Option<String>);
+
+fn read_all(paths: &[PathBuf], filter: &ReadFilter) -> ReadAll {
     let set = LogSet::open(paths).unwrap();
     let mut messages = Vec::new();
     let mut warnings = Vec::new();
     let mut error = None;
     for ev in set.read(filter).unwrap() {
         match ev {
-            Ok(ReadEvent::Message(m)) => messages.push((m.channel.topic.clone(), m.log_time, m.data)),
-            Ok(ReadEvent::Truncated { offset, messages, .. }) => warnings.push(format!("truncated at {offset} after {messages}")),
+            Ok(ReadEvent::Message(m)) => {
+                messages.push((m.channel.topic.clone(), m.log_time, m.data))
+            }
+            Ok(ReadEvent::Truncated {
+                offset, messages, ..
+            }) => warnings.push(format!("truncated at {offset} after {messages}")),
             Err(e) => error = Some(e.to_string()),
         }
     }
@@ -24,7 +34,9 @@ fn read_all(paths: &[PathBuf], filter: &ReadFilter) -> (Vec<(String, u64, Vec<u8
 }
 
 fn spec(frames: u32) -> LogSpec {
-    let mut s = LogSpec::new(Family::Ros2, FrameEncoding::Jpeg).frames(frames).size(64, 48);
+    let mut s = LogSpec::new(Family::Ros2, FrameEncoding::Jpeg)
+        .frames(frames)
+        .size(64, 48);
     // Small chunks so that a cut lands after several complete chunks.
     s.chunk_size = 8 * 1024;
     s
@@ -61,12 +73,17 @@ fn time_and_channel_filters_apply_in_both_modes() {
     let t = write_log(&path, &spec(20)).unwrap();
     let times: Vec<u64> = t.keys().copied().collect();
     let filter = ReadFilter {
-        channels: Some(std::sync::Arc::new(|c: &mcap::Channel<'_>| c.topic.ends_with("compressed"))),
+        channels: Some(std::sync::Arc::new(|c: &mcap::Channel<'_>| {
+            c.topic.ends_with("compressed")
+        })),
         start_ns: Some(times[5]),
         end_ns: Some(times[9]),
     };
-    let (m, _, _) = read_all(&[path.clone()], &filter);
-    assert_eq!(m.iter().map(|x| x.1).collect::<Vec<_>>(), times[5..=9].to_vec());
+    let (m, _, _) = read_all(std::slice::from_ref(&path), &filter);
+    assert_eq!(
+        m.iter().map(|x| x.1).collect::<Vec<_>>(),
+        times[5..=9].to_vec()
+    );
     let mut scanned = spec(20);
     scanned.chunked = false;
     let path2 = dir.path().join("b.mcap");
@@ -80,7 +97,7 @@ fn a_truncated_log_yields_every_complete_message_before_the_cut() {
     let dir = tempfile::tempdir().unwrap();
     let full = dir.path().join("full.mcap");
     write_log(&full, &spec(40)).unwrap();
-    let (all, _, _) = read_all(&[full.clone()], &ReadFilter::default());
+    let (all, _, _) = read_all(std::slice::from_ref(&full), &ReadFilter::default());
     let size = std::fs::metadata(&full).unwrap().len() as usize;
     for fraction in [0.3, 0.55, 0.8] {
         let cut = dir.path().join(format!("cut{fraction}.mcap"));
@@ -88,7 +105,12 @@ fn a_truncated_log_yields_every_complete_message_before_the_cut() {
         let (got, warnings, error) = read_all(&[cut], &ReadFilter::default());
         assert_eq!(error, None, "cut at {fraction}");
         assert_eq!(warnings.len(), 1, "cut at {fraction}: {warnings:?}");
-        assert!(!got.is_empty() && got.len() < all.len(), "cut at {fraction}: {} of {}", got.len(), all.len());
+        assert!(
+            !got.is_empty() && got.len() < all.len(),
+            "cut at {fraction}: {} of {}",
+            got.len(),
+            all.len()
+        );
         // What was read is exactly a prefix of the full log.
         assert_eq!(&all[..got.len()], &got[..]);
     }
@@ -105,9 +127,12 @@ fn a_corrupt_chunk_is_an_error_naming_the_file() {
     let at = bytes.len() / 3;
     bytes[at] ^= 0xff;
     std::fs::write(&path, &bytes).unwrap();
-    let (_, _, error) = read_all(&[path.clone()], &ReadFilter::default());
+    let (_, _, error) = read_all(std::slice::from_ref(&path), &ReadFilter::default());
     let error = error.expect("a flipped byte must not go unnoticed");
-    assert!(error.contains("crc.mcap") && error.contains("CRC"), "{error}");
+    assert!(
+        error.contains("crc.mcap") && error.contains("CRC"),
+        "{error}"
+    );
 }
 
 #[test]
@@ -136,21 +161,41 @@ fn read_write_read_round_trip_is_identical() {
     let dir = tempfile::tempdir().unwrap();
     let src = dir.path().join("src.mcap");
     write_log(&src, &spec(12)).unwrap();
-    let set = LogSet::open(&[src.clone()]).unwrap();
-    let first: Vec<_> = set.read(&ReadFilter::default()).unwrap().map(|e| e.unwrap()).collect();
+    let set = LogSet::open(std::slice::from_ref(&src)).unwrap();
+    let first: Vec<_> = set
+        .read(&ReadFilter::default())
+        .unwrap()
+        .map(|e| e.unwrap())
+        .collect();
     let dst = dir.path().join("dst.mcap");
     {
-        let mut w = mcap::Writer::new(std::io::BufWriter::new(std::fs::File::create(&dst).unwrap())).unwrap();
+        let mut w = mcap::Writer::new(std::io::BufWriter::new(
+            std::fs::File::create(&dst).unwrap(),
+        ))
+        .unwrap();
         let mut ids: BTreeMap<String, u16> = BTreeMap::new();
         for ev in &first {
-            let ReadEvent::Message(m) = ev else { panic!("warning in a clean log") };
+            let ReadEvent::Message(m) = ev else {
+                panic!("warning in a clean log")
+            };
             let id = *ids.entry(m.channel.topic.clone()).or_insert_with(|| {
                 let s = m.channel.schema.as_ref().unwrap();
                 let sid = w.add_schema(&s.name, &s.encoding, &s.data).unwrap();
-                w.add_channel(sid, &m.channel.topic, &m.channel.message_encoding, &BTreeMap::new()).unwrap()
+                w.add_channel(
+                    sid,
+                    &m.channel.topic,
+                    &m.channel.message_encoding,
+                    &BTreeMap::new(),
+                )
+                .unwrap()
             });
             w.write_to_known_channel(
-                &mcap::records::MessageHeader { channel_id: id, sequence: m.sequence, log_time: m.log_time, publish_time: m.publish_time },
+                &mcap::records::MessageHeader {
+                    channel_id: id,
+                    sequence: m.sequence,
+                    log_time: m.log_time,
+                    publish_time: m.publish_time,
+                },
                 &m.data,
             )
             .unwrap();

@@ -27,19 +27,31 @@ pub struct Hinted {
 
 impl<E: Into<anyhow::Error>> From<E> for Hinted {
     fn from(e: E) -> Self {
-        Self { error: e.into(), hint: None, usage: false }
+        Self {
+            error: e.into(),
+            hint: None,
+            usage: false,
+        }
     }
 }
 
 impl Hinted {
     /// An error with a hint line.
     pub fn with_hint(error: impl Into<anyhow::Error>, hint: impl Into<String>) -> Self {
-        Self { error: error.into(), hint: Some(hint.into()), usage: false }
+        Self {
+            error: error.into(),
+            hint: Some(hint.into()),
+            usage: false,
+        }
     }
 
     /// A usage error (exit code 2).
     pub fn usage(error: impl Into<anyhow::Error>) -> Self {
-        Self { error: error.into(), hint: None, usage: true }
+        Self {
+            error: error.into(),
+            hint: None,
+            usage: true,
+        }
     }
 }
 

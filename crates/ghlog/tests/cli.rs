@@ -1,6 +1,9 @@
 //! End-to-end tests of the `ghlog` binary on generated logs: every family and encoding extracts
 //! to exactly the pixels or bytes written, and bad input fails clearly with the right exit code.
 
+// Test helpers outside #[test] fns: a failed unwrap is a failed test.
+#![allow(clippy::unwrap_used)]
+
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
@@ -9,7 +12,10 @@ use ghlog_mcap::image_msg::{classify, decode_image, Family, ImagePayload};
 use image::DynamicImage;
 
 fn ghlog(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_ghlog")).args(args).output().expect("run ghlog")
+    Command::new(env!("CARGO_BIN_EXE_ghlog"))
+        .args(args)
+        .output()
+        .expect("run ghlog")
 }
 
 fn code(o: &Output) -> i32 {
@@ -28,18 +34,28 @@ fn manifest(dir: &Path) -> Vec<serde_json::Value> {
         .collect()
 }
 
-const FAMILIES: [Family; 4] = [Family::Ros2, Family::Ros1, Family::FoxgloveProtobuf, Family::FoxgloveJson];
+const FAMILIES: [Family; 4] = [
+    Family::Ros2,
+    Family::Ros1,
+    Family::FoxgloveProtobuf,
+    Family::FoxgloveJson,
+];
 
 /// The pixels a lossless extractor must produce for frame `i` of a fixture log.
 fn expected_pixels(spec: &LogSpec, i: u32) -> DynamicImage {
     let (bytes, _) = frame(spec, i).unwrap();
-    let schema = ghlog_mcap::image_msg::ImageSchema { family: spec.family, kind: spec.encoding.kind() };
+    let schema = ghlog_mcap::image_msg::ImageSchema {
+        family: spec.family,
+        kind: spec.encoding.kind(),
+    };
     let msg = decode_image(schema, &bytes).unwrap();
     let (rgb, _) = scene::render(spec.seed, i, spec.width, spec.height);
     let luma = DynamicImage::ImageRgb8(rgb.clone()).to_luma8();
     match (&msg.payload, spec.encoding) {
         // JPEG is lossy: the reference is the payload decoded by an independent decoder run.
-        (ImagePayload::Compressed { data, .. }, FrameEncoding::Jpeg) => image::load_from_memory(data).unwrap(),
+        (ImagePayload::Compressed { data, .. }, FrameEncoding::Jpeg) => {
+            image::load_from_memory(data).unwrap()
+        }
         (_, FrameEncoding::Png | FrameEncoding::Webp) => DynamicImage::ImageRgb8(rgb),
         (_, FrameEncoding::Raw("rgb8" | "bgr8" | "8UC3")) => DynamicImage::ImageRgb8(rgb),
         (ImagePayload::Raw(raw), FrameEncoding::Raw("rgba8" | "bgra8")) => {
@@ -54,7 +70,8 @@ fn expected_pixels(spec: &LogSpec, i: u32) -> DynamicImage {
         }
         (_, FrameEncoding::Raw("mono8" | "8UC1")) => DynamicImage::ImageLuma8(luma),
         (ImagePayload::Raw(raw), FrameEncoding::Raw("mono16" | "16UC1")) => {
-            let mut out = image::ImageBuffer::<image::Luma<u16>, Vec<u16>>::new(spec.width, spec.height);
+            let mut out =
+                image::ImageBuffer::<image::Luma<u16>, Vec<u16>>::new(spec.width, spec.height);
             for (x, y, p) in out.enumerate_pixels_mut() {
                 let b = &raw.data[(y * raw.step + x * 2) as usize..][..2];
                 let low = b[if raw.is_bigendian { 1 } else { 0 }];
@@ -72,10 +89,21 @@ fn every_family_and_encoding_extracts_to_the_exact_pixels() {
     for family in FAMILIES {
         for encoding in FrameEncoding::ALL {
             let spec = LogSpec::new(family, encoding).frames(3).size(40, 30);
-            let log = dir.path().join(ghlog_fixtures::log_file_name(family, encoding));
+            let log = dir
+                .path()
+                .join(ghlog_fixtures::log_file_name(family, encoding));
             write_log(&log, &spec).unwrap();
-            let out = dir.path().join(format!("out-{}-{}", family.as_str(), encoding.name()));
-            let o = ghlog(&["extract", log.to_str().unwrap(), "-o", out.to_str().unwrap(), "--format", "png"]);
+            let out = dir
+                .path()
+                .join(format!("out-{}-{}", family.as_str(), encoding.name()));
+            let o = ghlog(&[
+                "extract",
+                log.to_str().unwrap(),
+                "-o",
+                out.to_str().unwrap(),
+                "--format",
+                "png",
+            ]);
             assert_eq!(code(&o), 0, "{family:?} {encoding:?}: {}", stderr(&o));
             let lines = manifest(&out);
             assert_eq!(lines.len(), 3, "{family:?} {encoding:?}");
@@ -83,12 +111,25 @@ fn every_family_and_encoding_extracts_to_the_exact_pixels() {
                 let file = out.join(line["file"].as_str().unwrap());
                 let got = image::open(&file).unwrap();
                 let want = expected_pixels(&spec, i as u32);
-                assert_eq!(got.color(), want.color(), "{family:?} {encoding:?} frame {i}");
-                assert!(got == want, "{family:?} {encoding:?} frame {i}: pixels differ");
+                assert_eq!(
+                    got.color(),
+                    want.color(),
+                    "{family:?} {encoding:?} frame {i}"
+                );
+                assert!(
+                    got == want,
+                    "{family:?} {encoding:?} frame {i}: pixels differ"
+                );
                 assert_eq!(line["log_time_ns"].as_u64(), Some(spec.log_time(i as u32)));
-                assert_eq!(line["header_stamp_ns"].as_i64(), Some(spec.log_time(i as u32) as i64));
+                assert_eq!(
+                    line["header_stamp_ns"].as_i64(),
+                    Some(spec.log_time(i as u32) as i64)
+                );
                 assert_eq!(line["frame_id"], "camera");
-                assert_eq!((line["width"].as_u64(), line["height"].as_u64()), (Some(40), Some(30)));
+                assert_eq!(
+                    (line["width"].as_u64(), line["height"].as_u64()),
+                    (Some(40), Some(30))
+                );
                 assert_eq!(line["encoding"], encoding.name());
             }
         }
@@ -101,10 +142,19 @@ fn keep_writes_compressed_payloads_byte_for_byte() {
     for family in FAMILIES {
         for encoding in [FrameEncoding::Jpeg, FrameEncoding::Png, FrameEncoding::Webp] {
             let spec = LogSpec::new(family, encoding).frames(4).size(40, 30);
-            let log = dir.path().join(ghlog_fixtures::log_file_name(family, encoding));
+            let log = dir
+                .path()
+                .join(ghlog_fixtures::log_file_name(family, encoding));
             write_log(&log, &spec).unwrap();
-            let out = dir.path().join(format!("keep-{}-{}", family.as_str(), encoding.name()));
-            let o = ghlog(&["extract", log.to_str().unwrap(), "-o", out.to_str().unwrap()]);
+            let out = dir
+                .path()
+                .join(format!("keep-{}-{}", family.as_str(), encoding.name()));
+            let o = ghlog(&[
+                "extract",
+                log.to_str().unwrap(),
+                "-o",
+                out.to_str().unwrap(),
+            ]);
             assert_eq!(code(&o), 0, "{}", stderr(&o));
             for (i, line) in manifest(&out).iter().enumerate() {
                 let (bytes, _) = frame(&spec, i as u32).unwrap();
@@ -114,7 +164,9 @@ fn keep_writes_compressed_payloads_byte_for_byte() {
                     ghlog_mcap::schemas::image_schema(family, encoding.kind()).encoding,
                 )
                 .unwrap();
-                let ImagePayload::Compressed { data, .. } = decode_image(schema, &bytes).unwrap().payload else {
+                let ImagePayload::Compressed { data, .. } =
+                    decode_image(schema, &bytes).unwrap().payload
+                else {
                     panic!("not compressed")
                 };
                 let file = line["file"].as_str().unwrap();
@@ -124,14 +176,20 @@ fn keep_writes_compressed_payloads_byte_for_byte() {
                     _ => ".webp",
                 };
                 assert!(file.ends_with(ext), "{file}");
-                assert_eq!(std::fs::read(out.join(file)).unwrap(), data.to_vec(), "{family:?} {encoding:?}");
+                assert_eq!(
+                    std::fs::read(out.join(file)).unwrap(),
+                    data.to_vec(),
+                    "{family:?} {encoding:?}"
+                );
             }
         }
     }
 }
 
 fn jpeg_log(dir: &Path, frames: u32) -> (PathBuf, LogSpec) {
-    let spec = LogSpec::new(Family::Ros2, FrameEncoding::Jpeg).frames(frames).size(40, 30);
+    let spec = LogSpec::new(Family::Ros2, FrameEncoding::Jpeg)
+        .frames(frames)
+        .size(40, 30);
     let log = dir.join("cam.mcap");
     write_log(&log, &spec).unwrap();
     (log, spec)
@@ -142,7 +200,12 @@ fn time_range_and_subsampling_select_the_right_frames() {
     let dir = tempfile::tempdir().unwrap();
     let (log, spec) = jpeg_log(dir.path(), 30);
     let log = log.to_str().unwrap();
-    let times = |out: &Path| -> Vec<u64> { manifest(out).iter().map(|l| l["log_time_ns"].as_u64().unwrap()).collect() };
+    let times = |out: &Path| -> Vec<u64> {
+        manifest(out)
+            .iter()
+            .map(|l| l["log_time_ns"].as_u64().unwrap())
+            .collect()
+    };
     let run = |name: &str, extra: &[&str]| -> PathBuf {
         let out = dir.path().join(name);
         let mut args = vec!["extract", log, "-o", out.to_str().unwrap()];
@@ -153,14 +216,28 @@ fn time_range_and_subsampling_select_the_right_frames() {
     };
     // 10 Hz: seconds 1.0 .. 1.5 inclusive are frames 10..=15.
     let out = run("range", &["--start", "1.0", "--end", "1.5"]);
-    assert_eq!(times(&out), (10..=15).map(|i| spec.log_time(i)).collect::<Vec<_>>());
+    assert_eq!(
+        times(&out),
+        (10..=15).map(|i| spec.log_time(i)).collect::<Vec<_>>()
+    );
     let abs = spec.log_time(27).to_string();
     let out = run("abs", &["--start", &abs]);
-    assert_eq!(times(&out), (27..30).map(|i| spec.log_time(i)).collect::<Vec<_>>());
+    assert_eq!(
+        times(&out),
+        (27..30).map(|i| spec.log_time(i)).collect::<Vec<_>>()
+    );
     let out = run("every", &["--every", "7"]);
-    assert_eq!(times(&out), [0, 7, 14, 21, 28].map(|i| spec.log_time(i)).to_vec());
+    assert_eq!(
+        times(&out),
+        [0, 7, 14, 21, 28].map(|i| spec.log_time(i)).to_vec()
+    );
     let out = run("hz", &["--hz", "2.5"]);
-    assert_eq!(times(&out), [0, 4, 8, 12, 16, 20, 24, 28].map(|i| spec.log_time(i)).to_vec());
+    assert_eq!(
+        times(&out),
+        [0, 4, 8, 12, 16, 20, 24, 28]
+            .map(|i| spec.log_time(i))
+            .to_vec()
+    );
     let out = run("glob", &["--topic", "/camera/*"]);
     assert_eq!(times(&out).len(), 30);
 }
@@ -168,7 +245,9 @@ fn time_range_and_subsampling_select_the_right_frames() {
 #[test]
 fn a_truncated_log_extracts_what_precedes_the_cut_and_exits_3() {
     let dir = tempfile::tempdir().unwrap();
-    let mut spec = LogSpec::new(Family::Ros2, FrameEncoding::Png).frames(40).size(40, 30);
+    let mut spec = LogSpec::new(Family::Ros2, FrameEncoding::Png)
+        .frames(40)
+        .size(40, 30);
     spec.chunk_size = 16 * 1024;
     let full = dir.path().join("full.mcap");
     write_log(&full, &spec).unwrap();
@@ -176,7 +255,12 @@ fn a_truncated_log_extracts_what_precedes_the_cut_and_exits_3() {
     let cut = dir.path().join("cut.mcap");
     std::fs::write(&cut, &bytes[..bytes.len() * 2 / 3]).unwrap();
     let out = dir.path().join("out");
-    let o = ghlog(&["extract", cut.to_str().unwrap(), "-o", out.to_str().unwrap()]);
+    let o = ghlog(&[
+        "extract",
+        cut.to_str().unwrap(),
+        "-o",
+        out.to_str().unwrap(),
+    ]);
     assert_eq!(code(&o), 3, "{}", stderr(&o));
     assert!(stderr(&o).contains("truncated"), "{}", stderr(&o));
     let lines = manifest(&out);
@@ -191,13 +275,23 @@ fn a_truncated_log_extracts_what_precedes_the_cut_and_exits_3() {
 #[test]
 fn a_bad_frame_is_named_counted_skipped_and_exits_3() {
     let dir = tempfile::tempdir().unwrap();
-    let spec = LogSpec::new(Family::Ros2, FrameEncoding::Raw("rgb8")).frames(3).size(8, 6);
+    let spec = LogSpec::new(Family::Ros2, FrameEncoding::Raw("rgb8"))
+        .frames(3)
+        .size(8, 6);
     let log = dir.path().join("bad.mcap");
     {
-        let schema = ghlog_mcap::schemas::image_schema(Family::Ros2, ghlog_mcap::image_msg::ImageKind::Raw);
-        let mut w = mcap::Writer::new(std::io::BufWriter::new(std::fs::File::create(&log).unwrap())).unwrap();
-        let sid = w.add_schema(schema.name, schema.encoding, &schema.data).unwrap();
-        let ch = w.add_channel(sid, "/cam", "cdr", &Default::default()).unwrap();
+        let schema =
+            ghlog_mcap::schemas::image_schema(Family::Ros2, ghlog_mcap::image_msg::ImageKind::Raw);
+        let mut w = mcap::Writer::new(std::io::BufWriter::new(
+            std::fs::File::create(&log).unwrap(),
+        ))
+        .unwrap();
+        let sid = w
+            .add_schema(schema.name, schema.encoding, &schema.data)
+            .unwrap();
+        let ch = w
+            .add_channel(sid, "/cam", "cdr", &Default::default())
+            .unwrap();
         for i in 0..3u32 {
             let (mut bytes, _) = frame(&spec, i).unwrap();
             if i == 1 {
@@ -205,7 +299,12 @@ fn a_bad_frame_is_named_counted_skipped_and_exits_3() {
             }
             let t = spec.log_time(i);
             w.write_to_known_channel(
-                &mcap::records::MessageHeader { channel_id: ch, sequence: i, log_time: t, publish_time: t },
+                &mcap::records::MessageHeader {
+                    channel_id: ch,
+                    sequence: i,
+                    log_time: t,
+                    publish_time: t,
+                },
                 &bytes,
             )
             .unwrap();
@@ -213,10 +312,20 @@ fn a_bad_frame_is_named_counted_skipped_and_exits_3() {
         w.finish().unwrap();
     }
     let out = dir.path().join("out");
-    let o = ghlog(&["extract", log.to_str().unwrap(), "-o", out.to_str().unwrap()]);
+    let o = ghlog(&[
+        "extract",
+        log.to_str().unwrap(),
+        "-o",
+        out.to_str().unwrap(),
+    ]);
     let err = stderr(&o);
     assert_eq!(code(&o), 3, "{err}");
-    assert!(err.contains("/cam") && err.contains(&spec.log_time(1).to_string()) && err.contains("bad.mcap"), "{err}");
+    assert!(
+        err.contains("/cam")
+            && err.contains(&spec.log_time(1).to_string())
+            && err.contains("bad.mcap"),
+        "{err}"
+    );
     assert!(err.contains("1 frames could not be decoded"), "{err}");
     assert_eq!(manifest(&out).len(), 2);
 }
@@ -229,17 +338,27 @@ fn bad_input_fails_with_its_own_clear_error() {
     // Missing file.
     let o = ghlog(&["info", &s(&d("nope.mcap"))]);
     assert_eq!(code(&o), 1);
-    assert!(stderr(&o).contains("cannot open") && stderr(&o).contains("nope.mcap"), "{}", stderr(&o));
+    assert!(
+        stderr(&o).contains("cannot open") && stderr(&o).contains("nope.mcap"),
+        "{}",
+        stderr(&o)
+    );
     // Not an MCAP file / bad magic.
     std::fs::write(d("notes.txt"), "hello").unwrap();
     let o = ghlog(&["info", &s(&d("notes.txt"))]);
     assert_eq!(code(&o), 1);
-    assert!(stderr(&o).contains("is not an MCAP file") && stderr(&o).contains("68 65 6c 6c 6f"), "{}", stderr(&o));
+    assert!(
+        stderr(&o).contains("is not an MCAP file") && stderr(&o).contains("68 65 6c 6c 6f"),
+        "{}",
+        stderr(&o)
+    );
     std::fs::write(d("empty.mcap"), "").unwrap();
     let o = ghlog(&["info", &s(&d("empty.mcap"))]);
     assert!(stderr(&o).contains("the file is empty"), "{}", stderr(&o));
     // CRC mismatch.
-    let mut spec = LogSpec::new(Family::Ros2, FrameEncoding::Raw("rgb8")).frames(4).size(40, 30);
+    let mut spec = LogSpec::new(Family::Ros2, FrameEncoding::Raw("rgb8"))
+        .frames(4)
+        .size(40, 30);
     spec.compression = None;
     write_log(&d("crc.mcap"), &spec).unwrap();
     let mut bytes = std::fs::read(d("crc.mcap")).unwrap();
@@ -248,40 +367,105 @@ fn bad_input_fails_with_its_own_clear_error() {
     std::fs::write(d("crc.mcap"), &bytes).unwrap();
     let o = ghlog(&["extract", &s(&d("crc.mcap")), "-o", &s(&d("crc-out"))]);
     assert_eq!(code(&o), 1);
-    assert!(stderr(&o).contains("crc.mcap") && stderr(&o).contains("CRC"), "{}", stderr(&o));
+    assert!(
+        stderr(&o).contains("crc.mcap") && stderr(&o).contains("CRC"),
+        "{}",
+        stderr(&o)
+    );
     // No image topic: the topics that exist are listed.
     let only_status = d("status.mcap");
     {
-        let mut w = mcap::Writer::new(std::io::BufWriter::new(std::fs::File::create(&only_status).unwrap())).unwrap();
-        let sid = w.add_schema("std_msgs/msg/String", "ros2msg", b"string data").unwrap();
-        let ch = w.add_channel(sid, "/robot/status", "cdr", &Default::default()).unwrap();
-        w.write_to_known_channel(&mcap::records::MessageHeader { channel_id: ch, sequence: 0, log_time: 1, publish_time: 1 }, &[0, 1, 0, 0, 1, 0, 0, 0, 0])
+        let mut w = mcap::Writer::new(std::io::BufWriter::new(
+            std::fs::File::create(&only_status).unwrap(),
+        ))
+        .unwrap();
+        let sid = w
+            .add_schema("std_msgs/msg/String", "ros2msg", b"string data")
             .unwrap();
+        let ch = w
+            .add_channel(sid, "/robot/status", "cdr", &Default::default())
+            .unwrap();
+        w.write_to_known_channel(
+            &mcap::records::MessageHeader {
+                channel_id: ch,
+                sequence: 0,
+                log_time: 1,
+                publish_time: 1,
+            },
+            &[0, 1, 0, 0, 1, 0, 0, 0, 0],
+        )
+        .unwrap();
         w.finish().unwrap();
     }
     let o = ghlog(&["extract", &s(&only_status), "-o", &s(&d("status-out"))]);
     assert_eq!(code(&o), 1);
-    assert!(stderr(&o).contains("no image topic found") && stderr(&o).contains("/robot/status (std_msgs/msg/String"), "{}", stderr(&o));
-    assert!(!d("status-out").exists(), "no output directory for a job that did nothing");
+    assert!(
+        stderr(&o).contains("no image topic found")
+            && stderr(&o).contains("/robot/status (std_msgs/msg/String"),
+        "{}",
+        stderr(&o)
+    );
+    assert!(
+        !d("status-out").exists(),
+        "no output directory for a job that did nothing"
+    );
     // A topic glob that matches no image topic names the ones there are.
     let (log, _) = jpeg_log(dir.path(), 2);
-    let o = ghlog(&["extract", &s(&log), "-o", &s(&d("glob-out")), "--topic", "/lidar/*"]);
+    let o = ghlog(&[
+        "extract",
+        &s(&log),
+        "-o",
+        &s(&d("glob-out")),
+        "--topic",
+        "/lidar/*",
+    ]);
     assert_eq!(code(&o), 1);
-    assert!(stderr(&o).contains("/camera/image_raw/compressed"), "{}", stderr(&o));
+    assert!(
+        stderr(&o).contains("/camera/image_raw/compressed"),
+        "{}",
+        stderr(&o)
+    );
     // A selected non-image topic is skipped with a notice.
-    let o = ghlog(&["extract", &s(&log), "-o", &s(&d("mixed-out")), "--topic", "/camera/*", "--topic", "/robot/*"]);
+    let o = ghlog(&[
+        "extract",
+        &s(&log),
+        "-o",
+        &s(&d("mixed-out")),
+        "--topic",
+        "/camera/*",
+        "--topic",
+        "/robot/*",
+    ]);
     assert_eq!(code(&o), 0, "{}", stderr(&o));
-    assert!(stderr(&o).contains("notice: selected topic /robot/status"), "{}", stderr(&o));
+    assert!(
+        stderr(&o).contains("notice: selected topic /robot/status"),
+        "{}",
+        stderr(&o)
+    );
     // Non-empty output directory.
     let o = ghlog(&["extract", &s(&log), "-o", &s(&d("mixed-out"))]);
     assert_eq!(code(&o), 1);
-    assert!(stderr(&o).contains("is not empty") && stderr(&o).contains("--overwrite"), "{}", stderr(&o));
-    let o = ghlog(&["extract", &s(&log), "-o", &s(&d("mixed-out")), "--overwrite"]);
+    assert!(
+        stderr(&o).contains("is not empty") && stderr(&o).contains("--overwrite"),
+        "{}",
+        stderr(&o)
+    );
+    let o = ghlog(&[
+        "extract",
+        &s(&log),
+        "-o",
+        &s(&d("mixed-out")),
+        "--overwrite",
+    ]);
     assert_eq!(code(&o), 0, "{}", stderr(&o));
     // Unwritable output: a path under a regular file.
     let o = ghlog(&["extract", &s(&log), "-o", &s(&d("notes.txt").join("sub"))]);
     assert_eq!(code(&o), 1);
-    assert!(stderr(&o).contains("cannot write") && stderr(&o).contains("notes.txt"), "{}", stderr(&o));
+    assert!(
+        stderr(&o).contains("cannot write") && stderr(&o).contains("notes.txt"),
+        "{}",
+        stderr(&o)
+    );
     // Usage errors exit 2.
     let o = ghlog(&["extract", &s(&log), "-o", &s(&d("u")), "--start", "soon"]);
     assert_eq!(code(&o), 2, "{}", stderr(&o));
@@ -293,21 +477,44 @@ fn a_split_bag_directory_reads_as_one_timeline() {
     let bag = dir.path().join("bag");
     std::fs::create_dir(&bag).unwrap();
     for k in 0..3u64 {
-        let mut spec = LogSpec::new(Family::Ros2, FrameEncoding::Jpeg).frames(4).size(40, 30);
+        let mut spec = LogSpec::new(Family::Ros2, FrameEncoding::Jpeg)
+            .frames(4)
+            .size(40, 30);
         spec.start_ns = ghlog_fixtures::START_NS + k * 400_000_000;
         write_log(&bag.join(format!("bag_{k}.mcap")), &spec).unwrap();
     }
     let out = dir.path().join("out");
-    let o = ghlog(&["extract", bag.to_str().unwrap(), "-o", out.to_str().unwrap()]);
+    let o = ghlog(&[
+        "extract",
+        bag.to_str().unwrap(),
+        "-o",
+        out.to_str().unwrap(),
+    ]);
     assert_eq!(code(&o), 0, "{}", stderr(&o));
     let lines = manifest(&out);
-    let times: Vec<u64> = lines.iter().map(|l| l["log_time_ns"].as_u64().unwrap()).collect();
-    assert_eq!(times, (0..12).map(|i| ghlog_fixtures::START_NS + i * 100_000_000).collect::<Vec<_>>());
-    assert!(lines[11]["source"].as_str().unwrap().ends_with("bag_2.mcap"));
+    let times: Vec<u64> = lines
+        .iter()
+        .map(|l| l["log_time_ns"].as_u64().unwrap())
+        .collect();
+    assert_eq!(
+        times,
+        (0..12)
+            .map(|i| ghlog_fixtures::START_NS + i * 100_000_000)
+            .collect::<Vec<_>>()
+    );
+    assert!(lines[11]["source"]
+        .as_str()
+        .unwrap()
+        .ends_with("bag_2.mcap"));
     let o = ghlog(&["info", bag.to_str().unwrap(), "--json"]);
     let info: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
     assert_eq!(info["files"].as_array().unwrap().len(), 3);
-    let cam = info["channels"].as_array().unwrap().iter().find(|c| c["topic"] == "/camera/image_raw/compressed").unwrap();
+    let cam = info["channels"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|c| c["topic"] == "/camera/image_raw/compressed")
+        .unwrap();
     assert_eq!(cam["message_count"], 12);
     assert_eq!(cam["image"]["width"], 40);
 }
@@ -315,7 +522,9 @@ fn a_split_bag_directory_reads_as_one_timeline() {
 #[test]
 fn info_reports_counts_range_and_image_topics() {
     let dir = tempfile::tempdir().unwrap();
-    let spec = LogSpec::new(Family::Ros1, FrameEncoding::Raw("bgr8")).frames(10).size(40, 30);
+    let spec = LogSpec::new(Family::Ros1, FrameEncoding::Raw("bgr8"))
+        .frames(10)
+        .size(40, 30);
     let log = dir.path().join("r1.mcap");
     write_log(&log, &spec).unwrap();
     let o = ghlog(&["info", log.to_str().unwrap(), "--json"]);
@@ -333,5 +542,8 @@ fn info_reports_counts_range_and_image_topics() {
     assert!(chans[1]["image"].is_null());
     let o = ghlog(&["info", log.to_str().unwrap()]);
     let text = String::from_utf8_lossy(&o.stdout);
-    assert!(text.contains("/camera/image_raw  ros1 raw  40x30  bgr8"), "{text}");
+    assert!(
+        text.contains("/camera/image_raw  ros1 raw  40x30  bgr8"),
+        "{text}"
+    );
 }

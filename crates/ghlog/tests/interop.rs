@@ -6,11 +6,17 @@
 //! root (made by `scripts/setup.sh`). Without one the tests say that they skipped, unless
 //! `GHLOG_REQUIRE_INTEROP=1` (set by CI), where a missing Python is a failure.
 
+// Test helpers outside #[test] fns: a failed unwrap is a failed test.
+#![allow(clippy::unwrap_used)]
+
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
 fn workspace() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("../..").canonicalize().unwrap()
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../..")
+        .canonicalize()
+        .unwrap()
 }
 
 fn python() -> Option<PathBuf> {
@@ -21,7 +27,10 @@ fn python() -> Option<PathBuf> {
         .collect();
     for p in candidates {
         let ok = Command::new(&p)
-            .args(["-c", "import mcap, mcap_ros2, rosbags, foxglove, numpy, PIL"])
+            .args([
+                "-c",
+                "import mcap, mcap_ros2, rosbags, foxglove, numpy, PIL",
+            ])
             .output()
             .is_ok_and(|o| o.status.success());
         if ok {
@@ -44,7 +53,11 @@ fn python_or_skip(test: &str) -> Option<PathBuf> {
 
 fn run(cmd: &mut Command) -> String {
     let o = cmd.output().expect("spawn");
-    let text = format!("{}{}", String::from_utf8_lossy(&o.stdout), String::from_utf8_lossy(&o.stderr));
+    let text = format!(
+        "{}{}",
+        String::from_utf8_lossy(&o.stdout),
+        String::from_utf8_lossy(&o.stderr)
+    );
     assert!(o.status.success(), "{cmd:?} failed:\n{text}");
     text
 }
@@ -64,35 +77,61 @@ fn extract_both(log: &Path, out: &Path) {
 
 #[test]
 fn logs_written_by_third_party_tools_extract_exactly() {
-    let Some(py) = python_or_skip("logs_written_by_third_party_tools_extract_exactly") else { return };
+    let Some(py) = python_or_skip("logs_written_by_third_party_tools_extract_exactly") else {
+        return;
+    };
     let script = workspace().join("tests/interop/interop.py");
     let dir = tempfile::tempdir().unwrap();
     run(Command::new(&py).arg(&script).arg("write").arg(dir.path()));
     let logs: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(dir.path().join("logs.json")).unwrap()).unwrap();
+        serde_json::from_str(&std::fs::read_to_string(dir.path().join("logs.json")).unwrap())
+            .unwrap();
     let out = dir.path().join("out");
     for (name, file) in logs.as_object().unwrap() {
         extract_both(&dir.path().join(file.as_str().unwrap()), &out.join(name));
     }
-    let text = run(Command::new(&py).arg(&script).arg("check").arg(dir.path()).arg(&out));
-    assert!(text.contains("41 frames from 5 third-party writers match"), "{text}");
+    let text = run(Command::new(&py)
+        .arg(&script)
+        .arg("check")
+        .arg(dir.path())
+        .arg(&out));
+    assert!(
+        text.contains("41 frames from 5 third-party writers match"),
+        "{text}"
+    );
 }
 
 #[test]
 fn shared_camvid_logs_extract_to_what_the_python_reader_sees() {
     let shared = workspace().join("../shared/data/mcap");
     if !shared.exists() {
-        eprintln!("SKIPPED shared_camvid_logs_extract_to_what_the_python_reader_sees: {} not found", shared.display());
+        eprintln!(
+            "SKIPPED shared_camvid_logs_extract_to_what_the_python_reader_sees: {} not found",
+            shared.display()
+        );
         return;
     }
-    let Some(py) = python_or_skip("shared_camvid_logs_extract_to_what_the_python_reader_sees") else { return };
+    let Some(py) = python_or_skip("shared_camvid_logs_extract_to_what_the_python_reader_sees")
+    else {
+        return;
+    };
     let script = workspace().join("tests/interop/interop.py");
     let dir = tempfile::tempdir().unwrap();
-    for (log, frames) in [("camvid_seq05vd_ros2_jpeg.mcap", 60), ("camvid_seq05vd_ros2_rgb8.mcap", 12)] {
+    for (log, frames) in [
+        ("camvid_seq05vd_ros2_jpeg.mcap", 60),
+        ("camvid_seq05vd_ros2_rgb8.mcap", 12),
+    ] {
         let out = dir.path().join(log);
         let path = shared.join(log);
         extract_both(&path, &out);
-        let text = run(Command::new(&py).arg(&script).arg("check-log").arg(&path).arg(&out));
-        assert!(text.contains(&format!("interop: {frames} frames")), "{text}");
+        let text = run(Command::new(&py)
+            .arg(&script)
+            .arg("check-log")
+            .arg(&path)
+            .arg(&out));
+        assert!(
+            text.contains(&format!("interop: {frames} frames")),
+            "{text}"
+        );
     }
 }

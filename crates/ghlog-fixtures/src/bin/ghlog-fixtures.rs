@@ -35,6 +35,9 @@ struct Args {
     /// Encoding of the single log (`jpeg`, `png`, `webp`, `rgb8`, `bgr8`, ...).
     #[arg(long, default_value = "jpeg")]
     encoding: String,
+    /// Write uncompressed chunks (zstd otherwise).
+    #[arg(long)]
+    uncompressed: bool,
 }
 
 fn parse_family(s: &str) -> anyhow::Result<Family> {
@@ -59,7 +62,12 @@ fn main() -> anyhow::Result<()> {
     fs_err::create_dir_all(&args.out)?;
     let mut jobs = Vec::new();
     if args.all {
-        for family in [Family::Ros2, Family::Ros1, Family::FoxgloveProtobuf, Family::FoxgloveJson] {
+        for family in [
+            Family::Ros2,
+            Family::Ros1,
+            Family::FoxgloveProtobuf,
+            Family::FoxgloveJson,
+        ] {
             for encoding in FrameEncoding::ALL {
                 jobs.push((family, encoding));
             }
@@ -69,10 +77,13 @@ fn main() -> anyhow::Result<()> {
     }
     let mut labels = None;
     for (family, encoding) in jobs {
-        let spec = LogSpec::new(family, encoding)
+        let mut spec = LogSpec::new(family, encoding)
             .frames(args.frames)
             .size(args.width, args.height)
             .seed(args.seed);
+        if args.uncompressed {
+            spec.compression = None;
+        }
         let path = args.out.join(log_file_name(family, encoding));
         labels = Some(write_log(&path, &spec)?);
         println!("wrote {}", path.display());

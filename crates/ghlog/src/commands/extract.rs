@@ -4,7 +4,9 @@ use std::sync::atomic::Ordering;
 use std::sync::Arc;
 use std::time::Duration;
 
-use ghlog_extract::extract::{extract, ExtractError, ExtractSettings, OutputFormat, Progress, TimeBound};
+use ghlog_extract::extract::{
+    extract, ExtractError, ExtractSettings, OutputFormat, Progress, TimeBound,
+};
 
 use crate::cli::{ExtractArgs, FormatArg};
 use crate::{Hinted, Outcome};
@@ -18,7 +20,9 @@ fn settings(args: &ExtractArgs) -> Result<ExtractSettings, Hinted> {
     };
     if let Some(hz) = args.hz {
         if !(hz.is_finite() && hz > 0.0) {
-            return Err(Hinted::usage(anyhow::anyhow!("invalid `--hz {hz}`: must be a positive rate")));
+            return Err(Hinted::usage(anyhow::anyhow!(
+                "invalid `--hz {hz}`: must be a positive rate"
+            )));
         }
     }
     Ok(ExtractSettings {
@@ -42,10 +46,13 @@ fn settings(args: &ExtractArgs) -> Result<ExtractSettings, Hinted> {
 pub fn run(args: ExtractArgs) -> Result<Outcome, Hinted> {
     let settings = settings(&args)?;
     let progress = Arc::new(Progress::default());
-    let bar = indicatif::ProgressBar::with_draw_target(None, indicatif::ProgressDrawTarget::stderr());
+    let bar =
+        indicatif::ProgressBar::with_draw_target(None, indicatif::ProgressDrawTarget::stderr());
     bar.set_style(
-        indicatif::ProgressStyle::with_template("{spinner} {pos}/{len} frames  {per_sec}  eta {eta}")
-            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+        indicatif::ProgressStyle::with_template(
+            "{spinner} {pos}/{len} frames  {per_sec}  eta {eta}",
+        )
+        .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
     );
     let ticker = {
         let (progress, bar) = (progress.clone(), bar.clone());
@@ -108,5 +115,9 @@ pub fn run(args: ExtractArgs) -> Result<Outcome, Hinted> {
     if skipped > 0 {
         eprintln!("warning: {skipped} frames could not be decoded and were skipped");
     }
-    Ok(if report.warnings.is_empty() { Outcome::Ok } else { Outcome::Warnings })
+    Ok(if report.warnings.is_empty() {
+        Outcome::Ok
+    } else {
+        Outcome::Warnings
+    })
 }

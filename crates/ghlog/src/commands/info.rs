@@ -27,7 +27,11 @@ pub fn run(args: InfoArgs) -> Result<Outcome, Hinted> {
                 "file     {} ({} bytes, {})",
                 f.path.display(),
                 f.size,
-                if f.indexed { "indexed" } else { "no index: scanned" }
+                if f.indexed {
+                    "indexed"
+                } else {
+                    "no index: scanned"
+                }
             );
         }
         match (info.start_ns, info.end_ns) {
@@ -40,15 +44,28 @@ pub fn run(args: InfoArgs) -> Result<Outcome, Hinted> {
             ),
             _ => println!("time     no messages"),
         }
-        let width = info.channels.iter().map(|c| c.topic.len()).max().unwrap_or(5).max(5);
-        println!("\n{:width$}  {:>9}  {:<36} encoding", "topic", "messages", "schema");
+        let width = info
+            .channels
+            .iter()
+            .map(|c| c.topic.len())
+            .max()
+            .unwrap_or(5)
+            .max(5);
+        println!(
+            "\n{:width$}  {:>9}  {:<36} encoding",
+            "topic", "messages", "schema"
+        );
         for c in &info.channels {
             println!(
                 "{:width$}  {:>9}  {:<36} {}/{}",
                 c.topic, c.message_count, c.schema_name, c.message_encoding, c.schema_encoding
             );
         }
-        let images: Vec<_> = info.channels.iter().filter_map(|c| c.image.as_ref().map(|i| (c, i))).collect();
+        let images: Vec<_> = info
+            .channels
+            .iter()
+            .filter_map(|c| c.image.as_ref().map(|i| (c, i)))
+            .collect();
         println!("\nimage topics ({})", images.len());
         for (c, i) in images {
             let size = match (i.width, i.height) {
@@ -76,5 +93,9 @@ pub fn run(args: InfoArgs) -> Result<Outcome, Hinted> {
     for w in &info.warnings {
         eprintln!("warning: {w}");
     }
-    Ok(if info.warnings.is_empty() { Outcome::Ok } else { Outcome::Warnings })
+    Ok(if info.warnings.is_empty() {
+        Outcome::Ok
+    } else {
+        Outcome::Warnings
+    })
 }
