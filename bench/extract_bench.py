@@ -55,7 +55,8 @@ def main():
     ap.add_argument("--raw-frames", type=int, default=300)
     ap.add_argument("--long-frames", type=int, default=4000,
                     help="a longer JPEG log, to show that peak RSS does not grow with log length")
-    ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--repeat", type=int, default=3, help="ghlog runs per case (the median is reported)")
+    ap.add_argument("--python-repeat", type=int, default=1, help="Python runs per case (slow: 1 by default)")
     ap.add_argument("--work", type=Path, default=ROOT / "target" / "bench-extract")
     args = ap.parse_args()
     args.work.mkdir(parents=True, exist_ok=True)
@@ -83,7 +84,7 @@ def main():
         best = {}
         for tool in ("ghlog", "python"):
             runs = []
-            for _ in range(args.repeat):
+            for _ in range(args.repeat if tool == "ghlog" else args.python_repeat):
                 shutil.rmtree(out, ignore_errors=True)
                 if tool == "ghlog":
                     cmd = [BIN / "ghlog", "extract", log, "-o", out, "--format", fmt]

@@ -713,3 +713,46 @@ mod tests {
         assert_eq!(TimeBound::Relative(1.5).resolve(1_000), 1_500_001_000);
     }
 }
+
+#[cfg(test)]
+mod schema_tests {
+    use super::ManifestLine;
+
+    /// `schemas/manifest-line.schema.json` must describe exactly the fields that are written.
+    #[test]
+    fn checked_in_schema_lists_exactly_the_manifest_fields() {
+        let schema: serde_json::Value =
+            serde_json::from_str(include_str!("../../../schemas/manifest-line.schema.json")).unwrap();
+        let line = ManifestLine {
+            topic: "/c".into(),
+            log_time_ns: 1,
+            publish_time_ns: 2,
+            header_stamp_ns: 3,
+            frame_id: "f".into(),
+            width: 4,
+            height: 5,
+            encoding: "rgb8".into(),
+            file: "c/1.png".into(),
+            source: "a.mcap".into(),
+        };
+        let value = serde_json::to_value(&line).unwrap();
+        let mut written: Vec<&str> = value.as_object().unwrap().keys().map(|k| k.as_str()).collect();
+        let mut required: Vec<&str> =
+            schema["required"].as_array().unwrap().iter().map(|v| v.as_str().unwrap()).collect();
+        let mut properties: Vec<&str> = schema["properties"].as_object().unwrap().keys().map(|k| k.as_str()).collect();
+        written.sort();
+        required.sort();
+        properties.sort();
+        assert_eq!(written, required);
+        assert_eq!(written, properties);
+        for (key, v) in value.as_object().unwrap() {
+            let ty = schema["properties"][key]["type"].as_str().unwrap();
+            let ok = match ty {
+                "string" => v.is_string(),
+                "integer" => v.is_i64() || v.is_u64(),
+                _ => false,
+            };
+            assert!(ok, "{key}: {v} is not {ty}");
+        }
+    }
+}

@@ -1,0 +1,22 @@
+//! Every image decoder on arbitrary bytes: the first byte picks the family and kind.
+#![no_main]
+
+use ghlog_mcap::frame::{decode_compressed, decode_raw};
+use ghlog_mcap::image_msg::{decode_image, Family, ImageKind, ImagePayload, ImageSchema};
+use libfuzzer_sys::fuzz_target;
+
+fuzz_target!(|data: &[u8]| {
+    let Some((&pick, bytes)) = data.split_first() else { return };
+    let family = [Family::Ros2, Family::Ros1, Family::FoxgloveProtobuf, Family::FoxgloveJson][(pick & 3) as usize];
+    let kind = if pick & 4 == 0 { ImageKind::Raw } else { ImageKind::Compressed };
+    if let Ok(msg) = decode_image(ImageSchema { family, kind }, bytes) {
+        match &msg.payload {
+            ImagePayload::Raw(raw) => {
+                let _ = decode_raw(raw);
+            }
+            ImagePayload::Compressed { data, format } => {
+                let _ = decode_compressed(data, format);
+            }
+        }
+    }
+});
