@@ -1,5 +1,6 @@
 //! `ghlog extract`: camera frames out of logs, exactly, in bounded memory.
 
+use std::borrow::Cow;
 use std::collections::{BTreeMap, HashMap, HashSet};
 use std::io::Write as _;
 use std::path::{Path, PathBuf};
@@ -261,9 +262,10 @@ fn jpeg_bytes(img: &DynamicImage, quality: u8) -> Result<Vec<u8>, DecodeError> {
     Ok(out)
 }
 
-/// The converted frame: file bytes, extension and manifest fields.
-struct Converted {
-    bytes: Vec<u8>,
+/// The converted frame: file bytes (borrowed from the message when kept as they are),
+/// extension and manifest fields.
+struct Converted<'a> {
+    bytes: Cow<'a, [u8]>,
     ext: &'static str,
     width: u32,
     height: u32,
@@ -272,14 +274,14 @@ struct Converted {
     encoding: String,
 }
 
-fn convert(job: &Job, format: OutputFormat, quality: u8) -> Result<Converted, DecodeError> {
+fn convert(job: &Job, format: OutputFormat, quality: u8) -> Result<Converted<'_>, DecodeError> {
     let msg = decode_image(job.schema, &job.message.data)?;
     let (bytes, ext, width, height) = match &msg.payload {
         ImagePayload::Raw(raw) => {
             let img = decode_raw(raw)?;
             match format {
-                OutputFormat::Jpeg => (jpeg_bytes(&img, quality)?, "jpg", raw.width, raw.height),
-                _ => (png_bytes(&img)?, "png", raw.width, raw.height),
+                OutputFormat::Jpeg => (jpeg_bytes(&img, quality)?.into(), "jpg", raw.width, raw.height),
+                _ => (png_bytes(&img)?.into(), "png", raw.width, raw.height),
             }
         }
         ImagePayload::Compressed { format: fmt, data } => {
@@ -288,15 +290,15 @@ fn convert(job: &Job, format: OutputFormat, quality: u8) -> Result<Converted, De
                 (OutputFormat::Keep, Some(k))
                 | (OutputFormat::Jpeg, Some(k @ CompressedFormat::Jpeg)) => {
                     let (w, h) = ghlog_mcap::frame::compressed_dimensions(data, fmt)?;
-                    (data.to_vec(), k.extension(), w, h)
+                    (data.clone(), k.extension(), w, h)
                 }
                 (OutputFormat::Jpeg, _) => {
                     let img = decode_compressed(data, fmt)?;
-                    (jpeg_bytes(&img, quality)?, "jpg", img.width(), img.height())
+                    (jpeg_bytes(&img, quality)?.into(), "jpg", img.width(), img.height())
                 }
                 _ => {
                     let img = decode_compressed(data, fmt)?;
-                    (png_bytes(&img)?, "png", img.width(), img.height())
+                    (png_bytes(&img)?.into(), "png", img.width(), img.height())
                 }
             }
         }
@@ -589,7 +591,7 @@ pub fn extract(
                     },
                 )
                 .collect();
-            for (job, result) in batch.drain(..).zip(results) {
+            for (job, result) in batch.iter().zip(results) {
                 let topic = job.message.channel.topic.clone();
                 match result {
                     Outcome::Written(c) => {
@@ -631,6 +633,7 @@ pub fn extract(
                     Outcome::Failed(e) => return Err(e),
                 }
             }
+            batch.clear();
         }
         Ok(())
     })?;
@@ -671,8 +674,8 @@ pub fn extract(
 }
 
 /// What a converter did with one frame.
-enum Outcome {
-    Written(Converted),
+enum Outcome<'a> {
+    Written(Converted<'a>),
     /// The frame's bytes are bad: reported and skipped.
     Skipped(DecodeError),
     /// The output could not be written: the job stops.
