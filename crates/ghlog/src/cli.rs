@@ -18,6 +18,40 @@ pub enum Command {
     Info(InfoArgs),
     /// Write the camera frames of logs to files, with a manifest.
     Extract(ExtractArgs),
+    /// Score predictions against coarse hand labels: per-class IoU, mIoU, coverage.
+    Score(ScoreArgs),
+}
+
+#[derive(Args)]
+pub struct ScoreArgs {
+    /// Ground truth: a directory of `<log_time_ns>.png` class-id labels, or a manifest
+    /// (`.jsonl` with `log_time_ns` and `file`).
+    #[arg(long)]
+    pub gt: PathBuf,
+    /// A prediction, repeatable: `NAME=DIR`, `NAME=manifest.jsonl` or `NAME=LOG.mcap:TOPIC`.
+    #[arg(long = "pred", value_name = "NAME=PATH[:TOPIC]", required = true)]
+    pub preds: Vec<String>,
+    /// Target class names, ids 0, 1, 2, ... in order.
+    #[arg(long, value_delimiter = ',', default_value = "plant,artificial_object,ground")]
+    pub classes: Vec<String>,
+    /// Label id of pixels that are not scored (ground truth) or unlabelled (prediction).
+    #[arg(long, default_value_t = 255)]
+    pub ignore: u8,
+    /// Colour table for RGB ground-truth masks: JSON from `#rrggbb` (or `r,g,b`) to class id.
+    #[arg(long, value_name = "FILE.json")]
+    pub gt_colors: Option<PathBuf>,
+    /// A prediction whose size differs from its label is an error (default: resized, nearest).
+    #[arg(long)]
+    pub strict: bool,
+    /// Include per-frame figures in `--json`.
+    #[arg(long)]
+    pub per_frame: bool,
+    /// Print JSON instead of the table.
+    #[arg(long)]
+    pub json: bool,
+    /// Also write the table as CSV to this file.
+    #[arg(long, value_name = "FILE.csv")]
+    pub csv: Option<PathBuf>,
 }
 
 #[derive(Args)]

@@ -60,6 +60,7 @@ fn main() -> ExitCode {
     let result = match args.command {
         cli::Command::Info(a) => commands::info::run(a),
         cli::Command::Extract(a) => commands::extract::run(a),
+        cli::Command::Score(a) => commands::score::run(a),
     };
     match result {
         Ok(Outcome::Ok) => ExitCode::SUCCESS,

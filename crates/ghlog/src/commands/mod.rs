@@ -2,6 +2,7 @@
 
 pub mod extract;
 pub mod info;
+pub mod score;
 
 /// Formats a log time as seconds with nanosecond digits.
 pub fn seconds(ns: u64) -> String {

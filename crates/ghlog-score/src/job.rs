@@ -1,0 +1,340 @@
+//! `ghlog score`: matching prediction frames to ground-truth frames by log time and
+//! accumulating confusion matrices, decoding in parallel.
+
+use std::collections::{BTreeMap, BTreeSet};
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+
+use ghlog_mcap::image_msg::{classify, decode_image};
+use ghlog_mcap::read::{LogSet, ReadEvent, ReadFilter};
+use rayon::prelude::*;
+use serde::Serialize;
+
+use crate::confusion::{ConfusionMatrix, Metrics};
+use crate::labels::{decode_label_message, decode_label_png, ColorTable, LabelMap};
+
+/// Where label frames come from.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum FrameSource {
+    /// A directory of `<log_time_ns>.png`.
+    Dir(PathBuf),
+    /// A JSON-lines manifest whose lines have `log_time_ns` and `file` (relative to it), like
+    /// the one `ghlog extract` writes.
+    Manifest(PathBuf),
+    /// An image topic of an MCAP log (mono8 label messages, as ghlog writes them).
+    Mcap {
+        /// The log.
+        path: PathBuf,
+        /// The topic.
+        topic: String,
+    },
+}
+
+impl FrameSource {
+    /// Parses `PATH` or `LOG.mcap:TOPIC`.
+    pub fn parse(spec: &str) -> FrameSource {
+        if let Some((path, topic)) = spec.split_once(".mcap:") {
+            return FrameSource::Mcap { path: PathBuf::from(format!("{path}.mcap")), topic: topic.to_string() };
+        }
+        let p = PathBuf::from(spec);
+        if p.extension().is_some_and(|e| e == "jsonl") {
+            FrameSource::Manifest(p)
+        } else {
+            FrameSource::Dir(p)
+        }
+    }
+
+    fn describe(&self) -> String {
+        match self {
+            FrameSource::Dir(p) | FrameSource::Manifest(p) => format!("`{}`", p.display()),
+            FrameSource::Mcap { path, topic } => format!("topic `{topic}` of `{}`", path.display()),
+        }
+    }
+}
+
+/// Validated settings of a scoring run.
+#[derive(Debug, Clone)]
+pub struct ScoreSettings {
+    /// Ground truth.
+    pub gt: FrameSource,
+    /// Named predictions.
+    pub preds: Vec<(String, FrameSource)>,
+    /// Target class names, ids `0..n`.
+    pub classes: Vec<String>,
+    /// Ignore id (default 255).
+    pub ignore: u8,
+    /// Colour table for RGB ground truth.
+    pub gt_colors: Option<ColorTable>,
+    /// A size mismatch is an error instead of a resize with a warning.
+    pub strict: bool,
+    /// Keep per-frame figures.
+    pub per_frame: bool,
+}
+
+/// Why scoring failed.
+#[derive(Debug, thiserror::Error)]
+pub enum ScoreError {
+    /// A source cannot be listed or read.
+    #[error("cannot read {what}")]
+    Source {
+        /// The source.
+        what: String,
+        /// Why.
+        #[source]
+        source: Box<dyn std::error::Error + Send + Sync>,
+    },
+    /// A label frame cannot be decoded.
+    #[error("{what} frame at log time {log_time}: {reason}")]
+    Frame {
+        /// The source.
+        what: String,
+        /// The frame.
+        log_time: u64,
+        /// Why.
+        reason: String,
+    },
+    /// Sizes differ under `--strict`.
+    #[error("prediction `{name}` at log time {log_time} is {pw}x{ph} but the label is {gw}x{gh}")]
+    SizeMismatch {
+        /// The prediction.
+        name: String,
+        /// The frame.
+        log_time: u64,
+        /// Prediction width.
+        pw: u32,
+        /// Prediction height.
+        ph: u32,
+        /// Label width.
+        gw: u32,
+        /// Label height.
+        gh: u32,
+    },
+    /// No frame in common.
+    #[error("prediction `{name}` shares no log time with the ground truth ({pred} prediction frames, {gt} labels)")]
+    NoOverlap {
+        /// The prediction.
+        name: String,
+        /// Its frames.
+        pred: usize,
+        /// Label frames.
+        gt: usize,
+    },
+}
+
+/// Figures of one frame, with `--per-frame`.
+#[derive(Debug, Clone, Serialize)]
+pub struct FrameScore {
+    /// Log time.
+    pub log_time_ns: u64,
+    /// Its figures.
+    pub metrics: Metrics,
+}
+
+/// The score of one prediction.
+#[derive(Debug, Clone, Serialize)]
+pub struct PredictionScore {
+    /// Its name.
+    pub name: String,
+    /// The confusion matrix over all matched frames.
+    #[serde(skip)]
+    pub matrix: ConfusionMatrix,
+    /// The figures.
+    pub metrics: Metrics,
+    /// Frames scored.
+    pub frames: u64,
+    /// Prediction frames without a label, by log time.
+    pub unmatched_pred: Vec<u64>,
+    /// Label frames without a prediction, by log time.
+    pub unmatched_gt: Vec<u64>,
+    /// Frames whose prediction was resized to the label.
+    pub resized: Vec<u64>,
+    /// Per-frame figures, when asked for.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub per_frame: Vec<FrameScore>,
+}
+
+/// Everything a scoring run found.
+#[derive(Debug, Clone, Serialize)]
+pub struct ScoreReport {
+    /// Class names.
+    pub classes: Vec<String>,
+    /// One entry per prediction, in the order given.
+    pub predictions: Vec<PredictionScore>,
+    /// Ground-truth pixels with colours missing from the colour table (scored as ignore).
+    pub unknown_gt_colors: u64,
+}
+
+fn source_err(what: &FrameSource, e: impl std::error::Error + Send + Sync + 'static) -> ScoreError {
+    ScoreError::Source { what: what.describe(), source: Box::new(e) }
+}
+
+/// Label files by log time, for directory and manifest sources.
+fn list_files(src: &FrameSource) -> Result<BTreeMap<u64, PathBuf>, ScoreError> {
+    let mut out = BTreeMap::new();
+    match src {
+        FrameSource::Dir(dir) => {
+            for entry in fs_err::read_dir(dir).map_err(|e| source_err(src, e))? {
+                let path = entry.map_err(|e| source_err(src, e))?.path();
+                if path.extension().is_none_or(|e| e != "png") {
+                    continue;
+                }
+                if let Some(t) = path.file_stem().and_then(|s| s.to_str()).and_then(|s| s.parse::<u64>().ok()) {
+                    out.insert(t, path);
+                }
+            }
+        }
+        FrameSource::Manifest(manifest) => {
+            let text = fs_err::read_to_string(manifest).map_err(|e| source_err(src, e))?;
+            let base = manifest.parent().unwrap_or(Path::new("."));
+            for (i, line) in text.lines().enumerate().filter(|(_, l)| !l.trim().is_empty()) {
+                let v: serde_json::Value = serde_json::from_str(line).map_err(|e| ScoreError::Source {
+                    what: format!("{} line {}", src.describe(), i + 1),
+                    source: Box::new(e),
+                })?;
+                let (Some(t), Some(file)) = (v["log_time_ns"].as_u64(), v["file"].as_str()) else {
+                    return Err(ScoreError::Source {
+                        what: format!("{} line {}", src.describe(), i + 1),
+                        source: "a manifest line needs `log_time_ns` and `file`".into(),
+                    });
+                };
+                out.insert(t, base.join(file));
+            }
+        }
+        FrameSource::Mcap { .. } => {}
+    }
+    Ok(out)
+}
+
+fn read_png(src: &FrameSource, t: u64, path: &Path, colors: Option<&ColorTable>, ignore: u8) -> Result<LabelMap, ScoreError> {
+    let bytes = fs_err::read(path).map_err(|e| source_err(src, e))?;
+    decode_label_png(&bytes, colors, ignore).map_err(|e| ScoreError::Frame {
+        what: format!("`{}`", path.display()),
+        log_time: t,
+        reason: e.to_string(),
+    })
+}
+
+/// Frames of a prediction, loaded in batches by log time.
+enum PredFrames {
+    Files(BTreeMap<u64, PathBuf>),
+    Mcap(BTreeMap<u64, Vec<u8>>, ghlog_mcap::image_msg::ImageSchema),
+}
+
+fn load_pred(src: &FrameSource) -> Result<PredFrames, ScoreError> {
+    match src {
+        FrameSource::Mcap { path, topic } => {
+            let set = LogSet::open(std::slice::from_ref(path)).map_err(|e| source_err(src, e))?;
+            let wanted = topic.clone();
+            let filter = ReadFilter {
+                channels: Some(Arc::new(move |c: &mcap::Channel<'_>| c.topic == wanted)),
+                ..ReadFilter::default()
+            };
+            let mut frames = BTreeMap::new();
+            let mut schema = None;
+            for ev in set.read(&filter).map_err(|e| source_err(src, e))? {
+                let ReadEvent::Message(m) = ev.map_err(|e| source_err(src, e))? else { continue };
+                let s = m.channel.schema.as_ref().and_then(|s| classify(&m.channel.message_encoding, &s.name, &s.encoding));
+                let Some(s) = s else {
+                    return Err(ScoreError::Source {
+                        what: src.describe(),
+                        source: "the topic does not carry image messages".into(),
+                    });
+                };
+                schema = Some(s);
+                // Label messages are small (one byte per pixel); a log's worth fits in memory
+                // only while logs are short, so frames are decoded lazily from the bytes.
+                frames.insert(m.log_time, m.data);
+            }
+            let Some(schema) = schema else {
+                return Err(ScoreError::Source { what: src.describe(), source: "no message on this topic".into() });
+            };
+            Ok(PredFrames::Mcap(frames, schema))
+        }
+        _ => Ok(PredFrames::Files(list_files(src)?)),
+    }
+}
+
+/// Runs a scoring job.
+pub fn score(settings: &ScoreSettings) -> Result<ScoreReport, ScoreError> {
+    let n = settings.classes.len();
+    let gt_files = list_files(&settings.gt)?;
+    if let FrameSource::Mcap { .. } = settings.gt {
+        return Err(ScoreError::Source {
+            what: settings.gt.describe(),
+            source: "ground truth is read from label PNGs (a directory or a manifest)".into(),
+        });
+    }
+    let mut predictions = Vec::new();
+    let mut unknown_gt_colors = 0;
+    for (name, src) in &settings.preds {
+        let pred = load_pred(src)?;
+        let pred_times: BTreeSet<u64> = match &pred {
+            PredFrames::Files(f) => f.keys().copied().collect(),
+            PredFrames::Mcap(f, _) => f.keys().copied().collect(),
+        };
+        let matched: Vec<u64> = pred_times.iter().filter(|t| gt_files.contains_key(t)).copied().collect();
+        if matched.is_empty() {
+            return Err(ScoreError::NoOverlap { name: name.clone(), pred: pred_times.len(), gt: gt_files.len() });
+        }
+        let per_frame: Vec<Result<(u64, ConfusionMatrix, bool, u64), ScoreError>> = matched
+            .par_iter()
+            .map(|&t| {
+                let gt = read_png(&settings.gt, t, &gt_files[&t], settings.gt_colors.as_ref(), settings.ignore)?;
+                let p = match &pred {
+                    PredFrames::Files(f) => read_png(src, t, &f[&t], None, settings.ignore)?,
+                    PredFrames::Mcap(f, schema) => {
+                        let bad = |reason: String| ScoreError::Frame { what: src.describe(), log_time: t, reason };
+                        let msg = decode_image(*schema, &f[&t]).map_err(|e| bad(e.to_string()))?;
+                        decode_label_message(&msg, settings.ignore).map_err(|e| bad(e.to_string()))?
+                    }
+                };
+                let mut resized = false;
+                let p = if (p.width, p.height) != (gt.width, gt.height) {
+                    if settings.strict {
+                        return Err(ScoreError::SizeMismatch {
+                            name: name.clone(),
+                            log_time: t,
+                            pw: p.width,
+                            ph: p.height,
+                            gw: gt.width,
+                            gh: gt.height,
+                        });
+                    }
+                    resized = true;
+                    p.resize_nearest(gt.width, gt.height)
+                } else {
+                    p
+                };
+                let mut m = ConfusionMatrix::new(n, settings.ignore);
+                m.add_frame(&gt.ids, &p.ids);
+                Ok((t, m, resized, gt.unknown_colors))
+            })
+            .collect();
+        let mut total = ConfusionMatrix::new(n, settings.ignore);
+        let mut resized = Vec::new();
+        let mut frames = Vec::new();
+        unknown_gt_colors = 0;
+        for r in per_frame {
+            let (t, m, was_resized, unknown) = r?;
+            total.merge(&m);
+            unknown_gt_colors += unknown;
+            if was_resized {
+                resized.push(t);
+            }
+            if settings.per_frame {
+                frames.push(FrameScore { log_time_ns: t, metrics: m.metrics() });
+            }
+        }
+        predictions.push(PredictionScore {
+            name: name.clone(),
+            metrics: total.metrics(),
+            matrix: total,
+            frames: matched.len() as u64,
+            unmatched_pred: pred_times.iter().filter(|t| !gt_files.contains_key(t)).copied().collect(),
+            unmatched_gt: gt_files.keys().filter(|t| !pred_times.contains(t)).copied().collect(),
+            resized,
+            per_frame: frames,
+        });
+    }
+    Ok(ScoreReport { classes: settings.classes.clone(), predictions, unknown_gt_colors })
+}

@@ -1,0 +1,101 @@
+//! `ghlog score`.
+
+use ghlog_score::job::{score, FrameSource, ScoreSettings};
+use ghlog_score::labels::parse_color_table;
+use ghlog_score::report;
+
+use crate::cli::ScoreArgs;
+use crate::{Hinted, Outcome};
+
+fn settings(args: &ScoreArgs) -> Result<ScoreSettings, Hinted> {
+    let mut preds = Vec::new();
+    for p in &args.preds {
+        let Some((name, path)) = p.split_once('=') else {
+            return Err(Hinted::usage(anyhow::anyhow!(
+                "`--pred {p}` needs a name: `NAME=DIR`, `NAME=manifest.jsonl` or `NAME=LOG.mcap:TOPIC`"
+            )));
+        };
+        if name.is_empty() || preds.iter().any(|(n, _): &(String, FrameSource)| n == name) {
+            return Err(Hinted::usage(anyhow::anyhow!("`--pred {p}`: names must be non-empty and distinct")));
+        }
+        let src = FrameSource::parse(path);
+        if let FrameSource::Mcap { path: log, .. } = &src {
+            if !log.exists() {
+                return Err(Hinted::usage(anyhow::anyhow!("`--pred {p}`: `{}` does not exist", log.display())));
+            }
+        }
+        preds.push((name.to_string(), src));
+    }
+    if args.classes.is_empty() || args.classes.len() > 255 {
+        return Err(Hinted::usage(anyhow::anyhow!("`--classes` needs 1 to 255 names")));
+    }
+    let gt_colors = match &args.gt_colors {
+        Some(path) => {
+            let text = fs_err::read_to_string(path)?;
+            Some(parse_color_table(&text).map_err(|e| anyhow::anyhow!("colour table `{}`: {e}", path.display()))?)
+        }
+        None => None,
+    };
+    Ok(ScoreSettings {
+        gt: FrameSource::parse(&args.gt.to_string_lossy()),
+        preds,
+        classes: args.classes.clone(),
+        ignore: args.ignore,
+        gt_colors,
+        strict: args.strict,
+        per_frame: args.per_frame,
+    })
+}
+
+pub fn run(args: ScoreArgs) -> Result<Outcome, Hinted> {
+    let settings = settings(&args)?;
+    let report = score(&settings).map_err(|e| match e {
+        ghlog_score::job::ScoreError::SizeMismatch { .. } => {
+            Hinted::with_hint(e, "without `--strict` the prediction is resized to the label (nearest)")
+        }
+        ghlog_score::job::ScoreError::NoOverlap { .. } => Hinted::with_hint(
+            e,
+            "frames are matched by log time: label files are named `<log_time_ns>.png`, as `ghlog extract` names frames",
+        ),
+        other => other.into(),
+    })?;
+    if args.json {
+        println!("{}", serde_json::to_string_pretty(&report::json(&report))?);
+    } else {
+        print!("{}", report::table(&report));
+    }
+    if let Some(path) = &args.csv {
+        let tmp = path.with_extension("csv.tmp");
+        fs_err::write(&tmp, report::csv(&report))?;
+        fs_err::rename(&tmp, path)?;
+    }
+    let mut warned = false;
+    for p in &report.predictions {
+        let list = |v: &[u64]| {
+            let shown: Vec<String> = v.iter().take(5).map(u64::to_string).collect();
+            format!("{}{}", shown.join(", "), if v.len() > 5 { format!(", ... ({} in all)", v.len()) } else { String::new() })
+        };
+        if !p.unmatched_pred.is_empty() {
+            eprintln!("warning: `{}`: {} prediction frames have no label: {}", p.name, p.unmatched_pred.len(), list(&p.unmatched_pred));
+            warned = true;
+        }
+        if !p.unmatched_gt.is_empty() {
+            eprintln!("warning: `{}`: {} labels have no prediction: {}", p.name, p.unmatched_gt.len(), list(&p.unmatched_gt));
+            warned = true;
+        }
+        if !p.resized.is_empty() {
+            eprintln!(
+                "warning: `{}`: {} predictions differ in size from their label and were resized (nearest): {}",
+                p.name,
+                p.resized.len(),
+                list(&p.resized)
+            );
+            warned = true;
+        }
+    }
+    if report.unknown_gt_colors > 0 {
+        eprintln!("warning: {} ground-truth pixels have colours missing from the colour table; not scored", report.unknown_gt_colors);
+        warned = true;
+    }
+    Ok(if warned { Outcome::Warnings } else { Outcome::Ok })
+}
