@@ -280,7 +280,12 @@ fn convert(job: &Job, format: OutputFormat, quality: u8) -> Result<Converted<'_>
         ImagePayload::Raw(raw) => {
             let img = decode_raw(raw)?;
             match format {
-                OutputFormat::Jpeg => (jpeg_bytes(&img, quality)?.into(), "jpg", raw.width, raw.height),
+                OutputFormat::Jpeg => (
+                    jpeg_bytes(&img, quality)?.into(),
+                    "jpg",
+                    raw.width,
+                    raw.height,
+                ),
                 _ => (png_bytes(&img)?.into(), "png", raw.width, raw.height),
             }
         }
@@ -294,7 +299,12 @@ fn convert(job: &Job, format: OutputFormat, quality: u8) -> Result<Converted<'_>
                 }
                 (OutputFormat::Jpeg, _) => {
                     let img = decode_compressed(data, fmt)?;
-                    (jpeg_bytes(&img, quality)?.into(), "jpg", img.width(), img.height())
+                    (
+                        jpeg_bytes(&img, quality)?.into(),
+                        "jpg",
+                        img.width(),
+                        img.height(),
+                    )
                 }
                 _ => {
                     let img = decode_compressed(data, fmt)?;
@@ -725,7 +735,8 @@ mod schema_tests {
     #[test]
     fn checked_in_schema_lists_exactly_the_manifest_fields() {
         let schema: serde_json::Value =
-            serde_json::from_str(include_str!("../../../schemas/manifest-line.schema.json")).unwrap();
+            serde_json::from_str(include_str!("../../../schemas/manifest-line.schema.json"))
+                .unwrap();
         let line = ManifestLine {
             topic: "/c".into(),
             log_time_ns: 1,
@@ -739,10 +750,24 @@ mod schema_tests {
             source: "a.mcap".into(),
         };
         let value = serde_json::to_value(&line).unwrap();
-        let mut written: Vec<&str> = value.as_object().unwrap().keys().map(|k| k.as_str()).collect();
-        let mut required: Vec<&str> =
-            schema["required"].as_array().unwrap().iter().map(|v| v.as_str().unwrap()).collect();
-        let mut properties: Vec<&str> = schema["properties"].as_object().unwrap().keys().map(|k| k.as_str()).collect();
+        let mut written: Vec<&str> = value
+            .as_object()
+            .unwrap()
+            .keys()
+            .map(|k| k.as_str())
+            .collect();
+        let mut required: Vec<&str> = schema["required"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|v| v.as_str().unwrap())
+            .collect();
+        let mut properties: Vec<&str> = schema["properties"]
+            .as_object()
+            .unwrap()
+            .keys()
+            .map(|k| k.as_str())
+            .collect();
         written.sort();
         required.sort();
         properties.sort();

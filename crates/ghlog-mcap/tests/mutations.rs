@@ -56,11 +56,24 @@ fn mutate(rng: &mut Rng, input: &[u8]) -> Vec<u8> {
 fn mutated_image_messages_never_panic() {
     let mut rng = Rng(42);
     let mut decoded = 0;
-    for family in [Family::Ros2, Family::Ros1, Family::FoxgloveProtobuf, Family::FoxgloveJson] {
-        for encoding in [FrameEncoding::Raw("bgr8"), FrameEncoding::Raw("mono16"), FrameEncoding::Jpeg, FrameEncoding::Png] {
+    for family in [
+        Family::Ros2,
+        Family::Ros1,
+        Family::FoxgloveProtobuf,
+        Family::FoxgloveJson,
+    ] {
+        for encoding in [
+            FrameEncoding::Raw("bgr8"),
+            FrameEncoding::Raw("mono16"),
+            FrameEncoding::Jpeg,
+            FrameEncoding::Png,
+        ] {
             let spec = LogSpec::new(family, encoding).size(12, 8);
             let (bytes, _) = frame(&spec, 0).unwrap();
-            let schema = ImageSchema { family, kind: encoding.kind() };
+            let schema = ImageSchema {
+                family,
+                kind: encoding.kind(),
+            };
             for _ in 0..3000 {
                 let m = mutate(&mut rng, &bytes);
                 if let Ok(msg) = decode_image(schema, &m) {
@@ -86,7 +99,9 @@ fn mutated_image_messages_never_panic() {
 fn mutated_mcap_files_never_panic() {
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("src.mcap");
-    let mut spec = LogSpec::new(Family::Ros2, FrameEncoding::Raw("rgb8")).frames(4).size(8, 6);
+    let mut spec = LogSpec::new(Family::Ros2, FrameEncoding::Raw("rgb8"))
+        .frames(4)
+        .size(8, 6);
     spec.chunk_size = 512;
     write_log(&path, &spec).unwrap();
     let bytes = std::fs::read(&path).unwrap();

@@ -21,7 +21,11 @@ impl ConfusionMatrix {
     /// unlabelled, as is any prediction outside `0..n`).
     pub fn new(n: usize, ignore: u8) -> Self {
         let n = n.min(255);
-        Self { n, ignore, counts: vec![0; n * (n + 1)] }
+        Self {
+            n,
+            ignore,
+            counts: vec![0; n * (n + 1)],
+        }
     }
 
     /// The ignore id.
@@ -65,7 +69,11 @@ impl ConfusionMatrix {
 
     /// Adds another matrix (associative and commutative: shards merge in any order).
     pub fn merge(&mut self, other: &ConfusionMatrix) {
-        assert_eq!((self.n, self.ignore), (other.n, other.ignore), "merging matrices of different class sets");
+        assert_eq!(
+            (self.n, self.ignore),
+            (other.n, other.ignore),
+            "merging matrices of different class sets"
+        );
         for (a, b) in self.counts.iter_mut().zip(&other.counts) {
             *a += b;
         }
@@ -73,7 +81,10 @@ impl ConfusionMatrix {
 
     /// The rows as nested vectors (for JSON).
     pub fn rows(&self) -> Vec<Vec<u64>> {
-        self.counts.chunks(self.n + 1).map(<[u64]>::to_vec).collect()
+        self.counts
+            .chunks(self.n + 1)
+            .map(<[u64]>::to_vec)
+            .collect()
     }
 
     /// Figures derived from the matrix.
@@ -90,7 +101,13 @@ impl ConfusionMatrix {
             let fp: u64 = (0..n).filter(|&r| r != c).map(|r| self.get(r, c)).sum();
             let fn_labelled: u64 = (0..n).filter(|&p| p != c).map(|p| self.get(c, p)).sum();
             let fn_unlabelled = self.get(c, n);
-            let ratio = |num: u64, den: u64| if den == 0 { None } else { Some(num as f64 / den as f64) };
+            let ratio = |num: u64, den: u64| {
+                if den == 0 {
+                    None
+                } else {
+                    Some(num as f64 / den as f64)
+                }
+            };
             iou.push(ratio(tp, tp + fp + fn_labelled + fn_unlabelled));
             labelled_iou.push(ratio(tp, tp + fp + fn_labelled));
             precision.push(ratio(tp, tp + fp));
@@ -110,9 +127,21 @@ impl ConfusionMatrix {
         Metrics {
             miou: mean(&iou),
             labelled_miou: mean(&labelled_iou),
-            pixel_accuracy: if scored == 0 { None } else { Some(correct as f64 / scored as f64) },
-            labelled_accuracy: if labelled == 0 { None } else { Some(correct as f64 / labelled as f64) },
-            coverage: if scored == 0 { None } else { Some(labelled as f64 / scored as f64) },
+            pixel_accuracy: if scored == 0 {
+                None
+            } else {
+                Some(correct as f64 / scored as f64)
+            },
+            labelled_accuracy: if labelled == 0 {
+                None
+            } else {
+                Some(correct as f64 / labelled as f64)
+            },
+            coverage: if scored == 0 {
+                None
+            } else {
+                Some(labelled as f64 / scored as f64)
+            },
             iou,
             labelled_iou,
             precision,
@@ -169,7 +198,10 @@ mod tests {
         let p = [0, 0, 1, 1, I, 2, 0, 0, 2, 1];
         let mut m = ConfusionMatrix::new(3, I);
         m.add_frame(&t, &p);
-        assert_eq!(m.rows(), vec![vec![2, 1, 0, 0], vec![0, 1, 0, 1], vec![1, 0, 1, 0]]);
+        assert_eq!(
+            m.rows(),
+            vec![vec![2, 1, 0, 0], vec![0, 1, 0, 1], vec![1, 0, 1, 0]]
+        );
         let x = m.metrics();
         // class 0: TP 2, FP 1 (a 2 predicted as 0), FN 1 -> 2/4
         close(x.iou[0], 0.5);
@@ -226,7 +258,10 @@ mod tests {
     fn an_ignore_id_inside_the_class_range_removes_that_class() {
         let mut m = ConfusionMatrix::new(3, 1);
         m.add_frame(&[0, 1, 2, 2], &[0, 0, 1, 2]);
-        assert_eq!(m.rows(), vec![vec![1, 0, 0, 0], vec![0, 0, 0, 0], vec![0, 0, 1, 1]]);
+        assert_eq!(
+            m.rows(),
+            vec![vec![1, 0, 0, 0], vec![0, 0, 0, 0], vec![0, 0, 1, 1]]
+        );
     }
 
     #[test]

@@ -34,7 +34,10 @@ impl FrameSource {
     /// Parses `PATH` or `LOG.mcap:TOPIC`.
     pub fn parse(spec: &str) -> FrameSource {
         if let Some((path, topic)) = spec.split_once(".mcap:") {
-            return FrameSource::Mcap { path: PathBuf::from(format!("{path}.mcap")), topic: topic.to_string() };
+            return FrameSource::Mcap {
+                path: PathBuf::from(format!("{path}.mcap")),
+                topic: topic.to_string(),
+            };
         }
         let p = PathBuf::from(spec);
         if p.extension().is_some_and(|e| e == "jsonl") {
@@ -165,7 +168,10 @@ pub struct ScoreReport {
 }
 
 fn source_err(what: &FrameSource, e: impl std::error::Error + Send + Sync + 'static) -> ScoreError {
-    ScoreError::Source { what: what.describe(), source: Box::new(e) }
+    ScoreError::Source {
+        what: what.describe(),
+        source: Box::new(e),
+    }
 }
 
 /// Label files by log time, for directory and manifest sources.
@@ -178,7 +184,11 @@ fn list_files(src: &FrameSource) -> Result<BTreeMap<u64, PathBuf>, ScoreError> {
                 if path.extension().is_none_or(|e| e != "png") {
                     continue;
                 }
-                if let Some(t) = path.file_stem().and_then(|s| s.to_str()).and_then(|s| s.parse::<u64>().ok()) {
+                if let Some(t) = path
+                    .file_stem()
+                    .and_then(|s| s.to_str())
+                    .and_then(|s| s.parse::<u64>().ok())
+                {
                     out.insert(t, path);
                 }
             }
@@ -186,11 +196,16 @@ fn list_files(src: &FrameSource) -> Result<BTreeMap<u64, PathBuf>, ScoreError> {
         FrameSource::Manifest(manifest) => {
             let text = fs_err::read_to_string(manifest).map_err(|e| source_err(src, e))?;
             let base = manifest.parent().unwrap_or(Path::new("."));
-            for (i, line) in text.lines().enumerate().filter(|(_, l)| !l.trim().is_empty()) {
-                let v: serde_json::Value = serde_json::from_str(line).map_err(|e| ScoreError::Source {
-                    what: format!("{} line {}", src.describe(), i + 1),
-                    source: Box::new(e),
-                })?;
+            for (i, line) in text
+                .lines()
+                .enumerate()
+                .filter(|(_, l)| !l.trim().is_empty())
+            {
+                let v: serde_json::Value =
+                    serde_json::from_str(line).map_err(|e| ScoreError::Source {
+                        what: format!("{} line {}", src.describe(), i + 1),
+                        source: Box::new(e),
+                    })?;
                 let (Some(t), Some(file)) = (v["log_time_ns"].as_u64(), v["file"].as_str()) else {
                     return Err(ScoreError::Source {
                         what: format!("{} line {}", src.describe(), i + 1),
@@ -205,7 +220,13 @@ fn list_files(src: &FrameSource) -> Result<BTreeMap<u64, PathBuf>, ScoreError> {
     Ok(out)
 }
 
-fn read_png(src: &FrameSource, t: u64, path: &Path, colors: Option<&ColorTable>, ignore: u8) -> Result<LabelMap, ScoreError> {
+fn read_png(
+    src: &FrameSource,
+    t: u64,
+    path: &Path,
+    colors: Option<&ColorTable>,
+    ignore: u8,
+) -> Result<LabelMap, ScoreError> {
     let bytes = fs_err::read(path).map_err(|e| source_err(src, e))?;
     decode_label_png(&bytes, colors, ignore).map_err(|e| ScoreError::Frame {
         what: format!("`{}`", path.display()),
@@ -232,8 +253,14 @@ fn load_pred(src: &FrameSource) -> Result<PredFrames, ScoreError> {
             let mut frames = BTreeMap::new();
             let mut schema = None;
             for ev in set.read(&filter).map_err(|e| source_err(src, e))? {
-                let ReadEvent::Message(m) = ev.map_err(|e| source_err(src, e))? else { continue };
-                let s = m.channel.schema.as_ref().and_then(|s| classify(&m.channel.message_encoding, &s.name, &s.encoding));
+                let ReadEvent::Message(m) = ev.map_err(|e| source_err(src, e))? else {
+                    continue;
+                };
+                let s = m
+                    .channel
+                    .schema
+                    .as_ref()
+                    .and_then(|s| classify(&m.channel.message_encoding, &s.name, &s.encoding));
                 let Some(s) = s else {
                     return Err(ScoreError::Source {
                         what: src.describe(),
@@ -246,7 +273,10 @@ fn load_pred(src: &FrameSource) -> Result<PredFrames, ScoreError> {
                 frames.insert(m.log_time, m.data);
             }
             let Some(schema) = schema else {
-                return Err(ScoreError::Source { what: src.describe(), source: "no message on this topic".into() });
+                return Err(ScoreError::Source {
+                    what: src.describe(),
+                    source: "no message on this topic".into(),
+                });
             };
             Ok(PredFrames::Mcap(frames, schema))
         }
@@ -272,20 +302,39 @@ pub fn score(settings: &ScoreSettings) -> Result<ScoreReport, ScoreError> {
             PredFrames::Files(f) => f.keys().copied().collect(),
             PredFrames::Mcap(f, _) => f.keys().copied().collect(),
         };
-        let matched: Vec<u64> = pred_times.iter().filter(|t| gt_files.contains_key(t)).copied().collect();
+        let matched: Vec<u64> = pred_times
+            .iter()
+            .filter(|t| gt_files.contains_key(t))
+            .copied()
+            .collect();
         if matched.is_empty() {
-            return Err(ScoreError::NoOverlap { name: name.clone(), pred: pred_times.len(), gt: gt_files.len() });
+            return Err(ScoreError::NoOverlap {
+                name: name.clone(),
+                pred: pred_times.len(),
+                gt: gt_files.len(),
+            });
         }
         let per_frame: Vec<Result<(u64, ConfusionMatrix, bool, u64), ScoreError>> = matched
             .par_iter()
             .map(|&t| {
-                let gt = read_png(&settings.gt, t, &gt_files[&t], settings.gt_colors.as_ref(), settings.ignore)?;
+                let gt = read_png(
+                    &settings.gt,
+                    t,
+                    &gt_files[&t],
+                    settings.gt_colors.as_ref(),
+                    settings.ignore,
+                )?;
                 let p = match &pred {
                     PredFrames::Files(f) => read_png(src, t, &f[&t], None, settings.ignore)?,
                     PredFrames::Mcap(f, schema) => {
-                        let bad = |reason: String| ScoreError::Frame { what: src.describe(), log_time: t, reason };
+                        let bad = |reason: String| ScoreError::Frame {
+                            what: src.describe(),
+                            log_time: t,
+                            reason,
+                        };
                         let msg = decode_image(*schema, &f[&t]).map_err(|e| bad(e.to_string()))?;
-                        decode_label_message(&msg, settings.ignore).map_err(|e| bad(e.to_string()))?
+                        decode_label_message(&msg, settings.ignore)
+                            .map_err(|e| bad(e.to_string()))?
                     }
                 };
                 let mut resized = false;
@@ -322,7 +371,10 @@ pub fn score(settings: &ScoreSettings) -> Result<ScoreReport, ScoreError> {
                 resized.push(t);
             }
             if settings.per_frame {
-                frames.push(FrameScore { log_time_ns: t, metrics: m.metrics() });
+                frames.push(FrameScore {
+                    log_time_ns: t,
+                    metrics: m.metrics(),
+                });
             }
         }
         predictions.push(PredictionScore {
@@ -330,11 +382,23 @@ pub fn score(settings: &ScoreSettings) -> Result<ScoreReport, ScoreError> {
             metrics: total.metrics(),
             matrix: total,
             frames: matched.len() as u64,
-            unmatched_pred: pred_times.iter().filter(|t| !gt_files.contains_key(t)).copied().collect(),
-            unmatched_gt: gt_files.keys().filter(|t| !pred_times.contains(t)).copied().collect(),
+            unmatched_pred: pred_times
+                .iter()
+                .filter(|t| !gt_files.contains_key(t))
+                .copied()
+                .collect(),
+            unmatched_gt: gt_files
+                .keys()
+                .filter(|t| !pred_times.contains(t))
+                .copied()
+                .collect(),
             resized,
             per_frame: frames,
         });
     }
-    Ok(ScoreReport { classes: settings.classes.clone(), predictions, unknown_gt_colors })
+    Ok(ScoreReport {
+        classes: settings.classes.clone(),
+        predictions,
+        unknown_gt_colors,
+    })
 }

@@ -15,7 +15,9 @@ pub enum LabelError {
     #[error("an {0} label image needs a colour table (`--gt-colors`); class-id labels are 8-bit grey or palette PNGs")]
     NeedsColors(&'static str),
     /// A layout that cannot hold class ids.
-    #[error("a {0} PNG cannot hold class ids (use 8-bit grey, palette or RGB with a colour table)")]
+    #[error(
+        "a {0} PNG cannot hold class ids (use 8-bit grey, palette or RGB with a colour table)"
+    )]
     Unsupported(String),
     /// A raw label message that is not 8-bit single channel.
     #[error("label message encoding `{0}` is not mono8 / 8UC1")]
@@ -42,27 +44,43 @@ impl LabelMap {
     /// Nearest-neighbour resize (pixel centres), as label maps must never be interpolated.
     pub fn resize_nearest(&self, width: u32, height: u32) -> LabelMap {
         let (sw, sh) = (self.width as u64, self.height as u64);
-        let xs: Vec<usize> =
-            (0..u64::from(width)).map(|x| ((2 * x + 1) * sw / (2 * u64::from(width))) as usize).collect();
+        let xs: Vec<usize> = (0..u64::from(width))
+            .map(|x| ((2 * x + 1) * sw / (2 * u64::from(width))) as usize)
+            .collect();
         let mut ids = Vec::with_capacity(width as usize * height as usize);
         for y in 0..u64::from(height) {
             let sy = ((2 * y + 1) * sh / (2 * u64::from(height))) as usize;
             let row = &self.ids[sy * sw as usize..(sy + 1) * sw as usize];
             ids.extend(xs.iter().map(|&x| row[x]));
         }
-        LabelMap { width, height, ids, unknown_colors: 0 }
+        LabelMap {
+            width,
+            height,
+            ids,
+            unknown_colors: 0,
+        }
     }
 }
 
 /// Decodes a label PNG. Grey and palette images give their values / indices; RGB(A) images go
 /// through `colors`, unknown colours becoming `ignore` (and counted).
-pub fn decode_label_png(bytes: &[u8], colors: Option<&ColorTable>, ignore: u8) -> Result<LabelMap, LabelError> {
+pub fn decode_label_png(
+    bytes: &[u8],
+    colors: Option<&ColorTable>,
+    ignore: u8,
+) -> Result<LabelMap, LabelError> {
     let mut decoder = png::Decoder::new(Cursor::new(bytes));
     decoder.set_transformations(png::Transformations::IDENTITY);
-    let mut reader = decoder.read_info().map_err(|e| LabelError::Png(e.to_string()))?;
-    let size = reader.output_buffer_size().ok_or_else(|| LabelError::Png("image too large".into()))?;
+    let mut reader = decoder
+        .read_info()
+        .map_err(|e| LabelError::Png(e.to_string()))?;
+    let size = reader
+        .output_buffer_size()
+        .ok_or_else(|| LabelError::Png("image too large".into()))?;
     let mut buf = vec![0; size];
-    let info = reader.next_frame(&mut buf).map_err(|e| LabelError::Png(e.to_string()))?;
+    let info = reader
+        .next_frame(&mut buf)
+        .map_err(|e| LabelError::Png(e.to_string()))?;
     let (w, h) = (info.width as usize, info.height as usize);
     let line = info.line_size;
     use png::{BitDepth, ColorType};
@@ -74,7 +92,10 @@ pub fn decode_label_png(bytes: &[u8], colors: Option<&ColorTable>, ignore: u8) -
                 ids.extend_from_slice(&buf[y * line..y * line + w]);
             }
         }
-        (ColorType::Grayscale | ColorType::Indexed, depth @ (BitDepth::One | BitDepth::Two | BitDepth::Four)) => {
+        (
+            ColorType::Grayscale | ColorType::Indexed,
+            depth @ (BitDepth::One | BitDepth::Two | BitDepth::Four),
+        ) => {
             let bits = depth as usize;
             let mask = (1u16 << bits) as u8 - 1;
             for y in 0..h {
@@ -88,16 +109,26 @@ pub fn decode_label_png(bytes: &[u8], colors: Option<&ColorTable>, ignore: u8) -
         }
         (ColorType::GrayscaleAlpha, BitDepth::Eight) => {
             for y in 0..h {
-                ids.extend(buf[y * line..y * line + 2 * w].chunks_exact(2).map(|p| p[0]));
+                ids.extend(
+                    buf[y * line..y * line + 2 * w]
+                        .chunks_exact(2)
+                        .map(|p| p[0]),
+                );
             }
         }
         (ColorType::Rgb | ColorType::Rgba, BitDepth::Eight) => {
-            let colors = colors.ok_or(LabelError::NeedsColors(if info.color_type == ColorType::Rgb {
-                "RGB"
+            let colors = colors.ok_or(LabelError::NeedsColors(
+                if info.color_type == ColorType::Rgb {
+                    "RGB"
+                } else {
+                    "RGBA"
+                },
+            ))?;
+            let bpp = if info.color_type == ColorType::Rgb {
+                3
             } else {
-                "RGBA"
-            }))?;
-            let bpp = if info.color_type == ColorType::Rgb { 3 } else { 4 };
+                4
+            };
             for y in 0..h {
                 for p in buf[y * line..y * line + bpp * w].chunks_exact(bpp) {
                     match colors.get(&[p[0], p[1], p[2]]) {
@@ -112,11 +143,19 @@ pub fn decode_label_png(bytes: &[u8], colors: Option<&ColorTable>, ignore: u8) -
         }
         (ct, depth) => return Err(LabelError::Unsupported(format!("{ct:?} {depth:?}-bit"))),
     }
-    Ok(LabelMap { width: info.width, height: info.height, ids, unknown_colors: unknown })
+    Ok(LabelMap {
+        width: info.width,
+        height: info.height,
+        ids,
+        unknown_colors: unknown,
+    })
 }
 
 /// A label map from an image message of a log (raw mono8 / 8UC1, or a PNG payload).
-pub fn decode_label_message(msg: &ghlog_mcap::image_msg::ImageMessage<'_>, ignore: u8) -> Result<LabelMap, LabelError> {
+pub fn decode_label_message(
+    msg: &ghlog_mcap::image_msg::ImageMessage<'_>,
+    ignore: u8,
+) -> Result<LabelMap, LabelError> {
     use ghlog_mcap::image_msg::ImagePayload;
     match &msg.payload {
         ImagePayload::Raw(raw) => {
@@ -128,7 +167,12 @@ pub fn decode_label_message(msg: &ghlog_mcap::image_msg::ImageMessage<'_>, ignor
             for y in 0..h {
                 ids.extend_from_slice(&raw.data[y * step..y * step + w]);
             }
-            Ok(LabelMap { width: raw.width, height: raw.height, ids, unknown_colors: 0 })
+            Ok(LabelMap {
+                width: raw.width,
+                height: raw.height,
+                ids,
+                unknown_colors: 0,
+            })
         }
         ImagePayload::Compressed { data, .. } => decode_label_png(data, None, ignore),
     }
@@ -159,7 +203,14 @@ pub fn parse_color_table(text: &str) -> Result<ColorTable, String> {
 mod tests {
     use super::*;
 
-    fn png_bytes(w: u32, h: u32, ct: png::ColorType, depth: png::BitDepth, palette: Option<Vec<u8>>, data: &[u8]) -> Vec<u8> {
+    fn png_bytes(
+        w: u32,
+        h: u32,
+        ct: png::ColorType,
+        depth: png::BitDepth,
+        palette: Option<Vec<u8>>,
+        data: &[u8],
+    ) -> Vec<u8> {
         let mut out = Vec::new();
         {
             let mut enc = png::Encoder::new(&mut out, w, h);
@@ -178,16 +229,36 @@ mod tests {
     fn palette_pngs_give_indices_not_colours() {
         // Palette: index 0 green, 1 grey, 2 brown; pixels 2 0 1 0.
         let palette = vec![0, 200, 0, 128, 128, 128, 120, 80, 40];
-        let bytes = png_bytes(2, 2, png::ColorType::Indexed, png::BitDepth::Eight, Some(palette), &[2, 0, 1, 0]);
-        assert_eq!(decode_label_png(&bytes, None, 255).unwrap().ids, vec![2, 0, 1, 0]);
+        let bytes = png_bytes(
+            2,
+            2,
+            png::ColorType::Indexed,
+            png::BitDepth::Eight,
+            Some(palette),
+            &[2, 0, 1, 0],
+        );
+        assert_eq!(
+            decode_label_png(&bytes, None, 255).unwrap().ids,
+            vec![2, 0, 1, 0]
+        );
     }
 
     #[test]
     fn packed_two_bit_palette_rows_unpack() {
         // width 3 at 2 bits: one byte per row, pixels 1 2 3 then padding.
         let palette = vec![0; 12];
-        let bytes = png_bytes(3, 1, png::ColorType::Indexed, png::BitDepth::Two, Some(palette), &[0b0110_1100]);
-        assert_eq!(decode_label_png(&bytes, None, 255).unwrap().ids, vec![1, 2, 3]);
+        let bytes = png_bytes(
+            3,
+            1,
+            png::ColorType::Indexed,
+            png::BitDepth::Two,
+            Some(palette),
+            &[0b0110_1100],
+        );
+        assert_eq!(
+            decode_label_png(&bytes, None, 255).unwrap().ids,
+            vec![1, 2, 3]
+        );
     }
 
     #[test]
@@ -204,14 +275,24 @@ mod tests {
 
     #[test]
     fn nearest_resize_picks_pixel_centres() {
-        let m = LabelMap { width: 4, height: 2, ids: vec![0, 1, 2, 3, 4, 5, 6, 7], unknown_colors: 0 };
+        let m = LabelMap {
+            width: 4,
+            height: 2,
+            ids: vec![0, 1, 2, 3, 4, 5, 6, 7],
+            unknown_colors: 0,
+        };
         // Destination centre (0.5, 0.5) maps to source (1.0, 1.0): column 1, row 1.
         assert_eq!(m.resize_nearest(2, 1).ids, vec![5, 7]);
-        assert_eq!(m.resize_nearest(8, 2).ids, vec![0, 0, 1, 1, 2, 2, 3, 3, 4, 4, 5, 5, 6, 6, 7, 7]);
+        assert_eq!(
+            m.resize_nearest(8, 2).ids,
+            vec![0, 0, 1, 1, 2, 2, 3, 3, 4, 4, 5, 5, 6, 6, 7, 7]
+        );
     }
 
     #[test]
     fn bad_colour_keys_are_named() {
-        assert!(parse_color_table(r#"{"green": 0}"#).unwrap_err().contains("green"));
+        assert!(parse_color_table(r#"{"green": 0}"#)
+            .unwrap_err()
+            .contains("green"));
     }
 }

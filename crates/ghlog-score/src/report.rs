@@ -8,7 +8,13 @@ fn fmt(v: Option<f64>) -> String {
 
 /// The best value of each column, to mark it.
 fn best(values: &[Option<f64>]) -> Option<f64> {
-    values.iter().flatten().copied().fold(None, |acc: Option<f64>, v| Some(acc.map_or(v, |a| a.max(v))))
+    values
+        .iter()
+        .flatten()
+        .copied()
+        .fold(None, |acc: Option<f64>, v| {
+            Some(acc.map_or(v, |a| a.max(v)))
+        })
 }
 
 /// A table: rows are predictions, columns class IoUs (%), mIoU, pixel accuracy, coverage and
@@ -19,16 +25,46 @@ pub fn table(report: &ScoreReport) -> String {
     let columns: Vec<Vec<Option<f64>>> = {
         let mut cols = Vec::new();
         for c in 0..report.classes.len() {
-            cols.push(report.predictions.iter().map(|p| p.metrics.iou[c]).collect());
+            cols.push(
+                report
+                    .predictions
+                    .iter()
+                    .map(|p| p.metrics.iou[c])
+                    .collect(),
+            );
         }
         cols.push(report.predictions.iter().map(|p| p.metrics.miou).collect());
-        cols.push(report.predictions.iter().map(|p| p.metrics.pixel_accuracy).collect());
-        cols.push(report.predictions.iter().map(|p| p.metrics.coverage).collect());
-        cols.push(report.predictions.iter().map(|p| p.metrics.labelled_miou).collect());
+        cols.push(
+            report
+                .predictions
+                .iter()
+                .map(|p| p.metrics.pixel_accuracy)
+                .collect(),
+        );
+        cols.push(
+            report
+                .predictions
+                .iter()
+                .map(|p| p.metrics.coverage)
+                .collect(),
+        );
+        cols.push(
+            report
+                .predictions
+                .iter()
+                .map(|p| p.metrics.labelled_miou)
+                .collect(),
+        );
         cols
     };
     let marks: Vec<Option<f64>> = columns.iter().map(|c| best(c)).collect();
-    let name_w = report.predictions.iter().map(|p| p.name.len()).max().unwrap_or(10).max(10);
+    let name_w = report
+        .predictions
+        .iter()
+        .map(|p| p.name.len())
+        .max()
+        .unwrap_or(10)
+        .max(10);
     let widths: Vec<usize> = headers.iter().map(|h| h.len().max(7)).collect();
     let mut out = format!("{:name_w$}", "prediction");
     for (h, w) in headers.iter().zip(&widths) {
@@ -46,7 +82,9 @@ pub fn table(report: &ScoreReport) -> String {
         }
         out.push_str(&format!("  {:>6}\n", p.frames));
     }
-    out.push_str("IoU and accuracy in %; * best in column; - undefined (class absent from both sides)\n");
+    out.push_str(
+        "IoU and accuracy in %; * best in column; - undefined (class absent from both sides)\n",
+    );
     out
 }
 
@@ -56,7 +94,9 @@ pub fn csv(report: &ScoreReport) -> String {
     for c in &report.classes {
         out.push_str(&format!(",iou_{c}"));
     }
-    out.push_str(",miou,pixel_accuracy,coverage,labelled_miou,frames,scored_pixels,labelled_pixels\n");
+    out.push_str(
+        ",miou,pixel_accuracy,coverage,labelled_miou,frames,scored_pixels,labelled_pixels\n",
+    );
     let f = |v: Option<f64>| v.map_or_else(String::new, |x| format!("{x}"));
     for p in &report.predictions {
         out.push_str(&p.name.replace(',', "_"));
@@ -82,7 +122,12 @@ pub fn csv(report: &ScoreReport) -> String {
 /// class, then `unlabelled`).
 pub fn json(report: &ScoreReport) -> serde_json::Value {
     let by_class = |v: &[Option<f64>]| -> serde_json::Map<String, serde_json::Value> {
-        report.classes.iter().zip(v).map(|(c, x)| (c.clone(), serde_json::json!(x))).collect()
+        report
+            .classes
+            .iter()
+            .zip(v)
+            .map(|(c, x)| (c.clone(), serde_json::json!(x)))
+            .collect()
     };
     let preds: Vec<serde_json::Value> = report
         .predictions

@@ -32,7 +32,11 @@ pub struct ScoreArgs {
     #[arg(long = "pred", value_name = "NAME=PATH[:TOPIC]", required = true)]
     pub preds: Vec<String>,
     /// Target class names, ids 0, 1, 2, ... in order.
-    #[arg(long, value_delimiter = ',', default_value = "plant,artificial_object,ground")]
+    #[arg(
+        long,
+        value_delimiter = ',',
+        default_value = "plant,artificial_object,ground"
+    )]
     pub classes: Vec<String>,
     /// Label id of pixels that are not scored (ground truth) or unlabelled (prediction).
     #[arg(long, default_value_t = 255)]

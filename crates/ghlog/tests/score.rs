@@ -8,49 +8,86 @@
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
-use ghlog_mcap::image_msg::{encode_image, Family, ImageKind, ImageMessage, ImagePayload, RawImage, Stamp};
+use ghlog_mcap::image_msg::{
+    encode_image, Family, ImageKind, ImageMessage, ImagePayload, RawImage, Stamp,
+};
 use image::GrayImage;
 
 fn ghlog(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_ghlog")).args(args).output().unwrap()
+    Command::new(env!("CARGO_BIN_EXE_ghlog"))
+        .args(args)
+        .output()
+        .unwrap()
 }
 
 fn workspace() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("../..").canonicalize().unwrap()
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../..")
+        .canonicalize()
+        .unwrap()
 }
 
 fn python() -> Option<PathBuf> {
-    let candidates: Vec<PathBuf> =
-        std::env::var_os("GHLOG_PYTHON").map(PathBuf::from).into_iter().chain([workspace().join(".venv/bin/python")]).collect();
+    let candidates: Vec<PathBuf> = std::env::var_os("GHLOG_PYTHON")
+        .map(PathBuf::from)
+        .into_iter()
+        .chain([workspace().join(".venv/bin/python")])
+        .collect();
     candidates.into_iter().find(|p| {
-        Command::new(p).args(["-c", "import numpy, PIL"]).output().is_ok_and(|o| o.status.success())
+        Command::new(p)
+            .args(["-c", "import numpy, PIL"])
+            .output()
+            .is_ok_and(|o| o.status.success())
     })
 }
 
 fn write_label(dir: &Path, t: u64, w: u32, h: u32, f: impl Fn(u32, u32) -> u8) {
     std::fs::create_dir_all(dir).unwrap();
-    GrayImage::from_fn(w, h, |x, y| image::Luma([f(x, y)])).save(dir.join(format!("{t}.png"))).unwrap();
+    GrayImage::from_fn(w, h, |x, y| image::Luma([f(x, y)]))
+        .save(dir.join(format!("{t}.png")))
+        .unwrap();
 }
 
 fn json_of(o: &Output) -> serde_json::Value {
-    assert!(matches!(o.status.code(), Some(0 | 3)), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(
+        matches!(o.status.code(), Some(0 | 3)),
+        "{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
     serde_json::from_slice(&o.stdout).unwrap()
 }
 
 #[test]
 fn figures_agree_with_an_independent_numpy_scorer() {
     let Some(py) = python() else {
-        assert!(std::env::var("GHLOG_REQUIRE_INTEROP").as_deref() != Ok("1"), "no Python with numpy and Pillow");
+        assert!(
+            std::env::var("GHLOG_REQUIRE_INTEROP").as_deref() != Ok("1"),
+            "no Python with numpy and Pillow"
+        );
         eprintln!("SKIPPED figures_agree_with_an_independent_numpy_scorer: no Python with numpy and Pillow");
         return;
     };
     let dir = tempfile::tempdir().unwrap();
-    let o = Command::new(&py).arg(workspace().join("tests/interop/score_numpy.py")).arg("write").arg(dir.path()).output().unwrap();
+    let o = Command::new(&py)
+        .arg(workspace().join("tests/interop/score_numpy.py"))
+        .arg("write")
+        .arg(dir.path())
+        .output()
+        .unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    let want: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(dir.path().join("expected.json")).unwrap()).unwrap();
+    let want: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.path().join("expected.json")).unwrap())
+            .unwrap();
     let gt = dir.path().join("gt");
     let pred = format!("noisy={}", dir.path().join("pred").display());
-    let got = json_of(&ghlog(&["score", "--gt", gt.to_str().unwrap(), "--pred", &pred, "--json"]));
+    let got = json_of(&ghlog(&[
+        "score",
+        "--gt",
+        gt.to_str().unwrap(),
+        "--pred",
+        &pred,
+        "--json",
+    ]));
     let p = &got["predictions"][0];
     let classes = ["plant", "artificial_object", "ground"];
     let close = |a: &serde_json::Value, b: &serde_json::Value, what: &str| {
@@ -62,9 +99,17 @@ fn figures_agree_with_an_independent_numpy_scorer() {
         close(&p["labelled"]["iou"][c], &want["labelled_iou"][i], c);
     }
     close(&p["miou"], &want["miou"], "miou");
-    close(&p["pixel_accuracy"], &want["pixel_accuracy"], "pixel_accuracy");
+    close(
+        &p["pixel_accuracy"],
+        &want["pixel_accuracy"],
+        "pixel_accuracy",
+    );
     close(&p["coverage"], &want["coverage"], "coverage");
-    close(&p["labelled"]["miou"], &want["labelled_miou"], "labelled miou");
+    close(
+        &p["labelled"]["miou"],
+        &want["labelled_miou"],
+        "labelled miou",
+    );
     assert_eq!(p["confusion"]["matrix"], want["matrix"]);
     assert_eq!(p["counts"]["frames"], 12);
 }
@@ -87,7 +132,10 @@ fn hand_made_frames_give_hand_computed_figures_and_a_table() {
     assert_eq!(x["labelled"]["iou"]["ground"], serde_json::Value::Null);
     let o = ghlog(&[&args[..], &[p.as_str()]].concat());
     let table = String::from_utf8_lossy(&o.stdout);
-    assert!(table.contains("plant") && table.contains("50.0") && table.contains("75.0"), "{table}");
+    assert!(
+        table.contains("plant") && table.contains("50.0") && table.contains("75.0"),
+        "{table}"
+    );
 }
 
 #[test]
@@ -99,26 +147,55 @@ fn unmatched_frames_are_listed_and_sizes_resized_or_refused() {
     write_label(&pred, 1, 4, 2, |x, _| (x / 2) as u8); // half size, same layout
     write_label(&pred, 3, 8, 4, |_, _| 0);
     let p = format!("small={}", pred.display());
-    let o = ghlog(&["score", "--gt", gt.to_str().unwrap(), "--pred", &p, "--json"]);
+    let o = ghlog(&[
+        "score",
+        "--gt",
+        gt.to_str().unwrap(),
+        "--pred",
+        &p,
+        "--json",
+    ]);
     assert_eq!(o.status.code(), Some(3));
     let err = String::from_utf8_lossy(&o.stderr);
-    assert!(err.contains("1 prediction frames have no label: 3"), "{err}");
+    assert!(
+        err.contains("1 prediction frames have no label: 3"),
+        "{err}"
+    );
     assert!(err.contains("1 labels have no prediction: 2"), "{err}");
     assert!(err.contains("resized"), "{err}");
     let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
     assert_eq!(v["predictions"][0]["iou"]["plant"], 1.0);
     assert_eq!(v["predictions"][0]["iou"]["artificial_object"], 1.0);
-    let o = ghlog(&["score", "--gt", gt.to_str().unwrap(), "--pred", &p, "--strict"]);
+    let o = ghlog(&[
+        "score",
+        "--gt",
+        gt.to_str().unwrap(),
+        "--pred",
+        &p,
+        "--strict",
+    ]);
     assert_eq!(o.status.code(), Some(1));
     assert!(String::from_utf8_lossy(&o.stderr).contains("is 4x2 but the label is 8x4"));
     // No frame in common.
     let other = dir.path().join("other");
     write_label(&other, 99, 8, 4, |_, _| 0);
-    let o = ghlog(&["score", "--gt", gt.to_str().unwrap(), "--pred", &format!("x={}", other.display())]);
+    let o = ghlog(&[
+        "score",
+        "--gt",
+        gt.to_str().unwrap(),
+        "--pred",
+        &format!("x={}", other.display()),
+    ]);
     assert_eq!(o.status.code(), Some(1));
     assert!(String::from_utf8_lossy(&o.stderr).contains("shares no log time"));
     // Usage errors.
-    let o = ghlog(&["score", "--gt", gt.to_str().unwrap(), "--pred", pred.to_str().unwrap()]);
+    let o = ghlog(&[
+        "score",
+        "--gt",
+        gt.to_str().unwrap(),
+        "--pred",
+        pred.to_str().unwrap(),
+    ]);
     assert_eq!(o.status.code(), Some(2));
 }
 
@@ -128,16 +205,31 @@ fn an_mcap_label_topic_scores_like_the_same_labels_as_pngs() {
     let (gt, pngs) = (dir.path().join("gt"), dir.path().join("pngs"));
     let log = dir.path().join("labels.mcap");
     let schema = ghlog_mcap::schemas::image_schema(Family::Ros2, ImageKind::Raw);
-    let mut w = mcap::Writer::new(std::io::BufWriter::new(std::fs::File::create(&log).unwrap())).unwrap();
-    let sid = w.add_schema(schema.name, schema.encoding, &schema.data).unwrap();
-    let ch = w.add_channel(sid, "/camera/pseudolabel", "cdr", &Default::default()).unwrap();
+    let mut w = mcap::Writer::new(std::io::BufWriter::new(
+        std::fs::File::create(&log).unwrap(),
+    ))
+    .unwrap();
+    let sid = w
+        .add_schema(schema.name, schema.encoding, &schema.data)
+        .unwrap();
+    let ch = w
+        .add_channel(sid, "/camera/pseudolabel", "cdr", &Default::default())
+        .unwrap();
     for i in 0..5u64 {
         let t = 1_000 + i;
         let truth = move |x: u32, y: u32| ((x + y + i as u32) % 4) as u8; // 3 = other: not scored
-        let guess = move |x: u32, y: u32| if (x * y) % 5 == 0 { 255 } else { ((x + i as u32) % 3) as u8 };
+        let guess = move |x: u32, y: u32| {
+            if (x * y).is_multiple_of(5) {
+                255
+            } else {
+                ((x + i as u32) % 3) as u8
+            }
+        };
         write_label(&gt, t, 10, 6, truth);
         write_label(&pngs, t, 10, 6, guess);
-        let data: Vec<u8> = (0..6).flat_map(|y| (0..10).map(move |x| guess(x, y))).collect();
+        let data: Vec<u8> = (0..6)
+            .flat_map(|y| (0..10).map(move |x| guess(x, y)))
+            .collect();
         let msg = ImageMessage {
             stamp: Stamp::from_nanos(t),
             frame_id: "camera".into(),
@@ -151,7 +243,12 @@ fn an_mcap_label_topic_scores_like_the_same_labels_as_pngs() {
             }),
         };
         w.write_to_known_channel(
-            &mcap::records::MessageHeader { channel_id: ch, sequence: i as u32, log_time: t, publish_time: t },
+            &mcap::records::MessageHeader {
+                channel_id: ch,
+                sequence: i as u32,
+                log_time: t,
+                publish_time: t,
+            },
             &encode_image(Family::Ros2, &msg),
         )
         .unwrap();
@@ -160,7 +257,16 @@ fn an_mcap_label_topic_scores_like_the_same_labels_as_pngs() {
     drop(w);
     let topic = format!("log={}:/camera/pseudolabel", log.display());
     let dir_pred = format!("pngs={}", pngs.display());
-    let v = json_of(&ghlog(&["score", "--gt", gt.to_str().unwrap(), "--pred", &topic, "--pred", &dir_pred, "--json"]));
+    let v = json_of(&ghlog(&[
+        "score",
+        "--gt",
+        gt.to_str().unwrap(),
+        "--pred",
+        &topic,
+        "--pred",
+        &dir_pred,
+        "--json",
+    ]));
     let (a, b) = (&v["predictions"][0], &v["predictions"][1]);
     assert_eq!(a["counts"]["frames"], 5);
     assert_eq!(a["confusion"], b["confusion"]);
@@ -172,12 +278,22 @@ fn an_mcap_label_topic_scores_like_the_same_labels_as_pngs() {
 fn shared_camvid_labels_are_read() {
     let labels = workspace().join("../shared/data/mcap/labels");
     if !labels.exists() {
-        eprintln!("SKIPPED shared_camvid_labels_are_read: {} not found", labels.display());
+        eprintln!(
+            "SKIPPED shared_camvid_labels_are_read: {} not found",
+            labels.display()
+        );
         return;
     }
     // The labels scored against themselves must be perfect, with every class present.
     let p = format!("self={}", labels.display());
-    let v = json_of(&ghlog(&["score", "--gt", labels.to_str().unwrap(), "--pred", &p, "--json"]));
+    let v = json_of(&ghlog(&[
+        "score",
+        "--gt",
+        labels.to_str().unwrap(),
+        "--pred",
+        &p,
+        "--json",
+    ]));
     let x = &v["predictions"][0];
     assert_eq!(x["counts"]["frames"], 60);
     assert_eq!(x["miou"], 1.0);

@@ -16,23 +16,33 @@ fn settings(args: &ScoreArgs) -> Result<ScoreSettings, Hinted> {
             )));
         };
         if name.is_empty() || preds.iter().any(|(n, _): &(String, FrameSource)| n == name) {
-            return Err(Hinted::usage(anyhow::anyhow!("`--pred {p}`: names must be non-empty and distinct")));
+            return Err(Hinted::usage(anyhow::anyhow!(
+                "`--pred {p}`: names must be non-empty and distinct"
+            )));
         }
         let src = FrameSource::parse(path);
         if let FrameSource::Mcap { path: log, .. } = &src {
             if !log.exists() {
-                return Err(Hinted::usage(anyhow::anyhow!("`--pred {p}`: `{}` does not exist", log.display())));
+                return Err(Hinted::usage(anyhow::anyhow!(
+                    "`--pred {p}`: `{}` does not exist",
+                    log.display()
+                )));
             }
         }
         preds.push((name.to_string(), src));
     }
     if args.classes.is_empty() || args.classes.len() > 255 {
-        return Err(Hinted::usage(anyhow::anyhow!("`--classes` needs 1 to 255 names")));
+        return Err(Hinted::usage(anyhow::anyhow!(
+            "`--classes` needs 1 to 255 names"
+        )));
     }
     let gt_colors = match &args.gt_colors {
         Some(path) => {
             let text = fs_err::read_to_string(path)?;
-            Some(parse_color_table(&text).map_err(|e| anyhow::anyhow!("colour table `{}`: {e}", path.display()))?)
+            Some(
+                parse_color_table(&text)
+                    .map_err(|e| anyhow::anyhow!("colour table `{}`: {e}", path.display()))?,
+            )
         }
         None => None,
     };
@@ -73,14 +83,32 @@ pub fn run(args: ScoreArgs) -> Result<Outcome, Hinted> {
     for p in &report.predictions {
         let list = |v: &[u64]| {
             let shown: Vec<String> = v.iter().take(5).map(u64::to_string).collect();
-            format!("{}{}", shown.join(", "), if v.len() > 5 { format!(", ... ({} in all)", v.len()) } else { String::new() })
+            format!(
+                "{}{}",
+                shown.join(", "),
+                if v.len() > 5 {
+                    format!(", ... ({} in all)", v.len())
+                } else {
+                    String::new()
+                }
+            )
         };
         if !p.unmatched_pred.is_empty() {
-            eprintln!("warning: `{}`: {} prediction frames have no label: {}", p.name, p.unmatched_pred.len(), list(&p.unmatched_pred));
+            eprintln!(
+                "warning: `{}`: {} prediction frames have no label: {}",
+                p.name,
+                p.unmatched_pred.len(),
+                list(&p.unmatched_pred)
+            );
             warned = true;
         }
         if !p.unmatched_gt.is_empty() {
-            eprintln!("warning: `{}`: {} labels have no prediction: {}", p.name, p.unmatched_gt.len(), list(&p.unmatched_gt));
+            eprintln!(
+                "warning: `{}`: {} labels have no prediction: {}",
+                p.name,
+                p.unmatched_gt.len(),
+                list(&p.unmatched_gt)
+            );
             warned = true;
         }
         if !p.resized.is_empty() {
@@ -97,5 +125,9 @@ pub fn run(args: ScoreArgs) -> Result<Outcome, Hinted> {
         eprintln!("warning: {} ground-truth pixels have colours missing from the colour table; not scored", report.unknown_gt_colors);
         warned = true;
     }
-    Ok(if warned { Outcome::Warnings } else { Outcome::Ok })
+    Ok(if warned {
+        Outcome::Warnings
+    } else {
+        Outcome::Ok
+    })
 }
