@@ -1,0 +1,18 @@
+//! Inference for ghlog: the models config and the built-in label spaces (the paper's Table 1),
+//! ONNX Runtime sessions (loaded at run time from the `onnxruntime` wheel, one global thread
+//! pool), pre-processing of frames into model inputs and post-processing of logits into target
+//! class ids, and an ONNX writer for models built in code.
+//!
+//! ```
+//! use ghlog_infer::config::{preset, OTHER};
+//! let city = preset("cityscapes").unwrap();
+//! let i = city.classes.iter().position(|c| *c == "vegetation").unwrap();
+//! assert_eq!(city.targets[i], "plant");
+//! assert_eq!(OTHER, 255);
+//! ```
+#![deny(missing_docs)]
+
+pub mod config;
+pub mod onnx;
+pub mod process;
+pub mod runtime;

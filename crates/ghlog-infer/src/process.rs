@@ -1,0 +1,167 @@
+//! Pre- and post-processing around a model: resize and normalise frames into NCHW tensors;
+//! argmax, confidence and nearest resize of logits back to the frame; conversion to target ids.
+//! Pure functions on slices.
+
+use crate::config::{ColorOrder, InputSpec};
+
+/// Bilinear resize of an RGB8 image with half-pixel centres (OpenCV `INTER_LINEAR`), then
+/// normalisation `(v / scale - mean) / std` into `out` (`3 * H * W` floats, CHW, in the input's
+/// colour order).
+pub fn preprocess(rgb: &[u8], width: u32, height: u32, spec: &InputSpec, out: &mut [f32]) {
+    let (sw, sh) = (width as usize, height as usize);
+    let (dw, dh) = (spec.width as usize, spec.height as usize);
+    debug_assert_eq!(rgb.len(), sw * sh * 3);
+    debug_assert_eq!(out.len(), 3 * dw * dh);
+    let coords = |d: usize, s: usize| -> Vec<(usize, usize, f32)> {
+        let scale = s as f32 / d as f32;
+        (0..d)
+            .map(|i| {
+                let x = ((i as f32 + 0.5) * scale - 0.5).max(0.0);
+                let x0 = (x.floor() as usize).min(s - 1);
+                let x1 = (x0 + 1).min(s - 1);
+                (x0, x1, x - x0 as f32)
+            })
+            .collect()
+    };
+    let xs = coords(dw, sw);
+    let ys = coords(dh, sh);
+    let order: [usize; 3] = match spec.color {
+        ColorOrder::Rgb => [0, 1, 2],
+        ColorOrder::Bgr => [2, 1, 0],
+    };
+    let mul: [f32; 3] = std::array::from_fn(|c| 1.0 / (spec.scale * spec.std[c]));
+    let add: [f32; 3] = std::array::from_fn(|c| -spec.mean[c] / spec.std[c]);
+    let plane = dw * dh;
+    for (y, &(y0, y1, fy)) in ys.iter().enumerate() {
+        let r0 = &rgb[y0 * sw * 3..(y0 + 1) * sw * 3];
+        let r1 = &rgb[y1 * sw * 3..(y1 + 1) * sw * 3];
+        for (x, &(x0, x1, fx)) in xs.iter().enumerate() {
+            for (c, &src_c) in order.iter().enumerate() {
+                let p = |row: &[u8], xx: usize| f32::from(row[xx * 3 + src_c]);
+                let top = p(r0, x0) + (p(r0, x1) - p(r0, x0)) * fx;
+                let bottom = p(r1, x0) + (p(r1, x1) - p(r1, x0)) * fx;
+                let v = top + (bottom - top) * fy;
+                out[c * plane + y * dw + x] = v * mul[c] + add[c];
+            }
+        }
+    }
+}
+
+/// Per pixel of one image's logits `[C, h, w]`: the argmax class (first maximum wins) and, when
+/// `confidence` is given, the maximum softmax probability.
+pub fn argmax(logits: &[f32], classes: usize, plane: usize, labels: &mut [u8], mut confidence: Option<&mut [f32]>) {
+    for i in 0..plane {
+        let mut best = 0usize;
+        let mut best_v = logits[i];
+        for c in 1..classes {
+            let v = logits[c * plane + i];
+            if v > best_v {
+                best_v = v;
+                best = c;
+            }
+        }
+        labels[i] = best as u8;
+        if let Some(conf) = confidence.as_deref_mut() {
+            let sum: f32 = (0..classes).map(|c| (logits[c * plane + i] - best_v).exp()).sum();
+            conf[i] = 1.0 / sum;
+        }
+    }
+}
+
+/// Softmax over classes for one image's logits `[C, h, w]`, into `probs` (same layout).
+pub fn softmax(logits: &[f32], classes: usize, plane: usize, probs: &mut [f32]) {
+    for i in 0..plane {
+        let max = (0..classes).map(|c| logits[c * plane + i]).fold(f32::NEG_INFINITY, f32::max);
+        let mut sum = 0.0;
+        for c in 0..classes {
+            let e = (logits[c * plane + i] - max).exp();
+            probs[c * plane + i] = e;
+            sum += e;
+        }
+        for c in 0..classes {
+            probs[c * plane + i] /= sum;
+        }
+    }
+}
+
+/// The source pixel each destination pixel takes in a nearest-neighbour resize (pixel centres).
+pub fn nearest_index(src: usize, dst: usize) -> Vec<usize> {
+    (0..dst).map(|i| ((2 * i + 1) * src / (2 * dst)).min(src - 1)).collect()
+}
+
+/// Nearest resize of a per-pixel map.
+pub fn resize_nearest<T: Copy>(map: &[T], sw: usize, sh: usize, dw: usize, dh: usize) -> Vec<T> {
+    let xs = nearest_index(sw, dw);
+    let ys = nearest_index(sh, dh);
+    let mut out = Vec::with_capacity(dw * dh);
+    for &y in &ys {
+        let row = &map[y * sw..(y + 1) * sw];
+        out.extend(xs.iter().map(|&x| row[x]));
+    }
+    out
+}
+
+/// Maps source class ids to target ids through the source's table (ids beyond it: other).
+pub fn to_target(labels: &mut [u8], table: &[u8]) {
+    for l in labels {
+        *l = table.get(usize::from(*l)).copied().unwrap_or(crate::config::OTHER);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::ResizeMode;
+
+    fn spec(w: u32, h: u32, color: ColorOrder) -> InputSpec {
+        InputSpec { width: w, height: h, color, scale: 1.0, mean: [0.0; 3], std: [1.0; 3], resize: ResizeMode::Bilinear }
+    }
+
+    #[test]
+    fn same_size_is_identity_and_bgr_swaps_planes() {
+        let rgb = [1, 2, 3, 4, 5, 6];
+        let mut out = [0.0; 6];
+        preprocess(&rgb, 2, 1, &spec(2, 1, ColorOrder::Rgb), &mut out);
+        assert_eq!(out, [1.0, 4.0, 2.0, 5.0, 3.0, 6.0]);
+        preprocess(&rgb, 2, 1, &spec(2, 1, ColorOrder::Bgr), &mut out);
+        assert_eq!(out, [3.0, 6.0, 2.0, 5.0, 1.0, 4.0]);
+    }
+
+    #[test]
+    fn halving_averages_pixel_pairs_like_opencv() {
+        // 4x1 grey ramp 0 10 20 30 -> 2x1: centres at 0.5 and 2.5 -> 5 and 25.
+        let rgb: Vec<u8> = [0u8, 10, 20, 30].iter().flat_map(|&v| [v, v, v]).collect();
+        let mut out = [0.0; 6];
+        preprocess(&rgb, 4, 1, &spec(2, 1, ColorOrder::Rgb), &mut out);
+        assert_eq!(&out[..2], &[5.0, 25.0]);
+        // Normalisation: (v / 255 - 0.5) / 0.25.
+        let s = InputSpec { scale: 255.0, mean: [0.5; 3], std: [0.25; 3], ..spec(4, 1, ColorOrder::Rgb) };
+        let mut out = [0.0; 12];
+        preprocess(&rgb, 4, 1, &s, &mut out);
+        assert!((out[3] - (30.0 / 255.0 - 0.5) / 0.25).abs() < 1e-6);
+    }
+
+    #[test]
+    fn argmax_takes_the_first_maximum_and_softmax_confidence() {
+        // 2 pixels, 3 classes: pixel 0 logits (1, 3, 3) -> class 1; pixel 1 (0, 0, 0) -> 0.
+        let logits = [1.0, 0.0, 3.0, 0.0, 3.0, 0.0];
+        let mut l = [9u8; 2];
+        let mut c = [0f32; 2];
+        argmax(&logits, 3, 2, &mut l, Some(&mut c));
+        assert_eq!(l, [1, 0]);
+        let e = |x: f32| x.exp();
+        assert!((c[0] - e(3.0) / (e(1.0) + 2.0 * e(3.0))).abs() < 1e-6);
+        assert!((c[1] - 1.0 / 3.0).abs() < 1e-6);
+        let mut p = [0f32; 6];
+        softmax(&logits, 3, 2, &mut p);
+        assert!((p[2] - c[0]).abs() < 1e-6 && (p[0] + p[2] + p[4] - 1.0).abs() < 1e-6);
+    }
+
+    #[test]
+    fn nearest_upsampling_repeats_and_conversion_maps() {
+        assert_eq!(resize_nearest(&[1, 2, 3, 4], 2, 2, 4, 2), vec![1, 1, 2, 2, 3, 3, 4, 4]);
+        let mut l = [0, 1, 2, 7];
+        to_target(&mut l, &[2, 255, 0]);
+        assert_eq!(l, [2, 255, 0, 255]);
+    }
+}

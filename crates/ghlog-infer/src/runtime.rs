@@ -1,0 +1,238 @@
+//! ONNX Runtime at the edge: finding and loading the runtime library, one session per source
+//! model sharing one global thread pool, and shape checks against the config.
+
+use std::path::{Path, PathBuf};
+use std::sync::OnceLock;
+
+use ort::session::Session;
+use ort::value::{Tensor, ValueType};
+
+use crate::config::Source;
+
+/// Where the runtime library comes from when nothing says otherwise: the `onnxruntime` wheel
+/// that `scripts/setup.sh` unpacks into `.ort/`.
+pub const WHEEL_LIB: &str = ".ort/onnxruntime/capi/libonnxruntime.so.1.32.0";
+
+/// Inference errors.
+#[derive(Debug, thiserror::Error)]
+pub enum InferError {
+    /// No runtime library found.
+    #[error("ONNX Runtime library not found (looked at {looked})")]
+    NoRuntime {
+        /// The places tried.
+        looked: String,
+    },
+    /// The library failed to load.
+    #[error("cannot load ONNX Runtime from `{path}`: {reason}")]
+    LoadRuntime {
+        /// The library.
+        path: PathBuf,
+        /// Why.
+        reason: String,
+    },
+    /// A session could not be created.
+    #[error("source `{source_name}`: ONNX Runtime cannot load `{path}`: {reason}")]
+    Session {
+        /// The source.
+        source_name: String,
+        /// The model.
+        path: PathBuf,
+        /// Why.
+        reason: String,
+    },
+    /// The model's input or output does not fit the config.
+    #[error("source `{source_name}`: {what}: expected {expected}, the model has {actual}")]
+    Shape {
+        /// The source.
+        source_name: String,
+        /// Which tensor.
+        what: String,
+        /// What the config implies.
+        expected: String,
+        /// What the model declares.
+        actual: String,
+    },
+    /// Running the model failed.
+    #[error("source `{source_name}`: inference failed: {reason}")]
+    Run {
+        /// The source.
+        source_name: String,
+        /// Why.
+        reason: String,
+    },
+}
+
+static RUNTIME: OnceLock<Result<(PathBuf, ort::environment::Environment), String>> = OnceLock::new();
+
+/// Candidate library paths, in order: the explicit one, `ORT_DYLIB_PATH`, the wheel under the
+/// current directory, the wheel under the workspace the executable was built in.
+pub fn library_candidates(explicit: Option<&Path>) -> Vec<PathBuf> {
+    if let Some(p) = explicit {
+        return vec![p.to_path_buf()];
+    }
+    let mut out = Vec::new();
+    if let Some(p) = std::env::var_os("ORT_DYLIB_PATH") {
+        return vec![PathBuf::from(p)];
+    }
+    out.push(PathBuf::from(WHEEL_LIB));
+    if let Ok(exe) = std::env::current_exe() {
+        // target/<profile>/ghlog (or target/<profile>/deps/<test>) -> the workspace root.
+        for up in exe.ancestors().skip(2).take(3) {
+            out.push(up.join(WHEEL_LIB));
+        }
+    }
+    out
+}
+
+/// Loads ONNX Runtime once per process, with one global intra-op pool of `threads` threads
+/// (0 = one per core) shared by every session: per-session pools spin idle threads that steal
+/// the cores from each other.
+pub fn init_runtime(explicit: Option<&Path>, threads: usize) -> Result<PathBuf, InferError> {
+    let result = RUNTIME.get_or_init(|| {
+        let candidates = library_candidates(explicit);
+        let Some(path) = candidates.iter().find(|p| p.is_file()).cloned() else {
+            return Err(format!(
+                "not-found:{}",
+                candidates.iter().map(|p| format!("`{}`", p.display())).collect::<Vec<_>>().join(", ")
+            ));
+        };
+        let builder = ort::init_from(&path).map_err(|e| format!("load:{}:{e}", path.display()))?;
+        let pool = ort::environment::GlobalThreadPoolOptions::default()
+            .with_intra_threads(threads)
+            .and_then(|p| p.with_spin_control(false))
+            .map_err(|e| format!("load:{}:{e}", path.display()))?;
+        let env = builder
+            .with_name("ghlog")
+            .with_global_thread_pool(pool)
+            .build()
+            .map_err(|e| format!("load:{}:{e}", path.display()))?;
+        Ok((path, env))
+    });
+    match result {
+        Ok((p, _)) => Ok(p.clone()),
+        Err(e) => Err(match e.split_once(':') {
+            Some(("not-found", looked)) => InferError::NoRuntime { looked: looked.to_string() },
+            _ => {
+                let rest = e.strip_prefix("load:").unwrap_or(e);
+                let (path, reason) = rest.split_once(':').unwrap_or((rest, ""));
+                InferError::LoadRuntime { path: PathBuf::from(path), reason: reason.to_string() }
+            }
+        }),
+    }
+}
+
+/// A loaded source model.
+pub struct SourceModel {
+    /// The validated source.
+    pub source: Source,
+    session: Session,
+    input_name: String,
+    output_name: String,
+}
+
+fn dims_of(v: &ValueType) -> Option<Vec<i64>> {
+    match v {
+        ValueType::Tensor { shape, .. } => Some(shape.to_vec()),
+        _ => None,
+    }
+}
+
+fn fmt_dims(d: &[i64]) -> String {
+    let parts: Vec<String> = d.iter().map(|x| if *x < 0 { "?".into() } else { x.to_string() }).collect();
+    format!("[{}]", parts.join(", "))
+}
+
+impl SourceModel {
+    /// Opens a session and checks that the model takes `[N, 3, height, width]` and gives
+    /// `[N, classes, height, width]` logits (dynamic dimensions accepted). Needs
+    /// [`init_runtime`] first.
+    pub fn load(source: Source) -> Result<Self, InferError> {
+        let err = |reason: String| InferError::Session { source_name: source.name.clone(), path: source.model.clone(), reason };
+        let Some(Ok((_, env))) = RUNTIME.get() else {
+            return Err(err("ONNX Runtime is not loaded".into()));
+        };
+        let session = Session::builder(env)
+            .map_err(|e| err(e.to_string()))?
+            .with_optimization_level(ort::session::builder::GraphOptimizationLevel::Level3)
+            .map_err(|e| err(e.to_string()))?
+            .commit_from_file(&source.model)
+            .map_err(|e| err(e.to_string()))?;
+        let shape_err = |what: &str, expected: String, actual: String| InferError::Shape {
+            source_name: source.name.clone(),
+            what: what.to_string(),
+            expected,
+            actual,
+        };
+        let [input] = session.inputs() else {
+            return Err(shape_err("inputs", "1 input".into(), format!("{}", session.inputs().len())));
+        };
+        let (w, h) = (i64::from(source.input.width), i64::from(source.input.height));
+        let want_in = [-1, 3, h, w];
+        let got_in = dims_of(input.dtype()).unwrap_or_default();
+        let fits = |got: &[i64], want: &[i64]| {
+            got.len() == want.len() && got.iter().zip(want).all(|(g, w)| *g < 0 || *w < 0 || g == w)
+        };
+        if !fits(&got_in, &want_in) {
+            return Err(shape_err(
+                &format!("input `{}`", input.name()),
+                fmt_dims(&want_in),
+                fmt_dims(&got_in),
+            ));
+        }
+        let output = match &source.output {
+            Some(name) => session.outputs().iter().find(|o| o.name() == name).ok_or_else(|| {
+                shape_err(
+                    "output",
+                    format!("an output named `{name}`"),
+                    session.outputs().iter().map(|o| format!("`{}`", o.name())).collect::<Vec<_>>().join(", "),
+                )
+            })?,
+            None => session.outputs().first().ok_or_else(|| shape_err("outputs", "1 or more".into(), "0".into()))?,
+        };
+        let want_out = [-1, source.classes.len() as i64, h, w];
+        let got_out = dims_of(output.dtype()).unwrap_or_default();
+        // Spatial output size may be declared dynamic; the class count must match.
+        if got_out.len() != 4 || (got_out[1] >= 0 && got_out[1] != want_out[1]) {
+            return Err(shape_err(
+                &format!("output `{}` (logits, one channel per class in `classes`)", output.name()),
+                fmt_dims(&want_out),
+                fmt_dims(&got_out),
+            ));
+        }
+        let (input_name, output_name) = (input.name().to_string(), output.name().to_string());
+        Ok(Self { source, session, input_name, output_name })
+    }
+
+    /// Runs a batch `[n, 3, H, W]` (from [`crate::process::preprocess`]) and returns the logits
+    /// and their shape `[n, C, h, w]`.
+    pub fn run(&mut self, batch: Vec<f32>, n: usize) -> Result<(Vec<f32>, [usize; 4]), InferError> {
+        let (w, h) = (self.source.input.width as usize, self.source.input.height as usize);
+        let run_err = |e: ort::Error| InferError::Run { source_name: self.source.name.clone(), reason: e.to_string() };
+        let tensor = Tensor::from_array(([n, 3, h, w], batch)).map_err(run_err)?;
+        let outputs = self.session.run(ort::inputs![self.input_name.as_str() => tensor]).map_err(|e| InferError::Run {
+            source_name: self.source.name.clone(),
+            reason: e.to_string(),
+        })?;
+        let value = outputs.get(&self.output_name).ok_or_else(|| InferError::Run {
+            source_name: self.source.name.clone(),
+            reason: format!("no output `{}`", self.output_name),
+        })?;
+        let (shape, data) = value.try_extract_tensor::<f32>().map_err(|e| InferError::Run {
+            source_name: self.source.name.clone(),
+            reason: e.to_string(),
+        })?;
+        let dims: Vec<usize> = shape.iter().map(|&d| d.max(0) as usize).collect();
+        let [bn, c, oh, ow] = dims[..] else {
+            return Err(InferError::Run { source_name: self.source.name.clone(), reason: format!("output shape {dims:?}") });
+        };
+        if bn != n || c != self.source.classes.len() {
+            return Err(InferError::Shape {
+                source_name: self.source.name.clone(),
+                what: format!("output `{}` at run time", self.output_name),
+                expected: format!("[{n}, {}, ..]", self.source.classes.len()),
+                actual: format!("{dims:?}"),
+            });
+        }
+        Ok((data.to_vec(), [bn, c, oh, ow]))
+    }
+}
