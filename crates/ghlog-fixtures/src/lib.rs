@@ -16,6 +16,7 @@
 //! ```
 #![deny(missing_docs)]
 
+pub mod models;
 pub mod scene;
 
 use std::borrow::Cow;

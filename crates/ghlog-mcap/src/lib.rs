@@ -29,6 +29,7 @@ pub mod protobuf;
 pub mod read;
 pub mod ros1;
 pub mod schemas;
+pub mod write;
 
 use std::path::PathBuf;
 

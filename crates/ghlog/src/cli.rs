@@ -20,6 +20,87 @@ pub enum Command {
     Extract(ExtractArgs),
     /// Score predictions against coarse hand labels: per-class IoU, mIoU, coverage.
     Score(ScoreArgs),
+    /// Label every camera frame with several source models, fuse, and write the labels into a
+    /// new MCAP beside the original records.
+    Pseudolabel(PseudolabelArgs),
+}
+
+#[derive(Clone, Copy, ValueEnum)]
+pub enum FusionArg {
+    /// A pixel is labelled only where every source agrees (paper eq. 5).
+    Unanimity,
+    /// More than half of the sources agree.
+    Majority,
+    /// Entropy-weighted soft fusion (MS2PL).
+    Soft,
+}
+
+#[derive(Clone, Copy, ValueEnum)]
+pub enum EncodingArg {
+    /// sensor_msgs/msg/Image (ROS 2, cdr).
+    Ros2,
+    /// sensor_msgs/Image (ROS 1).
+    Ros1,
+    /// foxglove.RawImage (protobuf).
+    FoxgloveProtobuf,
+    /// foxglove.RawImage (json).
+    FoxgloveJson,
+}
+
+#[derive(Clone, Copy, ValueEnum, PartialEq, Eq)]
+pub enum DeviceArg {
+    /// ONNX Runtime's CPU execution provider.
+    Cpu,
+    /// The CUDA execution provider (needs a build with `--features cuda`).
+    Cuda,
+}
+
+#[derive(Args)]
+pub struct PseudolabelArgs {
+    /// The input log (never modified).
+    pub log: PathBuf,
+    /// Models config (JSON; schema in schemas/models-config.schema.json).
+    #[arg(long)]
+    pub models: PathBuf,
+    /// Output log (default: `<input stem>.pseudo.mcap` beside the input).
+    #[arg(short, long)]
+    pub out: Option<PathBuf>,
+    /// Camera topics to label, glob patterns (repeatable); default every image topic.
+    #[arg(long = "topic", value_name = "GLOB")]
+    pub topics: Vec<String>,
+    /// Fusion strategy.
+    #[arg(long, value_enum, default_value_t = FusionArg::Unanimity)]
+    pub fusion: FusionArg,
+    /// A source's vote counts only where its max softmax probability is at least T.
+    #[arg(long, value_name = "T")]
+    pub min_confidence: Option<f32>,
+    /// Also write each source's converted prediction as `T/source/<name>`.
+    #[arg(long)]
+    pub keep_sources: bool,
+    /// Also write the training dataset (frames, pseudo-label PNGs, manifest) to DIR.
+    #[arg(long, value_name = "DIR")]
+    pub export: Option<PathBuf>,
+    /// Message family of the label channels (default: the camera's).
+    #[arg(long, value_enum)]
+    pub encoding: Option<EncodingArg>,
+    /// Frames per inference batch.
+    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u32).range(1..=256))]
+    pub batch: u32,
+    /// ONNX Runtime threads (0: one per core).
+    #[arg(long, default_value_t = 0)]
+    pub threads: usize,
+    /// The ONNX Runtime library (default: `ORT_DYLIB_PATH`, else the wheel in `.ort/`).
+    #[arg(long, value_name = "PATH")]
+    pub ort_lib: Option<PathBuf>,
+    /// Execution provider.
+    #[arg(long, value_enum, default_value_t = DeviceArg::Cpu)]
+    pub device: DeviceArg,
+    /// Replace an existing output file.
+    #[arg(long)]
+    pub overwrite: bool,
+    /// Print the report as JSON on stdout.
+    #[arg(long)]
+    pub json: bool,
 }
 
 #[derive(Args)]

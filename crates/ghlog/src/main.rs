@@ -61,6 +61,7 @@ fn main() -> ExitCode {
         cli::Command::Info(a) => commands::info::run(a),
         cli::Command::Extract(a) => commands::extract::run(a),
         cli::Command::Score(a) => commands::score::run(a),
+        cli::Command::Pseudolabel(a) => commands::pseudolabel::run(a),
     };
     match result {
         Ok(Outcome::Ok) => ExitCode::SUCCESS,

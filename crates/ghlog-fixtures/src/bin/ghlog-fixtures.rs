@@ -88,6 +88,8 @@ fn main() -> anyhow::Result<()> {
         labels = Some(write_log(&path, &spec)?);
         println!("wrote {}", path.display());
     }
+    let config = ghlog_fixtures::models::write_test_models(&args.out.join("models"))?;
+    println!("wrote test models and {}", config.display());
     if let Some(labels) = labels {
         let dir = args.out.join("labels");
         write_labels(&dir, &labels)?;

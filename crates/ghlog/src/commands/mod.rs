@@ -2,6 +2,7 @@
 
 pub mod extract;
 pub mod info;
+pub mod pseudolabel;
 pub mod score;
 
 /// Formats a log time as seconds with nanosecond digits.

@@ -1,0 +1,723 @@
+//! The pseudo-labelling pipeline.
+
+use std::borrow::Cow;
+use std::collections::{BTreeMap, HashMap};
+use std::path::{Path, PathBuf};
+use std::sync::mpsc::{sync_channel, Receiver, SyncSender};
+use std::time::{Duration, Instant};
+
+use ghlog_fuse::{fuse_majority, fuse_soft, fuse_unanimous, Fusion, SoftSource, IGNORE};
+use ghlog_infer::config::{ModelsConfig, Source};
+use ghlog_infer::process::{argmax, preprocess, resize_nearest, softmax, to_target};
+use ghlog_infer::runtime::{init_runtime, InferError, SourceModel};
+use ghlog_mcap::frame::{decode_compressed, decode_raw};
+use ghlog_mcap::image_msg::{classify, decode_image, encode_image, Family, ImageKind, ImageMessage, ImagePayload, ImageSchema, RawImage, Stamp};
+use ghlog_mcap::write::{LogWriter, RecordEvent, RecordReader, WriteError};
+use ghlog_mcap::ReadError;
+use mcap::records::{MessageHeader, Record};
+use serde::Serialize;
+use sha2::Digest as _;
+
+/// Validated settings of a run.
+#[derive(Debug, Clone)]
+pub struct PseudolabelSettings {
+    /// The input log (never modified).
+    pub input: PathBuf,
+    /// The output log.
+    pub output: PathBuf,
+    /// The models config file.
+    pub models: PathBuf,
+    /// Camera topic globs; empty: every image topic.
+    pub topics: Vec<String>,
+    /// Fusion strategy.
+    pub fusion: Fusion,
+    /// A source's vote counts only where its max softmax probability is at least this.
+    pub min_confidence: Option<f32>,
+    /// Also write each source's converted prediction.
+    pub keep_sources: bool,
+    /// Also write the training dataset here.
+    pub export: Option<PathBuf>,
+    /// Family of the label channels (default: the camera's).
+    pub encoding: Option<Family>,
+    /// Frames per inference batch.
+    pub batch: usize,
+    /// ONNX Runtime intra-op threads (0: one per core).
+    pub threads: usize,
+    /// The runtime library (`--ort-lib`).
+    pub ort_lib: Option<PathBuf>,
+    /// Replace an existing output.
+    pub overwrite: bool,
+}
+
+/// Why the job stopped.
+#[derive(Debug, thiserror::Error)]
+pub enum PseudolabelError {
+    /// The models config is wrong.
+    #[error(transparent)]
+    Config(#[from] ghlog_infer::config::ConfigError),
+    /// ONNX Runtime or a model failed.
+    #[error(transparent)]
+    Infer(#[from] InferError),
+    /// The input cannot be read.
+    #[error(transparent)]
+    Read(#[from] ReadError),
+    /// The output cannot be written.
+    #[error(transparent)]
+    Write(#[from] WriteError),
+    /// The output exists.
+    #[error("output `{0}` exists")]
+    OutputExists(PathBuf),
+    /// The output would replace the input.
+    #[error("output `{0}` is the input; ghlog never modifies an input log")]
+    OutputIsInput(PathBuf),
+    /// No camera topic.
+    #[error("no image topic to label in `{path}`{}", if .selected.is_empty() { String::new() } else { format!(" matching {}", .selected.join(", ")) })]
+    NoImageTopic {
+        /// The log.
+        path: PathBuf,
+        /// The globs.
+        selected: Vec<String>,
+    },
+    /// A bad glob.
+    #[error("`--topic {0}` is not a valid glob")]
+    BadGlob(String),
+    /// The export directory cannot be written.
+    #[error("cannot write `{path}`")]
+    Export {
+        /// The file.
+        path: PathBuf,
+        /// Why.
+        #[source]
+        source: std::io::Error,
+    },
+    /// A pipeline thread stopped unexpectedly.
+    #[error("internal error: {0}")]
+    Internal(String),
+}
+
+/// A frame skipped, with where it was.
+#[derive(Debug, Clone, Serialize)]
+pub struct SkippedFrame {
+    /// Camera topic.
+    pub topic: String,
+    /// Log time.
+    pub log_time_ns: u64,
+    /// Why.
+    pub reason: String,
+}
+
+/// What a run did.
+#[derive(Debug, Default, Serialize)]
+pub struct PseudolabelReport {
+    /// Frames labelled per camera topic.
+    pub frames: BTreeMap<String, u64>,
+    /// Frames that could not be decoded (camera message still copied, no label).
+    pub skipped: Vec<SkippedFrame>,
+    /// Fused label pixels per target class, then unlabelled (last).
+    pub pixel_counts: Vec<u64>,
+    /// Labelled share of all pixels.
+    pub coverage: f64,
+    /// The input was cut short after this many bytes.
+    pub truncated_at: Option<u64>,
+    /// The output file.
+    pub output: PathBuf,
+    /// Seconds spent in model runs (all sources).
+    pub inference_s: f64,
+    /// Wall time.
+    pub elapsed_s: f64,
+}
+
+/// Label-channel topic base for a camera topic: `/camera/image_raw/compressed` ->
+/// `/camera/image_raw`.
+pub fn label_base(topic: &str) -> &str {
+    topic.strip_suffix("/compressed").unwrap_or(topic)
+}
+
+struct Frame {
+    seq: u64,
+    topic: String,
+    family: Family,
+    log_time: u64,
+    publish_time: u64,
+    stamp: Stamp,
+    frame_id: String,
+    width: u32,
+    height: u32,
+    rgb: Vec<u8>,
+}
+
+struct Prepared {
+    frame: Frame,
+    inputs: Vec<Vec<f32>>,
+}
+
+struct Inferred {
+    frame: Frame,
+    /// Per source: logits `[C, h, w]` and `(h, w)`.
+    logits: Vec<(Vec<f32>, usize, usize)>,
+}
+
+/// Labels for one frame, or why there are none.
+struct Labels {
+    seq: u64,
+    result: Result<FrameLabels, String>,
+}
+
+struct FrameLabels {
+    frame: Frame,
+    fused: Vec<u8>,
+    sources: Vec<Vec<u8>>,
+}
+
+enum ToDecode {
+    Message { seq: u64, topic: String, family: Family, schema: ImageSchema, log_time: u64, publish_time: u64, data: Vec<u8> },
+}
+
+fn rgb8(img: image::DynamicImage) -> Vec<u8> {
+    match img {
+        image::DynamicImage::ImageRgb8(b) => b.into_raw(),
+        other => other.to_rgb8().into_raw(),
+    }
+}
+
+fn decode_frame(msg: &ToDecode) -> Result<Frame, String> {
+    let ToDecode::Message { seq, topic, family, schema, log_time, publish_time, data } = msg;
+    let m = decode_image(*schema, data).map_err(|e| e.to_string())?;
+    let img = match &m.payload {
+        ImagePayload::Raw(raw) => decode_raw(raw),
+        ImagePayload::Compressed { data, format } => decode_compressed(data, format),
+    }
+    .map_err(|e| e.to_string())?;
+    let (width, height) = (img.width(), img.height());
+    if width == 0 || height == 0 {
+        return Err("the image is empty".into());
+    }
+    Ok(Frame {
+        seq: *seq,
+        topic: topic.clone(),
+        family: *family,
+        log_time: *log_time,
+        publish_time: *publish_time,
+        stamp: m.stamp,
+        frame_id: m.frame_id.into_owned(),
+        width,
+        height,
+        rgb: rgb8(img),
+    })
+}
+
+fn sha256_file(path: &Path) -> Result<String, std::io::Error> {
+    let bytes = std::fs::read(path)?;
+    Ok(format!("{:x}", sha2::Sha256::digest(&bytes)))
+}
+
+fn label_message(frame: &Frame, encoding: &'static str, data: &[u8], step: u32) -> ImageMessage<'static> {
+    ImageMessage {
+        stamp: frame.stamp,
+        frame_id: Cow::Owned(frame.frame_id.clone()),
+        payload: ImagePayload::Raw(RawImage {
+            width: frame.width,
+            height: frame.height,
+            encoding: Cow::Borrowed(encoding),
+            is_bigendian: false,
+            step,
+            data: Cow::Owned(data.to_vec()),
+        }),
+    }
+}
+
+/// Post-processing of one frame: per source argmax (with confidence or probabilities when
+/// needed), nearest resize to the frame, conversion to target ids, fusion.
+fn postprocess(
+    inf: Inferred,
+    sources: &[Source],
+    fusion: Fusion,
+    min_confidence: Option<f32>,
+    n_targets: usize,
+) -> FrameLabels {
+    let (fw, fh) = (inf.frame.width as usize, inf.frame.height as usize);
+    let pixels = fw * fh;
+    let mut converted = Vec::with_capacity(sources.len());
+    let mut confidences: Vec<Option<Vec<f32>>> = Vec::with_capacity(sources.len());
+    let mut probs_full: Vec<Vec<f32>> = Vec::new();
+    for (src, (logits, h, w)) in sources.iter().zip(&inf.logits) {
+        let (h, w) = (*h, *w);
+        let plane = h * w;
+        let classes = src.classes.len();
+        let mut labels = vec![0u8; plane];
+        let mut conf = min_confidence.map(|_| vec![0f32; plane]);
+        argmax(logits, classes, plane, &mut labels, conf.as_deref_mut());
+        let mut up = resize_nearest(&labels, w, h, fw, fh);
+        to_target(&mut up, &src.to_target);
+        converted.push(up);
+        confidences.push(conf.map(|c| resize_nearest(&c, w, h, fw, fh)));
+        if fusion == Fusion::Soft {
+            let mut p = vec![0f32; classes * plane];
+            softmax(logits, classes, plane, &mut p);
+            let mut full = Vec::with_capacity(classes * pixels);
+            for c in 0..classes {
+                full.extend(resize_nearest(&p[c * plane..(c + 1) * plane], w, h, fw, fh));
+            }
+            probs_full.push(full);
+        }
+    }
+    let mut fused = vec![IGNORE; pixels];
+    let preds: Vec<&[u8]> = converted.iter().map(Vec::as_slice).collect();
+    let confs: Vec<Option<&[f32]>> = confidences.iter().map(|c| c.as_deref()).collect();
+    let threshold = min_confidence.unwrap_or(0.0);
+    match fusion {
+        Fusion::Unanimity => fuse_unanimous(&preds, &confs, threshold, &mut fused),
+        Fusion::Majority => fuse_majority(&preds, &confs, threshold, &mut fused),
+        Fusion::Soft => {
+            let soft: Vec<SoftSource<'_>> = probs_full
+                .iter()
+                .zip(sources)
+                .map(|(p, s)| SoftSource { probs: p, to_target: &s.to_target })
+                .collect();
+            fuse_soft(&soft, n_targets, pixels, threshold, &mut fused);
+        }
+    }
+    FrameLabels { frame: inf.frame, fused, sources: converted }
+}
+
+/// Frames whose labels the writer waits for: more would buffer more decoded frames.
+const IN_FLIGHT: usize = 16;
+
+/// Camera frames written but not yet labelled: sequence number, topic, log time.
+type Waiting = std::collections::VecDeque<(u64, String, u64)>;
+
+/// Runs the job.
+pub fn run(settings: &PseudolabelSettings) -> Result<PseudolabelReport, PseudolabelError> {
+    let started = Instant::now();
+    // Everything that can be checked before a frame is read, is.
+    let config = ModelsConfig::read(&settings.models)?;
+    let base = settings.models.parent().unwrap_or(Path::new("."));
+    let sources = config.validate(base)?;
+    let in_abs = std::fs::canonicalize(&settings.input).map_err(|source| ReadError::Open { path: settings.input.clone(), source })?;
+    if std::fs::canonicalize(&settings.output).is_ok_and(|o| o == in_abs) {
+        return Err(PseudolabelError::OutputIsInput(settings.output.clone()));
+    }
+    if settings.output.exists() && !settings.overwrite {
+        return Err(PseudolabelError::OutputExists(settings.output.clone()));
+    }
+    let globs: Vec<globset::GlobMatcher> = settings
+        .topics
+        .iter()
+        .map(|p| globset::Glob::new(p).map(|g| g.compile_matcher()).map_err(|_| PseudolabelError::BadGlob(p.clone())))
+        .collect::<Result<_, _>>()?;
+    // The selection must hold an image topic; with a summary this is known before reading.
+    {
+        let set = ghlog_mcap::read::LogSet::open(std::slice::from_ref(&settings.input))?;
+        if set.all_summarized() {
+            let any = set.summary_channels().iter().any(|(_, c)| {
+                let image = c.schema.as_ref().and_then(|s| classify(&c.message_encoding, &s.name, &s.encoding)).is_some();
+                image && (globs.is_empty() || globs.iter().any(|g| g.is_match(&c.topic)))
+            });
+            if !any {
+                return Err(PseudolabelError::NoImageTopic { path: settings.input.clone(), selected: settings.topics.clone() });
+            }
+        }
+    }
+    init_runtime(settings.ort_lib.as_deref(), settings.threads)?;
+    let mut models = Vec::with_capacity(sources.len());
+    for s in &sources {
+        models.push(SourceModel::load(s.clone())?);
+    }
+    let mut hashes = BTreeMap::new();
+    for s in &sources {
+        let h = sha256_file(&s.model).map_err(|source| ReadError::Io { path: s.model.clone(), source })?;
+        hashes.insert(s.name.clone(), h);
+    }
+    if let Some(dir) = &settings.export {
+        for sub in ["images", "labels"] {
+            let d = dir.join(sub);
+            fs_err::create_dir_all(&d).map_err(|source| PseudolabelError::Export { path: d.clone(), source })?;
+        }
+    }
+
+    let n_targets = config.target_classes.len();
+    let mut writer = LogWriter::create(&settings.output)?;
+    let mut report = PseudolabelReport { pixel_counts: vec![0; n_targets + 1], ..PseudolabelReport::default() };
+    let mut reader = RecordReader::open(&settings.input)?;
+
+    let (dec_tx, dec_rx) = sync_channel::<ToDecode>(IN_FLIGHT);
+    let (inf_tx, inf_rx) = sync_channel::<Result<Prepared, (u64, String)>>(IN_FLIGHT);
+    let (post_tx, post_rx) = sync_channel::<Result<Inferred, (u64, String)>>(IN_FLIGHT);
+    let (lab_tx, lab_rx) = sync_channel::<Labels>(IN_FLIGHT);
+    let inference_time = std::sync::Arc::new(std::sync::Mutex::new(Duration::ZERO));
+
+    let result = std::thread::scope(|scope| -> Result<(), PseudolabelError> {
+        let sources_ref = &sources;
+        // Decoder: camera message -> RGB frame -> one input tensor per source.
+        scope.spawn(move || decode_stage(dec_rx, inf_tx, sources_ref));
+        // Inference: batches through every model.
+        let batch = settings.batch.max(1);
+        let timer = inference_time.clone();
+        let infer = scope.spawn(move || infer_stage(inf_rx, post_tx, models, batch, timer));
+        // Post-processing: conversion, fusion.
+        let (fusion, min_conf) = (settings.fusion, settings.min_confidence);
+        scope.spawn(move || {
+            for item in post_rx {
+                let labels = match item {
+                    Ok(inf) => {
+                        let seq = inf.frame.seq;
+                        Labels { seq, result: Ok(postprocess(inf, sources_ref, fusion, min_conf, n_targets)) }
+                    }
+                    Err((seq, reason)) => Labels { seq, result: Err(reason) },
+                };
+                if lab_tx.send(labels).is_err() {
+                    return;
+                }
+            }
+        });
+        let out = write_stage(
+            &mut reader,
+            &mut writer,
+            dec_tx,
+            &lab_rx,
+            settings,
+            &globs,
+            sources_ref,
+            &mut report,
+        );
+        // Drain so the stages end, then surface an inference error first: it explains the rest.
+        drop(lab_rx);
+        let infer_result = infer.join().map_err(|_| PseudolabelError::Internal("inference thread panicked".into()))?;
+        infer_result?;
+        out
+    });
+    result?;
+
+    let labelled: u64 = report.pixel_counts[..n_targets].iter().sum();
+    let total: u64 = report.pixel_counts.iter().sum();
+    report.coverage = if total == 0 { 0.0 } else { labelled as f64 / total as f64 };
+    if report.frames.is_empty() && report.skipped.is_empty() {
+        return Err(PseudolabelError::NoImageTopic { path: settings.input.clone(), selected: settings.topics.clone() });
+    }
+    // Provenance in the log itself; nothing time-dependent, so reruns give the same bytes.
+    let mut meta = BTreeMap::new();
+    meta.insert("ghlog_version".into(), env!("CARGO_PKG_VERSION").into());
+    meta.insert("config".into(), serde_json::to_string(&config).unwrap_or_default());
+    meta.insert("model_sha256".into(), serde_json::to_string(&hashes).unwrap_or_default());
+    meta.insert("fusion".into(), serde_json::to_string(&settings.fusion).unwrap_or_default());
+    meta.insert(
+        "min_confidence".into(),
+        settings.min_confidence.map_or_else(|| "none".to_string(), |c| c.to_string()),
+    );
+    let mut counts = serde_json::Map::new();
+    for (i, c) in config.target_classes.iter().enumerate() {
+        counts.insert(c.clone(), report.pixel_counts[i].into());
+    }
+    counts.insert("unlabelled".into(), report.pixel_counts[n_targets].into());
+    meta.insert("pixel_counts".into(), serde_json::Value::Object(counts).to_string());
+    meta.insert("coverage".into(), format!("{:.6}", report.coverage));
+    meta.insert("frames".into(), serde_json::to_string(&report.frames).unwrap_or_default());
+    meta.insert("skipped_frames".into(), report.skipped.len().to_string());
+    writer.metadata("ghlog.pseudolabel", meta)?;
+    report.output = writer.finish()?;
+    if let Some(dir) = &settings.export {
+        write_export_manifest(dir, &report, settings)?;
+    }
+    report.inference_s = inference_time.lock().map(|d| d.as_secs_f64()).unwrap_or(0.0);
+    report.elapsed_s = started.elapsed().as_secs_f64();
+    Ok(report)
+}
+
+fn decode_stage(rx: Receiver<ToDecode>, tx: SyncSender<Result<Prepared, (u64, String)>>, sources: &[Source]) {
+    for msg in rx {
+        let ToDecode::Message { seq, .. } = &msg;
+        let seq = *seq;
+        let item = decode_frame(&msg).map(|frame| {
+            let inputs = sources
+                .iter()
+                .map(|s| {
+                    let mut buf = vec![0f32; 3 * s.input.width as usize * s.input.height as usize];
+                    preprocess(&frame.rgb, frame.width, frame.height, &s.input, &mut buf);
+                    buf
+                })
+                .collect();
+            Prepared { frame, inputs }
+        });
+        if tx.send(item.map_err(|e| (seq, e))).is_err() {
+            return;
+        }
+    }
+}
+
+fn infer_stage(
+    rx: Receiver<Result<Prepared, (u64, String)>>,
+    tx: SyncSender<Result<Inferred, (u64, String)>>,
+    mut models: Vec<SourceModel>,
+    batch: usize,
+    timer: std::sync::Arc<std::sync::Mutex<Duration>>,
+) -> Result<(), PseudolabelError> {
+    let mut pending: Vec<Prepared> = Vec::with_capacity(batch);
+    let mut ended = false;
+    while !ended {
+        // Block for one frame, then take what is ready up to the batch size.
+        match rx.recv() {
+            Ok(Ok(p)) => pending.push(p),
+            Ok(Err(e)) => {
+                if tx.send(Err(e)).is_err() {
+                    return Ok(());
+                }
+            }
+            Err(_) => ended = true,
+        }
+        while pending.len() < batch && !ended {
+            match rx.try_recv() {
+                Ok(Ok(p)) => pending.push(p),
+                // A failed frame keeps its place in order: flush the batch first.
+                Ok(Err(e)) => {
+                    run_batch(&mut models, &mut pending, &tx, &timer)?;
+                    if tx.send(Err(e)).is_err() {
+                        return Ok(());
+                    }
+                }
+                Err(std::sync::mpsc::TryRecvError::Empty) => break,
+                Err(std::sync::mpsc::TryRecvError::Disconnected) => ended = true,
+            }
+        }
+        run_batch(&mut models, &mut pending, &tx, &timer)?;
+    }
+    Ok(())
+}
+
+fn run_batch(
+    models: &mut [SourceModel],
+    pending: &mut Vec<Prepared>,
+    tx: &SyncSender<Result<Inferred, (u64, String)>>,
+    timer: &std::sync::Arc<std::sync::Mutex<Duration>>,
+) -> Result<(), PseudolabelError> {
+    if pending.is_empty() {
+        return Ok(());
+    }
+    let n = pending.len();
+    let mut per_frame: Vec<Vec<(Vec<f32>, usize, usize)>> = (0..n).map(|_| Vec::with_capacity(models.len())).collect();
+    for (m, model) in models.iter_mut().enumerate() {
+        let mut input = Vec::with_capacity(pending.iter().map(|p| p.inputs[m].len()).sum());
+        for p in pending.iter() {
+            input.extend_from_slice(&p.inputs[m]);
+        }
+        let t = Instant::now();
+        let (logits, [_, c, h, w]) = model.run(input, n)?;
+        if let Ok(mut total) = timer.lock() {
+            *total += t.elapsed();
+        }
+        let size = c * h * w;
+        for (i, frame) in per_frame.iter_mut().enumerate() {
+            frame.push((logits[i * size..(i + 1) * size].to_vec(), h, w));
+        }
+    }
+    for (p, logits) in pending.drain(..).zip(per_frame) {
+        if tx.send(Ok(Inferred { frame: p.frame, logits })).is_err() {
+            return Ok(());
+        }
+    }
+    Ok(())
+}
+
+#[allow(clippy::too_many_arguments)]
+fn write_stage(
+    reader: &mut RecordReader,
+    writer: &mut LogWriter,
+    dec_tx: SyncSender<ToDecode>,
+    lab_rx: &Receiver<Labels>,
+    settings: &PseudolabelSettings,
+    globs: &[globset::GlobMatcher],
+    sources: &[Source],
+    report: &mut PseudolabelReport,
+) -> Result<(), PseudolabelError> {
+    let mut schemas: HashMap<u16, (String, String)> = HashMap::new();
+    let mut cameras: HashMap<u16, (String, ImageSchema)> = HashMap::new();
+    // Camera messages waiting for their labels, in order.
+    let mut waiting: Waiting = std::collections::VecDeque::new();
+    let mut label_channels: HashMap<String, (u16, u16, Vec<u16>)> = HashMap::new();
+    let mut seq = 0u64;
+    let mut dec_tx = Some(dec_tx);
+    loop {
+        // Keep the pipeline full, but write labels as soon as the oldest frame's are ready.
+        while waiting.len() >= IN_FLIGHT {
+            write_labels(lab_rx, &mut waiting, writer, &mut label_channels, settings, sources, report)?;
+        }
+        let Some(event) = reader.next_record()? else { break };
+        let record = match event {
+            RecordEvent::Record(r) => r,
+            RecordEvent::Truncated(at) => {
+                report.truncated_at = Some(at);
+                break;
+            }
+        };
+        match &record {
+            Record::Schema { header, .. } => {
+                schemas.insert(header.id, (header.name.clone(), header.encoding.clone()));
+            }
+            Record::Channel(c) => {
+                let schema = schemas.get(&c.schema_id).and_then(|(n, e)| classify(&c.message_encoding, n, e));
+                if let Some(s) = schema {
+                    if globs.is_empty() || globs.iter().any(|g| g.is_match(&c.topic)) {
+                        cameras.insert(c.id, (c.topic.clone(), s));
+                    }
+                }
+            }
+            _ => {}
+        }
+        writer.copy(&record)?;
+        if let Record::Message { header, data } = record {
+            if let Some((topic, schema)) = cameras.get(&header.channel_id) {
+                let family = settings.encoding.unwrap_or(schema.family);
+                let msg = ToDecode::Message {
+                    seq,
+                    topic: topic.clone(),
+                    family,
+                    schema: *schema,
+                    log_time: header.log_time,
+                    publish_time: header.publish_time,
+                    data: data.into_owned(),
+                };
+                if let Some(tx) = &dec_tx {
+                    if tx.send(msg).is_err() {
+                        break;
+                    }
+                }
+                // Its labels are written once IN_FLIGHT later frames are queued (or at the
+                // end): a fixed place whatever the threads' timing.
+                waiting.push_back((seq, topic.clone(), header.log_time));
+                seq += 1;
+            }
+        }
+    }
+    dec_tx.take();
+    while !waiting.is_empty() {
+        write_labels(lab_rx, &mut waiting, writer, &mut label_channels, settings, sources, report)?;
+    }
+    Ok(())
+}
+
+/// Waits for the labels of the oldest waiting frame and writes them.
+fn write_labels(
+    lab_rx: &Receiver<Labels>,
+    waiting: &mut Waiting,
+    writer: &mut LogWriter,
+    channels: &mut HashMap<String, (u16, u16, Vec<u16>)>,
+    settings: &PseudolabelSettings,
+    sources: &[Source],
+    report: &mut PseudolabelReport,
+) -> Result<(), PseudolabelError> {
+    let Some((expected, topic, log_time)) = waiting.pop_front() else { return Ok(()) };
+    let labels = lab_rx.recv().map_err(|_| PseudolabelError::Internal("the pipeline stopped early".into()))?;
+    if labels.seq != expected {
+        return Err(PseudolabelError::Internal(format!("labels of frame {} arrived for frame {expected}", labels.seq)));
+    }
+    let fl = match labels.result {
+        Ok(fl) => fl,
+        Err(reason) => {
+            report.skipped.push(SkippedFrame { topic, log_time_ns: log_time, reason });
+            return Ok(());
+        }
+    };
+    let f = &fl.frame;
+    let base = label_base(&f.topic).to_string();
+    if !channels.contains_key(&f.topic) {
+        let label = writer.add_image_channel(&format!("{base}/pseudolabel"), f.family, ImageKind::Raw)?;
+        let color = writer.add_image_channel(&format!("{base}/pseudolabel/color"), f.family, ImageKind::Raw)?;
+        let mut per_source = Vec::new();
+        if settings.keep_sources {
+            for s in sources {
+                per_source.push(writer.add_image_channel(&format!("{base}/source/{}", s.name), f.family, ImageKind::Raw)?);
+            }
+        }
+        channels.insert(f.topic.clone(), (label, color, per_source));
+    }
+    let (label_ch, color_ch, source_chs) = &channels[&f.topic];
+    let header = |channel_id: u16| MessageHeader {
+        channel_id,
+        sequence: f.seq as u32,
+        log_time: f.log_time,
+        publish_time: f.publish_time,
+    };
+    writer.write(&header(*label_ch), &encode_image(f.family, &label_message(f, "mono8", &fl.fused, f.width)))?;
+    let overlay = crate::palette::overlay(&f.rgb, &fl.fused);
+    writer.write(&header(*color_ch), &encode_image(f.family, &label_message(f, "rgb8", &overlay, f.width * 3)))?;
+    for (ch, pred) in source_chs.iter().zip(&fl.sources) {
+        writer.write(&header(*ch), &encode_image(f.family, &label_message(f, "mono8", pred, f.width)))?;
+    }
+    let n = report.pixel_counts.len() - 1;
+    for &l in &fl.fused {
+        let i = if usize::from(l) < n { usize::from(l) } else { n };
+        report.pixel_counts[i] += 1;
+    }
+    *report.frames.entry(f.topic.clone()).or_default() += 1;
+    if let Some(dir) = &settings.export {
+        export_frame(dir, f, &fl.fused)?;
+    }
+    Ok(())
+}
+
+fn export_name(f: &Frame) -> String {
+    format!("{}_{}", crate_slug(&f.topic), f.log_time)
+}
+
+fn crate_slug(topic: &str) -> String {
+    topic.trim_matches('/').chars().map(|c| if c.is_ascii_alphanumeric() || c == '-' { c } else { '_' }).collect()
+}
+
+fn save_atomic(path: &Path, img: image::DynamicImage) -> Result<(), PseudolabelError> {
+    let tmp = path.with_extension("png.tmp");
+    let err = |source: std::io::Error| PseudolabelError::Export { path: path.to_path_buf(), source };
+    let mut bytes = Vec::new();
+    img.write_to(&mut std::io::Cursor::new(&mut bytes), image::ImageFormat::Png)
+        .map_err(|e| err(std::io::Error::other(e)))?;
+    std::fs::write(&tmp, bytes).map_err(err)?;
+    std::fs::rename(&tmp, path).map_err(err)
+}
+
+fn export_frame(dir: &Path, f: &Frame, fused: &[u8]) -> Result<(), PseudolabelError> {
+    let name = export_name(f);
+    let rgb = image::RgbImage::from_raw(f.width, f.height, f.rgb.clone())
+        .ok_or_else(|| PseudolabelError::Internal("frame size".into()))?;
+    save_atomic(&dir.join("images").join(format!("{name}.png")), image::DynamicImage::ImageRgb8(rgb))?;
+    let label = image::GrayImage::from_raw(f.width, f.height, fused.to_vec())
+        .ok_or_else(|| PseudolabelError::Internal("label size".into()))?;
+    save_atomic(&dir.join("labels").join(format!("{name}.png")), image::DynamicImage::ImageLuma8(label))?;
+    Ok(())
+}
+
+/// `DIR/manifest.jsonl`: one line per exported frame (`image`, `label` relative to DIR, topic,
+/// log time, size), and `DIR/dataset.json` with the classes and the run's provenance.
+fn write_export_manifest(dir: &Path, report: &PseudolabelReport, settings: &PseudolabelSettings) -> Result<(), PseudolabelError> {
+    let mut lines = Vec::new();
+    let mut entries: Vec<PathBuf> = std::fs::read_dir(dir.join("labels"))
+        .map_err(|source| PseudolabelError::Export { path: dir.join("labels"), source })?
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| p.extension().is_some_and(|e| e == "png"))
+        .collect();
+    entries.sort();
+    for p in entries {
+        let Some(stem) = p.file_stem().and_then(|s| s.to_str()) else { continue };
+        let Some((topic_slug, t)) = stem.rsplit_once('_') else { continue };
+        let Ok(t) = t.parse::<u64>() else { continue };
+        lines.push(serde_json::json!({
+            "log_time_ns": t,
+            "topic_slug": topic_slug,
+            "image": format!("images/{stem}.png"),
+            "label": format!("labels/{stem}.png"),
+            "file": format!("labels/{stem}.png"),
+        }).to_string());
+    }
+    let manifest = dir.join("manifest.jsonl");
+    let tmp = dir.join(".manifest.jsonl.tmp");
+    let err = |path: &Path, source| PseudolabelError::Export { path: path.to_path_buf(), source };
+    std::fs::write(&tmp, lines.join("\n") + if lines.is_empty() { "" } else { "\n" }).map_err(|e| err(&tmp, e))?;
+    std::fs::rename(&tmp, &manifest).map_err(|e| err(&manifest, e))?;
+    let info = serde_json::json!({
+        "source_log": settings.input.display().to_string(),
+        "pseudolabel_log": report.output.display().to_string(),
+        "ignore_id": IGNORE,
+        "frames": report.frames,
+        "pixel_counts": report.pixel_counts,
+    });
+    std::fs::write(dir.join("dataset.json"), serde_json::to_string_pretty(&info).unwrap_or_default())
+        .map_err(|e| err(&dir.join("dataset.json"), e))?;
+    Ok(())
+}

@@ -1,0 +1,97 @@
+//! `ghlog pseudolabel`.
+
+use ghlog_fuse::Fusion;
+use ghlog_mcap::image_msg::Family;
+use ghlog_pseudolabel::job::{run as run_job, PseudolabelError, PseudolabelSettings};
+
+use crate::cli::{DeviceArg, EncodingArg, FusionArg, PseudolabelArgs};
+use crate::{Hinted, Outcome};
+
+fn settings(args: &PseudolabelArgs) -> Result<PseudolabelSettings, Hinted> {
+    if args.device == DeviceArg::Cuda {
+        return Err(Hinted::with_hint(
+            anyhow::anyhow!("`--device cuda`: this ghlog was built without the CUDA execution provider"),
+            "rebuild with `cargo build --release -p ghlog --features cuda` against an onnxruntime-gpu library",
+        ));
+    }
+    if let Some(t) = args.min_confidence {
+        if !(0.0..=1.0).contains(&t) {
+            return Err(Hinted::usage(anyhow::anyhow!("`--min-confidence {t}` must be within 0..1")));
+        }
+    }
+    let output = match &args.out {
+        Some(o) => o.clone(),
+        None => {
+            let stem = args.log.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_else(|| "log".into());
+            args.log.with_file_name(format!("{stem}.pseudo.mcap"))
+        }
+    };
+    Ok(PseudolabelSettings {
+        input: args.log.clone(),
+        output,
+        models: args.models.clone(),
+        topics: args.topics.clone(),
+        fusion: match args.fusion {
+            FusionArg::Unanimity => Fusion::Unanimity,
+            FusionArg::Majority => Fusion::Majority,
+            FusionArg::Soft => Fusion::Soft,
+        },
+        min_confidence: args.min_confidence,
+        keep_sources: args.keep_sources,
+        export: args.export.clone(),
+        encoding: args.encoding.map(|e| match e {
+            EncodingArg::Ros2 => Family::Ros2,
+            EncodingArg::Ros1 => Family::Ros1,
+            EncodingArg::FoxgloveProtobuf => Family::FoxgloveProtobuf,
+            EncodingArg::FoxgloveJson => Family::FoxgloveJson,
+        }),
+        batch: args.batch as usize,
+        threads: args.threads,
+        ort_lib: args.ort_lib.clone(),
+        overwrite: args.overwrite,
+    })
+}
+
+pub fn run(args: PseudolabelArgs) -> Result<Outcome, Hinted> {
+    let settings = settings(&args)?;
+    let report = run_job(&settings).map_err(|e| match e {
+        PseudolabelError::Infer(ghlog_infer::runtime::InferError::NoRuntime { .. }) => Hinted::with_hint(
+            e,
+            "run `bash scripts/setup.sh` (it installs the onnxruntime wheel into `.ort/`), or pass `--ort-lib PATH` / set `ORT_DYLIB_PATH`",
+        ),
+        PseudolabelError::OutputExists(_) => Hinted::with_hint(e, "pass `--overwrite` to replace it, or choose another `-o`"),
+        PseudolabelError::NoImageTopic { .. } => Hinted::with_hint(e, "`ghlog info LOG` lists the image topics"),
+        other => other.into(),
+    })?;
+    if args.json {
+        println!("{}", serde_json::to_string_pretty(&report)?);
+    }
+    let frames: u64 = report.frames.values().sum();
+    eprintln!(
+        "labelled {frames} frames into `{}` in {:.2} s ({:.1} frames/s; models {:.2} s), coverage {:.1}%",
+        report.output.display(),
+        report.elapsed_s,
+        frames as f64 / report.elapsed_s.max(1e-9),
+        report.inference_s,
+        report.coverage * 100.0
+    );
+    for (topic, n) in &report.frames {
+        eprintln!("  {topic}: {n} frames -> {}/pseudolabel", ghlog_pseudolabel::job::label_base(topic));
+    }
+    let mut warned = false;
+    for s in report.skipped.iter().take(20) {
+        eprintln!("warning: `{}` topic `{}` at log time {}: frame skipped: {}", settings.input.display(), s.topic, s.log_time_ns, s.reason);
+        warned = true;
+    }
+    if report.skipped.len() > 20 {
+        eprintln!("warning: ... and {} more skipped frames", report.skipped.len() - 20);
+    }
+    if let Some(at) = report.truncated_at {
+        eprintln!(
+            "warning: `{}` is truncated after byte {at}; every complete message before the cut was labelled and copied",
+            settings.input.display()
+        );
+        warned = true;
+    }
+    Ok(if warned { Outcome::Warnings } else { Outcome::Ok })
+}
