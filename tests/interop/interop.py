@@ -304,6 +304,51 @@ def cmd_check_log(log, out):
     print(f"interop: {n} frames of {log} match the Python mcap reader")
 
 
+def cmd_check_pseudo(log, family):
+    """Reads a `ghlog pseudolabel` output with third-party decoders: mcap-ros2-support for ROS 2,
+    protobuf classes built from the log's own FileDescriptorSet for Foxglove."""
+    from mcap.reader import make_reader
+
+    factories = []
+    if family == "ros2":
+        from mcap_ros2.decoder import DecoderFactory
+        factories = [DecoderFactory()]
+    else:
+        from mcap_protobuf.decoder import DecoderFactory
+        factories = [DecoderFactory()]
+    camera, labels, colors = {}, {}, {}
+    with open(log, "rb") as f:
+        reader = make_reader(f, decoder_factories=factories)
+        for schema, channel, message, msg in reader.iter_decoded_messages():
+            if "Image" not in schema.name:
+                continue
+            stamp = msg.header.stamp if family == "ros2" else msg.timestamp
+            frame_id = msg.header.frame_id if family == "ros2" else msg.frame_id
+            if channel.topic.endswith("/pseudolabel"):
+                a = np.frombuffer(bytes(msg.data), dtype=np.uint8).reshape(msg.height, msg.step)[:, : msg.width]
+                if msg.encoding != "mono8" or not set(np.unique(a)) <= {0, 1, 2, 255}:
+                    raise SystemExit(f"{channel.topic}: bad label image {msg.encoding} {np.unique(a)}")
+                labels[message.log_time] = (stamp, frame_id)
+            elif channel.topic.endswith("/pseudolabel/color"):
+                if msg.encoding != "rgb8" or msg.step != msg.width * 3:
+                    raise SystemExit(f"{channel.topic}: bad colour image")
+                colors[message.log_time] = True
+            elif channel.topic.endswith("/compressed"):
+                camera[message.log_time] = (stamp, frame_id)
+    if not labels or set(labels) != set(camera) or set(colors) != set(camera):
+        raise SystemExit(f"labels at {sorted(labels)} but camera at {sorted(camera)}")
+    for t, (stamp, frame_id) in labels.items():
+        cs, cf = camera[t]
+        def sec(s):
+            whole = getattr(s, "sec", None) if hasattr(s, "sec") else s.seconds
+            frac = next(getattr(s, a) for a in ("nanosec", "nsec", "nanos") if hasattr(s, a))
+            return whole, frac
+
+        if sec(stamp) != sec(cs) or frame_id != cf:
+            raise SystemExit(f"label at {t}: stamp/frame_id {sec(stamp)} {frame_id} differ from the camera's {sec(cs)} {cf}")
+    print(f"interop: {len(labels)} label frames of {log} read by the Python decoders, synced to the camera")
+
+
 if __name__ == "__main__":
     if len(sys.argv) == 3 and sys.argv[1] == "write":
         cmd_write(sys.argv[2])
@@ -311,5 +356,7 @@ if __name__ == "__main__":
         cmd_check(sys.argv[2], sys.argv[3])
     elif len(sys.argv) == 4 and sys.argv[1] == "check-log":
         cmd_check_log(sys.argv[2], sys.argv[3])
+    elif len(sys.argv) == 4 and sys.argv[1] == "check-pseudo":
+        cmd_check_pseudo(sys.argv[2], sys.argv[3])
     else:
         raise SystemExit(__doc__)
