@@ -10,6 +10,16 @@ rm -rf demo
 LOG=demo/logs/greenhouse_ros2_jpeg.mcap
 "$BIN/ghlog" info "$LOG"
 "$BIN/ghlog" extract "$LOG" -o demo/frames --format png
+# Three source models (built in code, three label spaces), fused into pseudo-labels.
+"$BIN/ghlog" pseudolabel "$LOG" --models demo/logs/models/models.json --keep-sources \
+  -o demo/run.pseudo.mcap --export demo/dataset
+# How good are they? Each source alone and fused, against the hand labels.
+P=demo/run.pseudo.mcap
+"$BIN/ghlog" score --gt demo/logs/labels \
+  --pred "fused=$P:/camera/image_raw/pseudolabel" \
+  --pred "camvid=$P:/camera/image_raw/source/camvid" \
+  --pred "cityscapes=$P:/camera/image_raw/source/cityscapes" \
+  --pred "forest=$P:/camera/image_raw/source/forest"
 echo
-echo "frames: demo/frames/camera_image_raw_compressed/  manifest: demo/frames/manifest.jsonl"
-echo "hand labels: demo/logs/labels/"
+echo "frames: demo/frames/  pseudo-labelled log: demo/run.pseudo.mcap (open it in Foxglove with docs/foxglove-layout.json)"
+echo "training dataset: demo/dataset/  hand labels: demo/logs/labels/"

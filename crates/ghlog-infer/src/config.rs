@@ -454,3 +454,44 @@ mod tests {
         assert!(parse.is_err());
     }
 }
+
+#[cfg(test)]
+mod schema_tests {
+    /// `schemas/models-config.schema.json` must name exactly the fields serde accepts.
+    #[test]
+    fn checked_in_schema_matches_the_config_types() {
+        let schema: serde_json::Value =
+            serde_json::from_str(include_str!("../../../schemas/models-config.schema.json")).unwrap();
+        let keys = |v: &serde_json::Value| -> Vec<String> {
+            let mut k: Vec<String> = v.as_object().unwrap().keys().cloned().collect();
+            k.sort();
+            k
+        };
+        assert_eq!(keys(&schema["properties"]), ["sources", "target_classes"]);
+        let source = &schema["properties"]["sources"]["items"];
+        assert_eq!(
+            keys(&source["properties"]),
+            ["aux_output", "classes", "input", "model", "name", "output", "preset", "to_target"]
+        );
+        assert_eq!(
+            keys(&source["properties"]["input"]["properties"]),
+            ["color", "height", "mean", "resize", "scale", "std", "width"]
+        );
+        let presets: Vec<&str> =
+            source["properties"]["preset"]["enum"].as_array().unwrap().iter().map(|v| v.as_str().unwrap()).collect();
+        let known: Vec<&str> = super::PRESETS.iter().map(|p| p.name).collect();
+        assert_eq!(presets, known);
+        // A config with every field set parses, and one with an unknown field does not.
+        let full = serde_json::json!({
+            "target_classes": ["plant"],
+            "sources": [{ "name": "a", "model": "a.onnx", "preset": "forest", "classes": ["x"],
+                "to_target": { "x": "plant" }, "output": "o", "aux_output": "p",
+                "input": { "width": 1, "height": 1, "color": "bgr", "scale": 1.0, "mean": [0, 0, 0],
+                           "std": [1, 1, 1], "resize": "bilinear" } }]
+        });
+        assert!(serde_json::from_value::<super::ModelsConfig>(full.clone()).is_ok());
+        let mut extra = full;
+        extra["sources"][0]["input"]["gamma"] = 2.2.into();
+        assert!(serde_json::from_value::<super::ModelsConfig>(extra).is_err());
+    }
+}
