@@ -121,6 +121,26 @@ pub fn init_runtime(explicit: Option<&Path>, threads: usize) -> Result<PathBuf, 
     }
 }
 
+/// Where a model runs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Device {
+    /// ONNX Runtime's CPU execution provider.
+    #[default]
+    Cpu,
+    /// The CUDA execution provider (needs the `cuda` feature and a CUDA-enabled runtime library).
+    Cuda,
+}
+
+impl Device {
+    /// Whether this build can use the device.
+    pub fn available(self) -> bool {
+        match self {
+            Device::Cpu => true,
+            Device::Cuda => cfg!(feature = "cuda"),
+        }
+    }
+}
+
 /// A loaded source model.
 pub struct SourceModel {
     /// The validated source.
@@ -145,14 +165,29 @@ fn fmt_dims(d: &[i64]) -> String {
 impl SourceModel {
     /// Opens a session and checks that the model takes `[N, 3, height, width]` and gives
     /// `[N, classes, height, width]` logits (dynamic dimensions accepted). Needs
-    /// [`init_runtime`] first.
+    /// [`init_runtime`] first. Runs on the CPU.
     pub fn load(source: Source) -> Result<Self, InferError> {
+        Self::load_on(source, Device::Cpu)
+    }
+
+    /// [`SourceModel::load`] on a device. CUDA is required, not tried: a session that cannot
+    /// use it is an error, never a silent fall-back to the CPU.
+    pub fn load_on(source: Source, device: Device) -> Result<Self, InferError> {
         let err = |reason: String| InferError::Session { source_name: source.name.clone(), path: source.model.clone(), reason };
         let Some(Ok((_, env))) = RUNTIME.get() else {
             return Err(err("ONNX Runtime is not loaded".into()));
         };
-        let session = Session::builder(env)
-            .map_err(|e| err(e.to_string()))?
+        let builder = Session::builder(env).map_err(|e| err(e.to_string()))?;
+        let builder = match device {
+            Device::Cpu => builder,
+            #[cfg(feature = "cuda")]
+            Device::Cuda => builder
+                .with_execution_providers([ort::ep::CUDA::default().build().error_on_failure()])
+                .map_err(|e| err(format!("CUDA execution provider: {e}")))?,
+            #[cfg(not(feature = "cuda"))]
+            Device::Cuda => return Err(err("this build has no CUDA execution provider (build with `--features cuda`)".into())),
+        };
+        let session = builder
             .with_optimization_level(ort::session::builder::GraphOptimizationLevel::Level3)
             .map_err(|e| err(e.to_string()))?
             .commit_from_file(&source.model)

@@ -45,6 +45,8 @@ pub struct PseudolabelSettings {
     pub threads: usize,
     /// The runtime library (`--ort-lib`).
     pub ort_lib: Option<PathBuf>,
+    /// Execution provider.
+    pub device: ghlog_infer::runtime::Device,
     /// Replace an existing output.
     pub overwrite: bool,
 }
@@ -321,7 +323,7 @@ pub fn run(settings: &PseudolabelSettings) -> Result<PseudolabelReport, Pseudola
     init_runtime(settings.ort_lib.as_deref(), settings.threads)?;
     let mut models = Vec::with_capacity(sources.len());
     for s in &sources {
-        models.push(SourceModel::load(s.clone())?);
+        models.push(SourceModel::load_on(s.clone(), settings.device)?);
     }
     let mut hashes = BTreeMap::new();
     for s in &sources {
@@ -416,7 +418,7 @@ pub fn run(settings: &PseudolabelSettings) -> Result<PseudolabelReport, Pseudola
     writer.metadata("ghlog.pseudolabel", meta)?;
     report.output = writer.finish()?;
     if let Some(dir) = &settings.export {
-        write_export_manifest(dir, &report, settings)?;
+        write_export_manifest(dir, &report, settings, &config.target_classes)?;
     }
     report.inference_s = inference_time.lock().map(|d| d.as_secs_f64()).unwrap_or(0.0);
     report.elapsed_s = started.elapsed().as_secs_f64();
@@ -685,7 +687,12 @@ fn export_frame(dir: &Path, f: &Frame, fused: &[u8]) -> Result<(), PseudolabelEr
 
 /// `DIR/manifest.jsonl`: one line per exported frame (`image`, `label` relative to DIR, topic,
 /// log time, size), and `DIR/dataset.json` with the classes and the run's provenance.
-fn write_export_manifest(dir: &Path, report: &PseudolabelReport, settings: &PseudolabelSettings) -> Result<(), PseudolabelError> {
+fn write_export_manifest(
+    dir: &Path,
+    report: &PseudolabelReport,
+    settings: &PseudolabelSettings,
+    classes: &[String],
+) -> Result<(), PseudolabelError> {
     let mut lines = Vec::new();
     let mut entries: Vec<PathBuf> = std::fs::read_dir(dir.join("labels"))
         .map_err(|source| PseudolabelError::Export { path: dir.join("labels"), source })?
@@ -713,11 +720,14 @@ fn write_export_manifest(dir: &Path, report: &PseudolabelReport, settings: &Pseu
     let info = serde_json::json!({
         "source_log": settings.input.display().to_string(),
         "pseudolabel_log": report.output.display().to_string(),
+        "classes": classes,
         "ignore_id": IGNORE,
         "frames": report.frames,
         "pixel_counts": report.pixel_counts,
     });
-    std::fs::write(dir.join("dataset.json"), serde_json::to_string_pretty(&info).unwrap_or_default())
-        .map_err(|e| err(&dir.join("dataset.json"), e))?;
+    let dataset = dir.join("dataset.json");
+    let tmp = dir.join(".dataset.json.tmp");
+    std::fs::write(&tmp, serde_json::to_string_pretty(&info).unwrap_or_default() + "\n").map_err(|e| err(&tmp, e))?;
+    std::fs::rename(&tmp, &dataset).map_err(|e| err(&dataset, e))?;
     Ok(())
 }

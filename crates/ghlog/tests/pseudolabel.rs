@@ -268,6 +268,9 @@ fn foxglove_cameras_get_foxglove_labels_and_the_export_is_complete() {
         assert_eq!(png.as_raw(), &topics["/camera/image_raw/pseudolabel"][&t].2, "exported label {t}");
         assert!(export.join(l["image"].as_str().unwrap()).is_file());
     }
+    let info: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(export.join("dataset.json")).unwrap()).unwrap();
+    assert_eq!(info["classes"], serde_json::json!(["plant", "artificial_object", "ground"]));
+    assert_eq!(info["ignore_id"], 255);
     // --encoding overrides the family.
     let out2 = dir.path().join("ros2.mcap");
     ok(&ghlog(&["pseudolabel", log.to_str().unwrap(), "--models", models.to_str().unwrap(), "-o", out2.to_str().unwrap(), "--encoding", "ros2"]));
@@ -366,6 +369,12 @@ fn bad_frames_are_skipped_and_named_and_bad_setups_fail_clearly() {
     std::fs::write(&cfg, r#"{"target_classes":["plant","artificial_object","ground"],"sources":[{"name":"x","model":"ckpt.pth","preset":"forest","input":{"width":8,"height":8}}]}"#).unwrap();
     let o = ghlog(&["pseudolabel", log.to_str().unwrap(), "--models", cfg.to_str().unwrap(), "-o", dir.path().join("y.mcap").to_str().unwrap()]);
     assert!(String::from_utf8_lossy(&o.stderr).contains("is not an ONNX model"), "{}", String::from_utf8_lossy(&o.stderr));
+    // `--device cuda` in a build without the CUDA provider: an error, never a silent CPU run.
+    let o = ghlog(&["pseudolabel", log.to_str().unwrap(), "--models", models.to_str().unwrap(), "-o", dir.path().join("z.mcap").to_str().unwrap(), "--device", "cuda"]);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(1), "{err}");
+    assert!(err.contains("CUDA") && err.contains("--features cuda"), "{err}");
+    assert!(!dir.path().join("z.mcap").exists());
 }
 
 #[test]

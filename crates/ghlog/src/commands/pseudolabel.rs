@@ -1,6 +1,7 @@
 //! `ghlog pseudolabel`.
 
 use ghlog_fuse::Fusion;
+use ghlog_infer::runtime::Device;
 use ghlog_mcap::image_msg::Family;
 use ghlog_pseudolabel::job::{run as run_job, PseudolabelError, PseudolabelSettings};
 
@@ -8,10 +9,14 @@ use crate::cli::{DeviceArg, EncodingArg, FusionArg, PseudolabelArgs};
 use crate::{Hinted, Outcome};
 
 fn settings(args: &PseudolabelArgs) -> Result<PseudolabelSettings, Hinted> {
-    if args.device == DeviceArg::Cuda {
+    let device = match args.device {
+        DeviceArg::Cpu => Device::Cpu,
+        DeviceArg::Cuda => Device::Cuda,
+    };
+    if !device.available() {
         return Err(Hinted::with_hint(
             anyhow::anyhow!("`--device cuda`: this ghlog was built without the CUDA execution provider"),
-            "rebuild with `cargo build --release -p ghlog --features cuda` against an onnxruntime-gpu library",
+            "rebuild with `cargo build --release -p ghlog --features cuda` and run it with a CUDA build of libonnxruntime (`--ort-lib`)",
         ));
     }
     if let Some(t) = args.min_confidence {
@@ -48,6 +53,7 @@ fn settings(args: &PseudolabelArgs) -> Result<PseudolabelSettings, Hinted> {
         batch: args.batch as usize,
         threads: args.threads,
         ort_lib: args.ort_lib.clone(),
+        device,
         overwrite: args.overwrite,
     })
 }
