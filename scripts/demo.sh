@@ -19,7 +19,7 @@ P=demo/run.pseudo.mcap
   --pred "fused=$P:/camera/image_raw/pseudolabel" \
   --pred "camvid=$P:/camera/image_raw/source/camvid" \
   --pred "cityscapes=$P:/camera/image_raw/source/cityscapes" \
-  --pred "forest=$P:/camera/image_raw/source/forest"
+  --pred "forest=$P:/camera/image_raw/source/forest" --plot demo/score.png
 echo
 echo "frames: demo/frames/  pseudo-labelled log: demo/run.pseudo.mcap (open it in Foxglove with docs/foxglove-layout.json)"
-echo "training dataset: demo/dataset/  hand labels: demo/logs/labels/"
+echo "training dataset: demo/dataset/  hand labels: demo/logs/labels/  score plot: demo/score.png"

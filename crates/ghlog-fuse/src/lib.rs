@@ -56,8 +56,11 @@ fn vote(label: u8, conf: Option<&[f32]>, i: usize, threshold: f32) -> u8 {
 pub fn fuse_unanimous(preds: &[&[u8]], confs: &[Option<&[f32]>], threshold: f32, out: &mut [u8]) {
     for (i, o) in out.iter_mut().enumerate() {
         let first = vote(preds[0][i], confs.first().copied().flatten(), i, threshold);
-        let agree = first != IGNORE
-            && preds.iter().enumerate().skip(1).all(|(s, p)| vote(p[i], confs.get(s).copied().flatten(), i, threshold) == first);
+        let agree =
+            first != IGNORE
+                && preds.iter().enumerate().skip(1).all(|(s, p)| {
+                    vote(p[i], confs.get(s).copied().flatten(), i, threshold) == first
+                });
         *o = if agree { first } else { IGNORE };
     }
 }
@@ -106,7 +109,13 @@ pub struct SoftSource<'a> {
 
 /// Soft fusion over `classes` target classes for `pixels` pixels; see the crate docs for the
 /// formula. Returns the source weights used.
-pub fn fuse_soft(sources: &[SoftSource<'_>], classes: usize, pixels: usize, threshold: f32, out: &mut [u8]) -> Vec<f64> {
+pub fn fuse_soft(
+    sources: &[SoftSource<'_>],
+    classes: usize,
+    pixels: usize,
+    threshold: f32,
+    out: &mut [u8],
+) -> Vec<f64> {
     let eps = 1e-6;
     let ln_c = (classes.max(2) as f64).ln();
     let mut qs: Vec<Vec<f32>> = Vec::with_capacity(sources.len());
@@ -153,13 +162,22 @@ pub fn fuse_soft(sources: &[SoftSource<'_>], classes: usize, pixels: usize, thre
         let mut best = IGNORE;
         let mut best_v = 0f64;
         for c in 0..classes {
-            let v: f64 = qs.iter().zip(&weights).map(|(q, w)| w * f64::from(q[c * pixels + i])).sum::<f64>() / wsum;
+            let v: f64 = qs
+                .iter()
+                .zip(&weights)
+                .map(|(q, w)| w * f64::from(q[c * pixels + i]))
+                .sum::<f64>()
+                / wsum;
             if v > best_v {
                 best_v = v;
                 best = c as u8;
             }
         }
-        *o = if best_v > 0.0 && best_v >= f64::from(threshold) { best } else { IGNORE };
+        *o = if best_v > 0.0 && best_v >= f64::from(threshold) {
+            best
+        } else {
+            IGNORE
+        };
     }
     weights
 }
@@ -217,20 +235,35 @@ mod tests {
         // Source B: classes (u->1, v->0), probs px0 (0.2, 0.8), px1 (0.9, 0.1).
         let pa = [0.6, 0.5, 0.3, 0.5, 0.1, 0.0];
         let pb = [0.2, 0.9, 0.8, 0.1];
-        let sa = SoftSource { probs: &pa, to_target: &[0, 1, I] };
-        let sb = SoftSource { probs: &pb, to_target: &[1, 0] };
+        let sa = SoftSource {
+            probs: &pa,
+            to_target: &[0, 1, I],
+        };
+        let sb = SoftSource {
+            probs: &pb,
+            to_target: &[1, 0],
+        };
         let mut out = [9; 2];
         let w = fuse_soft(&[sa, sb], 2, 2, 0.0, &mut out);
         // q_A: px0 (2/3, 1/3), px1 (0.5, 0.5); q_B: px0 (0.8, 0.2), px1 (0.1, 0.9).
         let h = |p: f64| -(p * p.ln() + (1.0 - p) * (1.0 - p).ln()) / 2f64.ln();
         let wa = 1.0 / (1e-6 + (h(2.0 / 3.0) + h(0.5)) / 2.0);
         let wb = 1.0 / (1e-6 + (h(0.8) + h(0.1)) / 2.0);
-        assert!((w[0] - wa).abs() < 1e-3 && (w[1] - wb).abs() < 1e-3, "{w:?} vs {wa} {wb}");
+        assert!(
+            (w[0] - wa).abs() < 1e-3 && (w[1] - wb).abs() < 1e-3,
+            "{w:?} vs {wa} {wb}"
+        );
         // px0: Q(0) = (wa*2/3 + wb*0.8)/(wa+wb) > 0.5 -> 0; px1: Q(0) = (wa*0.5 + wb*0.1)/.. < 0.5 -> 1.
         assert_eq!(out, [0, 1]);
         // A threshold above the fused maximum leaves the pixel unlabelled.
-        let sa = SoftSource { probs: &pa, to_target: &[0, 1, I] };
-        let sb = SoftSource { probs: &pb, to_target: &[1, 0] };
+        let sa = SoftSource {
+            probs: &pa,
+            to_target: &[0, 1, I],
+        };
+        let sb = SoftSource {
+            probs: &pb,
+            to_target: &[1, 0],
+        };
         let q1 = (wa * 0.5 + wb * 0.9) / (wa + wb);
         fuse_soft(&[sa, sb], 2, 2, (q1 + 0.01) as f32, &mut out);
         assert_eq!(out[1], I);

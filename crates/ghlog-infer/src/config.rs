@@ -123,8 +123,18 @@ pub const PRESETS: &[Preset] = &[
     Preset {
         name: "camvid",
         classes: &[
-            "Sky", "Building", "Pole", "Road", "Pavement", "Tree", "SignSymbol", "Fence", "Car", "Pedestrian",
-            "Bicyclist", "Unlabelled",
+            "Sky",
+            "Building",
+            "Pole",
+            "Road",
+            "Pavement",
+            "Tree",
+            "SignSymbol",
+            "Fence",
+            "Car",
+            "Pedestrian",
+            "Bicyclist",
+            "Unlabelled",
         ],
         targets: &[O, A, A, G, G, P, A, A, A, O, O, O],
     },
@@ -132,8 +142,26 @@ pub const PRESETS: &[Preset] = &[
     Preset {
         name: "cityscapes",
         classes: &[
-            "road", "sidewalk", "building", "wall", "fence", "pole", "traffic light", "traffic sign", "vegetation",
-            "terrain", "sky", "person", "rider", "car", "truck", "bus", "train", "motorcycle", "bicycle", "background",
+            "road",
+            "sidewalk",
+            "building",
+            "wall",
+            "fence",
+            "pole",
+            "traffic light",
+            "traffic sign",
+            "vegetation",
+            "terrain",
+            "sky",
+            "person",
+            "rider",
+            "car",
+            "truck",
+            "bus",
+            "train",
+            "motorcycle",
+            "bicycle",
+            "background",
         ],
         targets: &[G, G, A, A, A, A, A, A, P, G, O, O, O, A, A, A, A, A, A, O],
     },
@@ -143,7 +171,11 @@ pub const PRESETS: &[Preset] = &[
         targets: &[G, P, P, O, A],
     },
     // Already in the target space (MS2PL's greenhouse model).
-    Preset { name: "greenhouse", classes: &["plant", "artificial_object", "ground"], targets: &[P, A, G] },
+    Preset {
+        name: "greenhouse",
+        classes: &["plant", "artificial_object", "ground"],
+        targets: &[P, A, G],
+    },
 ];
 
 /// The preset of a name.
@@ -235,7 +267,9 @@ pub enum ConfigError {
         targets: String,
     },
     /// A mapping from a class the source does not have.
-    #[error("source `{source_name}`: `to_target` names `{class}`, which is not one of its classes")]
+    #[error(
+        "source `{source_name}`: `to_target` names `{class}`, which is not one of its classes"
+    )]
     UnknownSourceClass {
         /// The source.
         source_name: String,
@@ -250,8 +284,14 @@ pub enum ConfigError {
 impl ModelsConfig {
     /// Reads a config file.
     pub fn read(path: &Path) -> Result<Self, ConfigError> {
-        let text = fs_err::read_to_string(path).map_err(|source| ConfigError::Read { path: path.to_path_buf(), source })?;
-        serde_json::from_str(&text).map_err(|e| ConfigError::Parse { path: path.to_path_buf(), reason: e.to_string() })
+        let text = fs_err::read_to_string(path).map_err(|source| ConfigError::Read {
+            path: path.to_path_buf(),
+            source,
+        })?;
+        serde_json::from_str(&text).map_err(|e| ConfigError::Parse {
+            path: path.to_path_buf(),
+            reason: e.to_string(),
+        })
     }
 
     /// Checks everything that can be checked without ONNX Runtime: names, presets, the class
@@ -259,10 +299,14 @@ impl ModelsConfig {
     /// against `base` (the config file's directory).
     pub fn validate(&self, base: &Path) -> Result<Vec<Source>, ConfigError> {
         if self.target_classes.is_empty() || self.target_classes.len() > 254 {
-            return Err(ConfigError::Invalid("`target_classes` needs 1 to 254 names".into()));
+            return Err(ConfigError::Invalid(
+                "`target_classes` needs 1 to 254 names".into(),
+            ));
         }
         if self.target_classes.iter().any(|t| t == "other") {
-            return Err(ConfigError::Invalid("`other` is not a target class; it is the label of everything else".into()));
+            return Err(ConfigError::Invalid(
+                "`other` is not a target class; it is the label of everything else".into(),
+            ));
         }
         if self.sources.is_empty() {
             return Err(ConfigError::Invalid("`sources` is empty".into()));
@@ -270,15 +314,26 @@ impl ModelsConfig {
         let mut names = std::collections::BTreeSet::new();
         let mut out = Vec::new();
         for s in &self.sources {
-            let bad_name = s.name.is_empty() || !s.name.chars().all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '-');
+            let bad_name = s.name.is_empty()
+                || !s
+                    .name
+                    .chars()
+                    .all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '-');
             if bad_name || !names.insert(s.name.clone()) {
                 return Err(ConfigError::Invalid(format!(
                     "source name `{}` must be unique and made of letters, digits, `_` and `-`",
                     s.name
                 )));
             }
-            if s.input.width == 0 || s.input.height == 0 || s.input.scale == 0.0 || s.input.std.contains(&0.0) {
-                return Err(ConfigError::Invalid(format!("source `{}`: input size, scale and std must be non-zero", s.name)));
+            if s.input.width == 0
+                || s.input.height == 0
+                || s.input.scale == 0.0
+                || s.input.std.contains(&0.0)
+            {
+                return Err(ConfigError::Invalid(format!(
+                    "source `{}`: input size, scale and std must be non-zero",
+                    s.name
+                )));
             }
             let preset = match &s.preset {
                 Some(p) => Some(preset(p).ok_or_else(|| ConfigError::UnknownPreset {
@@ -290,7 +345,12 @@ impl ModelsConfig {
             let classes: Vec<String> = if s.classes.is_empty() {
                 match preset {
                     Some(p) => p.classes.iter().map(|c| c.to_string()).collect(),
-                    None => return Err(ConfigError::Invalid(format!("source `{}` has no `classes` and no `preset`", s.name))),
+                    None => {
+                        return Err(ConfigError::Invalid(format!(
+                            "source `{}` has no `classes` and no `preset`",
+                            s.name
+                        )))
+                    }
                 }
             } else {
                 s.classes.clone()
@@ -303,26 +363,32 @@ impl ModelsConfig {
             }
             for (c, t) in &s.to_target {
                 if !classes.contains(c) {
-                    return Err(ConfigError::UnknownSourceClass { source_name: s.name.clone(), class: c.clone() });
+                    return Err(ConfigError::UnknownSourceClass {
+                        source_name: s.name.clone(),
+                        class: c.clone(),
+                    });
                 }
                 mapping.insert(c.clone(), t.clone());
             }
             let mut to_target = Vec::with_capacity(classes.len());
             for c in &classes {
-                let t = mapping
-                    .get(c)
-                    .ok_or_else(|| ConfigError::UnmappedClass { source_name: s.name.clone(), class: c.clone() })?;
+                let t = mapping.get(c).ok_or_else(|| ConfigError::UnmappedClass {
+                    source_name: s.name.clone(),
+                    class: c.clone(),
+                })?;
                 let id = if t == "other" {
                     OTHER
                 } else {
-                    self.target_classes.iter().position(|x| x == t).map(|i| i as u8).ok_or_else(|| {
-                        ConfigError::UnknownTarget {
+                    self.target_classes
+                        .iter()
+                        .position(|x| x == t)
+                        .map(|i| i as u8)
+                        .ok_or_else(|| ConfigError::UnknownTarget {
                             source_name: s.name.clone(),
                             class: c.clone(),
                             target: t.clone(),
                             targets: self.target_classes.join(", "),
-                        }
-                    })?
+                        })?
                 };
                 to_target.push(id);
             }
@@ -359,19 +425,36 @@ fn check_onnx_file(name: &str, path: &Path) -> Result<(), ConfigError> {
     });
     let n = match read {
         Ok(n) => n,
-        Err(_) => return Err(ConfigError::MissingModel { source_name: name.into(), path: path.to_path_buf() }),
+        Err(_) => {
+            return Err(ConfigError::MissingModel {
+                source_name: name.into(),
+                path: path.to_path_buf(),
+            })
+        }
     };
-    let not_onnx = |reason: &str| ConfigError::NotOnnx { source_name: name.into(), path: path.to_path_buf(), reason: reason.into() };
+    let not_onnx = |reason: &str| ConfigError::NotOnnx {
+        source_name: name.into(),
+        path: path.to_path_buf(),
+        reason: reason.into(),
+    };
     if n == 0 {
         return Err(not_onnx("the file is empty"));
     }
     if head.starts_with(b"PK") {
-        return Err(not_onnx("it is a zip archive, e.g. a PyTorch checkpoint: export it to ONNX first"));
+        return Err(not_onnx(
+            "it is a zip archive, e.g. a PyTorch checkpoint: export it to ONNX first",
+        ));
     }
     // Field keys of ModelProto: 1 ir_version (0x08), 2..6 strings (0x12..0x32), 7 graph (0x3a),
     // 8 opset_import (0x42).
-    if !matches!(head[0], 0x08 | 0x12 | 0x1a | 0x22 | 0x28 | 0x32 | 0x3a | 0x42) {
-        return Err(not_onnx(&format!("it starts with byte 0x{:02x}, not an ONNX ModelProto field", head[0])));
+    if !matches!(
+        head[0],
+        0x08 | 0x12 | 0x1a | 0x22 | 0x28 | 0x32 | 0x3a | 0x42
+    ) {
+        return Err(not_onnx(&format!(
+            "it starts with byte 0x{:02x}, not an ONNX ModelProto field",
+            head[0]
+        )));
     }
     Ok(())
 }
@@ -390,7 +473,11 @@ mod tests {
 
     fn onnx_file(dir: &Path) -> PathBuf {
         let p = dir.join("m.onnx");
-        std::fs::write(&p, crate::onnx::linear_classifier(&[[1.0, 0.0, 0.0]], &[0.0], 4, 4, false, false)).unwrap();
+        std::fs::write(
+            &p,
+            crate::onnx::linear_classifier(&[[1.0, 0.0, 0.0]], &[0.0], 4, 4, false, false),
+        )
+        .unwrap();
         p
     }
 
@@ -404,7 +491,9 @@ mod tests {
             { "name": "forest", "model": "m.onnx", "preset": "forest", "input": { "width": 4, "height": 4 } }
         ]));
         let s = c.validate(dir.path()).unwrap();
-        let target_of = |src: &Source, class: &str| src.to_target[src.classes.iter().position(|c| c == class).unwrap()];
+        let target_of = |src: &Source, class: &str| {
+            src.to_target[src.classes.iter().position(|c| c == class).unwrap()]
+        };
         assert_eq!(target_of(&s[0], "vegetation"), 0);
         assert_eq!(target_of(&s[0], "terrain"), 2);
         assert_eq!(target_of(&s[0], "traffic sign"), 1);
@@ -429,11 +518,18 @@ mod tests {
         let input = serde_json::json!({ "width": 4, "height": 4 });
         let err = |sources: serde_json::Value| config(sources).validate(dir.path()).unwrap_err();
         assert!(matches!(
-            err(serde_json::json!([{ "name": "a", "model": "nope.onnx", "preset": "forest", "input": input }])),
+            err(
+                serde_json::json!([{ "name": "a", "model": "nope.onnx", "preset": "forest", "input": input }])
+            ),
             ConfigError::MissingModel { .. }
         ));
-        let e = err(serde_json::json!([{ "name": "a", "model": "ckpt.pth", "preset": "forest", "input": input }]));
-        assert!(matches!(e, ConfigError::NotOnnx { .. }) && e.to_string().contains("PyTorch"), "{e}");
+        let e = err(
+            serde_json::json!([{ "name": "a", "model": "ckpt.pth", "preset": "forest", "input": input }]),
+        );
+        assert!(
+            matches!(e, ConfigError::NotOnnx { .. }) && e.to_string().contains("PyTorch"),
+            "{e}"
+        );
         assert!(matches!(
             err(serde_json::json!([{ "name": "a", "model": "m.onnx", "classes": ["x", "y"], "to_target": { "x": "plant" }, "input": input }])),
             ConfigError::UnmappedClass { class, .. } if class == "y"
@@ -443,14 +539,20 @@ mod tests {
             ConfigError::UnknownTarget { target, .. } if target == "tomato"
         ));
         assert!(matches!(
-            err(serde_json::json!([{ "name": "a", "model": "m.onnx", "preset": "mapillary", "input": input }])),
+            err(
+                serde_json::json!([{ "name": "a", "model": "m.onnx", "preset": "mapillary", "input": input }])
+            ),
             ConfigError::UnknownPreset { .. }
         ));
         assert!(matches!(
-            err(serde_json::json!([{ "name": "a", "model": "m.onnx", "preset": "forest", "to_target": { "lake": "other" }, "input": input }])),
+            err(
+                serde_json::json!([{ "name": "a", "model": "m.onnx", "preset": "forest", "to_target": { "lake": "other" }, "input": input }])
+            ),
             ConfigError::UnknownSourceClass { .. }
         ));
-        let parse = serde_json::from_value::<ModelsConfig>(serde_json::json!({ "target_classes": [], "sources": [], "extra": 1 }));
+        let parse = serde_json::from_value::<ModelsConfig>(
+            serde_json::json!({ "target_classes": [], "sources": [], "extra": 1 }),
+        );
         assert!(parse.is_err());
     }
 }
@@ -461,7 +563,8 @@ mod schema_tests {
     #[test]
     fn checked_in_schema_matches_the_config_types() {
         let schema: serde_json::Value =
-            serde_json::from_str(include_str!("../../../schemas/models-config.schema.json")).unwrap();
+            serde_json::from_str(include_str!("../../../schemas/models-config.schema.json"))
+                .unwrap();
         let keys = |v: &serde_json::Value| -> Vec<String> {
             let mut k: Vec<String> = v.as_object().unwrap().keys().cloned().collect();
             k.sort();
@@ -471,14 +574,27 @@ mod schema_tests {
         let source = &schema["properties"]["sources"]["items"];
         assert_eq!(
             keys(&source["properties"]),
-            ["aux_output", "classes", "input", "model", "name", "output", "preset", "to_target"]
+            [
+                "aux_output",
+                "classes",
+                "input",
+                "model",
+                "name",
+                "output",
+                "preset",
+                "to_target"
+            ]
         );
         assert_eq!(
             keys(&source["properties"]["input"]["properties"]),
             ["color", "height", "mean", "resize", "scale", "std", "width"]
         );
-        let presets: Vec<&str> =
-            source["properties"]["preset"]["enum"].as_array().unwrap().iter().map(|v| v.as_str().unwrap()).collect();
+        let presets: Vec<&str> = source["properties"]["preset"]["enum"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|v| v.as_str().unwrap())
+            .collect();
         let known: Vec<&str> = super::PRESETS.iter().map(|p| p.name).collect();
         assert_eq!(presets, known);
         // A config with every field set parses, and one with an unknown field does not.

@@ -94,12 +94,20 @@ impl Graph {
     /// Adds a float constant.
     pub fn constant(&mut self, name: &str, dims: &[i64], values: Vec<f32>) {
         debug_assert_eq!(dims.iter().product::<i64>() as usize, values.len());
-        self.initializers.push(Initializer { name: name.into(), dims: dims.to_vec(), data: TensorData::F32(values) });
+        self.initializers.push(Initializer {
+            name: name.into(),
+            dims: dims.to_vec(),
+            data: TensorData::F32(values),
+        });
     }
 
     /// Adds an int64 constant.
     pub fn constant_i64(&mut self, name: &str, dims: &[i64], values: Vec<i64>) {
-        self.initializers.push(Initializer { name: name.into(), dims: dims.to_vec(), data: TensorData::I64(values) });
+        self.initializers.push(Initializer {
+            name: name.into(),
+            dims: dims.to_vec(),
+            data: TensorData::I64(values),
+        });
     }
 }
 
@@ -216,11 +224,29 @@ pub fn model_bytes(graph: &Graph, producer: &str) -> Vec<u8> {
 /// over the 3 input channels, input `input` `[batch, 3, H, W]`, output `logits`
 /// `[batch, C, H, W]`; an optional 3x3 box blur of the input first (`blur`), and an optional
 /// second output `aux` (the logits scaled by 0.5, to exercise output selection).
-pub fn linear_classifier(weights: &[[f32; 3]], bias: &[f32], height: i64, width: i64, blur: bool, aux: bool) -> Vec<u8> {
+pub fn linear_classifier(
+    weights: &[[f32; 3]],
+    bias: &[f32],
+    height: i64,
+    width: i64,
+    blur: bool,
+    aux: bool,
+) -> Vec<u8> {
     let c = weights.len() as i64;
-    let mut g = Graph { name: "ghlog_test_classifier".into(), ..Graph::default() };
+    let mut g = Graph {
+        name: "ghlog_test_classifier".into(),
+        ..Graph::default()
+    };
     let batch = || Dim::Param("batch".into());
-    g.inputs.push(("input".into(), vec![batch(), Dim::Fixed(3), Dim::Fixed(height), Dim::Fixed(width)]));
+    g.inputs.push((
+        "input".into(),
+        vec![
+            batch(),
+            Dim::Fixed(3),
+            Dim::Fixed(height),
+            Dim::Fixed(width),
+        ],
+    ));
     let mut x = "input";
     if blur {
         g.constant("blur_w", &[3, 1, 3, 3], vec![1.0 / 9.0; 27]);
@@ -228,18 +254,47 @@ pub fn linear_classifier(weights: &[[f32; 3]], bias: &[f32], height: i64, width:
             "Conv",
             &["input", "blur_w"],
             &["blurred"],
-            vec![("group", Attr::Int(3)), ("kernel_shape", Attr::Ints(vec![3, 3])), ("pads", Attr::Ints(vec![1, 1, 1, 1]))],
+            vec![
+                ("group", Attr::Int(3)),
+                ("kernel_shape", Attr::Ints(vec![3, 3])),
+                ("pads", Attr::Ints(vec![1, 1, 1, 1])),
+            ],
         );
         x = "blurred";
     }
-    g.constant("w", &[c, 3, 1, 1], weights.iter().flatten().copied().collect());
+    g.constant(
+        "w",
+        &[c, 3, 1, 1],
+        weights.iter().flatten().copied().collect(),
+    );
     g.constant("b", &[c], bias.to_vec());
-    g.node("Conv", &[x, "w", "b"], &["logits"], vec![("kernel_shape", Attr::Ints(vec![1, 1]))]);
-    g.outputs.push(("logits".into(), vec![batch(), Dim::Fixed(c), Dim::Fixed(height), Dim::Fixed(width)]));
+    g.node(
+        "Conv",
+        &[x, "w", "b"],
+        &["logits"],
+        vec![("kernel_shape", Attr::Ints(vec![1, 1]))],
+    );
+    g.outputs.push((
+        "logits".into(),
+        vec![
+            batch(),
+            Dim::Fixed(c),
+            Dim::Fixed(height),
+            Dim::Fixed(width),
+        ],
+    ));
     if aux {
         g.constant("half", &[1], vec![0.5]);
         g.node("Mul", &["logits", "half"], &["aux"], vec![]);
-        g.outputs.push(("aux".into(), vec![batch(), Dim::Fixed(c), Dim::Fixed(height), Dim::Fixed(width)]));
+        g.outputs.push((
+            "aux".into(),
+            vec![
+                batch(),
+                Dim::Fixed(c),
+                Dim::Fixed(height),
+                Dim::Fixed(width),
+            ],
+        ));
     }
     model_bytes(&g, "ghlog-test-models")
 }

@@ -49,7 +49,13 @@ pub fn preprocess(rgb: &[u8], width: u32, height: u32, spec: &InputSpec, out: &m
 
 /// Per pixel of one image's logits `[C, h, w]`: the argmax class (first maximum wins) and, when
 /// `confidence` is given, the maximum softmax probability.
-pub fn argmax(logits: &[f32], classes: usize, plane: usize, labels: &mut [u8], mut confidence: Option<&mut [f32]>) {
+pub fn argmax(
+    logits: &[f32],
+    classes: usize,
+    plane: usize,
+    labels: &mut [u8],
+    mut confidence: Option<&mut [f32]>,
+) {
     for i in 0..plane {
         let mut best = 0usize;
         let mut best_v = logits[i];
@@ -62,7 +68,9 @@ pub fn argmax(logits: &[f32], classes: usize, plane: usize, labels: &mut [u8], m
         }
         labels[i] = best as u8;
         if let Some(conf) = confidence.as_deref_mut() {
-            let sum: f32 = (0..classes).map(|c| (logits[c * plane + i] - best_v).exp()).sum();
+            let sum: f32 = (0..classes)
+                .map(|c| (logits[c * plane + i] - best_v).exp())
+                .sum();
             conf[i] = 1.0 / sum;
         }
     }
@@ -71,7 +79,9 @@ pub fn argmax(logits: &[f32], classes: usize, plane: usize, labels: &mut [u8], m
 /// Softmax over classes for one image's logits `[C, h, w]`, into `probs` (same layout).
 pub fn softmax(logits: &[f32], classes: usize, plane: usize, probs: &mut [f32]) {
     for i in 0..plane {
-        let max = (0..classes).map(|c| logits[c * plane + i]).fold(f32::NEG_INFINITY, f32::max);
+        let max = (0..classes)
+            .map(|c| logits[c * plane + i])
+            .fold(f32::NEG_INFINITY, f32::max);
         let mut sum = 0.0;
         for c in 0..classes {
             let e = (logits[c * plane + i] - max).exp();
@@ -86,7 +96,9 @@ pub fn softmax(logits: &[f32], classes: usize, plane: usize, probs: &mut [f32]) 
 
 /// The source pixel each destination pixel takes in a nearest-neighbour resize (pixel centres).
 pub fn nearest_index(src: usize, dst: usize) -> Vec<usize> {
-    (0..dst).map(|i| ((2 * i + 1) * src / (2 * dst)).min(src - 1)).collect()
+    (0..dst)
+        .map(|i| ((2 * i + 1) * src / (2 * dst)).min(src - 1))
+        .collect()
 }
 
 /// Nearest resize of a per-pixel map.
@@ -104,7 +116,10 @@ pub fn resize_nearest<T: Copy>(map: &[T], sw: usize, sh: usize, dw: usize, dh: u
 /// Maps source class ids to target ids through the source's table (ids beyond it: other).
 pub fn to_target(labels: &mut [u8], table: &[u8]) {
     for l in labels {
-        *l = table.get(usize::from(*l)).copied().unwrap_or(crate::config::OTHER);
+        *l = table
+            .get(usize::from(*l))
+            .copied()
+            .unwrap_or(crate::config::OTHER);
     }
 }
 
@@ -114,7 +129,15 @@ mod tests {
     use crate::config::ResizeMode;
 
     fn spec(w: u32, h: u32, color: ColorOrder) -> InputSpec {
-        InputSpec { width: w, height: h, color, scale: 1.0, mean: [0.0; 3], std: [1.0; 3], resize: ResizeMode::Bilinear }
+        InputSpec {
+            width: w,
+            height: h,
+            color,
+            scale: 1.0,
+            mean: [0.0; 3],
+            std: [1.0; 3],
+            resize: ResizeMode::Bilinear,
+        }
     }
 
     #[test]
@@ -135,7 +158,12 @@ mod tests {
         preprocess(&rgb, 4, 1, &spec(2, 1, ColorOrder::Rgb), &mut out);
         assert_eq!(&out[..2], &[5.0, 25.0]);
         // Normalisation: (v / 255 - 0.5) / 0.25.
-        let s = InputSpec { scale: 255.0, mean: [0.5; 3], std: [0.25; 3], ..spec(4, 1, ColorOrder::Rgb) };
+        let s = InputSpec {
+            scale: 255.0,
+            mean: [0.5; 3],
+            std: [0.25; 3],
+            ..spec(4, 1, ColorOrder::Rgb)
+        };
         let mut out = [0.0; 12];
         preprocess(&rgb, 4, 1, &s, &mut out);
         assert!((out[3] - (30.0 / 255.0 - 0.5) / 0.25).abs() < 1e-6);
@@ -159,7 +187,10 @@ mod tests {
 
     #[test]
     fn nearest_upsampling_repeats_and_conversion_maps() {
-        assert_eq!(resize_nearest(&[1, 2, 3, 4], 2, 2, 4, 2), vec![1, 1, 2, 2, 3, 3, 4, 4]);
+        assert_eq!(
+            resize_nearest(&[1, 2, 3, 4], 2, 2, 4, 2),
+            vec![1, 1, 2, 2, 3, 3, 4, 4]
+        );
         let mut l = [0, 1, 2, 7];
         to_target(&mut l, &[2, 255, 0]);
         assert_eq!(l, [2, 255, 0, 255]);

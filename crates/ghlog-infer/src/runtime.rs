@@ -62,7 +62,8 @@ pub enum InferError {
     },
 }
 
-static RUNTIME: OnceLock<Result<(PathBuf, ort::environment::Environment), String>> = OnceLock::new();
+static RUNTIME: OnceLock<Result<(PathBuf, ort::environment::Environment), String>> =
+    OnceLock::new();
 
 /// Candidate library paths, in order: the explicit one, `ORT_DYLIB_PATH`, the wheel under the
 /// current directory, the wheel under the workspace the executable was built in.
@@ -93,7 +94,11 @@ pub fn init_runtime(explicit: Option<&Path>, threads: usize) -> Result<PathBuf, 
         let Some(path) = candidates.iter().find(|p| p.is_file()).cloned() else {
             return Err(format!(
                 "not-found:{}",
-                candidates.iter().map(|p| format!("`{}`", p.display())).collect::<Vec<_>>().join(", ")
+                candidates
+                    .iter()
+                    .map(|p| format!("`{}`", p.display()))
+                    .collect::<Vec<_>>()
+                    .join(", ")
             ));
         };
         let builder = ort::init_from(&path).map_err(|e| format!("load:{}:{e}", path.display()))?;
@@ -111,11 +116,16 @@ pub fn init_runtime(explicit: Option<&Path>, threads: usize) -> Result<PathBuf, 
     match result {
         Ok((p, _)) => Ok(p.clone()),
         Err(e) => Err(match e.split_once(':') {
-            Some(("not-found", looked)) => InferError::NoRuntime { looked: looked.to_string() },
+            Some(("not-found", looked)) => InferError::NoRuntime {
+                looked: looked.to_string(),
+            },
             _ => {
                 let rest = e.strip_prefix("load:").unwrap_or(e);
                 let (path, reason) = rest.split_once(':').unwrap_or((rest, ""));
-                InferError::LoadRuntime { path: PathBuf::from(path), reason: reason.to_string() }
+                InferError::LoadRuntime {
+                    path: PathBuf::from(path),
+                    reason: reason.to_string(),
+                }
             }
         }),
     }
@@ -158,7 +168,10 @@ fn dims_of(v: &ValueType) -> Option<Vec<i64>> {
 }
 
 fn fmt_dims(d: &[i64]) -> String {
-    let parts: Vec<String> = d.iter().map(|x| if *x < 0 { "?".into() } else { x.to_string() }).collect();
+    let parts: Vec<String> = d
+        .iter()
+        .map(|x| if *x < 0 { "?".into() } else { x.to_string() })
+        .collect();
     format!("[{}]", parts.join(", "))
 }
 
@@ -173,7 +186,11 @@ impl SourceModel {
     /// [`SourceModel::load`] on a device. CUDA is required, not tried: a session that cannot
     /// use it is an error, never a silent fall-back to the CPU.
     pub fn load_on(source: Source, device: Device) -> Result<Self, InferError> {
-        let err = |reason: String| InferError::Session { source_name: source.name.clone(), path: source.model.clone(), reason };
+        let err = |reason: String| InferError::Session {
+            source_name: source.name.clone(),
+            path: source.model.clone(),
+            reason,
+        };
         let Some(Ok((_, env))) = RUNTIME.get() else {
             return Err(err("ONNX Runtime is not loaded".into()));
         };
@@ -185,7 +202,12 @@ impl SourceModel {
                 .with_execution_providers([ort::ep::CUDA::default().build().error_on_failure()])
                 .map_err(|e| err(format!("CUDA execution provider: {e}")))?,
             #[cfg(not(feature = "cuda"))]
-            Device::Cuda => return Err(err("this build has no CUDA execution provider (build with `--features cuda`)".into())),
+            Device::Cuda => {
+                return Err(err(
+                    "this build has no CUDA execution provider (build with `--features cuda`)"
+                        .into(),
+                ))
+            }
         };
         let session = builder
             .with_optimization_level(ort::session::builder::GraphOptimizationLevel::Level3)
@@ -199,13 +221,24 @@ impl SourceModel {
             actual,
         };
         let [input] = session.inputs() else {
-            return Err(shape_err("inputs", "1 input".into(), format!("{}", session.inputs().len())));
+            return Err(shape_err(
+                "inputs",
+                "1 input".into(),
+                format!("{}", session.inputs().len()),
+            ));
         };
-        let (w, h) = (i64::from(source.input.width), i64::from(source.input.height));
+        let (w, h) = (
+            i64::from(source.input.width),
+            i64::from(source.input.height),
+        );
         let want_in = [-1, 3, h, w];
         let got_in = dims_of(input.dtype()).unwrap_or_default();
         let fits = |got: &[i64], want: &[i64]| {
-            got.len() == want.len() && got.iter().zip(want).all(|(g, w)| *g < 0 || *w < 0 || g == w)
+            got.len() == want.len()
+                && got
+                    .iter()
+                    .zip(want)
+                    .all(|(g, w)| *g < 0 || *w < 0 || g == w)
         };
         if !fits(&got_in, &want_in) {
             return Err(shape_err(
@@ -215,52 +248,108 @@ impl SourceModel {
             ));
         }
         let output = match &source.output {
-            Some(name) => session.outputs().iter().find(|o| o.name() == name).ok_or_else(|| {
-                shape_err(
-                    "output",
-                    format!("an output named `{name}`"),
-                    session.outputs().iter().map(|o| format!("`{}`", o.name())).collect::<Vec<_>>().join(", "),
-                )
-            })?,
-            None => session.outputs().first().ok_or_else(|| shape_err("outputs", "1 or more".into(), "0".into()))?,
+            Some(name) => session
+                .outputs()
+                .iter()
+                .find(|o| o.name() == name)
+                .ok_or_else(|| {
+                    shape_err(
+                        "output",
+                        format!("an output named `{name}`"),
+                        session
+                            .outputs()
+                            .iter()
+                            .map(|o| format!("`{}`", o.name()))
+                            .collect::<Vec<_>>()
+                            .join(", "),
+                    )
+                })?,
+            None => session
+                .outputs()
+                .first()
+                .ok_or_else(|| shape_err("outputs", "1 or more".into(), "0".into()))?,
         };
         let want_out = [-1, source.classes.len() as i64, h, w];
         let got_out = dims_of(output.dtype()).unwrap_or_default();
         // Spatial output size may be declared dynamic; the class count must match.
         if got_out.len() != 4 || (got_out[1] >= 0 && got_out[1] != want_out[1]) {
             return Err(shape_err(
-                &format!("output `{}` (logits, one channel per class in `classes`)", output.name()),
+                &format!(
+                    "output `{}` (logits, one channel per class in `classes`)",
+                    output.name()
+                ),
                 fmt_dims(&want_out),
                 fmt_dims(&got_out),
             ));
         }
         let (input_name, output_name) = (input.name().to_string(), output.name().to_string());
-        Ok(Self { source, session, input_name, output_name })
+        Ok(Self {
+            source,
+            session,
+            input_name,
+            output_name,
+        })
     }
 
     /// Runs a batch `[n, 3, H, W]` (from [`crate::process::preprocess`]) and returns the logits
     /// and their shape `[n, C, h, w]`.
     pub fn run(&mut self, batch: Vec<f32>, n: usize) -> Result<(Vec<f32>, [usize; 4]), InferError> {
-        let (w, h) = (self.source.input.width as usize, self.source.input.height as usize);
-        let run_err = |e: ort::Error| InferError::Run { source_name: self.source.name.clone(), reason: e.to_string() };
+        let mut shape = [0; 4];
+        let mut all = Vec::new();
+        self.run_map(batch, n, |_, logits, s| {
+            shape = s;
+            all.extend_from_slice(logits);
+        })?;
+        Ok((all, shape))
+    }
+
+    /// Runs a batch and calls `f(i, logits, [n, C, h, w])` for each image `i` on its logits
+    /// `[C, h, w]` where ONNX Runtime left them (no copy). Returns `f`'s results and the time of
+    /// the session run alone.
+    pub fn run_map<T>(
+        &mut self,
+        batch: Vec<f32>,
+        n: usize,
+        mut f: impl FnMut(usize, &[f32], [usize; 4]) -> T,
+    ) -> Result<(Vec<T>, std::time::Duration), InferError> {
+        let (w, h) = (
+            self.source.input.width as usize,
+            self.source.input.height as usize,
+        );
+        let run_err = |e: ort::Error| InferError::Run {
+            source_name: self.source.name.clone(),
+            reason: e.to_string(),
+        };
         let tensor = Tensor::from_array(([n, 3, h, w], batch)).map_err(run_err)?;
-        let outputs = self.session.run(ort::inputs![self.input_name.as_str() => tensor]).map_err(|e| InferError::Run {
-            source_name: self.source.name.clone(),
-            reason: e.to_string(),
-        })?;
-        let value = outputs.get(&self.output_name).ok_or_else(|| InferError::Run {
-            source_name: self.source.name.clone(),
-            reason: format!("no output `{}`", self.output_name),
-        })?;
-        let (shape, data) = value.try_extract_tensor::<f32>().map_err(|e| InferError::Run {
-            source_name: self.source.name.clone(),
-            reason: e.to_string(),
-        })?;
+        let started = std::time::Instant::now();
+        let outputs = self
+            .session
+            .run(ort::inputs![self.input_name.as_str() => tensor])
+            .map_err(|e| InferError::Run {
+                source_name: self.source.name.clone(),
+                reason: e.to_string(),
+            })?;
+        let took = started.elapsed();
+        let value = outputs
+            .get(&self.output_name)
+            .ok_or_else(|| InferError::Run {
+                source_name: self.source.name.clone(),
+                reason: format!("no output `{}`", self.output_name),
+            })?;
+        let (shape, data) = value
+            .try_extract_tensor::<f32>()
+            .map_err(|e| InferError::Run {
+                source_name: self.source.name.clone(),
+                reason: e.to_string(),
+            })?;
         let dims: Vec<usize> = shape.iter().map(|&d| d.max(0) as usize).collect();
         let [bn, c, oh, ow] = dims[..] else {
-            return Err(InferError::Run { source_name: self.source.name.clone(), reason: format!("output shape {dims:?}") });
+            return Err(InferError::Run {
+                source_name: self.source.name.clone(),
+                reason: format!("output shape {dims:?}"),
+            });
         };
-        if bn != n || c != self.source.classes.len() {
+        if bn != n || c != self.source.classes.len() || data.len() != bn * c * oh * ow {
             return Err(InferError::Shape {
                 source_name: self.source.name.clone(),
                 what: format!("output `{}` at run time", self.output_name),
@@ -268,6 +357,10 @@ impl SourceModel {
                 actual: format!("{dims:?}"),
             });
         }
-        Ok((data.to_vec(), [bn, c, oh, ow]))
+        let size = c * oh * ow;
+        let results = (0..n)
+            .map(|i| f(i, &data[i * size..(i + 1) * size], [bn, c, oh, ow]))
+            .collect();
+        Ok((results, took))
     }
 }

@@ -30,7 +30,15 @@ fn source(dir: &Path, classes: usize, w: u32, h: u32, model: Vec<u8>) -> Source 
     Source {
         name: "test".into(),
         model: path,
-        input: InputSpec { width: w, height: h, color: ColorOrder::Rgb, scale: 1.0, mean: [0.0; 3], std: [1.0; 3], resize: ResizeMode::Bilinear },
+        input: InputSpec {
+            width: w,
+            height: h,
+            color: ColorOrder::Rgb,
+            scale: 1.0,
+            mean: [0.0; 3],
+            std: [1.0; 3],
+            resize: ResizeMode::Bilinear,
+        },
         classes: (0..classes).map(|i| format!("c{i}")).collect(),
         to_target: vec![0; classes],
         output: None,
@@ -45,7 +53,14 @@ fn a_linear_classifier_built_in_code_gives_the_hand_computed_logits() {
     let dir = tempfile::tempdir().unwrap();
     let weights = [[1.0, 0.0, 0.0], [0.0, 2.0, 0.0], [-1.0, 0.5, 3.0]];
     let bias = [0.5, -1.0, 0.0];
-    let mut model = SourceModel::load(source(dir.path(), 3, 2, 1, linear_classifier(&weights, &bias, 1, 2, false, true))).unwrap();
+    let mut model = SourceModel::load(source(
+        dir.path(),
+        3,
+        2,
+        1,
+        linear_classifier(&weights, &bias, 1, 2, false, true),
+    ))
+    .unwrap();
     // Batch of 2 images of 2x1 pixels, CHW.
     let x = vec![
         1.0, 2.0, /* R */ 3.0, 4.0, /* G */ 5.0, 6.0, /* B */
@@ -57,7 +72,8 @@ fn a_linear_classifier_built_in_code_gives_the_hand_computed_logits() {
         for p in 0..2 {
             let px = [x[n * 6 + p], x[n * 6 + 2 + p], x[n * 6 + 4 + p]];
             for c in 0..3 {
-                let want = weights[c][0] * px[0] + weights[c][1] * px[1] + weights[c][2] * px[2] + bias[c];
+                let want =
+                    weights[c][0] * px[0] + weights[c][1] * px[1] + weights[c][2] * px[2] + bias[c];
                 let got = logits[n * 6 + c * 2 + p];
                 assert!((got - want).abs() < 1e-5, "n{n} c{c} p{p}: {got} vs {want}");
             }
@@ -72,18 +88,39 @@ fn shapes_that_do_not_fit_the_config_are_named() {
     }
     let dir = tempfile::tempdir().unwrap();
     // The model takes 8x6 but the config says 16x12.
-    let err = SourceModel::load(source(dir.path(), 2, 16, 12, linear_classifier(&[[1.0; 3]; 2], &[0.0; 2], 6, 8, false, false)))
-        .err()
-        .unwrap();
+    let err = SourceModel::load(source(
+        dir.path(),
+        2,
+        16,
+        12,
+        linear_classifier(&[[1.0; 3]; 2], &[0.0; 2], 6, 8, false, false),
+    ))
+    .err()
+    .unwrap();
     assert!(matches!(err, InferError::Shape { .. }), "{err}");
-    assert!(err.to_string().contains("[?, 3, 12, 16]") && err.to_string().contains("[?, 3, 6, 8]"), "{err}");
+    assert!(
+        err.to_string().contains("[?, 3, 12, 16]") && err.to_string().contains("[?, 3, 6, 8]"),
+        "{err}"
+    );
     // Three classes in the config, two logits channels in the model.
-    let err = SourceModel::load(source(dir.path(), 3, 8, 6, linear_classifier(&[[1.0; 3]; 2], &[0.0; 2], 6, 8, false, false)))
-        .err()
-        .unwrap();
+    let err = SourceModel::load(source(
+        dir.path(),
+        3,
+        8,
+        6,
+        linear_classifier(&[[1.0; 3]; 2], &[0.0; 2], 6, 8, false, false),
+    ))
+    .err()
+    .unwrap();
     assert!(err.to_string().contains("one channel per class"), "{err}");
     // A named output that does not exist.
-    let mut s = source(dir.path(), 2, 8, 6, linear_classifier(&[[1.0; 3]; 2], &[0.0; 2], 6, 8, false, true));
+    let mut s = source(
+        dir.path(),
+        2,
+        8,
+        6,
+        linear_classifier(&[[1.0; 3]; 2], &[0.0; 2], 6, 8, false, true),
+    );
     s.output = Some("main".into());
     let err = SourceModel::load(s).err().unwrap();
     assert!(err.to_string().contains("`logits`, `aux`"), "{err}");

@@ -53,14 +53,26 @@ pub struct LogWriter {
 impl LogWriter {
     /// Starts writing `dest` (through `<dest>.tmp`), zstd-compressed chunks.
     pub fn create(dest: &Path) -> Result<Self, WriteError> {
-        let name = dest.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+        let name = dest
+            .file_name()
+            .map(|n| n.to_string_lossy().into_owned())
+            .unwrap_or_default();
         let tmp = dest.with_file_name(format!(".{name}.tmp"));
-        let file = std::fs::File::create(&tmp).map_err(|source| WriteError::Io { path: tmp.clone(), source })?;
+        let file = std::fs::File::create(&tmp).map_err(|source| WriteError::Io {
+            path: tmp.clone(),
+            source,
+        })?;
+        // zstd level 1: label images are mostly runs and compress nearly as well as at the
+        // default level 3, at a fraction of the CPU time the models need.
         let writer = mcap::WriteOptions::new()
             .compression(Some(mcap::Compression::Zstd))
+            .compression_level(1)
             .library(concat!("ghlog ", env!("CARGO_PKG_VERSION")))
             .create(BufWriter::with_capacity(1 << 20, file))
-            .map_err(|source| WriteError::Mcap { path: tmp.clone(), source })?;
+            .map_err(|source| WriteError::Mcap {
+                path: tmp.clone(),
+                source,
+            })?;
         Ok(Self {
             writer: Some(writer),
             tmp,
@@ -73,25 +85,39 @@ impl LogWriter {
 
     fn w(&mut self) -> &mut mcap::Writer<BufWriter<std::fs::File>> {
         // Present until `finish` consumes it.
-        self.writer.as_mut().unwrap_or_else(|| unreachable!("LogWriter used after finish"))
+        self.writer
+            .as_mut()
+            .unwrap_or_else(|| unreachable!("LogWriter used after finish"))
     }
 
     fn mcap_err(&self, source: mcap::McapError) -> WriteError {
-        WriteError::Mcap { path: self.tmp.clone(), source }
+        WriteError::Mcap {
+            path: self.tmp.clone(),
+            source,
+        }
     }
 
     /// Copies a record of the input: schemas, channels (same ids), messages, metadata,
     /// attachments. Index and summary records are rebuilt by the writer, so they are skipped.
     pub fn copy(&mut self, record: &Record<'_>) -> Result<(), WriteError> {
         let result = match record {
-            Record::Schema { header, data } => {
-                self.w().add_schema_with_id(header.id, &header.name, &header.encoding, data).map(|_| ())
-            }
+            Record::Schema { header, data } => self
+                .w()
+                .add_schema_with_id(header.id, &header.name, &header.encoding, data)
+                .map(|_| ()),
             Record::Channel(c) => {
                 if self.new_channels.contains_key(&c.id) {
                     return Err(WriteError::ChannelIdTaken(c.id));
                 }
-                self.w().add_channel_with_id(c.id, c.schema_id, &c.topic, &c.message_encoding, &c.metadata).map(|_| ())
+                self.w()
+                    .add_channel_with_id(
+                        c.id,
+                        c.schema_id,
+                        &c.topic,
+                        &c.message_encoding,
+                        &c.metadata,
+                    )
+                    .map(|_| ())
             }
             Record::Message { header, data } => self.w().write_to_known_channel(header, data),
             Record::Metadata(m) => self.w().write_metadata(m),
@@ -108,12 +134,20 @@ impl LogWriter {
     }
 
     /// Adds an image channel of a family on a topic; returns its id.
-    pub fn add_image_channel(&mut self, topic: &str, family: Family, kind: ImageKind) -> Result<u16, WriteError> {
+    pub fn add_image_channel(
+        &mut self,
+        topic: &str,
+        family: Family,
+        kind: ImageKind,
+    ) -> Result<u16, WriteError> {
         let schema_id = match self.schemas.get(&(family, kind)) {
             Some(id) => *id,
             None => {
                 let s = image_schema(family, kind);
-                let id = self.w().add_schema(s.name, s.encoding, &s.data).map_err(|e| self.mcap_err(e))?;
+                let id = self
+                    .w()
+                    .add_schema(s.name, s.encoding, &s.data)
+                    .map_err(|e| self.mcap_err(e))?;
                 self.schemas.insert((family, kind), id);
                 id
             }
@@ -130,23 +164,44 @@ impl LogWriter {
 
     /// Writes a message on a channel added with [`Self::add_image_channel`].
     pub fn write(&mut self, header: &MessageHeader, data: &[u8]) -> Result<(), WriteError> {
-        self.w().write_to_known_channel(header, data).map_err(|e| self.mcap_err(e))
+        self.w()
+            .write_to_known_channel(header, data)
+            .map_err(|e| self.mcap_err(e))
     }
 
     /// Writes a metadata record.
-    pub fn metadata(&mut self, name: &str, values: BTreeMap<String, String>) -> Result<(), WriteError> {
-        let m = mcap::records::Metadata { name: name.to_string(), metadata: values };
+    pub fn metadata(
+        &mut self,
+        name: &str,
+        values: BTreeMap<String, String>,
+    ) -> Result<(), WriteError> {
+        let m = mcap::records::Metadata {
+            name: name.to_string(),
+            metadata: values,
+        };
         self.w().write_metadata(&m).map_err(|e| self.mcap_err(e))
     }
 
     /// Finishes the file and renames it into place.
     pub fn finish(mut self) -> Result<PathBuf, WriteError> {
-        let mut writer = self.writer.take().unwrap_or_else(|| unreachable!("finish called twice"));
+        let mut writer = self
+            .writer
+            .take()
+            .unwrap_or_else(|| unreachable!("finish called twice"));
         writer.finish().map_err(|e| self.mcap_err(e))?;
         let buf = writer.into_inner();
-        let file = buf.into_inner().map_err(|e| WriteError::Io { path: self.tmp.clone(), source: e.into_error() })?;
-        file.sync_all().map_err(|source| WriteError::Io { path: self.tmp.clone(), source })?;
-        std::fs::rename(&self.tmp, &self.dest).map_err(|source| WriteError::Io { path: self.dest.clone(), source })?;
+        let file = buf.into_inner().map_err(|e| WriteError::Io {
+            path: self.tmp.clone(),
+            source: e.into_error(),
+        })?;
+        file.sync_all().map_err(|source| WriteError::Io {
+            path: self.tmp.clone(),
+            source,
+        })?;
+        std::fs::rename(&self.tmp, &self.dest).map_err(|source| WriteError::Io {
+            path: self.dest.clone(),
+            source,
+        })?;
         Ok(self.dest.clone())
     }
 }
@@ -183,13 +238,24 @@ pub enum RecordEvent {
 impl RecordReader {
     /// Opens a file (its magic is checked by the reader).
     pub fn open(path: &Path) -> Result<Self, ReadError> {
-        let file = std::fs::File::open(path).map_err(|source| ReadError::Open { path: path.to_path_buf(), source })?;
-        let size = file.metadata().map_err(|source| ReadError::Io { path: path.to_path_buf(), source })?.len();
+        let file = std::fs::File::open(path).map_err(|source| ReadError::Open {
+            path: path.to_path_buf(),
+            source,
+        })?;
+        let size = file
+            .metadata()
+            .map_err(|source| ReadError::Io {
+                path: path.to_path_buf(),
+                source,
+            })?
+            .len();
         Ok(Self {
             path: path.to_path_buf(),
             file: std::io::BufReader::with_capacity(1 << 20, file),
             reader: LinearReader::new_with_options(
-                LinearReaderOptions::default().with_validate_chunk_crcs(true).with_record_length_limit(1 << 30),
+                LinearReaderOptions::default()
+                    .with_validate_chunk_crcs(true)
+                    .with_record_length_limit(1 << 30),
             ),
             fed: 0,
             size,
@@ -215,7 +281,12 @@ impl RecordReader {
                         match self.file.read(&mut buf[got..]) {
                             Ok(0) => break,
                             Ok(k) => got += k,
-                            Err(source) => return Err(ReadError::Io { path: self.path.clone(), source }),
+                            Err(source) => {
+                                return Err(ReadError::Io {
+                                    path: self.path.clone(),
+                                    source,
+                                })
+                            }
                         }
                     }
                     self.fed += got as u64;
@@ -227,11 +298,17 @@ impl RecordReader {
                         self.done = true;
                         return Ok(None);
                     }
-                    let record = mcap::parse_record(opcode, data)
-                        .map_err(|source| ReadError::Mcap { path: self.path.clone(), offset: self.fed, source })?;
+                    let record =
+                        mcap::parse_record(opcode, data).map_err(|source| ReadError::Mcap {
+                            path: self.path.clone(),
+                            offset: self.fed,
+                            source,
+                        })?;
                     return Ok(Some(RecordEvent::Record(record.into_owned())));
                 }
-                Err(mcap::McapError::UnexpectedEof | mcap::McapError::UnexpectedEoc) if self.fed >= self.size => {
+                Err(mcap::McapError::UnexpectedEof | mcap::McapError::UnexpectedEoc)
+                    if self.fed >= self.size =>
+                {
                     self.done = true;
                     return Ok(Some(RecordEvent::Truncated(self.fed)));
                 }
@@ -243,7 +320,11 @@ impl RecordReader {
                             reason: "it does not start with the MCAP magic".into(),
                         });
                     }
-                    return Err(ReadError::Mcap { path: self.path.clone(), offset: self.fed, source });
+                    return Err(ReadError::Mcap {
+                        path: self.path.clone(),
+                        offset: self.fed,
+                        source,
+                    });
                 }
             }
         }

@@ -11,7 +11,10 @@ use ghlog_infer::config::{ModelsConfig, Source};
 use ghlog_infer::process::{argmax, preprocess, resize_nearest, softmax, to_target};
 use ghlog_infer::runtime::{init_runtime, InferError, SourceModel};
 use ghlog_mcap::frame::{decode_compressed, decode_raw};
-use ghlog_mcap::image_msg::{classify, decode_image, encode_image, Family, ImageKind, ImageMessage, ImagePayload, ImageSchema, RawImage, Stamp};
+use ghlog_mcap::image_msg::{
+    classify, decode_image, encode_image, Family, ImageKind, ImageMessage, ImagePayload,
+    ImageSchema, RawImage, Stamp,
+};
 use ghlog_mcap::write::{LogWriter, RecordEvent, RecordReader, WriteError};
 use ghlog_mcap::ReadError;
 use mcap::records::{MessageHeader, Record};
@@ -155,8 +158,48 @@ struct Prepared {
 
 struct Inferred {
     frame: Frame,
-    /// Per source: logits `[C, h, w]` and `(h, w)`.
-    logits: Vec<(Vec<f32>, usize, usize)>,
+    /// Per source, at the model's output size.
+    outputs: Vec<SourceOutput>,
+}
+
+/// What post-processing needs of one source's logits, reduced on the inference thread straight
+/// from ONNX Runtime's output buffer (the logits themselves are never copied).
+struct SourceOutput {
+    /// Output height and width.
+    h: usize,
+    w: usize,
+    /// Argmax class per pixel.
+    labels: Vec<u8>,
+    /// Max softmax probability per pixel (with `--min-confidence`).
+    confidence: Option<Vec<f32>>,
+    /// Softmax `[C, h, w]` (soft fusion only).
+    probs: Option<Vec<f32>>,
+}
+
+/// Which reductions of the logits the fusion needs.
+#[derive(Clone, Copy)]
+struct Needs {
+    confidence: bool,
+    probs: bool,
+}
+
+fn reduce(logits: &[f32], [_, c, h, w]: [usize; 4], needs: Needs) -> SourceOutput {
+    let plane = h * w;
+    let mut labels = vec![0u8; plane];
+    let mut confidence = needs.confidence.then(|| vec![0f32; plane]);
+    argmax(logits, c, plane, &mut labels, confidence.as_deref_mut());
+    let probs = needs.probs.then(|| {
+        let mut p = vec![0f32; c * plane];
+        softmax(logits, c, plane, &mut p);
+        p
+    });
+    SourceOutput {
+        h,
+        w,
+        labels,
+        confidence,
+        probs,
+    }
 }
 
 /// Labels for one frame, or why there are none.
@@ -172,7 +215,15 @@ struct FrameLabels {
 }
 
 enum ToDecode {
-    Message { seq: u64, topic: String, family: Family, schema: ImageSchema, log_time: u64, publish_time: u64, data: Vec<u8> },
+    Message {
+        seq: u64,
+        topic: String,
+        family: Family,
+        schema: ImageSchema,
+        log_time: u64,
+        publish_time: u64,
+        data: Vec<u8>,
+    },
 }
 
 fn rgb8(img: image::DynamicImage) -> Vec<u8> {
@@ -183,7 +234,15 @@ fn rgb8(img: image::DynamicImage) -> Vec<u8> {
 }
 
 fn decode_frame(msg: &ToDecode) -> Result<Frame, String> {
-    let ToDecode::Message { seq, topic, family, schema, log_time, publish_time, data } = msg;
+    let ToDecode::Message {
+        seq,
+        topic,
+        family,
+        schema,
+        log_time,
+        publish_time,
+        data,
+    } = msg;
     let m = decode_image(*schema, data).map_err(|e| e.to_string())?;
     let img = match &m.payload {
         ImagePayload::Raw(raw) => decode_raw(raw),
@@ -213,7 +272,12 @@ fn sha256_file(path: &Path) -> Result<String, std::io::Error> {
     Ok(format!("{:x}", sha2::Sha256::digest(&bytes)))
 }
 
-fn label_message(frame: &Frame, encoding: &'static str, data: &[u8], step: u32) -> ImageMessage<'static> {
+fn label_message(
+    frame: &Frame,
+    encoding: &'static str,
+    data: &[u8],
+    step: u32,
+) -> ImageMessage<'static> {
     ImageMessage {
         stamp: frame.stamp,
         frame_id: Cow::Owned(frame.frame_id.clone()),
@@ -242,20 +306,15 @@ fn postprocess(
     let mut converted = Vec::with_capacity(sources.len());
     let mut confidences: Vec<Option<Vec<f32>>> = Vec::with_capacity(sources.len());
     let mut probs_full: Vec<Vec<f32>> = Vec::new();
-    for (src, (logits, h, w)) in sources.iter().zip(&inf.logits) {
-        let (h, w) = (*h, *w);
+    for (src, out) in sources.iter().zip(inf.outputs) {
+        let (h, w) = (out.h, out.w);
         let plane = h * w;
         let classes = src.classes.len();
-        let mut labels = vec![0u8; plane];
-        let mut conf = min_confidence.map(|_| vec![0f32; plane]);
-        argmax(logits, classes, plane, &mut labels, conf.as_deref_mut());
-        let mut up = resize_nearest(&labels, w, h, fw, fh);
+        let mut up = resize_nearest(&out.labels, w, h, fw, fh);
         to_target(&mut up, &src.to_target);
         converted.push(up);
-        confidences.push(conf.map(|c| resize_nearest(&c, w, h, fw, fh)));
-        if fusion == Fusion::Soft {
-            let mut p = vec![0f32; classes * plane];
-            softmax(logits, classes, plane, &mut p);
+        confidences.push(out.confidence.map(|c| resize_nearest(&c, w, h, fw, fh)));
+        if let Some(p) = out.probs {
             let mut full = Vec::with_capacity(classes * pixels);
             for c in 0..classes {
                 full.extend(resize_nearest(&p[c * plane..(c + 1) * plane], w, h, fw, fh));
@@ -274,12 +333,19 @@ fn postprocess(
             let soft: Vec<SoftSource<'_>> = probs_full
                 .iter()
                 .zip(sources)
-                .map(|(p, s)| SoftSource { probs: p, to_target: &s.to_target })
+                .map(|(p, s)| SoftSource {
+                    probs: p,
+                    to_target: &s.to_target,
+                })
                 .collect();
             fuse_soft(&soft, n_targets, pixels, threshold, &mut fused);
         }
     }
-    FrameLabels { frame: inf.frame, fused, sources: converted }
+    FrameLabels {
+        frame: inf.frame,
+        fused,
+        sources: converted,
+    }
 }
 
 /// Frames whose labels the writer waits for: more would buffer more decoded frames.
@@ -295,7 +361,10 @@ pub fn run(settings: &PseudolabelSettings) -> Result<PseudolabelReport, Pseudola
     let config = ModelsConfig::read(&settings.models)?;
     let base = settings.models.parent().unwrap_or(Path::new("."));
     let sources = config.validate(base)?;
-    let in_abs = std::fs::canonicalize(&settings.input).map_err(|source| ReadError::Open { path: settings.input.clone(), source })?;
+    let in_abs = std::fs::canonicalize(&settings.input).map_err(|source| ReadError::Open {
+        path: settings.input.clone(),
+        source,
+    })?;
     if std::fs::canonicalize(&settings.output).is_ok_and(|o| o == in_abs) {
         return Err(PseudolabelError::OutputIsInput(settings.output.clone()));
     }
@@ -305,18 +374,29 @@ pub fn run(settings: &PseudolabelSettings) -> Result<PseudolabelReport, Pseudola
     let globs: Vec<globset::GlobMatcher> = settings
         .topics
         .iter()
-        .map(|p| globset::Glob::new(p).map(|g| g.compile_matcher()).map_err(|_| PseudolabelError::BadGlob(p.clone())))
+        .map(|p| {
+            globset::Glob::new(p)
+                .map(|g| g.compile_matcher())
+                .map_err(|_| PseudolabelError::BadGlob(p.clone()))
+        })
         .collect::<Result<_, _>>()?;
     // The selection must hold an image topic; with a summary this is known before reading.
     {
         let set = ghlog_mcap::read::LogSet::open(std::slice::from_ref(&settings.input))?;
         if set.all_summarized() {
             let any = set.summary_channels().iter().any(|(_, c)| {
-                let image = c.schema.as_ref().and_then(|s| classify(&c.message_encoding, &s.name, &s.encoding)).is_some();
+                let image = c
+                    .schema
+                    .as_ref()
+                    .and_then(|s| classify(&c.message_encoding, &s.name, &s.encoding))
+                    .is_some();
                 image && (globs.is_empty() || globs.iter().any(|g| g.is_match(&c.topic)))
             });
             if !any {
-                return Err(PseudolabelError::NoImageTopic { path: settings.input.clone(), selected: settings.topics.clone() });
+                return Err(PseudolabelError::NoImageTopic {
+                    path: settings.input.clone(),
+                    selected: settings.topics.clone(),
+                });
             }
         }
     }
@@ -327,24 +407,37 @@ pub fn run(settings: &PseudolabelSettings) -> Result<PseudolabelReport, Pseudola
     }
     let mut hashes = BTreeMap::new();
     for s in &sources {
-        let h = sha256_file(&s.model).map_err(|source| ReadError::Io { path: s.model.clone(), source })?;
+        let h = sha256_file(&s.model).map_err(|source| ReadError::Io {
+            path: s.model.clone(),
+            source,
+        })?;
         hashes.insert(s.name.clone(), h);
     }
     if let Some(dir) = &settings.export {
         for sub in ["images", "labels"] {
             let d = dir.join(sub);
-            fs_err::create_dir_all(&d).map_err(|source| PseudolabelError::Export { path: d.clone(), source })?;
+            fs_err::create_dir_all(&d).map_err(|source| PseudolabelError::Export {
+                path: d.clone(),
+                source,
+            })?;
         }
     }
 
     let n_targets = config.target_classes.len();
     let mut writer = LogWriter::create(&settings.output)?;
-    let mut report = PseudolabelReport { pixel_counts: vec![0; n_targets + 1], ..PseudolabelReport::default() };
+    let mut report = PseudolabelReport {
+        pixel_counts: vec![0; n_targets + 1],
+        ..PseudolabelReport::default()
+    };
     let mut reader = RecordReader::open(&settings.input)?;
 
-    let (dec_tx, dec_rx) = sync_channel::<ToDecode>(IN_FLIGHT);
-    let (inf_tx, inf_rx) = sync_channel::<Result<Prepared, (u64, String)>>(IN_FLIGHT);
-    let (post_tx, post_rx) = sync_channel::<Result<Inferred, (u64, String)>>(IN_FLIGHT);
+    // Short queues between the stages (frames, tensors and logits are megabytes each); the
+    // labels' queue holds every frame that can be in flight, so the post stage never waits on
+    // the writer while the writer waits on the pipeline.
+    let batch = settings.batch.max(1);
+    let (dec_tx, dec_rx) = sync_channel::<ToDecode>(2);
+    let (inf_tx, inf_rx) = sync_channel::<Result<Prepared, (u64, String)>>(batch + 1);
+    let (post_tx, post_rx) = sync_channel::<Result<Inferred, (u64, String)>>(batch);
     let (lab_tx, lab_rx) = sync_channel::<Labels>(IN_FLIGHT);
     let inference_time = std::sync::Arc::new(std::sync::Mutex::new(Duration::ZERO));
 
@@ -353,9 +446,12 @@ pub fn run(settings: &PseudolabelSettings) -> Result<PseudolabelReport, Pseudola
         // Decoder: camera message -> RGB frame -> one input tensor per source.
         scope.spawn(move || decode_stage(dec_rx, inf_tx, sources_ref));
         // Inference: batches through every model.
-        let batch = settings.batch.max(1);
         let timer = inference_time.clone();
-        let infer = scope.spawn(move || infer_stage(inf_rx, post_tx, models, batch, timer));
+        let needs = Needs {
+            confidence: settings.min_confidence.is_some(),
+            probs: settings.fusion == Fusion::Soft,
+        };
+        let infer = scope.spawn(move || infer_stage(inf_rx, post_tx, models, batch, needs, timer));
         // Post-processing: conversion, fusion.
         let (fusion, min_conf) = (settings.fusion, settings.min_confidence);
         scope.spawn(move || {
@@ -363,9 +459,15 @@ pub fn run(settings: &PseudolabelSettings) -> Result<PseudolabelReport, Pseudola
                 let labels = match item {
                     Ok(inf) => {
                         let seq = inf.frame.seq;
-                        Labels { seq, result: Ok(postprocess(inf, sources_ref, fusion, min_conf, n_targets)) }
+                        Labels {
+                            seq,
+                            result: Ok(postprocess(inf, sources_ref, fusion, min_conf, n_targets)),
+                        }
                     }
-                    Err((seq, reason)) => Labels { seq, result: Err(reason) },
+                    Err((seq, reason)) => Labels {
+                        seq,
+                        result: Err(reason),
+                    },
                 };
                 if lab_tx.send(labels).is_err() {
                     return;
@@ -384,7 +486,9 @@ pub fn run(settings: &PseudolabelSettings) -> Result<PseudolabelReport, Pseudola
         );
         // Drain so the stages end, then surface an inference error first: it explains the rest.
         drop(lab_rx);
-        let infer_result = infer.join().map_err(|_| PseudolabelError::Internal("inference thread panicked".into()))?;
+        let infer_result = infer
+            .join()
+            .map_err(|_| PseudolabelError::Internal("inference thread panicked".into()))?;
         infer_result?;
         out
     });
@@ -392,40 +496,71 @@ pub fn run(settings: &PseudolabelSettings) -> Result<PseudolabelReport, Pseudola
 
     let labelled: u64 = report.pixel_counts[..n_targets].iter().sum();
     let total: u64 = report.pixel_counts.iter().sum();
-    report.coverage = if total == 0 { 0.0 } else { labelled as f64 / total as f64 };
+    report.coverage = if total == 0 {
+        0.0
+    } else {
+        labelled as f64 / total as f64
+    };
     if report.frames.is_empty() && report.skipped.is_empty() {
-        return Err(PseudolabelError::NoImageTopic { path: settings.input.clone(), selected: settings.topics.clone() });
+        return Err(PseudolabelError::NoImageTopic {
+            path: settings.input.clone(),
+            selected: settings.topics.clone(),
+        });
     }
     // Provenance in the log itself; nothing time-dependent, so reruns give the same bytes.
     let mut meta = BTreeMap::new();
     meta.insert("ghlog_version".into(), env!("CARGO_PKG_VERSION").into());
-    meta.insert("config".into(), serde_json::to_string(&config).unwrap_or_default());
-    meta.insert("model_sha256".into(), serde_json::to_string(&hashes).unwrap_or_default());
-    meta.insert("fusion".into(), serde_json::to_string(&settings.fusion).unwrap_or_default());
+    meta.insert(
+        "config".into(),
+        serde_json::to_string(&config).unwrap_or_default(),
+    );
+    meta.insert(
+        "model_sha256".into(),
+        serde_json::to_string(&hashes).unwrap_or_default(),
+    );
+    meta.insert(
+        "fusion".into(),
+        serde_json::to_string(&settings.fusion).unwrap_or_default(),
+    );
     meta.insert(
         "min_confidence".into(),
-        settings.min_confidence.map_or_else(|| "none".to_string(), |c| c.to_string()),
+        settings
+            .min_confidence
+            .map_or_else(|| "none".to_string(), |c| c.to_string()),
     );
     let mut counts = serde_json::Map::new();
     for (i, c) in config.target_classes.iter().enumerate() {
         counts.insert(c.clone(), report.pixel_counts[i].into());
     }
     counts.insert("unlabelled".into(), report.pixel_counts[n_targets].into());
-    meta.insert("pixel_counts".into(), serde_json::Value::Object(counts).to_string());
+    meta.insert(
+        "pixel_counts".into(),
+        serde_json::Value::Object(counts).to_string(),
+    );
     meta.insert("coverage".into(), format!("{:.6}", report.coverage));
-    meta.insert("frames".into(), serde_json::to_string(&report.frames).unwrap_or_default());
+    meta.insert(
+        "frames".into(),
+        serde_json::to_string(&report.frames).unwrap_or_default(),
+    );
     meta.insert("skipped_frames".into(), report.skipped.len().to_string());
     writer.metadata("ghlog.pseudolabel", meta)?;
     report.output = writer.finish()?;
     if let Some(dir) = &settings.export {
         write_export_manifest(dir, &report, settings, &config.target_classes)?;
     }
-    report.inference_s = inference_time.lock().map(|d| d.as_secs_f64()).unwrap_or(0.0);
+    report.inference_s = inference_time
+        .lock()
+        .map(|d| d.as_secs_f64())
+        .unwrap_or(0.0);
     report.elapsed_s = started.elapsed().as_secs_f64();
     Ok(report)
 }
 
-fn decode_stage(rx: Receiver<ToDecode>, tx: SyncSender<Result<Prepared, (u64, String)>>, sources: &[Source]) {
+fn decode_stage(
+    rx: Receiver<ToDecode>,
+    tx: SyncSender<Result<Prepared, (u64, String)>>,
+    sources: &[Source],
+) {
     for msg in rx {
         let ToDecode::Message { seq, .. } = &msg;
         let seq = *seq;
@@ -451,6 +586,7 @@ fn infer_stage(
     tx: SyncSender<Result<Inferred, (u64, String)>>,
     mut models: Vec<SourceModel>,
     batch: usize,
+    needs: Needs,
     timer: std::sync::Arc<std::sync::Mutex<Duration>>,
 ) -> Result<(), PseudolabelError> {
     let mut pending: Vec<Prepared> = Vec::with_capacity(batch);
@@ -471,7 +607,7 @@ fn infer_stage(
                 Ok(Ok(p)) => pending.push(p),
                 // A failed frame keeps its place in order: flush the batch first.
                 Ok(Err(e)) => {
-                    run_batch(&mut models, &mut pending, &tx, &timer)?;
+                    run_batch(&mut models, &mut pending, &tx, needs, &timer)?;
                     if tx.send(Err(e)).is_err() {
                         return Ok(());
                     }
@@ -480,7 +616,7 @@ fn infer_stage(
                 Err(std::sync::mpsc::TryRecvError::Disconnected) => ended = true,
             }
         }
-        run_batch(&mut models, &mut pending, &tx, &timer)?;
+        run_batch(&mut models, &mut pending, &tx, needs, &timer)?;
     }
     Ok(())
 }
@@ -489,30 +625,44 @@ fn run_batch(
     models: &mut [SourceModel],
     pending: &mut Vec<Prepared>,
     tx: &SyncSender<Result<Inferred, (u64, String)>>,
+    needs: Needs,
     timer: &std::sync::Arc<std::sync::Mutex<Duration>>,
 ) -> Result<(), PseudolabelError> {
     if pending.is_empty() {
         return Ok(());
     }
     let n = pending.len();
-    let mut per_frame: Vec<Vec<(Vec<f32>, usize, usize)>> = (0..n).map(|_| Vec::with_capacity(models.len())).collect();
+    let mut per_frame: Vec<Vec<SourceOutput>> =
+        (0..n).map(|_| Vec::with_capacity(models.len())).collect();
     for (m, model) in models.iter_mut().enumerate() {
-        let mut input = Vec::with_capacity(pending.iter().map(|p| p.inputs[m].len()).sum());
-        for p in pending.iter() {
-            input.extend_from_slice(&p.inputs[m]);
-        }
-        let t = Instant::now();
-        let (logits, [_, c, h, w]) = model.run(input, n)?;
+        // One frame: its tensor is the batch (no copy); more: concatenated.
+        let input = if n == 1 {
+            std::mem::take(&mut pending[0].inputs[m])
+        } else {
+            let mut input = Vec::with_capacity(pending.iter().map(|p| p.inputs[m].len()).sum());
+            for p in pending.iter_mut() {
+                input.extend_from_slice(&p.inputs[m]);
+                p.inputs[m] = Vec::new();
+            }
+            input
+        };
+        let (outputs, took) =
+            model.run_map(input, n, |_, logits, shape| reduce(logits, shape, needs))?;
         if let Ok(mut total) = timer.lock() {
-            *total += t.elapsed();
+            *total += took;
         }
-        let size = c * h * w;
-        for (i, frame) in per_frame.iter_mut().enumerate() {
-            frame.push((logits[i * size..(i + 1) * size].to_vec(), h, w));
+        for (frame, out) in per_frame.iter_mut().zip(outputs) {
+            frame.push(out);
         }
     }
-    for (p, logits) in pending.drain(..).zip(per_frame) {
-        if tx.send(Ok(Inferred { frame: p.frame, logits })).is_err() {
+    for (p, outputs) in pending.drain(..).zip(per_frame) {
+        if tx
+            .send(Ok(Inferred {
+                frame: p.frame,
+                outputs,
+            }))
+            .is_err()
+        {
             return Ok(());
         }
     }
@@ -540,9 +690,19 @@ fn write_stage(
     loop {
         // Keep the pipeline full, but write labels as soon as the oldest frame's are ready.
         while waiting.len() >= IN_FLIGHT {
-            write_labels(lab_rx, &mut waiting, writer, &mut label_channels, settings, sources, report)?;
+            write_labels(
+                lab_rx,
+                &mut waiting,
+                writer,
+                &mut label_channels,
+                settings,
+                sources,
+                report,
+            )?;
         }
-        let Some(event) = reader.next_record()? else { break };
+        let Some(event) = reader.next_record()? else {
+            break;
+        };
         let record = match event {
             RecordEvent::Record(r) => r,
             RecordEvent::Truncated(at) => {
@@ -555,7 +715,9 @@ fn write_stage(
                 schemas.insert(header.id, (header.name.clone(), header.encoding.clone()));
             }
             Record::Channel(c) => {
-                let schema = schemas.get(&c.schema_id).and_then(|(n, e)| classify(&c.message_encoding, n, e));
+                let schema = schemas
+                    .get(&c.schema_id)
+                    .and_then(|(n, e)| classify(&c.message_encoding, n, e));
                 if let Some(s) = schema {
                     if globs.is_empty() || globs.iter().any(|g| g.is_match(&c.topic)) {
                         cameras.insert(c.id, (c.topic.clone(), s));
@@ -591,7 +753,15 @@ fn write_stage(
     }
     dec_tx.take();
     while !waiting.is_empty() {
-        write_labels(lab_rx, &mut waiting, writer, &mut label_channels, settings, sources, report)?;
+        write_labels(
+            lab_rx,
+            &mut waiting,
+            writer,
+            &mut label_channels,
+            settings,
+            sources,
+            report,
+        )?;
     }
     Ok(())
 }
@@ -606,27 +776,47 @@ fn write_labels(
     sources: &[Source],
     report: &mut PseudolabelReport,
 ) -> Result<(), PseudolabelError> {
-    let Some((expected, topic, log_time)) = waiting.pop_front() else { return Ok(()) };
-    let labels = lab_rx.recv().map_err(|_| PseudolabelError::Internal("the pipeline stopped early".into()))?;
+    let Some((expected, topic, log_time)) = waiting.pop_front() else {
+        return Ok(());
+    };
+    let labels = lab_rx
+        .recv()
+        .map_err(|_| PseudolabelError::Internal("the pipeline stopped early".into()))?;
     if labels.seq != expected {
-        return Err(PseudolabelError::Internal(format!("labels of frame {} arrived for frame {expected}", labels.seq)));
+        return Err(PseudolabelError::Internal(format!(
+            "labels of frame {} arrived for frame {expected}",
+            labels.seq
+        )));
     }
     let fl = match labels.result {
         Ok(fl) => fl,
         Err(reason) => {
-            report.skipped.push(SkippedFrame { topic, log_time_ns: log_time, reason });
+            report.skipped.push(SkippedFrame {
+                topic,
+                log_time_ns: log_time,
+                reason,
+            });
             return Ok(());
         }
     };
     let f = &fl.frame;
     let base = label_base(&f.topic).to_string();
     if !channels.contains_key(&f.topic) {
-        let label = writer.add_image_channel(&format!("{base}/pseudolabel"), f.family, ImageKind::Raw)?;
-        let color = writer.add_image_channel(&format!("{base}/pseudolabel/color"), f.family, ImageKind::Raw)?;
+        let label =
+            writer.add_image_channel(&format!("{base}/pseudolabel"), f.family, ImageKind::Raw)?;
+        let color = writer.add_image_channel(
+            &format!("{base}/pseudolabel/color"),
+            f.family,
+            ImageKind::Raw,
+        )?;
         let mut per_source = Vec::new();
         if settings.keep_sources {
             for s in sources {
-                per_source.push(writer.add_image_channel(&format!("{base}/source/{}", s.name), f.family, ImageKind::Raw)?);
+                per_source.push(writer.add_image_channel(
+                    &format!("{base}/source/{}", s.name),
+                    f.family,
+                    ImageKind::Raw,
+                )?);
             }
         }
         channels.insert(f.topic.clone(), (label, color, per_source));
@@ -638,15 +828,28 @@ fn write_labels(
         log_time: f.log_time,
         publish_time: f.publish_time,
     };
-    writer.write(&header(*label_ch), &encode_image(f.family, &label_message(f, "mono8", &fl.fused, f.width)))?;
+    writer.write(
+        &header(*label_ch),
+        &encode_image(f.family, &label_message(f, "mono8", &fl.fused, f.width)),
+    )?;
     let overlay = crate::palette::overlay(&f.rgb, &fl.fused);
-    writer.write(&header(*color_ch), &encode_image(f.family, &label_message(f, "rgb8", &overlay, f.width * 3)))?;
+    writer.write(
+        &header(*color_ch),
+        &encode_image(f.family, &label_message(f, "rgb8", &overlay, f.width * 3)),
+    )?;
     for (ch, pred) in source_chs.iter().zip(&fl.sources) {
-        writer.write(&header(*ch), &encode_image(f.family, &label_message(f, "mono8", pred, f.width)))?;
+        writer.write(
+            &header(*ch),
+            &encode_image(f.family, &label_message(f, "mono8", pred, f.width)),
+        )?;
     }
     let n = report.pixel_counts.len() - 1;
     for &l in &fl.fused {
-        let i = if usize::from(l) < n { usize::from(l) } else { n };
+        let i = if usize::from(l) < n {
+            usize::from(l)
+        } else {
+            n
+        };
         report.pixel_counts[i] += 1;
     }
     *report.frames.entry(f.topic.clone()).or_default() += 1;
@@ -661,15 +864,31 @@ fn export_name(f: &Frame) -> String {
 }
 
 fn crate_slug(topic: &str) -> String {
-    topic.trim_matches('/').chars().map(|c| if c.is_ascii_alphanumeric() || c == '-' { c } else { '_' }).collect()
+    topic
+        .trim_matches('/')
+        .chars()
+        .map(|c| {
+            if c.is_ascii_alphanumeric() || c == '-' {
+                c
+            } else {
+                '_'
+            }
+        })
+        .collect()
 }
 
 fn save_atomic(path: &Path, img: image::DynamicImage) -> Result<(), PseudolabelError> {
     let tmp = path.with_extension("png.tmp");
-    let err = |source: std::io::Error| PseudolabelError::Export { path: path.to_path_buf(), source };
+    let err = |source: std::io::Error| PseudolabelError::Export {
+        path: path.to_path_buf(),
+        source,
+    };
     let mut bytes = Vec::new();
-    img.write_to(&mut std::io::Cursor::new(&mut bytes), image::ImageFormat::Png)
-        .map_err(|e| err(std::io::Error::other(e)))?;
+    img.write_to(
+        &mut std::io::Cursor::new(&mut bytes),
+        image::ImageFormat::Png,
+    )
+    .map_err(|e| err(std::io::Error::other(e)))?;
     std::fs::write(&tmp, bytes).map_err(err)?;
     std::fs::rename(&tmp, path).map_err(err)
 }
@@ -678,10 +897,16 @@ fn export_frame(dir: &Path, f: &Frame, fused: &[u8]) -> Result<(), PseudolabelEr
     let name = export_name(f);
     let rgb = image::RgbImage::from_raw(f.width, f.height, f.rgb.clone())
         .ok_or_else(|| PseudolabelError::Internal("frame size".into()))?;
-    save_atomic(&dir.join("images").join(format!("{name}.png")), image::DynamicImage::ImageRgb8(rgb))?;
+    save_atomic(
+        &dir.join("images").join(format!("{name}.png")),
+        image::DynamicImage::ImageRgb8(rgb),
+    )?;
     let label = image::GrayImage::from_raw(f.width, f.height, fused.to_vec())
         .ok_or_else(|| PseudolabelError::Internal("label size".into()))?;
-    save_atomic(&dir.join("labels").join(format!("{name}.png")), image::DynamicImage::ImageLuma8(label))?;
+    save_atomic(
+        &dir.join("labels").join(format!("{name}.png")),
+        image::DynamicImage::ImageLuma8(label),
+    )?;
     Ok(())
 }
 
@@ -695,27 +920,44 @@ fn write_export_manifest(
 ) -> Result<(), PseudolabelError> {
     let mut lines = Vec::new();
     let mut entries: Vec<PathBuf> = std::fs::read_dir(dir.join("labels"))
-        .map_err(|source| PseudolabelError::Export { path: dir.join("labels"), source })?
+        .map_err(|source| PseudolabelError::Export {
+            path: dir.join("labels"),
+            source,
+        })?
         .filter_map(|e| e.ok().map(|e| e.path()))
         .filter(|p| p.extension().is_some_and(|e| e == "png"))
         .collect();
     entries.sort();
     for p in entries {
-        let Some(stem) = p.file_stem().and_then(|s| s.to_str()) else { continue };
-        let Some((topic_slug, t)) = stem.rsplit_once('_') else { continue };
+        let Some(stem) = p.file_stem().and_then(|s| s.to_str()) else {
+            continue;
+        };
+        let Some((topic_slug, t)) = stem.rsplit_once('_') else {
+            continue;
+        };
         let Ok(t) = t.parse::<u64>() else { continue };
-        lines.push(serde_json::json!({
-            "log_time_ns": t,
-            "topic_slug": topic_slug,
-            "image": format!("images/{stem}.png"),
-            "label": format!("labels/{stem}.png"),
-            "file": format!("labels/{stem}.png"),
-        }).to_string());
+        lines.push(
+            serde_json::json!({
+                "log_time_ns": t,
+                "topic_slug": topic_slug,
+                "image": format!("images/{stem}.png"),
+                "label": format!("labels/{stem}.png"),
+                "file": format!("labels/{stem}.png"),
+            })
+            .to_string(),
+        );
     }
     let manifest = dir.join("manifest.jsonl");
     let tmp = dir.join(".manifest.jsonl.tmp");
-    let err = |path: &Path, source| PseudolabelError::Export { path: path.to_path_buf(), source };
-    std::fs::write(&tmp, lines.join("\n") + if lines.is_empty() { "" } else { "\n" }).map_err(|e| err(&tmp, e))?;
+    let err = |path: &Path, source| PseudolabelError::Export {
+        path: path.to_path_buf(),
+        source,
+    };
+    std::fs::write(
+        &tmp,
+        lines.join("\n") + if lines.is_empty() { "" } else { "\n" },
+    )
+    .map_err(|e| err(&tmp, e))?;
     std::fs::rename(&tmp, &manifest).map_err(|e| err(&manifest, e))?;
     let info = serde_json::json!({
         "source_log": settings.input.display().to_string(),
@@ -727,7 +969,11 @@ fn write_export_manifest(
     });
     let dataset = dir.join("dataset.json");
     let tmp = dir.join(".dataset.json.tmp");
-    std::fs::write(&tmp, serde_json::to_string_pretty(&info).unwrap_or_default() + "\n").map_err(|e| err(&tmp, e))?;
+    std::fs::write(
+        &tmp,
+        serde_json::to_string_pretty(&info).unwrap_or_default() + "\n",
+    )
+    .map_err(|e| err(&tmp, e))?;
     std::fs::rename(&tmp, &dataset).map_err(|e| err(&dataset, e))?;
     Ok(())
 }

@@ -23,4 +23,5 @@
 pub mod confusion;
 pub mod job;
 pub mod labels;
+pub mod plot;
 pub mod report;

@@ -131,6 +131,9 @@ pub struct ScoreArgs {
     /// Include per-frame figures in `--json`.
     #[arg(long)]
     pub per_frame: bool,
+    /// Draw the confusion matrices and a per-class IoU bar chart into this PNG.
+    #[arg(long, value_name = "FILE.png")]
+    pub plot: Option<PathBuf>,
     /// Print JSON instead of the table.
     #[arg(long)]
     pub json: bool,

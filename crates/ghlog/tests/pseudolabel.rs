@@ -16,50 +16,91 @@ use ghlog_mcap::image_msg::{classify, decode_image, Family, ImagePayload};
 use ghlog_mcap::read::{LogSet, ReadEvent, ReadFilter};
 
 fn workspace() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("../..").canonicalize().unwrap()
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../..")
+        .canonicalize()
+        .unwrap()
 }
 
 fn runtime_available() -> bool {
-    let lib = std::env::var_os("ORT_DYLIB_PATH").map(PathBuf::from).unwrap_or_else(|| workspace().join(ghlog_infer::runtime::WHEEL_LIB));
+    let lib = std::env::var_os("ORT_DYLIB_PATH")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| workspace().join(ghlog_infer::runtime::WHEEL_LIB));
     if lib.is_file() {
         return true;
     }
-    assert!(std::env::var("GHLOG_REQUIRE_INTEROP").as_deref() != Ok("1"), "no ONNX Runtime at {}", lib.display());
-    eprintln!("SKIPPED: no ONNX Runtime at {} (run scripts/setup.sh)", lib.display());
+    assert!(
+        std::env::var("GHLOG_REQUIRE_INTEROP").as_deref() != Ok("1"),
+        "no ONNX Runtime at {}",
+        lib.display()
+    );
+    eprintln!(
+        "SKIPPED: no ONNX Runtime at {} (run scripts/setup.sh)",
+        lib.display()
+    );
     false
 }
 
 fn ghlog(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_ghlog")).args(args).current_dir(workspace()).output().unwrap()
+    Command::new(env!("CARGO_BIN_EXE_ghlog"))
+        .args(args)
+        .current_dir(workspace())
+        .output()
+        .unwrap()
 }
 
 fn ok(o: &Output) {
-    assert_eq!(o.status.code(), Some(0), "{}", String::from_utf8_lossy(&o.stderr));
+    assert_eq!(
+        o.status.code(),
+        Some(0),
+        "{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
 }
 
 /// Topic -> (log time -> (width, height, pixel bytes)) of the raw image topics of a log.
-fn raw_topics(path: &Path) -> BTreeMap<String, BTreeMap<u64, (u32, u32, Vec<u8>)>> {
+/// Per topic: log time -> (width, height, pixels).
+type RawTopics = BTreeMap<String, BTreeMap<u64, (u32, u32, Vec<u8>)>>;
+
+fn raw_topics(path: &Path) -> RawTopics {
     let set = LogSet::open(&[path.to_path_buf()]).unwrap();
-    let mut out: BTreeMap<String, BTreeMap<u64, (u32, u32, Vec<u8>)>> = BTreeMap::new();
+    let mut out: RawTopics = BTreeMap::new();
     for ev in set.read(&ReadFilter::default()).unwrap() {
-        let ReadEvent::Message(m) = ev.unwrap() else { continue };
-        let Some(s) = m.channel.schema.as_ref() else { continue };
-        let Some(schema) = classify(&m.channel.message_encoding, &s.name, &s.encoding) else { continue };
+        let ReadEvent::Message(m) = ev.unwrap() else {
+            continue;
+        };
+        let Some(s) = m.channel.schema.as_ref() else {
+            continue;
+        };
+        let Some(schema) = classify(&m.channel.message_encoding, &s.name, &s.encoding) else {
+            continue;
+        };
         // The camera frames of a deliberately broken log do not decode: they are not labels.
-        let Ok(msg) = decode_image(schema, &m.data) else { continue };
+        let Ok(msg) = decode_image(schema, &m.data) else {
+            continue;
+        };
         if let ImagePayload::Raw(raw) = msg.payload {
             let bpp = if raw.encoding == "rgb8" { 3 } else { 1 };
             let mut px = Vec::new();
             for y in 0..raw.height as usize {
-                px.extend_from_slice(&raw.data[y * raw.step as usize..][..raw.width as usize * bpp]);
+                px.extend_from_slice(
+                    &raw.data[y * raw.step as usize..][..raw.width as usize * bpp],
+                );
             }
-            out.entry(m.channel.topic.clone()).or_default().insert(m.log_time, (raw.width, raw.height, px));
+            out.entry(m.channel.topic.clone())
+                .or_default()
+                .insert(m.log_time, (raw.width, raw.height, px));
         }
     }
     out
 }
 
-fn setup(dir: &Path, family: Family, encoding: FrameEncoding, frames: u32) -> (PathBuf, PathBuf, LogSpec) {
+fn setup(
+    dir: &Path,
+    family: Family,
+    encoding: FrameEncoding,
+    frames: u32,
+) -> (PathBuf, PathBuf, LogSpec) {
     let models = write_test_models(&dir.join("models")).unwrap();
     let spec = LogSpec::new(family, encoding).frames(frames).size(120, 90);
     let log = dir.join("run.mcap");
@@ -75,24 +116,42 @@ fn fused_labels_equal_an_independent_fusion_of_the_sources() {
     let dir = tempfile::tempdir().unwrap();
     let (log, models, spec) = setup(dir.path(), Family::Ros2, FrameEncoding::Png, 6);
     let out = dir.path().join("out.mcap");
-    ok(&ghlog(&["pseudolabel", log.to_str().unwrap(), "--models", models.to_str().unwrap(), "-o", out.to_str().unwrap(), "--keep-sources"]));
+    ok(&ghlog(&[
+        "pseudolabel",
+        log.to_str().unwrap(),
+        "--models",
+        models.to_str().unwrap(),
+        "-o",
+        out.to_str().unwrap(),
+        "--keep-sources",
+    ]));
     let topics = raw_topics(&out);
     let fused = &topics["/camera/image_raw/pseudolabel"];
-    let srcs: Vec<_> = ["camvid", "cityscapes", "forest"].iter().map(|n| &topics[&format!("/camera/image_raw/source/{n}")]).collect();
+    let srcs: Vec<_> = ["camvid", "cityscapes", "forest"]
+        .iter()
+        .map(|n| &topics[&format!("/camera/image_raw/source/{n}")])
+        .collect();
     assert_eq!(fused.len(), 6);
     let mut labelled = 0;
     for (t, (w, h, labels)) in fused {
         assert_eq!((*w, *h), (120, 90));
         for (i, &l) in labels.iter().enumerate() {
             let votes: Vec<u8> = srcs.iter().map(|s| s[t].2[i]).collect();
-            let want = if votes.iter().all(|&v| v == votes[0]) && votes[0] != 255 { votes[0] } else { 255 };
+            let want = if votes.iter().all(|&v| v == votes[0]) && votes[0] != 255 {
+                votes[0]
+            } else {
+                255
+            };
             assert_eq!(l, want, "frame {t} pixel {i}: votes {votes:?}");
             labelled += usize::from(l != 255);
         }
     }
     // The sources disagree somewhere (else the test proves little) and agree mostly.
     let total = 6 * 120 * 90;
-    assert!(labelled > total / 2 && labelled < total, "{labelled} of {total}");
+    assert!(
+        labelled > total / 2 && labelled < total,
+        "{labelled} of {total}"
+    );
 
     // Each source predicts what its colour prototypes say: the reference resizes the frame the
     // same way and classifies every model-input pixel by nearest prototype, then resizes back.
@@ -118,7 +177,12 @@ fn fused_labels_equal_an_independent_fusion_of_the_sources() {
         let table: Vec<u8> = preset
             .targets
             .iter()
-            .map(|t| ["plant", "artificial_object", "ground"].iter().position(|c| c == t).map_or(255, |i| i as u8))
+            .map(|t| {
+                ["plant", "artificial_object", "ground"]
+                    .iter()
+                    .position(|c| c == t)
+                    .map_or(255, |i| i as u8)
+            })
             .collect();
         let small: Vec<u8> = (0..mw * mh)
             .map(|i| table[m.classify([x[i], x[mw * mh + i], x[2 * mw * mh + i]])])
@@ -126,7 +190,12 @@ fn fused_labels_equal_an_independent_fusion_of_the_sources() {
         let want = ghlog_infer::process::resize_nearest(&small, mw, mh, 120, 90);
         let got = &src[&t2].2;
         let agree = want.iter().zip(got).filter(|(a, b)| a == b).count();
-        assert!(agree as f64 / want.len() as f64 > 0.995, "{}: {agree} of {}", m.name, want.len());
+        assert!(
+            agree as f64 / want.len() as f64 > 0.995,
+            "{}: {agree} of {}",
+            m.name,
+            want.len()
+        );
     }
 }
 
@@ -158,24 +227,45 @@ fn every_original_record_survives_and_reruns_give_the_same_bytes() {
     }
     let dir = tempfile::tempdir().unwrap();
     let models = write_test_models(&dir.path().join("models")).unwrap();
-    let spec = LogSpec::new(Family::Ros2, FrameEncoding::Jpeg).frames(25).size(64, 48);
+    let spec = LogSpec::new(Family::Ros2, FrameEncoding::Jpeg)
+        .frames(25)
+        .size(64, 48);
     let log = dir.path().join("run.mcap");
     write_log(&log, &spec).unwrap();
     // Add a metadata record and an attachment to the input, as recorders do.
     let with_extras = dir.path().join("extras.mcap");
     {
-        let src = LogSet::open(&[log.clone()]).unwrap();
-        let mut w = mcap::Writer::new(std::io::BufWriter::new(std::fs::File::create(&with_extras).unwrap())).unwrap();
+        let src = LogSet::open(std::slice::from_ref(&log)).unwrap();
+        let mut w = mcap::Writer::new(std::io::BufWriter::new(
+            std::fs::File::create(&with_extras).unwrap(),
+        ))
+        .unwrap();
         let mut ids = BTreeMap::new();
         for ev in src.read(&ReadFilter::default()).unwrap() {
-            let ReadEvent::Message(m) = ev.unwrap() else { continue };
+            let ReadEvent::Message(m) = ev.unwrap() else {
+                continue;
+            };
             let id = *ids.entry(m.channel.id).or_insert_with(|| {
                 let s = m.channel.schema.as_ref().unwrap();
-                let sid = w.add_schema_with_id(s.id, &s.name, &s.encoding, &s.data).unwrap();
-                w.add_channel_with_id(m.channel.id, sid, &m.channel.topic, &m.channel.message_encoding, &BTreeMap::new()).unwrap()
+                let sid = w
+                    .add_schema_with_id(s.id, &s.name, &s.encoding, &s.data)
+                    .unwrap();
+                w.add_channel_with_id(
+                    m.channel.id,
+                    sid,
+                    &m.channel.topic,
+                    &m.channel.message_encoding,
+                    &BTreeMap::new(),
+                )
+                .unwrap()
             });
             w.write_to_known_channel(
-                &mcap::records::MessageHeader { channel_id: id, sequence: m.sequence, log_time: m.log_time, publish_time: m.publish_time },
+                &mcap::records::MessageHeader {
+                    channel_id: id,
+                    sequence: m.sequence,
+                    log_time: m.log_time,
+                    publish_time: m.publish_time,
+                },
                 &m.data,
             )
             .unwrap();
@@ -198,10 +288,26 @@ fn every_original_record_survives_and_reruns_give_the_same_bytes() {
     let before = std::fs::read(&with_extras).unwrap();
     let (a, b) = (dir.path().join("a.mcap"), dir.path().join("b.mcap"));
     for out in [&a, &b] {
-        ok(&ghlog(&["pseudolabel", with_extras.to_str().unwrap(), "--models", models.to_str().unwrap(), "-o", out.to_str().unwrap(), "--batch", "4"]));
+        ok(&ghlog(&[
+            "pseudolabel",
+            with_extras.to_str().unwrap(),
+            "--models",
+            models.to_str().unwrap(),
+            "-o",
+            out.to_str().unwrap(),
+            "--batch",
+            "4",
+        ]));
     }
-    assert_eq!(std::fs::read(&with_extras).unwrap(), before, "the input was modified");
-    assert!(std::fs::read(&a).unwrap() == std::fs::read(&b).unwrap(), "two runs gave different bytes");
+    assert_eq!(
+        std::fs::read(&with_extras).unwrap(),
+        before,
+        "the input was modified"
+    );
+    assert!(
+        std::fs::read(&a).unwrap() == std::fs::read(&b).unwrap(),
+        "two runs gave different bytes"
+    );
     // Every original message is in the output, byte for byte.
     let messages = |p: &Path| -> Vec<(String, u64, Vec<u8>)> {
         let set = LogSet::open(&[p.to_path_buf()]).unwrap();
@@ -214,7 +320,10 @@ fn every_original_record_survives_and_reruns_give_the_same_bytes() {
             .collect()
     };
     let orig = messages(&with_extras);
-    let out: Vec<_> = messages(&a).into_iter().filter(|m| !m.0.contains("pseudolabel")).collect();
+    let out: Vec<_> = messages(&a)
+        .into_iter()
+        .filter(|m| !m.0.contains("pseudolabel"))
+        .collect();
     assert_eq!(orig, out);
     // Metadata and attachments, old and new.
     let bytes = std::fs::read(&a).unwrap();
@@ -226,15 +335,26 @@ fn every_original_record_survives_and_reruns_give_the_same_bytes() {
         .collect();
     names.sort();
     assert_eq!(names, ["ghlog.pseudolabel", "robot"]);
-    let meta = summary.metadata_indexes.iter().map(|i| mcap::read::metadata(&bytes, i).unwrap()).find(|m| m.name == "ghlog.pseudolabel").unwrap();
+    let meta = summary
+        .metadata_indexes
+        .iter()
+        .map(|i| mcap::read::metadata(&bytes, i).unwrap())
+        .find(|m| m.name == "ghlog.pseudolabel")
+        .unwrap();
     assert_eq!(meta.metadata["fusion"], "\"unanimity\"");
     assert!(meta.metadata["model_sha256"].contains("camvid"));
     let counts: serde_json::Value = serde_json::from_str(&meta.metadata["pixel_counts"]).unwrap();
-    let total: u64 = ["plant", "artificial_object", "ground", "unlabelled"].iter().map(|k| counts[k].as_u64().unwrap()).sum();
+    let total: u64 = ["plant", "artificial_object", "ground", "unlabelled"]
+        .iter()
+        .map(|k| counts[k].as_u64().unwrap())
+        .sum();
     assert_eq!(total, 25 * 64 * 48);
     assert_eq!(summary.attachment_indexes.len(), 1);
     let att = mcap::read::attachment(&bytes, &summary.attachment_indexes[0]).unwrap();
-    assert_eq!((att.name.as_str(), &*att.data), ("calibration.yaml", &b"fx: 500\n"[..]));
+    assert_eq!(
+        (att.name.as_str(), &*att.data),
+        ("calibration.yaml", &b"fx: 500\n"[..])
+    );
 }
 
 #[test]
@@ -243,16 +363,30 @@ fn foxglove_cameras_get_foxglove_labels_and_the_export_is_complete() {
         return;
     }
     let dir = tempfile::tempdir().unwrap();
-    let (log, models, _) = setup(dir.path(), Family::FoxgloveProtobuf, FrameEncoding::Raw("bgr8"), 4);
+    let (log, models, _) = setup(
+        dir.path(),
+        Family::FoxgloveProtobuf,
+        FrameEncoding::Raw("bgr8"),
+        4,
+    );
     let out = dir.path().join("out.mcap");
     let export = dir.path().join("dataset");
     ok(&ghlog(&[
-        "pseudolabel", log.to_str().unwrap(), "--models", models.to_str().unwrap(), "-o", out.to_str().unwrap(),
-        "--export", export.to_str().unwrap(),
+        "pseudolabel",
+        log.to_str().unwrap(),
+        "--models",
+        models.to_str().unwrap(),
+        "-o",
+        out.to_str().unwrap(),
+        "--export",
+        export.to_str().unwrap(),
     ]));
-    let set = LogSet::open(&[out.clone()]).unwrap();
+    let set = LogSet::open(std::slice::from_ref(&out)).unwrap();
     let chans = set.summary_channels();
-    let label = chans.iter().find(|(_, c)| c.topic == "/camera/image_raw/pseudolabel").unwrap();
+    let label = chans
+        .iter()
+        .find(|(_, c)| c.topic == "/camera/image_raw/pseudolabel")
+        .unwrap();
     assert_eq!(label.1.schema.as_ref().unwrap().name, "foxglove.RawImage");
     assert_eq!(label.1.message_encoding, "protobuf");
     let lines: Vec<serde_json::Value> = std::fs::read_to_string(export.join("manifest.jsonl"))
@@ -264,20 +398,46 @@ fn foxglove_cameras_get_foxglove_labels_and_the_export_is_complete() {
     let topics = raw_topics(&out);
     for l in &lines {
         let t = l["log_time_ns"].as_u64().unwrap();
-        let png = image::open(export.join(l["label"].as_str().unwrap())).unwrap().to_luma8();
-        assert_eq!(png.as_raw(), &topics["/camera/image_raw/pseudolabel"][&t].2, "exported label {t}");
+        let png = image::open(export.join(l["label"].as_str().unwrap()))
+            .unwrap()
+            .to_luma8();
+        assert_eq!(
+            png.as_raw(),
+            &topics["/camera/image_raw/pseudolabel"][&t].2,
+            "exported label {t}"
+        );
         assert!(export.join(l["image"].as_str().unwrap()).is_file());
     }
-    let info: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(export.join("dataset.json")).unwrap()).unwrap();
-    assert_eq!(info["classes"], serde_json::json!(["plant", "artificial_object", "ground"]));
+    let info: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(export.join("dataset.json")).unwrap())
+            .unwrap();
+    assert_eq!(
+        info["classes"],
+        serde_json::json!(["plant", "artificial_object", "ground"])
+    );
     assert_eq!(info["ignore_id"], 255);
     // --encoding overrides the family.
     let out2 = dir.path().join("ros2.mcap");
-    ok(&ghlog(&["pseudolabel", log.to_str().unwrap(), "--models", models.to_str().unwrap(), "-o", out2.to_str().unwrap(), "--encoding", "ros2"]));
+    ok(&ghlog(&[
+        "pseudolabel",
+        log.to_str().unwrap(),
+        "--models",
+        models.to_str().unwrap(),
+        "-o",
+        out2.to_str().unwrap(),
+        "--encoding",
+        "ros2",
+    ]));
     let set = LogSet::open(&[out2]).unwrap();
     let chans = set.summary_channels();
-    let label = chans.iter().find(|(_, c)| c.topic == "/camera/image_raw/pseudolabel").unwrap();
-    assert_eq!(label.1.schema.as_ref().unwrap().name, "sensor_msgs/msg/Image");
+    let label = chans
+        .iter()
+        .find(|(_, c)| c.topic == "/camera/image_raw/pseudolabel")
+        .unwrap();
+    assert_eq!(
+        label.1.schema.as_ref().unwrap().name,
+        "sensor_msgs/msg/Image"
+    );
 }
 
 #[test]
@@ -288,8 +448,18 @@ fn other_fusions_and_confidence_run_and_majority_covers_at_least_unanimity() {
     let dir = tempfile::tempdir().unwrap();
     let (log, models, _) = setup(dir.path(), Family::Ros1, FrameEncoding::Jpeg, 3);
     let coverage = |extra: &[&str]| -> f64 {
-        let out = dir.path().join(format!("o{}.mcap", extra.join("_").replace(['-', '.'], "")));
-        let mut args = vec!["pseudolabel", log.to_str().unwrap(), "--models", models.to_str().unwrap(), "-o", out.to_str().unwrap(), "--json"];
+        let out = dir
+            .path()
+            .join(format!("o{}.mcap", extra.join("_").replace(['-', '.'], "")));
+        let mut args = vec![
+            "pseudolabel",
+            log.to_str().unwrap(),
+            "--models",
+            models.to_str().unwrap(),
+            "-o",
+            out.to_str().unwrap(),
+            "--json",
+        ];
         args.extend_from_slice(extra);
         let o = ghlog(&args);
         ok(&o);
@@ -301,7 +471,10 @@ fn other_fusions_and_confidence_run_and_majority_covers_at_least_unanimity() {
     let soft = coverage(&["--fusion", "soft"]);
     let confident = coverage(&["--min-confidence", "0.9"]);
     assert!(majority >= unanimity, "{majority} < {unanimity}");
-    assert!(soft > 0.9, "soft labels every pixel with some target mass: {soft}");
+    assert!(
+        soft > 0.9,
+        "soft labels every pixel with some target mass: {soft}"
+    );
     assert!(confident <= unanimity, "{confident} > {unanimity}");
 }
 
@@ -315,15 +488,26 @@ fn bad_frames_are_skipped_and_named_and_bad_setups_fail_clearly() {
     // A log whose second frame is not a JPEG.
     let bad = dir.path().join("bad.mcap");
     {
-        let src = LogSet::open(&[log.clone()]).unwrap();
-        let mut w = mcap::Writer::new(std::io::BufWriter::new(std::fs::File::create(&bad).unwrap())).unwrap();
+        let src = LogSet::open(std::slice::from_ref(&log)).unwrap();
+        let mut w = mcap::Writer::new(std::io::BufWriter::new(
+            std::fs::File::create(&bad).unwrap(),
+        ))
+        .unwrap();
         let mut ids = BTreeMap::new();
         for ev in src.read(&ReadFilter::default()).unwrap() {
-            let ReadEvent::Message(m) = ev.unwrap() else { continue };
+            let ReadEvent::Message(m) = ev.unwrap() else {
+                continue;
+            };
             let id = *ids.entry(m.channel.id).or_insert_with(|| {
                 let s = m.channel.schema.as_ref().unwrap();
                 let sid = w.add_schema(&s.name, &s.encoding, &s.data).unwrap();
-                w.add_channel(sid, &m.channel.topic, &m.channel.message_encoding, &BTreeMap::new()).unwrap()
+                w.add_channel(
+                    sid,
+                    &m.channel.topic,
+                    &m.channel.message_encoding,
+                    &BTreeMap::new(),
+                )
+                .unwrap()
             });
             let mut data = m.data.clone();
             if m.log_time == spec.log_time(1) && m.channel.topic.ends_with("compressed") {
@@ -332,7 +516,12 @@ fn bad_frames_are_skipped_and_named_and_bad_setups_fail_clearly() {
                 data.truncate(n - 150);
             }
             w.write_to_known_channel(
-                &mcap::records::MessageHeader { channel_id: id, sequence: m.sequence, log_time: m.log_time, publish_time: m.publish_time },
+                &mcap::records::MessageHeader {
+                    channel_id: id,
+                    sequence: m.sequence,
+                    log_time: m.log_time,
+                    publish_time: m.publish_time,
+                },
                 &data,
             )
             .unwrap();
@@ -340,40 +529,96 @@ fn bad_frames_are_skipped_and_named_and_bad_setups_fail_clearly() {
         w.finish().unwrap();
     }
     let out = dir.path().join("bad.pseudo.mcap");
-    let o = ghlog(&["pseudolabel", bad.to_str().unwrap(), "--models", models.to_str().unwrap()]);
+    let o = ghlog(&[
+        "pseudolabel",
+        bad.to_str().unwrap(),
+        "--models",
+        models.to_str().unwrap(),
+    ]);
     let err = String::from_utf8_lossy(&o.stderr);
     assert_eq!(o.status.code(), Some(3), "{err}");
-    assert!(err.contains(&spec.log_time(1).to_string()) && err.contains("frame skipped") && err.contains("/camera/image_raw/compressed"), "{err}");
+    assert!(
+        err.contains(&spec.log_time(1).to_string())
+            && err.contains("frame skipped")
+            && err.contains("/camera/image_raw/compressed"),
+        "{err}"
+    );
     assert_eq!(raw_topics(&out)["/camera/image_raw/pseudolabel"].len(), 3);
     // The output exists now: refused without --overwrite.
-    let o = ghlog(&["pseudolabel", bad.to_str().unwrap(), "--models", models.to_str().unwrap()]);
+    let o = ghlog(&[
+        "pseudolabel",
+        bad.to_str().unwrap(),
+        "--models",
+        models.to_str().unwrap(),
+    ]);
     assert_eq!(o.status.code(), Some(1));
     assert!(String::from_utf8_lossy(&o.stderr).contains("--overwrite"));
     // The input as output is refused.
-    let o = ghlog(&["pseudolabel", log.to_str().unwrap(), "--models", models.to_str().unwrap(), "-o", log.to_str().unwrap(), "--overwrite"]);
+    let o = ghlog(&[
+        "pseudolabel",
+        log.to_str().unwrap(),
+        "--models",
+        models.to_str().unwrap(),
+        "-o",
+        log.to_str().unwrap(),
+        "--overwrite",
+    ]);
     assert_eq!(o.status.code(), Some(1));
     assert!(String::from_utf8_lossy(&o.stderr).contains("never modifies an input log"));
     // No runtime library: the error gives the setup hint.
     let o = Command::new(env!("CARGO_BIN_EXE_ghlog"))
-        .args(["pseudolabel", log.to_str().unwrap(), "--models", models.to_str().unwrap(), "-o", dir.path().join("x.mcap").to_str().unwrap()])
+        .args([
+            "pseudolabel",
+            log.to_str().unwrap(),
+            "--models",
+            models.to_str().unwrap(),
+            "-o",
+            dir.path().join("x.mcap").to_str().unwrap(),
+        ])
         .env("ORT_DYLIB_PATH", dir.path().join("missing.so"))
         .output()
         .unwrap();
     let err = String::from_utf8_lossy(&o.stderr);
     assert_eq!(o.status.code(), Some(1), "{err}");
-    assert!(err.contains("ONNX Runtime library not found") && err.contains("scripts/setup.sh"), "{err}");
+    assert!(
+        err.contains("ONNX Runtime library not found") && err.contains("scripts/setup.sh"),
+        "{err}"
+    );
     assert!(!dir.path().join("x.mcap").exists());
     // A config whose model is not ONNX.
     let cfg = dir.path().join("models/bad.json");
     std::fs::write(dir.path().join("models/ckpt.pth"), b"PK\x03\x04").unwrap();
     std::fs::write(&cfg, r#"{"target_classes":["plant","artificial_object","ground"],"sources":[{"name":"x","model":"ckpt.pth","preset":"forest","input":{"width":8,"height":8}}]}"#).unwrap();
-    let o = ghlog(&["pseudolabel", log.to_str().unwrap(), "--models", cfg.to_str().unwrap(), "-o", dir.path().join("y.mcap").to_str().unwrap()]);
-    assert!(String::from_utf8_lossy(&o.stderr).contains("is not an ONNX model"), "{}", String::from_utf8_lossy(&o.stderr));
+    let o = ghlog(&[
+        "pseudolabel",
+        log.to_str().unwrap(),
+        "--models",
+        cfg.to_str().unwrap(),
+        "-o",
+        dir.path().join("y.mcap").to_str().unwrap(),
+    ]);
+    assert!(
+        String::from_utf8_lossy(&o.stderr).contains("is not an ONNX model"),
+        "{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
     // `--device cuda` in a build without the CUDA provider: an error, never a silent CPU run.
-    let o = ghlog(&["pseudolabel", log.to_str().unwrap(), "--models", models.to_str().unwrap(), "-o", dir.path().join("z.mcap").to_str().unwrap(), "--device", "cuda"]);
+    let o = ghlog(&[
+        "pseudolabel",
+        log.to_str().unwrap(),
+        "--models",
+        models.to_str().unwrap(),
+        "-o",
+        dir.path().join("z.mcap").to_str().unwrap(),
+        "--device",
+        "cuda",
+    ]);
     let err = String::from_utf8_lossy(&o.stderr);
     assert_eq!(o.status.code(), Some(1), "{err}");
-    assert!(err.contains("CUDA") && err.contains("--features cuda"), "{err}");
+    assert!(
+        err.contains("CUDA") && err.contains("--features cuda"),
+        "{err}"
+    );
     assert!(!dir.path().join("z.mcap").exists());
 }
 
@@ -384,12 +629,21 @@ fn a_killed_run_leaves_no_output_file() {
     }
     let dir = tempfile::tempdir().unwrap();
     let models = write_test_models(&dir.path().join("models")).unwrap();
-    let spec = LogSpec::new(Family::Ros2, FrameEncoding::Png).frames(400).size(320, 240);
+    let spec = LogSpec::new(Family::Ros2, FrameEncoding::Png)
+        .frames(400)
+        .size(320, 240);
     let log = dir.path().join("long.mcap");
     write_log(&log, &spec).unwrap();
     let out = dir.path().join("long.pseudo.mcap");
     let mut child = Command::new(env!("CARGO_BIN_EXE_ghlog"))
-        .args(["pseudolabel", log.to_str().unwrap(), "--models", models.to_str().unwrap(), "-o", out.to_str().unwrap()])
+        .args([
+            "pseudolabel",
+            log.to_str().unwrap(),
+            "--models",
+            models.to_str().unwrap(),
+            "-o",
+            out.to_str().unwrap(),
+        ])
         .current_dir(workspace())
         .stderr(std::process::Stdio::null())
         .spawn()
@@ -400,10 +654,16 @@ fn a_killed_run_leaves_no_output_file() {
     while !tmp.exists() && start.elapsed() < std::time::Duration::from_secs(20) {
         std::thread::sleep(std::time::Duration::from_millis(5));
     }
-    assert!(child.try_wait().unwrap().is_none(), "the run finished before it could be killed");
+    assert!(
+        child.try_wait().unwrap().is_none(),
+        "the run finished before it could be killed"
+    );
     child.kill().unwrap();
     child.wait().unwrap();
-    assert!(!out.exists(), "a killed run left a partial output at the output path");
+    assert!(
+        !out.exists(),
+        "a killed run left a partial output at the output path"
+    );
 }
 
 #[test]
@@ -413,19 +673,42 @@ fn python_readers_accept_the_output() {
     }
     let py = workspace().join(".venv/bin/python");
     if !py.exists() {
-        assert!(std::env::var("GHLOG_REQUIRE_INTEROP").as_deref() != Ok("1"), "no .venv");
+        assert!(
+            std::env::var("GHLOG_REQUIRE_INTEROP").as_deref() != Ok("1"),
+            "no .venv"
+        );
         eprintln!("SKIPPED python_readers_accept_the_output: no .venv (run scripts/setup.sh)");
         return;
     }
     let dir = tempfile::tempdir().unwrap();
-    for (family, name) in [(Family::Ros2, "ros2"), (Family::FoxgloveProtobuf, "foxglove")] {
+    for (family, name) in [
+        (Family::Ros2, "ros2"),
+        (Family::FoxgloveProtobuf, "foxglove"),
+    ] {
         let sub = dir.path().join(name);
         std::fs::create_dir_all(&sub).unwrap();
         let (log, models, _) = setup(&sub, family, FrameEncoding::Jpeg, 3);
         let out = sub.join("out.mcap");
-        ok(&ghlog(&["pseudolabel", log.to_str().unwrap(), "--models", models.to_str().unwrap(), "-o", out.to_str().unwrap()]));
-        let o = Command::new(&py).arg(workspace().join("tests/interop/interop.py")).arg("check-pseudo").arg(&out).arg(name).output().unwrap();
-        let text = format!("{}{}", String::from_utf8_lossy(&o.stdout), String::from_utf8_lossy(&o.stderr));
+        ok(&ghlog(&[
+            "pseudolabel",
+            log.to_str().unwrap(),
+            "--models",
+            models.to_str().unwrap(),
+            "-o",
+            out.to_str().unwrap(),
+        ]));
+        let o = Command::new(&py)
+            .arg(workspace().join("tests/interop/interop.py"))
+            .arg("check-pseudo")
+            .arg(&out)
+            .arg(name)
+            .output()
+            .unwrap();
+        let text = format!(
+            "{}{}",
+            String::from_utf8_lossy(&o.stdout),
+            String::from_utf8_lossy(&o.stderr)
+        );
         assert!(o.status.success(), "{text}");
         assert!(text.contains("3 label frames"), "{text}");
     }

@@ -136,6 +136,18 @@ fn hand_made_frames_give_hand_computed_figures_and_a_table() {
         table.contains("plant") && table.contains("50.0") && table.contains("75.0"),
         "{table}"
     );
+    // --plot: a PNG (the figure's content is checked in ghlog-score's plot tests).
+    let plot = dir.path().join("plot.png");
+    let o = ghlog(&[&args[..], &[p.as_str(), "--plot", plot.to_str().unwrap()]].concat());
+    assert_eq!(
+        o.status.code(),
+        Some(0),
+        "{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    let img = image::open(&plot).unwrap().to_rgb8();
+    assert!(img.width() > 200 && img.height() > 200);
+    assert!(!dir.path().join("plot.png.tmp").exists());
 }
 
 #[test]

@@ -38,6 +38,10 @@ struct Args {
     /// Write uncompressed chunks (zstd otherwise).
     #[arg(long)]
     uncompressed: bool,
+    /// Also write the bench models (the colour classifiers with a convolution trunk, at the
+    /// real models' input sizes) to `OUT/bench-models/`.
+    #[arg(long)]
+    bench_models: bool,
 }
 
 fn parse_family(s: &str) -> anyhow::Result<Family> {
@@ -90,6 +94,10 @@ fn main() -> anyhow::Result<()> {
     }
     let config = ghlog_fixtures::models::write_test_models(&args.out.join("models"))?;
     println!("wrote test models and {}", config.display());
+    if args.bench_models {
+        let config = ghlog_fixtures::models::write_bench_models(&args.out.join("bench-models"))?;
+        println!("wrote bench models and {}", config.display());
+    }
     if let Some(labels) = labels {
         let dir = args.out.join("labels");
         write_labels(&dir, &labels)?;

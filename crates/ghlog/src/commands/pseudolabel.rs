@@ -21,13 +21,19 @@ fn settings(args: &PseudolabelArgs) -> Result<PseudolabelSettings, Hinted> {
     }
     if let Some(t) = args.min_confidence {
         if !(0.0..=1.0).contains(&t) {
-            return Err(Hinted::usage(anyhow::anyhow!("`--min-confidence {t}` must be within 0..1")));
+            return Err(Hinted::usage(anyhow::anyhow!(
+                "`--min-confidence {t}` must be within 0..1"
+            )));
         }
     }
     let output = match &args.out {
         Some(o) => o.clone(),
         None => {
-            let stem = args.log.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_else(|| "log".into());
+            let stem = args
+                .log
+                .file_stem()
+                .map(|s| s.to_string_lossy().into_owned())
+                .unwrap_or_else(|| "log".into());
             args.log.with_file_name(format!("{stem}.pseudo.mcap"))
         }
     };
@@ -82,15 +88,27 @@ pub fn run(args: PseudolabelArgs) -> Result<Outcome, Hinted> {
         report.coverage * 100.0
     );
     for (topic, n) in &report.frames {
-        eprintln!("  {topic}: {n} frames -> {}/pseudolabel", ghlog_pseudolabel::job::label_base(topic));
+        eprintln!(
+            "  {topic}: {n} frames -> {}/pseudolabel",
+            ghlog_pseudolabel::job::label_base(topic)
+        );
     }
     let mut warned = false;
     for s in report.skipped.iter().take(20) {
-        eprintln!("warning: `{}` topic `{}` at log time {}: frame skipped: {}", settings.input.display(), s.topic, s.log_time_ns, s.reason);
+        eprintln!(
+            "warning: `{}` topic `{}` at log time {}: frame skipped: {}",
+            settings.input.display(),
+            s.topic,
+            s.log_time_ns,
+            s.reason
+        );
         warned = true;
     }
     if report.skipped.len() > 20 {
-        eprintln!("warning: ... and {} more skipped frames", report.skipped.len() - 20);
+        eprintln!(
+            "warning: ... and {} more skipped frames",
+            report.skipped.len() - 20
+        );
     }
     if let Some(at) = report.truncated_at {
         eprintln!(
@@ -99,5 +117,9 @@ pub fn run(args: PseudolabelArgs) -> Result<Outcome, Hinted> {
         );
         warned = true;
     }
-    Ok(if warned { Outcome::Warnings } else { Outcome::Ok })
+    Ok(if warned {
+        Outcome::Warnings
+    } else {
+        Outcome::Ok
+    })
 }

@@ -79,6 +79,13 @@ pub fn run(args: ScoreArgs) -> Result<Outcome, Hinted> {
         fs_err::write(&tmp, report::csv(&report))?;
         fs_err::rename(&tmp, path)?;
     }
+    if let Some(path) = &args.plot {
+        let tmp = path.with_extension("png.tmp");
+        ghlog_score::plot::plot(&report)
+            .save_with_format(&tmp, image::ImageFormat::Png)
+            .map_err(|e| anyhow::anyhow!("cannot write plot `{}`: {e}", tmp.display()))?;
+        fs_err::rename(&tmp, path)?;
+    }
     let mut warned = false;
     for p in &report.predictions {
         let list = |v: &[u64]| {

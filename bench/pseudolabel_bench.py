@@ -1,0 +1,101 @@
+#!/usr/bin/env python3
+"""ghlog pseudolabel benchmark, side by side in one run on the same machine:
+
+1. pure inference: the sessions of the same models run in a loop on tensors prepared once
+   (`infer_loop` example, same runtime set-up as ghlog: one global thread pool, no spinning);
+2. `ghlog pseudolabel` end to end (read, decode, preprocess, infer, fuse, colourise, write);
+3. the Python pipeline doing the same job (bench/python_pseudolabel.py: mcap + onnxruntime +
+   numpy + Pillow);
+4. peak RSS of ghlog on a log `--long` times longer.
+
+Models: the bench models of ghlog-fixtures (`--bench-models`): the colour classifiers with a
+dense convolution trunk, at the real models' input sizes (CamVid 480x360, Cityscapes 512x256,
+Forest 480x288). Frames: generated 640x480 JPEG greenhouse logs. Frames/s of ghlog and Python are
+whole-process wall time (start-up included); the pure loop excludes session creation and one
+warm-up run.
+
+usage: python bench/pseudolabel_bench.py [--frames 300] [--long 3] [--repeat 2] [--work DIR]
+Run it through scripts/bench-pseudolabel.sh, which builds the release binaries first.
+"""
+import argparse
+import json
+import os
+import statistics
+import subprocess
+import sys
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from extract_bench import BIN, ROOT, measured  # noqa: E402
+
+EXAMPLE = ROOT / "target" / "release" / "examples" / "infer_loop"
+
+
+def generate(work, frames):
+    out = work / f"gen-{frames}"
+    log = out / "greenhouse_ros2_jpeg.mcap"
+    if not log.exists():
+        subprocess.run([BIN / "ghlog-fixtures", "--out", out, "--frames", str(frames), "--width", "640",
+                        "--height", "480", "--encoding", "jpeg", "--bench-models"], check=True,
+                       stdout=subprocess.DEVNULL)
+    return log, out / "bench-models" / "models.json", out / "labels"
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--frames", type=int, default=300)
+    ap.add_argument("--long", type=int, default=3, help="the RSS log is this many times longer")
+    ap.add_argument("--repeat", type=int, default=2, help="runs of the pure loop and of ghlog (median)")
+    ap.add_argument("--python-repeat", type=int, default=1)
+    ap.add_argument("--threads", type=int, default=0, help="ONNX Runtime threads (0: one per core)")
+    ap.add_argument("--work", type=Path, default=ROOT / "target" / "bench-pseudolabel")
+    a = ap.parse_args()
+    a.work.mkdir(parents=True, exist_ok=True)
+    log, models, labels = generate(a.work, a.frames)
+    long_log, _, _ = generate(a.work, a.frames * a.long)
+    env = dict(os.environ, PYTHONPATH=str(ROOT / ".ort"))
+    os.environ.update(env)
+    out = a.work / "out.pseudo.mcap"
+    pure, ghlog, python = [], [], []
+    for _ in range(a.repeat):
+        r = subprocess.run([EXAMPLE, models, str(a.frames), "1", str(a.threads)], capture_output=True, text=True,
+                           check=True)
+        pure.append(json.loads(r.stdout)["fps"])
+        m = measured([BIN / "ghlog", "pseudolabel", log, "--models", models, "-o", out, "--overwrite",
+                      "--threads", str(a.threads)])
+        m["fps"] = a.frames / m["wall"]
+        ghlog.append(m)
+    for _ in range(a.python_repeat):
+        m = measured([sys.executable, ROOT / "bench" / "python_pseudolabel.py", log, models, a.work / "py.mcap",
+                      "--threads", str(a.threads)])
+        m["fps"] = a.frames / m["wall"]
+        python.append(m)
+    long_run = measured([BIN / "ghlog", "pseudolabel", long_log, "--models", models, "-o",
+                         a.work / "long.pseudo.mcap", "--overwrite", "--threads", str(a.threads)])
+    macs = json.loads((models.parent / "macs.json").read_text())
+    score = subprocess.run([BIN / "ghlog", "score", "--gt", labels,
+                            "--pred", f"ghlog={out}:/camera/image_raw/pseudolabel",
+                            "--pred", f"python={a.work / 'py.mcap'}:/camera/image_raw/pseudolabel"],
+                           capture_output=True, text=True)
+    pure_fps = statistics.median(pure)
+    g = statistics.median(x["fps"] for x in ghlog)
+    p = statistics.median(x["fps"] for x in python)
+    g_rss = max(x["rss_kb"] for x in ghlog) / 1024
+    result = {
+        "frames": a.frames, "models_gmacs_per_frame": {k: v / 1e9 for k, v in macs.items()},
+        "pure_inference_fps": pure, "ghlog_fps": [x["fps"] for x in ghlog], "python_fps": [x["fps"] for x in python],
+        "ghlog_vs_pure": g / pure_fps, "ghlog_vs_python": g / p,
+        "ghlog_cpu_s": [x["cpu"] for x in ghlog], "python_cpu_s": [x["cpu"] for x in python],
+        "rss_mb": {f"ghlog {a.frames} frames": g_rss, f"ghlog {a.frames * a.long} frames": long_run["rss_kb"] / 1024,
+                   f"python {a.frames} frames": max(x["rss_kb"] for x in python) / 1024},
+    }
+    print(json.dumps(result, indent=2))
+    print(f"\nghlog {g:.2f} frames/s = {100 * g / pure_fps:.1f}% of pure inference ({pure_fps:.2f} frames/s), "
+          f"{g / p:.2f}x the Python pipeline ({p:.2f} frames/s)")
+    print(f"peak RSS: ghlog {g_rss:.0f} MB ({a.frames} frames), {long_run['rss_kb'] / 1024:.0f} MB "
+          f"({a.frames * a.long} frames); python {result['rss_mb'][f'python {a.frames} frames']:.0f} MB")
+    print(score.stdout)
+
+
+if __name__ == "__main__":
+    main()
