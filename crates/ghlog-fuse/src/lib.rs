@@ -274,7 +274,10 @@ mod tests {
         // One source, 3 classes (a->0, b->1, c->other), 3 pixels: a clear 1, a tie between the
         // two target classes (the first wins), and a pixel all of whose mass is on `other`.
         let p = [0.1, 0.4, 0.0, 0.8, 0.4, 0.0, 0.1, 0.2, 1.0];
-        let s = SoftSource { probs: &p, to_target: &[0, 1, I] };
+        let s = SoftSource {
+            probs: &p,
+            to_target: &[0, 1, I],
+        };
         let mut out = [9; 3];
         fuse_soft(&[s], 2, 3, 0.0, &mut out);
         assert_eq!(out, [1, 0, I]);

@@ -62,11 +62,14 @@ impl LogWriter {
             path: tmp.clone(),
             source,
         })?;
-        // zstd level 1: label images are mostly runs and compress nearly as well as at the
-        // default level 3, at a fraction of the CPU time the models need.
+        // zstd level 1: output sizes measured equal to level 3's on pseudo-labelled logs, for
+        // less CPU time taken from the models.
         let writer = mcap::WriteOptions::new()
             .compression(Some(mcap::Compression::Zstd))
             .compression_level(1)
+            // Compressed on the writing thread: zstd's own worker threads would only compete
+            // with the pipeline's for the same cores.
+            .compression_threads(0)
             .library(concat!("ghlog ", env!("CARGO_PKG_VERSION")))
             .create(BufWriter::with_capacity(1 << 20, file))
             .map_err(|source| WriteError::Mcap {

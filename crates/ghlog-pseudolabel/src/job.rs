@@ -455,6 +455,7 @@ pub fn run(settings: &PseudolabelSettings) -> Result<PseudolabelReport, Pseudola
         // Post-processing: conversion, fusion.
         let (fusion, min_conf) = (settings.fusion, settings.min_confidence);
         scope.spawn(move || {
+            yield_to_models();
             for item in post_rx {
                 let labels = match item {
                     Ok(inf) => {
@@ -474,18 +475,27 @@ pub fn run(settings: &PseudolabelSettings) -> Result<PseudolabelReport, Pseudola
                 }
             }
         });
-        let out = write_stage(
-            &mut reader,
-            &mut writer,
-            dec_tx,
-            &lab_rx,
-            settings,
-            &globs,
-            sources_ref,
-            &mut report,
-        );
-        // Drain so the stages end, then surface an inference error first: it explains the rest.
-        drop(lab_rx);
+        // Reading and writing on a thread of their own, so that it can yield to the models too.
+        // The labels' receiver ends with the thread, so the stages end.
+        let (reader, writer, report, globs) = (&mut reader, &mut writer, &mut report, &globs);
+        let out = scope
+            .spawn(move || {
+                yield_to_models();
+                write_stage(
+                    reader,
+                    writer,
+                    dec_tx,
+                    &lab_rx,
+                    settings,
+                    globs,
+                    sources_ref,
+                    report,
+                )
+            })
+            .join()
+            .map_err(|_| PseudolabelError::Internal("writer thread panicked".into()))
+            .and_then(|r| r);
+        // An inference error first: it explains the rest.
         let infer_result = infer
             .join()
             .map_err(|_| PseudolabelError::Internal("inference thread panicked".into()))?;
@@ -556,11 +566,32 @@ pub fn run(settings: &PseudolabelSettings) -> Result<PseudolabelReport, Pseudola
     Ok(report)
 }
 
+/// Lets ONNX Runtime's threads have the cores first: the calling helper thread (reading and
+/// writing, decoding, post-processing) runs when they wait. A preempted ONNX Runtime thread stalls every other one
+/// at the next barrier of a parallel operator, so helpers at equal priority cost more than their
+/// own CPU time. Helpers cannot starve: when they fall behind, the models run out of input and
+/// wait. Best effort: where the policy cannot be set, nothing changes.
+fn yield_to_models() {
+    #[cfg(target_os = "linux")]
+    {
+        use thread_priority::{
+            set_thread_priority_and_policy, thread_native_id, NormalThreadSchedulePolicy,
+            ThreadPriority, ThreadSchedulePolicy,
+        };
+        let _ = set_thread_priority_and_policy(
+            thread_native_id(),
+            ThreadPriority::Min,
+            ThreadSchedulePolicy::Normal(NormalThreadSchedulePolicy::Idle),
+        );
+    }
+}
+
 fn decode_stage(
     rx: Receiver<ToDecode>,
     tx: SyncSender<Result<Prepared, (u64, String)>>,
     sources: &[Source],
 ) {
+    yield_to_models();
     for msg in rx {
         let ToDecode::Message { seq, .. } = &msg;
         let seq = *seq;
