@@ -14,7 +14,7 @@ Forest 480x288). Frames: generated 640x480 JPEG greenhouse logs. Frames/s of ghl
 whole-process wall time (start-up included); the pure loop excludes session creation and one
 warm-up run.
 
-usage: python bench/pseudolabel_bench.py [--frames 300] [--long 3] [--repeat 2] [--work DIR]
+usage: python bench/pseudolabel_bench.py [--frames 300] [--long 3] [--repeat 4] [--work DIR]
 Run it through scripts/bench-pseudolabel.sh, which builds the release binaries first.
 """
 import argparse
@@ -45,7 +45,7 @@ def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--frames", type=int, default=300)
     ap.add_argument("--long", type=int, default=3, help="the RSS log is this many times longer")
-    ap.add_argument("--repeat", type=int, default=2, help="runs of the pure loop and of ghlog (median)")
+    ap.add_argument("--repeat", type=int, default=4, help="runs of the pure loop and of ghlog, alternating (median)")
     ap.add_argument("--python-repeat", type=int, default=1)
     ap.add_argument("--threads", type=int, default=0, help="ONNX Runtime threads (0: one per core)")
     ap.add_argument("--work", type=Path, default=ROOT / "target" / "bench-pseudolabel")
@@ -53,8 +53,8 @@ def main():
     a.work.mkdir(parents=True, exist_ok=True)
     log, models, labels = generate(a.work, a.frames)
     long_log, _, _ = generate(a.work, a.frames * a.long)
-    env = dict(os.environ, PYTHONPATH=str(ROOT / ".ort"))
-    os.environ.update(env)
+    # The onnxruntime wheel of the set-up step, for the Python pipeline.
+    os.environ["PYTHONPATH"] = str(ROOT / ".ort")
     out = a.work / "out.pseudo.mcap"
     pure, ghlog, python = [], [], []
     for _ in range(a.repeat):

@@ -100,6 +100,7 @@ pub fn fuse_majority(preds: &[&[u8]], confs: &[Option<&[f32]>], threshold: f32, 
 }
 
 /// One source's input to soft fusion.
+#[derive(Clone, Copy)]
 pub struct SoftSource<'a> {
     /// Softmax probabilities `[K, pixels]` over the source classes.
     pub probs: &'a [f32],
@@ -256,14 +257,6 @@ mod tests {
         // px0: Q(0) = (wa*2/3 + wb*0.8)/(wa+wb) > 0.5 -> 0; px1: Q(0) = (wa*0.5 + wb*0.1)/.. < 0.5 -> 1.
         assert_eq!(out, [0, 1]);
         // A threshold above the fused maximum leaves the pixel unlabelled.
-        let sa = SoftSource {
-            probs: &pa,
-            to_target: &[0, 1, I],
-        };
-        let sb = SoftSource {
-            probs: &pb,
-            to_target: &[1, 0],
-        };
         let q1 = (wa * 0.5 + wb * 0.9) / (wa + wb);
         fuse_soft(&[sa, sb], 2, 2, (q1 + 0.01) as f32, &mut out);
         assert_eq!(out[1], I);

@@ -5,7 +5,7 @@ use std::path::{Path, PathBuf};
 use std::sync::OnceLock;
 
 use ort::session::Session;
-use ort::value::{Tensor, ValueType};
+use ort::value::{TensorRef, ValueType};
 
 use crate::config::Source;
 
@@ -293,24 +293,24 @@ impl SourceModel {
 
     /// Runs a batch `[n, 3, H, W]` (from [`crate::process::preprocess`]) and returns the logits
     /// and their shape `[n, C, h, w]`.
-    pub fn run(&mut self, batch: Vec<f32>, n: usize) -> Result<(Vec<f32>, [usize; 4]), InferError> {
+    pub fn run(&mut self, batch: &[f32], n: usize) -> Result<(Vec<f32>, [usize; 4]), InferError> {
         let mut shape = [0; 4];
         let mut all = Vec::new();
-        self.run_map(batch, n, |_, logits, s| {
+        self.run_map(batch, n, |logits, s| {
             shape = s;
             all.extend_from_slice(logits);
         })?;
         Ok((all, shape))
     }
 
-    /// Runs a batch and calls `f(i, logits, [n, C, h, w])` for each image `i` on its logits
-    /// `[C, h, w]` where ONNX Runtime left them (no copy). Returns `f`'s results and the time of
-    /// the session run alone.
+    /// Runs a batch (borrowed, not copied) and calls `f(logits, [n, C, h, w])` for each image
+    /// in order on its logits `[C, h, w]` where ONNX Runtime left them (no copy). Returns `f`'s
+    /// results and the time of the session run alone.
     pub fn run_map<T>(
         &mut self,
-        batch: Vec<f32>,
+        batch: &[f32],
         n: usize,
-        mut f: impl FnMut(usize, &[f32], [usize; 4]) -> T,
+        mut f: impl FnMut(&[f32], [usize; 4]) -> T,
     ) -> Result<(Vec<T>, std::time::Duration), InferError> {
         let (w, h) = (
             self.source.input.width as usize,
@@ -320,7 +320,7 @@ impl SourceModel {
             source_name: self.source.name.clone(),
             reason: e.to_string(),
         };
-        let tensor = Tensor::from_array(([n, 3, h, w], batch)).map_err(run_err)?;
+        let tensor = TensorRef::from_array_view(([n, 3, h, w], batch)).map_err(run_err)?;
         let started = std::time::Instant::now();
         let outputs = self
             .session
@@ -359,7 +359,7 @@ impl SourceModel {
         }
         let size = c * oh * ow;
         let results = (0..n)
-            .map(|i| f(i, &data[i * size..(i + 1) * size], [bn, c, oh, ow]))
+            .map(|i| f(&data[i * size..(i + 1) * size], [bn, c, oh, ow]))
             .collect();
         Ok((results, took))
     }

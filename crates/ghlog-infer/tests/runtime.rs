@@ -66,7 +66,7 @@ fn a_linear_classifier_built_in_code_gives_the_hand_computed_logits() {
         1.0, 2.0, /* R */ 3.0, 4.0, /* G */ 5.0, 6.0, /* B */
         0.0, 1.0, 0.0, 1.0, 0.0, 1.0,
     ];
-    let (logits, shape) = model.run(x.clone(), 2).unwrap();
+    let (logits, shape) = model.run(&x, 2).unwrap();
     assert_eq!(shape, [2, 3, 1, 2]);
     for n in 0..2 {
         for p in 0..2 {

@@ -47,16 +47,17 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         .collect();
     // One warm-up batch (allocations, kernel selection), not timed.
     for (m, input) in loaded.iter_mut().zip(&prepared) {
-        m.run_map(input.clone(), batch, |_, logits, _| logits.len())?;
+        m.run_map(input, batch, |logits, _| logits.len())?;
     }
     let mut per_model = vec![0.0f64; loaded.len()];
     let started = Instant::now();
     let mut done = 0;
     while done < frames {
         for (i, (m, input)) in loaded.iter_mut().zip(&prepared).enumerate() {
-            // The session alone: the output is looked at where ONNX Runtime left it, not copied.
+            // The session alone: the input is borrowed and the output looked at where ONNX
+            // Runtime left it, neither copied.
             let t = Instant::now();
-            m.run_map(input.clone(), batch, |_, logits, _| logits.len())?;
+            m.run_map(input, batch, |logits, _| logits.len())?;
             per_model[i] += t.elapsed().as_secs_f64();
         }
         done += batch;

@@ -292,8 +292,8 @@ fn label_message(
     }
 }
 
-/// Post-processing of one frame: per source argmax (with confidence or probabilities when
-/// needed), nearest resize to the frame, conversion to target ids, fusion.
+/// Post-processing of one frame: per source nearest resize of the reduced outputs to the frame,
+/// conversion to target ids; fusion.
 fn postprocess(
     inf: Inferred,
     sources: &[Source],
@@ -439,19 +439,17 @@ pub fn run(settings: &PseudolabelSettings) -> Result<PseudolabelReport, Pseudola
     let (inf_tx, inf_rx) = sync_channel::<Result<Prepared, (u64, String)>>(batch + 1);
     let (post_tx, post_rx) = sync_channel::<Result<Inferred, (u64, String)>>(batch);
     let (lab_tx, lab_rx) = sync_channel::<Labels>(IN_FLIGHT);
-    let inference_time = std::sync::Arc::new(std::sync::Mutex::new(Duration::ZERO));
 
-    let result = std::thread::scope(|scope| -> Result<(), PseudolabelError> {
+    let result = std::thread::scope(|scope| -> Result<Duration, PseudolabelError> {
         let sources_ref = &sources;
         // Decoder: camera message -> RGB frame -> one input tensor per source.
         scope.spawn(move || decode_stage(dec_rx, inf_tx, sources_ref));
         // Inference: batches through every model.
-        let timer = inference_time.clone();
         let needs = Needs {
             confidence: settings.min_confidence.is_some(),
             probs: settings.fusion == Fusion::Soft,
         };
-        let infer = scope.spawn(move || infer_stage(inf_rx, post_tx, models, batch, needs, timer));
+        let infer = scope.spawn(move || infer_stage(inf_rx, post_tx, models, batch, needs));
         // Post-processing: conversion, fusion.
         let (fusion, min_conf) = (settings.fusion, settings.min_confidence);
         scope.spawn(move || {
@@ -499,10 +497,10 @@ pub fn run(settings: &PseudolabelSettings) -> Result<PseudolabelReport, Pseudola
         let infer_result = infer
             .join()
             .map_err(|_| PseudolabelError::Internal("inference thread panicked".into()))?;
-        infer_result?;
-        out
+        let inference = infer_result?;
+        out.map(|()| inference)
     });
-    result?;
+    let inference = result?;
 
     let labelled: u64 = report.pixel_counts[..n_targets].iter().sum();
     let total: u64 = report.pixel_counts.iter().sum();
@@ -558,10 +556,7 @@ pub fn run(settings: &PseudolabelSettings) -> Result<PseudolabelReport, Pseudola
     if let Some(dir) = &settings.export {
         write_export_manifest(dir, &report, settings, &config.target_classes)?;
     }
-    report.inference_s = inference_time
-        .lock()
-        .map(|d| d.as_secs_f64())
-        .unwrap_or(0.0);
+    report.inference_s = inference.as_secs_f64();
     report.elapsed_s = started.elapsed().as_secs_f64();
     Ok(report)
 }
@@ -618,9 +613,9 @@ fn infer_stage(
     mut models: Vec<SourceModel>,
     batch: usize,
     needs: Needs,
-    timer: std::sync::Arc<std::sync::Mutex<Duration>>,
-) -> Result<(), PseudolabelError> {
+) -> Result<Duration, PseudolabelError> {
     let mut pending: Vec<Prepared> = Vec::with_capacity(batch);
+    let mut inference = Duration::ZERO;
     let mut ended = false;
     while !ended {
         // Block for one frame, then take what is ready up to the batch size.
@@ -628,7 +623,7 @@ fn infer_stage(
             Ok(Ok(p)) => pending.push(p),
             Ok(Err(e)) => {
                 if tx.send(Err(e)).is_err() {
-                    return Ok(());
+                    return Ok(inference);
                 }
             }
             Err(_) => ended = true,
@@ -638,18 +633,18 @@ fn infer_stage(
                 Ok(Ok(p)) => pending.push(p),
                 // A failed frame keeps its place in order: flush the batch first.
                 Ok(Err(e)) => {
-                    run_batch(&mut models, &mut pending, &tx, needs, &timer)?;
+                    run_batch(&mut models, &mut pending, &tx, needs, &mut inference)?;
                     if tx.send(Err(e)).is_err() {
-                        return Ok(());
+                        return Ok(inference);
                     }
                 }
                 Err(std::sync::mpsc::TryRecvError::Empty) => break,
                 Err(std::sync::mpsc::TryRecvError::Disconnected) => ended = true,
             }
         }
-        run_batch(&mut models, &mut pending, &tx, needs, &timer)?;
+        run_batch(&mut models, &mut pending, &tx, needs, &mut inference)?;
     }
-    Ok(())
+    Ok(inference)
 }
 
 fn run_batch(
@@ -657,7 +652,7 @@ fn run_batch(
     pending: &mut Vec<Prepared>,
     tx: &SyncSender<Result<Inferred, (u64, String)>>,
     needs: Needs,
-    timer: &std::sync::Arc<std::sync::Mutex<Duration>>,
+    inference: &mut Duration,
 ) -> Result<(), PseudolabelError> {
     if pending.is_empty() {
         return Ok(());
@@ -666,22 +661,20 @@ fn run_batch(
     let mut per_frame: Vec<Vec<SourceOutput>> =
         (0..n).map(|_| Vec::with_capacity(models.len())).collect();
     for (m, model) in models.iter_mut().enumerate() {
-        // One frame: its tensor is the batch (no copy); more: concatenated.
-        let input = if n == 1 {
-            std::mem::take(&mut pending[0].inputs[m])
+        // One frame: its tensor is the batch (borrowed); more: concatenated.
+        let input: std::borrow::Cow<'_, [f32]> = if n == 1 {
+            std::borrow::Cow::Borrowed(&pending[0].inputs[m])
         } else {
-            let mut input = Vec::with_capacity(pending.iter().map(|p| p.inputs[m].len()).sum());
-            for p in pending.iter_mut() {
-                input.extend_from_slice(&p.inputs[m]);
-                p.inputs[m] = Vec::new();
-            }
-            input
+            std::borrow::Cow::Owned(
+                pending
+                    .iter()
+                    .flat_map(|p| p.inputs[m].iter().copied())
+                    .collect(),
+            )
         };
         let (outputs, took) =
-            model.run_map(input, n, |_, logits, shape| reduce(logits, shape, needs))?;
-        if let Ok(mut total) = timer.lock() {
-            *total += took;
-        }
+            model.run_map(&input, n, |logits, shape| reduce(logits, shape, needs))?;
+        *inference += took;
         for (frame, out) in per_frame.iter_mut().zip(outputs) {
             frame.push(out);
         }
