@@ -182,6 +182,12 @@ fn tensor(init: &Initializer) -> Vec<u8> {
 
 /// Serializes a graph as an ONNX model (IR 7, opset 13).
 pub fn model_bytes(graph: &Graph, producer: &str) -> Vec<u8> {
+    model_bytes_opset(graph, producer, 13, 7)
+}
+
+/// Serializes a graph as an ONNX model with the given default-domain opset and IR version
+/// (opset 18 needs IR 8).
+pub fn model_bytes_opset(graph: &Graph, producer: &str, opset: i64, ir_version: i64) -> Vec<u8> {
     let mut g = ProtoWriter::new();
     for (i, n) in graph.nodes.iter().enumerate() {
         let mut node = ProtoWriter::new();
@@ -208,15 +214,15 @@ pub fn model_bytes(graph: &Graph, producer: &str) -> Vec<u8> {
     for (name, dims) in &graph.outputs {
         g.bytes(12, &value_info(name, dims));
     }
-    let mut opset = ProtoWriter::new();
-    opset.bytes(1, b"");
-    opset.varint(2, 13);
+    let mut opset_id = ProtoWriter::new();
+    opset_id.bytes(1, b"");
+    opset_id.varint(2, opset as u64);
     let mut m = ProtoWriter::new();
-    m.varint(1, 7);
+    m.varint(1, ir_version as u64);
     m.bytes(2, producer.as_bytes());
     m.bytes(3, env!("CARGO_PKG_VERSION").as_bytes());
     m.bytes(7, &g.finish());
-    m.bytes(8, &opset.finish());
+    m.bytes(8, &opset_id.finish());
     m.finish()
 }
 

@@ -23,6 +23,55 @@ pub enum Command {
     /// Label every camera frame with several source models, fuse, and write the labels into a
     /// new MCAP beside the original records.
     Pseudolabel(PseudolabelArgs),
+    /// Source and target networks: import pretrained PyTorch weights to ONNX.
+    #[command(subcommand)]
+    Model(ModelCommand),
+}
+
+#[derive(Subcommand)]
+pub enum ModelCommand {
+    /// Build a network from a PyTorch checkpoint (safetensors, original key names, loaded
+    /// strictly) and export it to ONNX (opset 18, dynamic batch) for `ghlog pseudolabel`.
+    Import(ImportArgs),
+}
+
+#[derive(Clone, Copy, ValueEnum, PartialEq, Eq)]
+pub enum ArchArg {
+    /// ESPNetv2 (sacmehta/EdgeNets; `--aux` for MS2PL's variant with the auxiliary decoder).
+    Espnetv2,
+    /// ESPNet v1 (sacmehta/ESPNet train/Model.py).
+    Espnet,
+}
+
+#[derive(Args)]
+pub struct ImportArgs {
+    /// The checkpoint: a safetensors `state_dict` with PyTorch's key names.
+    pub weights: PathBuf,
+    /// The network.
+    #[arg(long)]
+    pub arch: ArchArg,
+    /// Output classes (the checkpoint's classifier width).
+    #[arg(long)]
+    pub classes: usize,
+    /// Input size `WxH` baked into the graph (ESPNetv2: multiples of 32; ESPNet: of 8).
+    #[arg(long, value_name = "WxH")]
+    pub input: String,
+    /// ESPNetv2: MS2PL's layout with the auxiliary decoder; the model gets a second output
+    /// `aux`.
+    #[arg(long)]
+    pub aux: bool,
+    /// ESPNetv2 scale `s` (0.5, 1.0, 1.25, 1.5, 2.0).
+    #[arg(long, default_value_t = 2.0)]
+    pub scale: f32,
+    /// ESPNet: blocks at level 2.
+    #[arg(long, default_value_t = 2)]
+    pub p: usize,
+    /// ESPNet: blocks at level 3.
+    #[arg(long, default_value_t = 8)]
+    pub q: usize,
+    /// The ONNX file to write (atomically).
+    #[arg(short, long)]
+    pub output: PathBuf,
 }
 
 #[derive(Clone, Copy, ValueEnum)]

@@ -62,6 +62,7 @@ fn main() -> ExitCode {
         cli::Command::Extract(a) => commands::extract::run(a),
         cli::Command::Score(a) => commands::score::run(a),
         cli::Command::Pseudolabel(a) => commands::pseudolabel::run(a),
+        cli::Command::Model(cli::ModelCommand::Import(a)) => commands::model::import(a),
     };
     match result {
         Ok(Outcome::Ok) => ExitCode::SUCCESS,

@@ -2,6 +2,7 @@
 
 pub mod extract;
 pub mod info;
+pub mod model;
 pub mod pseudolabel;
 pub mod score;
 

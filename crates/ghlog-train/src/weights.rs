@@ -1,0 +1,131 @@
+//! PyTorch `state_dict`s stored as safetensors, read by their original key names.
+//!
+//! Loading is strict, as PyTorch's `load_state_dict(strict=True)`: every float tensor of the
+//! file must be taken by the network ([`Weights::unused`]), and every key the network asks for
+//! must exist with the expected shape. The integer `num_batches_tracked` counters are not
+//! weights and are ignored. A `module.` prefix on every key (a model saved from
+//! `DataParallel`) is stripped.
+
+use std::cell::RefCell;
+use std::collections::{BTreeMap, BTreeSet};
+use std::path::{Path, PathBuf};
+
+use safetensors::{Dtype, SafeTensors};
+
+use crate::ModelError;
+
+/// The float tensors of a checkpoint, by key.
+#[derive(Debug)]
+pub struct Weights {
+    path: PathBuf,
+    tensors: BTreeMap<String, (Vec<usize>, Vec<f32>)>,
+    taken: RefCell<BTreeSet<String>>,
+}
+
+impl Weights {
+    /// Reads a safetensors file.
+    pub fn open(path: &Path) -> Result<Self, ModelError> {
+        let bytes = fs_err::read(path).map_err(|e| ModelError::Io(e.to_string()))?;
+        Self::from_bytes(path, &bytes)
+    }
+
+    /// Parses safetensors bytes; `path` is used in errors only.
+    pub fn from_bytes(path: &Path, bytes: &[u8]) -> Result<Self, ModelError> {
+        let bad = |reason: String| ModelError::Weights {
+            path: path.to_path_buf(),
+            reason,
+        };
+        let st = SafeTensors::deserialize(bytes).map_err(|e| bad(e.to_string()))?;
+        let mut tensors = BTreeMap::new();
+        let all = st.tensors();
+        let strip = !all.is_empty() && all.iter().all(|(k, _)| k.starts_with("module."));
+        for (key, view) in all {
+            let key = if strip {
+                key["module.".len()..].to_string()
+            } else {
+                key
+            };
+            match view.dtype() {
+                Dtype::F32 => {
+                    let values: Vec<f32> = view
+                        .data()
+                        .chunks_exact(4)
+                        .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
+                        .collect();
+                    tensors.insert(key, (view.shape().to_vec(), values));
+                }
+                Dtype::I64 if key.ends_with("num_batches_tracked") => {}
+                other => {
+                    return Err(bad(format!(
+                        "tensor `{key}` has dtype {other:?}; only F32 weights (and I64 \
+                         `num_batches_tracked`) are expected"
+                    )))
+                }
+            }
+        }
+        Ok(Self {
+            path: path.to_path_buf(),
+            tensors,
+            taken: RefCell::default(),
+        })
+    }
+
+    /// The file the weights came from.
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+
+    /// Whether a key exists.
+    pub fn contains(&self, key: &str) -> bool {
+        self.tensors.contains_key(key)
+    }
+
+    /// The shape of a key, if it exists.
+    pub fn shape(&self, key: &str) -> Option<&[usize]> {
+        self.tensors.get(key).map(|(s, _)| s.as_slice())
+    }
+
+    /// Takes the values of `key`, which must have `shape`.
+    pub fn take(&self, key: &str, shape: &[usize]) -> Result<Vec<f32>, ModelError> {
+        let Some((actual, values)) = self.tensors.get(key) else {
+            return Err(ModelError::MissingKey {
+                path: self.path.clone(),
+                key: key.to_string(),
+            });
+        };
+        if actual != shape {
+            return Err(ModelError::KeyShape {
+                path: self.path.clone(),
+                key: key.to_string(),
+                expected: shape.to_vec(),
+                actual: actual.clone(),
+            });
+        }
+        self.taken.borrow_mut().insert(key.to_string());
+        Ok(values.clone())
+    }
+
+    /// Keys no layer has taken, in order.
+    pub fn unused(&self) -> Vec<String> {
+        let taken = self.taken.borrow();
+        self.tensors
+            .keys()
+            .filter(|k| !taken.contains(*k))
+            .cloned()
+            .collect()
+    }
+
+    /// Fails unless every tensor was taken (strict loading).
+    pub fn check_all_taken(&self) -> Result<(), ModelError> {
+        let unused = self.unused();
+        if unused.is_empty() {
+            Ok(())
+        } else {
+            Err(ModelError::UnusedKeys {
+                path: self.path.clone(),
+                count: unused.len(),
+                first: unused.into_iter().take(5).collect(),
+            })
+        }
+    }
+}

@@ -1,0 +1,66 @@
+//! `ghlog model import`: a PyTorch checkpoint (safetensors) to ONNX, through the training
+//! crate's networks.
+
+use anyhow::anyhow;
+
+use crate::cli::{ArchArg, ImportArgs};
+use crate::{Hinted, Outcome};
+
+/// Parses `WxH`.
+pub fn parse_size(s: &str) -> Option<(usize, usize)> {
+    let (w, h) = s.split_once(['x', 'X'])?;
+    Some((w.trim().parse().ok()?, h.trim().parse().ok()?))
+}
+
+/// Runs `ghlog model import`.
+pub fn import(args: ImportArgs) -> Result<Outcome, Hinted> {
+    let (width, height) = parse_size(&args.input).ok_or_else(|| {
+        Hinted::usage(anyhow!(
+            "`--input {}` is not a size `WxH` (e.g. `512x256`)",
+            args.input
+        ))
+    })?;
+    if args.arch == ArchArg::Espnet && args.aux {
+        return Err(Hinted::usage(anyhow!(
+            "`--aux` is an ESPNetv2 (MS2PL) option; ESPNet has no auxiliary decoder"
+        )));
+    }
+    let arch = match args.arch {
+        ArchArg::Espnetv2 => ghlog_train::Arch::EspNetV2 {
+            scale: args.scale,
+            aux: args.aux,
+        },
+        ArchArg::Espnet => ghlog_train::Arch::EspNet {
+            p: args.p,
+            q: args.q,
+        },
+    };
+    let started = std::time::Instant::now();
+    let imported = ghlog_train::import(
+        &args.weights,
+        arch,
+        args.classes,
+        width,
+        height,
+        &args.output,
+    )
+    .map_err(|e| match e.hint() {
+        Some(h) => Hinted::with_hint(anyhow!("{e}"), h),
+        None => Hinted::from(anyhow!("{e}")),
+    })?;
+    eprintln!(
+        "wrote {} ({:.1} MB, {width}x{height}, {} classes{}, {:.3} G multiply-adds per frame) \
+         in {:.2} s",
+        args.output.display(),
+        imported.bytes as f64 / 1e6,
+        args.classes,
+        if args.aux {
+            ", outputs logits + aux"
+        } else {
+            ""
+        },
+        imported.multiply_adds as f64 / 1e9,
+        started.elapsed().as_secs_f64()
+    );
+    Ok(Outcome::Ok)
+}

@@ -1,0 +1,145 @@
+//! The real pretrained source models end to end, when `../shared` is there (skips, saying so,
+//! when it is not): `ghlog model import` for the Cityscapes ESPNetv2, the CamVid ESPNet and the
+//! MS2PL greenhouse ESPNetv2 with the checked-in models config (`fixtures/real-models.json`),
+//! `ghlog pseudolabel` on the real CamVid log, `ghlog score` against its coarse hand labels.
+
+// Test helpers outside #[test] fns: a failed unwrap is a failed test.
+#![allow(clippy::unwrap_used)]
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+fn ghlog(args: &[&str]) -> Output {
+    let out = Command::new(env!("CARGO_BIN_EXE_ghlog"))
+        .args(args)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "ghlog {args:?}: {:?}\n{}",
+        out.status,
+        String::from_utf8_lossy(&out.stderr)
+    );
+    out
+}
+
+fn workspace() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../..")
+        .canonicalize()
+        .unwrap()
+}
+
+#[test]
+fn real_models_pseudolabel_the_camvid_log_and_fusion_beats_each_source() {
+    let shared = workspace().join("../shared");
+    let log = shared.join("data/mcap/camvid_seq05vd_ros2_jpeg.mcap");
+    if !log.exists() || !shared.join("models").is_dir() {
+        eprintln!("SKIPPED: {} not found", log.display());
+        return;
+    }
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path();
+    let models = shared.join("models");
+    let m = |f: &str| models.join(f).to_str().unwrap().to_string();
+    let o = |f: &str| dir.join(f).to_str().unwrap().to_string();
+    for (weights, args, out) in [
+        (
+            "espnetv2_s2.0_city_512x256.safetensors",
+            &[
+                "--arch",
+                "espnetv2",
+                "--classes",
+                "20",
+                "--input",
+                "512x256",
+            ][..],
+            "cityscapes.onnx",
+        ),
+        (
+            "espnet_p2_q8_camvid.safetensors",
+            &["--arch", "espnet", "--classes", "12", "--input", "480x360"][..],
+            "camvid.onnx",
+        ),
+        (
+            "ms2pl_espnetv2_s2.0_greenhouse3_no_norm.safetensors",
+            &[
+                "--arch",
+                "espnetv2",
+                "--aux",
+                "--classes",
+                "3",
+                "--input",
+                "480x256",
+            ][..],
+            "greenhouse.onnx",
+        ),
+    ] {
+        let mut a = vec!["model", "import"];
+        let (w, out) = (m(weights), o(out));
+        a.push(&w);
+        a.extend_from_slice(args);
+        a.extend_from_slice(&["-o", &out]);
+        ghlog(&a);
+    }
+    std::fs::copy(
+        workspace().join("fixtures/real-models.json"),
+        dir.join("models.json"),
+    )
+    .unwrap();
+    let run = o("run.mcap");
+    ghlog(&[
+        "pseudolabel",
+        log.to_str().unwrap(),
+        "--models",
+        &o("models.json"),
+        "--keep-sources",
+        "-o",
+        &run,
+    ]);
+    let labels = shared.join("data/mcap/labels");
+    let topic = "/camera/image_raw";
+    let preds: Vec<String> = [
+        ("fused", format!("{topic}/pseudolabel")),
+        ("cityscapes", format!("{topic}/source/cityscapes")),
+        ("camvid", format!("{topic}/source/camvid")),
+        ("greenhouse", format!("{topic}/source/greenhouse")),
+    ]
+    .iter()
+    .map(|(n, t)| format!("{n}={run}:{t}"))
+    .collect();
+    let mut a = vec!["score", "--gt", labels.to_str().unwrap()];
+    for p in &preds {
+        a.extend_from_slice(&["--pred", p]);
+    }
+    let table = String::from_utf8(ghlog(&a).stdout).unwrap();
+    eprintln!("{table}");
+    a.push("--json");
+    let v: serde_json::Value = serde_json::from_slice(&ghlog(&a).stdout).unwrap();
+    let p = v["predictions"].as_array().unwrap();
+    let get = |name: &str, key: &str| -> f64 {
+        p.iter().find(|x| x["name"] == name).unwrap()[key]
+            .as_f64()
+            .unwrap()
+    };
+    for x in p {
+        assert_eq!(x["counts"]["frames"], 60, "{x}");
+    }
+    // Each real model alone labels this street scene well in the target classes.
+    for s in ["cityscapes", "camvid", "greenhouse"] {
+        assert!(get(s, "miou") > 0.75, "{s}: mIoU {}", get(s, "miou"));
+    }
+    // Unanimity leaves pixels out, and the pixels it keeps are cleaner than any one source.
+    let fused_cov = get("fused", "coverage");
+    assert!(fused_cov < 0.95 && fused_cov > 0.6, "coverage {fused_cov}");
+    let fused_labelled = p.iter().find(|x| x["name"] == "fused").unwrap()["labelled"]["miou"]
+        .as_f64()
+        .unwrap();
+    for s in ["cityscapes", "camvid", "greenhouse"] {
+        assert!(
+            fused_labelled > get(s, "miou"),
+            "fused labelled mIoU {fused_labelled} vs {s} {}",
+            get(s, "miou")
+        );
+    }
+}
