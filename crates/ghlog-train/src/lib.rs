@@ -203,15 +203,9 @@ impl SegModel {
         Self::new(arch, classes, Some(&w))
     }
 
-    /// Runs the network (eval mode) on `input` `[n, 3, h, w]`.
+    /// Runs the network in eval mode (running batch-norm statistics, no autodiff, whatever
+    /// the device) on `input` `[n, 3, h, w]`.
     pub fn infer(&self, input: &[f32], n: usize, h: usize, w: usize) -> Result<Logits, ModelError> {
-        let device = match self {
-            SegModel::EspNetV2(m) => m.devices(),
-            SegModel::EspNet(m) => m.devices(),
-        }
-        .into_iter()
-        .next()
-        .unwrap_or_else(Device::flex);
         if input.len() != n * 3 * h * w {
             return Err(ModelError::Config(format!(
                 "input has {} values, [{n}, 3, {h}, {w}] needs {}",
@@ -219,13 +213,20 @@ impl SegModel {
                 n * 3 * h * w
             )));
         }
-        let x = Tensor::<4>::from_data(TensorData::new(input.to_vec(), [n, 3, h, w]), &device);
+        let tensor = |devices: Vec<Device>| {
+            let device = devices.into_iter().next().unwrap_or_else(Device::flex);
+            Tensor::<4>::from_data(TensorData::new(input.to_vec(), [n, 3, h, w]), &device)
+        };
         let (out, aux) = match self {
             SegModel::EspNetV2(m) => {
-                let o = m.forward(x);
+                let m = m.valid();
+                let o = m.forward(tensor(m.devices()));
                 (o.out, o.aux)
             }
-            SegModel::EspNet(m) => (m.forward(x), None),
+            SegModel::EspNet(m) => {
+                let m = m.valid();
+                (m.forward(tensor(m.devices())), None)
+            }
         };
         let dims = out.dims();
         Ok(Logits {

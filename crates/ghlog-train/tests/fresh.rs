@@ -141,3 +141,48 @@ fn sizes_the_networks_cannot_take_are_refused() {
     .to_string();
     assert!(e.contains("scale 0.7"), "{e}");
 }
+
+#[test]
+fn networks_train_batch_norm_uses_batch_statistics_and_gradients_reach_the_input() {
+    use burn::prelude::*;
+    for arch in [
+        Arch::EspNetV2 {
+            scale: 0.5,
+            aux: true,
+        },
+        Arch::EspNet { p: 1, q: 1 },
+    ] {
+        let (w, h) = (64, 64);
+        let device = Device::flex().autodiff();
+        let model = SegModel::new_on(arch, 3, None, device.clone()).unwrap();
+        let data = noise(2 * 3 * w * h, 3);
+        let x = Tensor::<4>::from_data(TensorData::new(data.clone(), [2, 3, h, w]), &device)
+            .require_grad();
+        let out = match &model {
+            SegModel::EspNetV2(m) => {
+                let o = m.forward(x.clone());
+                o.out + o.aux.unwrap()
+            }
+            SegModel::EspNet(m) => m.forward(x.clone()),
+        };
+        let grads = out.clone().powi_scalar(2).mean().backward();
+        let gx = x.grad(&grads).expect("a gradient for the input");
+        let gx: Vec<f32> = gx.into_data().try_to_vec().unwrap();
+        assert!(gx.iter().all(|v| v.is_finite()), "{arch:?}");
+        assert!(gx.iter().any(|v| *v != 0.0), "{arch:?}: zero gradient");
+        // Training mode normalises with the batch's statistics, so it differs from the eval
+        // forward pass (running statistics) on the same input.
+        let train: Vec<f32> = out.into_data().try_to_vec().unwrap();
+        let eval = model.infer(&data, 2, h, w).unwrap();
+        let eval_sum: Vec<f32> = match &eval.aux {
+            Some(a) => eval.out.iter().zip(a).map(|(o, a)| o + a).collect(),
+            None => eval.out.clone(),
+        };
+        let diff = train
+            .iter()
+            .zip(&eval_sum)
+            .map(|(a, b)| (a - b).abs())
+            .fold(0.0, f32::max);
+        assert!(diff > 1e-3, "{arch:?}: train and eval agree ({diff})");
+    }
+}
