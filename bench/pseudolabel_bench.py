@@ -49,10 +49,14 @@ def main():
     ap.add_argument("--python-repeat", type=int, default=1)
     ap.add_argument("--threads", type=int, default=0, help="ONNX Runtime threads (0: one per core)")
     ap.add_argument("--work", type=Path, default=ROOT / "target" / "bench-pseudolabel")
+    ap.add_argument("--models", type=Path, help="a models config to use instead of the bench models "
+                    "(e.g. models/real/models.json from scripts/import-real-models.sh)")
     a = ap.parse_args()
     a.work.mkdir(parents=True, exist_ok=True)
     log, models, labels = generate(a.work, a.frames)
     long_log, _, _ = generate(a.work, a.frames * a.long)
+    if a.models:
+        models = a.models.resolve()
     # The onnxruntime wheel of the set-up step, for the Python pipeline.
     os.environ["PYTHONPATH"] = str(ROOT / ".ort")
     out = a.work / "out.pseudo.mcap"
@@ -72,7 +76,8 @@ def main():
         python.append(m)
     long_run = measured([BIN / "ghlog", "pseudolabel", long_log, "--models", models, "-o",
                          a.work / "long.pseudo.mcap", "--overwrite", "--threads", str(a.threads)])
-    macs = json.loads((models.parent / "macs.json").read_text())
+    macs_file = models.parent / "macs.json"
+    macs = json.loads(macs_file.read_text()) if macs_file.exists() else {}
     score = subprocess.run([BIN / "ghlog", "score", "--gt", labels,
                             "--pred", f"ghlog={out}:/camera/image_raw/pseudolabel",
                             "--pred", f"python={a.work / 'py.mcap'}:/camera/image_raw/pseudolabel"],

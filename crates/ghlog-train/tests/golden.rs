@@ -2,7 +2,8 @@
 //! `../shared/golden` (real pretrained weights from `../shared/models`): for every model the
 //! exported ONNX run by ONNX Runtime and the burn forward pass both match `logits.npy` (and
 //! `aux_logits.npy`) within 1e-3, and on all 8 images the ONNX argmax agrees with `argmax_XX.png`
-//! on at least 99.9% of pixels. Skips, saying so, when `../shared` is not there.
+//! on at least 99.9% of pixels, the ONNX logits match `logits_sub8.npy` and burn's logits match
+//! ONNX Runtime's, within 1e-3. Skips, saying so, when `../shared` is not there.
 
 // Test helpers outside #[test] fns: a failed unwrap is a failed test.
 #![allow(clippy::unwrap_used)]
@@ -189,13 +190,22 @@ fn check(g: Golden) {
         let sub = read_f32(&dir.join(sub8)).unwrap();
         let (sh, sw) = (g.height.div_ceil(8), g.width.div_ceil(8));
         assert_eq!(sub.shape, vec![8, g.classes, sh, sw]);
-        let (mut worst_sub, mut worst_agree) = (0.0f32, 1.0f64);
+        let (mut worst_sub, mut worst_agree, mut worst_burn) = (0.0f32, 1.0f64, 0.0f32);
         for i in 0..8 {
             let x = model_input(&g, &shared, &dir, i);
             if i == 0 {
                 assert_eq!(max_abs(&x, &input.data), 0.0, "rebuilt input 00 differs");
             }
             let (logits, _) = s.run(&x, 1).unwrap();
+            // burn on the same image: its argmax agrees with ONNX Runtime's, its logits within
+            // the same tolerance.
+            let theirs = model.infer(&x, 1, g.height, g.width).unwrap();
+            let burn = if *output == "aux" {
+                theirs.aux.unwrap()
+            } else {
+                theirs.out
+            };
+            worst_burn = worst_burn.max(max_abs(&burn, &logits));
             for c in 0..g.classes {
                 for y in 0..sh {
                     for xx in 0..sw {
@@ -229,6 +239,15 @@ fn check(g: Golden) {
         assert!(
             worst_sub <= 1e-3,
             "{} {output}: sub8 max |err| {worst_sub}",
+            g.name
+        );
+        eprintln!(
+            "{} {output}, 8 images: max |burn - onnx| = {worst_burn:.3e}",
+            g.name
+        );
+        assert!(
+            worst_burn <= 1e-3,
+            "{} {output}: burn vs onnx {worst_burn}",
             g.name
         );
     }
