@@ -127,16 +127,6 @@ pub enum Arch {
     },
 }
 
-impl Arch {
-    /// The input sizes the network accepts: height and width must be multiples of this.
-    pub fn size_multiple(self) -> usize {
-        match self {
-            Arch::EspNetV2 { .. } => 32,
-            Arch::EspNet { .. } => 8,
-        }
-    }
-}
-
 /// One of the networks, on a device. Built once per process, so the two sizes of the variants
 /// cost nothing worth a box.
 #[derive(Debug)]

@@ -70,19 +70,9 @@ impl Weights {
         })
     }
 
-    /// The file the weights came from.
-    pub fn path(&self) -> &Path {
-        &self.path
-    }
-
     /// Whether a key exists.
     pub fn contains(&self, key: &str) -> bool {
         self.tensors.contains_key(key)
-    }
-
-    /// The shape of a key, if it exists.
-    pub fn shape(&self, key: &str) -> Option<&[usize]> {
-        self.tensors.get(key).map(|(s, _)| s.as_slice())
     }
 
     /// Takes the values of `key`, which must have `shape`.
