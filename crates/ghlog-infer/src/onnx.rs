@@ -78,6 +78,9 @@ pub struct Graph {
     pub inputs: Vec<(String, Vec<Dim>)>,
     /// Float outputs and their shapes.
     pub outputs: Vec<(String, Vec<Dim>)>,
+    /// The model's `metadata_props` (key, value), e.g. ghlog's models config of a trained
+    /// model; ONNX Runtime returns them as custom metadata.
+    pub metadata: Vec<(String, String)>,
 }
 
 impl Graph {
@@ -223,6 +226,12 @@ pub fn model_bytes_opset(graph: &Graph, producer: &str, opset: i64, ir_version: 
     m.bytes(3, env!("CARGO_PKG_VERSION").as_bytes());
     m.bytes(7, &g.finish());
     m.bytes(8, &opset_id.finish());
+    for (k, v) in &graph.metadata {
+        let mut entry = ProtoWriter::new();
+        entry.bytes(1, k.as_bytes());
+        entry.bytes(2, v.as_bytes());
+        m.bytes(14, &entry.finish());
+    }
     m.finish()
 }
 

@@ -151,6 +151,25 @@ impl Device {
     }
 }
 
+/// The custom metadata value `key` of an ONNX file (`metadata_props`), or `None` when the
+/// model has none under that key. Needs [`init_runtime`] first.
+pub fn model_metadata(path: &Path, key: &str) -> Result<Option<String>, InferError> {
+    let err = |reason: String| InferError::Session {
+        source_name: "model".into(),
+        path: path.to_path_buf(),
+        reason,
+    };
+    let Some(Ok((_, env))) = RUNTIME.get() else {
+        return Err(err("ONNX Runtime is not loaded".into()));
+    };
+    let mut builder = Session::builder(env).map_err(|e| err(e.to_string()))?;
+    let session = builder
+        .commit_from_file(path)
+        .map_err(|e| err(e.to_string()))?;
+    let meta = session.metadata().map_err(|e| err(e.to_string()))?;
+    Ok(meta.custom(key))
+}
+
 /// A loaded source model.
 pub struct SourceModel {
     /// The validated source.

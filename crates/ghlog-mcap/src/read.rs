@@ -92,6 +92,47 @@ impl LogFile {
         self.summary.as_ref()
     }
 
+    /// The metadata record `name` (its key-value pairs), read through the summary's metadata
+    /// index; `None` when the file has no summary or no such record.
+    pub fn metadata(
+        &self,
+        name: &str,
+    ) -> Result<Option<std::collections::BTreeMap<String, String>>, ReadError> {
+        let Some(index) = self
+            .summary
+            .as_ref()
+            .and_then(|s| s.metadata_indexes.iter().find(|m| m.name == name))
+        else {
+            return Ok(None);
+        };
+        let io_err = |source: std::io::Error| ReadError::Io {
+            path: self.path.clone(),
+            source,
+        };
+        if index.length > RECORD_LENGTH_LIMIT as u64 || index.offset + index.length > self.size {
+            return Err(ReadError::Mcap {
+                path: self.path.clone(),
+                offset: index.offset,
+                source: McapError::BadIndex,
+            });
+        }
+        let mut file = fs_err::File::open(&self.path).map_err(io_err)?;
+        file.seek(SeekFrom::Start(index.offset)).map_err(io_err)?;
+        let mut buf = vec![0u8; index.length as usize];
+        file.read_exact(&mut buf).map_err(io_err)?;
+        let local = mcap::records::MetadataIndex {
+            offset: 0,
+            length: index.length,
+            name: index.name.clone(),
+        };
+        let m = mcap::read::metadata(&buf, &local).map_err(|source| ReadError::Mcap {
+            path: self.path.clone(),
+            offset: index.offset,
+            source,
+        })?;
+        Ok(Some(m.metadata))
+    }
+
     /// Whether reads go through the chunk index (otherwise they are a linear scan).
     pub fn is_indexed(&self) -> bool {
         self.summary

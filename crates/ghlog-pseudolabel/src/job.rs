@@ -52,6 +52,12 @@ pub struct PseudolabelSettings {
     pub device: ghlog_infer::runtime::Device,
     /// Replace an existing output.
     pub overwrite: bool,
+    /// The models config itself instead of the file `models` (whose directory still resolves
+    /// relative model paths): `ghlog segment` builds it from a trained model's metadata.
+    pub config: Option<ModelsConfig>,
+    /// Name of the label channels under each camera topic: `pseudolabel`, or `segmentation`
+    /// for `ghlog segment`; also names the metadata record (`ghlog.<name>`).
+    pub label_name: String,
 }
 
 /// Why the job stopped.
@@ -358,7 +364,10 @@ type Waiting = std::collections::VecDeque<(u64, String, u64)>;
 pub fn run(settings: &PseudolabelSettings) -> Result<PseudolabelReport, PseudolabelError> {
     let started = Instant::now();
     // Everything that can be checked before a frame is read, is.
-    let config = ModelsConfig::read(&settings.models)?;
+    let config = match &settings.config {
+        Some(c) => c.clone(),
+        None => ModelsConfig::read(&settings.models)?,
+    };
     let base = settings.models.parent().unwrap_or(Path::new("."));
     let sources = config.validate(base)?;
     let in_abs = std::fs::canonicalize(&settings.input).map_err(|source| ReadError::Open {
@@ -551,7 +560,7 @@ pub fn run(settings: &PseudolabelSettings) -> Result<PseudolabelReport, Pseudola
         serde_json::to_string(&report.frames).unwrap_or_default(),
     );
     meta.insert("skipped_frames".into(), report.skipped.len().to_string());
-    writer.metadata("ghlog.pseudolabel", meta)?;
+    writer.metadata(&format!("ghlog.{}", settings.label_name), meta)?;
     report.output = writer.finish()?;
     if let Some(dir) = &settings.export {
         write_export_manifest(dir, &report, settings, &config.target_classes)?;
@@ -826,13 +835,11 @@ fn write_labels(
     let f = &fl.frame;
     let base = label_base(&f.topic).to_string();
     if !channels.contains_key(&f.topic) {
+        let name = &settings.label_name;
         let label =
-            writer.add_image_channel(&format!("{base}/pseudolabel"), f.family, ImageKind::Raw)?;
-        let color = writer.add_image_channel(
-            &format!("{base}/pseudolabel/color"),
-            f.family,
-            ImageKind::Raw,
-        )?;
+            writer.add_image_channel(&format!("{base}/{name}"), f.family, ImageKind::Raw)?;
+        let color =
+            writer.add_image_channel(&format!("{base}/{name}/color"), f.family, ImageKind::Raw)?;
         let mut per_source = Vec::new();
         if settings.keep_sources {
             for s in sources {

@@ -284,6 +284,11 @@ fn load_pred(src: &FrameSource) -> Result<PredFrames, ScoreError> {
     }
 }
 
+/// The log times of a label source's frames (a directory or a manifest of label PNGs).
+pub fn label_times(src: &FrameSource) -> Result<BTreeSet<u64>, ScoreError> {
+    Ok(list_files(src)?.into_keys().collect())
+}
+
 /// Runs a scoring job.
 pub fn score(settings: &ScoreSettings) -> Result<ScoreReport, ScoreError> {
     let n = settings.classes.len();

@@ -432,6 +432,11 @@ impl OnnxBuilder {
         self.macs
     }
 
+    /// Adds a `metadata_props` entry.
+    pub fn metadata(&mut self, key: &str, value: &str) {
+        self.graph.metadata.push((key.into(), value.into()));
+    }
+
     /// The serialized model (opset 18, IR 8).
     pub fn finish(self, producer: &str) -> Vec<u8> {
         model_bytes_opset(&self.graph, producer, 18, 8)

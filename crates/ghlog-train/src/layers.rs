@@ -28,11 +28,8 @@ impl Init<'_> {
         let Some(w) = self.weights else {
             return Ok(None);
         };
-        let values = w.take(key, &shape)?;
-        Ok(Some(Tensor::from_data(
-            TensorData::new(values, shape),
-            &self.device,
-        )))
+        Ok(w.take_opt(key, &shape)?
+            .map(|values| Tensor::from_data(TensorData::new(values, shape), &self.device)))
     }
 }
 

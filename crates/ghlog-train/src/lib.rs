@@ -7,6 +7,8 @@
 //! - [`espnet`]: ESPNet v1 (`train/Model.py`).
 //! - [`weights`]: strict loading of safetensors `state_dict`s.
 //! - [`export`]: the ONNX graph, written from the same modules.
+//! - [`train`]: target-model training (the paper's stage 3) on [`data`], with the loss of
+//!   [`loss`] and the label update of [`proto`].
 //!
 //! ```
 //! use ghlog_train::{Arch, SegModel};
@@ -21,11 +23,16 @@ use std::path::{Path, PathBuf};
 
 use burn::prelude::*;
 
+pub mod data;
 pub mod espnet;
 pub mod espnetv2;
 pub mod export;
 pub mod layers;
+pub mod loss;
 pub mod npy;
+pub mod proto;
+pub mod rng;
+pub mod train;
 pub mod weights;
 
 use export::OnnxBuilder;

@@ -20,6 +20,22 @@ pub struct Weights {
     path: PathBuf,
     tensors: BTreeMap<String, (Vec<usize>, Vec<f32>)>,
     taken: RefCell<BTreeSet<String>>,
+    /// Partial loading: key prefixes that stay fresh; `None` is strict loading.
+    fresh: Option<Vec<String>>,
+    /// Keys the network asked for and got fresh (partial loading), with why.
+    skipped: RefCell<Vec<(String, String)>>,
+}
+
+/// What a partial load took and left (see [`Weights::partial`]).
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
+pub struct LoadReport {
+    /// Tensors loaded from the checkpoint.
+    pub loaded: usize,
+    /// Network tensors left at their fresh initialisation, with why (`fresh layer`, `not in
+    /// the checkpoint`, `shape [..] in the checkpoint`).
+    pub fresh: Vec<(String, String)>,
+    /// Checkpoint tensors the network has no use for.
+    pub unused: Vec<String>,
 }
 
 impl Weights {
@@ -67,7 +83,58 @@ impl Weights {
             path: path.to_path_buf(),
             tensors,
             taken: RefCell::default(),
+            fresh: None,
+            skipped: RefCell::default(),
         })
+    }
+
+    /// Partial loading, for fine-tuning (PyTorch's `strict=False` with a report): a key the
+    /// network asks for is loaded when the checkpoint has it with the same shape and it does
+    /// not start with one of the `fresh` prefixes (the classifier layers); otherwise the layer
+    /// keeps its fresh initialisation. [`Weights::report`] says what happened.
+    pub fn partial(mut self, fresh: &[&str]) -> Self {
+        self.fresh = Some(fresh.iter().map(|s| s.to_string()).collect());
+        self
+    }
+
+    /// Whether this is a partial load.
+    pub fn is_partial(&self) -> bool {
+        self.fresh.is_some()
+    }
+
+    /// The values of `key` if they are to be loaded: strictly (an error when missing or of
+    /// another shape), or, for a partial load, `None` when the layer stays fresh.
+    pub fn take_opt(&self, key: &str, shape: &[usize]) -> Result<Option<Vec<f32>>, ModelError> {
+        let Some(fresh) = &self.fresh else {
+            return self.take(key, shape).map(Some);
+        };
+        let why = if fresh.iter().any(|p| key.starts_with(p.as_str())) {
+            Some("fresh layer".to_string())
+        } else {
+            match self.tensors.get(key) {
+                None => Some("not in the checkpoint".to_string()),
+                Some((actual, _)) if actual != shape => Some(format!(
+                    "shape {actual:?} in the checkpoint, {shape:?} here"
+                )),
+                Some(_) => None,
+            }
+        };
+        match why {
+            Some(why) => {
+                self.skipped.borrow_mut().push((key.to_string(), why));
+                Ok(None)
+            }
+            None => self.take(key, shape).map(Some),
+        }
+    }
+
+    /// What a load took and left.
+    pub fn report(&self) -> LoadReport {
+        LoadReport {
+            loaded: self.taken.borrow().len(),
+            fresh: self.skipped.borrow().clone(),
+            unused: self.unused(),
+        }
     }
 
     /// Whether a key exists.
@@ -105,8 +172,11 @@ impl Weights {
             .collect()
     }
 
-    /// Fails unless every tensor was taken (strict loading).
+    /// Fails unless every tensor was taken (strict loading; a partial load passes).
     pub fn check_all_taken(&self) -> Result<(), ModelError> {
+        if self.fresh.is_some() {
+            return Ok(());
+        }
         let unused = self.unused();
         if unused.is_empty() {
             Ok(())

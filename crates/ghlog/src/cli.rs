@@ -26,6 +26,147 @@ pub enum Command {
     /// Source and target networks: import pretrained PyTorch weights to ONNX.
     #[command(subcommand)]
     Model(ModelCommand),
+    /// Train the target model (ESPNetv2 with the auxiliary branch) on pseudo-labels: rounds of
+    /// epochs, uncertainty-weighted loss, prototype-based label updates, checkpoints, ONNX.
+    Train(TrainArgs),
+    /// Run one trained model over a log and write `T/segmentation` (+ colorized) into a new
+    /// MCAP, as `ghlog pseudolabel` writes its labels.
+    Segment(SegmentArgs),
+}
+
+#[derive(Clone, Copy, ValueEnum, PartialEq, Eq)]
+pub enum UpdateArg {
+    /// The initial pseudo-labels throughout.
+    Initial,
+    /// Once, before round `--update-after` (the paper's choice).
+    Once,
+    /// Before every round from `--update-after` on.
+    EveryRound,
+}
+
+#[derive(Args)]
+pub struct TrainArgs {
+    /// Training data: a `ghlog pseudolabel --export` directory, or a pseudo-label MCAP.
+    pub data: PathBuf,
+    /// Output directory (checkpoints, updated labels, validation, `target.onnx`).
+    #[arg(short, long)]
+    pub out: PathBuf,
+    /// Validation hand labels, as `ghlog score --gt` reads them (directory of
+    /// `<log_time_ns>.png` or a manifest); scored after every round.
+    #[arg(long, value_name = "LABELS")]
+    pub val: Option<PathBuf>,
+    /// Frames of the validation labels (an export directory or pseudo-label MCAP; default: the
+    /// training data's frames with the same log times).
+    #[arg(long, value_name = "DATA")]
+    pub val_frames: Option<PathBuf>,
+    /// Class names, ids 0, 1, ... (default: the dataset's).
+    #[arg(long, value_delimiter = ',')]
+    pub classes: Option<Vec<String>>,
+    /// Pretrained weights to start from (safetensors with EdgeNets / MS2PL key names, e.g. an
+    /// ESPNetv2 of `ghlog model import`'s sources); the classifiers start fresh.
+    #[arg(long, value_name = "WEIGHTS")]
+    pub init: Option<PathBuf>,
+    /// ESPNetv2 scale `s` (0.5, 1.0, 1.25, 1.5, 2.0).
+    #[arg(long, default_value_t = 2.0)]
+    pub scale: f32,
+    /// Training input size `WxH` (multiples of 32).
+    #[arg(long, value_name = "WxH", default_value = "480x256")]
+    pub input: String,
+    /// Rounds.
+    #[arg(long, default_value_t = 10)]
+    pub rounds: usize,
+    /// Epochs per round.
+    #[arg(long, default_value_t = 5)]
+    pub epochs: usize,
+    /// Images per step.
+    #[arg(long, default_value_t = 8)]
+    pub batch: usize,
+    /// Adam learning rate (fixed).
+    #[arg(long, default_value_t = 5e-4)]
+    pub lr: f64,
+    /// Seed of the initialisation, shuffles and augmentation (a run is a function of it).
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Pseudo-label update strategy.
+    #[arg(long, value_enum, default_value_t = UpdateArg::Once)]
+    pub update: UpdateArg,
+    /// First round trained on updated labels.
+    #[arg(long, default_value_t = 3)]
+    pub update_after: usize,
+    /// Plain cross entropy instead of the uncertainty-weighted loss (eq. 7).
+    #[arg(long)]
+    pub no_loss_weighting: bool,
+    /// Update labels by the model's argmax, without prototype-based denoising (eq. 8-10).
+    #[arg(long)]
+    pub no_denoising: bool,
+    /// Confidence thresholding in label updates: keep a label where the model's max
+    /// probability exceeds this.
+    #[arg(long, default_value_t = 0.9)]
+    pub confidence: f32,
+    /// No confidence thresholding.
+    #[arg(long)]
+    pub no_confidence: bool,
+    /// Threshold alpha of the denoised update (eq. 9).
+    #[arg(long, default_value_t = 0.9)]
+    pub alpha: f32,
+    /// Temperature tau of the prototype weights (eq. 10).
+    #[arg(long, default_value_t = 1.0)]
+    pub tau: f32,
+    /// No horizontal flips.
+    #[arg(long)]
+    pub no_flip: bool,
+    /// Largest zoom of the random scale crop (1: no cropping).
+    #[arg(long, default_value_t = 1.5)]
+    pub zoom_max: f32,
+    /// Continue the run in `--out` after its last complete epoch.
+    #[arg(long)]
+    pub resume: bool,
+    /// CPU threads (0: one per core).
+    #[arg(long, default_value_t = 0)]
+    pub threads: usize,
+    /// Print the report as JSON on stdout.
+    #[arg(long)]
+    pub json: bool,
+}
+
+#[derive(Args)]
+pub struct SegmentArgs {
+    /// The input log (never modified).
+    pub log: PathBuf,
+    /// A model trained by `ghlog train` (`target.onnx`; its preprocessing and classes are in
+    /// its metadata).
+    #[arg(long)]
+    pub model: PathBuf,
+    /// Output log (default: `<input stem>.segment.mcap` beside the input).
+    #[arg(short, long)]
+    pub out: Option<PathBuf>,
+    /// Camera topics, glob patterns (repeatable); default every image topic.
+    #[arg(long = "topic", value_name = "GLOB")]
+    pub topics: Vec<String>,
+    /// Also write the frames and label PNGs to DIR (as `ghlog pseudolabel --export`).
+    #[arg(long, value_name = "DIR")]
+    pub export: Option<PathBuf>,
+    /// Message family of the label channels (default: the camera's).
+    #[arg(long, value_enum)]
+    pub encoding: Option<EncodingArg>,
+    /// Frames per inference batch.
+    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u32).range(1..=256))]
+    pub batch: u32,
+    /// ONNX Runtime threads (0: one per core).
+    #[arg(long, default_value_t = 0)]
+    pub threads: usize,
+    /// The ONNX Runtime library (default: `ORT_DYLIB_PATH`, else the wheel in `.ort/`).
+    #[arg(long, value_name = "PATH")]
+    pub ort_lib: Option<PathBuf>,
+    /// Execution provider.
+    #[arg(long, value_enum, default_value_t = DeviceArg::Cpu)]
+    pub device: DeviceArg,
+    /// Replace an existing output file.
+    #[arg(long)]
+    pub overwrite: bool,
+    /// Print the report as JSON on stdout.
+    #[arg(long)]
+    pub json: bool,
 }
 
 #[derive(Subcommand)]

@@ -63,6 +63,8 @@ fn main() -> ExitCode {
         cli::Command::Score(a) => commands::score::run(a),
         cli::Command::Pseudolabel(a) => commands::pseudolabel::run(a),
         cli::Command::Model(cli::ModelCommand::Import(a)) => commands::model::import(a),
+        cli::Command::Train(a) => commands::train::run(a),
+        cli::Command::Segment(a) => commands::segment::run(a),
     };
     match result {
         Ok(Outcome::Ok) => ExitCode::SUCCESS,

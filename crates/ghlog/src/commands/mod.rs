@@ -5,6 +5,8 @@ pub mod info;
 pub mod model;
 pub mod pseudolabel;
 pub mod score;
+pub mod segment;
+pub mod train;
 
 /// Formats a log time as seconds with nanosecond digits.
 pub fn seconds(ns: u64) -> String {

@@ -8,8 +8,8 @@ use ghlog_pseudolabel::job::{run as run_job, PseudolabelError, PseudolabelSettin
 use crate::cli::{DeviceArg, EncodingArg, FusionArg, PseudolabelArgs};
 use crate::{Hinted, Outcome};
 
-fn settings(args: &PseudolabelArgs) -> Result<PseudolabelSettings, Hinted> {
-    let device = match args.device {
+pub fn device(arg: DeviceArg) -> Result<Device, Hinted> {
+    let device = match arg {
         DeviceArg::Cpu => Device::Cpu,
         DeviceArg::Cuda => Device::Cuda,
     };
@@ -19,6 +19,21 @@ fn settings(args: &PseudolabelArgs) -> Result<PseudolabelSettings, Hinted> {
             "rebuild with `cargo build --release -p ghlog --features cuda` and run it with a CUDA build of libonnxruntime (`--ort-lib`)",
         ));
     }
+    Ok(device)
+}
+
+/// The `--encoding` family.
+pub fn family(e: EncodingArg) -> Family {
+    match e {
+        EncodingArg::Ros2 => Family::Ros2,
+        EncodingArg::Ros1 => Family::Ros1,
+        EncodingArg::FoxgloveProtobuf => Family::FoxgloveProtobuf,
+        EncodingArg::FoxgloveJson => Family::FoxgloveJson,
+    }
+}
+
+fn settings(args: &PseudolabelArgs) -> Result<PseudolabelSettings, Hinted> {
+    let device = device(args.device)?;
     if let Some(t) = args.min_confidence {
         if !(0.0..=1.0).contains(&t) {
             return Err(Hinted::usage(anyhow::anyhow!(
@@ -50,23 +65,25 @@ fn settings(args: &PseudolabelArgs) -> Result<PseudolabelSettings, Hinted> {
         min_confidence: args.min_confidence,
         keep_sources: args.keep_sources,
         export: args.export.clone(),
-        encoding: args.encoding.map(|e| match e {
-            EncodingArg::Ros2 => Family::Ros2,
-            EncodingArg::Ros1 => Family::Ros1,
-            EncodingArg::FoxgloveProtobuf => Family::FoxgloveProtobuf,
-            EncodingArg::FoxgloveJson => Family::FoxgloveJson,
-        }),
+        encoding: args.encoding.map(family),
         batch: args.batch as usize,
         threads: args.threads,
         ort_lib: args.ort_lib.clone(),
         device,
         overwrite: args.overwrite,
+        config: None,
+        label_name: "pseudolabel".into(),
     })
 }
 
 pub fn run(args: PseudolabelArgs) -> Result<Outcome, Hinted> {
     let settings = settings(&args)?;
-    let report = run_job(&settings).map_err(|e| match e {
+    run_settings(&settings, args.json)
+}
+
+/// Runs a pseudolabel job (also `ghlog segment`'s) and prints its report.
+pub fn run_settings(settings: &PseudolabelSettings, json: bool) -> Result<Outcome, Hinted> {
+    let report = run_job(settings).map_err(|e| match e {
         PseudolabelError::Infer(ghlog_infer::runtime::InferError::NoRuntime { .. }) => Hinted::with_hint(
             e,
             "run `bash scripts/setup.sh` (it installs the onnxruntime wheel into `.ort/`), or pass `--ort-lib PATH` / set `ORT_DYLIB_PATH`",
@@ -75,7 +92,7 @@ pub fn run(args: PseudolabelArgs) -> Result<Outcome, Hinted> {
         PseudolabelError::NoImageTopic { .. } => Hinted::with_hint(e, "`ghlog info LOG` lists the image topics"),
         other => other.into(),
     })?;
-    if args.json {
+    if json {
         println!("{}", serde_json::to_string_pretty(&report)?);
     }
     let frames: u64 = report.frames.values().sum();
@@ -89,8 +106,9 @@ pub fn run(args: PseudolabelArgs) -> Result<Outcome, Hinted> {
     );
     for (topic, n) in &report.frames {
         eprintln!(
-            "  {topic}: {n} frames -> {}/pseudolabel",
-            ghlog_pseudolabel::job::label_base(topic)
+            "  {topic}: {n} frames -> {}/{}",
+            ghlog_pseudolabel::job::label_base(topic),
+            settings.label_name
         );
     }
     let mut warned = false;

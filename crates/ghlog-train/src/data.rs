@@ -1,0 +1,557 @@
+//! Training data: camera frames and their pseudo-labels, read from the dataset that
+//! `ghlog pseudolabel --export DIR` writes (`manifest.jsonl`, `dataset.json`, `images/`,
+//! `labels/`) or straight from a pseudo-label MCAP (the camera topics and their
+//! `<camera>/pseudolabel` channels), and the augmentation of a training sample.
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+
+use ghlog_infer::config::InputSpec;
+use ghlog_infer::process::preprocess;
+use ghlog_mcap::frame::{decode_compressed, decode_raw};
+use ghlog_mcap::image_msg::{classify, decode_image, ImagePayload};
+use ghlog_mcap::read::{LogFile, LogSet, ReadEvent, ReadFilter};
+
+use crate::rng::Rng;
+
+/// The label of pixels that are not trained on.
+pub const IGNORE: u8 = 255;
+
+/// An RGB frame, 3 bytes per pixel, row-major.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct RgbFrame {
+    /// Columns.
+    pub width: u32,
+    /// Rows.
+    pub height: u32,
+    /// Pixels.
+    pub data: Vec<u8>,
+}
+
+/// A label map, one class id (or [`IGNORE`]) per pixel.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct LabelGrid {
+    /// Columns.
+    pub width: u32,
+    /// Rows.
+    pub height: u32,
+    /// Class ids.
+    pub ids: Vec<u8>,
+}
+
+impl LabelGrid {
+    /// Nearest-neighbour resize (half-pixel centres, as the inference post-processing).
+    pub fn resize_nearest(&self, width: u32, height: u32) -> LabelGrid {
+        LabelGrid {
+            width,
+            height,
+            ids: ghlog_infer::process::resize_nearest(
+                &self.ids,
+                self.width as usize,
+                self.height as usize,
+                width as usize,
+                height as usize,
+            ),
+        }
+    }
+}
+
+/// One training frame.
+#[derive(Debug, Clone)]
+pub struct Sample {
+    /// A name unique in the dataset (`<topic-slug>_<log_time_ns>`).
+    pub name: String,
+    /// Log time of the camera message.
+    pub log_time_ns: u64,
+    /// The frame.
+    pub image: RgbFrame,
+    /// Its pseudo-label.
+    pub label: LabelGrid,
+}
+
+/// Frames, labels and the class names (ids are positions).
+#[derive(Debug, Clone)]
+pub struct Dataset {
+    /// Target class names.
+    pub classes: Vec<String>,
+    /// The frames, in a fixed order (by name).
+    pub samples: Vec<Sample>,
+    /// Where it was read from.
+    pub source: PathBuf,
+}
+
+/// Why a dataset cannot be read.
+#[derive(Debug, thiserror::Error)]
+#[error("{}{}: {reason}", path.display(), at.map(|t| format!(" (log time {t})")).unwrap_or_default())]
+pub struct DataError {
+    /// The file.
+    pub path: PathBuf,
+    /// The frame's log time, where one frame is at fault.
+    pub at: Option<u64>,
+    /// Why.
+    pub reason: String,
+}
+
+fn data_err(path: &Path, reason: impl std::fmt::Display) -> DataError {
+    DataError {
+        path: path.to_path_buf(),
+        at: None,
+        reason: reason.to_string(),
+    }
+}
+
+/// Reads a dataset: a directory written by `ghlog pseudolabel --export`, or a pseudo-label
+/// MCAP (`ghlog pseudolabel`'s output log). `classes` overrides the class names the dataset
+/// records (needed for an MCAP without ghlog's metadata).
+pub fn load(path: &Path, classes: Option<&[String]>) -> Result<Dataset, DataError> {
+    let mut ds = if path.is_dir() {
+        load_export(path)?
+    } else if path.extension().is_some_and(|e| e == "mcap") {
+        load_mcap(path)?
+    } else {
+        return Err(data_err(
+            path,
+            "not a dataset directory (`ghlog pseudolabel --export DIR`) or a pseudo-label `.mcap`",
+        ));
+    };
+    if let Some(c) = classes {
+        ds.classes = c.to_vec();
+    }
+    if ds.classes.is_empty() {
+        return Err(data_err(
+            path,
+            "the dataset names no classes; pass `--classes plant,artificial_object,ground`",
+        ));
+    }
+    if ds.samples.is_empty() {
+        return Err(data_err(path, "the dataset holds no labelled frame"));
+    }
+    let n = ds.classes.len();
+    for s in &ds.samples {
+        if let Some(bad) = s
+            .label
+            .ids
+            .iter()
+            .find(|&&c| c != IGNORE && c as usize >= n)
+        {
+            return Err(DataError {
+                path: ds.source.clone(),
+                at: Some(s.log_time_ns),
+                reason: format!(
+                    "frame `{}` has label id {bad}, but the dataset has {n} classes ({}) and \
+                     ignore {IGNORE}",
+                    s.name,
+                    ds.classes.join(", ")
+                ),
+            });
+        }
+    }
+    Ok(ds)
+}
+
+fn decode_png_rgb(path: &Path) -> Result<RgbFrame, DataError> {
+    let bytes = fs_err::read(path).map_err(|e| data_err(path, e))?;
+    let img = image::load_from_memory(&bytes).map_err(|e| data_err(path, e))?;
+    let rgb = img.to_rgb8();
+    Ok(RgbFrame {
+        width: rgb.width(),
+        height: rgb.height(),
+        data: rgb.into_raw(),
+    })
+}
+
+fn decode_png_label(path: &Path) -> Result<LabelGrid, DataError> {
+    let bytes = fs_err::read(path).map_err(|e| data_err(path, e))?;
+    let img = image::load_from_memory(&bytes).map_err(|e| data_err(path, e))?;
+    if !matches!(img, image::DynamicImage::ImageLuma8(_)) {
+        return Err(data_err(
+            path,
+            format!(
+                "a label PNG must be 8-bit greyscale class ids, this one is {:?}",
+                img.color()
+            ),
+        ));
+    }
+    let g = img.to_luma8();
+    Ok(LabelGrid {
+        width: g.width(),
+        height: g.height(),
+        ids: g.into_raw(),
+    })
+}
+
+fn load_export(dir: &Path) -> Result<Dataset, DataError> {
+    let info_path = dir.join("dataset.json");
+    let classes = match fs_err::read_to_string(&info_path) {
+        Ok(text) => {
+            let v: serde_json::Value =
+                serde_json::from_str(&text).map_err(|e| data_err(&info_path, e))?;
+            v["classes"]
+                .as_array()
+                .map(|a| {
+                    a.iter()
+                        .filter_map(|c| c.as_str().map(str::to_string))
+                        .collect()
+                })
+                .unwrap_or_default()
+        }
+        Err(_) => Vec::new(),
+    };
+    let manifest = dir.join("manifest.jsonl");
+    let text = fs_err::read_to_string(&manifest).map_err(|e| data_err(&manifest, e))?;
+    let mut samples = Vec::new();
+    for (i, line) in text.lines().enumerate() {
+        if line.trim().is_empty() {
+            continue;
+        }
+        let at = |reason: String| data_err(&manifest, format!("line {}: {reason}", i + 1));
+        let v: serde_json::Value = serde_json::from_str(line).map_err(|e| at(e.to_string()))?;
+        let (Some(t), Some(image), Some(label)) = (
+            v["log_time_ns"].as_u64(),
+            v["image"].as_str(),
+            v["label"].as_str(),
+        ) else {
+            return Err(at("a line needs `log_time_ns`, `image` and `label`".into()));
+        };
+        let image_path = dir.join(image);
+        let label_path = dir.join(label);
+        let name = Path::new(label)
+            .file_stem()
+            .and_then(|s| s.to_str())
+            .unwrap_or(label)
+            .to_string();
+        samples.push(Sample {
+            name,
+            log_time_ns: t,
+            image: decode_png_rgb(&image_path)?,
+            label: decode_png_label(&label_path)?,
+        });
+    }
+    samples.sort_by(|a, b| a.name.cmp(&b.name));
+    Ok(Dataset {
+        classes,
+        samples,
+        source: dir.to_path_buf(),
+    })
+}
+
+fn slug(topic: &str) -> String {
+    topic
+        .trim_matches('/')
+        .chars()
+        .map(|c| {
+            if c.is_ascii_alphanumeric() || c == '-' {
+                c
+            } else {
+                '_'
+            }
+        })
+        .collect()
+}
+
+/// Camera topic -> label topic base (`/cam/image_raw/compressed` -> `/cam/image_raw`).
+fn label_base(topic: &str) -> &str {
+    topic.strip_suffix("/compressed").unwrap_or(topic)
+}
+
+fn load_mcap(path: &Path) -> Result<Dataset, DataError> {
+    let classes = LogFile::open(path)
+        .and_then(|f| f.metadata("ghlog.pseudolabel"))
+        .map_err(|e| data_err(path, e))?
+        .and_then(|m| m.get("config").cloned())
+        .and_then(|c| serde_json::from_str::<serde_json::Value>(&c).ok())
+        .and_then(|v| {
+            v["target_classes"].as_array().map(|a| {
+                a.iter()
+                    .filter_map(|c| c.as_str().map(str::to_string))
+                    .collect::<Vec<String>>()
+            })
+        })
+        .unwrap_or_default();
+    let set = LogSet::open(&[path.to_path_buf()]).map_err(|e| data_err(path, e))?;
+    let filter = ReadFilter {
+        channels: Some(Arc::new(|c: &mcap::Channel<'_>| {
+            c.schema
+                .as_ref()
+                .and_then(|s| classify(&c.message_encoding, &s.name, &s.encoding))
+                .is_some()
+        })),
+        ..ReadFilter::default()
+    };
+    // Camera messages by (label base, log time); label messages by (their base, log time).
+    let mut cameras: BTreeMap<(String, u64), (String, RgbFrame)> = BTreeMap::new();
+    let mut labels: BTreeMap<(String, u64), LabelGrid> = BTreeMap::new();
+    for ev in set.read(&filter).map_err(|e| data_err(path, e))? {
+        let m = match ev.map_err(|e| data_err(path, e))? {
+            ReadEvent::Message(m) => m,
+            ReadEvent::Truncated { .. } => continue,
+        };
+        let topic = m.channel.topic.clone();
+        let Some(schema) = m
+            .channel
+            .schema
+            .as_ref()
+            .and_then(|s| classify(&m.channel.message_encoding, &s.name, &s.encoding))
+        else {
+            continue;
+        };
+        let bad = |reason: String| DataError {
+            path: path.to_path_buf(),
+            at: Some(m.log_time),
+            reason: format!("topic `{topic}`: {reason}"),
+        };
+        if let Some(base) = topic.strip_suffix("/pseudolabel") {
+            let msg = decode_image(schema, &m.data).map_err(|e| bad(e.to_string()))?;
+            let l = ghlog_score::labels::decode_label_message(&msg, IGNORE)
+                .map_err(|e| bad(e.to_string()))?;
+            labels.insert(
+                (base.to_string(), m.log_time),
+                LabelGrid {
+                    width: l.width,
+                    height: l.height,
+                    ids: l.ids,
+                },
+            );
+            continue;
+        }
+        if topic.ends_with("/color")
+            || topic.contains("/source/")
+            || topic.ends_with("/segmentation")
+        {
+            continue;
+        }
+        let msg = decode_image(schema, &m.data).map_err(|e| bad(e.to_string()))?;
+        let img = match &msg.payload {
+            ImagePayload::Raw(raw) => decode_raw(raw),
+            ImagePayload::Compressed { format, data } => decode_compressed(data, format),
+        }
+        .map_err(|e| bad(e.to_string()))?
+        .to_rgb8();
+        cameras.insert(
+            (label_base(&topic).to_string(), m.log_time),
+            (
+                topic.clone(),
+                RgbFrame {
+                    width: img.width(),
+                    height: img.height(),
+                    data: img.into_raw(),
+                },
+            ),
+        );
+    }
+    if labels.is_empty() {
+        return Err(data_err(
+            path,
+            "no `<camera>/pseudolabel` topic: is this the output of `ghlog pseudolabel`?",
+        ));
+    }
+    let mut samples = Vec::new();
+    for ((base, t), label) in labels {
+        if let Some((topic, image)) = cameras.remove(&(base, t)) {
+            samples.push(Sample {
+                name: format!("{}_{t}", slug(&topic)),
+                log_time_ns: t,
+                image,
+                label,
+            });
+        }
+    }
+    samples.sort_by(|a, b| a.name.cmp(&b.name));
+    Ok(Dataset {
+        classes,
+        samples,
+        source: path.to_path_buf(),
+    })
+}
+
+/// Training augmentation.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct Augment {
+    /// Mirror left-right with probability 1/2.
+    pub flip: bool,
+    /// Zoom range: a crop of `1/z` of the frame's width and height (`z` uniform in
+    /// `[1, zoom_max]`) at a uniform position, resized to the input size. `1` is no cropping.
+    pub zoom_max: f32,
+}
+
+impl Default for Augment {
+    fn default() -> Self {
+        Self {
+            flip: true,
+            zoom_max: 1.5,
+        }
+    }
+}
+
+/// One training input: a crop of `sample` (drawn from `rng`) normalised as `spec` into `x`
+/// (`[3, H, W]`) and its label resampled into `y` (`[H, W]`). The label may have another
+/// resolution than the frame (updated labels are kept at the input size); both are cropped at
+/// the same relative window.
+pub fn augmented(
+    image: &RgbFrame,
+    label: &LabelGrid,
+    spec: &InputSpec,
+    aug: &Augment,
+    rng: &mut Rng,
+    x: &mut [f32],
+    y: &mut [u8],
+) {
+    let z = 1.0 + (aug.zoom_max.max(1.0) - 1.0) * rng.uniform();
+    let f = 1.0 / z;
+    let (fx, fy) = (rng.uniform() * (1.0 - f), rng.uniform() * (1.0 - f));
+    let flip = aug.flip && rng.uniform() < 0.5;
+    // The image window, in whole pixels.
+    let (iw, ih) = (image.width as f32, image.height as f32);
+    let cw = ((f * iw).round() as u32).clamp(1, image.width);
+    let ch = ((f * ih).round() as u32).clamp(1, image.height);
+    let x0 = ((fx * iw).round() as u32).min(image.width - cw);
+    let y0 = ((fy * ih).round() as u32).min(image.height - ch);
+    let mut crop = Vec::with_capacity((cw * ch * 3) as usize);
+    for row in y0..y0 + ch {
+        let start = ((row * image.width + x0) * 3) as usize;
+        crop.extend_from_slice(&image.data[start..start + (cw * 3) as usize]);
+    }
+    preprocess(&crop, cw, ch, spec, x);
+    // The label window at the same relative place, sampled at output pixel centres.
+    let (w, h) = (spec.width as usize, spec.height as usize);
+    let (lw, lh) = (label.width as f32, label.height as f32);
+    let (lx0, ly0) = (x0 as f32 / iw * lw, y0 as f32 / ih * lh);
+    let (lcw, lch) = (cw as f32 / iw * lw, ch as f32 / ih * lh);
+    for oy in 0..h {
+        let ly = (ly0 + (oy as f32 + 0.5) / h as f32 * lch) as usize;
+        let ly = ly.min(label.height as usize - 1);
+        for ox in 0..w {
+            let lx = (lx0 + (ox as f32 + 0.5) / w as f32 * lcw) as usize;
+            let lx = lx.min(label.width as usize - 1);
+            y[oy * w + ox] = label.ids[ly * label.width as usize + lx];
+        }
+    }
+    if flip {
+        for plane in x.chunks_exact_mut(w * h) {
+            for row in plane.chunks_exact_mut(w) {
+                row.reverse();
+            }
+        }
+        for row in y.chunks_exact_mut(w) {
+            row.reverse();
+        }
+    }
+}
+
+/// The whole frame resized to the input (no augmentation), for validation and label updates.
+pub fn whole(image: &RgbFrame, spec: &InputSpec, x: &mut [f32]) {
+    preprocess(&image.data, image.width, image.height, spec, x);
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use ghlog_infer::config::{ColorOrder, ResizeMode};
+
+    fn spec(w: u32, h: u32) -> InputSpec {
+        InputSpec {
+            width: w,
+            height: h,
+            color: ColorOrder::Rgb,
+            scale: 255.0,
+            mean: [0.0; 3],
+            std: [1.0; 3],
+            resize: ResizeMode::Bilinear,
+        }
+    }
+
+    #[test]
+    fn without_zoom_or_flip_the_label_is_resampled_in_place() {
+        // A 4x2 frame whose red channel is the column index, labels = column index.
+        let image = RgbFrame {
+            width: 4,
+            height: 2,
+            data: (0..8).flat_map(|i| [(i % 4) as u8, 0, 0]).collect(),
+        };
+        let label = LabelGrid {
+            width: 4,
+            height: 2,
+            ids: (0..8).map(|i| (i % 4) as u8).collect(),
+        };
+        let aug = Augment {
+            flip: false,
+            zoom_max: 1.0,
+        };
+        let mut x = vec![0.0; 3 * 8];
+        let mut y = vec![0; 8];
+        augmented(
+            &image,
+            &label,
+            &spec(4, 2),
+            &aug,
+            &mut Rng::new(1),
+            &mut x,
+            &mut y,
+        );
+        assert_eq!(y, label.ids);
+        assert!((x[3] - 3.0 / 255.0).abs() < 1e-6);
+        // A label at half the resolution lands on the same relative places.
+        let half = LabelGrid {
+            width: 2,
+            height: 1,
+            ids: vec![0, 1],
+        };
+        augmented(
+            &image,
+            &half,
+            &spec(4, 2),
+            &aug,
+            &mut Rng::new(1),
+            &mut x,
+            &mut y,
+        );
+        assert_eq!(y, vec![0, 0, 1, 1, 0, 0, 1, 1]);
+    }
+
+    #[test]
+    fn flips_mirror_image_and_label_together_and_crops_stay_inside() {
+        let (w, h) = (16u32, 8u32);
+        let image = RgbFrame {
+            width: w,
+            height: h,
+            data: (0..w * h)
+                .flat_map(|i| [(i % w) as u8 * 10, 0, 0])
+                .collect(),
+        };
+        let label = LabelGrid {
+            width: w,
+            height: h,
+            ids: (0..w * h).map(|i| (i % w) as u8).collect(),
+        };
+        let aug = Augment {
+            flip: true,
+            zoom_max: 2.0,
+        };
+        let mut flipped = 0;
+        for seed in 0..40 {
+            let mut x = vec![0.0; (3 * w * h) as usize];
+            let mut y = vec![0; (w * h) as usize];
+            augmented(
+                &image,
+                &label,
+                &spec(w, h),
+                &aug,
+                &mut Rng::new(seed),
+                &mut x,
+                &mut y,
+            );
+            // Column labels are monotonic along a row, up or down, and the image follows.
+            let row = &y[..w as usize];
+            let up = row.windows(2).all(|p| p[0] <= p[1]);
+            let down = row.windows(2).all(|p| p[0] >= p[1]);
+            assert!(up || down, "{row:?}");
+            if down && !up {
+                flipped += 1;
+                assert!(x[0] > x[w as usize - 1]);
+            }
+            assert!(row.iter().all(|&c| c < w as u8));
+        }
+        assert!((8..=32).contains(&flipped), "{flipped} of 40 flipped");
+    }
+}

@@ -1,0 +1,81 @@
+//! `ghlog segment`: one trained model over a log, through the pseudolabel pipeline (a single
+//! source whose classes are the target classes, so its label is the model's argmax).
+
+use ghlog_fuse::Fusion;
+use ghlog_infer::config::ModelsConfig;
+use ghlog_infer::runtime::{init_runtime, model_metadata};
+use ghlog_pseudolabel::job::PseudolabelSettings;
+use ghlog_train::train::MODELS_CONFIG_KEY;
+
+use crate::cli::SegmentArgs;
+use crate::commands::pseudolabel::{device, family, run_settings};
+use crate::{Hinted, Outcome};
+
+pub fn run(args: SegmentArgs) -> Result<Outcome, Hinted> {
+    let device = device(args.device)?;
+    init_runtime(args.ort_lib.as_deref(), args.threads).map_err(|e| {
+        Hinted::with_hint(
+            e,
+            "run `bash scripts/setup.sh` (it installs the onnxruntime wheel into `.ort/`), or pass `--ort-lib PATH` / set `ORT_DYLIB_PATH`",
+        )
+    })?;
+    let text = model_metadata(&args.model, MODELS_CONFIG_KEY)?.ok_or_else(|| {
+        Hinted::with_hint(
+            anyhow::anyhow!(
+                "`{}` carries no `{MODELS_CONFIG_KEY}` metadata (its input size, normalisation and classes)",
+                args.model.display()
+            ),
+            "`ghlog segment` runs models written by `ghlog train`; for another ONNX model write a models config with one source and run `ghlog pseudolabel --models`",
+        )
+    })?;
+    let mut config: ModelsConfig = serde_json::from_str(&text).map_err(|e| {
+        anyhow::anyhow!(
+            "`{}`: metadata `{MODELS_CONFIG_KEY}` is not a models config: {e}",
+            args.model.display()
+        )
+    })?;
+    if config.sources.len() != 1 {
+        return Err(anyhow::anyhow!(
+            "`{}`: metadata `{MODELS_CONFIG_KEY}` must name exactly one source, it names {}",
+            args.model.display(),
+            config.sources.len()
+        )
+        .into());
+    }
+    // The file as given, whatever it was called when it was trained.
+    let file = args
+        .model
+        .file_name()
+        .ok_or_else(|| anyhow::anyhow!("`{}` is not a file", args.model.display()))?;
+    config.sources[0].model = file.into();
+    let output = match &args.out {
+        Some(o) => o.clone(),
+        None => {
+            let stem = args
+                .log
+                .file_stem()
+                .map(|s| s.to_string_lossy().into_owned())
+                .unwrap_or_else(|| "log".into());
+            args.log.with_file_name(format!("{stem}.segment.mcap"))
+        }
+    };
+    let settings = PseudolabelSettings {
+        input: args.log.clone(),
+        output,
+        models: args.model.clone(),
+        topics: args.topics.clone(),
+        fusion: Fusion::Unanimity,
+        min_confidence: None,
+        keep_sources: false,
+        export: args.export.clone(),
+        encoding: args.encoding.map(family),
+        batch: args.batch as usize,
+        threads: args.threads,
+        ort_lib: args.ort_lib.clone(),
+        device,
+        overwrite: args.overwrite,
+        config: Some(config),
+        label_name: "segmentation".into(),
+    };
+    run_settings(&settings, args.json)
+}

@@ -1,0 +1,352 @@
+//! `ghlog train` and `ghlog segment` end to end on a generated greenhouse log, on the CPU:
+//! pseudo-labels from the three test models, made noisy (a fifth of their 8x8 blocks given a
+//! wrong class), train a small ESPNetv2 on them, and the trained model's IoU against the hand
+//! labels ends above the noisy pseudo-labels'; the exported ONNX model run by `ghlog segment`
+//! scores what the trainer's own validation scored; a run killed with SIGKILL mid-training and
+//! resumed ends with the same weights as an uninterrupted run.
+
+// Test helpers outside #[test] fns: a failed unwrap is a failed test.
+#![allow(clippy::unwrap_used)]
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+use std::time::{Duration, Instant};
+
+use ghlog_fixtures::models::write_test_models;
+use ghlog_fixtures::{write_labels, write_log, FrameEncoding, LogSpec};
+use ghlog_mcap::image_msg::Family;
+
+fn workspace() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../..")
+        .canonicalize()
+        .unwrap()
+}
+
+fn runtime_available() -> bool {
+    let lib = std::env::var_os("ORT_DYLIB_PATH")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| workspace().join(ghlog_infer::runtime::WHEEL_LIB));
+    if lib.is_file() {
+        return true;
+    }
+    assert!(
+        std::env::var("GHLOG_REQUIRE_INTEROP").as_deref() != Ok("1"),
+        "no ONNX Runtime at {}",
+        lib.display()
+    );
+    eprintln!(
+        "SKIPPED: no ONNX Runtime at {} (run scripts/setup.sh)",
+        lib.display()
+    );
+    false
+}
+
+fn ghlog(args: &[&str]) -> Output {
+    let out = Command::new(env!("CARGO_BIN_EXE_ghlog"))
+        .args(args)
+        .current_dir(workspace())
+        .output()
+        .unwrap();
+    assert_eq!(
+        out.status.code(),
+        Some(0),
+        "ghlog {args:?}\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    out
+}
+
+fn s(p: &Path) -> String {
+    p.to_str().unwrap().to_string()
+}
+
+/// A generated log, its hand labels and the pseudo-label dataset of the three test models.
+fn dataset(dir: &Path, frames: u32) -> (PathBuf, PathBuf, PathBuf) {
+    let log = dir.join("greenhouse.mcap");
+    let spec = LogSpec::new(Family::Ros2, FrameEncoding::Png)
+        .frames(frames)
+        .size(128, 96);
+    let labels = write_log(&log, &spec).unwrap();
+    let gt = dir.join("labels");
+    write_labels(&gt, &labels).unwrap();
+    let models = write_test_models(&dir.join("models")).unwrap();
+    let ds = dir.join("ds");
+    ghlog(&[
+        "pseudolabel",
+        &s(&log),
+        "--models",
+        &s(&models),
+        "-o",
+        &s(&dir.join("pseudo.mcap")),
+        "--export",
+        &s(&ds),
+    ]);
+    (log, gt, ds)
+}
+
+/// Gives a fifth of the labelled 8x8 blocks of every label PNG a wrong class (deterministic).
+fn add_noise(ds: &Path) {
+    let mut state = 12345u64;
+    let mut next = || {
+        state = state
+            .wrapping_mul(6_364_136_223_846_793_005)
+            .wrapping_add(1_442_695_040_888_963_407);
+        (state >> 33) as u32
+    };
+    let mut files: Vec<PathBuf> = std::fs::read_dir(ds.join("labels"))
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .collect();
+    files.sort();
+    for f in files {
+        let mut img = image::open(&f).unwrap().to_luma8();
+        let (w, h) = img.dimensions();
+        for by in (0..h).step_by(8) {
+            for bx in (0..w).step_by(8) {
+                if next() % 5 != 0 {
+                    continue;
+                }
+                let shift = 1 + (next() % 2) as u8;
+                for y in by..(by + 8).min(h) {
+                    for x in bx..(bx + 8).min(w) {
+                        let p = img.get_pixel_mut(x, y);
+                        if p.0[0] != 255 {
+                            p.0[0] = (p.0[0] + shift) % 3;
+                        }
+                    }
+                }
+            }
+        }
+        img.save(&f).unwrap();
+    }
+}
+
+fn miou(score_json: &[u8], name: &str) -> f64 {
+    let v: serde_json::Value = serde_json::from_slice(score_json).unwrap();
+    let p = v["predictions"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|p| p["name"] == name)
+        .unwrap();
+    p["miou"].as_f64().unwrap() * 100.0
+}
+
+const SMALL: [&str; 8] = [
+    "--scale", "0.5", "--input", "96x64", "--lr", "2e-3", "--batch", "4",
+];
+
+#[test]
+fn training_on_noisy_pseudo_labels_beats_them_and_segment_runs_the_model() {
+    if !runtime_available() {
+        return;
+    }
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path();
+    let (log, gt, ds) = dataset(dir, 24);
+    add_noise(&ds);
+    let pseudo = ghlog(&[
+        "score",
+        "--gt",
+        &s(&gt),
+        "--pred",
+        &format!("pseudo={}", s(&ds.join("manifest.jsonl"))),
+        "--json",
+    ]);
+    let pseudo_miou = miou(&pseudo.stdout, "pseudo");
+    let out = dir.join("train");
+    let mut args = vec![
+        "train".to_string(),
+        s(&ds),
+        "-o".into(),
+        s(&out),
+        "--val".into(),
+        s(&gt),
+        "--rounds".into(),
+        "6".into(),
+        "--epochs".into(),
+        "3".into(),
+        "--update-after".into(),
+        "4".into(),
+        "--json".into(),
+    ];
+    args.extend(SMALL.iter().map(|a| a.to_string()));
+    let args: Vec<&str> = args.iter().map(String::as_str).collect();
+    let trained = ghlog(&args);
+    let report: serde_json::Value = serde_json::from_slice(&trained.stdout).unwrap();
+    let rounds = report["rounds"].as_array().unwrap();
+    assert_eq!(rounds.len(), 6);
+    assert_eq!(report["history"].as_array().unwrap().len(), 18);
+    let vals: Vec<f64> = rounds
+        .iter()
+        .map(|r| r["val_miou"].as_f64().unwrap())
+        .collect();
+    let final_miou = *vals.last().unwrap();
+    eprintln!(
+        "noisy pseudo-labels mIoU {pseudo_miou:.1}; trained model by round: {vals:?}; stderr:\n{}",
+        String::from_utf8_lossy(&trained.stderr)
+    );
+    assert!(
+        final_miou > pseudo_miou + 5.0,
+        "trained {final_miou:.1} vs pseudo-labels {pseudo_miou:.1}"
+    );
+    // The loss went down over the run.
+    let losses: Vec<f64> = report["history"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|e| e["loss"].as_f64().unwrap())
+        .collect();
+    assert!(losses[losses.len() - 1] < 0.5 * losses[0], "{losses:?}");
+    // The label update ran before round 5 and its labels are on disk.
+    assert_eq!(
+        std::fs::read_dir(out.join("labels/round-04"))
+            .unwrap()
+            .count(),
+        24
+    );
+
+    // The exported model, run by ONNX Runtime through `ghlog segment`, scores what the
+    // trainer's own (burn) validation of the last round scored.
+    let seg = dir.join("seg.mcap");
+    ghlog(&[
+        "segment",
+        &s(&log),
+        "--model",
+        &s(&out.join("target.onnx")),
+        "-o",
+        &s(&seg),
+    ]);
+    let scored = ghlog(&[
+        "score",
+        "--gt",
+        &s(&gt),
+        "--pred",
+        &format!("segment={}:/camera/image_raw/segmentation", s(&seg)),
+        "--json",
+    ]);
+    let seg_miou = miou(&scored.stdout, "segment");
+    assert!(
+        (seg_miou - final_miou).abs() < 0.5,
+        "segment {seg_miou:.2} vs training validation {final_miou:.2}"
+    );
+    // A model without ghlog's metadata is refused with a pointer to `pseudolabel`.
+    let bad = Command::new(env!("CARGO_BIN_EXE_ghlog"))
+        .args([
+            "segment",
+            &s(&log),
+            "--model",
+            &s(&dir.join("models/camvid.onnx")),
+            "-o",
+            &s(&dir.join("bad.mcap")),
+        ])
+        .current_dir(workspace())
+        .output()
+        .unwrap();
+    assert_eq!(bad.status.code(), Some(1));
+    let err = String::from_utf8_lossy(&bad.stderr);
+    assert!(
+        err.contains("ghlog.models_config") && err.contains("pseudolabel --models"),
+        "{err}"
+    );
+    assert!(!dir.join("bad.mcap").exists());
+}
+
+#[test]
+fn a_run_killed_mid_training_resumes_to_the_same_weights() {
+    if !runtime_available() {
+        return;
+    }
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path();
+    let (_, _, ds) = dataset(dir, 16);
+    let train_args = |out: &Path| -> Vec<String> {
+        let mut a = vec![
+            "train".to_string(),
+            s(&ds),
+            "-o".into(),
+            s(out),
+            "--rounds".into(),
+            "3".into(),
+            "--epochs".into(),
+            "2".into(),
+            "--update-after".into(),
+            "1".into(),
+            "--update".into(),
+            "every-round".into(),
+            "--no-confidence".into(),
+        ];
+        a.extend(SMALL.iter().map(|x| x.to_string()));
+        a
+    };
+    let whole = dir.join("whole");
+    let a = train_args(&whole);
+    ghlog(&a.iter().map(String::as_str).collect::<Vec<_>>());
+
+    // The same run, killed with SIGKILL once three epochs are checkpointed (round 2, after its
+    // label update), then resumed.
+    let cut = dir.join("cut");
+    let mut child = Command::new(env!("CARGO_BIN_EXE_ghlog"))
+        .args(train_args(&cut))
+        .current_dir(workspace())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    let started = Instant::now();
+    let done = |p: &Path| -> u64 {
+        std::fs::read_to_string(p.join("checkpoint.json"))
+            .ok()
+            .and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok())
+            .and_then(|v| v["epochs_done"].as_u64())
+            .unwrap_or(0)
+    };
+    while done(&cut) < 3 {
+        assert!(
+            child.try_wait().unwrap().is_none(),
+            "the run ended before it was killed"
+        );
+        assert!(started.elapsed() < Duration::from_secs(300));
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    child.kill().unwrap();
+    child.wait().unwrap();
+    let at_kill = done(&cut);
+    assert!(at_kill < 6, "killed after the last epoch ({at_kill})");
+    assert!(!cut.join("target.onnx").exists());
+    // Without --resume the directory is not overwritten.
+    let again = Command::new(env!("CARGO_BIN_EXE_ghlog"))
+        .args(train_args(&cut))
+        .current_dir(workspace())
+        .output()
+        .unwrap();
+    assert_eq!(again.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&again.stderr).contains("--resume"));
+    let mut r = train_args(&cut);
+    r.push("--resume".into());
+    let resumed = ghlog(&r.iter().map(String::as_str).collect::<Vec<_>>());
+    let log = String::from_utf8_lossy(&resumed.stderr);
+    assert!(
+        log.contains(&format!("resuming after epoch {at_kill} of 6")),
+        "{log}"
+    );
+    let (x, y) = (
+        std::fs::read(whole.join("target.onnx")).unwrap(),
+        std::fs::read(cut.join("target.onnx")).unwrap(),
+    );
+    assert!(x.len() > 10_000);
+    assert!(
+        x == y,
+        "the resumed run's model differs from the uninterrupted run's"
+    );
+    // A resume with other options is refused, naming the difference.
+    let mut other = train_args(&cut);
+    other.extend(["--resume".into(), "--seed".into(), "9".into()]);
+    let refused = Command::new(env!("CARGO_BIN_EXE_ghlog"))
+        .args(&other)
+        .current_dir(workspace())
+        .output()
+        .unwrap();
+    assert_eq!(refused.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&refused.stderr).contains("same job"));
+}
