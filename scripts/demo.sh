@@ -20,6 +20,15 @@ P=demo/run.pseudo.mcap
   --pred "camvid=$P:/camera/image_raw/source/camvid" \
   --pred "cityscapes=$P:/camera/image_raw/source/cityscapes" \
   --pred "forest=$P:/camera/image_raw/source/forest" --plot demo/score.png
+# Train a small target model on the pseudo-labels (a short CPU run; the paper's schedule is
+# `ghlog train demo/dataset -o DIR` with its defaults), run it over the log and score it.
+"$BIN/ghlog" train demo/dataset -o demo/train --val demo/logs/labels --scale 0.5 --input 128x96 \
+  --rounds 2 --epochs 2 --lr 2e-3 --batch 4
+"$BIN/ghlog" segment "$LOG" --model demo/train/target.onnx -o demo/run.segment.mcap
+"$BIN/ghlog" score --gt demo/logs/labels \
+  --pred "pseudolabels=$P:/camera/image_raw/pseudolabel" \
+  --pred "target=demo/run.segment.mcap:/camera/image_raw/segmentation"
 echo
 echo "frames: demo/frames/  pseudo-labelled log: demo/run.pseudo.mcap (open it in Foxglove with docs/foxglove-layout.json)"
 echo "training dataset: demo/dataset/  hand labels: demo/logs/labels/  score plot: demo/score.png"
+echo "trained model: demo/train/target.onnx  its labels: demo/run.segment.mcap"

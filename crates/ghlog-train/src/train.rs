@@ -44,6 +44,36 @@ pub enum UpdateStrategy {
     EveryRound,
 }
 
+/// Where training runs. The GPU backend is a cargo feature of this crate (`wgpu`); the default
+/// build trains on the CPU (burn's `flex` backend).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum TrainDevice {
+    /// The CPU.
+    #[default]
+    Cpu,
+    /// The default wgpu adapter (feature `wgpu`).
+    Wgpu,
+}
+
+impl TrainDevice {
+    /// The burn device (with autodiff), or why this build cannot use it.
+    pub fn device(self) -> Result<Device, TrainError> {
+        match self {
+            TrainDevice::Cpu => Ok(Device::flex().autodiff()),
+            #[cfg(feature = "wgpu")]
+            TrainDevice::Wgpu => {
+                Ok(Device::wgpu(burn::tensor::DeviceKind::DefaultDevice).autodiff())
+            }
+            #[cfg(not(feature = "wgpu"))]
+            TrainDevice::Wgpu => Err(TrainError::Options(
+                "`--device wgpu`: this ghlog was built without burn's wgpu backend (rebuild \
+                 with `cargo build --release -p ghlog --features train-wgpu`)"
+                    .into(),
+            )),
+        }
+    }
+}
+
 /// Everything that determines the result of a training run (compared on `--resume`).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct TrainOptions {
@@ -342,8 +372,17 @@ fn build(
     Ok((model, report))
 }
 
-/// Eval-mode outputs of a batch: main-branch softmax `[n, C, H, W]` and decoder features at
-/// the input size `[n, D, H, W]` (bilinear, as the logits are upsampled).
+/// Eval-mode outputs of a batch.
+struct EvalOut {
+    /// Main-branch softmax `[n, C, H, W]`.
+    probs: Vec<f32>,
+    /// Decoder features at the input size `[n, D, H, W]` (bilinear, as the logits are
+    /// upsampled), when asked for.
+    feat: Option<Vec<f32>>,
+    /// `D`.
+    dim: usize,
+}
+
 fn eval_batch(
     model: &EspNetV2,
     x: Vec<f32>,
@@ -351,7 +390,7 @@ fn eval_batch(
     h: usize,
     w: usize,
     want_feat: bool,
-) -> Result<(Vec<f32>, Option<Vec<f32>>, usize), ModelError> {
+) -> Result<EvalOut, ModelError> {
     let device = model
         .devices()
         .into_iter()
@@ -366,7 +405,11 @@ fn eval_batch(
     } else {
         None
     };
-    Ok((crate::export::host(probs)?, feat, dim))
+    Ok(EvalOut {
+        probs: crate::export::host(probs)?,
+        feat,
+        dim,
+    })
 }
 
 fn argmax_planes(probs: &[f32], classes: usize, plane: usize) -> Vec<u8> {
@@ -430,8 +473,8 @@ fn relabel(
         for (k, s) in ds.samples[start..start + n].iter().enumerate() {
             data::whole(&s.image, &spec, &mut x[k * 3 * plane..(k + 1) * 3 * plane]);
         }
-        let (probs, feat, dim) = eval_batch(model, x, n, h, w, true)?;
-        Ok((probs, feat.unwrap_or_default(), dim))
+        let o = eval_batch(model, x, n, h, w, true)?;
+        Ok((o.probs, o.feat.unwrap_or_default(), o.dim))
     };
     for start in (0..ds.samples.len()).step_by(batch) {
         let n = batch.min(ds.samples.len() - start);
@@ -526,7 +569,7 @@ fn validate(
         for (k, (_, img)) in chunk.iter().enumerate() {
             data::whole(img, &spec, &mut x[k * 3 * plane..(k + 1) * 3 * plane]);
         }
-        let (probs, _, _) = eval_batch(model, x, chunk.len(), h, w, false)?;
+        let probs = eval_batch(model, x, chunk.len(), h, w, false)?.probs;
         for (k, (t, img)) in chunk.iter().enumerate() {
             let c = classes.len();
             let ids = argmax_planes(&probs[k * c * plane..(k + 1) * c * plane], c, plane);
@@ -584,10 +627,12 @@ pub fn models_config(classes: &[String], model_file: &str, input: InputSpec) -> 
 pub fn train(
     job: &TrainJob,
     resume: bool,
+    on: TrainDevice,
     progress: &mut dyn FnMut(&Progress),
 ) -> Result<TrainReport, TrainError> {
     let opts = &job.options;
-    if opts.width == 0 || opts.height == 0 || opts.width % 32 != 0 || opts.height % 32 != 0 {
+    let device = on.device()?;
+    if opts.width == 0 || opts.height == 0 || !opts.width.is_multiple_of(32) || !opts.height.is_multiple_of(32) {
         return Err(TrainError::Options(format!(
             "input {}x{}: ESPNetv2 needs a width and height that are multiples of 32",
             opts.width, opts.height
@@ -631,7 +676,6 @@ pub fn train(
         fs_err::create_dir_all(out.join(d)).map_err(|e| ck_err(&out.join(d), e))?;
     }
 
-    let device = Device::flex().autodiff();
     let (mut model, init_report) = build(opts, classes.len(), &device)?;
     let mut optim = AdamConfig::new().with_epsilon(1e-8).init();
     let mut ck = Checkpoint {
@@ -892,4 +936,54 @@ fn load_labels(
             },
             other => other,
         })
+}
+
+#[cfg(test)]
+#[allow(clippy::unwrap_used)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn update_strategies_follow_the_paper() {
+        let at = |update, after| {
+            let o = TrainOptions {
+                update,
+                update_after: after,
+                ..TrainOptions::default()
+            };
+            (0..10).filter(|&r| o.updates_before(r)).collect::<Vec<_>>()
+        };
+        // Once after three rounds (15 epochs), every round after the first three, or never.
+        assert_eq!(at(UpdateStrategy::Once, 3), vec![3]);
+        assert_eq!(
+            at(UpdateStrategy::EveryRound, 3),
+            (3..10).collect::<Vec<_>>()
+        );
+        assert_eq!(at(UpdateStrategy::Initial, 3), Vec::<usize>::new());
+        // Round 0 always trains on the initial labels.
+        assert_eq!(
+            at(UpdateStrategy::EveryRound, 0),
+            (1..10).collect::<Vec<_>>()
+        );
+    }
+
+    #[test]
+    fn the_trained_models_config_is_an_identity_mapping() {
+        let classes: Vec<String> = ["plant", "artificial_object", "ground"]
+            .map(String::from)
+            .to_vec();
+        let cfg = models_config(&classes, "target.onnx", TrainOptions::default().input());
+        let dir = std::env::temp_dir();
+        // validate() checks the model file; write a stub that starts like an ONNX ModelProto.
+        let stub = dir.join(format!("ghlog-cfg-{}.onnx", std::process::id()));
+        std::fs::write(&stub, [0x08, 0x08, 0x12, 0x00]).unwrap();
+        let mut cfg2 = cfg.clone();
+        cfg2.sources[0].model = stub.clone();
+        let sources = cfg2.validate(&dir);
+        std::fs::remove_file(&stub).unwrap();
+        let sources = sources.unwrap();
+        assert_eq!(sources.len(), 1);
+        assert_eq!(sources[0].to_target, vec![0, 1, 2]);
+        assert_eq!(sources[0].input.width, 480);
+    }
 }

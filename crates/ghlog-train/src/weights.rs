@@ -34,7 +34,8 @@ pub struct LoadReport {
     /// Network tensors left at their fresh initialisation, with why (`fresh layer`, `not in
     /// the checkpoint`, `shape [..] in the checkpoint`).
     pub fresh: Vec<(String, String)>,
-    /// Checkpoint tensors the network has no use for.
+    /// Checkpoint tensors the network has no use for (the checkpoint's own classifiers, left
+    /// out on purpose, are not counted).
     pub unused: Vec<String>,
 }
 
@@ -133,7 +134,17 @@ impl Weights {
         LoadReport {
             loaded: self.taken.borrow().len(),
             fresh: self.skipped.borrow().clone(),
-            unused: self.unused(),
+            unused: self
+                .unused()
+                .into_iter()
+                .filter(|k| {
+                    !self
+                        .fresh
+                        .iter()
+                        .flatten()
+                        .any(|p| k.starts_with(p.as_str()))
+                })
+                .collect(),
         }
     }
 

@@ -124,6 +124,10 @@ pub struct TrainArgs {
     /// CPU threads (0: one per core).
     #[arg(long, default_value_t = 0)]
     pub threads: usize,
+    /// Where to train: `cpu`, or `wgpu` (a GPU through Vulkan / Metal; needs a build with
+    /// `--features train-wgpu`).
+    #[arg(long, default_value = "cpu")]
+    pub device: String,
     /// Print the report as JSON on stdout.
     #[arg(long)]
     pub json: bool,

@@ -350,3 +350,76 @@ fn a_run_killed_mid_training_resumes_to_the_same_weights() {
     assert_eq!(refused.status.code(), Some(1));
     assert!(String::from_utf8_lossy(&refused.stderr).contains("same job"));
 }
+
+#[test]
+fn init_from_pretrained_weights_loads_everything_but_the_classifiers() {
+    let shared = workspace().join("../shared/models");
+    let ms2pl = shared.join("ms2pl_espnetv2_s2.0_greenhouse3_no_norm.safetensors");
+    let city = shared.join("espnetv2_s2.0_city_512x256.safetensors");
+    if !ms2pl.exists() || !city.exists() {
+        eprintln!("SKIPPED: {} not found", shared.display());
+        return;
+    }
+    if !runtime_available() {
+        return;
+    }
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path();
+    let (_, _, ds) = dataset(dir, 4);
+    let run = |init: &Path, out: &str| -> String {
+        let o = ghlog(&[
+            "train",
+            &s(&ds),
+            "-o",
+            &s(&dir.join(out)),
+            "--init",
+            &s(init),
+            "--input",
+            "96x64",
+            "--rounds",
+            "1",
+            "--epochs",
+            "1",
+            "--batch",
+            "4",
+        ]);
+        String::from_utf8_lossy(&o.stderr).into_owned()
+    };
+    // The MS2PL greenhouse checkpoint has this very layout: only the two classifiers are fresh.
+    let log = run(&ms2pl, "ms2pl");
+    assert!(log.contains(", 2 fresh"), "{log}");
+    assert!(log.contains(" 0 unused"), "{log}");
+    // The Cityscapes ESPNetv2 (EdgeNets layout): the encoder loads, the decoder's 10-wide
+    // projections do not fit MS2PL's 16-wide ones and start fresh.
+    let log = run(&city, "city");
+    let loaded: usize = log
+        .split(" tensors loaded")
+        .next()
+        .and_then(|l| l.rsplit(' ').next())
+        .and_then(|n| n.parse().ok())
+        .unwrap();
+    assert!(loaded > 300, "{log}");
+    // A checkpoint of another scale is refused before training.
+    let bad = Command::new(env!("CARGO_BIN_EXE_ghlog"))
+        .args([
+            "train",
+            &s(&ds),
+            "-o",
+            &s(&dir.join("bad")),
+            "--init",
+            &s(&city),
+            "--scale",
+            "1.0",
+            "--input",
+            "96x64",
+        ])
+        .current_dir(workspace())
+        .output()
+        .unwrap();
+    assert_eq!(bad.status.code(), Some(1));
+    let err = String::from_utf8_lossy(&bad.stderr);
+    assert!(
+        err.contains("does not fit an ESPNetv2 encoder at scale 1"),
+        "{err}"
+    );
+}

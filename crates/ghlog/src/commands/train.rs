@@ -3,7 +3,9 @@
 use anyhow::anyhow;
 use ghlog_train::data::Augment;
 use ghlog_train::proto::UpdateRule;
-use ghlog_train::train::{train, Progress, TrainError, TrainJob, TrainOptions, UpdateStrategy};
+use ghlog_train::train::{
+    train, Progress, TrainDevice, TrainError, TrainJob, TrainOptions, UpdateStrategy,
+};
 
 use crate::cli::{TrainArgs, UpdateArg};
 use crate::commands::model::parse_size;
@@ -74,8 +76,19 @@ fn pct(v: Option<f64>) -> String {
     v.map_or_else(|| "-".into(), |x| format!("{x:.1}"))
 }
 
+fn device(s: &str) -> Result<TrainDevice, Hinted> {
+    match s {
+        "cpu" => Ok(TrainDevice::Cpu),
+        "wgpu" => Ok(TrainDevice::Wgpu),
+        other => Err(Hinted::usage(anyhow!(
+            "`--device {other}`: expected `cpu` or `wgpu`"
+        ))),
+    }
+}
+
 pub fn run(args: TrainArgs) -> Result<Outcome, Hinted> {
     let options = options(&args)?;
+    let on = device(&args.device)?;
     if args.threads > 0 {
         rayon::ThreadPoolBuilder::new()
             .num_threads(args.threads)
@@ -149,7 +162,7 @@ pub fn run(args: TrainArgs) -> Result<Outcome, Hinted> {
             }
         }
     };
-    let report = train(&job, args.resume, &mut on_progress).map_err(|e| match e {
+    let report = train(&job, args.resume, on, &mut on_progress).map_err(|e| match e {
         TrainError::Options(ref m) if m.contains("--resume") => Hinted::with_hint(
             e,
             "`ghlog train ... --resume` continues after the last complete epoch",
