@@ -51,13 +51,15 @@ pub struct LogWriter {
 }
 
 impl LogWriter {
-    /// Starts writing `dest` (through `<dest>.tmp`), zstd-compressed chunks.
+    /// Starts writing `dest` (through `.<dest>.<pid>.tmp`), zstd-compressed chunks.
     pub fn create(dest: &Path) -> Result<Self, WriteError> {
         let name = dest
             .file_name()
             .map(|n| n.to_string_lossy().into_owned())
             .unwrap_or_default();
-        let tmp = dest.with_file_name(format!(".{name}.tmp"));
+        // The process id in the name: two runs of the same job (a duplicated shard) never write
+        // into one temporary file; whichever renames last wins, with a whole file.
+        let tmp = dest.with_file_name(format!(".{name}.{}.tmp", std::process::id()));
         let file = std::fs::File::create(&tmp).map_err(|source| WriteError::Io {
             path: tmp.clone(),
             source,

@@ -79,6 +79,18 @@ impl ConfusionMatrix {
         }
     }
 
+    /// A matrix from [`ConfusionMatrix::rows`]: `n` rows of `n + 1` counts, else `None`.
+    pub fn from_rows(n: usize, ignore: u8, rows: &[Vec<u64>]) -> Option<Self> {
+        if n == 0 || n > 255 || rows.len() != n || rows.iter().any(|r| r.len() != n + 1) {
+            return None;
+        }
+        Some(Self {
+            n,
+            ignore,
+            counts: rows.concat(),
+        })
+    }
+
     /// The rows as nested vectors (for JSON).
     pub fn rows(&self) -> Vec<Vec<u64>> {
         self.counts

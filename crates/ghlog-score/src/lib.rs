@@ -23,5 +23,6 @@
 pub mod confusion;
 pub mod job;
 pub mod labels;
+pub mod partial;
 pub mod plot;
 pub mod report;

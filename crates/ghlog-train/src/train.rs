@@ -632,7 +632,11 @@ pub fn train(
 ) -> Result<TrainReport, TrainError> {
     let opts = &job.options;
     let device = on.device()?;
-    if opts.width == 0 || opts.height == 0 || !opts.width.is_multiple_of(32) || !opts.height.is_multiple_of(32) {
+    if opts.width == 0
+        || opts.height == 0
+        || !opts.width.is_multiple_of(32)
+        || !opts.height.is_multiple_of(32)
+    {
         return Err(TrainError::Options(format!(
             "input {}x{}: ESPNetv2 needs a width and height that are multiples of 32",
             opts.width, opts.height

@@ -32,6 +32,38 @@ pub enum Command {
     /// Run one trained model over a log and write `T/segmentation` (+ colorized) into a new
     /// MCAP, as `ghlog pseudolabel` writes its labels.
     Segment(SegmentArgs),
+    /// Write a manifest of input logs (path, size, SHA-256, output directory), one line per
+    /// log, for sharded runs (`--manifest M --shard-index I --shard-count N`).
+    Plan(PlanArgs),
+}
+
+#[derive(Args)]
+pub struct PlanArgs {
+    /// MCAP files, or directories searched for them.
+    #[arg(required = true)]
+    pub logs: Vec<PathBuf>,
+    /// The manifest to write (JSON lines).
+    #[arg(short, long)]
+    pub output: PathBuf,
+    /// Where each log's outputs go (`DIR/<stem>-<sha256 prefix>/`; default `./ghlog-out`).
+    #[arg(long, value_name = "DIR")]
+    pub out_dir: Option<PathBuf>,
+}
+
+/// Sharded runs over a manifest (`ghlog plan`).
+#[derive(Args, Clone, Default)]
+pub struct ShardArgs {
+    /// Run over the logs of a manifest written by `ghlog plan` instead of one log; outputs go
+    /// to each line's `output` directory, with a result record per log.
+    #[arg(long, value_name = "M")]
+    pub manifest: Option<PathBuf>,
+    /// This shard: manifest lines `k` with `k % N == I` (default: `JOB_COMPLETION_INDEX`,
+    /// `SLURM_ARRAY_TASK_ID` or `AWS_BATCH_JOB_ARRAY_INDEX`).
+    #[arg(long, value_name = "I")]
+    pub shard_index: Option<usize>,
+    /// Shards in all (default 1).
+    #[arg(long, value_name = "N")]
+    pub shard_count: Option<usize>,
 }
 
 #[derive(Clone, Copy, ValueEnum, PartialEq, Eq)]
@@ -136,7 +168,10 @@ pub struct TrainArgs {
 #[derive(Args)]
 pub struct SegmentArgs {
     /// The input log (never modified).
-    pub log: PathBuf,
+    #[arg(required_unless_present = "manifest")]
+    pub log: Option<PathBuf>,
+    #[command(flatten)]
+    pub shard: ShardArgs,
     /// A model trained by `ghlog train` (`target.onnx`; its preprocessing and classes are in
     /// its metadata).
     #[arg(long)]
@@ -252,7 +287,10 @@ pub enum DeviceArg {
 #[derive(Args)]
 pub struct PseudolabelArgs {
     /// The input log (never modified).
-    pub log: PathBuf,
+    #[arg(required_unless_present = "manifest")]
+    pub log: Option<PathBuf>,
+    #[command(flatten)]
+    pub shard: ShardArgs,
     /// Models config (JSON; schema in schemas/models-config.schema.json).
     #[arg(long)]
     pub models: PathBuf,
@@ -298,11 +336,43 @@ pub struct PseudolabelArgs {
 }
 
 #[derive(Args)]
+pub struct ScoreMergeArgs {
+    /// Partials written by `ghlog score --partial` (or by an earlier merge).
+    #[arg(required = true)]
+    pub partials: Vec<PathBuf>,
+    /// Also write the merged partial here (merging is associative and commutative).
+    #[arg(long, value_name = "FILE.json")]
+    pub partial: Option<PathBuf>,
+    /// Draw the confusion matrices and a per-class IoU bar chart into this PNG.
+    #[arg(long, value_name = "FILE.png")]
+    pub plot: Option<PathBuf>,
+    /// Print JSON instead of the table.
+    #[arg(long)]
+    pub json: bool,
+    /// Also write the table as CSV to this file.
+    #[arg(long, value_name = "FILE.csv")]
+    pub csv: Option<PathBuf>,
+}
+
+#[derive(Subcommand)]
+pub enum ScoreCommand {
+    /// Combine score partials (confusion matrices) of shards into one report, equal to a
+    /// single run over all their frames.
+    Merge(ScoreMergeArgs),
+}
+
+#[derive(Args)]
+#[command(args_conflicts_with_subcommands = true, subcommand_negates_reqs = true)]
 pub struct ScoreArgs {
+    #[command(subcommand)]
+    pub command: Option<ScoreCommand>,
+    /// Write the confusion matrices (a partial for `ghlog score merge`) to this file.
+    #[arg(long, value_name = "FILE.json")]
+    pub partial: Option<PathBuf>,
     /// Ground truth: a directory of `<log_time_ns>.png` class-id labels, or a manifest
     /// (`.jsonl` with `log_time_ns` and `file`).
-    #[arg(long)]
-    pub gt: PathBuf,
+    #[arg(long, required = true)]
+    pub gt: Option<PathBuf>,
     /// A prediction, repeatable: `NAME=DIR`, `NAME=manifest.jsonl` or `NAME=LOG.mcap:TOPIC`.
     #[arg(long = "pred", value_name = "NAME=PATH[:TOPIC]", required = true)]
     pub preds: Vec<String>,
@@ -359,11 +429,13 @@ pub enum FormatArg {
 #[derive(Args)]
 pub struct ExtractArgs {
     /// MCAP files or directories of them (a split bag), read as one timeline.
-    #[arg(required = true)]
+    #[arg(required_unless_present = "manifest")]
     pub logs: Vec<PathBuf>,
+    #[command(flatten)]
+    pub shard: ShardArgs,
     /// Output directory (must be empty unless `--overwrite`).
-    #[arg(short, long)]
-    pub out: PathBuf,
+    #[arg(short, long, required_unless_present = "manifest")]
+    pub out: Option<PathBuf>,
     /// Topics to extract, glob patterns (repeatable); default: every image topic.
     #[arg(long = "topic", value_name = "GLOB")]
     pub topics: Vec<String>,

@@ -15,6 +15,8 @@ pub enum Outcome {
     Ok,
     /// Done, but something was skipped or cut short (reported on stderr).
     Warnings,
+    /// A sharded run's code: 75 retry, 65 bad input, 1 other failures (see `commands::fleet`).
+    Exit(u8),
 }
 
 /// An error with an optional hint for the user.
@@ -61,6 +63,7 @@ fn main() -> ExitCode {
         cli::Command::Info(a) => commands::info::run(a),
         cli::Command::Extract(a) => commands::extract::run(a),
         cli::Command::Score(a) => commands::score::run(a),
+        cli::Command::Plan(a) => commands::fleet::plan(a),
         cli::Command::Pseudolabel(a) => commands::pseudolabel::run(a),
         cli::Command::Model(cli::ModelCommand::Import(a)) => commands::model::import(a),
         cli::Command::Train(a) => commands::train::run(a),
@@ -69,6 +72,7 @@ fn main() -> ExitCode {
     match result {
         Ok(Outcome::Ok) => ExitCode::SUCCESS,
         Ok(Outcome::Warnings) => ExitCode::from(3),
+        Ok(Outcome::Exit(code)) => ExitCode::from(code),
         Err(h) => {
             eprintln!("error: {}", h.error);
             let mut chain = h.error.chain().skip(1).peekable();

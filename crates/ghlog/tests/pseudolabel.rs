@@ -649,9 +649,15 @@ fn a_killed_run_leaves_no_output_file() {
         .spawn()
         .unwrap();
     // Wait until it is writing, then kill it.
-    let tmp = dir.path().join(".long.pseudo.mcap.tmp");
+    // `.long.pseudo.mcap.<pid>.tmp`
+    let writing = || {
+        std::fs::read_dir(dir.path()).unwrap().any(|e| {
+            let n = e.unwrap().file_name().to_string_lossy().into_owned();
+            n.starts_with(".long.pseudo.mcap.") && n.ends_with(".tmp")
+        })
+    };
     let start = std::time::Instant::now();
-    while !tmp.exists() && start.elapsed() < std::time::Duration::from_secs(20) {
+    while !writing() && start.elapsed() < std::time::Duration::from_secs(20) {
         std::thread::sleep(std::time::Duration::from_millis(5));
     }
     assert!(

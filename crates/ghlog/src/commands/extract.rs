@@ -9,9 +9,14 @@ use ghlog_extract::extract::{
 };
 
 use crate::cli::{ExtractArgs, FormatArg};
+use crate::commands::fleet::{run_shard, shard, LogResult};
 use crate::{Hinted, Outcome};
 
-fn settings(args: &ExtractArgs) -> Result<ExtractSettings, Hinted> {
+fn settings(
+    args: &ExtractArgs,
+    inputs: Vec<std::path::PathBuf>,
+    out: std::path::PathBuf,
+) -> Result<ExtractSettings, Hinted> {
     let bound = |name: &str, v: &Option<String>| -> Result<Option<TimeBound>, Hinted> {
         v.as_deref()
             .map(TimeBound::parse)
@@ -26,8 +31,8 @@ fn settings(args: &ExtractArgs) -> Result<ExtractSettings, Hinted> {
         }
     }
     Ok(ExtractSettings {
-        inputs: args.logs.clone(),
-        out: args.out.clone(),
+        inputs,
+        out,
         topics: args.topics.clone(),
         start: bound("start", &args.start)?,
         end: bound("end", &args.end)?,
@@ -44,7 +49,33 @@ fn settings(args: &ExtractArgs) -> Result<ExtractSettings, Hinted> {
 }
 
 pub fn run(args: ExtractArgs) -> Result<Outcome, Hinted> {
-    let settings = settings(&args)?;
+    if let Some(entries) = shard(&args.shard)? {
+        if !args.logs.is_empty() || args.out.is_some() {
+            return Err(Hinted::usage(anyhow::anyhow!(
+                "with `--manifest`, frames go to each log's manifest directory (`frames/`): drop the logs and `-o`"
+            )));
+        }
+        return run_shard("extract", &entries, |e| {
+            let mut s = settings(&args, vec![e.path.clone()], e.output.join("frames"))?;
+            // A killed shard leaves no record; its partial frames are rewritten.
+            s.overwrite = true;
+            let (outcome, report) = execute(&s, false)?;
+            Ok(LogResult {
+                warnings: matches!(outcome, Outcome::Warnings),
+                report,
+                outputs: vec!["frames/manifest.jsonl".into()],
+            })
+        });
+    }
+    let settings = settings(
+        &args,
+        args.logs.clone(),
+        args.out.clone().unwrap_or_default(),
+    )?;
+    execute(&settings, args.json).map(|(o, _)| o)
+}
+
+fn execute(settings: &ExtractSettings, json: bool) -> Result<(Outcome, serde_json::Value), Hinted> {
     let progress = Arc::new(Progress::default());
     let bar =
         indicatif::ProgressBar::with_draw_target(None, indicatif::ProgressDrawTarget::stderr());
@@ -68,7 +99,7 @@ pub fn run(args: ExtractArgs) -> Result<Outcome, Hinted> {
             std::thread::sleep(Duration::from_millis(100));
         })
     };
-    let result = extract(&settings, &progress);
+    let result = extract(settings, &progress);
     bar.finish_and_clear();
     let _ = ticker.join();
     let report = result.map_err(|e| match e {
@@ -83,7 +114,7 @@ pub fn run(args: ExtractArgs) -> Result<Outcome, Hinted> {
         other => other.into(),
     })?;
 
-    if args.json {
+    if json {
         println!("{}", serde_json::to_string_pretty(&report)?);
     }
     let secs = report.elapsed.as_secs_f64();
@@ -115,9 +146,12 @@ pub fn run(args: ExtractArgs) -> Result<Outcome, Hinted> {
     if skipped > 0 {
         eprintln!("warning: {skipped} frames could not be decoded and were skipped");
     }
-    Ok(if report.warnings.is_empty() {
-        Outcome::Ok
-    } else {
-        Outcome::Warnings
-    })
+    Ok((
+        if report.warnings.is_empty() {
+            Outcome::Ok
+        } else {
+            Outcome::Warnings
+        },
+        serde_json::to_value(&report)?,
+    ))
 }

@@ -1,6 +1,7 @@
 //! One module per subcommand, each with one `run(args)`.
 
 pub mod extract;
+pub mod fleet;
 pub mod info;
 pub mod model;
 pub mod pseudolabel;

@@ -5,7 +5,10 @@ use ghlog_infer::runtime::Device;
 use ghlog_mcap::image_msg::Family;
 use ghlog_pseudolabel::job::{run as run_job, PseudolabelError, PseudolabelSettings};
 
+use std::path::PathBuf;
+
 use crate::cli::{DeviceArg, EncodingArg, FusionArg, PseudolabelArgs};
+use crate::commands::fleet::{run_shard, shard, stem, LogResult};
 use crate::{Hinted, Outcome};
 
 pub fn device(arg: DeviceArg) -> Result<Device, Hinted> {
@@ -32,7 +35,11 @@ pub fn family(e: EncodingArg) -> Family {
     }
 }
 
-fn settings(args: &PseudolabelArgs) -> Result<PseudolabelSettings, Hinted> {
+fn settings(
+    args: &PseudolabelArgs,
+    input: PathBuf,
+    out: Option<PathBuf>,
+) -> Result<PseudolabelSettings, Hinted> {
     let device = device(args.device)?;
     if let Some(t) = args.min_confidence {
         if !(0.0..=1.0).contains(&t) {
@@ -41,19 +48,18 @@ fn settings(args: &PseudolabelArgs) -> Result<PseudolabelSettings, Hinted> {
             )));
         }
     }
-    let output = match &args.out {
-        Some(o) => o.clone(),
+    let output = match out {
+        Some(o) => o,
         None => {
-            let stem = args
-                .log
+            let stem = input
                 .file_stem()
                 .map(|s| s.to_string_lossy().into_owned())
                 .unwrap_or_else(|| "log".into());
-            args.log.with_file_name(format!("{stem}.pseudo.mcap"))
+            input.with_file_name(format!("{stem}.pseudo.mcap"))
         }
     };
     Ok(PseudolabelSettings {
-        input: args.log.clone(),
+        input,
         output,
         models: args.models.clone(),
         topics: args.topics.clone(),
@@ -77,12 +83,40 @@ fn settings(args: &PseudolabelArgs) -> Result<PseudolabelSettings, Hinted> {
 }
 
 pub fn run(args: PseudolabelArgs) -> Result<Outcome, Hinted> {
-    let settings = settings(&args)?;
+    if let Some(entries) = shard(&args.shard)? {
+        if args.log.is_some() || args.out.is_some() || args.export.is_some() {
+            return Err(Hinted::usage(anyhow::anyhow!(
+                "with `--manifest`, outputs go to each log's manifest directory: drop the log, `-o` and `--export`"
+            )));
+        }
+        return run_shard("pseudolabel", &entries, |e| {
+            let name = format!("{}.pseudo.mcap", stem(e));
+            let mut s = settings(&args, e.path.clone(), Some(e.output.join(&name)))?;
+            // A killed shard leaves no record, so its output (if any) is redone.
+            s.overwrite = true;
+            let (outcome, report) = execute(&s, false)?;
+            Ok(LogResult {
+                warnings: matches!(outcome, Outcome::Warnings),
+                report: serde_json::to_value(&report)?,
+                outputs: vec![name],
+            })
+        });
+    }
+    let input = args.log.clone().unwrap_or_default();
+    let settings = settings(&args, input, args.out.clone())?;
     run_settings(&settings, args.json)
 }
 
 /// Runs a pseudolabel job (also `ghlog segment`'s) and prints its report.
 pub fn run_settings(settings: &PseudolabelSettings, json: bool) -> Result<Outcome, Hinted> {
+    execute(settings, json).map(|(o, _)| o)
+}
+
+/// [`run_settings`], also giving the report.
+pub fn execute(
+    settings: &PseudolabelSettings,
+    json: bool,
+) -> Result<(Outcome, ghlog_pseudolabel::job::PseudolabelReport), Hinted> {
     let report = run_job(settings).map_err(|e| match e {
         PseudolabelError::Infer(ghlog_infer::runtime::InferError::NoRuntime { .. }) => Hinted::with_hint(
             e,
@@ -135,9 +169,12 @@ pub fn run_settings(settings: &PseudolabelSettings, json: bool) -> Result<Outcom
         );
         warned = true;
     }
-    Ok(if warned {
-        Outcome::Warnings
-    } else {
-        Outcome::Ok
-    })
+    Ok((
+        if warned {
+            Outcome::Warnings
+        } else {
+            Outcome::Ok
+        },
+        report,
+    ))
 }

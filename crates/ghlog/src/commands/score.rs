@@ -4,7 +4,7 @@ use ghlog_score::job::{score, FrameSource, ScoreSettings};
 use ghlog_score::labels::parse_color_table;
 use ghlog_score::report;
 
-use crate::cli::ScoreArgs;
+use crate::cli::{ScoreArgs, ScoreCommand, ScoreMergeArgs};
 use crate::{Hinted, Outcome};
 
 fn settings(args: &ScoreArgs) -> Result<ScoreSettings, Hinted> {
@@ -47,7 +47,7 @@ fn settings(args: &ScoreArgs) -> Result<ScoreSettings, Hinted> {
         None => None,
     };
     Ok(ScoreSettings {
-        gt: FrameSource::parse(&args.gt.to_string_lossy()),
+        gt: FrameSource::parse(&args.gt.clone().unwrap_or_default().to_string_lossy()),
         preds,
         classes: args.classes.clone(),
         ignore: args.ignore,
@@ -57,7 +57,80 @@ fn settings(args: &ScoreArgs) -> Result<ScoreSettings, Hinted> {
     })
 }
 
+fn write_partial(path: &std::path::Path, p: &ghlog_score::partial::Partial) -> Result<(), Hinted> {
+    let tmp = path.with_extension("json.tmp");
+    fs_err::write(&tmp, serde_json::to_string_pretty(p)? + "\n")?;
+    fs_err::rename(&tmp, path)?;
+    Ok(())
+}
+
+fn outputs(
+    report: &ghlog_score::job::ScoreReport,
+    json: bool,
+    csv: Option<&std::path::Path>,
+    plot: Option<&std::path::Path>,
+) -> Result<(), Hinted> {
+    if json {
+        println!("{}", serde_json::to_string_pretty(&report::json(report))?);
+    } else {
+        print!("{}", report::table(report));
+    }
+    if let Some(path) = csv {
+        let tmp = path.with_extension("csv.tmp");
+        fs_err::write(&tmp, report::csv(report))?;
+        fs_err::rename(&tmp, path)?;
+    }
+    if let Some(path) = plot {
+        let tmp = path.with_extension("png.tmp");
+        ghlog_score::plot::plot(report)
+            .save_with_format(&tmp, image::ImageFormat::Png)
+            .map_err(|e| anyhow::anyhow!("cannot write plot `{}`: {e}", tmp.display()))?;
+        fs_err::rename(&tmp, path)?;
+    }
+    Ok(())
+}
+
+/// `ghlog score merge`.
+fn merge(args: &ScoreMergeArgs) -> Result<Outcome, Hinted> {
+    let mut parts = Vec::new();
+    for p in &args.partials {
+        let text = fs_err::read_to_string(p)?;
+        let part: ghlog_score::partial::Partial = serde_json::from_str(&text).map_err(|e| {
+            Hinted::with_hint(
+                anyhow::anyhow!("`{}` is not a score partial: {e}", p.display()),
+                "partials are written by `ghlog score ... --partial FILE.json`",
+            )
+        })?;
+        parts.push(part);
+    }
+    let merged = ghlog_score::partial::merge(&parts)?;
+    if let Some(path) = &args.partial {
+        write_partial(path, &merged)?;
+    }
+    let report = ghlog_score::partial::report(&merged);
+    outputs(
+        &report,
+        args.json,
+        args.csv.as_deref(),
+        args.plot.as_deref(),
+    )?;
+    eprintln!(
+        "merged {} partials: {} frames",
+        parts.len(),
+        merged
+            .predictions
+            .iter()
+            .map(|p| p.frames)
+            .max()
+            .unwrap_or(0)
+    );
+    Ok(Outcome::Ok)
+}
+
 pub fn run(args: ScoreArgs) -> Result<Outcome, Hinted> {
+    if let Some(ScoreCommand::Merge(m)) = &args.command {
+        return merge(m);
+    }
     let settings = settings(&args)?;
     let report = score(&settings).map_err(|e| match e {
         ghlog_score::job::ScoreError::SizeMismatch { .. } => {
@@ -69,22 +142,14 @@ pub fn run(args: ScoreArgs) -> Result<Outcome, Hinted> {
         ),
         other => other.into(),
     })?;
-    if args.json {
-        println!("{}", serde_json::to_string_pretty(&report::json(&report))?);
-    } else {
-        print!("{}", report::table(&report));
-    }
-    if let Some(path) = &args.csv {
-        let tmp = path.with_extension("csv.tmp");
-        fs_err::write(&tmp, report::csv(&report))?;
-        fs_err::rename(&tmp, path)?;
-    }
-    if let Some(path) = &args.plot {
-        let tmp = path.with_extension("png.tmp");
-        ghlog_score::plot::plot(&report)
-            .save_with_format(&tmp, image::ImageFormat::Png)
-            .map_err(|e| anyhow::anyhow!("cannot write plot `{}`: {e}", tmp.display()))?;
-        fs_err::rename(&tmp, path)?;
+    outputs(
+        &report,
+        args.json,
+        args.csv.as_deref(),
+        args.plot.as_deref(),
+    )?;
+    if let Some(path) = &args.partial {
+        write_partial(path, &ghlog_score::partial::of_report(&report, args.ignore))?;
     }
     let mut warned = false;
     for p in &report.predictions {

@@ -8,10 +8,19 @@ use ghlog_pseudolabel::job::PseudolabelSettings;
 use ghlog_train::train::MODELS_CONFIG_KEY;
 
 use crate::cli::SegmentArgs;
-use crate::commands::pseudolabel::{device, family, run_settings};
+use std::path::PathBuf;
+
+use crate::commands::fleet::{run_shard, shard, stem, LogResult};
+use crate::commands::pseudolabel::{device, execute, family, run_settings};
 use crate::{Hinted, Outcome};
 
 pub fn run(args: SegmentArgs) -> Result<Outcome, Hinted> {
+    let entries = shard(&args.shard)?;
+    if entries.is_some() && (args.log.is_some() || args.out.is_some() || args.export.is_some()) {
+        return Err(Hinted::usage(anyhow::anyhow!(
+            "with `--manifest`, outputs go to each log's manifest directory: drop the log, `-o` and `--export`"
+        )));
+    }
     let device = device(args.device)?;
     init_runtime(args.ort_lib.as_deref(), args.threads).map_err(|e| {
         Hinted::with_hint(
@@ -48,19 +57,8 @@ pub fn run(args: SegmentArgs) -> Result<Outcome, Hinted> {
         .file_name()
         .ok_or_else(|| anyhow::anyhow!("`{}` is not a file", args.model.display()))?;
     config.sources[0].model = file.into();
-    let output = match &args.out {
-        Some(o) => o.clone(),
-        None => {
-            let stem = args
-                .log
-                .file_stem()
-                .map(|s| s.to_string_lossy().into_owned())
-                .unwrap_or_else(|| "log".into());
-            args.log.with_file_name(format!("{stem}.segment.mcap"))
-        }
-    };
-    let settings = PseudolabelSettings {
-        input: args.log.clone(),
+    let settings = |input: PathBuf, output: PathBuf, overwrite: bool| PseudolabelSettings {
+        input,
         output,
         models: args.model.clone(),
         topics: args.topics.clone(),
@@ -73,9 +71,32 @@ pub fn run(args: SegmentArgs) -> Result<Outcome, Hinted> {
         threads: args.threads,
         ort_lib: args.ort_lib.clone(),
         device,
-        overwrite: args.overwrite,
-        config: Some(config),
+        overwrite,
+        config: Some(config.clone()),
         label_name: "segmentation".into(),
     };
-    run_settings(&settings, args.json)
+    if let Some(entries) = entries {
+        return run_shard("segment", &entries, |e| {
+            let name = format!("{}.segment.mcap", stem(e));
+            let s = settings(e.path.clone(), e.output.join(&name), true);
+            let (outcome, report) = execute(&s, false)?;
+            Ok(LogResult {
+                warnings: matches!(outcome, Outcome::Warnings),
+                report: serde_json::to_value(&report)?,
+                outputs: vec![name],
+            })
+        });
+    }
+    let input = args.log.clone().unwrap_or_default();
+    let output = match &args.out {
+        Some(o) => o.clone(),
+        None => {
+            let stem = input
+                .file_stem()
+                .map(|s| s.to_string_lossy().into_owned())
+                .unwrap_or_else(|| "log".into());
+            input.with_file_name(format!("{stem}.segment.mcap"))
+        }
+    };
+    run_settings(&settings(input, output, args.overwrite), args.json)
 }

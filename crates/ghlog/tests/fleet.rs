@@ -1,0 +1,542 @@
+//! The contract with distributed engines, without any engine: `ghlog plan` is deterministic;
+//! shards of a manifest, one killed mid-way and rerun, one run twice at once, give outputs equal
+//! byte for byte to a single-process run; score partials merge in any grouping to the figures
+//! of a single run; exit codes tell bad input (65) from retryable failures (75); the shard index
+//! comes from the engines' variables. With Python's `ray` installed (scripts/setup.sh), the Ray
+//! driver of `examples/fleet/` runs a manifest for real on loopback, one task failing once with
+//! the retry code.
+
+// Test helpers outside #[test] fns: a failed unwrap is a failed test.
+#![allow(clippy::unwrap_used)]
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+use std::time::{Duration, Instant};
+
+use ghlog_fixtures::models::write_test_models;
+use ghlog_fixtures::{write_labels, write_log, FrameEncoding, LogSpec};
+use ghlog_mcap::image_msg::Family;
+
+fn workspace() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("../..")
+        .canonicalize()
+        .unwrap()
+}
+
+fn runtime_available() -> bool {
+    let lib = std::env::var_os("ORT_DYLIB_PATH")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| workspace().join(ghlog_infer::runtime::WHEEL_LIB));
+    if lib.is_file() {
+        return true;
+    }
+    assert!(
+        std::env::var("GHLOG_REQUIRE_INTEROP").as_deref() != Ok("1"),
+        "no ONNX Runtime at {}",
+        lib.display()
+    );
+    eprintln!("SKIPPED: no ONNX Runtime at {}", lib.display());
+    false
+}
+
+fn ghlog_raw(args: &[&str], env: &[(&str, &str)]) -> Output {
+    let mut c = Command::new(env!("CARGO_BIN_EXE_ghlog"));
+    c.args(args).current_dir(workspace());
+    for v in ghlog_index_vars() {
+        c.env_remove(v);
+    }
+    for (k, v) in env {
+        c.env(k, v);
+    }
+    c.output().unwrap()
+}
+
+fn ghlog_index_vars() -> [&'static str; 3] {
+    [
+        "JOB_COMPLETION_INDEX",
+        "SLURM_ARRAY_TASK_ID",
+        "AWS_BATCH_JOB_ARRAY_INDEX",
+    ]
+}
+
+fn ghlog(args: &[&str]) -> Output {
+    let o = ghlog_raw(args, &[]);
+    assert_eq!(
+        o.status.code(),
+        Some(0),
+        "ghlog {args:?}\n{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    o
+}
+
+fn s(p: &Path) -> String {
+    p.to_str().unwrap().to_string()
+}
+
+/// `n` generated logs `logs/logK.mcap` with their hand labels `labels/logK/`, and the models.
+fn fleet(dir: &Path, n: u64, frames: u32) -> (PathBuf, PathBuf) {
+    let logs = dir.join("logs");
+    std::fs::create_dir_all(&logs).unwrap();
+    for k in 0..n {
+        let spec = LogSpec::new(Family::Ros2, FrameEncoding::Png)
+            .frames(frames)
+            .size(160, 120)
+            .seed(100 + k);
+        let labels = write_log(&logs.join(format!("log{k}.mcap")), &spec).unwrap();
+        write_labels(&dir.join("labels").join(format!("log{k}")), &labels).unwrap();
+    }
+    (logs, write_test_models(&dir.join("models")).unwrap())
+}
+
+/// Every output file under `dir`, relative path -> bytes (result records hold timings and
+/// are compared separately).
+fn outputs(dir: &Path) -> BTreeMap<String, Vec<u8>> {
+    let mut out = BTreeMap::new();
+    for e in std::fs::read_dir(dir).unwrap() {
+        let sub = e.unwrap().path();
+        for f in std::fs::read_dir(&sub).unwrap() {
+            let f = f.unwrap().path();
+            let name = f.file_name().unwrap().to_string_lossy().into_owned();
+            if name.ends_with(".result.json") {
+                continue;
+            }
+            assert!(
+                !name.ends_with(".tmp"),
+                "a temporary file was left: {}",
+                f.display()
+            );
+            out.insert(
+                format!("{}/{name}", sub.file_name().unwrap().to_string_lossy()),
+                std::fs::read(&f).unwrap(),
+            );
+        }
+    }
+    out
+}
+
+fn records(stdout: &[u8]) -> Vec<serde_json::Value> {
+    String::from_utf8_lossy(stdout)
+        .lines()
+        .filter(|l| !l.trim().is_empty())
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect()
+}
+
+#[test]
+fn shards_killed_rerun_and_duplicated_equal_a_single_process_run() {
+    if !runtime_available() {
+        return;
+    }
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path();
+    let (logs, models) = fleet(dir, 6, 120);
+    let models = s(&models);
+
+    // The plan is deterministic.
+    let plan = |m: &str, out: &str| {
+        ghlog(&[
+            "plan",
+            &s(&logs),
+            "-o",
+            &s(&dir.join(m)),
+            "--out-dir",
+            &s(&dir.join(out)),
+        ]);
+        std::fs::read(dir.join(m)).unwrap()
+    };
+    let single = plan("single.jsonl", "single");
+    assert_eq!(plan("single.jsonl", "single"), single);
+    let lines: Vec<serde_json::Value> = records(&single);
+    assert_eq!(lines.len(), 6);
+    assert_eq!(lines[2]["index"], 2);
+    assert!(lines[2]["sha256"].as_str().unwrap().len() == 64);
+
+    // One process over the whole manifest.
+    let m_single = s(&dir.join("single.jsonl"));
+    ghlog(&["pseudolabel", "--manifest", &m_single, "--models", &models]);
+
+    // Two shards. Shard 0 runs twice at once (a duplicated task); shard 1 is killed once its
+    // first log is done, then rerun.
+    plan("sharded.jsonl", "sharded");
+    let m = s(&dir.join("sharded.jsonl"));
+    let shard_cmd = |i: &str| {
+        let mut c = Command::new(env!("CARGO_BIN_EXE_ghlog"));
+        c.args([
+            "pseudolabel",
+            "--manifest",
+            &m,
+            "--models",
+            &models,
+            "--shard-index",
+            i,
+            "--shard-count",
+            "2",
+        ])
+        .current_dir(workspace())
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::null());
+        c
+    };
+    let a = shard_cmd("0").spawn().unwrap();
+    let b = shard_cmd("0").spawn().unwrap();
+    let mut killed = shard_cmd("1").spawn().unwrap();
+    let records_done = |d: &Path| -> usize {
+        std::fs::read_dir(d)
+            .map(|rd| {
+                rd.filter(|e| {
+                    e.as_ref()
+                        .map(|e| e.path().join("pseudolabel.result.json").exists())
+                        .unwrap_or(false)
+                })
+                .count()
+            })
+            .unwrap_or(0)
+    };
+    // Shard 1 has logs 1, 3 and 5.
+    let shard1_dirs: Vec<PathBuf> = lines
+        .iter()
+        .filter(|l| l["index"].as_u64().unwrap() % 2 == 1)
+        .map(|l| {
+            let p = PathBuf::from(l["output"].as_str().unwrap());
+            dir.join("sharded").join(p.file_name().unwrap())
+        })
+        .collect();
+    let started = Instant::now();
+    loop {
+        let done: usize = shard1_dirs
+            .iter()
+            .filter(|d| d.join("pseudolabel.result.json").exists())
+            .count();
+        if done >= 1 {
+            break;
+        }
+        assert!(started.elapsed() < Duration::from_secs(120));
+        std::thread::sleep(Duration::from_millis(2));
+    }
+    let still_running = killed.try_wait().unwrap().is_none();
+    killed.kill().unwrap();
+    killed.wait().unwrap();
+    for p in [a, b] {
+        let o = p.wait_with_output().unwrap();
+        assert_eq!(o.status.code(), Some(0));
+    }
+    let done_at_kill = shard1_dirs
+        .iter()
+        .filter(|d| d.join("pseudolabel.result.json").exists())
+        .count();
+    eprintln!("shard 1 killed with {done_at_kill} of 3 logs done (running: {still_running})");
+    let rerun = ghlog(&[
+        "pseudolabel",
+        "--manifest",
+        &m,
+        "--models",
+        &models,
+        "--shard-count",
+        "2",
+        "--shard-index",
+        "1",
+    ]);
+    let recs = records(&rerun.stdout);
+    assert_eq!(recs.len(), 3);
+    let skipped = recs.iter().filter(|r| r["status"] == "skipped").count();
+    assert_eq!(skipped, done_at_kill, "{recs:?}");
+    if still_running {
+        assert!(done_at_kill < 3);
+    }
+    assert_eq!(records_done(&dir.join("sharded")), 6);
+    // Byte for byte the single-process outputs.
+    let (x, y) = (outputs(&dir.join("single")), outputs(&dir.join("sharded")));
+    assert_eq!(x.len(), 6);
+    assert_eq!(x.keys().collect::<Vec<_>>(), y.keys().collect::<Vec<_>>());
+    for (k, v) in &x {
+        assert!(
+            v == &y[k],
+            "{k} differs between the sharded and the single-process run"
+        );
+    }
+    // Records: one per log, with counts and per-class pixels.
+    let rec: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(shard1_dirs[0].join("pseudolabel.result.json")).unwrap(),
+    )
+    .unwrap();
+    assert_eq!(rec["status"], "ok");
+    assert_eq!(rec["report"]["pixel_counts"].as_array().unwrap().len(), 4);
+    assert_eq!(rec["outputs"][0], "log1.pseudo.mcap");
+
+    // Score partials, one per log, merged in two groupings, and against a direct run.
+    let mut partials = Vec::new();
+    for (k, l) in lines.iter().enumerate() {
+        let out = PathBuf::from(l["output"].as_str().unwrap());
+        let out = dir.join("sharded").join(out.file_name().unwrap());
+        let p = dir.join(format!("p{k}.json"));
+        ghlog(&[
+            "score",
+            "--gt",
+            &s(&dir.join("labels").join(format!("log{k}"))),
+            "--pred",
+            &format!(
+                "fused={}:/camera/image_raw/pseudolabel",
+                s(&out.join(format!("log{k}.pseudo.mcap")))
+            ),
+            "--partial",
+            &s(&p),
+        ]);
+        partials.push(s(&p));
+    }
+    let merge = |ps: &[String], out: Option<&str>| -> serde_json::Value {
+        let mut a = vec!["score".to_string(), "merge".into()];
+        a.extend(ps.iter().cloned());
+        a.push("--json".into());
+        if let Some(o) = out {
+            a.extend(["--partial".into(), s(&dir.join(o))]);
+        }
+        let a: Vec<&str> = a.iter().map(String::as_str).collect();
+        serde_json::from_slice(&ghlog(&a).stdout).unwrap()
+    };
+    let all = merge(&partials, None);
+    let reversed: Vec<String> = partials.iter().rev().cloned().collect();
+    assert_eq!(all, merge(&reversed, None));
+    merge(&partials[..3], Some("left.json"));
+    merge(&partials[3..], Some("right.json"));
+    let grouped = merge(
+        &[s(&dir.join("right.json")), s(&dir.join("left.json"))],
+        None,
+    );
+    assert_eq!(all, grouped);
+    assert_eq!(all["predictions"][0]["counts"]["frames"], 6 * 120);
+    // One partial merged alone gives what scoring that log directly gives.
+    let direct: serde_json::Value = serde_json::from_slice(
+        &ghlog(&[
+            "score",
+            "--gt",
+            &s(&dir.join("labels/log0")),
+            "--pred",
+            &format!(
+                "fused={}:/camera/image_raw/pseudolabel",
+                s(&PathBuf::from(lines[0]["output"].as_str().unwrap()).join("log0.pseudo.mcap"))
+                    .replace("/single/", "/sharded/")
+            ),
+            "--json",
+        ])
+        .stdout,
+    )
+    .unwrap();
+    let one = merge(&partials[..1], None);
+    for k in ["iou", "miou", "coverage", "confusion", "labelled"] {
+        assert_eq!(one["predictions"][0][k], direct["predictions"][0][k], "{k}");
+    }
+}
+
+#[test]
+fn exit_codes_tell_bad_input_from_retryable_failures_and_engines_set_the_index() {
+    if !runtime_available() {
+        return;
+    }
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path();
+    let (logs, models) = fleet(dir, 2, 4);
+    std::fs::write(logs.join("broken.mcap"), b"this is not an MCAP file").unwrap();
+    let m = dir.join("m.jsonl");
+    ghlog(&[
+        "plan",
+        &s(&logs),
+        "-o",
+        &s(&m),
+        "--out-dir",
+        &s(&dir.join("out")),
+    ]);
+    let models = s(&models);
+    let args = ["pseudolabel", "--manifest", &s(&m), "--models", &models];
+    // The broken log is bad input: 65, the other logs are done, the record says why.
+    let o = ghlog_raw(&args, &[]);
+    assert_eq!(
+        o.status.code(),
+        Some(65),
+        "{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    let recs = records(&o.stdout);
+    assert_eq!(recs.len(), 3);
+    let broken = recs.iter().find(|r| r["status"] == "failed").unwrap();
+    assert_eq!(broken["failure"], "bad-input");
+    assert!(
+        broken["error"].as_str().unwrap().contains("broken.mcap"),
+        "{broken}"
+    );
+    assert_eq!(recs.iter().filter(|r| r["status"] == "ok").count(), 2);
+    // A log that is gone (a lost mount) is worth retrying: 75.
+    std::fs::remove_file(logs.join("broken.mcap")).unwrap();
+    let o = ghlog_raw(&args, &[]);
+    assert_eq!(
+        o.status.code(),
+        Some(75),
+        "{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    let recs = records(&o.stdout);
+    assert_eq!(recs.iter().filter(|r| r["status"] == "skipped").count(), 2);
+    // A log changed since the plan is bad input.
+    let log0 = logs.join("log0.mcap");
+    let mut bytes = std::fs::read(&log0).unwrap();
+    bytes.extend_from_slice(b"tail");
+    let lines = records(&std::fs::read(&m).unwrap());
+    let out0 = PathBuf::from(lines[1]["output"].as_str().unwrap());
+    std::fs::remove_dir_all(&out0).unwrap();
+    std::fs::write(&log0, &bytes).unwrap();
+    let o = ghlog_raw(&args, &[]);
+    assert!(matches!(o.status.code(), Some(65) | Some(75)));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("changed since `ghlog plan`"));
+
+    // The shard index from each engine's variable.
+    for var in ghlog_index_vars() {
+        let o = ghlog_raw(
+            &[
+                "extract",
+                "--manifest",
+                &s(&m),
+                "--shard-count",
+                "3",
+                "--format",
+                "png",
+            ],
+            &[(var, "2")],
+        );
+        let recs = records(&o.stdout);
+        assert_eq!(recs.len(), 1, "{var}");
+        assert!(
+            recs[0]["log"].as_str().unwrap().ends_with("log1.mcap"),
+            "{var}: {recs:?}"
+        );
+    }
+    // Without an index and with several shards: a usage error.
+    let o = ghlog_raw(
+        &["extract", "--manifest", &s(&m), "--shard-count", "3"],
+        &[],
+    );
+    assert_eq!(o.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("JOB_COMPLETION_INDEX"));
+}
+
+#[test]
+fn the_ray_driver_runs_a_manifest_with_retries_on_loopback() {
+    if !runtime_available() {
+        return;
+    }
+    let py = workspace().join(".venv/bin/python");
+    let has_ray = py.exists()
+        && Command::new(&py)
+            .args(["-c", "import ray"])
+            .output()
+            .map(|o| o.status.success())
+            .unwrap_or(false);
+    if !has_ray {
+        assert!(
+            std::env::var("GHLOG_REQUIRE_INTEROP").as_deref() != Ok("1"),
+            "no `ray` in .venv (scripts/setup.sh installs it)"
+        );
+        eprintln!("SKIPPED: no `ray` in .venv (run scripts/setup.sh)");
+        return;
+    }
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path();
+    let (logs, models) = fleet(dir, 4, 6);
+    let plan = |m: &str, out: &str| {
+        ghlog(&[
+            "plan",
+            &s(&logs),
+            "-o",
+            &s(&dir.join(m)),
+            "--out-dir",
+            &s(&dir.join(out)),
+        ]);
+    };
+    plan("single.jsonl", "single");
+    ghlog(&[
+        "pseudolabel",
+        "--manifest",
+        &s(&dir.join("single.jsonl")),
+        "--models",
+        &s(&models),
+    ]);
+    plan("ray.jsonl", "ray");
+    // A wrapper that fails the first call of shard 1 with the retry code.
+    let wrapper = dir.join("fail-once.sh");
+    std::fs::write(
+        &wrapper,
+        format!(
+            "#!/bin/sh\ncase \" $* \" in *\" --shard-index 1 \"*) if [ ! -e {m} ]; then touch {m}; echo 'injected failure' >&2; exit 75; fi;; esac\nexec {bin} \"$@\"\n",
+            m = s(&dir.join("failed-once")),
+            bin = env!("CARGO_BIN_EXE_ghlog")
+        ),
+    )
+    .unwrap();
+    let o = Command::new(&py)
+        .args([
+            s(&workspace().join("examples/fleet/ray_driver.py")),
+            "--manifest".into(),
+            s(&dir.join("ray.jsonl")),
+            "--shards".into(),
+            "3".into(),
+            "--ghlog".into(),
+            format!("sh {}", s(&wrapper)),
+            "--work".into(),
+            s(&dir.join("ray-work")),
+            "--gt-template".into(),
+            format!("{}/{{stem}}", s(&dir.join("labels"))),
+            "--topic".into(),
+            "/camera/image_raw/pseudolabel".into(),
+            "--".into(),
+            "pseudolabel".into(),
+            "--models".into(),
+            s(&models),
+        ])
+        .current_dir(workspace())
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(o.status.success(), "{err}");
+    assert!(
+        dir.join("failed-once").exists(),
+        "the injected failure did not run"
+    );
+    let report: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(report["logs"], 4);
+    assert_eq!(report["retries"], 1, "{report}");
+    let (x, y) = (outputs(&dir.join("single")), outputs(&dir.join("ray")));
+    assert_eq!(x.len(), 4);
+    assert_eq!(
+        x, y,
+        "the Ray run's outputs differ from the single-process run's"
+    );
+    // The merged score equals the merge of per-log partials computed here.
+    let mut partials = Vec::new();
+    for k in 0..4 {
+        let p = dir.join(format!("p{k}.json"));
+        let out = y
+            .keys()
+            .find(|n| n.ends_with(&format!("/log{k}.pseudo.mcap")))
+            .unwrap();
+        ghlog(&[
+            "score",
+            "--gt",
+            &s(&dir.join(format!("labels/log{k}"))),
+            "--pred",
+            &format!(
+                "fused={}:/camera/image_raw/pseudolabel",
+                s(&dir.join("ray").join(out))
+            ),
+            "--partial",
+            &s(&p),
+        ]);
+        partials.push(s(&p));
+    }
+    let mut a = vec!["score".to_string(), "merge".into()];
+    a.extend(partials);
+    a.push("--json".into());
+    let a: Vec<&str> = a.iter().map(String::as_str).collect();
+    let want: serde_json::Value = serde_json::from_slice(&ghlog(&a).stdout).unwrap();
+    assert_eq!(report["score"], want);
+}

@@ -1,0 +1,144 @@
+#!/usr/bin/env python3
+"""Runs a ghlog manifest on Ray Core: one Ray task per shard, each shelling out to
+`ghlog COMMAND ... --manifest M --shard-index I --shard-count N`. A shard that exits 75
+(retryable: I/O, a lost mount) is retried by Ray (`retry_exceptions`); 65 (bad input) is not.
+Optionally each log's labels are scored against hand labels (one task per log writing a score
+partial) and the partials merged with `ghlog score merge`. Prints a JSON report on stdout.
+
+Without --address it starts a private single-node cluster on loopback in a fresh temporary
+folder (RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER=0 keeps every socket on 127.0.0.1, usage stats off,
+an auth token file in that folder), and stops it at the end.
+
+usage: ray_driver.py --manifest M --shards N [--ghlog CMD] [--address ADDR] [--num-cpus C]
+                     [--retries R] [--work DIR] [--gt-template 'labels/{stem}' --topic TOPIC]
+                     -- COMMAND ARGS...
+example: ray_driver.py --manifest m.jsonl --shards 8 -- pseudolabel --models models.json
+"""
+import argparse
+import json
+import os
+import secrets
+import shlex
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+RETRY, BAD_INPUT = 75, 65
+
+
+class Retryable(Exception):
+    """A shard exited 75."""
+
+
+class BadInput(Exception):
+    """A shard exited 65."""
+
+
+def main() -> int:
+    # The report is the only thing on stdout: Ray's own messages go to stderr.
+    report_out = os.fdopen(os.dup(1), "w")
+    os.dup2(2, 1)
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--manifest", required=True, type=Path)
+    ap.add_argument("--shards", required=True, type=int)
+    ap.add_argument("--ghlog", default="ghlog", help="the ghlog command (split like a shell)")
+    ap.add_argument("--address", default=None, help="an existing cluster (default: a local one)")
+    ap.add_argument("--num-cpus", type=int, default=None, help="task slots of the local cluster")
+    ap.add_argument("--retries", type=int, default=3)
+    ap.add_argument("--work", type=Path, default=None)
+    ap.add_argument("--gt-template", default=None, help="hand labels of a log, `{stem}` replaced")
+    ap.add_argument("--topic", default=None, help="the label topic to score")
+    ap.add_argument("command", nargs=argparse.REMAINDER)
+    a = ap.parse_args()
+    command = a.command[1:] if a.command[:1] == ["--"] else a.command
+    if not command:
+        ap.error("give the ghlog command after `--`, e.g. `-- pseudolabel --models models.json`")
+    manifest = a.manifest.resolve()
+    work = (a.work or Path(tempfile.mkdtemp(prefix="ghlog-ray-"))).resolve()
+    work.mkdir(parents=True, exist_ok=True)
+    if a.address is None:
+        os.environ["RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER"] = "0"
+        os.environ["RAY_USAGE_STATS_ENABLED"] = "0"
+        token = work / "auth-token"
+        token.write_text(secrets.token_hex(16))
+        os.environ["RAY_AUTH_TOKEN_PATH"] = str(token)
+    import ray  # noqa: E402  (after the environment is set)
+
+    started = time.perf_counter()
+    if a.address is None:
+        ray.init(_temp_dir=str(Path(tempfile.mkdtemp(prefix="r", dir=work))),
+                 _node_ip_address="127.0.0.1", include_dashboard=False,
+                 num_cpus=a.num_cpus, log_to_driver=False)
+    else:
+        ray.init(address=a.address, log_to_driver=False)
+    ghlog = shlex.split(a.ghlog)
+    attempts = work / "attempts"
+    attempts.mkdir(exist_ok=True)
+
+    @ray.remote
+    def shard(i: int, n: int) -> dict:
+        (attempts / f"{i}.{time.time_ns()}").touch()
+        t = time.perf_counter()
+        p = subprocess.run(ghlog + command + ["--manifest", str(manifest), "--shard-index",
+                                              str(i), "--shard-count", str(n)],
+                           capture_output=True, text=True)
+        if p.returncode == RETRY:
+            raise Retryable(f"shard {i}: {p.stderr.strip()[-2000:]}")
+        if p.returncode == BAD_INPUT:
+            raise BadInput(f"shard {i}: {p.stderr.strip()[-2000:]}")
+        if p.returncode not in (0, 3):
+            raise RuntimeError(f"shard {i} exited {p.returncode}: {p.stderr.strip()[-2000:]}")
+        recs = [json.loads(line) for line in p.stdout.splitlines() if line.strip()]
+        return {"shard": i, "records": recs, "seconds": time.perf_counter() - t}
+
+    refs = [shard.options(max_retries=a.retries, retry_exceptions=[Retryable]).remote(i, a.shards)
+            for i in range(a.shards)]
+    results, failed = [], []
+    for i, r in enumerate(refs):
+        try:
+            results.append(ray.get(r))
+        except ray.exceptions.RayTaskError as e:
+            kind = "bad-input" if isinstance(e.cause, BadInput) else (
+                "retry" if isinstance(e.cause, Retryable) else "error")
+            failed.append({"shard": i, "failure": kind, "error": str(e.cause)[-2000:]})
+    entries = [json.loads(line) for line in manifest.read_text().splitlines() if line.strip()]
+    name = command[0]
+    report = {
+        "logs": len(entries),
+        "shards": a.shards,
+        "retries": len(list(attempts.iterdir())) - a.shards,
+        "failed": failed,
+        "shard_seconds": [r["seconds"] for r in results],
+    }
+    if a.gt_template and a.topic and not failed:
+        @ray.remote
+        def partial(e: dict) -> str:
+            out = Path(e["output"])
+            rec = json.loads((out / f"{name}.result.json").read_text())
+            stem = Path(e["path"]).stem
+            part = work / "partials" / f"{e['index']:06}.json"
+            part.parent.mkdir(exist_ok=True)
+            subprocess.run(ghlog + ["score", "--gt", a.gt_template.format(stem=stem), "--pred",
+                                    f"fused={out / rec['outputs'][0]}:{a.topic}",
+                                    "--partial", str(part)],
+                           check=True, capture_output=True, text=True)
+            return str(part)
+
+        parts = ray.get([partial.remote(e) for e in entries])
+        merged = subprocess.run(ghlog + ["score", "merge", *parts, "--json"], check=True,
+                                capture_output=True, text=True)
+        report["score"] = json.loads(merged.stdout)
+    ray.shutdown()
+    report["seconds"] = time.perf_counter() - started
+    json.dump(report, report_out, indent=2)
+    report_out.write("\n")
+    report_out.flush()
+    if any(f["failure"] == "bad-input" for f in failed):
+        return BAD_INPUT
+    return 1 if failed else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
