@@ -93,6 +93,8 @@ def main() -> int:
         recs = [json.loads(line) for line in p.stdout.splitlines() if line.strip()]
         return {"shard": i, "records": recs, "seconds": time.perf_counter() - t}
 
+    submitted = time.perf_counter()
+    report_init_s = submitted - started
     refs = [shard.options(max_retries=a.retries, retry_exceptions=[Retryable]).remote(i, a.shards)
             for i in range(a.shards)]
     results, failed = [], []
@@ -103,6 +105,7 @@ def main() -> int:
             kind = "bad-input" if isinstance(e.cause, BadInput) else (
                 "retry" if isinstance(e.cause, Retryable) else "error")
             failed.append({"shard": i, "failure": kind, "error": str(e.cause)[-2000:]})
+    shards_done = time.perf_counter()
     entries = [json.loads(line) for line in manifest.read_text().splitlines() if line.strip()]
     name = command[0]
     report = {
@@ -111,6 +114,8 @@ def main() -> int:
         "retries": len(list(attempts.iterdir())) - a.shards,
         "failed": failed,
         "shard_seconds": [r["seconds"] for r in results],
+        "init_seconds": report_init_s,
+        "run_seconds": shards_done - submitted,
     }
     if a.gt_template and a.topic and not failed:
         @ray.remote

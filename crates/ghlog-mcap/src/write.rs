@@ -39,6 +39,39 @@ pub enum WriteError {
     ChannelIdTaken(u16),
 }
 
+/// Temporary files that runs of the job `tag` left for `dest` (killed before their rename),
+/// largest first: those whose writer is gone (their lock is free), never a file another run is
+/// still writing.
+pub fn partials_of(dest: &Path, tag: &str) -> Vec<PathBuf> {
+    let name = dest
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    let prefix = format!(".{name}.{tag}.");
+    let dir = match dest.parent() {
+        Some(d) if !d.as_os_str().is_empty() => d.to_path_buf(),
+        _ => PathBuf::from("."),
+    };
+    let mut found: Vec<(u64, PathBuf)> = std::fs::read_dir(&dir)
+        .map(|rd| {
+            rd.filter_map(|e| e.ok())
+                .filter_map(|e| {
+                    let n = e.file_name().to_string_lossy().into_owned();
+                    let pid = n.strip_prefix(&prefix)?.strip_suffix(".tmp")?.to_string();
+                    if pid.parse::<u32>().ok()? == std::process::id() {
+                        return None;
+                    }
+                    let f = std::fs::File::open(e.path()).ok()?;
+                    f.try_lock().ok()?;
+                    Some((e.metadata().map(|m| m.len()).unwrap_or(0), e.path()))
+                })
+                .collect()
+        })
+        .unwrap_or_default();
+    found.sort_by(|a, b| b.0.cmp(&a.0).then(a.1.cmp(&b.1)));
+    found.into_iter().map(|(_, p)| p).collect()
+}
+
 /// A log being written: a copy of an input plus new channels.
 pub struct LogWriter {
     writer: Option<mcap::Writer<BufWriter<std::fs::File>>>,
@@ -53,16 +86,33 @@ pub struct LogWriter {
 impl LogWriter {
     /// Starts writing `dest` (through `.<dest>.<pid>.tmp`), zstd-compressed chunks.
     pub fn create(dest: &Path) -> Result<Self, WriteError> {
+        Self::create_tagged(dest, "")
+    }
+
+    /// [`LogWriter::create`] through `.<dest>.<tag>.<pid>.tmp` (a tag naming the job, so a
+    /// later run of the same job can find what a killed one wrote: [`partials_of`]).
+    pub fn create_tagged(dest: &Path, tag: &str) -> Result<Self, WriteError> {
         let name = dest
             .file_name()
             .map(|n| n.to_string_lossy().into_owned())
             .unwrap_or_default();
         // The process id in the name: two runs of the same job (a duplicated shard) never write
         // into one temporary file; whichever renames last wins, with a whole file.
-        let tmp = dest.with_file_name(format!(".{name}.{}.tmp", std::process::id()));
+        let tag = if tag.is_empty() {
+            String::new()
+        } else {
+            format!("{tag}.")
+        };
+        let tmp = dest.with_file_name(format!(".{name}.{tag}{}.tmp", std::process::id()));
         let file = std::fs::File::create(&tmp).map_err(|source| WriteError::Io {
             path: tmp.clone(),
             source,
+        })?;
+        // Held until the file is closed (or the process dies): a later run resumes from, and
+        // removes, only temporary files nobody holds (see `partials_of`).
+        file.try_lock().map_err(|e| WriteError::Io {
+            path: tmp.clone(),
+            source: std::io::Error::other(e.to_string()),
         })?;
         // zstd level 1: output sizes measured equal to level 3's on pseudo-labelled logs, for
         // less CPU time taken from the models.

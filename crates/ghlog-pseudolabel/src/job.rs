@@ -58,6 +58,11 @@ pub struct PseudolabelSettings {
     /// Name of the label channels under each camera topic: `pseudolabel`, or `segmentation`
     /// for `ghlog segment`; also names the metadata record (`ghlog.<name>`).
     pub label_name: String,
+    /// Pick up what a killed run of the same job wrote (its temporary output): frames whose
+    /// labels it holds are not run through the models again, and the output is the same bytes
+    /// an uninterrupted run writes. Not with `export` (the frames would have to be decoded
+    /// anyway).
+    pub resume: bool,
 }
 
 /// Why the job stopped.
@@ -136,6 +141,8 @@ pub struct PseudolabelReport {
     pub inference_s: f64,
     /// Wall time.
     pub elapsed_s: f64,
+    /// Frames whose labels were taken from a killed run's partial output (`resume`).
+    pub resumed_frames: u64,
 }
 
 /// Label-channel topic base for a camera topic: `/camera/image_raw/compressed` ->
@@ -358,7 +365,203 @@ fn postprocess(
 const IN_FLIGHT: usize = 16;
 
 /// Camera frames written but not yet labelled: sequence number, topic, log time.
-type Waiting = std::collections::VecDeque<(u64, String, u64)>;
+type Waiting = std::collections::VecDeque<(u64, String, u64, Option<CachedFrame>)>;
+
+/// A frame's label messages as a killed run wrote them.
+#[derive(Debug, Clone, Default)]
+struct CachedFrame {
+    family: Option<Family>,
+    publish_time: u64,
+    label: Option<Vec<u8>>,
+    color: Option<Vec<u8>>,
+    sources: Vec<Option<Vec<u8>>>,
+}
+
+impl CachedFrame {
+    fn complete(&self, keep_sources: bool) -> bool {
+        self.label.is_some()
+            && self.color.is_some()
+            && (!keep_sources || self.sources.iter().all(Option::is_some))
+    }
+}
+
+/// A frame of a killed run's output: (label base, log time, frame sequence).
+type Key = (String, u64, u32);
+
+/// The partial output of a killed run of the same job, read twice: once to learn which
+/// frames it holds complete (keys only), then, while the new output is written, forward in
+/// step with it, so no more than a frame's messages are held at a time.
+struct Partial {
+    keys: std::collections::HashSet<Key>,
+    path: Option<PathBuf>,
+    reader: Option<RecordReader>,
+    topics: HashMap<u16, String>,
+    pending: HashMap<Key, CachedFrame>,
+    label_sfx: String,
+    color_sfx: String,
+    sources: Vec<String>,
+    keep_sources: bool,
+}
+
+impl Partial {
+    fn none() -> Self {
+        Self {
+            keys: Default::default(),
+            path: None,
+            reader: None,
+            topics: HashMap::new(),
+            pending: HashMap::new(),
+            label_sfx: String::new(),
+            color_sfx: String::new(),
+            sources: Vec::new(),
+            keep_sources: false,
+        }
+    }
+
+    /// Reads the next record into `pending` (label messages of known frames only); `false`
+    /// at the end.
+    fn pull(&mut self, keep_data: bool) -> bool {
+        let Some(reader) = self.reader.as_mut() else {
+            return false;
+        };
+        let Ok(Some(RecordEvent::Record(r))) = reader.next_record() else {
+            self.reader = None;
+            return false;
+        };
+        match r {
+            Record::Channel(c) => {
+                self.topics.insert(c.id, c.topic.clone());
+            }
+            Record::Message { header, data } => {
+                let Some(topic) = self.topics.get(&header.channel_id) else {
+                    return true;
+                };
+                let (base, slot) = if let Some(b) = topic.strip_suffix(&self.color_sfx) {
+                    (b, None)
+                } else if let Some(b) = topic.strip_suffix(&self.label_sfx) {
+                    (b, Some(usize::MAX))
+                } else if let Some((b, src)) = topic.rsplit_once("/source/") {
+                    match self.sources.iter().position(|s| s == src) {
+                        Some(i) => (b, Some(i)),
+                        None => return true,
+                    }
+                } else {
+                    return true;
+                };
+                let key = (base.to_string(), header.log_time, header.sequence);
+                if keep_data && !self.keys.contains(&key) {
+                    return true;
+                }
+                let n = self.sources.len();
+                let e = self.pending.entry(key).or_insert_with(|| CachedFrame {
+                    sources: vec![None; n],
+                    ..CachedFrame::default()
+                });
+                e.publish_time = header.publish_time;
+                // The first pass only needs to know a message is there.
+                let data = Some(if keep_data {
+                    data.into_owned()
+                } else {
+                    Vec::new()
+                });
+                match slot {
+                    None => e.color = data,
+                    Some(usize::MAX) => e.label = data,
+                    Some(i) => e.sources[i] = data,
+                }
+            }
+            _ => {}
+        }
+        true
+    }
+
+    /// The messages of a frame in `keys`, reading forward as far as needed.
+    fn take(&mut self, key: &Key) -> Option<CachedFrame> {
+        loop {
+            if self
+                .pending
+                .get(key)
+                .is_some_and(|c| c.complete(self.keep_sources))
+            {
+                return self.pending.remove(key);
+            }
+            if !self.pull(true) {
+                return None;
+            }
+        }
+    }
+}
+
+/// A name for everything that decides the output's bytes (the input, the models and their
+/// files, the options), so a resumed run only picks up a partial output of the same job.
+fn job_tag(
+    settings: &PseudolabelSettings,
+    config: &ModelsConfig,
+    hashes: &BTreeMap<String, String>,
+) -> String {
+    let input = std::fs::canonicalize(&settings.input).unwrap_or_else(|_| settings.input.clone());
+    let size = std::fs::metadata(&settings.input)
+        .map(|m| m.len())
+        .unwrap_or(0);
+    let key = serde_json::json!({
+        "input": input.display().to_string(),
+        "size": size,
+        "config": config,
+        "models": hashes,
+        "fusion": settings.fusion,
+        "min_confidence": settings.min_confidence,
+        "keep_sources": settings.keep_sources,
+        "encoding": settings.encoding.map(|f| f.as_str()),
+        "topics": settings.topics,
+        "batch": settings.batch,
+        "label_name": settings.label_name,
+        "version": env!("CARGO_PKG_VERSION"),
+    });
+    let digest = sha2::Sha256::digest(key.to_string().as_bytes());
+    digest.iter().take(8).map(|b| format!("{b:02x}")).collect()
+}
+
+/// The largest readable partial output of this job that holds complete frames, and every
+/// partial of the job (removed once the new output is complete).
+fn load_partial(
+    settings: &PseudolabelSettings,
+    tag: &str,
+    sources: &[Source],
+) -> (Partial, Vec<PathBuf>) {
+    let partials = ghlog_mcap::write::partials_of(&settings.output, tag);
+    let name = &settings.label_name;
+    let open = |p: &Path| -> Option<Partial> {
+        Some(Partial {
+            reader: Some(RecordReader::open(p).ok()?),
+            path: Some(p.to_path_buf()),
+            label_sfx: format!("/{name}"),
+            color_sfx: format!("/{name}/color"),
+            sources: sources.iter().map(|s| s.name.clone()).collect(),
+            keep_sources: settings.keep_sources,
+            ..Partial::none()
+        })
+    };
+    for p in &partials {
+        let Some(mut scan) = open(p) else {
+            continue;
+        };
+        while scan.pull(false) {}
+        let keys: std::collections::HashSet<Key> = scan
+            .pending
+            .into_iter()
+            .filter(|(_, c)| c.complete(settings.keep_sources))
+            .map(|(k, _)| k)
+            .collect();
+        if keys.is_empty() {
+            continue;
+        }
+        if let Some(mut stream) = open(p) {
+            stream.keys = keys;
+            return (stream, partials);
+        }
+    }
+    (Partial::none(), partials)
+}
 
 /// Runs the job.
 pub fn run(settings: &PseudolabelSettings) -> Result<PseudolabelReport, PseudolabelError> {
@@ -433,7 +636,13 @@ pub fn run(settings: &PseudolabelSettings) -> Result<PseudolabelReport, Pseudola
     }
 
     let n_targets = config.target_classes.len();
-    let mut writer = LogWriter::create(&settings.output)?;
+    let tag = job_tag(settings, &config, &hashes);
+    let (mut cache, partials) = if settings.resume && settings.export.is_none() {
+        load_partial(settings, &tag, &sources)
+    } else {
+        (Partial::none(), Vec::new())
+    };
+    let mut writer = LogWriter::create_tagged(&settings.output, &tag)?;
     let mut report = PseudolabelReport {
         pixel_counts: vec![0; n_targets + 1],
         ..PseudolabelReport::default()
@@ -485,6 +694,7 @@ pub fn run(settings: &PseudolabelSettings) -> Result<PseudolabelReport, Pseudola
         // Reading and writing on a thread of their own, so that it can yield to the models too.
         // The labels' receiver ends with the thread, so the stages end.
         let (reader, writer, report, globs) = (&mut reader, &mut writer, &mut report, &globs);
+        let cache = &mut cache;
         let out = scope
             .spawn(move || {
                 yield_to_models();
@@ -497,6 +707,7 @@ pub fn run(settings: &PseudolabelSettings) -> Result<PseudolabelReport, Pseudola
                     globs,
                     sources_ref,
                     report,
+                    cache,
                 )
             })
             .join()
@@ -562,6 +773,10 @@ pub fn run(settings: &PseudolabelSettings) -> Result<PseudolabelReport, Pseudola
     meta.insert("skipped_frames".into(), report.skipped.len().to_string());
     writer.metadata(&format!("ghlog.{}", settings.label_name), meta)?;
     report.output = writer.finish()?;
+    // What a killed run left is now part of a complete output.
+    for p in partials {
+        let _ = std::fs::remove_file(p);
+    }
     if let Some(dir) = &settings.export {
         write_export_manifest(dir, &report, settings, &config.target_classes)?;
     }
@@ -712,6 +927,7 @@ fn write_stage(
     globs: &[globset::GlobMatcher],
     sources: &[Source],
     report: &mut PseudolabelReport,
+    cache: &mut Partial,
 ) -> Result<(), PseudolabelError> {
     let mut schemas: HashMap<u16, (String, String)> = HashMap::new();
     let mut cameras: HashMap<u16, (String, ImageSchema)> = HashMap::new();
@@ -731,6 +947,7 @@ fn write_stage(
                 settings,
                 sources,
                 report,
+                cache,
             )?;
         }
         let Some(event) = reader.next_record()? else {
@@ -763,6 +980,17 @@ fn write_stage(
         if let Record::Message { header, data } = record {
             if let Some((topic, schema)) = cameras.get(&header.channel_id) {
                 let family = settings.encoding.unwrap_or(schema.family);
+                let key = (label_base(topic).to_string(), header.log_time, seq as u32);
+                if cache.keys.contains(&key) {
+                    // Done by the killed run: its labels are written at the same place.
+                    let c = CachedFrame {
+                        family: Some(family),
+                        ..CachedFrame::default()
+                    };
+                    waiting.push_back((seq, topic.clone(), header.log_time, Some(c)));
+                    seq += 1;
+                    continue;
+                }
                 let msg = ToDecode::Message {
                     seq,
                     topic: topic.clone(),
@@ -779,7 +1007,7 @@ fn write_stage(
                 }
                 // Its labels are written once IN_FLIGHT later frames are queued (or at the
                 // end): a fixed place whatever the threads' timing.
-                waiting.push_back((seq, topic.clone(), header.log_time));
+                waiting.push_back((seq, topic.clone(), header.log_time, None));
                 seq += 1;
             }
         }
@@ -794,12 +1022,14 @@ fn write_stage(
             settings,
             sources,
             report,
+            cache,
         )?;
     }
     Ok(())
 }
 
 /// Waits for the labels of the oldest waiting frame and writes them.
+#[allow(clippy::too_many_arguments)]
 fn write_labels(
     lab_rx: &Receiver<Labels>,
     waiting: &mut Waiting,
@@ -808,10 +1038,24 @@ fn write_labels(
     settings: &PseudolabelSettings,
     sources: &[Source],
     report: &mut PseudolabelReport,
+    cache: &mut Partial,
 ) -> Result<(), PseudolabelError> {
-    let Some((expected, topic, log_time)) = waiting.pop_front() else {
+    let Some((expected, topic, log_time, cached)) = waiting.pop_front() else {
         return Ok(());
     };
+    if let Some(marker) = cached {
+        let key = (label_base(&topic).to_string(), log_time, expected as u32);
+        let mut c = cache.take(&key).ok_or_else(|| {
+            PseudolabelError::Internal(format!(
+                "the partial output `{}` lost the labels of frame {expected}",
+                cache.path.as_deref().unwrap_or(Path::new("?")).display()
+            ))
+        })?;
+        c.family = marker.family;
+        return write_cached(
+            expected, &topic, log_time, c, writer, channels, settings, sources, report,
+        );
+    }
     let labels = lab_rx
         .recv()
         .map_err(|_| PseudolabelError::Internal("the pipeline stopped early".into()))?;
@@ -833,26 +1077,8 @@ fn write_labels(
         }
     };
     let f = &fl.frame;
-    let base = label_base(&f.topic).to_string();
-    if !channels.contains_key(&f.topic) {
-        let name = &settings.label_name;
-        let label =
-            writer.add_image_channel(&format!("{base}/{name}"), f.family, ImageKind::Raw)?;
-        let color =
-            writer.add_image_channel(&format!("{base}/{name}/color"), f.family, ImageKind::Raw)?;
-        let mut per_source = Vec::new();
-        if settings.keep_sources {
-            for s in sources {
-                per_source.push(writer.add_image_channel(
-                    &format!("{base}/source/{}", s.name),
-                    f.family,
-                    ImageKind::Raw,
-                )?);
-            }
-        }
-        channels.insert(f.topic.clone(), (label, color, per_source));
-    }
-    let (label_ch, color_ch, source_chs) = &channels[&f.topic];
+    let (label_ch, color_ch, source_chs) =
+        channels_for(&f.topic, f.family, writer, channels, settings, sources)?;
     let header = |channel_id: u16| MessageHeader {
         channel_id,
         sequence: f.seq as u32,
@@ -860,12 +1086,12 @@ fn write_labels(
         publish_time: f.publish_time,
     };
     writer.write(
-        &header(*label_ch),
+        &header(label_ch),
         &encode_image(f.family, &label_message(f, "mono8", &fl.fused, f.width)),
     )?;
     let overlay = crate::palette::overlay(&f.rgb, &fl.fused);
     writer.write(
-        &header(*color_ch),
+        &header(color_ch),
         &encode_image(f.family, &label_message(f, "rgb8", &overlay, f.width * 3)),
     )?;
     for (ch, pred) in source_chs.iter().zip(&fl.sources) {
@@ -887,6 +1113,90 @@ fn write_labels(
     if let Some(dir) = &settings.export {
         export_frame(dir, f, &fl.fused)?;
     }
+    Ok(())
+}
+
+/// The label channels of a camera topic, created at its first labelled frame.
+fn channels_for(
+    topic: &str,
+    family: Family,
+    writer: &mut LogWriter,
+    channels: &mut HashMap<String, (u16, u16, Vec<u16>)>,
+    settings: &PseudolabelSettings,
+    sources: &[Source],
+) -> Result<(u16, u16, Vec<u16>), PseudolabelError> {
+    if !channels.contains_key(topic) {
+        let base = label_base(topic).to_string();
+        let name = &settings.label_name;
+        let label = writer.add_image_channel(&format!("{base}/{name}"), family, ImageKind::Raw)?;
+        let color =
+            writer.add_image_channel(&format!("{base}/{name}/color"), family, ImageKind::Raw)?;
+        let mut per_source = Vec::new();
+        if settings.keep_sources {
+            for s in sources {
+                per_source.push(writer.add_image_channel(
+                    &format!("{base}/source/{}", s.name),
+                    family,
+                    ImageKind::Raw,
+                )?);
+            }
+        }
+        channels.insert(topic.to_string(), (label, color, per_source));
+    }
+    Ok(channels[topic].clone())
+}
+
+/// Writes a frame's label messages as a killed run wrote them, and counts them.
+#[allow(clippy::too_many_arguments)]
+fn write_cached(
+    seq: u64,
+    topic: &str,
+    log_time: u64,
+    c: CachedFrame,
+    writer: &mut LogWriter,
+    channels: &mut HashMap<String, (u16, u16, Vec<u16>)>,
+    settings: &PseudolabelSettings,
+    sources: &[Source],
+    report: &mut PseudolabelReport,
+) -> Result<(), PseudolabelError> {
+    let family = c
+        .family
+        .ok_or_else(|| PseudolabelError::Internal("cached frame without family".into()))?;
+    let (label_ch, color_ch, source_chs) =
+        channels_for(topic, family, writer, channels, settings, sources)?;
+    let header = |channel_id: u16| MessageHeader {
+        channel_id,
+        sequence: seq as u32,
+        log_time,
+        publish_time: c.publish_time,
+    };
+    let label = c.label.unwrap_or_default();
+    writer.write(&header(label_ch), &label)?;
+    writer.write(&header(color_ch), &c.color.unwrap_or_default())?;
+    for (ch, data) in source_chs.iter().zip(c.sources) {
+        writer.write(&header(*ch), &data.unwrap_or_default())?;
+    }
+    let schema = ImageSchema {
+        family,
+        kind: ImageKind::Raw,
+    };
+    let msg = decode_image(schema, &label)
+        .map_err(|e| PseudolabelError::Internal(format!("resumed label message: {e}")))?;
+    if let ImagePayload::Raw(raw) = &msg.payload {
+        let n = report.pixel_counts.len() - 1;
+        let (w, step) = (raw.width as usize, raw.step as usize);
+        for row in raw.data.chunks(step.max(1)).take(raw.height as usize) {
+            for &l in &row[..w.min(row.len())] {
+                report.pixel_counts[if usize::from(l) < n {
+                    usize::from(l)
+                } else {
+                    n
+                }] += 1;
+            }
+        }
+    }
+    *report.frames.entry(topic.to_string()).or_default() += 1;
+    report.resumed_frames += 1;
     Ok(())
 }
 

@@ -203,6 +203,10 @@ pub struct SegmentArgs {
     /// Replace an existing output file.
     #[arg(long)]
     pub overwrite: bool,
+    /// Pick up after the last complete frame of a killed run of the same job (its temporary
+    /// output beside `-o`) instead of starting over; always on with `--manifest`.
+    #[arg(long)]
+    pub resume: bool,
     /// Print the report as JSON on stdout.
     #[arg(long)]
     pub json: bool,
@@ -330,6 +334,10 @@ pub struct PseudolabelArgs {
     /// Replace an existing output file.
     #[arg(long)]
     pub overwrite: bool,
+    /// Pick up after the last complete frame of a killed run of the same job (its temporary
+    /// output beside `-o`) instead of starting over; always on with `--manifest`.
+    #[arg(long)]
+    pub resume: bool,
     /// Print the report as JSON on stdout.
     #[arg(long)]
     pub json: bool,

@@ -540,3 +540,81 @@ fn the_ray_driver_runs_a_manifest_with_retries_on_loopback() {
     let want: serde_json::Value = serde_json::from_slice(&ghlog(&a).stdout).unwrap();
     assert_eq!(report["score"], want);
 }
+
+#[test]
+fn a_killed_pseudolabel_run_resumes_after_its_last_complete_frame() {
+    if !runtime_available() {
+        return;
+    }
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path();
+    let log = dir.join("long.mcap");
+    let spec = LogSpec::new(Family::Ros2, FrameEncoding::Png)
+        .frames(300)
+        .size(640, 480);
+    write_log(&log, &spec).unwrap();
+    let models = s(&write_test_models(&dir.join("models")).unwrap());
+    let run = |out: &Path, extra: &[&str]| {
+        let mut a = vec![
+            "pseudolabel".to_string(),
+            s(&log),
+            "--models".into(),
+            models.clone(),
+            "--keep-sources".into(),
+            "-o".into(),
+            s(out),
+        ];
+        a.extend(extra.iter().map(|x| x.to_string()));
+        a
+    };
+    let whole = dir.join("whole.mcap");
+    let a = run(&whole, &[]);
+    ghlog(&a.iter().map(String::as_str).collect::<Vec<_>>());
+
+    // Killed once its temporary output holds a good part of the frames.
+    let out = dir.join("cut.mcap");
+    let mut child = Command::new(env!("CARGO_BIN_EXE_ghlog"))
+        .args(run(&out, &[]))
+        .current_dir(workspace())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    let partial_size = || -> u64 {
+        std::fs::read_dir(dir)
+            .unwrap()
+            .filter_map(|e| e.ok())
+            .filter(|e| {
+                let n = e.file_name().to_string_lossy().into_owned();
+                n.starts_with(".cut.mcap.") && n.ends_with(".tmp")
+            })
+            .map(|e| e.metadata().unwrap().len())
+            .max()
+            .unwrap_or(0)
+    };
+    let whole_size = std::fs::metadata(&whole).unwrap().len();
+    let started = Instant::now();
+    while partial_size() < whole_size / 3 {
+        assert!(
+            child.try_wait().unwrap().is_none(),
+            "finished before it was killed"
+        );
+        assert!(started.elapsed() < Duration::from_secs(120));
+        std::thread::sleep(Duration::from_millis(2));
+    }
+    child.kill().unwrap();
+    child.wait().unwrap();
+    assert!(!out.exists());
+    let r = run(&out, &["--resume", "--json"]);
+    let o = ghlog(&r.iter().map(String::as_str).collect::<Vec<_>>());
+    let report: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    let resumed = report["resumed_frames"].as_u64().unwrap();
+    eprintln!("resumed {resumed} of 300 frames");
+    assert!(resumed > 0 && resumed < 300, "{resumed}");
+    assert_eq!(report["frames"]["/camera/image_raw/compressed"], 300);
+    assert!(
+        std::fs::read(&out).unwrap() == std::fs::read(&whole).unwrap(),
+        "the resumed output differs from an uninterrupted run's"
+    );
+    // The partial is gone once the output is complete.
+    assert_eq!(partial_size(), 0);
+}

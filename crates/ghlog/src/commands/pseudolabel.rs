@@ -79,6 +79,7 @@ fn settings(
         overwrite: args.overwrite,
         config: None,
         label_name: "pseudolabel".into(),
+        resume: args.resume,
     })
 }
 
@@ -92,8 +93,9 @@ pub fn run(args: PseudolabelArgs) -> Result<Outcome, Hinted> {
         return run_shard("pseudolabel", &entries, |e| {
             let name = format!("{}.pseudo.mcap", stem(e));
             let mut s = settings(&args, e.path.clone(), Some(e.output.join(&name)))?;
-            // A killed shard leaves no record, so its output (if any) is redone.
+            // A killed shard leaves no record: its log is redone, from the last complete frame.
             s.overwrite = true;
+            s.resume = true;
             let (outcome, report) = execute(&s, false)?;
             Ok(LogResult {
                 warnings: matches!(outcome, Outcome::Warnings),

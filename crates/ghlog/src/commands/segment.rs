@@ -57,28 +57,30 @@ pub fn run(args: SegmentArgs) -> Result<Outcome, Hinted> {
         .file_name()
         .ok_or_else(|| anyhow::anyhow!("`{}` is not a file", args.model.display()))?;
     config.sources[0].model = file.into();
-    let settings = |input: PathBuf, output: PathBuf, overwrite: bool| PseudolabelSettings {
-        input,
-        output,
-        models: args.model.clone(),
-        topics: args.topics.clone(),
-        fusion: Fusion::Unanimity,
-        min_confidence: None,
-        keep_sources: false,
-        export: args.export.clone(),
-        encoding: args.encoding.map(family),
-        batch: args.batch as usize,
-        threads: args.threads,
-        ort_lib: args.ort_lib.clone(),
-        device,
-        overwrite,
-        config: Some(config.clone()),
-        label_name: "segmentation".into(),
-    };
+    let settings =
+        |input: PathBuf, output: PathBuf, overwrite: bool, resume: bool| PseudolabelSettings {
+            input,
+            output,
+            models: args.model.clone(),
+            topics: args.topics.clone(),
+            fusion: Fusion::Unanimity,
+            min_confidence: None,
+            keep_sources: false,
+            export: args.export.clone(),
+            encoding: args.encoding.map(family),
+            batch: args.batch as usize,
+            threads: args.threads,
+            ort_lib: args.ort_lib.clone(),
+            device,
+            overwrite,
+            config: Some(config.clone()),
+            label_name: "segmentation".into(),
+            resume,
+        };
     if let Some(entries) = entries {
         return run_shard("segment", &entries, |e| {
             let name = format!("{}.segment.mcap", stem(e));
-            let s = settings(e.path.clone(), e.output.join(&name), true);
+            let s = settings(e.path.clone(), e.output.join(&name), true, true);
             let (outcome, report) = execute(&s, false)?;
             Ok(LogResult {
                 warnings: matches!(outcome, Outcome::Warnings),
@@ -98,5 +100,8 @@ pub fn run(args: SegmentArgs) -> Result<Outcome, Hinted> {
             input.with_file_name(format!("{stem}.segment.mcap"))
         }
     };
-    run_settings(&settings(input, output, args.overwrite), args.json)
+    run_settings(
+        &settings(input, output, args.overwrite, args.resume),
+        args.json,
+    )
 }
