@@ -19,6 +19,7 @@ import json
 import os
 import secrets
 import shlex
+import shutil
 import subprocess
 import sys
 import tempfile
@@ -58,17 +59,20 @@ def main() -> int:
     manifest = a.manifest.resolve()
     work = (a.work or Path(tempfile.mkdtemp(prefix="ghlog-ray-"))).resolve()
     work.mkdir(parents=True, exist_ok=True)
+    # Ray's own folder: fresh per run (`ray stop` leaves a pointer to a dead cluster behind), and
+    # short, since its socket paths must fit in 107 bytes.
+    ray_dir = Path(tempfile.mkdtemp(prefix="ghlog-ray-"))
     if a.address is None:
         os.environ["RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER"] = "0"
         os.environ["RAY_USAGE_STATS_ENABLED"] = "0"
-        token = work / "auth-token"
+        token = ray_dir / "auth-token"
         token.write_text(secrets.token_hex(16))
         os.environ["RAY_AUTH_TOKEN_PATH"] = str(token)
     import ray  # noqa: E402  (after the environment is set)
 
     started = time.perf_counter()
     if a.address is None:
-        ray.init(_temp_dir=str(Path(tempfile.mkdtemp(prefix="r", dir=work))),
+        ray.init(_temp_dir=str(ray_dir),
                  _node_ip_address="127.0.0.1", include_dashboard=False,
                  num_cpus=a.num_cpus, log_to_driver=False)
     else:
@@ -136,6 +140,7 @@ def main() -> int:
                                 capture_output=True, text=True)
         report["score"] = json.loads(merged.stdout)
     ray.shutdown()
+    shutil.rmtree(ray_dir, ignore_errors=True)
     report["seconds"] = time.perf_counter() - started
     json.dump(report, report_out, indent=2)
     report_out.write("\n")
