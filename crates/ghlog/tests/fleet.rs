@@ -9,37 +9,17 @@
 // Test helpers outside #[test] fns: a failed unwrap is a failed test.
 #![allow(clippy::unwrap_used)]
 
+mod common;
+
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 use std::time::{Duration, Instant};
 
+use common::{runtime_available, s, workspace};
 use ghlog_fixtures::models::write_test_models;
 use ghlog_fixtures::{write_labels, write_log, FrameEncoding, LogSpec};
 use ghlog_mcap::image_msg::Family;
-
-fn workspace() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("../..")
-        .canonicalize()
-        .unwrap()
-}
-
-fn runtime_available() -> bool {
-    let lib = std::env::var_os("ORT_DYLIB_PATH")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| workspace().join(ghlog_infer::runtime::WHEEL_LIB));
-    if lib.is_file() {
-        return true;
-    }
-    assert!(
-        std::env::var("GHLOG_REQUIRE_INTEROP").as_deref() != Ok("1"),
-        "no ONNX Runtime at {}",
-        lib.display()
-    );
-    eprintln!("SKIPPED: no ONNX Runtime at {}", lib.display());
-    false
-}
 
 fn ghlog_raw(args: &[&str], env: &[(&str, &str)]) -> Output {
     let mut c = Command::new(env!("CARGO_BIN_EXE_ghlog"));
@@ -70,10 +50,6 @@ fn ghlog(args: &[&str]) -> Output {
         String::from_utf8_lossy(&o.stderr)
     );
     o
-}
-
-fn s(p: &Path) -> String {
-    p.to_str().unwrap().to_string()
 }
 
 /// `n` generated logs `logs/logK.mcap` with their hand labels `labels/logK/`, and the models.

@@ -6,40 +6,17 @@
 // Test helpers outside #[test] fns: a failed unwrap is a failed test.
 #![allow(clippy::unwrap_used)]
 
+mod common;
+
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
+use common::{runtime_available, workspace};
 use ghlog_fixtures::models::{test_models, write_test_models};
 use ghlog_fixtures::{write_log, FrameEncoding, LogSpec};
 use ghlog_mcap::image_msg::{classify, decode_image, Family, ImagePayload};
 use ghlog_mcap::read::{LogSet, ReadEvent, ReadFilter};
-
-fn workspace() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("../..")
-        .canonicalize()
-        .unwrap()
-}
-
-fn runtime_available() -> bool {
-    let lib = std::env::var_os("ORT_DYLIB_PATH")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| workspace().join(ghlog_infer::runtime::WHEEL_LIB));
-    if lib.is_file() {
-        return true;
-    }
-    assert!(
-        std::env::var("GHLOG_REQUIRE_INTEROP").as_deref() != Ok("1"),
-        "no ONNX Runtime at {}",
-        lib.display()
-    );
-    eprintln!(
-        "SKIPPED: no ONNX Runtime at {} (run scripts/setup.sh)",
-        lib.display()
-    );
-    false
-}
 
 fn ghlog(args: &[&str]) -> Output {
     Command::new(env!("CARGO_BIN_EXE_ghlog"))

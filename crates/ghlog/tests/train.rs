@@ -8,39 +8,16 @@
 // Test helpers outside #[test] fns: a failed unwrap is a failed test.
 #![allow(clippy::unwrap_used)]
 
+mod common;
+
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 use std::time::{Duration, Instant};
 
+use common::{runtime_available, s, workspace};
 use ghlog_fixtures::models::write_test_models;
 use ghlog_fixtures::{write_labels, write_log, FrameEncoding, LogSpec};
 use ghlog_mcap::image_msg::Family;
-
-fn workspace() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR"))
-        .join("../..")
-        .canonicalize()
-        .unwrap()
-}
-
-fn runtime_available() -> bool {
-    let lib = std::env::var_os("ORT_DYLIB_PATH")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| workspace().join(ghlog_infer::runtime::WHEEL_LIB));
-    if lib.is_file() {
-        return true;
-    }
-    assert!(
-        std::env::var("GHLOG_REQUIRE_INTEROP").as_deref() != Ok("1"),
-        "no ONNX Runtime at {}",
-        lib.display()
-    );
-    eprintln!(
-        "SKIPPED: no ONNX Runtime at {} (run scripts/setup.sh)",
-        lib.display()
-    );
-    false
-}
 
 fn ghlog(args: &[&str]) -> Output {
     let out = Command::new(env!("CARGO_BIN_EXE_ghlog"))
@@ -55,10 +32,6 @@ fn ghlog(args: &[&str]) -> Output {
         String::from_utf8_lossy(&out.stderr)
     );
     out
-}
-
-fn s(p: &Path) -> String {
-    p.to_str().unwrap().to_string()
 }
 
 /// A generated log, its hand labels and the pseudo-label dataset of the three test models.
