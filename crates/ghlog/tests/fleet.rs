@@ -93,6 +93,45 @@ fn outputs(dir: &Path) -> BTreeMap<String, Vec<u8>> {
     out
 }
 
+/// `v` has the properties `schemas/NAME` requires, and no others (the schemas say
+/// `additionalProperties: false`), recursively through `items` of arrays of objects.
+fn conforms(name: &str, v: &serde_json::Value) {
+    let schema: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(workspace().join("schemas").join(name)).unwrap(),
+    )
+    .unwrap();
+    check_object(name, &schema, v);
+}
+
+fn check_object(name: &str, schema: &serde_json::Value, v: &serde_json::Value) {
+    let props = schema["properties"].as_object().unwrap();
+    let obj = v
+        .as_object()
+        .unwrap_or_else(|| panic!("{name}: not an object: {v}"));
+    for r in schema["required"].as_array().unwrap() {
+        assert!(
+            obj.contains_key(r.as_str().unwrap()),
+            "{name}: no `{r}` in {v}"
+        );
+    }
+    for (k, val) in obj {
+        let p = props
+            .get(k)
+            .unwrap_or_else(|| panic!("{name}: `{k}` is not in the schema"));
+        if let Some(items) = p.get("items").filter(|i| i.get("properties").is_some()) {
+            for item in val.as_array().unwrap() {
+                check_object(name, items, item);
+            }
+        }
+        if let Some(allowed) = p.get("enum") {
+            assert!(
+                allowed.as_array().unwrap().contains(val),
+                "{name}: `{k}` = {val}"
+            );
+        }
+    }
+}
+
 fn records(stdout: &[u8]) -> Vec<serde_json::Value> {
     String::from_utf8_lossy(stdout)
         .lines()
@@ -239,6 +278,10 @@ fn shards_killed_rerun_and_duplicated_equal_a_single_process_run() {
     )
     .unwrap();
     assert_eq!(rec["status"], "ok");
+    conforms("result-record.schema.json", &rec);
+    for l in &lines {
+        conforms("plan-line.schema.json", l);
+    }
     assert_eq!(rec["report"]["pixel_counts"].as_array().unwrap().len(), 4);
     assert_eq!(rec["outputs"][0], "log1.pseudo.mcap");
 
@@ -272,6 +315,11 @@ fn shards_killed_rerun_and_duplicated_equal_a_single_process_run() {
         let a: Vec<&str> = a.iter().map(String::as_str).collect();
         serde_json::from_slice(&ghlog(&a).stdout).unwrap()
     };
+    for p in &partials {
+        let v: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(p).unwrap()).unwrap();
+        conforms("score-partial.schema.json", &v);
+    }
     let all = merge(&partials, None);
     let reversed: Vec<String> = partials.iter().rev().cloned().collect();
     assert_eq!(all, merge(&reversed, None));
@@ -337,6 +385,7 @@ fn exit_codes_tell_bad_input_from_retryable_failures_and_engines_set_the_index()
     let recs = records(&o.stdout);
     assert_eq!(recs.len(), 3);
     let broken = recs.iter().find(|r| r["status"] == "failed").unwrap();
+    conforms("result-record.schema.json", broken);
     assert_eq!(broken["failure"], "bad-input");
     assert!(
         broken["error"].as_str().unwrap().contains("broken.mcap"),
