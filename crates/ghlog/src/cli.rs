@@ -104,6 +104,13 @@ pub struct TrainArgs {
     /// Training input size `WxH` (multiples of 32).
     #[arg(long, value_name = "WxH", default_value = "480x256")]
     pub input: String,
+    /// Input normalisation mean of `pixel / 255`, RGB (default ImageNet's, as the ESPNetv2
+    /// checkpoints of `../shared/models` were trained with).
+    #[arg(long, value_name = "R,G,B", value_delimiter = ',', num_args = 3)]
+    pub mean: Option<Vec<f32>>,
+    /// Input normalisation std, RGB (default ImageNet's).
+    #[arg(long, value_name = "R,G,B", value_delimiter = ',', num_args = 3)]
+    pub std: Option<Vec<f32>>,
     /// Rounds.
     #[arg(long, default_value_t = 10)]
     pub rounds: usize,

@@ -35,6 +35,21 @@ fn options(args: &TrainArgs) -> Result<TrainOptions, Hinted> {
             args.zoom_max
         )));
     }
+    let three = |name: &str, v: &Option<Vec<f32>>, default: [f32; 3]| -> Result<[f32; 3], Hinted> {
+        match v.as_deref() {
+            None => Ok(default),
+            Some([a, b, c]) if [a, b, c].iter().all(|x| x.is_finite()) => Ok([*a, *b, *c]),
+            Some(other) => Err(Hinted::usage(anyhow!(
+                "`--{name}` needs three numbers R,G,B, got {other:?}"
+            ))),
+        }
+    };
+    let defaults = TrainOptions::default();
+    let mean = three("mean", &args.mean, defaults.mean)?;
+    let std = three("std", &args.std, defaults.std)?;
+    if std.iter().any(|x| *x <= 0.0) {
+        return Err(Hinted::usage(anyhow!("`--std` values must be positive")));
+    }
     if !(args.lr > 0.0 && args.lr.is_finite()) {
         return Err(Hinted::usage(anyhow!(
             "`--lr {}` must be positive",
@@ -68,7 +83,8 @@ fn options(args: &TrainArgs) -> Result<TrainOptions, Hinted> {
             flip: !args.no_flip,
             zoom_max: args.zoom_max,
         },
-        ..TrainOptions::default()
+        mean,
+        std,
     })
 }
 
