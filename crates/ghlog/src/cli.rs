@@ -106,10 +106,10 @@ pub struct TrainArgs {
     pub input: String,
     /// Input normalisation mean of `pixel / 255`, RGB (default ImageNet's, as the ESPNetv2
     /// checkpoints of `../shared/models` were trained with).
-    #[arg(long, value_name = "R,G,B", value_delimiter = ',', num_args = 3)]
+    #[arg(long, value_name = "R,G,B", value_delimiter = ',')]
     pub mean: Option<Vec<f32>>,
     /// Input normalisation std, RGB (default ImageNet's).
-    #[arg(long, value_name = "R,G,B", value_delimiter = ',', num_args = 3)]
+    #[arg(long, value_name = "R,G,B", value_delimiter = ',')]
     pub std: Option<Vec<f32>>,
     /// Rounds.
     #[arg(long, default_value_t = 10)]
