@@ -39,6 +39,40 @@ pub enum WriteError {
     ChannelIdTaken(u16),
 }
 
+/// Label-channel topic base for a camera topic: `/camera/image_raw/compressed` ->
+/// `/camera/image_raw` (the labels go to `<base>/pseudolabel`, `<base>/segmentation`, ...).
+pub fn label_base(topic: &str) -> &str {
+    topic.strip_suffix("/compressed").unwrap_or(topic)
+}
+
+/// A topic as a file-name part of a training sample: `/camera/image_raw/compressed` ->
+/// `camera_image_raw_compressed` (samples are `<slug>_<log_time_ns>`).
+pub fn sample_slug(topic: &str) -> String {
+    topic
+        .trim_matches('/')
+        .chars()
+        .map(|c| {
+            if c.is_ascii_alphanumeric() || c == '-' {
+                c
+            } else {
+                '_'
+            }
+        })
+        .collect()
+}
+
+/// Writes a file whole or not at all: through `.<name>.<pid>.tmp` beside it, then a rename
+/// (two processes writing the same file never share a temporary file).
+pub fn write_atomic(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
+    let name = path
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    let tmp = path.with_file_name(format!(".{name}.{}.tmp", std::process::id()));
+    fs_err::write(&tmp, bytes)?;
+    fs_err::rename(&tmp, path)
+}
+
 /// Temporary files that runs of the job `tag` left for `dest` (killed before their rename),
 /// largest first: those whose writer is gone (their lock is free), never a file another run is
 /// still writing.

@@ -145,11 +145,7 @@ pub struct PseudolabelReport {
     pub resumed_frames: u64,
 }
 
-/// Label-channel topic base for a camera topic: `/camera/image_raw/compressed` ->
-/// `/camera/image_raw`.
-pub fn label_base(topic: &str) -> &str {
-    topic.strip_suffix("/compressed").unwrap_or(topic)
-}
+pub use ghlog_mcap::write::label_base;
 
 struct Frame {
     seq: u64,
@@ -514,6 +510,7 @@ fn job_tag(
         "encoding": settings.encoding.map(|f| f.as_str()),
         "topics": settings.topics,
         "batch": settings.batch,
+        "device": format!("{:?}", settings.device),
         "label_name": settings.label_name,
         "version": env!("CARGO_PKG_VERSION"),
     });
@@ -1100,16 +1097,7 @@ fn write_labels(
             &encode_image(f.family, &label_message(f, "mono8", pred, f.width)),
         )?;
     }
-    let n = report.pixel_counts.len() - 1;
-    for &l in &fl.fused {
-        let i = if usize::from(l) < n {
-            usize::from(l)
-        } else {
-            n
-        };
-        report.pixel_counts[i] += 1;
-    }
-    *report.frames.entry(f.topic.clone()).or_default() += 1;
+    count_labels(report, &f.topic, &fl.fused);
     if let Some(dir) = &settings.export {
         export_frame(dir, f, &fl.fused)?;
     }
@@ -1144,6 +1132,15 @@ fn channels_for(
         channels.insert(topic.to_string(), (label, color, per_source));
     }
     Ok(channels[topic].clone())
+}
+
+/// Counts a frame's fused labels per target class (then unlabelled) and the frame.
+fn count_labels(report: &mut PseudolabelReport, topic: &str, fused: &[u8]) {
+    let n = report.pixel_counts.len() - 1;
+    for &l in fused {
+        report.pixel_counts[usize::from(l).min(n)] += 1;
+    }
+    *report.frames.entry(topic.to_string()).or_default() += 1;
 }
 
 /// Writes a frame's label messages as a killed run wrote them, and counts them.
@@ -1182,40 +1179,29 @@ fn write_cached(
     };
     let msg = decode_image(schema, &label)
         .map_err(|e| PseudolabelError::Internal(format!("resumed label message: {e}")))?;
-    if let ImagePayload::Raw(raw) = &msg.payload {
-        let n = report.pixel_counts.len() - 1;
-        let (w, step) = (raw.width as usize, raw.step as usize);
-        for row in raw.data.chunks(step.max(1)).take(raw.height as usize) {
-            for &l in &row[..w.min(row.len())] {
-                report.pixel_counts[if usize::from(l) < n {
-                    usize::from(l)
-                } else {
-                    n
-                }] += 1;
-            }
-        }
-    }
-    *report.frames.entry(topic.to_string()).or_default() += 1;
+    let ImagePayload::Raw(raw) = &msg.payload else {
+        return Err(PseudolabelError::Internal(
+            "resumed label message is not a raw image".into(),
+        ));
+    };
+    let (w, step) = (raw.width as usize, raw.step as usize);
+    let ids: Vec<u8> = raw
+        .data
+        .chunks(step.max(1))
+        .take(raw.height as usize)
+        .flat_map(|row| row[..w.min(row.len())].iter().copied())
+        .collect();
+    count_labels(report, topic, &ids);
     report.resumed_frames += 1;
     Ok(())
 }
 
 fn export_name(f: &Frame) -> String {
-    format!("{}_{}", crate_slug(&f.topic), f.log_time)
-}
-
-fn crate_slug(topic: &str) -> String {
-    topic
-        .trim_matches('/')
-        .chars()
-        .map(|c| {
-            if c.is_ascii_alphanumeric() || c == '-' {
-                c
-            } else {
-                '_'
-            }
-        })
-        .collect()
+    format!(
+        "{}_{}",
+        ghlog_mcap::write::sample_slug(&f.topic),
+        f.log_time
+    )
 }
 
 fn save_atomic(path: &Path, img: image::DynamicImage) -> Result<(), PseudolabelError> {

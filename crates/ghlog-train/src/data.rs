@@ -10,8 +10,9 @@ use std::sync::Arc;
 use ghlog_infer::config::InputSpec;
 use ghlog_infer::process::preprocess;
 use ghlog_mcap::frame::{decode_compressed, decode_raw};
-use ghlog_mcap::image_msg::{classify, decode_image, ImagePayload};
+use ghlog_mcap::image_msg::{classify, decode_image, ImagePayload, ImageSchema};
 use ghlog_mcap::read::{LogFile, LogSet, ReadEvent, ReadFilter};
+use ghlog_mcap::write::{label_base, sample_slug};
 
 use crate::rng::Rng;
 
@@ -236,25 +237,6 @@ fn load_export(dir: &Path) -> Result<Dataset, DataError> {
     })
 }
 
-fn slug(topic: &str) -> String {
-    topic
-        .trim_matches('/')
-        .chars()
-        .map(|c| {
-            if c.is_ascii_alphanumeric() || c == '-' {
-                c
-            } else {
-                '_'
-            }
-        })
-        .collect()
-}
-
-/// Camera topic -> label topic base (`/cam/image_raw/compressed` -> `/cam/image_raw`).
-fn label_base(topic: &str) -> &str {
-    topic.strip_suffix("/compressed").unwrap_or(topic)
-}
-
 fn load_mcap(path: &Path) -> Result<Dataset, DataError> {
     let classes = LogFile::open(path)
         .and_then(|f| f.metadata("ghlog.pseudolabel"))
@@ -280,7 +262,8 @@ fn load_mcap(path: &Path) -> Result<Dataset, DataError> {
         ..ReadFilter::default()
     };
     // Camera messages by (label base, log time); label messages by (their base, log time).
-    let mut cameras: BTreeMap<(String, u64), (String, RgbFrame)> = BTreeMap::new();
+    // Camera messages are kept as read and decoded only once paired with a label.
+    let mut cameras: BTreeMap<(String, u64), (String, ImageSchema, Vec<u8>)> = BTreeMap::new();
     let mut labels: BTreeMap<(String, u64), LabelGrid> = BTreeMap::new();
     for ev in set.read(&filter).map_err(|e| data_err(path, e))? {
         let m = match ev.map_err(|e| data_err(path, e))? {
@@ -321,23 +304,9 @@ fn load_mcap(path: &Path) -> Result<Dataset, DataError> {
         {
             continue;
         }
-        let msg = decode_image(schema, &m.data).map_err(|e| bad(e.to_string()))?;
-        let img = match &msg.payload {
-            ImagePayload::Raw(raw) => decode_raw(raw),
-            ImagePayload::Compressed { format, data } => decode_compressed(data, format),
-        }
-        .map_err(|e| bad(e.to_string()))?
-        .to_rgb8();
         cameras.insert(
             (label_base(&topic).to_string(), m.log_time),
-            (
-                topic.clone(),
-                RgbFrame {
-                    width: img.width(),
-                    height: img.height(),
-                    data: img.into_raw(),
-                },
-            ),
+            (topic.clone(), schema, m.data),
         );
     }
     if labels.is_empty() {
@@ -348,14 +317,31 @@ fn load_mcap(path: &Path) -> Result<Dataset, DataError> {
     }
     let mut samples = Vec::new();
     for ((base, t), label) in labels {
-        if let Some((topic, image)) = cameras.remove(&(base, t)) {
-            samples.push(Sample {
-                name: format!("{}_{t}", slug(&topic)),
-                log_time_ns: t,
-                image,
-                label,
-            });
+        let Some((topic, schema, bytes)) = cameras.remove(&(base, t)) else {
+            continue;
+        };
+        let bad = |reason: String| DataError {
+            path: path.to_path_buf(),
+            at: Some(t),
+            reason: format!("topic `{topic}`: {reason}"),
+        };
+        let msg = decode_image(schema, &bytes).map_err(|e| bad(e.to_string()))?;
+        let img = match &msg.payload {
+            ImagePayload::Raw(raw) => decode_raw(raw),
+            ImagePayload::Compressed { format, data } => decode_compressed(data, format),
         }
+        .map_err(|e| bad(e.to_string()))?
+        .to_rgb8();
+        samples.push(Sample {
+            name: format!("{}_{t}", sample_slug(&topic)),
+            log_time_ns: t,
+            image: RgbFrame {
+                width: img.width(),
+                height: img.height(),
+                data: img.into_raw(),
+            },
+            label,
+        });
     }
     samples.sort_by(|a, b| a.name.cmp(&b.name));
     Ok(Dataset {

@@ -296,12 +296,7 @@ pub fn import(
     })
 }
 
-/// Writes a file through a temporary sibling and a rename.
+/// Writes a file through a temporary sibling and a rename (`ghlog_mcap::write::write_atomic`).
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), ModelError> {
-    let name = path
-        .file_name()
-        .ok_or_else(|| ModelError::Io(format!("{}: not a file name", path.display())))?;
-    let tmp = path.with_file_name(format!(".{}.tmp", name.to_string_lossy()));
-    fs_err::write(&tmp, bytes).map_err(|e| ModelError::Io(e.to_string()))?;
-    fs_err::rename(&tmp, path).map_err(|e| ModelError::Io(e.to_string()))
+    ghlog_mcap::write::write_atomic(path, bytes).map_err(|e| ModelError::Io(e.to_string()))
 }

@@ -98,11 +98,6 @@ impl Weights {
         self
     }
 
-    /// Whether this is a partial load.
-    pub fn is_partial(&self) -> bool {
-        self.fresh.is_some()
-    }
-
     /// The values of `key` if they are to be loaded: strictly (an error when missing or of
     /// another shape), or, for a partial load, `None` when the layer stays fresh.
     pub fn take_opt(&self, key: &str, shape: &[usize]) -> Result<Option<Vec<f32>>, ModelError> {

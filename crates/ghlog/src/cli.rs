@@ -192,31 +192,8 @@ pub struct SegmentArgs {
     /// Also write the frames and label PNGs to DIR (as `ghlog pseudolabel --export`).
     #[arg(long, value_name = "DIR")]
     pub export: Option<PathBuf>,
-    /// Message family of the label channels (default: the camera's).
-    #[arg(long, value_enum)]
-    pub encoding: Option<EncodingArg>,
-    /// Frames per inference batch.
-    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u32).range(1..=256))]
-    pub batch: u32,
-    /// ONNX Runtime threads (0: one per core).
-    #[arg(long, default_value_t = 0)]
-    pub threads: usize,
-    /// The ONNX Runtime library (default: `ORT_DYLIB_PATH`, else the wheel in `.ort/`).
-    #[arg(long, value_name = "PATH")]
-    pub ort_lib: Option<PathBuf>,
-    /// Execution provider.
-    #[arg(long, value_enum, default_value_t = DeviceArg::Cpu)]
-    pub device: DeviceArg,
-    /// Replace an existing output file.
-    #[arg(long)]
-    pub overwrite: bool,
-    /// Pick up after the last complete frame of a killed run of the same job (its temporary
-    /// output beside `-o`) instead of starting over; always on with `--manifest`.
-    #[arg(long)]
-    pub resume: bool,
-    /// Print the report as JSON on stdout.
-    #[arg(long)]
-    pub json: bool,
+    #[command(flatten)]
+    pub run: PipelineArgs,
 }
 
 #[derive(Subcommand)]
@@ -295,6 +272,36 @@ pub enum DeviceArg {
     Cuda,
 }
 
+/// The pipeline's options, shared by `pseudolabel` and `segment`.
+#[derive(Args)]
+pub struct PipelineArgs {
+    /// Message family of the label channels (default: the camera's).
+    #[arg(long, value_enum)]
+    pub encoding: Option<EncodingArg>,
+    /// Frames per inference batch.
+    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u32).range(1..=256))]
+    pub batch: u32,
+    /// ONNX Runtime threads (0: one per core).
+    #[arg(long, default_value_t = 0)]
+    pub threads: usize,
+    /// The ONNX Runtime library (default: `ORT_DYLIB_PATH`, else the wheel in `.ort/`).
+    #[arg(long, value_name = "PATH")]
+    pub ort_lib: Option<PathBuf>,
+    /// Execution provider.
+    #[arg(long, value_enum, default_value_t = DeviceArg::Cpu)]
+    pub device: DeviceArg,
+    /// Replace an existing output file.
+    #[arg(long)]
+    pub overwrite: bool,
+    /// Pick up after the last complete frame of a killed run of the same job (its temporary
+    /// output beside `-o`) instead of starting over; always on with `--manifest`.
+    #[arg(long)]
+    pub resume: bool,
+    /// Print the report as JSON on stdout.
+    #[arg(long)]
+    pub json: bool,
+}
+
 #[derive(Args)]
 pub struct PseudolabelArgs {
     /// The input log (never modified).
@@ -323,31 +330,8 @@ pub struct PseudolabelArgs {
     /// Also write the training dataset (frames, pseudo-label PNGs, manifest) to DIR.
     #[arg(long, value_name = "DIR")]
     pub export: Option<PathBuf>,
-    /// Message family of the label channels (default: the camera's).
-    #[arg(long, value_enum)]
-    pub encoding: Option<EncodingArg>,
-    /// Frames per inference batch.
-    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u32).range(1..=256))]
-    pub batch: u32,
-    /// ONNX Runtime threads (0: one per core).
-    #[arg(long, default_value_t = 0)]
-    pub threads: usize,
-    /// The ONNX Runtime library (default: `ORT_DYLIB_PATH`, else the wheel in `.ort/`).
-    #[arg(long, value_name = "PATH")]
-    pub ort_lib: Option<PathBuf>,
-    /// Execution provider.
-    #[arg(long, value_enum, default_value_t = DeviceArg::Cpu)]
-    pub device: DeviceArg,
-    /// Replace an existing output file.
-    #[arg(long)]
-    pub overwrite: bool,
-    /// Pick up after the last complete frame of a killed run of the same job (its temporary
-    /// output beside `-o`) instead of starting over; always on with `--manifest`.
-    #[arg(long)]
-    pub resume: bool,
-    /// Print the report as JSON on stdout.
-    #[arg(long)]
-    pub json: bool,
+    #[command(flatten)]
+    pub run: PipelineArgs,
 }
 
 #[derive(Args)]

@@ -258,9 +258,11 @@ fn shards_killed_rerun_and_duplicated_equal_a_single_process_run() {
     assert_eq!(recs.len(), 3);
     let skipped = recs.iter().filter(|r| r["status"] == "skipped").count();
     assert_eq!(skipped, done_at_kill, "{recs:?}");
-    if still_running {
-        assert!(done_at_kill < 3);
-    }
+    // The kill hit a running shard with logs left, or the test shows nothing.
+    assert!(
+        still_running && done_at_kill < 3,
+        "shard 1 ended before it was killed"
+    );
     assert_eq!(records_done(&dir.join("sharded")), 6);
     // Byte for byte the single-process outputs.
     let (x, y) = (outputs(&dir.join("single")), outputs(&dir.join("sharded")));

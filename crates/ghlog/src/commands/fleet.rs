@@ -13,6 +13,8 @@ use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use sha2::Digest as _;
 
+use ghlog_mcap::write::write_atomic;
+
 use crate::cli::{PlanArgs, ShardArgs};
 use crate::{Hinted, Outcome};
 
@@ -69,16 +71,6 @@ fn sha256_file(path: &Path) -> std::io::Result<String> {
     Ok(h.finalize().iter().map(|b| format!("{b:02x}")).collect())
 }
 
-fn write_atomic(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
-    let name = path
-        .file_name()
-        .map(|n| n.to_string_lossy().into_owned())
-        .unwrap_or_default();
-    let tmp = path.with_file_name(format!(".{name}.{}.tmp", std::process::id()));
-    fs_err::write(&tmp, bytes)?;
-    fs_err::rename(&tmp, path)
-}
-
 /// `ghlog plan`.
 pub fn plan(args: PlanArgs) -> Result<Outcome, Hinted> {
     let mut files = Vec::new();
@@ -114,10 +106,7 @@ pub fn plan(args: PlanArgs) -> Result<Outcome, Hinted> {
     let mut lines = String::new();
     let mut used = std::collections::BTreeSet::new();
     for (i, (f, (size, sha))) in files.iter().zip(digests).enumerate() {
-        let stem = f
-            .file_stem()
-            .map(|s| s.to_string_lossy().into_owned())
-            .unwrap_or_else(|| "log".into());
+        let stem = file_stem(f);
         // The same stem twice (two directories' `run.mcap`) still gets two directories.
         let mut name = format!("{stem}-{}", &sha[..12]);
         if !used.insert(name.clone()) {
@@ -408,10 +397,19 @@ pub fn run_shard(
     })
 }
 
-/// The file stem of an entry's log.
-pub fn stem(e: &Entry) -> String {
-    e.path
-        .file_stem()
+/// The file stem of a log (`log` for a path without one).
+pub fn file_stem(path: &Path) -> String {
+    path.file_stem()
         .map(|s| s.to_string_lossy().into_owned())
         .unwrap_or_else(|| "log".into())
+}
+
+/// The file stem of an entry's log.
+pub fn stem(e: &Entry) -> String {
+    file_stem(&e.path)
+}
+
+/// `<input stem>.<suffix>.mcap` beside the input: the default output of a single-log run.
+pub fn beside(input: &Path, suffix: &str) -> PathBuf {
+    input.with_file_name(format!("{}.{suffix}.mcap", file_stem(input)))
 }

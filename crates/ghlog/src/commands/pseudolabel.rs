@@ -8,7 +8,7 @@ use ghlog_pseudolabel::job::{run as run_job, PseudolabelError, PseudolabelSettin
 use std::path::PathBuf;
 
 use crate::cli::{DeviceArg, EncodingArg, FusionArg, PseudolabelArgs};
-use crate::commands::fleet::{run_shard, shard, stem, LogResult};
+use crate::commands::fleet::{beside, run_shard, shard, stem, LogResult};
 use crate::{Hinted, Outcome};
 
 pub fn device(arg: DeviceArg) -> Result<Device, Hinted> {
@@ -40,7 +40,7 @@ fn settings(
     input: PathBuf,
     out: Option<PathBuf>,
 ) -> Result<PseudolabelSettings, Hinted> {
-    let device = device(args.device)?;
+    let device = device(args.run.device)?;
     if let Some(t) = args.min_confidence {
         if !(0.0..=1.0).contains(&t) {
             return Err(Hinted::usage(anyhow::anyhow!(
@@ -50,13 +50,7 @@ fn settings(
     }
     let output = match out {
         Some(o) => o,
-        None => {
-            let stem = input
-                .file_stem()
-                .map(|s| s.to_string_lossy().into_owned())
-                .unwrap_or_else(|| "log".into());
-            input.with_file_name(format!("{stem}.pseudo.mcap"))
-        }
+        None => beside(&input, "pseudo"),
     };
     Ok(PseudolabelSettings {
         input,
@@ -71,15 +65,15 @@ fn settings(
         min_confidence: args.min_confidence,
         keep_sources: args.keep_sources,
         export: args.export.clone(),
-        encoding: args.encoding.map(family),
-        batch: args.batch as usize,
-        threads: args.threads,
-        ort_lib: args.ort_lib.clone(),
+        encoding: args.run.encoding.map(family),
+        batch: args.run.batch as usize,
+        threads: args.run.threads,
+        ort_lib: args.run.ort_lib.clone(),
         device,
-        overwrite: args.overwrite,
+        overwrite: args.run.overwrite,
         config: None,
         label_name: "pseudolabel".into(),
-        resume: args.resume,
+        resume: args.run.resume,
     })
 }
 
@@ -106,7 +100,7 @@ pub fn run(args: PseudolabelArgs) -> Result<Outcome, Hinted> {
     }
     let input = args.log.clone().unwrap_or_default();
     let settings = settings(&args, input, args.out.clone())?;
-    run_settings(&settings, args.json)
+    run_settings(&settings, args.run.json)
 }
 
 /// Runs a pseudolabel job (also `ghlog segment`'s) and prints its report.

@@ -10,7 +10,7 @@ use ghlog_train::train::MODELS_CONFIG_KEY;
 use crate::cli::SegmentArgs;
 use std::path::PathBuf;
 
-use crate::commands::fleet::{run_shard, shard, stem, LogResult};
+use crate::commands::fleet::{beside, run_shard, shard, stem, LogResult};
 use crate::commands::pseudolabel::{device, execute, family, run_settings};
 use crate::{Hinted, Outcome};
 
@@ -21,8 +21,8 @@ pub fn run(args: SegmentArgs) -> Result<Outcome, Hinted> {
             "with `--manifest`, outputs go to each log's manifest directory: drop the log, `-o` and `--export`"
         )));
     }
-    let device = device(args.device)?;
-    init_runtime(args.ort_lib.as_deref(), args.threads).map_err(|e| {
+    let device = device(args.run.device)?;
+    init_runtime(args.run.ort_lib.as_deref(), args.run.threads).map_err(|e| {
         Hinted::with_hint(
             e,
             "run `bash scripts/setup.sh` (it installs the onnxruntime wheel into `.ort/`), or pass `--ort-lib PATH` / set `ORT_DYLIB_PATH`",
@@ -67,10 +67,10 @@ pub fn run(args: SegmentArgs) -> Result<Outcome, Hinted> {
             min_confidence: None,
             keep_sources: false,
             export: args.export.clone(),
-            encoding: args.encoding.map(family),
-            batch: args.batch as usize,
-            threads: args.threads,
-            ort_lib: args.ort_lib.clone(),
+            encoding: args.run.encoding.map(family),
+            batch: args.run.batch as usize,
+            threads: args.run.threads,
+            ort_lib: args.run.ort_lib.clone(),
             device,
             overwrite,
             config: Some(config.clone()),
@@ -92,16 +92,10 @@ pub fn run(args: SegmentArgs) -> Result<Outcome, Hinted> {
     let input = args.log.clone().unwrap_or_default();
     let output = match &args.out {
         Some(o) => o.clone(),
-        None => {
-            let stem = input
-                .file_stem()
-                .map(|s| s.to_string_lossy().into_owned())
-                .unwrap_or_else(|| "log".into());
-            input.with_file_name(format!("{stem}.segment.mcap"))
-        }
+        None => beside(&input, "segment"),
     };
     run_settings(
-        &settings(input, output, args.overwrite, args.resume),
-        args.json,
+        &settings(input, output, args.run.overwrite, args.run.resume),
+        args.run.json,
     )
 }
