@@ -123,6 +123,16 @@ pub enum ExtractError {
         /// `topic (schema)` of every channel.
         topics: Vec<String>,
     },
+    /// The time range selects no message.
+    #[error("no message between log times {from} and {to} ns (the logs start at {start} ns); `ghlog info` shows their time range")]
+    EmptyRange {
+        /// First log time asked for.
+        from: u64,
+        /// Last log time asked for.
+        to: u64,
+        /// The logs' first log time.
+        start: u64,
+    },
     /// Topic globs that match no image topic.
     #[error("`--topic {pattern}` matches no image topic; image topics: {}", if .image_topics.is_empty() { "none".to_string() } else { .image_topics.join(", ") })]
     NoMatch {
@@ -219,18 +229,11 @@ struct TopicState {
     names: HashSet<String>,
 }
 
-fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), ExtractError> {
-    let name = path
-        .file_name()
-        .map(|n| n.to_string_lossy().into_owned())
-        .unwrap_or_default();
-    let tmp = path.with_file_name(format!(".{name}.tmp"));
-    let err = |source| ExtractError::Write {
+fn write_atomic(path: &Path, bytes: &[u8], overwrite: bool) -> Result<(), ExtractError> {
+    ghlog_mcap::output::write_file(path, bytes, overwrite).map_err(|e| ExtractError::Write {
         path: path.to_path_buf(),
-        source,
-    };
-    std::fs::write(&tmp, bytes).map_err(err)?;
-    std::fs::rename(&tmp, path).map_err(err)
+        source: std::io::Error::other(e),
+    })
 }
 
 fn png_bytes(img: &DynamicImage) -> Result<Vec<u8>, DecodeError> {
@@ -447,12 +450,22 @@ pub fn extract(
     };
 
     let manifest_path = settings.out.join("manifest.jsonl");
-    let manifest_tmp = settings.out.join(".manifest.jsonl.tmp");
-    let manifest_file =
-        std::fs::File::create(&manifest_tmp).map_err(|source| ExtractError::Write {
-            path: manifest_tmp.clone(),
-            source,
+    let mut manifest_guard =
+        ghlog_mcap::output::TempFile::create(&manifest_path, "").map_err(|e| {
+            ExtractError::Write {
+                path: manifest_path.clone(),
+                source: std::io::Error::other(e),
+            }
         })?;
+    let manifest_tmp = manifest_guard.path().to_path_buf();
+    let manifest_file =
+        manifest_guard
+            .file()
+            .try_clone()
+            .map_err(|source| ExtractError::Write {
+                path: manifest_tmp.clone(),
+                source,
+            })?;
     let mut manifest = std::io::BufWriter::new(manifest_file);
     let mut topic_dirs: HashMap<String, String> = HashMap::new();
     let mut unreadable_seen: HashSet<String> = report.unreadable_topics.iter().cloned().collect();
@@ -506,6 +519,15 @@ pub fn extract(
                             message: format!(
                                 "log is truncated after byte {offset}; the {messages} complete messages before the cut were read: {reason}"
                             ),
+                        });
+                        continue;
+                    }
+                    Ok(ReadEvent::Damaged { path, reason }) => {
+                        report.warnings.push(Warning {
+                            file: path,
+                            topic: None,
+                            log_time_ns: None,
+                            message: format!("{reason}; read by a linear scan instead"),
                         });
                         continue;
                     }
@@ -592,7 +614,7 @@ pub fn extract(
                                 .out
                                 .join(&job.slug)
                                 .join(format!("{}.{}", job.file_name, c.ext));
-                            match write_atomic(&path, &c.bytes) {
+                            match write_atomic(&path, &c.bytes, settings.overwrite) {
                                 Ok(()) => Outcome::Written(c),
                                 Err(e) => Outcome::Failed(e),
                             }
@@ -648,26 +670,32 @@ pub fn extract(
         Ok(())
     })?;
 
-    manifest
-        .into_inner()
-        .map_err(|e| ExtractError::Write {
-            path: manifest_tmp.clone(),
-            source: e.into_error(),
-        })?
-        .sync_all()
-        .map_err(|source| ExtractError::Write {
-            path: manifest_tmp.clone(),
-            source,
-        })?;
-    std::fs::rename(&manifest_tmp, &manifest_path).map_err(|source| ExtractError::Write {
-        path: manifest_path.clone(),
-        source,
+    manifest.into_inner().map_err(|e| ExtractError::Write {
+        path: manifest_tmp.clone(),
+        source: e.into_error(),
     })?;
+    manifest_guard
+        .publish(settings.overwrite)
+        .map_err(|e| ExtractError::Write {
+            path: manifest_path.clone(),
+            source: std::io::Error::other(e),
+        })?;
     report.elapsed = started.elapsed();
     if let Some(e) = read_error {
         return Err(e.into());
     }
     if !any_image_channel && report.frames() == 0 && report.skipped.is_empty() {
+        if !report.warnings.is_empty() {
+            // A cut or damaged log: the warnings say why nothing was read.
+            return Ok(report);
+        }
+        if settings.start.is_some() || settings.end.is_some() {
+            return Err(ExtractError::EmptyRange {
+                from: filter.start_ns.unwrap_or(start_ns),
+                to: filter.end_ns.unwrap_or(u64::MAX),
+                start: start_ns,
+            });
+        }
         if globs.is_empty() {
             return Err(ExtractError::NoImageTopic {
                 topics: seen_channels.into_values().collect(),
@@ -692,13 +720,26 @@ enum Outcome<'a> {
     Failed(ExtractError),
 }
 
+/// Whether a directory tree holds any file (empty directories do not count).
+fn holds_files(dir: &Path) -> std::io::Result<bool> {
+    for e in std::fs::read_dir(dir)? {
+        let e = e?;
+        if !e.file_type()?.is_dir() || holds_files(&e.path())? {
+            return Ok(true);
+        }
+    }
+    Ok(false)
+}
+
 fn prepare_out_dir(out: &Path, overwrite: bool) -> Result<(), ExtractError> {
     if out.exists() {
-        let mut entries = fs_err::read_dir(out).map_err(|source| ExtractError::Write {
+        // What killed runs left half-written is not output: removed first.
+        ghlog_mcap::output::remove_stale_in(out);
+        let holds_files = holds_files(out).map_err(|source| ExtractError::Write {
             path: out.to_path_buf(),
             source,
         })?;
-        if entries.next().is_some() && !overwrite {
+        if holds_files && !overwrite {
             return Err(ExtractError::NotEmpty(out.to_path_buf()));
         }
     }

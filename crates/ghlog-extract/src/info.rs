@@ -145,6 +145,12 @@ pub fn inspect(inputs: &[PathBuf]) -> Result<LogInfo, ReadError> {
                         "truncated after byte {offset} ({messages} messages read): {reason}"
                     ),
                 }),
+                ReadEvent::Damaged { path, reason } => warnings.push(Warning {
+                    file: path,
+                    topic: None,
+                    log_time_ns: None,
+                    message: format!("{reason}; read by a linear scan instead"),
+                }),
             }
         }
     }

@@ -198,6 +198,8 @@ pub struct Source {
     pub to_target: Vec<u8>,
     /// Logits output name, if given.
     pub output: Option<String>,
+    /// An auxiliary output that is ignored, if named (it must exist).
+    pub aux_output: Option<String>,
 }
 
 /// A config error, each its own kind.
@@ -308,6 +310,21 @@ impl ModelsConfig {
                 "`other` is not a target class; it is the label of everything else".into(),
             ));
         }
+        let mut seen = std::collections::BTreeSet::new();
+        if let Some(dup) = self
+            .target_classes
+            .iter()
+            .find(|t| !seen.insert(t.as_str()))
+        {
+            return Err(ConfigError::Invalid(format!(
+                "`target_classes` names `{dup}` twice; class names must be unique"
+            )));
+        }
+        if let Some(bad) = self.target_classes.iter().find(|t| t.trim().is_empty()) {
+            return Err(ConfigError::Invalid(format!(
+                "`target_classes` holds an empty name (`{bad}`)"
+            )));
+        }
         if self.sources.is_empty() {
             return Err(ConfigError::Invalid("`sources` is empty".into()));
         }
@@ -401,6 +418,7 @@ impl ModelsConfig {
                 classes,
                 to_target,
                 output: s.output.clone(),
+                aux_output: s.aux_output.clone(),
             });
         }
         Ok(out)
@@ -411,6 +429,13 @@ impl ModelsConfig {
 /// (field 1, varint: byte 0x08). Anything else (a PyTorch zip, safetensors, text) is refused
 /// here with a clear message instead of failing inside ONNX Runtime.
 fn check_onnx_file(name: &str, path: &Path) -> Result<(), ConfigError> {
+    if path.is_dir() {
+        return Err(ConfigError::NotOnnx {
+            source_name: name.into(),
+            path: path.to_path_buf(),
+            reason: "it is a directory, not an ONNX file".into(),
+        });
+    }
     let mut head = [0u8; 16];
     let read = std::fs::File::open(path).and_then(|mut f| {
         use std::io::Read;

@@ -251,6 +251,36 @@ impl SourceModel {
             i64::from(source.input.height),
         );
         let want_in = [-1, 3, h, w];
+        let float = |v: &ValueType| {
+            matches!(
+                v,
+                ValueType::Tensor {
+                    ty: ort::value::TensorElementType::Float32,
+                    ..
+                }
+            )
+        };
+        if !float(input.dtype()) {
+            return Err(shape_err(
+                &format!("input `{}`", input.name()),
+                "a float32 tensor".into(),
+                format!("{:?}", input.dtype()),
+            ));
+        }
+        if let Some(aux) = &source.aux_output {
+            if !session.outputs().iter().any(|o| o.name() == aux) {
+                return Err(shape_err(
+                    "aux_output",
+                    format!("an output named `{aux}`"),
+                    session
+                        .outputs()
+                        .iter()
+                        .map(|o| format!("`{}`", o.name()))
+                        .collect::<Vec<_>>()
+                        .join(", "),
+                ));
+            }
+        }
         let got_in = dims_of(input.dtype()).unwrap_or_default();
         let fits = |got: &[i64], want: &[i64]| {
             got.len() == want.len()
@@ -289,6 +319,13 @@ impl SourceModel {
                 .ok_or_else(|| shape_err("outputs", "1 or more".into(), "0".into()))?,
         };
         let want_out = [-1, source.classes.len() as i64, h, w];
+        if !float(output.dtype()) {
+            return Err(shape_err(
+                &format!("output `{}`", output.name()),
+                "a float32 tensor of logits".into(),
+                format!("{:?}", output.dtype()),
+            ));
+        }
         let got_out = dims_of(output.dtype()).unwrap_or_default();
         // Spatial output size may be declared dynamic; the class count must match.
         if got_out.len() != 4 || (got_out[1] >= 0 && got_out[1] != want_out[1]) {

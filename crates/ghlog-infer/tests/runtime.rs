@@ -42,6 +42,7 @@ fn source(dir: &Path, classes: usize, w: u32, h: u32, model: Vec<u8>) -> Source 
         classes: (0..classes).map(|i| format!("c{i}")).collect(),
         to_target: vec![0; classes],
         output: None,
+        aux_output: None,
     }
 }
 

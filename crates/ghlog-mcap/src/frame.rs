@@ -84,6 +84,41 @@ fn unknown_compressed(data: &[u8], format: &str) -> DecodeError {
     }
 }
 
+/// The default frame size limit: 64 million pixels (a 9248x6936 photo; the largest machine
+/// vision cameras are below it).
+pub const DEFAULT_MAX_PIXELS: u64 = 64_000_000;
+
+static MAX_PIXELS: std::sync::atomic::AtomicU64 =
+    std::sync::atomic::AtomicU64::new(DEFAULT_MAX_PIXELS);
+
+/// Sets the largest frame (in pixels) any decoder of this process accepts (`--max-pixels`).
+pub fn set_max_pixels(limit: u64) {
+    MAX_PIXELS.store(limit.max(1), std::sync::atomic::Ordering::Relaxed);
+}
+
+/// The largest frame any decoder accepts, in pixels.
+pub fn max_pixels() -> u64 {
+    MAX_PIXELS.load(std::sync::atomic::Ordering::Relaxed)
+}
+
+/// Refuses an image of no pixels, or of more than [`max_pixels`]: checked from a header before
+/// anything is allocated, so a small file that claims a huge image (a decompression bomb)
+/// costs nothing.
+pub fn check_size(width: u32, height: u32) -> Result<(), DecodeError> {
+    if width == 0 || height == 0 {
+        return Err(DecodeError::Empty { width, height });
+    }
+    let limit = max_pixels();
+    if u64::from(width) * u64::from(height) > limit {
+        return Err(DecodeError::TooLarge {
+            width,
+            height,
+            limit,
+        });
+    }
+    Ok(())
+}
+
 /// Width and height of a compressed payload, read from its header only.
 pub fn compressed_dimensions(data: &[u8], format: &str) -> Result<(u32, u32), DecodeError> {
     let kind = sniff_compressed(data).ok_or_else(|| unknown_compressed(data, format))?;
@@ -95,11 +130,13 @@ pub fn compressed_dimensions(data: &[u8], format: &str) -> Result<(u32, u32), De
 /// Decodes a compressed payload to pixels.
 pub fn decode_compressed(data: &[u8], format: &str) -> Result<DynamicImage, DecodeError> {
     let kind = sniff_compressed(data).ok_or_else(|| unknown_compressed(data, format))?;
+    let (width, height) = compressed_dimensions(data, format)?;
+    check_size(width, height)?;
     let mut reader =
         image::ImageReader::with_format(std::io::Cursor::new(data), kind.image_format());
-    // Frames from outside: cap the decoder's allocation instead of trusting header sizes.
+    // Frames from outside: the decoder's allocation capped too (16-bit RGBA at the limit).
     let mut limits = image::Limits::default();
-    limits.max_alloc = Some(1 << 30);
+    limits.max_alloc = Some(max_pixels().saturating_mul(8));
     reader.limits(limits);
     reader.decode().map_err(codec_error)
 }
@@ -108,6 +145,7 @@ pub fn decode_compressed(data: &[u8], format: &str) -> Result<DynamicImage, Deco
 /// `8UC4` carry no colour order and are kept as they are; 16-bit stays 16-bit, honouring
 /// `is_bigendian`. Row padding beyond `width` pixels is dropped.
 pub fn decode_raw(raw: &RawImage<'_>) -> Result<DynamicImage, DecodeError> {
+    check_size(raw.width, raw.height)?;
     raw.check_layout()?;
     let bpp = bytes_per_pixel(&raw.encoding).ok_or_else(|| DecodeError::UnsupportedEncoding {
         encoding: raw.encoding.to_string(),

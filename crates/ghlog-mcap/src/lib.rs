@@ -25,9 +25,11 @@
 pub mod cdr;
 pub mod frame;
 pub mod image_msg;
+pub mod output;
 pub mod protobuf;
 pub mod read;
 pub mod ros1;
+pub mod scan;
 pub mod schemas;
 pub mod write;
 
@@ -96,6 +98,24 @@ pub enum DecodeError {
         /// The first bytes, in hex.
         magic: String,
     },
+    /// An image without pixels.
+    #[error("the image is empty ({width}x{height})")]
+    Empty {
+        /// Claimed width.
+        width: u32,
+        /// Claimed height.
+        height: u32,
+    },
+    /// An image with more pixels than `--max-pixels` (read from its header, before decoding).
+    #[error("the image is {width}x{height} ({:.1} Mpx), over the limit of {:.1} Mpx (`--max-pixels`)", *.width as f64 * *.height as f64 / 1e6, *.limit as f64 / 1e6)]
+    TooLarge {
+        /// Width.
+        width: u32,
+        /// Height.
+        height: u32,
+        /// The limit in pixels.
+        limit: u64,
+    },
     /// The image codec failed on the payload.
     #[error("cannot decode the compressed image: {0}")]
     Codec(String),
@@ -128,15 +148,35 @@ pub enum ReadError {
         reason: String,
     },
     /// The MCAP structure is broken (bad CRC, bad record, ...).
-    #[error("`{path}` is corrupt near byte {offset}: {source}")]
+    #[error(
+        "`{path}` is corrupt near byte {offset}: {}",
+        describe_mcap_error(cause)
+    )]
     Mcap {
         /// The file.
         path: PathBuf,
         /// Byte offset of the chunk, or bytes read so far in a linear scan.
         offset: u64,
         /// What the MCAP reader reported.
-        #[source]
-        source: mcap::McapError,
+        cause: mcap::McapError,
+    },
+    /// The structure is broken in a way the MCAP reader does not name.
+    #[error("`{path}` is corrupt near byte {offset}: {reason}")]
+    Corrupt {
+        /// The file.
+        path: PathBuf,
+        /// Byte offset.
+        offset: u64,
+        /// What is wrong.
+        reason: String,
+    },
+    /// The input is not a regular file (a pipe, FIFO, socket or device).
+    #[error("`{path}` is a {kind}, not a file: ghlog reads MCAP files that can be seeked; save the stream to a file first")]
+    NotAFile {
+        /// The path.
+        path: PathBuf,
+        /// What it is.
+        kind: &'static str,
     },
     /// An I/O error while reading.
     #[error("read error in `{path}`")]
@@ -147,4 +187,65 @@ pub enum ReadError {
         #[source]
         source: std::io::Error,
     },
+}
+
+/// The MCAP reader's error as one plain line: parse errors of its record decoder carry a
+/// colourised backtrace with build paths, which is no help to a user.
+pub fn describe_mcap_error(e: &mcap::McapError) -> String {
+    let text = e.to_string();
+    let mut plain = String::with_capacity(text.len());
+    let mut chars = text.chars().peekable();
+    while let Some(c) = chars.next() {
+        if c == '\u{1b}' {
+            // An ANSI escape: `ESC [ ... letter`.
+            if chars.peek() == Some(&'[') {
+                chars.next();
+                for d in chars.by_ref() {
+                    if d.is_ascii_alphabetic() {
+                        break;
+                    }
+                }
+            }
+            continue;
+        }
+        plain.push(c);
+    }
+    let first = plain
+        .lines()
+        .map(str::trim)
+        .find(|l| !l.is_empty() && !l.starts_with('╺') && !l.starts_with('━'))
+        .unwrap_or("unreadable record")
+        .to_string();
+    match e {
+        mcap::McapError::Parse(_) => format!("a record cannot be parsed ({first})"),
+        _ => first,
+    }
+}
+
+/// Refuses an input that is not a regular file: a FIFO or `<(...)` cannot be read twice (the
+/// summary, then the data), and would hang or read garbage.
+pub fn require_file(path: &std::path::Path) -> Result<u64, ReadError> {
+    use std::os::unix::fs::FileTypeExt as _;
+    let meta = std::fs::metadata(path).map_err(|source| ReadError::Open {
+        path: path.to_path_buf(),
+        source,
+    })?;
+    let ft = meta.file_type();
+    let kind = if ft.is_file() {
+        return Ok(meta.len());
+    } else if ft.is_fifo() {
+        "pipe (FIFO)"
+    } else if ft.is_socket() {
+        "socket"
+    } else if ft.is_char_device() || ft.is_block_device() {
+        "device"
+    } else if ft.is_dir() {
+        "directory"
+    } else {
+        "special file"
+    };
+    Err(ReadError::NotAFile {
+        path: path.to_path_buf(),
+        kind,
+    })
 }

@@ -13,21 +13,25 @@ use std::sync::Arc;
 
 use mcap::records::op;
 use mcap::sans_io::linear_reader::{LinearReadEvent, LinearReader, LinearReaderOptions};
-use mcap::sans_io::message_reader::{MessageReadEvent, MessageReader};
 use mcap::sans_io::summary_reader::{SummaryReadEvent, SummaryReader};
-use mcap::{Channel, McapError, Summary};
+use mcap::{Channel, McapError, Schema, Summary};
 
+use crate::scan::{ends_with_magic, read_up_to, record_limit, Scan, Scanned};
 use crate::ReadError;
-
-/// Records longer than this are refused instead of allocated (a corrupt length field would
-/// otherwise ask for terabytes).
-const RECORD_LENGTH_LIMIT: usize = 1 << 30;
 
 /// One opened MCAP file and what its summary says, if it has one.
 pub struct LogFile {
     path: PathBuf,
     size: u64,
     summary: Option<Summary>,
+    /// The file ends with the MCAP magic (it was not cut short).
+    complete: bool,
+    /// Why a file that was not cut is read by a linear scan anyway (its summary or chunk index
+    /// is damaged): a warning.
+    damage: Option<String>,
+    /// A broken record chain in the data section of an indexed file: the offset and what is
+    /// wrong (chunks from there on are not read).
+    data_end: Option<(u64, String)>,
 }
 
 impl std::fmt::Debug for LogFile {
@@ -40,8 +44,11 @@ impl std::fmt::Debug for LogFile {
 }
 
 impl LogFile {
-    /// Opens a file, checks its magic and reads its summary section when it has one.
+    /// Opens a file, checks its magic and reads its summary section when it has one. A summary
+    /// or chunk index that cannot be trusted is dropped (the file is then scanned linearly) and
+    /// reported by [`LogFile::damage`].
     pub fn open(path: &Path) -> Result<Self, ReadError> {
+        let size = crate::require_file(path)?;
         let mut file = fs_err::File::open(path).map_err(|source| ReadError::Open {
             path: path.to_path_buf(),
             source,
@@ -50,7 +57,6 @@ impl LogFile {
             path: path.to_path_buf(),
             source,
         };
-        let size = file.metadata().map_err(io_err)?.len();
         let mut magic = [0u8; 8];
         let got = read_up_to(&mut file, &mut magic).map_err(io_err)?;
         if got < 8 || magic != mcap::MAGIC {
@@ -67,14 +73,58 @@ impl LogFile {
                 },
             });
         }
-        // A file without a readable footer and summary (cut short, or a footer that points
-        // nowhere) is still readable by a linear scan, which reports what is wrong with it.
-        let summary = read_summary(file.file_mut(), size).ok().flatten();
+        let complete = ends_with_magic(file.file_mut(), size).map_err(io_err)?;
+        // A file cut short has no footer: a linear scan reads it and reports the cut. One that
+        // was not cut but whose summary or index does not hold up is scanned too, with a warning.
+        let (summary, damage) = if !complete {
+            (None, None)
+        } else {
+            if let Err(reason) = check_header(file.file_mut(), size) {
+                return Err(ReadError::Corrupt {
+                    path: path.to_path_buf(),
+                    offset: 8,
+                    reason,
+                });
+            }
+            match read_summary(file.file_mut(), size) {
+                Ok(Some(summary)) => match check_chunk_indexes(file.file_mut(), size, &summary) {
+                    Ok(()) => (Some(summary), None),
+                    Err(reason) => (None, Some(reason)),
+                },
+                Ok(None) => (None, None),
+                Err(e) => (
+                    None,
+                    Some(format!(
+                        "its summary section cannot be read ({})",
+                        crate::describe_mcap_error(&e)
+                    )),
+                ),
+            }
+        };
+        // The data end record closes the data section; an indexed read never passes it, so it
+        // is checked here, and a bad one is yielded after the messages (as a scan meets it).
+        let data_end = match &summary {
+            Some(_) => walk_data_section(file.file_mut(), size),
+            None => Ok(()),
+        };
         Ok(Self {
             path: path.to_path_buf(),
             size,
             summary,
+            complete,
+            damage,
+            data_end: data_end.err(),
         })
+    }
+
+    /// Why the file's summary or chunk index was not used (it is read by a linear scan), if so.
+    pub fn damage(&self) -> Option<&str> {
+        self.damage.as_deref()
+    }
+
+    /// Whether the file ends with the MCAP magic (a recording cut short does not).
+    pub fn is_complete(&self) -> bool {
+        self.complete
     }
 
     /// The file's path.
@@ -109,11 +159,13 @@ impl LogFile {
             path: self.path.clone(),
             source,
         };
-        if index.length > RECORD_LENGTH_LIMIT as u64 || index.offset + index.length > self.size {
+        if index.length > record_limit(self.size) as u64
+            || index.offset.saturating_add(index.length) > self.size
+        {
             return Err(ReadError::Mcap {
                 path: self.path.clone(),
                 offset: index.offset,
-                source: McapError::BadIndex,
+                cause: McapError::BadIndex,
             });
         }
         let mut file = fs_err::File::open(&self.path).map_err(io_err)?;
@@ -128,7 +180,7 @@ impl LogFile {
         let m = mcap::read::metadata(&buf, &local).map_err(|source| ReadError::Mcap {
             path: self.path.clone(),
             offset: index.offset,
-            source,
+            cause: source,
         })?;
         Ok(Some(m.metadata))
     }
@@ -141,22 +193,135 @@ impl LogFile {
     }
 }
 
-fn read_up_to(file: &mut impl Read, buf: &mut [u8]) -> std::io::Result<usize> {
-    let mut got = 0;
-    while got < buf.len() {
-        match file.read(&mut buf[got..])? {
-            0 => break,
-            n => got += n,
+/// The header record (the first after the magic) must be a header whose two strings fill it.
+fn check_header(file: &mut std::fs::File, size: u64) -> Result<(), String> {
+    let mut head = [0u8; 9];
+    file.seek(SeekFrom::Start(8))
+        .and_then(|_| read_up_to(file, &mut head))
+        .map_err(|e| e.to_string())?;
+    let len = u64::from_le_bytes([
+        head[1], head[2], head[3], head[4], head[5], head[6], head[7], head[8],
+    ]);
+    if head[0] != op::HEADER || len < 8 || len > (1 << 20) || 17 + len > size {
+        return Err(format!(
+            "the header record is damaged (opcode {:#04x}, length {len})",
+            head[0]
+        ));
+    }
+    let mut body = vec![0u8; len as usize];
+    read_up_to(file, &mut body).map_err(|e| e.to_string())?;
+    let str_len = |at: usize| {
+        body.get(at..at + 4)
+            .map(|b| u32::from_le_bytes([b[0], b[1], b[2], b[3]]) as usize)
+    };
+    let fits = str_len(0).and_then(|p| {
+        let lib = 4 + p;
+        str_len(lib).map(|l| lib + 4 + l == body.len())
+    });
+    if fits != Some(true) {
+        return Err("the header record's profile and library do not fill it".into());
+    }
+    Ok(())
+}
+
+/// Walks the data section's records by their length fields alone (one 9-byte read per record:
+/// chunks and message indexes of an indexed file), from the header to the data end record that
+/// must sit directly before the summary. An indexed read never passes the records between its
+/// chunks; a linear scan does and would fail there, so a broken chain is found here, and yielded
+/// after the messages of the chunks before it (as a scan meets it).
+fn walk_data_section(file: &mut std::fs::File, size: u64) -> Result<(), (u64, String)> {
+    let mut footer = [0u8; 29];
+    let footer_at = size.saturating_sub(8 + 29);
+    let read = file
+        .seek(SeekFrom::Start(footer_at))
+        .and_then(|_| read_up_to(file, &mut footer));
+    if !read.is_ok_and(|n| n == 29) || footer[0] != op::FOOTER {
+        return Err((footer_at, "the footer record is damaged".into()));
+    }
+    let summary_start = u64::from_le_bytes([
+        footer[9], footer[10], footer[11], footer[12], footer[13], footer[14], footer[15],
+        footer[16],
+    ]);
+    let end = if summary_start == 0 {
+        footer_at
+    } else {
+        summary_start
+    };
+    let mut at = 8u64;
+    loop {
+        let mut rec = [0u8; 9];
+        let read = file
+            .seek(SeekFrom::Start(at))
+            .and_then(|_| read_up_to(file, &mut rec));
+        if !read.is_ok_and(|n| n == 9) {
+            return Err((at, "a record header cannot be read".into()));
+        }
+        let len = u64::from_le_bytes([
+            rec[1], rec[2], rec[3], rec[4], rec[5], rec[6], rec[7], rec[8],
+        ]);
+        let next = at.checked_add(9).and_then(|x| x.checked_add(len));
+        if rec[0] == op::DATA_END {
+            if len != 4 || next != Some(end) {
+                return Err((
+                    at,
+                    format!("the data end record is damaged (length {len}; a data end has length 4 and ends at byte {end})"),
+                ));
+            }
+            return Ok(());
+        }
+        match next {
+            Some(n) if n <= end => at = n,
+            _ => {
+                return Err((
+                    at,
+                    format!(
+                        "a record (opcode {:#04x}) of length {len} runs past the data section, which ends at byte {end}",
+                        rec[0]
+                    ),
+                ))
+            }
         }
     }
-    Ok(got)
+}
+
+/// Every chunk index entry must point at a chunk record of its length inside the file: an index
+/// that points elsewhere would blame an intact chunk for its own damage.
+fn check_chunk_indexes(
+    file: &mut std::fs::File,
+    size: u64,
+    summary: &Summary,
+) -> Result<(), String> {
+    for (i, ci) in summary.chunk_indexes.iter().enumerate() {
+        let end = ci.chunk_start_offset.checked_add(ci.chunk_length);
+        if ci.chunk_start_offset < 8 || end.is_none_or(|e| e > size) || ci.chunk_length < 9 {
+            return Err(format!(
+                "chunk index {i} points to bytes {}..+{} of a {size}-byte file",
+                ci.chunk_start_offset, ci.chunk_length
+            ));
+        }
+        let mut head = [0u8; 9];
+        let ok = file
+            .seek(SeekFrom::Start(ci.chunk_start_offset))
+            .and_then(|_| read_up_to(file, &mut head))
+            .is_ok_and(|n| n == 9);
+        let len = u64::from_le_bytes([
+            head[1], head[2], head[3], head[4], head[5], head[6], head[7], head[8],
+        ]);
+        if !ok || head[0] != op::CHUNK || len.checked_add(9) != Some(ci.chunk_length) {
+            return Err(format!(
+                "chunk index {i} points to byte {}, where there is no chunk of {} bytes",
+                ci.chunk_start_offset, ci.chunk_length
+            ));
+        }
+    }
+    Ok(())
 }
 
 fn read_summary(file: &mut std::fs::File, size: u64) -> Result<Option<Summary>, McapError> {
     let mut reader = SummaryReader::new_with_options(
         mcap::sans_io::summary_reader::SummaryReaderOptions::default()
             .with_file_size(size)
-            .with_record_length_limit(RECORD_LENGTH_LIMIT),
+            .with_record_length_limit(record_limit(size)),
     );
     while let Some(event) = reader.next_event() {
         match event? {
@@ -231,6 +396,35 @@ pub enum ReadEvent {
         /// What the reader saw.
         reason: String,
     },
+    /// A file's summary or chunk index is damaged: its messages are read by a linear scan.
+    Damaged {
+        /// The file.
+        path: PathBuf,
+        /// What is wrong.
+        reason: String,
+    },
+}
+
+impl ReadEvent {
+    /// The warning text of a non-message event (`None` for a message).
+    pub fn warning(&self) -> Option<String> {
+        match self {
+            ReadEvent::Message(_) => None,
+            ReadEvent::Truncated {
+                path,
+                offset,
+                messages,
+                reason,
+            } => Some(format!(
+                "`{}` is truncated after byte {offset}; the {messages} complete messages before the cut were read: {reason}",
+                path.display()
+            )),
+            ReadEvent::Damaged { path, reason } => Some(format!(
+                "`{}`: {reason}; read by a linear scan instead",
+                path.display()
+            )),
+        }
+    }
 }
 
 /// Several MCAP files (a split bag, or logs given together) read as one timeline.
@@ -426,14 +620,21 @@ enum Mode {
         channels: HashMap<u16, Arc<Channel<'static>>>,
         wanted: Option<HashSet<u16>>,
         ready: VecDeque<LogMessage>,
+        /// An error met in a chunk: yielded once the messages before it are.
+        failed: Option<ReadError>,
     },
     Linear {
-        reader: Box<MessageReader>,
-        fed: u64,
-        done: bool,
+        scan: Box<Scan>,
+        schemas: HashMap<u16, Arc<Schema<'static>>>,
+        channels: HashMap<u16, Arc<Channel<'static>>>,
         /// The filter's verdict per channel id, computed once.
         verdicts: HashMap<u16, bool>,
+        /// Warnings still to yield (a damaged summary first, a cut at the end).
+        warned_damage: bool,
+        ended: bool,
     },
+    /// Nothing more to read.
+    Done,
 }
 
 /// Messages of one file, in log-time order (indexed) or file order (linear scan).
@@ -463,9 +664,11 @@ impl<'a> FileStream<'a> {
                         .map(|c| c.id)
                         .collect()
                 });
+                let broken_at = log.data_end.as_ref().map_or(u64::MAX, |(at, _)| *at);
                 let mut chunks: Vec<_> = summary
                     .chunk_indexes
                     .iter()
+                    .filter(|ci| ci.chunk_start_offset < broken_at)
                     .filter(|ci| {
                         filter.start_ns.is_none_or(|s| ci.message_end_time >= s)
                             && filter.end_ns.is_none_or(|e| ci.message_start_time <= e)
@@ -484,17 +687,16 @@ impl<'a> FileStream<'a> {
                     channels: summary.channels.clone(),
                     wanted,
                     ready: VecDeque::new(),
+                    failed: None,
                 }
             }
             _ => Mode::Linear {
-                reader: Box::new(MessageReader::new_with_options(
-                    LinearReaderOptions::default()
-                        .with_validate_chunk_crcs(true)
-                        .with_record_length_limit(RECORD_LENGTH_LIMIT),
-                )),
-                fed: 0,
-                done: false,
+                scan: Box::new(Scan::open(&log.path)?),
+                schemas: HashMap::new(),
+                channels: HashMap::new(),
                 verdicts: HashMap::new(),
+                warned_damage: false,
+                ended: false,
             },
         };
         Ok(Self {
@@ -512,7 +714,7 @@ impl<'a> FileStream<'a> {
         ReadError::Mcap {
             path: self.log.path.clone(),
             offset,
-            source,
+            cause: source,
         }
     }
 
@@ -520,6 +722,7 @@ impl<'a> FileStream<'a> {
         let event = match &mut self.mode {
             Mode::Indexed { .. } => self.next_indexed()?.map(ReadEvent::Message),
             Mode::Linear { .. } => self.next_linear()?,
+            Mode::Done => None,
         };
         if matches!(event, Some(ReadEvent::Message(_))) {
             self.yielded += 1;
@@ -529,13 +732,33 @@ impl<'a> FileStream<'a> {
 
     fn next_indexed(&mut self) -> Result<Option<LogMessage>, ReadError> {
         loop {
-            let Mode::Indexed { chunks, ready, .. } = &mut self.mode else {
+            let Mode::Indexed {
+                chunks,
+                ready,
+                failed,
+                ..
+            } = &mut self.mode
+            else {
                 return Ok(None);
             };
             if let Some(m) = ready.pop_front() {
                 return Ok(Some(m));
             }
+            if let Some(e) = failed.take() {
+                chunks.clear();
+                return Err(e);
+            }
             let Some(chunk) = chunks.pop_front() else {
+                if let Some((offset, reason)) = self.log.data_end.clone() {
+                    // Once: the stream ends with it.
+                    *failed = None;
+                    self.mode = Mode::Done;
+                    return Err(ReadError::Corrupt {
+                        path: self.log.path.clone(),
+                        offset,
+                        reason,
+                    });
+                }
                 return Ok(None);
             };
             self.load_chunk(&chunk)?;
@@ -545,10 +768,27 @@ impl<'a> FileStream<'a> {
     /// Reads one chunk record, lets the linear reader check its CRC and decompress it, and
     /// queues its wanted messages sorted by log time.
     fn load_chunk(&mut self, chunk: &mcap::records::ChunkIndex) -> Result<(), ReadError> {
+        let mut found = Vec::new();
+        let result = self.read_chunk(chunk, &mut found);
+        // The messages before a fault come first, like in a linear scan.
+        found.sort_by_key(|m| m.log_time);
+        if let Mode::Indexed { ready, failed, .. } = &mut self.mode {
+            ready.extend(found);
+            *failed = result.err();
+        }
+        Ok(())
+    }
+
+    fn read_chunk(
+        &mut self,
+        chunk: &mcap::records::ChunkIndex,
+        found: &mut Vec<LogMessage>,
+    ) -> Result<(), ReadError> {
         let offset = chunk.chunk_start_offset;
+        let limit = record_limit(self.log.size);
         let len = usize::try_from(chunk.chunk_length)
             .ok()
-            .filter(|&l| l <= RECORD_LENGTH_LIMIT)
+            .filter(|&l| l <= limit)
             .ok_or_else(|| self.mcap_error(offset, McapError::ChunkTooLarge(chunk.chunk_length)))?;
         let io_err = |source| ReadError::Io {
             path: self.log.path.clone(),
@@ -560,10 +800,9 @@ impl<'a> FileStream<'a> {
                 .with_skip_start_magic(true)
                 .with_skip_end_magic(true)
                 .with_validate_chunk_crcs(true)
-                .with_record_length_limit(RECORD_LENGTH_LIMIT),
+                .with_record_length_limit(limit),
         );
         let mut remaining = len;
-        let mut found = Vec::new();
         let (index, filter) = (self.index, &self.filter);
         let Mode::Indexed {
             channels, wanted, ..
@@ -575,7 +814,7 @@ impl<'a> FileStream<'a> {
             let event = event.map_err(|e| ReadError::Mcap {
                 path: self.log.path.clone(),
                 offset,
-                source: e,
+                cause: e,
             })?;
             match event {
                 LinearReadEvent::ReadRequest(need) => {
@@ -596,7 +835,7 @@ impl<'a> FileStream<'a> {
                         mcap::parse_record(op::MESSAGE, data).map_err(|e| ReadError::Mcap {
                             path: self.log.path.clone(),
                             offset,
-                            source: e,
+                            cause: e,
                         })?;
                     let mcap::records::Record::Message { header, data } = record else {
                         continue;
@@ -612,7 +851,7 @@ impl<'a> FileStream<'a> {
                         ReadError::Mcap {
                             path: self.log.path.clone(),
                             offset,
-                            source: McapError::UnknownChannel(header.sequence, header.channel_id),
+                            cause: McapError::UnknownChannel(header.sequence, header.channel_id),
                         }
                     })?;
                     found.push(LogMessage {
@@ -627,76 +866,125 @@ impl<'a> FileStream<'a> {
                 LinearReadEvent::Record { .. } => {}
             }
         }
-        found.sort_by_key(|m| m.log_time);
-        if let Mode::Indexed { ready, .. } = &mut self.mode {
-            ready.extend(found);
-        }
         Ok(())
     }
 
     fn next_linear(&mut self) -> Result<Option<ReadEvent>, ReadError> {
-        loop {
-            let Mode::Linear {
-                reader,
-                fed,
-                done,
-                verdicts,
-            } = &mut self.mode
-            else {
-                return Ok(None);
-            };
-            if *done {
-                return Ok(None);
+        let Mode::Linear {
+            scan,
+            schemas,
+            channels,
+            verdicts,
+            warned_damage,
+            ended,
+        } = &mut self.mode
+        else {
+            return Ok(None);
+        };
+        if !*warned_damage {
+            *warned_damage = true;
+            if let Some(reason) = &self.log.damage {
+                return Ok(Some(ReadEvent::Damaged {
+                    path: self.log.path.clone(),
+                    reason: reason.clone(),
+                }));
             }
-            let Some(event) = reader.next_event() else {
-                *done = true;
-                return Ok(None);
+        }
+        if *ended {
+            return Ok(None);
+        }
+        let filter = &self.filter;
+        loop {
+            // Messages of channels the filter rejects are passed over without a copy.
+            let keep = |opcode: u8, data: &[u8]| {
+                opcode != op::MESSAGE
+                    || data
+                        .get(..2)
+                        .map(|b| u16::from_le_bytes([b[0], b[1]]))
+                        .is_none_or(|id| verdicts.get(&id).copied().unwrap_or(true))
             };
-            match event {
-                Ok(MessageReadEvent::ReadRequest(need)) => {
-                    let buf = reader.insert(need);
-                    let got = read_up_to(&mut self.file, buf).map_err(|source| ReadError::Io {
-                        path: self.log.path.clone(),
-                        source,
-                    })?;
-                    *fed += got as u64;
-                    reader.notify_read(got);
-                }
-                Ok(MessageReadEvent::Message(m)) => {
-                    let filter = &self.filter;
-                    let wanted = *verdicts
-                        .entry(m.channel.id)
-                        .or_insert_with(|| filter.wants_channel(&m.channel));
-                    if !wanted || !filter.wants_time(m.log_time) {
-                        continue;
-                    }
-                    return Ok(Some(ReadEvent::Message(LogMessage {
-                        file: self.index,
-                        channel: m.channel,
-                        sequence: m.sequence,
-                        log_time: m.log_time,
-                        publish_time: m.publish_time,
-                        data: m.data.into_owned(),
-                    })));
-                }
-                Err(McapError::UnexpectedEof | McapError::UnexpectedEoc)
-                    if *fed >= self.log.size =>
-                {
-                    *done = true;
-                    let messages = self.yielded;
+            let record = match scan.next_record(keep)? {
+                Some(Scanned::Record(r)) => r,
+                Some(Scanned::Truncated(at)) => {
+                    *ended = true;
                     return Ok(Some(ReadEvent::Truncated {
                         path: self.log.path.clone(),
-                        offset: *fed,
-                        messages,
+                        offset: at,
+                        messages: self.yielded,
                         reason: "the file ends in the middle of a record (recording cut short?)"
                             .into(),
                     }));
                 }
-                Err(e) => {
-                    let offset = *fed;
-                    *done = true;
-                    return Err(self.mcap_error(offset, e));
+                None => {
+                    *ended = true;
+                    if self.log.complete {
+                        return Ok(None);
+                    }
+                    // The data section is whole, but the summary and footer after it are not.
+                    return Ok(Some(ReadEvent::Truncated {
+                        path: self.log.path.clone(),
+                        offset: self.log.size,
+                        messages: self.yielded,
+                        reason: "the file ends before its footer (recording cut short?)".into(),
+                    }));
                 }
+            };
+            let offset = scan.offset();
+            let err = |cause| ReadError::Mcap {
+                path: self.log.path.clone(),
+                offset,
+                cause,
+            };
+            match record {
+                mcap::records::Record::Schema { header, data } => {
+                    schemas.insert(
+                        header.id,
+                        Arc::new(Schema {
+                            id: header.id,
+                            name: header.name,
+                            encoding: header.encoding,
+                            data,
+                        }),
+                    );
+                }
+                mcap::records::Record::Channel(c) => {
+                    let schema =
+                        match c.schema_id {
+                            0 => None,
+                            id => Some(schemas.get(&id).cloned().ok_or_else(|| {
+                                err(McapError::UnknownSchema(c.topic.clone(), id))
+                            })?),
+                        };
+                    let channel = Arc::new(Channel {
+                        id: c.id,
+                        topic: c.topic,
+                        schema,
+                        message_encoding: c.message_encoding,
+                        metadata: c.metadata,
+                    });
+                    verdicts.insert(c.id, filter.wants_channel(&channel));
+                    channels.insert(c.id, channel);
+                }
+                mcap::records::Record::Message { header, data } => {
+                    let channel = channels.get(&header.channel_id).cloned().ok_or_else(|| {
+                        err(McapError::UnknownChannel(
+                            header.sequence,
+                            header.channel_id,
+                        ))
+                    })?;
+                    if !filter.wants_time(header.log_time) {
+                        continue;
+                    }
+                    return Ok(Some(ReadEvent::Message(LogMessage {
+                        file: self.index,
+                        channel,
+                        sequence: header.sequence,
+                        log_time: header.log_time,
+                        publish_time: header.publish_time,
+                        data: data.into_owned(),
+                    })));
+                }
+                _ => {}
             }
         }
     }

@@ -3,13 +3,14 @@
 //! written under a temporary name beside the destination and renamed when complete.
 
 use std::collections::BTreeMap;
-use std::io::{BufWriter, Read};
+use std::io::BufWriter;
 use std::path::{Path, PathBuf};
 
-use mcap::records::{op, MessageHeader, Record};
-use mcap::sans_io::linear_reader::{LinearReadEvent, LinearReader, LinearReaderOptions};
+use mcap::records::{MessageHeader, Record};
 
 use crate::image_msg::{Family, ImageKind};
+use crate::read::LogFile;
+use crate::scan::{Scan, Scanned};
 use crate::schemas::image_schema;
 use crate::ReadError;
 
@@ -34,6 +35,9 @@ pub enum WriteError {
         #[source]
         source: mcap::McapError,
     },
+    /// The output appeared while it was written (another run) and `--overwrite` was not given.
+    #[error("`{0}` exists: another run wrote it first (pass `--overwrite` to replace it)")]
+    Exists(PathBuf),
     /// A new channel id collides with one of the input.
     #[error("the input uses channel id {0}, which ghlog needs for a new channel")]
     ChannelIdTaken(u16),
@@ -61,16 +65,10 @@ pub fn sample_slug(topic: &str) -> String {
         .collect()
 }
 
-/// Writes a file whole or not at all: through `.<name>.<pid>.tmp` beside it, then a rename
-/// (two processes writing the same file never share a temporary file).
+/// Writes a file whole or not at all, replacing what is there (see [`crate::output`] for the
+/// no-clobber form).
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
-    let name = path
-        .file_name()
-        .map(|n| n.to_string_lossy().into_owned())
-        .unwrap_or_default();
-    let tmp = path.with_file_name(format!(".{name}.{}.tmp", std::process::id()));
-    fs_err::write(&tmp, bytes)?;
-    fs_err::rename(&tmp, path)
+    crate::output::write_file(path, bytes, true).map_err(std::io::Error::other)
 }
 
 /// Temporary files that runs of the job `tag` left for `dest` (killed before their rename),
@@ -109,8 +107,10 @@ pub fn partials_of(dest: &Path, tag: &str) -> Vec<PathBuf> {
 /// A log being written: a copy of an input plus new channels.
 pub struct LogWriter {
     writer: Option<mcap::Writer<BufWriter<std::fs::File>>>,
-    tmp: PathBuf,
-    dest: PathBuf,
+    /// The temporary file; removed when the writer is dropped unfinished.
+    tmp: Option<crate::output::TempFile>,
+    tmp_path: PathBuf,
+    overwrite: bool,
     /// Ids of new channels count down from here, away from the low ids recorders use.
     next_channel: u16,
     new_channels: BTreeMap<u16, String>,
@@ -118,35 +118,29 @@ pub struct LogWriter {
 }
 
 impl LogWriter {
-    /// Starts writing `dest` (through `.<dest>.<pid>.tmp`), zstd-compressed chunks.
+    /// Starts writing `dest` (through a temporary file beside it), zstd-compressed chunks; it
+    /// is published without replacing a file that is there.
     pub fn create(dest: &Path) -> Result<Self, WriteError> {
-        Self::create_tagged(dest, "")
+        Self::create_tagged(dest, "", false)
     }
 
     /// [`LogWriter::create`] through `.<dest>.<tag>.<pid>.tmp` (a tag naming the job, so a
-    /// later run of the same job can find what a killed one wrote: [`partials_of`]).
-    pub fn create_tagged(dest: &Path, tag: &str) -> Result<Self, WriteError> {
-        let name = dest
-            .file_name()
-            .map(|n| n.to_string_lossy().into_owned())
-            .unwrap_or_default();
+    /// later run of the same job can find what a killed one wrote: [`partials_of`]); `overwrite`
+    /// lets [`LogWriter::finish`] replace an existing `dest`.
+    pub fn create_tagged(dest: &Path, tag: &str, overwrite: bool) -> Result<Self, WriteError> {
         // The process id in the name: two runs of the same job (a duplicated shard) never write
-        // into one temporary file; whichever renames last wins, with a whole file.
-        let tag = if tag.is_empty() {
-            String::new()
-        } else {
-            format!("{tag}.")
-        };
-        let tmp = dest.with_file_name(format!(".{name}.{tag}{}.tmp", std::process::id()));
-        let file = std::fs::File::create(&tmp).map_err(|source| WriteError::Io {
-            path: tmp.clone(),
-            source,
+        // into one temporary file; without `overwrite` the second to finish fails.
+        let mut tmp = crate::output::TempFile::create(dest, tag).map_err(|e| match e {
+            crate::output::OutputError::Io { path, source } => WriteError::Io { path, source },
+            other => WriteError::Io {
+                path: dest.to_path_buf(),
+                source: std::io::Error::other(other.to_string()),
+            },
         })?;
-        // Held until the file is closed (or the process dies): a later run resumes from, and
-        // removes, only temporary files nobody holds (see `partials_of`).
-        file.try_lock().map_err(|e| WriteError::Io {
-            path: tmp.clone(),
-            source: std::io::Error::other(e.to_string()),
+        let tmp_path = tmp.path().to_path_buf();
+        let file = tmp.file().try_clone().map_err(|source| WriteError::Io {
+            path: tmp_path.clone(),
+            source,
         })?;
         // zstd level 1: output sizes measured equal to level 3's on pseudo-labelled logs, for
         // less CPU time taken from the models.
@@ -159,13 +153,14 @@ impl LogWriter {
             .library(concat!("ghlog ", env!("CARGO_PKG_VERSION")))
             .create(BufWriter::with_capacity(1 << 20, file))
             .map_err(|source| WriteError::Mcap {
-                path: tmp.clone(),
+                path: tmp_path.clone(),
                 source,
             })?;
         Ok(Self {
             writer: Some(writer),
-            tmp,
-            dest: dest.to_path_buf(),
+            tmp: Some(tmp),
+            tmp_path,
+            overwrite,
             next_channel: u16::MAX,
             new_channels: BTreeMap::new(),
             schemas: BTreeMap::new(),
@@ -181,7 +176,7 @@ impl LogWriter {
 
     fn mcap_err(&self, source: mcap::McapError) -> WriteError {
         WriteError::Mcap {
-            path: self.tmp.clone(),
+            path: self.tmp_path.clone(),
             source,
         }
     }
@@ -271,7 +266,8 @@ impl LogWriter {
         self.w().write_metadata(&m).map_err(|e| self.mcap_err(e))
     }
 
-    /// Finishes the file and renames it into place.
+    /// Finishes the file and publishes it under its name (without `overwrite`, never over a
+    /// file that appeared meanwhile: [`WriteError::Exists`]).
     pub fn finish(mut self) -> Result<PathBuf, WriteError> {
         let mut writer = self
             .writer
@@ -279,40 +275,34 @@ impl LogWriter {
             .unwrap_or_else(|| unreachable!("finish called twice"));
         writer.finish().map_err(|e| self.mcap_err(e))?;
         let buf = writer.into_inner();
-        let file = buf.into_inner().map_err(|e| WriteError::Io {
-            path: self.tmp.clone(),
+        buf.into_inner().map_err(|e| WriteError::Io {
+            path: self.tmp_path.clone(),
             source: e.into_error(),
         })?;
-        file.sync_all().map_err(|source| WriteError::Io {
-            path: self.tmp.clone(),
-            source,
-        })?;
-        std::fs::rename(&self.tmp, &self.dest).map_err(|source| WriteError::Io {
-            path: self.dest.clone(),
-            source,
-        })?;
-        Ok(self.dest.clone())
-    }
-}
-
-impl Drop for LogWriter {
-    /// An unfinished output (an error, a panic, Ctrl-C unwinding) leaves nothing behind.
-    fn drop(&mut self) {
-        if self.writer.take().is_some() {
-            let _ = std::fs::remove_file(&self.tmp);
-        }
+        let overwrite = self.overwrite;
+        // The guard's own handle is flushed and synced by `publish`.
+        let tmp = self
+            .tmp
+            .take()
+            .unwrap_or_else(|| unreachable!("finish called twice"));
+        tmp.publish(overwrite).map_err(|e| match e {
+            crate::output::OutputError::Exists(p) => WriteError::Exists(p),
+            crate::output::OutputError::Io { path, source } => WriteError::Io { path, source },
+            crate::output::OutputError::IsInput(p) => WriteError::Exists(p),
+        })
     }
 }
 
 /// Every record of a file in order (records inside chunks included, the summary section left
-/// out), read in a stream. A file cut short ends with [`RecordEvent::Truncated`].
+/// out), read in a stream through the same scan as [`crate::read::LogSet`]'s, so the verdict on
+/// a damaged file is the same: a cut is [`RecordEvent::Truncated`], a damaged summary or index
+/// [`RecordEvent::Damaged`] (warnings), anything else an error after every record before it.
 pub struct RecordReader {
-    path: PathBuf,
-    file: std::io::BufReader<std::fs::File>,
-    reader: LinearReader,
-    fed: u64,
+    scan: Scan,
     size: u64,
-    done: bool,
+    complete: bool,
+    damage: Option<String>,
+    ended: bool,
 }
 
 /// What [`RecordReader`] yields.
@@ -320,101 +310,43 @@ pub struct RecordReader {
 pub enum RecordEvent {
     /// A record.
     Record(Record<'static>),
-    /// The file ends inside a record after this many bytes.
+    /// The file ends inside a record, or before its footer, after this many bytes.
     Truncated(u64),
+    /// The file's summary or chunk index is damaged (what is wrong); its records are read all
+    /// the same.
+    Damaged(String),
 }
 
 impl RecordReader {
-    /// Opens a file (its magic is checked by the reader).
+    /// Opens a file (its magic, footer and summary are checked as [`LogFile::open`] does).
     pub fn open(path: &Path) -> Result<Self, ReadError> {
-        let file = std::fs::File::open(path).map_err(|source| ReadError::Open {
-            path: path.to_path_buf(),
-            source,
-        })?;
-        let size = file
-            .metadata()
-            .map_err(|source| ReadError::Io {
-                path: path.to_path_buf(),
-                source,
-            })?
-            .len();
+        let log = LogFile::open(path)?;
         Ok(Self {
-            path: path.to_path_buf(),
-            file: std::io::BufReader::with_capacity(1 << 20, file),
-            reader: LinearReader::new_with_options(
-                LinearReaderOptions::default()
-                    .with_validate_chunk_crcs(true)
-                    .with_record_length_limit(1 << 30),
-            ),
-            fed: 0,
-            size,
-            done: false,
+            scan: Scan::open(path)?,
+            size: log.size(),
+            complete: log.is_complete(),
+            damage: log.damage().map(String::from),
+            ended: false,
         })
     }
 
     /// The next record.
     pub fn next_record(&mut self) -> Result<Option<RecordEvent>, ReadError> {
-        loop {
-            if self.done {
-                return Ok(None);
+        if let Some(reason) = self.damage.take() {
+            return Ok(Some(RecordEvent::Damaged(reason)));
+        }
+        if self.ended {
+            return Ok(None);
+        }
+        match self.scan.next_record(|_, _| true)? {
+            Some(Scanned::Record(r)) => Ok(Some(RecordEvent::Record(r))),
+            Some(Scanned::Truncated(at)) => {
+                self.ended = true;
+                Ok(Some(RecordEvent::Truncated(at)))
             }
-            let Some(event) = self.reader.next_event() else {
-                self.done = true;
-                return Ok(None);
-            };
-            match event {
-                Ok(LinearReadEvent::ReadRequest(n)) => {
-                    let buf = self.reader.insert(n);
-                    let mut got = 0;
-                    while got < buf.len() {
-                        match self.file.read(&mut buf[got..]) {
-                            Ok(0) => break,
-                            Ok(k) => got += k,
-                            Err(source) => {
-                                return Err(ReadError::Io {
-                                    path: self.path.clone(),
-                                    source,
-                                })
-                            }
-                        }
-                    }
-                    self.fed += got as u64;
-                    self.reader.notify_read(got);
-                }
-                Ok(LinearReadEvent::Record { opcode, data }) => {
-                    if opcode == op::DATA_END {
-                        // The summary section repeats what came before.
-                        self.done = true;
-                        return Ok(None);
-                    }
-                    let record =
-                        mcap::parse_record(opcode, data).map_err(|source| ReadError::Mcap {
-                            path: self.path.clone(),
-                            offset: self.fed,
-                            source,
-                        })?;
-                    return Ok(Some(RecordEvent::Record(record.into_owned())));
-                }
-                Err(mcap::McapError::UnexpectedEof | mcap::McapError::UnexpectedEoc)
-                    if self.fed >= self.size =>
-                {
-                    self.done = true;
-                    return Ok(Some(RecordEvent::Truncated(self.fed)));
-                }
-                Err(source) => {
-                    self.done = true;
-                    if matches!(source, mcap::McapError::BadMagic) {
-                        return Err(ReadError::NotMcap {
-                            path: self.path.clone(),
-                            reason: "it does not start with the MCAP magic".into(),
-                        });
-                    }
-                    return Err(ReadError::Mcap {
-                        path: self.path.clone(),
-                        offset: self.fed,
-                        source,
-                    });
-                }
+            None => {
+                self.ended = true;
+                Ok((!self.complete).then_some(RecordEvent::Truncated(self.size)))
             }
         }
     }

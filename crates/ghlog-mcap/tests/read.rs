@@ -27,6 +27,7 @@ fn read_all(paths: &[PathBuf], filter: &ReadFilter) -> ReadAll {
             Ok(ReadEvent::Truncated {
                 offset, messages, ..
             }) => warnings.push(format!("truncated at {offset} after {messages}")),
+            Ok(ReadEvent::Damaged { reason, .. }) => warnings.push(format!("damaged: {reason}")),
             Err(e) => error = Some(e.to_string()),
         }
     }

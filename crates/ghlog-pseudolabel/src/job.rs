@@ -83,6 +83,19 @@ pub enum PseudolabelError {
     /// The output exists.
     #[error("output `{0}` exists")]
     OutputExists(PathBuf),
+    /// A model produced NaN or infinite logits.
+    #[error("source `{source_name}` produced NaN or infinite logits for the frame of `{topic}` at log time {log_time_ns}: the model (or its export) is broken")]
+    NonFinite {
+        /// The source.
+        source_name: String,
+        /// Camera topic.
+        topic: String,
+        /// Log time of the frame.
+        log_time_ns: u64,
+    },
+    /// The export directory holds files and `overwrite` was not given.
+    #[error("export directory `{0}` is not empty")]
+    ExportNotEmpty(PathBuf),
     /// The output would replace the input.
     #[error("output `{0}` is the input; ghlog never modifies an input log")]
     OutputIsInput(PathBuf),
@@ -135,14 +148,21 @@ pub struct PseudolabelReport {
     pub coverage: f64,
     /// The input was cut short after this many bytes.
     pub truncated_at: Option<u64>,
+    /// The input's summary or chunk index is damaged (what is wrong): it was read by a linear
+    /// scan, which it always is here, so nothing was lost, but the file needs repair.
+    pub damaged: Option<String>,
     /// The output file.
     pub output: PathBuf,
     /// Seconds spent in model runs (all sources).
     pub inference_s: f64,
     /// Wall time.
     pub elapsed_s: f64,
-    /// Frames whose labels were taken from a killed run's partial output (`resume`).
+    /// Frames whose labels were taken from a killed run's partial output (`resume`): not run
+    /// through the models again.
     pub resumed_frames: u64,
+    /// Frames run through the models in this run (`frames` = this + `resumed_frames`, less the
+    /// skipped ones).
+    pub inferred_frames: u64,
 }
 
 pub use ghlog_mcap::write::label_base;
@@ -192,7 +212,12 @@ struct Needs {
     probs: bool,
 }
 
-fn reduce(logits: &[f32], [_, c, h, w]: [usize; 4], needs: Needs) -> SourceOutput {
+/// `None` when a logit is NaN or infinite: the model is broken, and no threshold or fusion
+/// could tell (NaN compares false, so every pixel would get class 0 at full confidence).
+fn reduce(logits: &[f32], [_, c, h, w]: [usize; 4], needs: Needs) -> Option<SourceOutput> {
+    if !logits.iter().all(|v| v.is_finite()) {
+        return None;
+    }
     let plane = h * w;
     let mut labels = vec![0u8; plane];
     let mut confidence = needs.confidence.then(|| vec![0f32; plane]);
@@ -202,13 +227,13 @@ fn reduce(logits: &[f32], [_, c, h, w]: [usize; 4], needs: Needs) -> SourceOutpu
         softmax(logits, c, plane, &mut p);
         p
     });
-    SourceOutput {
+    Some(SourceOutput {
         h,
         w,
         labels,
         confidence,
         probs,
-    }
+    })
 }
 
 /// Labels for one frame, or why there are none.
@@ -560,6 +585,23 @@ fn load_partial(
     (Partial::none(), partials)
 }
 
+/// Checks the models config and every model (files, shapes, the runtime) without reading a
+/// log: what a sharded run checks once before its first log, so a bad config fails the shard
+/// (exit 1) instead of failing every log.
+pub fn check_models(settings: &PseudolabelSettings) -> Result<(), PseudolabelError> {
+    let config = match &settings.config {
+        Some(c) => c.clone(),
+        None => ModelsConfig::read(&settings.models)?,
+    };
+    let base = settings.models.parent().unwrap_or(Path::new("."));
+    let sources = config.validate(base)?;
+    init_runtime(settings.ort_lib.as_deref(), settings.threads)?;
+    for s in sources {
+        SourceModel::load_on(s, settings.device)?;
+    }
+    Ok(())
+}
+
 /// Runs the job.
 pub fn run(settings: &PseudolabelSettings) -> Result<PseudolabelReport, PseudolabelError> {
     let started = Instant::now();
@@ -577,8 +619,20 @@ pub fn run(settings: &PseudolabelSettings) -> Result<PseudolabelReport, Pseudola
     if std::fs::canonicalize(&settings.output).is_ok_and(|o| o == in_abs) {
         return Err(PseudolabelError::OutputIsInput(settings.output.clone()));
     }
+    if ghlog_mcap::output::same_file(&settings.output, &settings.input) {
+        return Err(PseudolabelError::OutputIsInput(settings.output.clone()));
+    }
     if settings.output.exists() && !settings.overwrite {
         return Err(PseudolabelError::OutputExists(settings.output.clone()));
+    }
+    if let Some(dir) = &settings.export {
+        let holds_files = std::fs::read_dir(dir).is_ok_and(|mut rd| rd.next().is_some());
+        if holds_files && !settings.overwrite {
+            return Err(PseudolabelError::ExportNotEmpty(dir.clone()));
+        }
+        if ghlog_mcap::output::same_file(dir, &settings.input) {
+            return Err(PseudolabelError::OutputIsInput(dir.clone()));
+        }
     }
     let globs: Vec<globset::GlobMatcher> = settings
         .topics
@@ -637,9 +691,11 @@ pub fn run(settings: &PseudolabelSettings) -> Result<PseudolabelReport, Pseudola
     let (mut cache, partials) = if settings.resume && settings.export.is_none() {
         load_partial(settings, &tag, &sources)
     } else {
+        // Not resuming: what killed runs left is of no use.
+        ghlog_mcap::output::remove_stale(&settings.output);
         (Partial::none(), Vec::new())
     };
-    let mut writer = LogWriter::create_tagged(&settings.output, &tag)?;
+    let mut writer = LogWriter::create_tagged(&settings.output, &tag, settings.overwrite)?;
     let mut report = PseudolabelReport {
         pixel_counts: vec![0; n_targets + 1],
         ..PseudolabelReport::default()
@@ -655,7 +711,7 @@ pub fn run(settings: &PseudolabelSettings) -> Result<PseudolabelReport, Pseudola
     let (post_tx, post_rx) = sync_channel::<Result<Inferred, (u64, String)>>(batch);
     let (lab_tx, lab_rx) = sync_channel::<Labels>(IN_FLIGHT);
 
-    let result = std::thread::scope(|scope| -> Result<Duration, PseudolabelError> {
+    let result = std::thread::scope(|scope| -> Result<(Duration, u64), PseudolabelError> {
         let sources_ref = &sources;
         // Decoder: camera message -> RGB frame -> one input tensor per source.
         scope.spawn(move || decode_stage(dec_rx, inf_tx, sources_ref));
@@ -717,7 +773,8 @@ pub fn run(settings: &PseudolabelSettings) -> Result<PseudolabelReport, Pseudola
         let inference = infer_result?;
         out.map(|()| inference)
     });
-    let inference = result?;
+    let (inference, inferred) = result?;
+    report.inferred_frames = inferred;
 
     let labelled: u64 = report.pixel_counts[..n_targets].iter().sum();
     let total: u64 = report.pixel_counts.iter().sum();
@@ -726,7 +783,9 @@ pub fn run(settings: &PseudolabelSettings) -> Result<PseudolabelReport, Pseudola
     } else {
         labelled as f64 / total as f64
     };
-    if report.frames.is_empty() && report.skipped.is_empty() {
+    // A log cut before its first frame is a cut log (a warning, like `extract`'s), not one
+    // without cameras.
+    if report.frames.is_empty() && report.skipped.is_empty() && report.truncated_at.is_none() {
         return Err(PseudolabelError::NoImageTopic {
             path: settings.input.clone(),
             selected: settings.topics.clone(),
@@ -774,6 +833,7 @@ pub fn run(settings: &PseudolabelSettings) -> Result<PseudolabelReport, Pseudola
     for p in partials {
         let _ = std::fs::remove_file(p);
     }
+    ghlog_mcap::output::remove_stale(&settings.output);
     if let Some(dir) = &settings.export {
         write_export_manifest(dir, &report, settings, &config.target_classes)?;
     }
@@ -834,9 +894,10 @@ fn infer_stage(
     mut models: Vec<SourceModel>,
     batch: usize,
     needs: Needs,
-) -> Result<Duration, PseudolabelError> {
+) -> Result<(Duration, u64), PseudolabelError> {
     let mut pending: Vec<Prepared> = Vec::with_capacity(batch);
     let mut inference = Duration::ZERO;
+    let mut inferred = 0u64;
     let mut ended = false;
     while !ended {
         // Block for one frame, then take what is ready up to the batch size.
@@ -844,7 +905,7 @@ fn infer_stage(
             Ok(Ok(p)) => pending.push(p),
             Ok(Err(e)) => {
                 if tx.send(Err(e)).is_err() {
-                    return Ok(inference);
+                    return Ok((inference, inferred));
                 }
             }
             Err(_) => ended = true,
@@ -854,18 +915,30 @@ fn infer_stage(
                 Ok(Ok(p)) => pending.push(p),
                 // A failed frame keeps its place in order: flush the batch first.
                 Ok(Err(e)) => {
-                    run_batch(&mut models, &mut pending, &tx, needs, &mut inference)?;
+                    run_batch(
+                        &mut models,
+                        &mut pending,
+                        &tx,
+                        needs,
+                        (&mut inference, &mut inferred),
+                    )?;
                     if tx.send(Err(e)).is_err() {
-                        return Ok(inference);
+                        return Ok((inference, inferred));
                     }
                 }
                 Err(std::sync::mpsc::TryRecvError::Empty) => break,
                 Err(std::sync::mpsc::TryRecvError::Disconnected) => ended = true,
             }
         }
-        run_batch(&mut models, &mut pending, &tx, needs, &mut inference)?;
+        run_batch(
+            &mut models,
+            &mut pending,
+            &tx,
+            needs,
+            (&mut inference, &mut inferred),
+        )?;
     }
-    Ok(inference)
+    Ok((inference, inferred))
 }
 
 fn run_batch(
@@ -873,7 +946,7 @@ fn run_batch(
     pending: &mut Vec<Prepared>,
     tx: &SyncSender<Result<Inferred, (u64, String)>>,
     needs: Needs,
-    inference: &mut Duration,
+    (inference, inferred): (&mut Duration, &mut u64),
 ) -> Result<(), PseudolabelError> {
     if pending.is_empty() {
         return Ok(());
@@ -896,10 +969,16 @@ fn run_batch(
         let (outputs, took) =
             model.run_map(&input, n, |logits, shape| reduce(logits, shape, needs))?;
         *inference += took;
-        for (frame, out) in per_frame.iter_mut().zip(outputs) {
+        for ((frame, out), p) in per_frame.iter_mut().zip(outputs).zip(pending.iter()) {
+            let out = out.ok_or_else(|| PseudolabelError::NonFinite {
+                source_name: model.source.name.clone(),
+                topic: p.frame.topic.clone(),
+                log_time_ns: p.frame.log_time,
+            })?;
             frame.push(out);
         }
     }
+    *inferred += n as u64;
     for (p, outputs) in pending.drain(..).zip(per_frame) {
         if tx
             .send(Ok(Inferred {
@@ -955,6 +1034,10 @@ fn write_stage(
             RecordEvent::Truncated(at) => {
                 report.truncated_at = Some(at);
                 break;
+            }
+            RecordEvent::Damaged(reason) => {
+                report.damaged = Some(reason);
+                continue;
             }
         };
         match &record {
@@ -1205,19 +1288,24 @@ fn export_name(f: &Frame) -> String {
 }
 
 fn save_atomic(path: &Path, img: image::DynamicImage) -> Result<(), PseudolabelError> {
-    let tmp = path.with_extension("png.tmp");
-    let err = |source: std::io::Error| PseudolabelError::Export {
-        path: path.to_path_buf(),
-        source,
-    };
     let mut bytes = Vec::new();
     img.write_to(
         &mut std::io::Cursor::new(&mut bytes),
         image::ImageFormat::Png,
     )
-    .map_err(|e| err(std::io::Error::other(e)))?;
-    std::fs::write(&tmp, bytes).map_err(err)?;
-    std::fs::rename(&tmp, path).map_err(err)
+    .map_err(|e| PseudolabelError::Export {
+        path: path.to_path_buf(),
+        source: std::io::Error::other(e),
+    })?;
+    write_export_file(path, &bytes)
+}
+
+/// One file of the export, atomically (the directory was checked empty, or `--overwrite`).
+fn write_export_file(path: &Path, bytes: &[u8]) -> Result<(), PseudolabelError> {
+    ghlog_mcap::output::write_file(path, bytes, true).map_err(|e| PseudolabelError::Export {
+        path: path.to_path_buf(),
+        source: std::io::Error::other(e),
+    })
 }
 
 fn export_frame(dir: &Path, f: &Frame, fused: &[u8]) -> Result<(), PseudolabelError> {
@@ -1274,18 +1362,10 @@ fn write_export_manifest(
             .to_string(),
         );
     }
-    let manifest = dir.join("manifest.jsonl");
-    let tmp = dir.join(".manifest.jsonl.tmp");
-    let err = |path: &Path, source| PseudolabelError::Export {
-        path: path.to_path_buf(),
-        source,
-    };
-    std::fs::write(
-        &tmp,
-        lines.join("\n") + if lines.is_empty() { "" } else { "\n" },
-    )
-    .map_err(|e| err(&tmp, e))?;
-    std::fs::rename(&tmp, &manifest).map_err(|e| err(&manifest, e))?;
+    write_export_file(
+        &dir.join("manifest.jsonl"),
+        (lines.join("\n") + if lines.is_empty() { "" } else { "\n" }).as_bytes(),
+    )?;
     let info = serde_json::json!({
         "source_log": settings.input.display().to_string(),
         "pseudolabel_log": report.output.display().to_string(),
@@ -1294,13 +1374,8 @@ fn write_export_manifest(
         "frames": report.frames,
         "pixel_counts": report.pixel_counts,
     });
-    let dataset = dir.join("dataset.json");
-    let tmp = dir.join(".dataset.json.tmp");
-    std::fs::write(
-        &tmp,
-        serde_json::to_string_pretty(&info).unwrap_or_default() + "\n",
+    write_export_file(
+        &dir.join("dataset.json"),
+        (serde_json::to_string_pretty(&info).unwrap_or_default() + "\n").as_bytes(),
     )
-    .map_err(|e| err(&tmp, e))?;
-    std::fs::rename(&tmp, &dataset).map_err(|e| err(&dataset, e))?;
-    Ok(())
 }

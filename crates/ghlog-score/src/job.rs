@@ -112,6 +112,16 @@ pub enum ScoreError {
         /// Label height.
         gh: u32,
     },
+    /// The matched ground truth holds no pixel of a target class: nothing to score.
+    #[error("prediction `{name}`: the {frames} matched ground-truth frames hold no pixel of a target class ({classes}): nothing can be scored")]
+    NothingScored {
+        /// The prediction.
+        name: String,
+        /// Frames matched.
+        frames: usize,
+        /// The classes.
+        classes: String,
+    },
     /// No frame in common.
     #[error("prediction `{name}` shares no log time with the ground truth ({pred} prediction frames, {gt} labels)")]
     NoOverlap {
@@ -381,6 +391,13 @@ pub fn score(settings: &ScoreSettings) -> Result<ScoreReport, ScoreError> {
                     metrics: m.metrics(),
                 });
             }
+        }
+        if total.rows().iter().flatten().all(|&c| c == 0) {
+            return Err(ScoreError::NothingScored {
+                name: name.clone(),
+                frames: matched.len(),
+                classes: settings.classes.join(", "),
+            });
         }
         predictions.push(PredictionScore {
             name: name.clone(),

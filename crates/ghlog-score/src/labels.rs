@@ -74,6 +74,8 @@ pub fn decode_label_png(
     let mut reader = decoder
         .read_info()
         .map_err(|e| LabelError::Png(e.to_string()))?;
+    let (w, h) = (reader.info().width, reader.info().height);
+    ghlog_mcap::frame::check_size(w, h).map_err(|e| LabelError::Png(e.to_string()))?;
     let size = reader
         .output_buffer_size()
         .ok_or_else(|| LabelError::Png("image too large".into()))?;
@@ -162,6 +164,10 @@ pub fn decode_label_message(
             if raw.encoding != "mono8" && raw.encoding != "8UC1" {
                 return Err(LabelError::Encoding(raw.encoding.to_string()));
             }
+            ghlog_mcap::frame::check_size(raw.width, raw.height)
+                .map_err(|e| LabelError::Png(e.to_string()))?;
+            raw.check_layout()
+                .map_err(|e| LabelError::Png(e.to_string()))?;
             let (w, h, step) = (raw.width as usize, raw.height as usize, raw.step as usize);
             let mut ids = Vec::with_capacity(w * h);
             for y in 0..h {
@@ -180,9 +186,9 @@ pub fn decode_label_message(
 
 /// Parses a colour table: a JSON object from `#rrggbb` (or `r,g,b`) to a class id.
 pub fn parse_color_table(text: &str) -> Result<ColorTable, String> {
-    let value: BTreeMap<String, u8> = serde_json::from_str(text).map_err(|e| e.to_string())?;
+    let value: Pairs = serde_json::from_str(text).map_err(|e| e.to_string())?;
     let mut table = ColorTable::new();
-    for (key, id) in value {
+    for (key, id) in value.0 {
         let rgb = if let Some(hex) = key.strip_prefix('#') {
             let v = u32::from_str_radix(hex, 16).ok().filter(|_| hex.len() == 6);
             v.map(|v| [(v >> 16) as u8, (v >> 8) as u8, v as u8])
@@ -194,9 +200,37 @@ pub fn parse_color_table(text: &str) -> Result<ColorTable, String> {
             }
         };
         let rgb = rgb.ok_or_else(|| format!("`{key}` is not a colour (`#rrggbb` or `r,g,b`)"))?;
-        table.insert(rgb, id);
+        if let Some(before) = table.insert(rgb, id) {
+            return Err(format!(
+                "colour `{key}` ({},{},{}) is mapped twice (to {before} and to {id})",
+                rgb[0], rgb[1], rgb[2]
+            ));
+        }
     }
     Ok(table)
+}
+
+/// A JSON object's pairs in order, duplicates kept (a map would keep only the last silently).
+struct Pairs(Vec<(String, u8)>);
+
+impl<'de> serde::Deserialize<'de> for Pairs {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        struct V;
+        impl<'de> serde::de::Visitor<'de> for V {
+            type Value = Pairs;
+            fn expecting(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+                f.write_str("an object of colours to class ids")
+            }
+            fn visit_map<A: serde::de::MapAccess<'de>>(self, mut m: A) -> Result<Pairs, A::Error> {
+                let mut out = Vec::new();
+                while let Some(pair) = m.next_entry::<String, u8>()? {
+                    out.push(pair);
+                }
+                Ok(Pairs(out))
+            }
+        }
+        d.deserialize_map(V)
+    }
 }
 
 #[cfg(test)]

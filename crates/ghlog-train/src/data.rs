@@ -153,7 +153,7 @@ pub fn load(path: &Path, classes: Option<&[String]>) -> Result<Dataset, DataErro
 
 fn decode_png_rgb(path: &Path) -> Result<RgbFrame, DataError> {
     let bytes = fs_err::read(path).map_err(|e| data_err(path, e))?;
-    let img = image::load_from_memory(&bytes).map_err(|e| data_err(path, e))?;
+    let img = decode_compressed(&bytes, "png").map_err(|e| data_err(path, e))?;
     let rgb = img.to_rgb8();
     Ok(RgbFrame {
         width: rgb.width(),
@@ -164,7 +164,7 @@ fn decode_png_rgb(path: &Path) -> Result<RgbFrame, DataError> {
 
 fn decode_png_label(path: &Path) -> Result<LabelGrid, DataError> {
     let bytes = fs_err::read(path).map_err(|e| data_err(path, e))?;
-    let img = image::load_from_memory(&bytes).map_err(|e| data_err(path, e))?;
+    let img = decode_compressed(&bytes, "png").map_err(|e| data_err(path, e))?;
     if !matches!(img, image::DynamicImage::ImageLuma8(_)) {
         return Err(data_err(
             path,
@@ -268,7 +268,7 @@ fn load_mcap(path: &Path) -> Result<Dataset, DataError> {
     for ev in set.read(&filter).map_err(|e| data_err(path, e))? {
         let m = match ev.map_err(|e| data_err(path, e))? {
             ReadEvent::Message(m) => m,
-            ReadEvent::Truncated { .. } => continue,
+            ReadEvent::Truncated { .. } | ReadEvent::Damaged { .. } => continue,
         };
         let topic = m.channel.topic.clone();
         let Some(schema) = m

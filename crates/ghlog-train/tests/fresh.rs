@@ -44,6 +44,7 @@ fn ort_run(
         classes: (0..classes).map(|i| i.to_string()).collect(),
         to_target: vec![0; classes],
         output: Some(output.into()),
+        aux_output: None,
     })
     .unwrap();
     let (logits, shape) = s.run(x, n).unwrap();

@@ -132,6 +132,7 @@ fn session(g: &Golden, onnx: &Path, output: &str) -> SourceModel {
         classes: (0..g.classes).map(|i| i.to_string()).collect(),
         to_target: vec![0; g.classes],
         output: Some(output.into()),
+        aux_output: None,
     })
     .unwrap()
 }

@@ -10,6 +10,10 @@ use clap::{Args, Parser, Subcommand, ValueEnum};
 pub struct Cli {
     #[command(subcommand)]
     pub command: Command,
+    /// Largest frame or label image to decode, in pixels (checked from its header before
+    /// decoding; a larger frame is skipped with a warning). Default 64 million.
+    #[arg(long, global = true, value_name = "N", default_value_t = ghlog_mcap::frame::DEFAULT_MAX_PIXELS)]
+    pub max_pixels: u64,
 }
 
 #[derive(Subcommand)]
@@ -48,6 +52,9 @@ pub struct PlanArgs {
     /// Where each log's outputs go (`DIR/<stem>-<sha256 prefix>/`; default `./ghlog-out`).
     #[arg(long, value_name = "DIR")]
     pub out_dir: Option<PathBuf>,
+    /// Replace an existing manifest (never one of the logs).
+    #[arg(long)]
+    pub overwrite: bool,
 }
 
 /// Sharded runs over a manifest (`ghlog plan`).
@@ -351,6 +358,9 @@ pub struct ScoreMergeArgs {
     /// Also write the table as CSV to this file.
     #[arg(long, value_name = "FILE.csv")]
     pub csv: Option<PathBuf>,
+    /// Replace existing `--csv`, `--plot` and `--partial` files.
+    #[arg(long)]
+    pub overwrite: bool,
 }
 
 #[derive(Subcommand)]
@@ -403,6 +413,9 @@ pub struct ScoreArgs {
     /// Also write the table as CSV to this file.
     #[arg(long, value_name = "FILE.csv")]
     pub csv: Option<PathBuf>,
+    /// Replace existing `--csv`, `--plot` and `--partial` files.
+    #[arg(long)]
+    pub overwrite: bool,
 }
 
 #[derive(Args)]

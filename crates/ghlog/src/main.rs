@@ -2,6 +2,8 @@
 //! library job and maps its outcome to an exit code (0 ok, 1 error, 2 usage, 3 finished with
 //! warnings).
 
+#[macro_use]
+mod output;
 mod cli;
 mod commands;
 
@@ -59,6 +61,7 @@ impl Hinted {
 
 fn main() -> ExitCode {
     let args = cli::Cli::parse();
+    ghlog_mcap::frame::set_max_pixels(args.max_pixels);
     let result = match args.command {
         cli::Command::Info(a) => commands::info::run(a),
         cli::Command::Extract(a) => commands::extract::run(a),
@@ -74,16 +77,16 @@ fn main() -> ExitCode {
         Ok(Outcome::Warnings) => ExitCode::from(3),
         Ok(Outcome::Exit(code)) => ExitCode::from(code),
         Err(h) => {
-            eprintln!("error: {}", h.error);
+            errln!("error: {}", h.error);
             let mut chain = h.error.chain().skip(1).peekable();
             if chain.peek().is_some() {
-                eprintln!("\nCaused by:");
+                errln!("\nCaused by:");
                 for cause in chain {
-                    eprintln!("  {cause}");
+                    errln!("  {cause}");
                 }
             }
             if let Some(hint) = h.hint {
-                eprintln!("\nhint: {hint}");
+                errln!("\nhint: {hint}");
             }
             ExitCode::from(if h.usage { 2 } else { 1 })
         }

@@ -159,6 +159,7 @@ fn shards_killed_rerun_and_duplicated_equal_a_single_process_run() {
             &s(&dir.join(m)),
             "--out-dir",
             &s(&dir.join(out)),
+            "--overwrite",
         ]);
         std::fs::read(dir.join(m)).unwrap()
     };

@@ -115,10 +115,10 @@ fn execute(settings: &ExtractSettings, json: bool) -> Result<(Outcome, serde_jso
     })?;
 
     if json {
-        println!("{}", serde_json::to_string_pretty(&report)?);
+        outln!("{}", serde_json::to_string_pretty(&report)?);
     }
     let secs = report.elapsed.as_secs_f64();
-    eprintln!(
+    errln!(
         "extracted {} frames ({:.1} MB) to `{}` in {:.2} s ({:.1} frames/s)",
         report.frames(),
         report.bytes_written as f64 / 1e6,
@@ -127,24 +127,24 @@ fn execute(settings: &ExtractSettings, json: bool) -> Result<(Outcome, serde_jso
         report.frames() as f64 / secs.max(1e-9)
     );
     for (topic, n) in &report.written {
-        eprintln!("  {topic}: {n} frames");
+        errln!("  {topic}: {n} frames");
     }
     if report.subsampled > 0 {
-        eprintln!("  {} frames left out by --every/--hz", report.subsampled);
+        errln!("  {} frames left out by --every/--hz", report.subsampled);
     }
     for t in &report.unreadable_topics {
-        eprintln!("notice: selected topic {t} is not an image topic ghlog reads; skipped");
+        errln!("notice: selected topic {t} is not an image topic ghlog reads; skipped");
     }
     const SHOWN: usize = 20;
     for w in report.warnings.iter().take(SHOWN) {
-        eprintln!("warning: {w}");
+        errln!("warning: {w}");
     }
     if report.warnings.len() > SHOWN {
-        eprintln!("warning: ... and {} more", report.warnings.len() - SHOWN);
+        errln!("warning: ... and {} more", report.warnings.len() - SHOWN);
     }
     let skipped: u64 = report.skipped.values().sum();
     if skipped > 0 {
-        eprintln!("warning: {skipped} frames could not be decoded and were skipped");
+        errln!("warning: {skipped} frames could not be decoded and were skipped");
     }
     Ok((
         if report.warnings.is_empty() {

@@ -71,6 +71,14 @@ fn sha256_file(path: &Path) -> std::io::Result<String> {
     Ok(h.finalize().iter().map(|b| format!("{b:02x}")).collect())
 }
 
+/// Whether a file starts with the MCAP magic.
+fn is_mcap(path: &Path) -> bool {
+    let mut head = [0u8; 8];
+    std::fs::File::open(path)
+        .and_then(|mut f| f.read_exact(&mut head))
+        .is_ok_and(|()| &head == b"\x89MCAP0\r\n")
+}
+
 /// `ghlog plan`.
 pub fn plan(args: PlanArgs) -> Result<Outcome, Hinted> {
     let mut files = Vec::new();
@@ -88,6 +96,19 @@ pub fn plan(args: PlanArgs) -> Result<Outcome, Hinted> {
     files.dedup();
     if files.is_empty() {
         return Err(anyhow!("no `.mcap` file in {:?}", args.logs).into());
+    }
+    // Before any work: the manifest is never one of the logs (`ghlog plan a.mcap -o a.mcap`,
+    // or a shell glob that made a log the `-o`), and never replaces a file unasked.
+    ghlog_mcap::output::check_dest(&args.output, &files, args.overwrite)?;
+    if is_mcap(&args.output) {
+        return Err(anyhow!(
+            "`{}` is an MCAP log: ghlog never writes a manifest over a log, even with `--overwrite` (did the shell expand `-o logs/*.mcap`?)",
+            args.output.display()
+        )
+        .into());
+    }
+    for f in &files {
+        ghlog_mcap::require_file(f)?;
     }
     let out_dir = match &args.out_dir {
         Some(d) => {
@@ -123,8 +144,9 @@ pub fn plan(args: PlanArgs) -> Result<Outcome, Hinted> {
         lines.push_str(&serde_json::to_string(&e)?);
         lines.push('\n');
     }
-    write_atomic(&args.output, lines.as_bytes())?;
-    eprintln!(
+    ghlog_mcap::output::remove_stale(&args.output);
+    ghlog_mcap::output::write_file(&args.output, lines.as_bytes(), args.overwrite)?;
+    errln!(
         "planned {} logs ({:.1} MB) into `{}`; outputs under `{}`",
         files.len(),
         files
@@ -311,8 +333,8 @@ pub fn run_shard(
                 && done.sha256 == e.sha256
                 && done.outputs.iter().all(|o| e.output.join(o).exists());
             if complete {
-                eprintln!("{}: done before (same digest), skipped", e.path.display());
-                println!(
+                errln!("{}: done before (same digest), skipped", e.path.display());
+                outln!(
                     "{}",
                     serde_json::json!({"command": command, "log": e.path, "status": "skipped", "record": record_path})
                 );
@@ -359,7 +381,7 @@ pub fn run_shard(
                 }
             }
             Err((class, msg)) => {
-                eprintln!("error: {msg}");
+                errln!("error: {msg}");
                 match class {
                     Failure::Retry => retry += 1,
                     Failure::BadInput => bad += 1,
@@ -382,7 +404,7 @@ pub fn run_shard(
         };
         let text = serde_json::to_string_pretty(&record)? + "\n";
         write_atomic(&record_path, text.as_bytes())?;
-        println!("{}", serde_json::to_string(&record)?);
+        outln!("{}", serde_json::to_string(&record)?);
     }
     Ok(if retry > 0 {
         Outcome::Exit(EXIT_RETRY)

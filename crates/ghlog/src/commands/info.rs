@@ -20,10 +20,10 @@ pub fn run(args: InfoArgs) -> Result<Outcome, Hinted> {
         }
     })?;
     if args.json {
-        println!("{}", serde_json::to_string_pretty(&info)?);
+        outln!("{}", serde_json::to_string_pretty(&info)?);
     } else {
         for f in &info.files {
-            println!(
+            outln!(
                 "file     {} ({} bytes, {})",
                 f.path.display(),
                 f.size,
@@ -35,14 +35,14 @@ pub fn run(args: InfoArgs) -> Result<Outcome, Hinted> {
             );
         }
         match (info.start_ns, info.end_ns) {
-            (Some(s), Some(e)) => println!(
+            (Some(s), Some(e)) => outln!(
                 "time     {} .. {} ({:.3} s), {} messages",
                 seconds(s),
                 seconds(e),
                 (e - s) as f64 / 1e9,
                 info.message_count
             ),
-            _ => println!("time     no messages"),
+            _ => outln!("time     no messages"),
         }
         let width = info
             .channels
@@ -51,14 +51,20 @@ pub fn run(args: InfoArgs) -> Result<Outcome, Hinted> {
             .max()
             .unwrap_or(5)
             .max(5);
-        println!(
+        outln!(
             "\n{:width$}  {:>9}  {:<36} encoding",
-            "topic", "messages", "schema"
+            "topic",
+            "messages",
+            "schema"
         );
         for c in &info.channels {
-            println!(
+            outln!(
                 "{:width$}  {:>9}  {:<36} {}/{}",
-                c.topic, c.message_count, c.schema_name, c.message_encoding, c.schema_encoding
+                c.topic,
+                c.message_count,
+                c.schema_name,
+                c.message_encoding,
+                c.schema_encoding
             );
         }
         let images: Vec<_> = info
@@ -66,7 +72,7 @@ pub fn run(args: InfoArgs) -> Result<Outcome, Hinted> {
             .iter()
             .filter_map(|c| c.image.as_ref().map(|i| (c, i)))
             .collect();
-        println!("\nimage topics ({})", images.len());
+        outln!("\nimage topics ({})", images.len());
         for (c, i) in images {
             let size = match (i.width, i.height) {
                 (Some(w), Some(h)) => format!("{w}x{h}"),
@@ -76,7 +82,7 @@ pub fn run(args: InfoArgs) -> Result<Outcome, Hinted> {
                 ghlog_mcap::image_msg::ImageKind::Raw => "raw",
                 ghlog_mcap::image_msg::ImageKind::Compressed => "compressed",
             };
-            print!(
+            out!(
                 "  {:width$}  {} {}  {}  {}",
                 c.topic,
                 i.family.as_str(),
@@ -85,13 +91,13 @@ pub fn run(args: InfoArgs) -> Result<Outcome, Hinted> {
                 i.encoding.as_deref().unwrap_or("?")
             );
             match &i.error {
-                Some(e) => println!("  (first frame unreadable: {e})"),
-                None => println!(),
+                Some(e) => outln!("  (first frame unreadable: {e})"),
+                None => outln!(),
             }
         }
     }
     for w in &info.warnings {
-        eprintln!("warning: {w}");
+        errln!("warning: {w}");
     }
     Ok(if info.warnings.is_empty() {
         Outcome::Ok

@@ -48,7 +48,7 @@ pub fn import(args: ImportArgs) -> Result<Outcome, Hinted> {
         Some(h) => Hinted::with_hint(anyhow!("{e}"), h),
         None => Hinted::from(anyhow!("{e}")),
     })?;
-    eprintln!(
+    errln!(
         "wrote {} ({:.1} MB, {width}x{height}, {} classes{}, {:.3} G multiply-adds per frame) \
          in {:.2} s",
         args.output.display(),

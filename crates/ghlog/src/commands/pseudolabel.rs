@@ -84,6 +84,12 @@ pub fn run(args: PseudolabelArgs) -> Result<Outcome, Hinted> {
                 "with `--manifest`, outputs go to each log's manifest directory: drop the log, `-o` and `--export`"
             )));
         }
+        // The models are the same for every log: a bad config fails the shard here, once,
+        // before any log is touched (exit 1, not a per-log failure).
+        if let Some(first) = entries.first() {
+            let s = settings(&args, first.path.clone(), Some(first.output.join("check")))?;
+            ghlog_pseudolabel::job::check_models(&s).map_err(hint)?;
+        }
         return run_shard("pseudolabel", &entries, |e| {
             let name = format!("{}.pseudo.mcap", stem(e));
             let mut s = settings(&args, e.path.clone(), Some(e.output.join(&name)))?;
@@ -103,6 +109,26 @@ pub fn run(args: PseudolabelArgs) -> Result<Outcome, Hinted> {
     run_settings(&settings, args.run.json)
 }
 
+/// A job's error with the hint that helps with it.
+pub fn hint(e: PseudolabelError) -> Hinted {
+    use ghlog_mcap::write::WriteError;
+    match e {
+        PseudolabelError::Infer(ghlog_infer::runtime::InferError::NoRuntime { .. }) => Hinted::with_hint(
+            e,
+            "run `bash scripts/setup.sh` (it installs the onnxruntime wheel into `.ort/`), or pass `--ort-lib PATH` / set `ORT_DYLIB_PATH`",
+        ),
+        PseudolabelError::OutputExists(_) | PseudolabelError::Write(WriteError::Exists(_)) => {
+            Hinted::with_hint(e, "pass `--overwrite` to replace it, or choose another `-o`")
+        }
+        PseudolabelError::ExportNotEmpty(_) => Hinted::with_hint(
+            e,
+            "choose an empty `--export` directory, or pass `--overwrite` to write into this one",
+        ),
+        PseudolabelError::NoImageTopic { .. } => Hinted::with_hint(e, "`ghlog info LOG` lists the image topics"),
+        other => other.into(),
+    }
+}
+
 /// Runs a pseudolabel job (also `ghlog segment`'s) and prints its report.
 pub fn run_settings(settings: &PseudolabelSettings, json: bool) -> Result<Outcome, Hinted> {
     execute(settings, json).map(|(o, _)| o)
@@ -113,20 +139,12 @@ pub fn execute(
     settings: &PseudolabelSettings,
     json: bool,
 ) -> Result<(Outcome, ghlog_pseudolabel::job::PseudolabelReport), Hinted> {
-    let report = run_job(settings).map_err(|e| match e {
-        PseudolabelError::Infer(ghlog_infer::runtime::InferError::NoRuntime { .. }) => Hinted::with_hint(
-            e,
-            "run `bash scripts/setup.sh` (it installs the onnxruntime wheel into `.ort/`), or pass `--ort-lib PATH` / set `ORT_DYLIB_PATH`",
-        ),
-        PseudolabelError::OutputExists(_) => Hinted::with_hint(e, "pass `--overwrite` to replace it, or choose another `-o`"),
-        PseudolabelError::NoImageTopic { .. } => Hinted::with_hint(e, "`ghlog info LOG` lists the image topics"),
-        other => other.into(),
-    })?;
+    let report = run_job(settings).map_err(hint)?;
     if json {
-        println!("{}", serde_json::to_string_pretty(&report)?);
+        outln!("{}", serde_json::to_string_pretty(&report)?);
     }
     let frames: u64 = report.frames.values().sum();
-    eprintln!(
+    errln!(
         "labelled {frames} frames into `{}` in {:.2} s ({:.1} frames/s; models {:.2} s), coverage {:.1}%",
         report.output.display(),
         report.elapsed_s,
@@ -135,7 +153,7 @@ pub fn execute(
         report.coverage * 100.0
     );
     for (topic, n) in &report.frames {
-        eprintln!(
+        errln!(
             "  {topic}: {n} frames -> {}/{}",
             ghlog_pseudolabel::job::label_base(topic),
             settings.label_name
@@ -143,7 +161,7 @@ pub fn execute(
     }
     let mut warned = false;
     for s in report.skipped.iter().take(20) {
-        eprintln!(
+        errln!(
             "warning: `{}` topic `{}` at log time {}: frame skipped: {}",
             settings.input.display(),
             s.topic,
@@ -153,13 +171,20 @@ pub fn execute(
         warned = true;
     }
     if report.skipped.len() > 20 {
-        eprintln!(
+        errln!(
             "warning: ... and {} more skipped frames",
             report.skipped.len() - 20
         );
     }
+    if let Some(reason) = &report.damaged {
+        errln!(
+            "warning: `{}`: {reason}; read by a linear scan instead",
+            settings.input.display()
+        );
+        warned = true;
+    }
     if let Some(at) = report.truncated_at {
-        eprintln!(
+        errln!(
             "warning: `{}` is truncated after byte {at}; every complete message before the cut was labelled and copied",
             settings.input.display()
         );

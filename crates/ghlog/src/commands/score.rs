@@ -4,10 +4,56 @@ use ghlog_score::job::{score, FrameSource, ScoreSettings};
 use ghlog_score::labels::parse_color_table;
 use ghlog_score::report;
 
+use std::path::{Path, PathBuf};
+
 use crate::cli::{ScoreArgs, ScoreCommand, ScoreMergeArgs};
 use crate::{Hinted, Outcome};
 
+/// The mono8 label topics of a log (those `ghlog pseudolabel` and `segment` write), for a
+/// message that names them.
+fn label_topics(log: &Path) -> String {
+    let set = match ghlog_mcap::read::LogSet::open(&[log.to_path_buf()]) {
+        Ok(s) => s,
+        Err(e) => return format!("(cannot read the log: {e})"),
+    };
+    let mut topics: Vec<String> = set
+        .summary_channels()
+        .into_iter()
+        .map(|(_, c)| c.topic.clone())
+        .filter(|t| {
+            let last = t.rsplit('/').next().unwrap_or("");
+            matches!(last, "pseudolabel" | "segmentation") || t.contains("/source/")
+        })
+        .collect();
+    topics.sort();
+    topics.dedup();
+    if topics.is_empty() {
+        "none found (label topics end in `/pseudolabel` or `/segmentation`)".into()
+    } else {
+        topics.join(", ")
+    }
+}
+
 fn settings(args: &ScoreArgs) -> Result<ScoreSettings, Hinted> {
+    if args.classes.is_empty() || args.classes.iter().any(|c| c.trim().is_empty()) {
+        return Err(Hinted::usage(anyhow::anyhow!(
+            "`--classes` needs class names separated by commas (e.g. `plant,artificial_object,ground`), without empty names"
+        )));
+    }
+    let mut seen = std::collections::BTreeSet::new();
+    if let Some(dup) = args.classes.iter().find(|c| !seen.insert(c.as_str())) {
+        return Err(Hinted::usage(anyhow::anyhow!(
+            "`--classes` names `{dup}` twice; each id needs its own name"
+        )));
+    }
+    if args.classes.len() > usize::from(args.ignore) {
+        return Err(Hinted::usage(anyhow::anyhow!(
+            "{} classes need ids up to {}, which reaches the ignore id {} (`--ignore`)",
+            args.classes.len(),
+            args.classes.len() - 1,
+            args.ignore
+        )));
+    }
     let mut preds = Vec::new();
     for p in &args.preds {
         let Some((name, path)) = p.split_once('=') else {
@@ -18,6 +64,12 @@ fn settings(args: &ScoreArgs) -> Result<ScoreSettings, Hinted> {
         if name.is_empty() || preds.iter().any(|(n, _): &(String, FrameSource)| n == name) {
             return Err(Hinted::usage(anyhow::anyhow!(
                 "`--pred {p}`: names must be non-empty and distinct"
+            )));
+        }
+        if path.ends_with(".mcap") {
+            return Err(Hinted::usage(anyhow::anyhow!(
+                "`--pred {p}` names a log without a topic: use `{name}={path}:TOPIC`, where TOPIC is one of its label topics: {}",
+                label_topics(std::path::Path::new(path))
             )));
         }
         let src = FrameSource::parse(path);
@@ -57,41 +109,66 @@ fn settings(args: &ScoreArgs) -> Result<ScoreSettings, Hinted> {
     })
 }
 
-fn write_partial(path: &std::path::Path, p: &ghlog_score::partial::Partial) -> Result<(), Hinted> {
-    let tmp = path.with_extension("json.tmp");
-    fs_err::write(&tmp, serde_json::to_string_pretty(p)? + "\n")?;
-    fs_err::rename(&tmp, path)?;
-    Ok(())
+/// The files a score run writes besides stdout: checked before any scoring (never an input,
+/// never an existing file without `--overwrite`), each written atomically.
+struct ReportFiles<'a> {
+    csv: Option<&'a Path>,
+    plot: Option<&'a Path>,
+    partial: Option<&'a Path>,
+    overwrite: bool,
 }
 
-fn outputs(
-    report: &ghlog_score::job::ScoreReport,
-    json: bool,
-    csv: Option<&std::path::Path>,
-    plot: Option<&std::path::Path>,
-) -> Result<(), Hinted> {
-    if json {
-        println!("{}", serde_json::to_string_pretty(&report::json(report))?);
-    } else {
-        print!("{}", report::table(report));
+impl ReportFiles<'_> {
+    fn check(&self, inputs: &[PathBuf]) -> Result<(), Hinted> {
+        for p in [self.csv, self.plot, self.partial].into_iter().flatten() {
+            ghlog_mcap::output::check_dest(p, inputs, self.overwrite)?;
+        }
+        Ok(())
     }
-    if let Some(path) = csv {
-        let tmp = path.with_extension("csv.tmp");
-        fs_err::write(&tmp, report::csv(report))?;
-        fs_err::rename(&tmp, path)?;
+
+    fn write(&self, path: &Path, bytes: &[u8]) -> Result<(), Hinted> {
+        // What a killed run left for this file goes first.
+        ghlog_mcap::output::remove_stale(path);
+        ghlog_mcap::output::write_file(path, bytes, self.overwrite)?;
+        Ok(())
     }
-    if let Some(path) = plot {
-        let tmp = path.with_extension("png.tmp");
-        ghlog_score::plot::plot(report)
-            .save_with_format(&tmp, image::ImageFormat::Png)
-            .map_err(|e| anyhow::anyhow!("cannot write plot `{}`: {e}", tmp.display()))?;
-        fs_err::rename(&tmp, path)?;
+
+    fn write_partial(&self, p: &ghlog_score::partial::Partial) -> Result<(), Hinted> {
+        if let Some(path) = self.partial {
+            self.write(path, (serde_json::to_string_pretty(p)? + "\n").as_bytes())?;
+        }
+        Ok(())
     }
-    Ok(())
+
+    fn outputs(&self, report: &ghlog_score::job::ScoreReport, json: bool) -> Result<(), Hinted> {
+        if json {
+            outln!("{}", serde_json::to_string_pretty(&report::json(report))?);
+        } else {
+            out!("{}", report::table(report));
+        }
+        if let Some(path) = self.csv {
+            self.write(path, report::csv(report).as_bytes())?;
+        }
+        if let Some(path) = self.plot {
+            let mut png = Vec::new();
+            ghlog_score::plot::plot(report)
+                .write_to(&mut std::io::Cursor::new(&mut png), image::ImageFormat::Png)
+                .map_err(|e| anyhow::anyhow!("cannot encode plot `{}`: {e}", path.display()))?;
+            self.write(path, &png)?;
+        }
+        Ok(())
+    }
 }
 
 /// `ghlog score merge`.
 fn merge(args: &ScoreMergeArgs) -> Result<Outcome, Hinted> {
+    let files = ReportFiles {
+        csv: args.csv.as_deref(),
+        plot: args.plot.as_deref(),
+        partial: args.partial.as_deref(),
+        overwrite: args.overwrite,
+    };
+    files.check(&args.partials)?;
     let mut parts = Vec::new();
     for p in &args.partials {
         let text = fs_err::read_to_string(p)?;
@@ -104,17 +181,10 @@ fn merge(args: &ScoreMergeArgs) -> Result<Outcome, Hinted> {
         parts.push(part);
     }
     let merged = ghlog_score::partial::merge(&parts)?;
-    if let Some(path) = &args.partial {
-        write_partial(path, &merged)?;
-    }
+    files.write_partial(&merged)?;
     let report = ghlog_score::partial::report(&merged);
-    outputs(
-        &report,
-        args.json,
-        args.csv.as_deref(),
-        args.plot.as_deref(),
-    )?;
-    eprintln!(
+    files.outputs(&report, args.json)?;
+    errln!(
         "merged {} partials: {} frames",
         parts.len(),
         merged
@@ -132,6 +202,21 @@ pub fn run(args: ScoreArgs) -> Result<Outcome, Hinted> {
         return merge(m);
     }
     let settings = settings(&args)?;
+    let files = ReportFiles {
+        csv: args.csv.as_deref(),
+        plot: args.plot.as_deref(),
+        partial: args.partial.as_deref(),
+        overwrite: args.overwrite,
+    };
+    let mut inputs: Vec<PathBuf> = args.gt.iter().cloned().collect();
+    inputs.extend(args.preds.iter().filter_map(|p| {
+        let path = p.split_once('=').map_or(p.as_str(), |(_, v)| v);
+        let path = path
+            .rsplit_once(".mcap:")
+            .map_or(path.to_string(), |(l, _)| format!("{l}.mcap"));
+        Some(PathBuf::from(path))
+    }));
+    files.check(&inputs)?;
     let report = score(&settings).map_err(|e| match e {
         ghlog_score::job::ScoreError::SizeMismatch { .. } => {
             Hinted::with_hint(e, "without `--strict` the prediction is resized to the label (nearest)")
@@ -142,15 +227,8 @@ pub fn run(args: ScoreArgs) -> Result<Outcome, Hinted> {
         ),
         other => other.into(),
     })?;
-    outputs(
-        &report,
-        args.json,
-        args.csv.as_deref(),
-        args.plot.as_deref(),
-    )?;
-    if let Some(path) = &args.partial {
-        write_partial(path, &ghlog_score::partial::of_report(&report, args.ignore))?;
-    }
+    files.outputs(&report, args.json)?;
+    files.write_partial(&ghlog_score::partial::of_report(&report, args.ignore))?;
     let mut warned = false;
     for p in &report.predictions {
         let list = |v: &[u64]| {
@@ -166,7 +244,7 @@ pub fn run(args: ScoreArgs) -> Result<Outcome, Hinted> {
             )
         };
         if !p.unmatched_pred.is_empty() {
-            eprintln!(
+            errln!(
                 "warning: `{}`: {} prediction frames have no label: {}",
                 p.name,
                 p.unmatched_pred.len(),
@@ -175,7 +253,7 @@ pub fn run(args: ScoreArgs) -> Result<Outcome, Hinted> {
             warned = true;
         }
         if !p.unmatched_gt.is_empty() {
-            eprintln!(
+            errln!(
                 "warning: `{}`: {} labels have no prediction: {}",
                 p.name,
                 p.unmatched_gt.len(),
@@ -184,7 +262,7 @@ pub fn run(args: ScoreArgs) -> Result<Outcome, Hinted> {
             warned = true;
         }
         if !p.resized.is_empty() {
-            eprintln!(
+            errln!(
                 "warning: `{}`: {} predictions differ in size from their label and were resized (nearest): {}",
                 p.name,
                 p.resized.len(),
@@ -194,7 +272,7 @@ pub fn run(args: ScoreArgs) -> Result<Outcome, Hinted> {
         }
     }
     if report.unknown_gt_colors > 0 {
-        eprintln!("warning: {} ground-truth pixels have colours missing from the colour table; not scored", report.unknown_gt_colors);
+        errln!("warning: {} ground-truth pixels have colours missing from the colour table; not scored", report.unknown_gt_colors);
         warned = true;
     }
     Ok(if warned {

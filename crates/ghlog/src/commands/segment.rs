@@ -11,7 +11,7 @@ use crate::cli::SegmentArgs;
 use std::path::PathBuf;
 
 use crate::commands::fleet::{beside, run_shard, shard, stem, LogResult};
-use crate::commands::pseudolabel::{device, execute, family, run_settings};
+use crate::commands::pseudolabel::{device, execute, family, hint, run_settings};
 use crate::{Hinted, Outcome};
 
 pub fn run(args: SegmentArgs) -> Result<Outcome, Hinted> {
@@ -78,6 +78,11 @@ pub fn run(args: SegmentArgs) -> Result<Outcome, Hinted> {
             resume,
         };
     if let Some(entries) = entries {
+        // One model for every log: checked once, before any log is touched.
+        if let Some(first) = entries.first() {
+            let s = settings(first.path.clone(), first.output.join("check"), true, true);
+            ghlog_pseudolabel::job::check_models(&s).map_err(hint)?;
+        }
         return run_shard("segment", &entries, |e| {
             let name = format!("{}.segment.mcap", stem(e));
             let s = settings(e.path.clone(), e.output.join(&name), true, true);

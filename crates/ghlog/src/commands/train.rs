@@ -126,12 +126,12 @@ pub fn run(args: TrainArgs) -> Result<Outcome, Hinted> {
             parameters,
             samples,
         } => {
-            eprintln!(
+            errln!(
                 "ESPNetv2 s={} with the auxiliary branch: {parameters} parameters; {samples} training frames at {}x{}",
                 job.options.scale, job.options.width, job.options.height
             );
             if let Some(r) = init {
-                eprintln!(
+                errln!(
                     "  from `{}`: {} tensors loaded, {} fresh (classifiers and layers of another shape), {} unused",
                     job.options.init.as_ref().map(|p| p.display().to_string()).unwrap_or_default(),
                     r.loaded,
@@ -141,19 +141,19 @@ pub fn run(args: TrainArgs) -> Result<Outcome, Hinted> {
             }
         }
         Progress::Resumed { epochs_done } => {
-            eprintln!("resuming after epoch {epochs_done} of {total}");
+            errln!("resuming after epoch {epochs_done} of {total}");
         }
         Progress::LabelsUpdated {
             round,
             coverage,
             before,
-        } => eprintln!(
+        } => errln!(
             "round {}: pseudo-labels updated, coverage {:.1}% -> {:.1}%",
             round + 1,
             before * 100.0,
             coverage * 100.0
         ),
-        Progress::Epoch(e) => eprintln!(
+        Progress::Epoch(e) => errln!(
             "round {}/{} epoch {}/{}: loss {:.4}, {:.2} images/s ({:.0}% in forward/backward)",
             e.round + 1,
             job.options.rounds,
@@ -165,7 +165,7 @@ pub fn run(args: TrainArgs) -> Result<Outcome, Hinted> {
         ),
         Progress::Round(r) => {
             if r.val_miou.is_some() {
-                eprintln!(
+                errln!(
                     "round {}: validation mIoU {} (per class {})",
                     r.round + 1,
                     pct(r.val_miou),
@@ -186,9 +186,9 @@ pub fn run(args: TrainArgs) -> Result<Outcome, Hinted> {
         other => other.into(),
     })?;
     if args.json {
-        println!("{}", serde_json::to_string_pretty(&report)?);
+        outln!("{}", serde_json::to_string_pretty(&report)?);
     }
-    eprintln!(
+    errln!(
         "wrote `{}` (models config `{}`); run it with `ghlog segment LOG --model {}`",
         report.onnx.display(),
         report.models_config.display(),
