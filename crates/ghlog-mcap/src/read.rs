@@ -202,7 +202,7 @@ fn check_header(file: &mut std::fs::File, size: u64) -> Result<(), String> {
     let len = u64::from_le_bytes([
         head[1], head[2], head[3], head[4], head[5], head[6], head[7], head[8],
     ]);
-    if head[0] != op::HEADER || len < 8 || len > (1 << 20) || 17 + len > size {
+    if head[0] != op::HEADER || !(8..=(1 << 20)).contains(&len) || 17 + len > size {
         return Err(format!(
             "the header record is damaged (opcode {:#04x}, length {len})",
             head[0]

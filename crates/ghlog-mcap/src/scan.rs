@@ -30,7 +30,7 @@ const COMPRESSED_ALLOWANCE: u64 = 64 << 20;
 /// compressed chunks expand to, 64 MiB if that is more), never more than 1 GiB. A length field
 /// beyond that is corruption, reported before anything is allocated.
 pub fn record_limit(size: u64) -> usize {
-    usize::try_from(size.max(COMPRESSED_ALLOWANCE).min(RECORD_LENGTH_CAP)).unwrap_or(usize::MAX)
+    usize::try_from(size.clamp(COMPRESSED_ALLOWANCE, RECORD_LENGTH_CAP)).unwrap_or(usize::MAX)
 }
 
 /// What a scan yields.

@@ -12,7 +12,9 @@
 //! after an error, write outside its output, or modify its input; and that extract and
 //! pseudolabel, which both read every frame, reach the same structural verdict (both fail or
 //! neither does, both mention truncation or neither does), with `info` failing or warning
-//! whenever both of them name a byte offset in their error.
+//! whenever both of them name a byte offset in their error and `info` reads the whole file (an
+//! unchunked seed; on an indexed file `info` reads the summary and first frames only, like
+//! `mcap info`, so a bad CRC in a later chunk is not its to find).
 //!
 //! The summary line (`adversarial: 300 mutants, ...`) is on stderr: run with `--nocapture` to
 //! see it when the test passes.

@@ -209,12 +209,12 @@ pub fn run(args: ScoreArgs) -> Result<Outcome, Hinted> {
         overwrite: args.overwrite,
     };
     let mut inputs: Vec<PathBuf> = args.gt.iter().cloned().collect();
-    inputs.extend(args.preds.iter().filter_map(|p| {
+    inputs.extend(args.preds.iter().map(|p| {
         let path = p.split_once('=').map_or(p.as_str(), |(_, v)| v);
         let path = path
             .rsplit_once(".mcap:")
             .map_or(path.to_string(), |(l, _)| format!("{l}.mcap"));
-        Some(PathBuf::from(path))
+        PathBuf::from(path)
     }));
     files.check(&inputs)?;
     let report = score(&settings).map_err(|e| match e {
