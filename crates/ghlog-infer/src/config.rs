@@ -372,6 +372,14 @@ impl ModelsConfig {
             } else {
                 s.classes.clone()
             };
+            // Class ids are bytes and 255 is "unlabelled": at most 255 classes.
+            if classes.len() > 255 {
+                return Err(ConfigError::Invalid(format!(
+                    "source `{}` has {} classes; at most 255 are supported (ids 0..254)",
+                    s.name,
+                    classes.len()
+                )));
+            }
             let mut mapping: BTreeMap<String, String> = BTreeMap::new();
             if let Some(p) = preset {
                 for (c, t) in p.classes.iter().zip(p.targets) {

@@ -62,8 +62,17 @@ pub enum InferError {
     },
 }
 
-static RUNTIME: OnceLock<Result<(PathBuf, ort::environment::Environment), String>> =
-    OnceLock::new();
+/// Why the runtime could not be loaded, kept as data (a path may hold any character).
+#[derive(Debug, Clone)]
+enum RuntimeFailure {
+    NotFound(String),
+    Load { path: PathBuf, reason: String },
+}
+
+/// The loaded runtime: its library, the pool size it was set up with, and the environment.
+type Loaded = (PathBuf, usize, ort::environment::Environment);
+
+static RUNTIME: OnceLock<Result<Loaded, RuntimeFailure>> = OnceLock::new();
 
 /// Candidate library paths, in order: the explicit one, `ORT_DYLIB_PATH`, the wheel under the
 /// current directory, the wheel under the workspace the executable was built in.
@@ -92,41 +101,60 @@ pub fn init_runtime(explicit: Option<&Path>, threads: usize) -> Result<PathBuf, 
     let result = RUNTIME.get_or_init(|| {
         let candidates = library_candidates(explicit);
         let Some(path) = candidates.iter().find(|p| p.is_file()).cloned() else {
-            return Err(format!(
-                "not-found:{}",
+            return Err(RuntimeFailure::NotFound(
                 candidates
                     .iter()
                     .map(|p| format!("`{}`", p.display()))
                     .collect::<Vec<_>>()
-                    .join(", ")
+                    .join(", "),
             ));
         };
-        let builder = ort::init_from(&path).map_err(|e| format!("load:{}:{e}", path.display()))?;
+        let fail = |e: &dyn std::fmt::Display| RuntimeFailure::Load {
+            path: path.clone(),
+            reason: e.to_string(),
+        };
+        let builder = ort::init_from(&path).map_err(|e| fail(&e))?;
         let pool = ort::environment::GlobalThreadPoolOptions::default()
             .with_intra_threads(threads)
             .and_then(|p| p.with_spin_control(false))
-            .map_err(|e| format!("load:{}:{e}", path.display()))?;
+            .map_err(|e| fail(&e))?;
         let env = builder
             .with_name("ghlog")
             .with_global_thread_pool(pool)
             .build()
-            .map_err(|e| format!("load:{}:{e}", path.display()))?;
-        Ok((path, env))
+            .map_err(|e| fail(&e))?;
+        Ok((path, threads, env))
     });
     match result {
-        Ok((p, _)) => Ok(p.clone()),
-        Err(e) => Err(match e.split_once(':') {
-            Some(("not-found", looked)) => InferError::NoRuntime {
-                looked: looked.to_string(),
-            },
-            _ => {
-                let rest = e.strip_prefix("load:").unwrap_or(e);
-                let (path, reason) = rest.split_once(':').unwrap_or((rest, ""));
-                InferError::LoadRuntime {
-                    path: PathBuf::from(path),
-                    reason: reason.to_string(),
-                }
+        Ok((loaded, pool, _)) => {
+            // One runtime per process: a later caller asking for another library or pool size
+            // would silently get the first one's.
+            let wanted = library_candidates(explicit);
+            if explicit.is_some() && wanted.first() != Some(loaded) {
+                return Err(InferError::LoadRuntime {
+                    path: wanted.first().cloned().unwrap_or_default(),
+                    reason: format!(
+                        "this process already runs ONNX Runtime from `{}`",
+                        loaded.display()
+                    ),
+                });
             }
+            if *pool != threads {
+                return Err(InferError::LoadRuntime {
+                    path: loaded.clone(),
+                    reason: format!(
+                        "this process already runs ONNX Runtime with {pool} threads, not {threads}"
+                    ),
+                });
+            }
+            Ok(loaded.clone())
+        }
+        Err(RuntimeFailure::NotFound(looked)) => Err(InferError::NoRuntime {
+            looked: looked.clone(),
+        }),
+        Err(RuntimeFailure::Load { path, reason }) => Err(InferError::LoadRuntime {
+            path: path.clone(),
+            reason: reason.clone(),
         }),
     }
 }
@@ -159,7 +187,7 @@ pub fn model_metadata(path: &Path, key: &str) -> Result<Option<String>, InferErr
         path: path.to_path_buf(),
         reason,
     };
-    let Some(Ok((_, env))) = RUNTIME.get() else {
+    let Some(Ok((_, _, env))) = RUNTIME.get() else {
         return Err(err("ONNX Runtime is not loaded".into()));
     };
     let mut builder = Session::builder(env).map_err(|e| err(e.to_string()))?;
@@ -210,7 +238,7 @@ impl SourceModel {
             path: source.model.clone(),
             reason,
         };
-        let Some(Ok((_, env))) = RUNTIME.get() else {
+        let Some(Ok((_, _, env))) = RUNTIME.get() else {
             return Err(err("ONNX Runtime is not loaded".into()));
         };
         let builder = Session::builder(env).map_err(|e| err(e.to_string()))?;

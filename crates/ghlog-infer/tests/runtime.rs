@@ -126,3 +126,24 @@ fn shapes_that_do_not_fit_the_config_are_named() {
     let err = SourceModel::load(s).err().unwrap();
     assert!(err.to_string().contains("`logits`, `aux`"), "{err}");
 }
+
+#[test]
+fn a_second_caller_asking_for_another_runtime_setup_is_told_not_given_the_first() {
+    if !runtime_or_skip() {
+        return;
+    }
+    // The first set-up (1 thread) holds for the process: asking for 2 is an error, not a
+    // silent 1.
+    let err = init_runtime(None, 2).unwrap_err();
+    assert!(err.to_string().contains("1 threads, not 2"), "{err}");
+    // Another library, by a path with a colon in it, is named whole.
+    let odd = Path::new("/tmp/lib:with:colons/libonnxruntime.so");
+    match init_runtime(Some(odd), 1).unwrap_err() {
+        InferError::LoadRuntime { path, reason } => {
+            assert_eq!(path, odd);
+            assert!(reason.contains("already runs ONNX Runtime"), "{reason}");
+        }
+        other => panic!("{other}"),
+    }
+    assert!(init_runtime(None, 1).is_ok());
+}

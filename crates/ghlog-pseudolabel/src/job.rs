@@ -93,6 +93,19 @@ pub enum PseudolabelError {
         /// Log time of the frame.
         log_time_ns: u64,
     },
+    /// Two camera topics would write one label topic.
+    #[error("camera topics `{first}` and `{second}` would both be labelled on `{base}/...`; pick one with `--topic`")]
+    LabelTopicClash {
+        /// The first camera.
+        first: String,
+        /// The second.
+        second: String,
+        /// Their label base.
+        base: String,
+    },
+    /// `resume` and `export` together (the export needs every frame decoded again).
+    #[error("`--resume` cannot be combined with `--export`: the export needs every frame decoded, so nothing could be resumed")]
+    ResumeWithExport,
     /// The export directory holds files and `overwrite` was not given.
     #[error("export directory `{0}` is not empty")]
     ExportNotEmpty(PathBuf),
@@ -163,6 +176,10 @@ pub struct PseudolabelReport {
     /// Frames run through the models in this run (`frames` = this + `resumed_frames`, less the
     /// skipped ones).
     pub inferred_frames: u64,
+    /// Samples written to the export directory by this run (`<topic slug>_<log time>`, log
+    /// time): its manifest lists these, never files an earlier run left there.
+    #[serde(skip)]
+    pub exported: Vec<(String, u64)>,
 }
 
 pub use ghlog_mcap::write::label_base;
@@ -212,11 +229,26 @@ struct Needs {
     probs: bool,
 }
 
-/// `None` when a logit is NaN or infinite: the model is broken, and no threshold or fusion
-/// could tell (NaN compares false, so every pixel would get class 0 at full confidence).
-fn reduce(logits: &[f32], [_, c, h, w]: [usize; 4], needs: Needs) -> Option<SourceOutput> {
+/// What is wrong with a model's output.
+#[derive(Debug, Clone, Copy)]
+enum BadOutput {
+    /// A logit is NaN or infinite: no threshold or fusion could tell (NaN compares false, so
+    /// every pixel would get class 0 at full confidence).
+    NonFinite,
+    /// The output has no pixels (or no classes).
+    Empty,
+}
+
+fn reduce(
+    logits: &[f32],
+    [_, c, h, w]: [usize; 4],
+    needs: Needs,
+) -> Result<SourceOutput, BadOutput> {
+    if h == 0 || w == 0 || c == 0 {
+        return Err(BadOutput::Empty);
+    }
     if !logits.iter().all(|v| v.is_finite()) {
-        return None;
+        return Err(BadOutput::NonFinite);
     }
     let plane = h * w;
     let mut labels = vec![0u8; plane];
@@ -227,7 +259,7 @@ fn reduce(logits: &[f32], [_, c, h, w]: [usize; 4], needs: Needs) -> Option<Sour
         softmax(logits, c, plane, &mut p);
         p
     });
-    Some(SourceOutput {
+    Ok(SourceOutput {
         h,
         w,
         labels,
@@ -302,8 +334,18 @@ fn decode_frame(msg: &ToDecode) -> Result<Frame, String> {
 }
 
 fn sha256_file(path: &Path) -> Result<String, std::io::Error> {
-    let bytes = std::fs::read(path)?;
-    Ok(format!("{:x}", sha2::Sha256::digest(&bytes)))
+    use std::io::Read as _;
+    let mut f = std::fs::File::open(path)?;
+    let mut h = sha2::Sha256::new();
+    let mut buf = vec![0u8; 1 << 20];
+    loop {
+        let n = f.read(&mut buf)?;
+        if n == 0 {
+            break;
+        }
+        h.update(&buf[..n]);
+    }
+    Ok(format!("{:x}", h.finalize()))
 }
 
 fn label_message(
@@ -513,20 +555,37 @@ impl Partial {
     }
 }
 
-/// A name for everything that decides the output's bytes (the input, the models and their
-/// files, the options), so a resumed run only picks up a partial output of the same job.
-fn job_tag(
+/// A digest of everything but the input that decides a run's output (the models config, the
+/// model files' contents, fusion and its options, label family, topics, batch, device, version):
+/// a sharded run's result record carries it, and a record of another job does not count as done.
+pub fn job_digest(settings: &PseudolabelSettings) -> Result<String, PseudolabelError> {
+    let config = match &settings.config {
+        Some(c) => c.clone(),
+        None => ModelsConfig::read(&settings.models)?,
+    };
+    let base = settings.models.parent().unwrap_or(Path::new("."));
+    let mut hashes = BTreeMap::new();
+    for s in config.validate(base)? {
+        let h = sha256_file(&s.model).map_err(|source| ReadError::Io {
+            path: s.model.clone(),
+            source,
+        })?;
+        hashes.insert(s.name.clone(), h);
+    }
+    let key = job_key(settings, &config, &hashes);
+    Ok(format!(
+        "{:x}",
+        sha2::Sha256::digest(key.to_string().as_bytes())
+    ))
+}
+
+/// What decides the output besides the input.
+fn job_key(
     settings: &PseudolabelSettings,
     config: &ModelsConfig,
     hashes: &BTreeMap<String, String>,
-) -> String {
-    let input = std::fs::canonicalize(&settings.input).unwrap_or_else(|_| settings.input.clone());
-    let size = std::fs::metadata(&settings.input)
-        .map(|m| m.len())
-        .unwrap_or(0);
-    let key = serde_json::json!({
-        "input": input.display().to_string(),
-        "size": size,
+) -> serde_json::Value {
+    serde_json::json!({
         "config": config,
         "models": hashes,
         "fusion": settings.fusion,
@@ -538,9 +597,28 @@ fn job_tag(
         "device": format!("{:?}", settings.device),
         "label_name": settings.label_name,
         "version": env!("CARGO_PKG_VERSION"),
+    })
+}
+
+/// A name for everything that decides the output's bytes (the input, the models and their
+/// files, the options), so a resumed run only picks up a partial output of the same job.
+fn job_tag(
+    settings: &PseudolabelSettings,
+    config: &ModelsConfig,
+    hashes: &BTreeMap<String, String>,
+) -> Result<String, PseudolabelError> {
+    // The input by its content: a log replaced by another of the same path and size is
+    // another job.
+    let input = sha256_file(&settings.input).map_err(|source| ReadError::Io {
+        path: settings.input.clone(),
+        source,
+    })?;
+    let key = serde_json::json!({
+        "input_sha256": input,
+        "job": job_key(settings, config, hashes),
     });
     let digest = sha2::Sha256::digest(key.to_string().as_bytes());
-    digest.iter().take(8).map(|b| format!("{b:02x}")).collect()
+    Ok(digest.iter().take(8).map(|b| format!("{b:02x}")).collect())
 }
 
 /// The largest readable partial output of this job that holds complete frames, and every
@@ -625,6 +703,9 @@ pub fn run(settings: &PseudolabelSettings) -> Result<PseudolabelReport, Pseudola
     if settings.output.exists() && !settings.overwrite {
         return Err(PseudolabelError::OutputExists(settings.output.clone()));
     }
+    if settings.resume && settings.export.is_some() {
+        return Err(PseudolabelError::ResumeWithExport);
+    }
     if let Some(dir) = &settings.export {
         let holds_files = std::fs::read_dir(dir).is_ok_and(|mut rd| rd.next().is_some());
         if holds_files && !settings.overwrite {
@@ -687,8 +768,8 @@ pub fn run(settings: &PseudolabelSettings) -> Result<PseudolabelReport, Pseudola
     }
 
     let n_targets = config.target_classes.len();
-    let tag = job_tag(settings, &config, &hashes);
-    let (mut cache, partials) = if settings.resume && settings.export.is_none() {
+    let tag = job_tag(settings, &config, &hashes)?;
+    let (mut cache, partials) = if settings.resume {
         load_partial(settings, &tag, &sources)
     } else {
         // Not resuming: what killed runs left is of no use.
@@ -970,10 +1051,16 @@ fn run_batch(
             model.run_map(&input, n, |logits, shape| reduce(logits, shape, needs))?;
         *inference += took;
         for ((frame, out), p) in per_frame.iter_mut().zip(outputs).zip(pending.iter()) {
-            let out = out.ok_or_else(|| PseudolabelError::NonFinite {
-                source_name: model.source.name.clone(),
-                topic: p.frame.topic.clone(),
-                log_time_ns: p.frame.log_time,
+            let out = out.map_err(|bad| match bad {
+                BadOutput::NonFinite => PseudolabelError::NonFinite {
+                    source_name: model.source.name.clone(),
+                    topic: p.frame.topic.clone(),
+                    log_time_ns: p.frame.log_time,
+                },
+                BadOutput::Empty => PseudolabelError::Infer(InferError::Run {
+                    source_name: model.source.name.clone(),
+                    reason: "the model's output has no pixels (0x0) or no classes".into(),
+                }),
             })?;
             frame.push(out);
         }
@@ -1050,6 +1137,19 @@ fn write_stage(
                     .and_then(|(n, e)| classify(&c.message_encoding, n, e));
                 if let Some(s) = schema {
                     if globs.is_empty() || globs.iter().any(|g| g.is_match(&c.topic)) {
+                        // Two cameras whose labels would go to one topic
+                        // (`/cam/image_raw` and `/cam/image_raw/compressed`) are refused: their
+                        // labels could not be told apart by score or train.
+                        if let Some((other, _)) = cameras
+                            .values()
+                            .find(|(t, _)| *t != c.topic && label_base(t) == label_base(&c.topic))
+                        {
+                            return Err(PseudolabelError::LabelTopicClash {
+                                first: other.clone(),
+                                second: c.topic.clone(),
+                                base: label_base(&c.topic).to_string(),
+                            });
+                        }
                         cameras.insert(c.id, (c.topic.clone(), s));
                     }
                 }
@@ -1183,6 +1283,7 @@ fn write_labels(
     count_labels(report, &f.topic, &fl.fused);
     if let Some(dir) = &settings.export {
         export_frame(dir, f, &fl.fused)?;
+        report.exported.push((export_name(f), f.log_time));
     }
     Ok(())
 }
@@ -1334,23 +1435,10 @@ fn write_export_manifest(
     classes: &[String],
 ) -> Result<(), PseudolabelError> {
     let mut lines = Vec::new();
-    let mut entries: Vec<PathBuf> = std::fs::read_dir(dir.join("labels"))
-        .map_err(|source| PseudolabelError::Export {
-            path: dir.join("labels"),
-            source,
-        })?
-        .filter_map(|e| e.ok().map(|e| e.path()))
-        .filter(|p| p.extension().is_some_and(|e| e == "png"))
-        .collect();
-    entries.sort();
-    for p in entries {
-        let Some(stem) = p.file_stem().and_then(|s| s.to_str()) else {
-            continue;
-        };
-        let Some((topic_slug, t)) = stem.rsplit_once('_') else {
-            continue;
-        };
-        let Ok(t) = t.parse::<u64>() else { continue };
+    let mut exported = report.exported.clone();
+    exported.sort();
+    for (stem, t) in exported {
+        let topic_slug = stem.rsplit_once('_').map_or(stem.as_str(), |(s, _)| s);
         lines.push(
             serde_json::json!({
                 "log_time_ns": t,

@@ -122,6 +122,18 @@ pub enum ScoreError {
         /// The classes.
         classes: String,
     },
+    /// Two label files of one log time.
+    #[error("{what}: two files for log time {log_time}, `{}` and `{}`; frames are matched by log time, so keep one", first.display(), second.display())]
+    DuplicateTime {
+        /// The source.
+        what: String,
+        /// The log time.
+        log_time: u64,
+        /// The first file.
+        first: PathBuf,
+        /// The second.
+        second: PathBuf,
+    },
     /// No frame in common.
     #[error("prediction `{name}` shares no log time with the ground truth ({pred} prediction frames, {gt} labels)")]
     NoOverlap {
@@ -175,6 +187,9 @@ pub struct ScoreReport {
     pub predictions: Vec<PredictionScore>,
     /// Ground-truth pixels with colours missing from the colour table (scored as ignore).
     pub unknown_gt_colors: u64,
+    /// PNG files of the label or prediction directories not named `<log_time_ns>.png`: not
+    /// scored.
+    pub ignored_files: Vec<PathBuf>,
 }
 
 fn source_err(what: &FrameSource, e: impl std::error::Error + Send + Sync + 'static) -> ScoreError {
@@ -185,21 +200,47 @@ fn source_err(what: &FrameSource, e: impl std::error::Error + Send + Sync + 'sta
 }
 
 /// Label files by log time, for directory and manifest sources.
-fn list_files(src: &FrameSource) -> Result<BTreeMap<u64, PathBuf>, ScoreError> {
-    let mut out = BTreeMap::new();
+/// Label files by log time; PNG files not named `<log_time_ns>.png` go to `ignored`. Two files
+/// of one log time (extract names a second frame of a topic at the same log time `<t>-1.png`)
+/// are an error: frames are matched by log time, so which one is meant cannot be told.
+fn list_files(
+    src: &FrameSource,
+    ignored: &mut Vec<PathBuf>,
+) -> Result<BTreeMap<u64, PathBuf>, ScoreError> {
+    let mut out: BTreeMap<u64, PathBuf> = BTreeMap::new();
+    let mut add = |t: u64, path: PathBuf| match out.get(&t) {
+        Some(first) => Err(ScoreError::DuplicateTime {
+            what: src.describe(),
+            log_time: t,
+            first: first.clone(),
+            second: path,
+        }),
+        None => {
+            out.insert(t, path);
+            Ok(())
+        }
+    };
     match src {
         FrameSource::Dir(dir) => {
+            let mut paths = Vec::new();
             for entry in fs_err::read_dir(dir).map_err(|e| source_err(src, e))? {
-                let path = entry.map_err(|e| source_err(src, e))?.path();
+                paths.push(entry.map_err(|e| source_err(src, e))?.path());
+            }
+            paths.sort();
+            for path in paths {
                 if path.extension().is_none_or(|e| e != "png") {
                     continue;
                 }
-                if let Some(t) = path
-                    .file_stem()
-                    .and_then(|s| s.to_str())
-                    .and_then(|s| s.parse::<u64>().ok())
-                {
-                    out.insert(t, path);
+                let stem = path.file_stem().and_then(|s| s.to_str()).unwrap_or("");
+                let time = stem.parse::<u64>().ok().or_else(|| {
+                    // `<t>-<n>`: another frame at log time t.
+                    let (t, n) = stem.split_once('-')?;
+                    n.parse::<u32>().ok()?;
+                    t.parse::<u64>().ok()
+                });
+                match time {
+                    Some(t) => add(t, path)?,
+                    None => ignored.push(path),
                 }
             }
         }
@@ -222,7 +263,7 @@ fn list_files(src: &FrameSource) -> Result<BTreeMap<u64, PathBuf>, ScoreError> {
                         source: "a manifest line needs `log_time_ns` and `file`".into(),
                     });
                 };
-                out.insert(t, base.join(file));
+                add(t, base.join(file))?;
             }
         }
         FrameSource::Mcap { .. } => {}
@@ -251,7 +292,7 @@ enum PredFrames {
     Mcap(BTreeMap<u64, Vec<u8>>, ghlog_mcap::image_msg::ImageSchema),
 }
 
-fn load_pred(src: &FrameSource) -> Result<PredFrames, ScoreError> {
+fn load_pred(src: &FrameSource, ignored: &mut Vec<PathBuf>) -> Result<PredFrames, ScoreError> {
     match src {
         FrameSource::Mcap { path, topic } => {
             let set = LogSet::open(std::slice::from_ref(path)).map_err(|e| source_err(src, e))?;
@@ -290,19 +331,20 @@ fn load_pred(src: &FrameSource) -> Result<PredFrames, ScoreError> {
             };
             Ok(PredFrames::Mcap(frames, schema))
         }
-        _ => Ok(PredFrames::Files(list_files(src)?)),
+        _ => Ok(PredFrames::Files(list_files(src, ignored)?)),
     }
 }
 
 /// The log times of a label source's frames (a directory or a manifest of label PNGs).
 pub fn label_times(src: &FrameSource) -> Result<BTreeSet<u64>, ScoreError> {
-    Ok(list_files(src)?.into_keys().collect())
+    Ok(list_files(src, &mut Vec::new())?.into_keys().collect())
 }
 
 /// Runs a scoring job.
 pub fn score(settings: &ScoreSettings) -> Result<ScoreReport, ScoreError> {
     let n = settings.classes.len();
-    let gt_files = list_files(&settings.gt)?;
+    let mut ignored_files = Vec::new();
+    let gt_files = list_files(&settings.gt, &mut ignored_files)?;
     if let FrameSource::Mcap { .. } = settings.gt {
         return Err(ScoreError::Source {
             what: settings.gt.describe(),
@@ -312,7 +354,7 @@ pub fn score(settings: &ScoreSettings) -> Result<ScoreReport, ScoreError> {
     let mut predictions = Vec::new();
     let mut unknown_gt_colors = 0;
     for (name, src) in &settings.preds {
-        let pred = load_pred(src)?;
+        let pred = load_pred(src, &mut ignored_files)?;
         let pred_times: BTreeSet<u64> = match &pred {
             PredFrames::Files(f) => f.keys().copied().collect(),
             PredFrames::Mcap(f, _) => f.keys().copied().collect(),
@@ -422,5 +464,6 @@ pub fn score(settings: &ScoreSettings) -> Result<ScoreReport, ScoreError> {
         classes: settings.classes.clone(),
         predictions,
         unknown_gt_colors,
+        ignored_files,
     })
 }

@@ -44,6 +44,15 @@ impl LabelMap {
     /// Nearest-neighbour resize (pixel centres), as label maps must never be interpolated.
     pub fn resize_nearest(&self, width: u32, height: u32) -> LabelMap {
         let (sw, sh) = (self.width as u64, self.height as u64);
+        if sw == 0 || sh == 0 || self.ids.len() as u64 != sw * sh {
+            // Nothing to sample from (the decoders refuse such maps): every pixel unlabelled.
+            return LabelMap {
+                width,
+                height,
+                ids: vec![u8::MAX; width as usize * height as usize],
+                unknown_colors: 0,
+            };
+        }
         let xs: Vec<usize> = (0..u64::from(width))
             .map(|x| ((2 * x + 1) * sw / (2 * u64::from(width))) as usize)
             .collect();

@@ -176,6 +176,7 @@ pub fn report(p: &Partial) -> ScoreReport {
             })
             .collect(),
         unknown_gt_colors: p.unknown_gt_colors,
+        ignored_files: Vec::new(),
     }
 }
 

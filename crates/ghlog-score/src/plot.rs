@@ -262,6 +262,7 @@ mod tests {
                 score("half", &truth, &[0, 0, 255, 255, 2, 2, 2, 2]),
             ],
             unknown_gt_colors: 0,
+            ignored_files: Vec::new(),
         };
         assert_eq!(
             report.predictions[1].metrics.iou,

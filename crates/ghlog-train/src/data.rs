@@ -80,6 +80,9 @@ pub struct Dataset {
     pub samples: Vec<Sample>,
     /// Where it was read from.
     pub source: PathBuf,
+    /// What was wrong with the input but did not stop reading (a log cut short, a damaged
+    /// summary), to be reported.
+    pub warnings: Vec<String>,
 }
 
 /// Why a dataset cannot be read.
@@ -234,6 +237,7 @@ fn load_export(dir: &Path) -> Result<Dataset, DataError> {
         classes,
         samples,
         source: dir.to_path_buf(),
+        warnings: Vec::new(),
     })
 }
 
@@ -252,6 +256,7 @@ fn load_mcap(path: &Path) -> Result<Dataset, DataError> {
         })
         .unwrap_or_default();
     let set = LogSet::open(&[path.to_path_buf()]).map_err(|e| data_err(path, e))?;
+    let mut warnings = Vec::new();
     let filter = ReadFilter {
         channels: Some(Arc::new(|c: &mcap::Channel<'_>| {
             c.schema
@@ -262,13 +267,22 @@ fn load_mcap(path: &Path) -> Result<Dataset, DataError> {
         ..ReadFilter::default()
     };
     // Camera messages by (label base, log time); label messages by (their base, log time).
-    // Camera messages are kept as read and decoded only once paired with a label.
+    // A pair is decoded as soon as both halves are read (a label is written right after its
+    // frame's camera message, at the same log time), and camera messages older than a base's
+    // newest label are dropped (frames the pseudolabel run skipped): memory holds the
+    // messages in flight, not the log.
     let mut cameras: BTreeMap<(String, u64), (String, ImageSchema, Vec<u8>)> = BTreeMap::new();
     let mut labels: BTreeMap<(String, u64), LabelGrid> = BTreeMap::new();
+    let mut camera_of_base: BTreeMap<String, String> = BTreeMap::new();
+    let mut any_label = false;
+    let mut samples = Vec::new();
     for ev in set.read(&filter).map_err(|e| data_err(path, e))? {
         let m = match ev.map_err(|e| data_err(path, e))? {
             ReadEvent::Message(m) => m,
-            ReadEvent::Truncated { .. } | ReadEvent::Damaged { .. } => continue,
+            other => {
+                warnings.extend(other.warning());
+                continue;
+            }
         };
         let topic = m.channel.topic.clone();
         let Some(schema) = m
@@ -284,56 +298,74 @@ fn load_mcap(path: &Path) -> Result<Dataset, DataError> {
             at: Some(m.log_time),
             reason: format!("topic `{topic}`: {reason}"),
         };
-        if let Some(base) = topic.strip_suffix("/pseudolabel") {
+        let key = if let Some(base) = topic.strip_suffix("/pseudolabel") {
             let msg = decode_image(schema, &m.data).map_err(|e| bad(e.to_string()))?;
             let l = ghlog_score::labels::decode_label_message(&msg, IGNORE)
                 .map_err(|e| bad(e.to_string()))?;
+            any_label = true;
+            let key = (base.to_string(), m.log_time);
+            // Frames of this camera before this label will get none.
+            let stale: Vec<_> = cameras
+                .range((base.to_string(), 0)..(base.to_string(), m.log_time))
+                .map(|(k, _)| k.clone())
+                .collect();
+            for k in stale {
+                cameras.remove(&k);
+            }
             labels.insert(
-                (base.to_string(), m.log_time),
+                key.clone(),
                 LabelGrid {
                     width: l.width,
                     height: l.height,
                     ids: l.ids,
                 },
             );
-            continue;
-        }
-        if topic.ends_with("/color")
+            key
+        } else if topic.ends_with("/color")
             || topic.contains("/source/")
             || topic.ends_with("/segmentation")
         {
             continue;
-        }
-        cameras.insert(
-            (label_base(&topic).to_string(), m.log_time),
-            (topic.clone(), schema, m.data),
-        );
-    }
-    if labels.is_empty() {
-        return Err(data_err(
-            path,
-            "no `<camera>/pseudolabel` topic: is this the output of `ghlog pseudolabel`?",
-        ));
-    }
-    let mut samples = Vec::new();
-    for ((base, t), label) in labels {
-        let Some((topic, schema, bytes)) = cameras.remove(&(base, t)) else {
+        } else {
+            let base = label_base(&topic).to_string();
+            // Two cameras (`/cam/image_raw` and `/cam/image_raw/compressed`) would share one
+            // label topic: which frame a label belongs to could not be told.
+            match camera_of_base.get(&base) {
+                Some(other) if *other != topic => {
+                    return Err(bad(format!(
+                        "camera topics `{other}` and `{topic}` share the label topic `{base}/pseudolabel`; their labels cannot be told apart"
+                    )));
+                }
+                Some(_) => {}
+                None => {
+                    camera_of_base.insert(base.clone(), topic.clone());
+                }
+            }
+            let key = (base, m.log_time);
+            cameras.insert(key.clone(), (topic.clone(), schema, m.data));
+            key
+        };
+        let (Some(label), Some((topic, schema, bytes))) = (labels.get(&key), cameras.get(&key))
+        else {
             continue;
         };
+        let t = key.1;
         let bad = |reason: String| DataError {
             path: path.to_path_buf(),
             at: Some(t),
             reason: format!("topic `{topic}`: {reason}"),
         };
-        let msg = decode_image(schema, &bytes).map_err(|e| bad(e.to_string()))?;
+        let msg = decode_image(*schema, bytes).map_err(|e| bad(e.to_string()))?;
         let img = match &msg.payload {
             ImagePayload::Raw(raw) => decode_raw(raw),
             ImagePayload::Compressed { format, data } => decode_compressed(data, format),
         }
         .map_err(|e| bad(e.to_string()))?
         .to_rgb8();
+        let name = format!("{}_{t}", sample_slug(topic));
+        let label = label.clone();
         samples.push(Sample {
-            name: format!("{}_{t}", sample_slug(&topic)),
+            name,
             log_time_ns: t,
             image: RgbFrame {
                 width: img.width(),
@@ -342,12 +374,21 @@ fn load_mcap(path: &Path) -> Result<Dataset, DataError> {
             },
             label,
         });
+        cameras.remove(&key);
+        labels.remove(&key);
+    }
+    if !any_label {
+        return Err(data_err(
+            path,
+            "no `<camera>/pseudolabel` topic: is this the output of `ghlog pseudolabel`?",
+        ));
     }
     samples.sort_by(|a, b| a.name.cmp(&b.name));
     Ok(Dataset {
         classes,
         samples,
         source: path.to_path_buf(),
+        warnings,
     })
 }
 

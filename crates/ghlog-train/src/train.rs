@@ -306,6 +306,9 @@ pub struct TrainReport {
     pub rounds: Vec<RoundRecord>,
     /// Classes.
     pub classes: Vec<String>,
+    /// What was wrong with the training data but did not stop the run (a log cut short, a
+    /// damaged summary).
+    pub warnings: Vec<String>,
 }
 
 /// The metadata key under which a trained ONNX model carries its models config.
@@ -874,6 +877,7 @@ pub fn train(
         history: ck.history.clone(),
         rounds: ck.rounds.clone(),
         classes,
+        warnings: ds.warnings.clone(),
     };
     write_json_atomic(&out.join("train.json"), &report)?;
     Ok(report)

@@ -625,18 +625,23 @@ fn a_killed_run_leaves_no_output_file() {
         .stderr(std::process::Stdio::null())
         .spawn()
         .unwrap();
-    // Wait until it is writing, then kill it.
-    // `.long.pseudo.mcap.<pid>.tmp`
+    // Wait until it has written labelled frames (a temporary file of 1 MiB, not just an
+    // opened one), then kill it.
+    // `.long.pseudo.mcap.<tag>.<pid>.tmp`
     let writing = || {
         std::fs::read_dir(dir.path()).unwrap().any(|e| {
-            let n = e.unwrap().file_name().to_string_lossy().into_owned();
-            n.starts_with(".long.pseudo.mcap.") && n.ends_with(".tmp")
+            let e = e.unwrap();
+            let n = e.file_name().to_string_lossy().into_owned();
+            n.starts_with(".long.pseudo.mcap.")
+                && n.ends_with(".tmp")
+                && e.metadata().is_ok_and(|m| m.len() >= 1 << 20)
         })
     };
     let start = std::time::Instant::now();
     while !writing() && start.elapsed() < std::time::Duration::from_secs(20) {
         std::thread::sleep(std::time::Duration::from_millis(5));
     }
+    assert!(writing(), "the run wrote no frames within 20 s");
     assert!(
         child.try_wait().unwrap().is_none(),
         "the run finished before it could be killed"

@@ -55,7 +55,18 @@ pub fn run(args: ExtractArgs) -> Result<Outcome, Hinted> {
                 "with `--manifest`, frames go to each log's manifest directory (`frames/`): drop the logs and `-o`"
             )));
         }
-        return run_shard("extract", &entries, |e| {
+        // Everything but the input and output that decides the frames written.
+        let probe = settings(&args, Vec::new(), std::path::PathBuf::new())?;
+        let job = crate::commands::fleet::settings_digest(&(
+            &probe.topics,
+            probe.start,
+            probe.end,
+            probe.every,
+            probe.hz,
+            probe.format,
+            probe.jpeg_quality,
+        ));
+        return run_shard("extract", &job, &entries, |e| {
             let mut s = settings(&args, vec![e.path.clone()], e.output.join("frames"))?;
             // A killed shard leaves no record; its partial frames are rewritten.
             s.overwrite = true;

@@ -301,6 +301,10 @@ struct Record {
     command: String,
     log: PathBuf,
     sha256: String,
+    /// Digest of the job's settings (models, fusion, options...): a record of another job is
+    /// not "done" for this one.
+    #[serde(default)]
+    job: String,
     status: String,
     #[serde(default)]
     outputs: Vec<String>,
@@ -318,6 +322,7 @@ struct Record {
 /// prints it as a JSON line on stdout, and gives the shard's exit code.
 pub fn run_shard(
     command: &str,
+    job: &str,
     entries: &[Entry],
     mut one: impl FnMut(&Entry) -> Result<LogResult, Hinted>,
 ) -> Result<Outcome, Hinted> {
@@ -331,9 +336,13 @@ pub fn run_shard(
         {
             let complete = done.status != "failed"
                 && done.sha256 == e.sha256
+                && done.job == job
                 && done.outputs.iter().all(|o| e.output.join(o).exists());
             if complete {
-                errln!("{}: done before (same digest), skipped", e.path.display());
+                errln!(
+                    "{}: done before (same log and job), skipped",
+                    e.path.display()
+                );
                 outln!(
                     "{}",
                     serde_json::json!({"command": command, "log": e.path, "status": "skipped", "record": record_path})
@@ -372,6 +381,7 @@ pub fn run_shard(
                     command: command.into(),
                     log: e.path.clone(),
                     sha256: e.sha256.clone(),
+                    job: job.into(),
                     status: if r.warnings { "warnings" } else { "ok" }.into(),
                     outputs: r.outputs,
                     elapsed_s: started.elapsed().as_secs_f64(),
@@ -391,6 +401,7 @@ pub fn run_shard(
                     command: command.into(),
                     log: e.path.clone(),
                     sha256: e.sha256.clone(),
+                    job: job.into(),
                     status: "failed".into(),
                     outputs: Vec::new(),
                     elapsed_s: started.elapsed().as_secs_f64(),
@@ -417,6 +428,13 @@ pub fn run_shard(
     } else {
         Outcome::Ok
     })
+}
+
+/// A digest of a job's settings (their `Debug` form and the ghlog version), for
+/// [`run_shard`]'s records.
+pub fn settings_digest(settings: &impl std::fmt::Debug) -> String {
+    let text = format!("{settings:?} {}", env!("CARGO_PKG_VERSION"));
+    format!("{:x}", sha2::Sha256::digest(text.as_bytes()))
 }
 
 /// The file stem of a log (`log` for a path without one).

@@ -86,11 +86,13 @@ pub fn run(args: PseudolabelArgs) -> Result<Outcome, Hinted> {
         }
         // The models are the same for every log: a bad config fails the shard here, once,
         // before any log is touched (exit 1, not a per-log failure).
+        let mut job = String::new();
         if let Some(first) = entries.first() {
             let s = settings(&args, first.path.clone(), Some(first.output.join("check")))?;
             ghlog_pseudolabel::job::check_models(&s).map_err(hint)?;
+            job = ghlog_pseudolabel::job::job_digest(&s).map_err(hint)?;
         }
-        return run_shard("pseudolabel", &entries, |e| {
+        return run_shard("pseudolabel", &job, &entries, |e| {
             let name = format!("{}.pseudo.mcap", stem(e));
             let mut s = settings(&args, e.path.clone(), Some(e.output.join(&name)))?;
             // A killed shard leaves no record: its log is redone, from the last complete frame.

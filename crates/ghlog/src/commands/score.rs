@@ -271,6 +271,25 @@ pub fn run(args: ScoreArgs) -> Result<Outcome, Hinted> {
             warned = true;
         }
     }
+    if !report.ignored_files.is_empty() {
+        let shown: Vec<String> = report
+            .ignored_files
+            .iter()
+            .take(5)
+            .map(|p| format!("`{}`", p.display()))
+            .collect();
+        errln!(
+            "warning: {} PNG files are not named `<log_time_ns>.png` and were not scored: {}{}",
+            report.ignored_files.len(),
+            shown.join(", "),
+            if report.ignored_files.len() > 5 {
+                ", ..."
+            } else {
+                ""
+            }
+        );
+        warned = true;
+    }
     if report.unknown_gt_colors > 0 {
         errln!("warning: {} ground-truth pixels have colours missing from the colour table; not scored", report.unknown_gt_colors);
         warned = true;

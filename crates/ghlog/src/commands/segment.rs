@@ -79,11 +79,13 @@ pub fn run(args: SegmentArgs) -> Result<Outcome, Hinted> {
         };
     if let Some(entries) = entries {
         // One model for every log: checked once, before any log is touched.
+        let mut job = String::new();
         if let Some(first) = entries.first() {
             let s = settings(first.path.clone(), first.output.join("check"), true, true);
             ghlog_pseudolabel::job::check_models(&s).map_err(hint)?;
+            job = ghlog_pseudolabel::job::job_digest(&s).map_err(hint)?;
         }
-        return run_shard("segment", &entries, |e| {
+        return run_shard("segment", &job, &entries, |e| {
             let name = format!("{}.segment.mcap", stem(e));
             let s = settings(e.path.clone(), e.output.join(&name), true, true);
             let (outcome, report) = execute(&s, false)?;

@@ -194,5 +194,12 @@ pub fn run(args: TrainArgs) -> Result<Outcome, Hinted> {
         report.models_config.display(),
         report.onnx.display()
     );
-    Ok(Outcome::Ok)
+    for w in &report.warnings {
+        errln!("warning: {w}");
+    }
+    Ok(if report.warnings.is_empty() {
+        Outcome::Ok
+    } else {
+        Outcome::Warnings
+    })
 }
