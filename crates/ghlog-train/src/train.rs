@@ -311,8 +311,7 @@ pub struct TrainReport {
     pub warnings: Vec<String>,
 }
 
-/// The metadata key under which a trained ONNX model carries its models config.
-pub const MODELS_CONFIG_KEY: &str = "ghlog.models_config";
+pub use ghlog_infer::embedded::MODELS_CONFIG_KEY;
 
 /// The fresh layers when starting from pretrained weights: the two classifiers.
 pub const CLASSIFIER_PREFIXES: [&str; 2] =

@@ -28,10 +28,12 @@ pub enum Command {
     /// new MCAP beside the original records.
     Pseudolabel(PseudolabelArgs),
     /// Source and target networks: import pretrained PyTorch weights to ONNX.
+    #[cfg(feature = "train")]
     #[command(subcommand)]
     Model(ModelCommand),
     /// Train the target model (ESPNetv2 with the auxiliary branch) on pseudo-labels: rounds of
     /// epochs, uncertainty-weighted loss, prototype-based label updates, checkpoints, ONNX.
+    #[cfg(feature = "train")]
     Train(TrainArgs),
     /// Run one trained model over a log and write `T/segmentation` (+ colorized) into a new
     /// MCAP, as `ghlog pseudolabel` writes its labels.

@@ -68,7 +68,9 @@ fn main() -> ExitCode {
         cli::Command::Score(a) => commands::score::run(a),
         cli::Command::Plan(a) => commands::fleet::plan(a),
         cli::Command::Pseudolabel(a) => commands::pseudolabel::run(a),
+        #[cfg(feature = "train")]
         cli::Command::Model(cli::ModelCommand::Import(a)) => commands::model::import(a),
+        #[cfg(feature = "train")]
         cli::Command::Train(a) => commands::train::run(a),
         cli::Command::Segment(a) => commands::segment::run(a),
     };

@@ -194,6 +194,7 @@ fn two_cameras_never_write_one_label_topic() {
     assert_eq!(code(&o), 0, "{}", stderr(&o));
 }
 
+#[cfg(feature = "train")]
 #[test]
 fn train_refuses_a_pseudo_label_log_where_two_cameras_share_a_label_topic() {
     let dir = tempfile::tempdir().unwrap();
@@ -435,6 +436,7 @@ fn a_source_with_more_than_255_classes_is_refused() {
     assert!(stderr(&o).contains("at most 255"), "{}", stderr(&o));
 }
 
+#[cfg(feature = "train")]
 #[test]
 fn train_reports_a_cut_pseudo_label_log_instead_of_ignoring_it() {
     if !runtime_available() {

@@ -3,10 +3,12 @@
 pub mod extract;
 pub mod fleet;
 pub mod info;
+#[cfg(feature = "train")]
 pub mod model;
 pub mod pseudolabel;
 pub mod score;
 pub mod segment;
+#[cfg(feature = "train")]
 pub mod train;
 
 /// Formats a log time as seconds with nanosecond digits.

@@ -2,10 +2,9 @@
 //! source whose classes are the target classes, so its label is the model's argmax).
 
 use ghlog_fuse::Fusion;
-use ghlog_infer::config::ModelsConfig;
-use ghlog_infer::runtime::{init_runtime, model_metadata};
+use ghlog_infer::embedded::{embedded_config, EmbeddedError};
+use ghlog_infer::runtime::init_runtime;
 use ghlog_pseudolabel::job::PseudolabelSettings;
-use ghlog_train::train::MODELS_CONFIG_KEY;
 
 use crate::cli::SegmentArgs;
 use std::path::PathBuf;
@@ -28,35 +27,13 @@ pub fn run(args: SegmentArgs) -> Result<Outcome, Hinted> {
             "run `bash scripts/setup.sh` (it installs the onnxruntime wheel into `.ort/`), or pass `--ort-lib PATH` / set `ORT_DYLIB_PATH`",
         )
     })?;
-    let text = model_metadata(&args.model, MODELS_CONFIG_KEY)?.ok_or_else(|| {
-        Hinted::with_hint(
-            anyhow::anyhow!(
-                "`{}` carries no `{MODELS_CONFIG_KEY}` metadata (its input size, normalisation and classes)",
-                args.model.display()
-            ),
+    let config = embedded_config(&args.model).map_err(|e| match e {
+        EmbeddedError::Missing(_) => Hinted::with_hint(
+            e,
             "`ghlog segment` runs models written by `ghlog train`; for another ONNX model write a models config with one source and run `ghlog pseudolabel --models`",
-        )
+        ),
+        other => other.into(),
     })?;
-    let mut config: ModelsConfig = serde_json::from_str(&text).map_err(|e| {
-        anyhow::anyhow!(
-            "`{}`: metadata `{MODELS_CONFIG_KEY}` is not a models config: {e}",
-            args.model.display()
-        )
-    })?;
-    if config.sources.len() != 1 {
-        return Err(anyhow::anyhow!(
-            "`{}`: metadata `{MODELS_CONFIG_KEY}` must name exactly one source, it names {}",
-            args.model.display(),
-            config.sources.len()
-        )
-        .into());
-    }
-    // The file as given, whatever it was called when it was trained.
-    let file = args
-        .model
-        .file_name()
-        .ok_or_else(|| anyhow::anyhow!("`{}` is not a file", args.model.display()))?;
-    config.sources[0].model = file.into();
     let settings =
         |input: PathBuf, output: PathBuf, overwrite: bool, resume: bool| PseudolabelSettings {
             input,
