@@ -229,6 +229,21 @@ struct TopicState {
     names: HashSet<String>,
 }
 
+impl ExtractError {
+    /// How this failure should be treated (`docs/fleet.md`).
+    pub fn failure(&self) -> ghlog_mcap::Failure {
+        use ghlog_mcap::Failure;
+        match self {
+            ExtractError::Read(r) => r.failure(),
+            ExtractError::Write { .. } => Failure::Retry,
+            ExtractError::NoImageTopic { .. }
+            | ExtractError::NoMatch { .. }
+            | ExtractError::EmptyRange { .. } => Failure::BadInput,
+            _ => Failure::Error,
+        }
+    }
+}
+
 fn write_atomic(path: &Path, bytes: &[u8], overwrite: bool) -> Result<(), ExtractError> {
     ghlog_mcap::output::write_file(path, bytes, overwrite).map_err(|e| ExtractError::Write {
         path: path.to_path_buf(),

@@ -38,8 +38,8 @@ pub fn embedded_config(model: &Path) -> Result<ModelsConfig, EmbeddedError> {
         path: model.to_path_buf(),
         reason,
     };
-    let mut config: ModelsConfig = serde_json::from_str(&text)
-        .map_err(|e| invalid(format!("is not a models config: {e}")))?;
+    let mut config: ModelsConfig =
+        serde_json::from_str(&text).map_err(|e| invalid(format!("is not a models config: {e}")))?;
     if config.sources.len() != 1 {
         return Err(invalid(format!(
             "must name exactly one source, it names {}",

@@ -23,6 +23,7 @@
 #![deny(missing_docs)]
 
 pub mod cdr;
+pub mod digest;
 pub mod frame;
 pub mod image_msg;
 pub mod output;
@@ -34,6 +35,30 @@ pub mod schemas;
 pub mod write;
 
 use std::path::PathBuf;
+
+/// How a job failed, for an engine deciding what to do with it (`docs/fleet.md`): every
+/// library error of ghlog says which it is (`failure()`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Failure {
+    /// Retrying can help (I/O, a lost file system, an interrupted write).
+    Retry,
+    /// The input is bad (not MCAP, corrupt, no image topic, changed since the plan): retrying
+    /// cannot help.
+    BadInput,
+    /// Anything else (a wrong models config, a missing runtime): not retried either.
+    Error,
+}
+
+impl ReadError {
+    /// How this failure should be treated.
+    pub fn failure(&self) -> Failure {
+        match self {
+            ReadError::Open { .. } | ReadError::Io { .. } => Failure::Retry,
+            _ => Failure::BadInput,
+        }
+    }
+}
 
 /// Why a message's bytes could not be read as an image.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]

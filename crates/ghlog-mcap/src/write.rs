@@ -43,6 +43,13 @@ pub enum WriteError {
     ChannelIdTaken(u16),
 }
 
+impl WriteError {
+    /// How this failure should be treated: the file system's trouble, worth a retry.
+    pub fn failure(&self) -> crate::Failure {
+        crate::Failure::Retry
+    }
+}
+
 /// Label-channel topic base for a camera topic: `/camera/image_raw/compressed` ->
 /// `/camera/image_raw` (the labels go to `<base>/pseudolabel`, `<base>/segmentation`, ...).
 pub fn label_base(topic: &str) -> &str {

@@ -10,6 +10,7 @@ use ghlog_fuse::{fuse_majority, fuse_soft, fuse_unanimous, Fusion, SoftSource, I
 use ghlog_infer::config::{ModelsConfig, Source};
 use ghlog_infer::process::{argmax, preprocess, resize_nearest, softmax, to_target};
 use ghlog_infer::runtime::{init_runtime, InferError, SourceModel};
+use ghlog_mcap::digest::sha256_file;
 use ghlog_mcap::frame::{decode_compressed, decode_raw};
 use ghlog_mcap::image_msg::{
     classify, decode_image, encode_image, Family, ImageKind, ImageMessage, ImagePayload,
@@ -135,6 +136,23 @@ pub enum PseudolabelError {
     /// A pipeline thread stopped unexpectedly.
     #[error("internal error: {0}")]
     Internal(String),
+}
+
+impl PseudolabelError {
+    /// How this failure should be treated (`docs/fleet.md`).
+    pub fn failure(&self) -> ghlog_mcap::Failure {
+        use ghlog_mcap::Failure;
+        match self {
+            PseudolabelError::Read(r) => r.failure(),
+            PseudolabelError::Write(w) => w.failure(),
+            PseudolabelError::Export { .. } => Failure::Retry,
+            PseudolabelError::NoImageTopic { .. } | PseudolabelError::LabelTopicClash { .. } => {
+                Failure::BadInput
+            }
+            PseudolabelError::Infer(InferError::Run { .. }) => Failure::Retry,
+            _ => Failure::Error,
+        }
+    }
 }
 
 /// A frame skipped, with where it was.
@@ -331,21 +349,6 @@ fn decode_frame(msg: &ToDecode) -> Result<Frame, String> {
         height,
         rgb: rgb8(img),
     })
-}
-
-fn sha256_file(path: &Path) -> Result<String, std::io::Error> {
-    use std::io::Read as _;
-    let mut f = std::fs::File::open(path)?;
-    let mut h = sha2::Sha256::new();
-    let mut buf = vec![0u8; 1 << 20];
-    loop {
-        let n = f.read(&mut buf)?;
-        if n == 0 {
-            break;
-        }
-        h.update(&buf[..n]);
-    }
-    Ok(format!("{:x}", h.finalize()))
 }
 
 fn label_message(

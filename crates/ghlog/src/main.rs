@@ -11,22 +11,30 @@ use std::process::ExitCode;
 
 use clap::Parser as _;
 
+/// Exit code of a shard where a log failed in a way worth retrying (I/O, a lost file system,
+/// an interrupted write): `EX_TEMPFAIL`.
+pub const EXIT_RETRY: u8 = 75;
+/// Exit code of a shard where a log is bad input (not MCAP, corrupt, no image topic, changed
+/// since the plan): retrying cannot help. `EX_DATAERR`.
+pub const EXIT_BAD_INPUT: u8 = 65;
+
 /// How a command finished.
 pub enum Outcome {
     /// Everything done.
     Ok,
     /// Done, but something was skipped or cut short (reported on stderr).
     Warnings,
-    /// A sharded run's code: 75 retry, 65 bad input, 1 other failures (see `commands::fleet`).
-    Exit(u8),
+    /// A sharded run: its logs' outcomes.
+    Shard(ghlog_fleet::Summary),
 }
 
-/// An error with an optional hint for the user.
+/// An error with an optional hint for the user, and how an engine should treat it.
 #[derive(Debug)]
 pub struct Hinted {
     error: anyhow::Error,
     hint: Option<String>,
     usage: bool,
+    failure: ghlog_mcap::Failure,
 }
 
 impl<E: Into<anyhow::Error>> From<E> for Hinted {
@@ -35,6 +43,7 @@ impl<E: Into<anyhow::Error>> From<E> for Hinted {
             error: e.into(),
             hint: None,
             usage: false,
+            failure: ghlog_mcap::Failure::Error,
         }
     }
 }
@@ -43,19 +52,36 @@ impl Hinted {
     /// An error with a hint line.
     pub fn with_hint(error: impl Into<anyhow::Error>, hint: impl Into<String>) -> Self {
         Self {
-            error: error.into(),
             hint: Some(hint.into()),
-            usage: false,
+            ..Self::from(error)
         }
     }
 
     /// A usage error (exit code 2).
     pub fn usage(error: impl Into<anyhow::Error>) -> Self {
         Self {
-            error: error.into(),
-            hint: None,
             usage: true,
+            ..Self::from(error)
         }
+    }
+
+    /// The same error, classified by the library error it came from.
+    pub fn failing(self, failure: ghlog_mcap::Failure) -> Self {
+        Self { failure, ..self }
+    }
+
+    /// The error and its causes on one line.
+    pub fn one_line(&self) -> String {
+        let mut msg = self.error.to_string();
+        for c in self.error.chain().skip(1) {
+            msg.push_str(&format!(": {c}"));
+        }
+        msg
+    }
+
+    /// How an engine should treat it.
+    pub fn failure(&self) -> ghlog_mcap::Failure {
+        self.failure
     }
 }
 
@@ -77,7 +103,18 @@ fn main() -> ExitCode {
     match result {
         Ok(Outcome::Ok) => ExitCode::SUCCESS,
         Ok(Outcome::Warnings) => ExitCode::from(3),
-        Ok(Outcome::Exit(code)) => ExitCode::from(code),
+        // The worst log decides: retry before bad input before other failures.
+        Ok(Outcome::Shard(s)) => ExitCode::from(if s.retry > 0 {
+            EXIT_RETRY
+        } else if s.bad_input > 0 {
+            EXIT_BAD_INPUT
+        } else if s.other > 0 {
+            1
+        } else if s.warnings {
+            3
+        } else {
+            0
+        }),
         Err(h) => {
             errln!("error: {}", h.error);
             let mut chain = h.error.chain().skip(1).peekable();

@@ -57,7 +57,7 @@ pub fn run(args: ExtractArgs) -> Result<Outcome, Hinted> {
         }
         // Everything but the input and output that decides the frames written.
         let probe = settings(&args, Vec::new(), std::path::PathBuf::new())?;
-        let job = crate::commands::fleet::settings_digest(&(
+        let job = ghlog_fleet::settings_digest(&(
             &probe.topics,
             probe.start,
             probe.end,
@@ -113,7 +113,9 @@ fn execute(settings: &ExtractSettings, json: bool) -> Result<(Outcome, serde_jso
     let result = extract(settings, &progress);
     bar.finish_and_clear();
     let _ = ticker.join();
-    let report = result.map_err(|e| match e {
+    let report = result.map_err(|e| {
+        let failure = e.failure();
+        match e {
         ExtractError::NotEmpty(_) => {
             Hinted::with_hint(e, "pass `--overwrite` to write into it anyway, or choose another `--out`")
         }
@@ -123,6 +125,8 @@ fn execute(settings: &ExtractSettings, json: bool) -> Result<(Outcome, serde_jso
         ),
         ExtractError::NoMatch { .. } => Hinted::with_hint(e, "`ghlog info LOG` lists the image topics"),
         other => other.into(),
+        }
+        .failing(failure)
     })?;
 
     if json {

@@ -114,7 +114,8 @@ pub fn run(args: PseudolabelArgs) -> Result<Outcome, Hinted> {
 /// A job's error with the hint that helps with it.
 pub fn hint(e: PseudolabelError) -> Hinted {
     use ghlog_mcap::write::WriteError;
-    match e {
+    let failure = e.failure();
+    let hinted = match e {
         PseudolabelError::Infer(ghlog_infer::runtime::InferError::NoRuntime { .. }) => Hinted::with_hint(
             e,
             "run `bash scripts/setup.sh` (it installs the onnxruntime wheel into `.ort/`), or pass `--ort-lib PATH` / set `ORT_DYLIB_PATH`",
@@ -128,7 +129,8 @@ pub fn hint(e: PseudolabelError) -> Hinted {
         ),
         PseudolabelError::NoImageTopic { .. } => Hinted::with_hint(e, "`ghlog info LOG` lists the image topics"),
         other => other.into(),
-    }
+    };
+    hinted.failing(failure)
 }
 
 /// Runs a pseudolabel job (also `ghlog segment`'s) and prints its report.
