@@ -3,12 +3,23 @@
 //! into a new MCAP beside every original record, synced to the camera (same log time, header
 //! stamp and frame id), and optionally into a training dataset on disk.
 //!
-//! The work is a pipeline of threads so that the models are not kept waiting: a reader streams
-//! the log's records; a decoder turns camera messages into model inputs; the inference thread
-//! runs every model on batches; a post-processor converts, fuses and encodes the labels; the
-//! writer (the calling thread) copies records in their original order and writes each frame's
-//! labels right after its camera message, so the output is the same bytes on every run.
+//! The work is a pipeline of threads so that the models are not kept waiting: the reading and
+//! writing thread (`writer`) streams the log's records and copies each into the output; camera
+//! messages go to a decoder (`stages`) that turns them into model inputs; the inference thread
+//! runs every model on batches; a post-processor (`post`) converts and fuses. Each frame's label
+//! messages are written by the reading and writing thread once 16 later camera frames have been
+//! copied (or at the end of the log), not right after the camera message: a fixed place, so the
+//! output is the same bytes on every run whatever the threads' timing. `job` wires the threads;
+//! `resume` picks up what a killed run wrote; `export` writes the training dataset.
 #![deny(missing_docs)]
 
+mod error;
+mod export;
 pub mod job;
 pub mod palette;
+mod post;
+mod report;
+mod resume;
+mod settings;
+mod stages;
+mod writer;

@@ -1,0 +1,224 @@
+//! Post-processing, pure: a source's logits reduced to class ids (and confidence or softmax where
+//! the fusion needs them), predictions resized to the frame and converted to the target
+//! classes, and the sources fused. Unit-tested without ONNX Runtime.
+
+use ghlog_fuse::{fuse_majority, fuse_soft, fuse_unanimous, Fusion, SoftSource, IGNORE};
+use ghlog_infer::config::Source;
+use ghlog_infer::process::{argmax, resize_nearest, softmax, to_target};
+
+use crate::stages::{Frame, Inferred};
+
+/// What post-processing needs of one source's logits, reduced on the inference thread straight
+/// from ONNX Runtime's output buffer (the logits themselves are never copied).
+pub(crate) struct SourceOutput {
+    /// Output height and width.
+    pub(crate) h: usize,
+    pub(crate) w: usize,
+    /// Argmax class per pixel.
+    pub(crate) labels: Vec<u8>,
+    /// Max softmax probability per pixel (with `--min-confidence`).
+    pub(crate) confidence: Option<Vec<f32>>,
+    /// Softmax `[C, h, w]` (soft fusion only).
+    pub(crate) probs: Option<Vec<f32>>,
+}
+
+/// Which reductions of the logits the fusion needs.
+#[derive(Clone, Copy)]
+pub(crate) struct Needs {
+    pub(crate) confidence: bool,
+    pub(crate) probs: bool,
+}
+
+/// What is wrong with a model's output.
+#[derive(Debug, Clone, Copy)]
+pub(crate) enum BadOutput {
+    /// A logit is NaN or infinite: no threshold or fusion could tell (NaN compares false, so
+    /// every pixel would get class 0 at full confidence).
+    NonFinite,
+    /// The output has no pixels (or no classes).
+    Empty,
+}
+
+pub(crate) fn reduce(
+    logits: &[f32],
+    [_, c, h, w]: [usize; 4],
+    needs: Needs,
+) -> Result<SourceOutput, BadOutput> {
+    if h == 0 || w == 0 || c == 0 {
+        return Err(BadOutput::Empty);
+    }
+    if !logits.iter().all(|v| v.is_finite()) {
+        return Err(BadOutput::NonFinite);
+    }
+    let plane = h * w;
+    let mut labels = vec![0u8; plane];
+    let mut confidence = needs.confidence.then(|| vec![0f32; plane]);
+    argmax(logits, c, plane, &mut labels, confidence.as_deref_mut());
+    let probs = needs.probs.then(|| {
+        let mut p = vec![0f32; c * plane];
+        softmax(logits, c, plane, &mut p);
+        p
+    });
+    Ok(SourceOutput {
+        h,
+        w,
+        labels,
+        confidence,
+        probs,
+    })
+}
+
+/// Labels for one frame, or why there are none.
+pub(crate) struct Labels {
+    pub(crate) seq: u64,
+    pub(crate) result: Result<FrameLabels, String>,
+}
+
+pub(crate) struct FrameLabels {
+    pub(crate) frame: Frame,
+    pub(crate) fused: Vec<u8>,
+    pub(crate) sources: Vec<Vec<u8>>,
+}
+
+/// Post-processing of one frame: per source nearest resize of the reduced outputs to the frame,
+/// conversion to target ids; fusion.
+pub(crate) fn postprocess(
+    inf: Inferred,
+    sources: &[Source],
+    fusion: Fusion,
+    min_confidence: Option<f32>,
+    n_targets: usize,
+) -> FrameLabels {
+    let (fw, fh) = (inf.frame.width as usize, inf.frame.height as usize);
+    let pixels = fw * fh;
+    let mut converted = Vec::with_capacity(sources.len());
+    let mut confidences: Vec<Option<Vec<f32>>> = Vec::with_capacity(sources.len());
+    let mut probs_full: Vec<Vec<f32>> = Vec::new();
+    for (src, out) in sources.iter().zip(inf.outputs) {
+        let (h, w) = (out.h, out.w);
+        let plane = h * w;
+        let classes = src.classes.len();
+        let mut up = resize_nearest(&out.labels, w, h, fw, fh);
+        to_target(&mut up, &src.to_target);
+        converted.push(up);
+        confidences.push(out.confidence.map(|c| resize_nearest(&c, w, h, fw, fh)));
+        if let Some(p) = out.probs {
+            let mut full = Vec::with_capacity(classes * pixels);
+            for c in 0..classes {
+                full.extend(resize_nearest(&p[c * plane..(c + 1) * plane], w, h, fw, fh));
+            }
+            probs_full.push(full);
+        }
+    }
+    let mut fused = vec![IGNORE; pixels];
+    let preds: Vec<&[u8]> = converted.iter().map(Vec::as_slice).collect();
+    let confs: Vec<Option<&[f32]>> = confidences.iter().map(|c| c.as_deref()).collect();
+    let threshold = min_confidence.unwrap_or(0.0);
+    match fusion {
+        Fusion::Unanimity => fuse_unanimous(&preds, &confs, threshold, &mut fused),
+        Fusion::Majority => fuse_majority(&preds, &confs, threshold, &mut fused),
+        Fusion::Soft => {
+            let soft: Vec<SoftSource<'_>> = probs_full
+                .iter()
+                .zip(sources)
+                .map(|(p, s)| SoftSource {
+                    probs: p,
+                    to_target: &s.to_target,
+                })
+                .collect();
+            fuse_soft(&soft, n_targets, pixels, threshold, &mut fused);
+        }
+    }
+    FrameLabels {
+        frame: inf.frame,
+        fused,
+        sources: converted,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used)]
+    use super::*;
+    use ghlog_infer::config::{ColorOrder, InputSpec, ResizeMode};
+    use ghlog_mcap::image_msg::{Family, Stamp};
+
+    const NEEDS: Needs = Needs {
+        confidence: true,
+        probs: false,
+    };
+
+    #[test]
+    fn logits_reduce_to_argmax_and_confidence_and_broken_ones_are_refused() {
+        // 2 classes, 1x2 pixels: pixel 0 says class 1 (logits 0, 2), pixel 1 class 0 (3, 1).
+        let out = reduce(&[0.0, 3.0, 2.0, 1.0], [1, 2, 1, 2], NEEDS).unwrap();
+        assert_eq!(out.labels, vec![1, 0]);
+        let c = out.confidence.unwrap();
+        let want = 1.0 / (1.0 + (-2.0f32).exp());
+        assert!((c[0] - want).abs() < 1e-6 && (c[1] - want).abs() < 1e-6);
+        assert!(matches!(
+            reduce(&[0.0, f32::NAN, 2.0, 1.0], [1, 2, 1, 2], NEEDS),
+            Err(BadOutput::NonFinite)
+        ));
+        assert!(matches!(
+            reduce(&[], [1, 2, 0, 0], NEEDS),
+            Err(BadOutput::Empty)
+        ));
+    }
+
+    fn source(to_target: Vec<u8>) -> Source {
+        Source {
+            name: "s".into(),
+            model: "m.onnx".into(),
+            input: InputSpec {
+                width: 2,
+                height: 1,
+                color: ColorOrder::Rgb,
+                scale: 255.0,
+                mean: [0.0; 3],
+                std: [1.0; 3],
+                resize: ResizeMode::Bilinear,
+            },
+            classes: (0..to_target.len()).map(|i| format!("c{i}")).collect(),
+            to_target,
+            output: None,
+            aux_output: None,
+        }
+    }
+
+    #[test]
+    fn predictions_are_resized_converted_and_fused_by_unanimity() {
+        let frame = Frame {
+            seq: 0,
+            topic: "/cam".into(),
+            family: Family::Ros2,
+            log_time: 1,
+            publish_time: 1,
+            stamp: Stamp { sec: 0, nsec: 0 },
+            frame_id: "cam".into(),
+            width: 4,
+            height: 1,
+            rgb: vec![0; 12],
+        };
+        // Two sources at 2x1, logits planar [C, h, w]: the first says classes (1, 0), the
+        // second (0, 0). Source 0's class 1 and source 1's class 0 are target 0; source 0's
+        // class 0 is target 1.
+        let a = reduce(&[0.0, 5.0, 5.0, 0.0], [1, 2, 1, 2], NEEDS).unwrap();
+        let b = reduce(&[5.0, 5.0, 0.0, 0.0], [1, 2, 1, 2], NEEDS).unwrap();
+        let sources = [source(vec![1, 0]), source(vec![0, 2])];
+        let labels = postprocess(
+            Inferred {
+                frame,
+                outputs: vec![a, b],
+            },
+            &sources,
+            Fusion::Unanimity,
+            None,
+            3,
+        );
+        // Nearest upsampling to 4x1, then: source 0 -> targets (0, 0, 1, 1), source 1 ->
+        // (0, 0, 0, 0): they agree on the left half only.
+        assert_eq!(labels.sources, vec![vec![0, 0, 1, 1], vec![0, 0, 0, 0]]);
+        assert_eq!(labels.fused, vec![0, 0, IGNORE, IGNORE]);
+    }
+}

@@ -1,0 +1,51 @@
+//! What a run did: per-topic frames, skipped frames, pixel counts, coverage, timings.
+
+use std::collections::BTreeMap;
+use std::path::PathBuf;
+
+use serde::Serialize;
+
+/// A frame skipped, with where it was.
+#[derive(Debug, Clone, Serialize)]
+pub struct SkippedFrame {
+    /// Camera topic.
+    pub topic: String,
+    /// Log time.
+    pub log_time_ns: u64,
+    /// Why.
+    pub reason: String,
+}
+
+/// What a run did.
+#[derive(Debug, Default, Serialize)]
+pub struct PseudolabelReport {
+    /// Frames labelled per camera topic.
+    pub frames: BTreeMap<String, u64>,
+    /// Frames that could not be decoded (camera message still copied, no label).
+    pub skipped: Vec<SkippedFrame>,
+    /// Fused label pixels per target class, then unlabelled (last).
+    pub pixel_counts: Vec<u64>,
+    /// Labelled share of all pixels.
+    pub coverage: f64,
+    /// The input was cut short after this many bytes.
+    pub truncated_at: Option<u64>,
+    /// The input's summary or chunk index is damaged (what is wrong): it was read by a linear
+    /// scan, which it always is here, so nothing was lost, but the file needs repair.
+    pub damaged: Option<String>,
+    /// The output file.
+    pub output: PathBuf,
+    /// Seconds spent in model runs (all sources).
+    pub inference_s: f64,
+    /// Wall time.
+    pub elapsed_s: f64,
+    /// Frames whose labels were taken from a killed run's partial output (`resume`): not run
+    /// through the models again.
+    pub resumed_frames: u64,
+    /// Frames run through the models in this run (`frames` = this + `resumed_frames`, less the
+    /// skipped ones).
+    pub inferred_frames: u64,
+    /// Samples written to the export directory by this run (`<topic slug>_<log time>`, log
+    /// time): its manifest lists these, never files an earlier run left there.
+    #[serde(skip)]
+    pub exported: Vec<(String, u64)>,
+}

@@ -1,0 +1,250 @@
+//! Resuming a killed run (`--resume`, and always in manifest mode): the job's tag, the partial
+//! outputs killed runs of the same job left, and their labels read back in step with the new
+//! output; also the job digest a sharded run's records carry.
+
+use std::collections::{BTreeMap, HashMap};
+use std::path::{Path, PathBuf};
+
+use ghlog_infer::config::{ModelsConfig, Source};
+use ghlog_mcap::digest::sha256_file;
+use ghlog_mcap::image_msg::Family;
+use ghlog_mcap::write::{RecordEvent, RecordReader};
+use ghlog_mcap::ReadError;
+use mcap::records::Record;
+use sha2::Digest as _;
+
+use crate::error::PseudolabelError;
+use crate::settings::PseudolabelSettings;
+
+/// A frame's label messages as a killed run wrote them.
+#[derive(Debug, Clone, Default)]
+pub(crate) struct CachedFrame {
+    pub(crate) family: Option<Family>,
+    pub(crate) publish_time: u64,
+    pub(crate) label: Option<Vec<u8>>,
+    pub(crate) color: Option<Vec<u8>>,
+    pub(crate) sources: Vec<Option<Vec<u8>>>,
+}
+
+impl CachedFrame {
+    fn complete(&self, keep_sources: bool) -> bool {
+        self.label.is_some()
+            && self.color.is_some()
+            && (!keep_sources || self.sources.iter().all(Option::is_some))
+    }
+}
+
+/// A frame of a killed run's output: (label base, log time, frame sequence).
+pub(crate) type Key = (String, u64, u32);
+
+/// The partial output of a killed run of the same job, read twice: once to learn which
+/// frames it holds complete (keys only), then, while the new output is written, forward in
+/// step with it, so no more than a frame's messages are held at a time.
+pub(crate) struct Partial {
+    pub(crate) keys: std::collections::HashSet<Key>,
+    pub(crate) path: Option<PathBuf>,
+    pub(crate) reader: Option<RecordReader>,
+    pub(crate) topics: HashMap<u16, String>,
+    pub(crate) pending: HashMap<Key, CachedFrame>,
+    pub(crate) label_sfx: String,
+    pub(crate) color_sfx: String,
+    pub(crate) sources: Vec<String>,
+    pub(crate) keep_sources: bool,
+}
+
+impl Partial {
+    pub(crate) fn none() -> Self {
+        Self {
+            keys: Default::default(),
+            path: None,
+            reader: None,
+            topics: HashMap::new(),
+            pending: HashMap::new(),
+            label_sfx: String::new(),
+            color_sfx: String::new(),
+            sources: Vec::new(),
+            keep_sources: false,
+        }
+    }
+
+    /// Reads the next record into `pending` (label messages of known frames only); `false`
+    /// at the end.
+    fn pull(&mut self, keep_data: bool) -> bool {
+        let Some(reader) = self.reader.as_mut() else {
+            return false;
+        };
+        let Ok(Some(RecordEvent::Record(r))) = reader.next_record() else {
+            self.reader = None;
+            return false;
+        };
+        match r {
+            Record::Channel(c) => {
+                self.topics.insert(c.id, c.topic.clone());
+            }
+            Record::Message { header, data } => {
+                let Some(topic) = self.topics.get(&header.channel_id) else {
+                    return true;
+                };
+                let (base, slot) = if let Some(b) = topic.strip_suffix(&self.color_sfx) {
+                    (b, None)
+                } else if let Some(b) = topic.strip_suffix(&self.label_sfx) {
+                    (b, Some(usize::MAX))
+                } else if let Some((b, src)) = topic.rsplit_once("/source/") {
+                    match self.sources.iter().position(|s| s == src) {
+                        Some(i) => (b, Some(i)),
+                        None => return true,
+                    }
+                } else {
+                    return true;
+                };
+                let key = (base.to_string(), header.log_time, header.sequence);
+                if keep_data && !self.keys.contains(&key) {
+                    return true;
+                }
+                let n = self.sources.len();
+                let e = self.pending.entry(key).or_insert_with(|| CachedFrame {
+                    sources: vec![None; n],
+                    ..CachedFrame::default()
+                });
+                e.publish_time = header.publish_time;
+                // The first pass only needs to know a message is there.
+                let data = Some(if keep_data {
+                    data.into_owned()
+                } else {
+                    Vec::new()
+                });
+                match slot {
+                    None => e.color = data,
+                    Some(usize::MAX) => e.label = data,
+                    Some(i) => e.sources[i] = data,
+                }
+            }
+            _ => {}
+        }
+        true
+    }
+
+    /// The messages of a frame in `keys`, reading forward as far as needed.
+    pub(crate) fn take(&mut self, key: &Key) -> Option<CachedFrame> {
+        loop {
+            if self
+                .pending
+                .get(key)
+                .is_some_and(|c| c.complete(self.keep_sources))
+            {
+                return self.pending.remove(key);
+            }
+            if !self.pull(true) {
+                return None;
+            }
+        }
+    }
+}
+
+/// A digest of everything but the input that decides a run's output (the models config, the
+/// model files' contents, fusion and its options, label family, topics, batch, device, version):
+/// a sharded run's result record carries it, and a record of another job does not count as done.
+pub fn job_digest(settings: &PseudolabelSettings) -> Result<String, PseudolabelError> {
+    let config = match &settings.config {
+        Some(c) => c.clone(),
+        None => ModelsConfig::read(&settings.models)?,
+    };
+    let base = settings.models.parent().unwrap_or(Path::new("."));
+    let mut hashes = BTreeMap::new();
+    for s in config.validate(base)? {
+        let h = sha256_file(&s.model).map_err(|source| ReadError::Io {
+            path: s.model.clone(),
+            source,
+        })?;
+        hashes.insert(s.name.clone(), h);
+    }
+    let key = job_key(settings, &config, &hashes);
+    Ok(format!(
+        "{:x}",
+        sha2::Sha256::digest(key.to_string().as_bytes())
+    ))
+}
+
+/// What decides the output besides the input.
+pub(crate) fn job_key(
+    settings: &PseudolabelSettings,
+    config: &ModelsConfig,
+    hashes: &BTreeMap<String, String>,
+) -> serde_json::Value {
+    serde_json::json!({
+        "config": config,
+        "models": hashes,
+        "fusion": settings.fusion,
+        "min_confidence": settings.min_confidence,
+        "keep_sources": settings.keep_sources,
+        "encoding": settings.encoding.map(|f| f.as_str()),
+        "topics": settings.topics,
+        "batch": settings.batch,
+        "device": format!("{:?}", settings.device),
+        "label_name": settings.label_name,
+        "version": env!("CARGO_PKG_VERSION"),
+    })
+}
+
+/// A name for everything that decides the output's bytes (the input, the models and their
+/// files, the options), so a resumed run only picks up a partial output of the same job.
+pub(crate) fn job_tag(
+    settings: &PseudolabelSettings,
+    config: &ModelsConfig,
+    hashes: &BTreeMap<String, String>,
+) -> Result<String, PseudolabelError> {
+    // The input by its content: a log replaced by another of the same path and size is
+    // another job.
+    let input = sha256_file(&settings.input).map_err(|source| ReadError::Io {
+        path: settings.input.clone(),
+        source,
+    })?;
+    let key = serde_json::json!({
+        "input_sha256": input,
+        "job": job_key(settings, config, hashes),
+    });
+    let digest = sha2::Sha256::digest(key.to_string().as_bytes());
+    Ok(digest.iter().take(8).map(|b| format!("{b:02x}")).collect())
+}
+
+/// The largest readable partial output of this job that holds complete frames, and every
+/// partial of the job (removed once the new output is complete).
+pub(crate) fn load_partial(
+    settings: &PseudolabelSettings,
+    tag: &str,
+    sources: &[Source],
+) -> (Partial, Vec<PathBuf>) {
+    let partials = ghlog_mcap::write::partials_of(&settings.output, tag);
+    let name = &settings.label_name;
+    let open = |p: &Path| -> Option<Partial> {
+        Some(Partial {
+            reader: Some(RecordReader::open(p).ok()?),
+            path: Some(p.to_path_buf()),
+            label_sfx: format!("/{name}"),
+            color_sfx: format!("/{name}/color"),
+            sources: sources.iter().map(|s| s.name.clone()).collect(),
+            keep_sources: settings.keep_sources,
+            ..Partial::none()
+        })
+    };
+    for p in &partials {
+        let Some(mut scan) = open(p) else {
+            continue;
+        };
+        while scan.pull(false) {}
+        let keys: std::collections::HashSet<Key> = scan
+            .pending
+            .into_iter()
+            .filter(|(_, c)| c.complete(settings.keep_sources))
+            .map(|(k, _)| k)
+            .collect();
+        if keys.is_empty() {
+            continue;
+        }
+        if let Some(mut stream) = open(p) {
+            stream.keys = keys;
+            return (stream, partials);
+        }
+    }
+    (Partial::none(), partials)
+}

@@ -1,0 +1,271 @@
+//! The pipeline's stages off the writing thread: decoding camera messages into model inputs,
+//! and running every source model on batches (logits reduced on the inference thread).
+
+use std::borrow::Cow;
+use std::sync::mpsc::{Receiver, SyncSender};
+use std::time::Duration;
+
+use ghlog_infer::config::Source;
+use ghlog_infer::process::preprocess;
+use ghlog_infer::runtime::{InferError, SourceModel};
+use ghlog_mcap::frame::{decode_compressed, decode_raw};
+use ghlog_mcap::image_msg::{
+    decode_image, Family, ImageMessage, ImagePayload, ImageSchema, RawImage, Stamp,
+};
+
+use crate::error::PseudolabelError;
+use crate::post::{reduce, BadOutput, Needs, SourceOutput};
+
+pub(crate) struct Frame {
+    pub(crate) seq: u64,
+    pub(crate) topic: String,
+    pub(crate) family: Family,
+    pub(crate) log_time: u64,
+    pub(crate) publish_time: u64,
+    pub(crate) stamp: Stamp,
+    pub(crate) frame_id: String,
+    pub(crate) width: u32,
+    pub(crate) height: u32,
+    pub(crate) rgb: Vec<u8>,
+}
+
+pub(crate) struct Prepared {
+    pub(crate) frame: Frame,
+    pub(crate) inputs: Vec<Vec<f32>>,
+}
+
+pub(crate) struct Inferred {
+    pub(crate) frame: Frame,
+    /// Per source, at the model's output size.
+    pub(crate) outputs: Vec<SourceOutput>,
+}
+
+pub(crate) enum ToDecode {
+    Message {
+        seq: u64,
+        topic: String,
+        family: Family,
+        schema: ImageSchema,
+        log_time: u64,
+        publish_time: u64,
+        data: Vec<u8>,
+    },
+}
+
+fn rgb8(img: image::DynamicImage) -> Vec<u8> {
+    match img {
+        image::DynamicImage::ImageRgb8(b) => b.into_raw(),
+        other => other.to_rgb8().into_raw(),
+    }
+}
+
+pub(crate) fn decode_frame(msg: &ToDecode) -> Result<Frame, String> {
+    let ToDecode::Message {
+        seq,
+        topic,
+        family,
+        schema,
+        log_time,
+        publish_time,
+        data,
+    } = msg;
+    let m = decode_image(*schema, data).map_err(|e| e.to_string())?;
+    let img = match &m.payload {
+        ImagePayload::Raw(raw) => decode_raw(raw),
+        ImagePayload::Compressed { data, format } => decode_compressed(data, format),
+    }
+    .map_err(|e| e.to_string())?;
+    let (width, height) = (img.width(), img.height());
+    if width == 0 || height == 0 {
+        return Err("the image is empty".into());
+    }
+    Ok(Frame {
+        seq: *seq,
+        topic: topic.clone(),
+        family: *family,
+        log_time: *log_time,
+        publish_time: *publish_time,
+        stamp: m.stamp,
+        frame_id: m.frame_id.into_owned(),
+        width,
+        height,
+        rgb: rgb8(img),
+    })
+}
+
+pub(crate) fn label_message(
+    frame: &Frame,
+    encoding: &'static str,
+    data: &[u8],
+    step: u32,
+) -> ImageMessage<'static> {
+    ImageMessage {
+        stamp: frame.stamp,
+        frame_id: Cow::Owned(frame.frame_id.clone()),
+        payload: ImagePayload::Raw(RawImage {
+            width: frame.width,
+            height: frame.height,
+            encoding: Cow::Borrowed(encoding),
+            is_bigendian: false,
+            step,
+            data: Cow::Owned(data.to_vec()),
+        }),
+    }
+}
+
+/// Lets ONNX Runtime's threads have the cores first: the calling helper thread (reading and
+/// writing, decoding, post-processing) runs when they wait. A preempted ONNX Runtime thread stalls every other one
+/// at the next barrier of a parallel operator, so helpers at equal priority cost more than their
+/// own CPU time. Helpers cannot starve: when they fall behind, the models run out of input and
+/// wait. Best effort: where the policy cannot be set, nothing changes.
+pub(crate) fn yield_to_models() {
+    #[cfg(target_os = "linux")]
+    {
+        use thread_priority::{
+            set_thread_priority_and_policy, thread_native_id, NormalThreadSchedulePolicy,
+            ThreadPriority, ThreadSchedulePolicy,
+        };
+        let _ = set_thread_priority_and_policy(
+            thread_native_id(),
+            ThreadPriority::Min,
+            ThreadSchedulePolicy::Normal(NormalThreadSchedulePolicy::Idle),
+        );
+    }
+}
+
+pub(crate) fn decode_stage(
+    rx: Receiver<ToDecode>,
+    tx: SyncSender<Result<Prepared, (u64, String)>>,
+    sources: &[Source],
+) {
+    yield_to_models();
+    for msg in rx {
+        let ToDecode::Message { seq, .. } = &msg;
+        let seq = *seq;
+        let item = decode_frame(&msg).map(|frame| {
+            let inputs = sources
+                .iter()
+                .map(|s| {
+                    let mut buf = vec![0f32; 3 * s.input.width as usize * s.input.height as usize];
+                    preprocess(&frame.rgb, frame.width, frame.height, &s.input, &mut buf);
+                    buf
+                })
+                .collect();
+            Prepared { frame, inputs }
+        });
+        if tx.send(item.map_err(|e| (seq, e))).is_err() {
+            return;
+        }
+    }
+}
+
+pub(crate) fn infer_stage(
+    rx: Receiver<Result<Prepared, (u64, String)>>,
+    tx: SyncSender<Result<Inferred, (u64, String)>>,
+    mut models: Vec<SourceModel>,
+    batch: usize,
+    needs: Needs,
+) -> Result<(Duration, u64), PseudolabelError> {
+    let mut pending: Vec<Prepared> = Vec::with_capacity(batch);
+    let mut inference = Duration::ZERO;
+    let mut inferred = 0u64;
+    let mut ended = false;
+    while !ended {
+        // Block for one frame, then take what is ready up to the batch size.
+        match rx.recv() {
+            Ok(Ok(p)) => pending.push(p),
+            Ok(Err(e)) => {
+                if tx.send(Err(e)).is_err() {
+                    return Ok((inference, inferred));
+                }
+            }
+            Err(_) => ended = true,
+        }
+        while pending.len() < batch && !ended {
+            match rx.try_recv() {
+                Ok(Ok(p)) => pending.push(p),
+                // A failed frame keeps its place in order: flush the batch first.
+                Ok(Err(e)) => {
+                    run_batch(
+                        &mut models,
+                        &mut pending,
+                        &tx,
+                        needs,
+                        (&mut inference, &mut inferred),
+                    )?;
+                    if tx.send(Err(e)).is_err() {
+                        return Ok((inference, inferred));
+                    }
+                }
+                Err(std::sync::mpsc::TryRecvError::Empty) => break,
+                Err(std::sync::mpsc::TryRecvError::Disconnected) => ended = true,
+            }
+        }
+        run_batch(
+            &mut models,
+            &mut pending,
+            &tx,
+            needs,
+            (&mut inference, &mut inferred),
+        )?;
+    }
+    Ok((inference, inferred))
+}
+
+fn run_batch(
+    models: &mut [SourceModel],
+    pending: &mut Vec<Prepared>,
+    tx: &SyncSender<Result<Inferred, (u64, String)>>,
+    needs: Needs,
+    (inference, inferred): (&mut Duration, &mut u64),
+) -> Result<(), PseudolabelError> {
+    if pending.is_empty() {
+        return Ok(());
+    }
+    let n = pending.len();
+    let mut per_frame: Vec<Vec<SourceOutput>> =
+        (0..n).map(|_| Vec::with_capacity(models.len())).collect();
+    for (m, model) in models.iter_mut().enumerate() {
+        // One frame: its tensor is the batch (borrowed); more: concatenated.
+        let input: std::borrow::Cow<'_, [f32]> = if n == 1 {
+            std::borrow::Cow::Borrowed(&pending[0].inputs[m])
+        } else {
+            std::borrow::Cow::Owned(
+                pending
+                    .iter()
+                    .flat_map(|p| p.inputs[m].iter().copied())
+                    .collect(),
+            )
+        };
+        let (outputs, took) =
+            model.run_map(&input, n, |logits, shape| reduce(logits, shape, needs))?;
+        *inference += took;
+        for ((frame, out), p) in per_frame.iter_mut().zip(outputs).zip(pending.iter()) {
+            let out = out.map_err(|bad| match bad {
+                BadOutput::NonFinite => PseudolabelError::NonFinite {
+                    source_name: model.source.name.clone(),
+                    topic: p.frame.topic.clone(),
+                    log_time_ns: p.frame.log_time,
+                },
+                BadOutput::Empty => PseudolabelError::Infer(InferError::Run {
+                    source_name: model.source.name.clone(),
+                    reason: "the model's output has no pixels (0x0) or no classes".into(),
+                }),
+            })?;
+            frame.push(out);
+        }
+    }
+    *inferred += n as u64;
+    for (p, outputs) in pending.drain(..).zip(per_frame) {
+        if tx
+            .send(Ok(Inferred {
+                frame: p.frame,
+                outputs,
+            }))
+            .is_err()
+        {
+            return Ok(());
+        }
+    }
+    Ok(())
+}

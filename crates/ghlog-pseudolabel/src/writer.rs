@@ -1,0 +1,331 @@
+//! The reading-and-writing stage: every record of the input is copied into the output in its
+//! order, camera messages go on to the decoder, and each frame's label messages are written by
+//! [`LabelWriter`] once `IN_FLIGHT` later camera frames have been copied (or at the end), so the
+//! output is the same bytes whatever the threads' timing. Frames a killed run labelled come
+//! from its partial output instead of the models.
+
+use std::collections::HashMap;
+use std::path::Path;
+use std::sync::mpsc::{Receiver, SyncSender};
+
+use ghlog_infer::config::Source;
+use ghlog_mcap::image_msg::{
+    classify, decode_image, encode_image, Family, ImageKind, ImagePayload, ImageSchema,
+};
+use ghlog_mcap::write::{label_base, LogWriter, RecordEvent, RecordReader};
+use mcap::records::{MessageHeader, Record};
+
+use crate::error::PseudolabelError;
+use crate::export::{export_frame, export_name};
+use crate::post::Labels;
+use crate::report::{PseudolabelReport, SkippedFrame};
+use crate::resume::{CachedFrame, Partial};
+use crate::settings::PseudolabelSettings;
+use crate::stages::{label_message, ToDecode};
+
+/// Frames whose labels the writer waits for: more would buffer more decoded frames.
+pub(crate) const IN_FLIGHT: usize = 16;
+
+/// Camera frames written but not yet labelled: sequence number, topic, log time, and the
+/// killed run's labels where it had them.
+type Waiting = std::collections::VecDeque<(u64, String, u64, Option<CachedFrame>)>;
+
+/// Writes the label messages of each camera topic into the output: it owns the label
+/// channels, the frames waiting for their labels, and the counts of the report.
+pub(crate) struct LabelWriter<'a> {
+    pub(crate) out: &'a mut LogWriter,
+    lab_rx: &'a Receiver<Labels>,
+    settings: &'a PseudolabelSettings,
+    sources: &'a [Source],
+    pub(crate) report: &'a mut PseudolabelReport,
+    cache: &'a mut Partial,
+    waiting: Waiting,
+    /// Per camera topic: the label, colour and per-source channel ids.
+    channels: HashMap<String, (u16, u16, Vec<u16>)>,
+}
+
+impl<'a> LabelWriter<'a> {
+    pub(crate) fn new(
+        out: &'a mut LogWriter,
+        lab_rx: &'a Receiver<Labels>,
+        settings: &'a PseudolabelSettings,
+        sources: &'a [Source],
+        report: &'a mut PseudolabelReport,
+        cache: &'a mut Partial,
+    ) -> Self {
+        Self {
+            out,
+            lab_rx,
+            settings,
+            sources,
+            report,
+            cache,
+            waiting: Waiting::new(),
+            channels: HashMap::new(),
+        }
+    }
+
+    /// Waits for the labels of the oldest waiting frame and writes them.
+    fn write_oldest(&mut self) -> Result<(), PseudolabelError> {
+        let Some((expected, topic, log_time, cached)) = self.waiting.pop_front() else {
+            return Ok(());
+        };
+        if let Some(marker) = cached {
+            let key = (label_base(&topic).to_string(), log_time, expected as u32);
+            let cache = &mut *self.cache;
+            let mut c = cache.take(&key).ok_or_else(|| {
+                PseudolabelError::Internal(format!(
+                    "the partial output `{}` lost the labels of frame {expected}",
+                    cache.path.as_deref().unwrap_or(Path::new("?")).display()
+                ))
+            })?;
+            c.family = marker.family;
+            return self.write_cached(expected, &topic, log_time, c);
+        }
+        let labels = self
+            .lab_rx
+            .recv()
+            .map_err(|_| PseudolabelError::Internal("the pipeline stopped early".into()))?;
+        if labels.seq != expected {
+            return Err(PseudolabelError::Internal(format!(
+                "labels of frame {} arrived for frame {expected}",
+                labels.seq
+            )));
+        }
+        let fl = match labels.result {
+            Ok(fl) => fl,
+            Err(reason) => {
+                self.report.skipped.push(SkippedFrame {
+                    topic,
+                    log_time_ns: log_time,
+                    reason,
+                });
+                return Ok(());
+            }
+        };
+        let f = &fl.frame;
+        let (label_ch, color_ch, source_chs) = self.channels_for(&f.topic, f.family)?;
+        let header = |channel_id: u16| MessageHeader {
+            channel_id,
+            sequence: f.seq as u32,
+            log_time: f.log_time,
+            publish_time: f.publish_time,
+        };
+        self.out.write(
+            &header(label_ch),
+            &encode_image(f.family, &label_message(f, "mono8", &fl.fused, f.width)),
+        )?;
+        let overlay = crate::palette::overlay(&f.rgb, &fl.fused);
+        self.out.write(
+            &header(color_ch),
+            &encode_image(f.family, &label_message(f, "rgb8", &overlay, f.width * 3)),
+        )?;
+        for (ch, pred) in source_chs.iter().zip(&fl.sources) {
+            self.out.write(
+                &header(*ch),
+                &encode_image(f.family, &label_message(f, "mono8", pred, f.width)),
+            )?;
+        }
+        self.count_labels(&f.topic, &fl.fused);
+        if let Some(dir) = &self.settings.export {
+            export_frame(dir, f, &fl.fused)?;
+            self.report.exported.push((export_name(f), f.log_time));
+        }
+        Ok(())
+    }
+
+    /// The label channels of a camera topic, created at its first labelled frame.
+    fn channels_for(
+        &mut self,
+        topic: &str,
+        family: Family,
+    ) -> Result<(u16, u16, Vec<u16>), PseudolabelError> {
+        if !self.channels.contains_key(topic) {
+            let base = label_base(topic).to_string();
+            let name = &self.settings.label_name;
+            let label =
+                self.out
+                    .add_image_channel(&format!("{base}/{name}"), family, ImageKind::Raw)?;
+            let color = self.out.add_image_channel(
+                &format!("{base}/{name}/color"),
+                family,
+                ImageKind::Raw,
+            )?;
+            let mut per_source = Vec::new();
+            if self.settings.keep_sources {
+                for s in self.sources {
+                    per_source.push(self.out.add_image_channel(
+                        &format!("{base}/source/{}", s.name),
+                        family,
+                        ImageKind::Raw,
+                    )?);
+                }
+            }
+            self.channels
+                .insert(topic.to_string(), (label, color, per_source));
+        }
+        Ok(self.channels[topic].clone())
+    }
+
+    /// Counts a frame's fused labels per target class (then unlabelled) and the frame.
+    fn count_labels(&mut self, topic: &str, fused: &[u8]) {
+        let n = self.report.pixel_counts.len() - 1;
+        for &l in fused {
+            self.report.pixel_counts[usize::from(l).min(n)] += 1;
+        }
+        *self.report.frames.entry(topic.to_string()).or_default() += 1;
+    }
+
+    /// Writes a frame's label messages as a killed run wrote them, and counts them.
+    fn write_cached(
+        &mut self,
+        seq: u64,
+        topic: &str,
+        log_time: u64,
+        c: CachedFrame,
+    ) -> Result<(), PseudolabelError> {
+        let family = c
+            .family
+            .ok_or_else(|| PseudolabelError::Internal("cached frame without family".into()))?;
+        let (label_ch, color_ch, source_chs) = self.channels_for(topic, family)?;
+        let header = |channel_id: u16| MessageHeader {
+            channel_id,
+            sequence: seq as u32,
+            log_time,
+            publish_time: c.publish_time,
+        };
+        let label = c.label.unwrap_or_default();
+        self.out.write(&header(label_ch), &label)?;
+        self.out
+            .write(&header(color_ch), &c.color.unwrap_or_default())?;
+        for (ch, data) in source_chs.iter().zip(c.sources) {
+            self.out.write(&header(*ch), &data.unwrap_or_default())?;
+        }
+        let schema = ImageSchema {
+            family,
+            kind: ImageKind::Raw,
+        };
+        let msg = decode_image(schema, &label)
+            .map_err(|e| PseudolabelError::Internal(format!("resumed label message: {e}")))?;
+        let ImagePayload::Raw(raw) = &msg.payload else {
+            return Err(PseudolabelError::Internal(
+                "resumed label message is not a raw image".into(),
+            ));
+        };
+        let (w, step) = (raw.width as usize, raw.step as usize);
+        let ids: Vec<u8> = raw
+            .data
+            .chunks(step.max(1))
+            .take(raw.height as usize)
+            .flat_map(|row| row[..w.min(row.len())].iter().copied())
+            .collect();
+        self.count_labels(topic, &ids);
+        self.report.resumed_frames += 1;
+        Ok(())
+    }
+}
+
+/// Copies every record of the input, sends camera messages of the selected topics to the
+/// decoder, and has `w` write their labels.
+pub(crate) fn copy_and_label(
+    reader: &mut RecordReader,
+    dec_tx: SyncSender<ToDecode>,
+    globs: &[globset::GlobMatcher],
+    w: &mut LabelWriter<'_>,
+) -> Result<(), PseudolabelError> {
+    let mut schemas: HashMap<u16, (String, String)> = HashMap::new();
+    let mut cameras: HashMap<u16, (String, ImageSchema)> = HashMap::new();
+    let mut seq = 0u64;
+    let mut dec_tx = Some(dec_tx);
+    loop {
+        // Keep the pipeline full, but write labels as soon as the oldest frame's are ready.
+        while w.waiting.len() >= IN_FLIGHT {
+            w.write_oldest()?;
+        }
+        let Some(event) = reader.next_record()? else {
+            break;
+        };
+        let record = match event {
+            RecordEvent::Record(r) => r,
+            RecordEvent::Truncated(at) => {
+                w.report.truncated_at = Some(at);
+                break;
+            }
+            RecordEvent::Damaged(reason) => {
+                w.report.damaged = Some(reason);
+                continue;
+            }
+        };
+        match &record {
+            Record::Schema { header, .. } => {
+                schemas.insert(header.id, (header.name.clone(), header.encoding.clone()));
+            }
+            Record::Channel(c) => {
+                let schema = schemas
+                    .get(&c.schema_id)
+                    .and_then(|(n, e)| classify(&c.message_encoding, n, e));
+                if let Some(s) = schema {
+                    if globs.is_empty() || globs.iter().any(|g| g.is_match(&c.topic)) {
+                        // Two cameras whose labels would go to one topic
+                        // (`/cam/image_raw` and `/cam/image_raw/compressed`) are refused: their
+                        // labels could not be told apart by score or train.
+                        if let Some((other, _)) = cameras
+                            .values()
+                            .find(|(t, _)| *t != c.topic && label_base(t) == label_base(&c.topic))
+                        {
+                            return Err(PseudolabelError::LabelTopicClash {
+                                first: other.clone(),
+                                second: c.topic.clone(),
+                                base: label_base(&c.topic).to_string(),
+                            });
+                        }
+                        cameras.insert(c.id, (c.topic.clone(), s));
+                    }
+                }
+            }
+            _ => {}
+        }
+        w.out.copy(&record)?;
+        if let Record::Message { header, data } = record {
+            if let Some((topic, schema)) = cameras.get(&header.channel_id) {
+                let family = w.settings.encoding.unwrap_or(schema.family);
+                let key = (label_base(topic).to_string(), header.log_time, seq as u32);
+                if w.cache.keys.contains(&key) {
+                    // Done by the killed run: its labels are written at the same place.
+                    let c = CachedFrame {
+                        family: Some(family),
+                        ..CachedFrame::default()
+                    };
+                    w.waiting
+                        .push_back((seq, topic.clone(), header.log_time, Some(c)));
+                    seq += 1;
+                    continue;
+                }
+                let msg = ToDecode::Message {
+                    seq,
+                    topic: topic.clone(),
+                    family,
+                    schema: *schema,
+                    log_time: header.log_time,
+                    publish_time: header.publish_time,
+                    data: data.into_owned(),
+                };
+                if let Some(tx) = &dec_tx {
+                    if tx.send(msg).is_err() {
+                        break;
+                    }
+                }
+                // Its labels are written once IN_FLIGHT later frames are queued (or at the
+                // end): a fixed place whatever the threads' timing.
+                w.waiting
+                    .push_back((seq, topic.clone(), header.log_time, None));
+                seq += 1;
+            }
+        }
+    }
+    dec_tx.take();
+    while !w.waiting.is_empty() {
+        w.write_oldest()?;
+    }
+    Ok(())
+}
