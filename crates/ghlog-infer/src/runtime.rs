@@ -214,6 +214,16 @@ fn dims_of(v: &ValueType) -> Option<Vec<i64>> {
     }
 }
 
+/// A session's output names, for messages: `` `logits`, `aux` ``.
+fn output_names(session: &Session) -> String {
+    session
+        .outputs()
+        .iter()
+        .map(|o| format!("`{}`", o.name()))
+        .collect::<Vec<_>>()
+        .join(", ")
+}
+
 fn fmt_dims(d: &[i64]) -> String {
     let parts: Vec<String> = d
         .iter()
@@ -300,12 +310,7 @@ impl SourceModel {
                 return Err(shape_err(
                     "aux_output",
                     format!("an output named `{aux}`"),
-                    session
-                        .outputs()
-                        .iter()
-                        .map(|o| format!("`{}`", o.name()))
-                        .collect::<Vec<_>>()
-                        .join(", "),
+                    output_names(&session),
                 ));
             }
         }
@@ -333,12 +338,7 @@ impl SourceModel {
                     shape_err(
                         "output",
                         format!("an output named `{name}`"),
-                        session
-                            .outputs()
-                            .iter()
-                            .map(|o| format!("`{}`", o.name()))
-                            .collect::<Vec<_>>()
-                            .join(", "),
+                        output_names(&session),
                     )
                 })?,
             None => session

@@ -169,6 +169,12 @@ pub(crate) fn infer_stage(
     let mut pending: Vec<Prepared> = Vec::with_capacity(batch);
     let mut inference = Duration::ZERO;
     let mut inferred = 0u64;
+    let flush = |models: &mut Vec<SourceModel>,
+                 pending: &mut Vec<Prepared>,
+                 inference: &mut Duration,
+                 inferred: &mut u64| {
+        run_batch(models, pending, &tx, needs, (inference, inferred))
+    };
     let mut ended = false;
     while !ended {
         // Block for one frame, then take what is ready up to the batch size.
@@ -186,13 +192,7 @@ pub(crate) fn infer_stage(
                 Ok(Ok(p)) => pending.push(p),
                 // A failed frame keeps its place in order: flush the batch first.
                 Ok(Err(e)) => {
-                    run_batch(
-                        &mut models,
-                        &mut pending,
-                        &tx,
-                        needs,
-                        (&mut inference, &mut inferred),
-                    )?;
+                    flush(&mut models, &mut pending, &mut inference, &mut inferred)?;
                     if tx.send(Err(e)).is_err() {
                         return Ok((inference, inferred));
                     }
@@ -201,13 +201,7 @@ pub(crate) fn infer_stage(
                 Err(std::sync::mpsc::TryRecvError::Disconnected) => ended = true,
             }
         }
-        run_batch(
-            &mut models,
-            &mut pending,
-            &tx,
-            needs,
-            (&mut inference, &mut inferred),
-        )?;
+        flush(&mut models, &mut pending, &mut inference, &mut inferred)?;
     }
     Ok((inference, inferred))
 }

@@ -8,26 +8,10 @@ mod common;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
-use common::{runtime_available, s, workspace};
+use common::{code, ghlog, runtime_available, s, stderr};
 use ghlog_fixtures::models::write_test_models;
 use ghlog_fixtures::{write_log, FrameEncoding, LogSpec};
 use ghlog_mcap::image_msg::{encode_image, Family, ImageKind, ImageMessage, ImagePayload, Stamp};
-
-fn ghlog(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_ghlog"))
-        .args(args)
-        .current_dir(workspace())
-        .output()
-        .unwrap()
-}
-
-fn code(o: &Output) -> i32 {
-    o.status.code().unwrap_or(-1)
-}
-
-fn stderr(o: &Output) -> String {
-    String::from_utf8_lossy(&o.stderr).into_owned()
-}
 
 fn log(dir: &Path, name: &str, frames: u32, seed: u64) -> PathBuf {
     let p = dir.join(name);

@@ -9,26 +9,10 @@ mod common;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output, Stdio};
 
-use common::{runtime_available, s, workspace};
+use common::{code, ghlog, runtime_available, s, stderr, tmp_files, walk, workspace};
 use ghlog_fixtures::models::write_test_models;
 use ghlog_fixtures::{write_log, FrameEncoding, LogSpec};
 use ghlog_mcap::image_msg::{encode_image, Family, ImageMessage, ImagePayload, Stamp};
-
-fn ghlog(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_ghlog"))
-        .args(args)
-        .current_dir(workspace())
-        .output()
-        .unwrap()
-}
-
-fn code(o: &Output) -> i32 {
-    o.status.code().unwrap_or(-1)
-}
-
-fn stderr(o: &Output) -> String {
-    String::from_utf8_lossy(&o.stderr).into_owned()
-}
 
 fn sha(path: &Path) -> Vec<u8> {
     use sha2::Digest as _;
@@ -45,20 +29,6 @@ fn small_log(dir: &Path, name: &str, frames: u32) -> PathBuf {
     )
     .unwrap();
     log
-}
-
-/// `.tmp` files anywhere under `dir`.
-fn tmp_files(dir: &Path) -> Vec<PathBuf> {
-    let mut out = Vec::new();
-    for e in std::fs::read_dir(dir).unwrap().flatten() {
-        let p = e.path();
-        if p.is_dir() {
-            out.extend(tmp_files(&p));
-        } else if p.to_string_lossy().ends_with(".tmp") {
-            out.push(p);
-        }
-    }
-    out
 }
 
 /// Top-level records of an MCAP file: (offset, opcode, body length).
@@ -241,22 +211,6 @@ fn a_bad_models_config_fails_the_shard_before_any_log() {
             .collect();
         assert!(records.is_empty(), "{what}: {records:?}");
     }
-}
-
-fn walk(dir: &Path) -> Vec<PathBuf> {
-    let Ok(rd) = std::fs::read_dir(dir) else {
-        return Vec::new();
-    };
-    let mut out = Vec::new();
-    for e in rd.flatten() {
-        let p = e.path();
-        if p.is_dir() {
-            out.extend(walk(&p));
-        } else {
-            out.push(p);
-        }
-    }
-    out
 }
 
 #[test]
