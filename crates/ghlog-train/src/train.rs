@@ -65,11 +65,7 @@ impl TrainDevice {
                 Ok(Device::wgpu(burn::tensor::DeviceKind::DefaultDevice).autodiff())
             }
             #[cfg(not(feature = "wgpu"))]
-            TrainDevice::Wgpu => Err(TrainError::Options(
-                "`--device wgpu`: this ghlog was built without burn's wgpu backend (rebuild \
-                 with `cargo build --release -p ghlog --features train-wgpu`)"
-                    .into(),
-            )),
+            TrainDevice::Wgpu => Err(TrainError::NoWgpu),
         }
     }
 }
@@ -195,9 +191,69 @@ pub enum TrainError {
         /// Why.
         reason: String,
     },
-    /// The options cannot work.
-    #[error("{0}")]
-    Options(String),
+    /// `--device wgpu` in a build without burn's wgpu backend.
+    #[error("`--device wgpu`: this ghlog was built without burn's wgpu backend (rebuild with `cargo build --release -p ghlog --features train-wgpu`)")]
+    NoWgpu,
+    /// `--init` weights that do not fit the encoder at this scale.
+    #[error("{}: the checkpoint does not fit an ESPNetv2 encoder at scale {scale} ({loaded} tensors loaded, {missing} encoder tensors missing or of another shape, first: {first})", path.display())]
+    InitMismatch {
+        /// The weights.
+        path: PathBuf,
+        /// The network scale.
+        scale: f32,
+        /// Tensors loaded.
+        loaded: usize,
+        /// Encoder tensors missing or of another shape.
+        missing: usize,
+        /// The first of them.
+        first: String,
+    },
+    /// The training set is empty.
+    #[error("the training data holds no sample")]
+    NoSamples,
+    /// No training frame has a validation label.
+    #[error("no frame of {} has a validation label in `{}` (labels are matched by log time)", frames.display(), labels.display())]
+    NoValidationFrames {
+        /// The frames looked at.
+        frames: PathBuf,
+        /// The labels.
+        labels: PathBuf,
+    },
+    /// Validation scored nothing.
+    #[error("validation produced no score")]
+    NoValidationScore,
+    /// An input size ESPNetv2 cannot take.
+    #[error("input {width}x{height}: ESPNetv2 needs a width and height that are multiples of 32")]
+    InputSize {
+        /// Width.
+        width: u32,
+        /// Height.
+        height: u32,
+    },
+    /// Rounds, epochs or batch of 0.
+    #[error("rounds, epochs and batch size must be at least 1")]
+    EmptySchedule,
+    /// The output directory holds a run and `--resume` was not given.
+    #[error("`{}` holds a training run; pass `--resume` to continue it or choose another output directory", .0.display())]
+    RunExists(PathBuf),
+    /// `--resume` with other options than the interrupted run's.
+    #[error("`--resume` needs the same job as the interrupted run\n  was: {was}\n  now: {now}")]
+    ResumeMismatch {
+        /// The interrupted run's job.
+        was: String,
+        /// This one's.
+        now: String,
+    },
+    /// The loss is NaN or infinite.
+    #[error("the loss became {value} in round {round} epoch {epoch}; try a lower `--lr`")]
+    Diverged {
+        /// The loss.
+        value: f32,
+        /// Round.
+        round: usize,
+        /// Epoch.
+        epoch: usize,
+    },
 }
 
 fn ck_err(path: &Path, reason: impl std::fmt::Display) -> TrainError {
@@ -360,15 +416,16 @@ fn build(
             .filter(|(k, _)| k.starts_with("base_net."))
             .count();
         if r.loaded == 0 || encoder_fresh > 0 {
-            return Err(TrainError::Options(format!(
-                "{}: the checkpoint does not fit an ESPNetv2 encoder at scale {} ({} tensors \
-                 loaded, {encoder_fresh} encoder tensors missing or of another shape, first: \
-                 {:?})",
-                p.display(),
-                opts.scale,
-                r.loaded,
-                r.fresh.iter().find(|(k, _)| k.starts_with("base_net."))
-            )));
+            return Err(TrainError::InitMismatch {
+                path: p.to_path_buf(),
+                scale: opts.scale,
+                loaded: r.loaded,
+                missing: encoder_fresh,
+                first: format!(
+                    "{:?}",
+                    r.fresh.iter().find(|(k, _)| k.starts_with("base_net."))
+                ),
+            });
         }
     }
     Ok((model, report))
@@ -491,7 +548,7 @@ fn relabel(
     }
     let protos = sums
         .map(|s| s.finish())
-        .ok_or_else(|| TrainError::Options("no sample to update".into()))?;
+        .ok_or(TrainError::NoSamples)?;
     let mut out = Vec::with_capacity(ds.samples.len());
     for start in (0..ds.samples.len()).step_by(batch) {
         let n = batch.min(ds.samples.len() - start);
@@ -546,11 +603,10 @@ fn validation(job: &TrainJob, ds: &Dataset) -> Result<Option<Validation>, TrainE
         }
     }
     if frames.is_empty() {
-        return Err(TrainError::Options(format!(
-            "no frame of {} has a validation label in `{}` (labels are matched by log time)",
-            job.val_frames.as_ref().unwrap_or(&job.data).display(),
-            val.display()
-        )));
+        return Err(TrainError::NoValidationFrames {
+            frames: job.val_frames.as_ref().unwrap_or(&job.data).clone(),
+            labels: val.to_path_buf(),
+        });
     }
     Ok(Some(Validation { gt, frames }))
 }
@@ -601,7 +657,7 @@ fn validate(
         .into_iter()
         .next()
         .map(|p| p.metrics)
-        .ok_or_else(|| TrainError::Options("validation produced no score".into()))
+        .ok_or(TrainError::NoValidationScore)
 }
 
 fn percent(v: Option<f64>) -> Option<f64> {
@@ -639,37 +695,26 @@ pub fn train(
         || !opts.width.is_multiple_of(32)
         || !opts.height.is_multiple_of(32)
     {
-        return Err(TrainError::Options(format!(
-            "input {}x{}: ESPNetv2 needs a width and height that are multiples of 32",
-            opts.width, opts.height
-        )));
+        return Err(TrainError::InputSize {
+            width: opts.width,
+            height: opts.height,
+        });
     }
     if opts.rounds == 0 || opts.epochs == 0 || opts.batch == 0 {
-        return Err(TrainError::Options(
-            "rounds, epochs and batch size must be at least 1".into(),
-        ));
+        return Err(TrainError::EmptySchedule);
     }
     let out = &job.out;
     let ck_path = out.join("checkpoint.json");
     let previous: Option<Checkpoint> = if ck_path.exists() {
         if !resume {
-            return Err(TrainError::Options(format!(
-                "`{}` holds a training run; pass `--resume` to continue it or choose another \
-                 output directory",
-                out.display()
-            )));
+            return Err(TrainError::RunExists(out.to_path_buf()));
         }
         let text = fs_err::read_to_string(&ck_path).map_err(|e| ck_err(&ck_path, e))?;
         let ck: Checkpoint = serde_json::from_str(&text).map_err(|e| ck_err(&ck_path, e))?;
         if ck.job != *job {
             let was = serde_json::to_string(&ck.job).unwrap_or_default();
             let now = serde_json::to_string(job).unwrap_or_default();
-            return Err(ck_err(
-                &ck_path,
-                format!(
-                    "`--resume` needs the same job as the interrupted run\n  was: {was}\n  now: {now}"
-                ),
-            ));
+            return Err(TrainError::ResumeMismatch { was, now });
         }
         Some(ck)
     } else {
@@ -785,9 +830,11 @@ pub fn train(
                 *acc += d;
             }
             if !value.is_finite() {
-                return Err(TrainError::Options(format!(
-                    "the loss became {value} in round {round} epoch {epoch}; try a lower `--lr`"
-                )));
+                return Err(TrainError::Diverged {
+                    value,
+                    round,
+                    epoch,
+                });
             }
             loss_sum += f64::from(value);
             steps += 1;

@@ -179,7 +179,7 @@ pub fn run(args: TrainArgs) -> Result<Outcome, Hinted> {
         }
     };
     let report = train(&job, args.resume, on, &mut on_progress).map_err(|e| match e {
-        TrainError::Options(ref m) if m.contains("--resume") => Hinted::with_hint(
+        TrainError::RunExists(_) | TrainError::ResumeMismatch { .. } => Hinted::with_hint(
             e,
             "`ghlog train ... --resume` continues after the last complete epoch",
         ),
