@@ -546,9 +546,7 @@ fn relabel(
             );
         }
     }
-    let protos = sums
-        .map(|s| s.finish())
-        .ok_or(TrainError::NoSamples)?;
+    let protos = sums.map(|s| s.finish()).ok_or(TrainError::NoSamples)?;
     let mut out = Vec::with_capacity(ds.samples.len());
     for start in (0..ds.samples.len()).step_by(batch) {
         let n = batch.min(ds.samples.len() - start);
