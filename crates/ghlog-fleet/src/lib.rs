@@ -1,5 +1,5 @@
 //! The contract with a distributed engine (Ray, Kubernetes Indexed Jobs, Slurm arrays, AWS
-//! Batch), as a library: [`plan`] writes a manifest of input logs; a per-log command runs the
+//! Batch), as a library: [`plan()`] writes a manifest of input logs; a per-log command runs the
 //! shard `--shard-index I --shard-count N` of it ([`shard::select`]: lines `k` with
 //! `k % N == I`, the index also from the scheduler's variables), skips logs whose result record
 //! says they are done for the same input digest and the same job ([`record::run_shard`]), and

@@ -80,12 +80,22 @@ impl TempFile {
     /// Creates (exclusively) and locks a temporary file for `dest`.
     pub fn create(dest: &Path, tag: &str) -> Result<Self, OutputError> {
         let tmp = temp_name(dest, tag);
-        let file = std::fs::OpenOptions::new()
-            .write(true)
-            .read(true)
-            .create_new(true)
-            .open(&tmp)
-            .map_err(|e| OutputError::io(dest, e))?;
+        let open = || {
+            std::fs::OpenOptions::new()
+                .write(true)
+                .read(true)
+                .create_new(true)
+                .open(&tmp)
+        };
+        let file = match open() {
+            // A dead process of the same id left this name (ids are reused): its file is stale.
+            Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists && is_stale(&tmp) => {
+                let _ = std::fs::remove_file(&tmp);
+                open()
+            }
+            other => other,
+        }
+        .map_err(|e| OutputError::io(dest, e))?;
         // Held until the file is closed or the process dies: a later run removes only temporary
         // files nobody holds.
         let locked = file.try_lock();
