@@ -321,6 +321,21 @@ mod tests {
     }
 
     #[test]
+    fn a_name_a_dead_process_of_the_same_id_left_is_taken_over() {
+        let d = tempfile::tempdir().unwrap();
+        let dest = d.path().join("out.mcap");
+        let left = d
+            .path()
+            .join(format!(".out.mcap.feedface.{}.tmp", std::process::id()));
+        std::fs::write(&left, b"stale").unwrap();
+        let t = TempFile::create(&dest, "feedface").unwrap();
+        assert_eq!(t.path(), left);
+        assert_eq!(std::fs::metadata(&left).unwrap().len(), 0, "a fresh file");
+        // A name a live writer holds is not taken over.
+        assert!(TempFile::create(&dest, "feedface").is_err());
+    }
+
+    #[test]
     fn an_input_is_refused_as_output_even_with_overwrite() {
         let d = tempfile::tempdir().unwrap();
         let input = d.path().join("a.mcap");
