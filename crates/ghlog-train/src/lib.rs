@@ -23,16 +23,21 @@ use std::path::{Path, PathBuf};
 
 use burn::prelude::*;
 
+mod checkpoint;
 pub mod data;
+mod error;
 pub mod espnet;
 pub mod espnetv2;
 pub mod export;
 pub mod layers;
 pub mod loss;
 pub mod npy;
+mod options;
 pub mod proto;
+mod relabel;
 pub mod rng;
 pub mod train;
+mod validation;
 pub mod weights;
 
 use export::OnnxBuilder;

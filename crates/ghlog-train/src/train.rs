@@ -14,254 +14,32 @@
 //! - `target.onnx` (with ghlog's models config in its metadata), `target.models.json` and
 //!   `train.json` (the report) when training ends.
 
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
 use burn::module::Module;
 use burn::optim::{AdamConfig, GradientsParams};
 use burn::prelude::*;
-use ghlog_infer::config::{ColorOrder, InputSpec, ModelsConfig, ResizeMode, SourceConfig};
+use ghlog_infer::config::{InputSpec, ModelsConfig, SourceConfig};
 use serde::{Deserialize, Serialize};
 
-use crate::data::{self, Augment, Dataset, LabelGrid, IGNORE};
+use crate::data::{self, LabelGrid, IGNORE};
 use crate::espnetv2::{self, EspNetV2};
-use crate::layers::{resize_bilinear, Init};
+use crate::layers::Init;
 use crate::loss::{rect_loss, Targets};
-use crate::proto::{update_labels, PrototypeSum, UpdateRule};
 use crate::rng::stream;
 use crate::weights::{LoadReport, Weights};
-use crate::{write_atomic, ModelError};
+use crate::write_atomic;
 
-/// When the pseudo-labels are updated (paper section 5.4).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "kebab-case")]
-pub enum UpdateStrategy {
-    /// Never: the initial pseudo-labels throughout.
-    Initial,
-    /// Once, before round `update_after` (default: after three rounds).
-    Once,
-    /// Before every round from `update_after` on.
-    EveryRound,
-}
+pub use crate::error::TrainError;
+pub use crate::options::{TrainDevice, TrainJob, TrainOptions, UpdateStrategy};
 
-/// Where training runs. The GPU backend is a cargo feature of this crate (`wgpu`); the default
-/// build trains on the CPU (burn's `flex` backend).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
-pub enum TrainDevice {
-    /// The CPU.
-    #[default]
-    Cpu,
-    /// The default wgpu adapter (feature `wgpu`).
-    Wgpu,
-}
-
-impl TrainDevice {
-    /// The burn device (with autodiff), or why this build cannot use it.
-    pub fn device(self) -> Result<Device, TrainError> {
-        match self {
-            TrainDevice::Cpu => Ok(Device::flex().autodiff()),
-            #[cfg(feature = "wgpu")]
-            TrainDevice::Wgpu => {
-                Ok(Device::wgpu(burn::tensor::DeviceKind::DefaultDevice).autodiff())
-            }
-            #[cfg(not(feature = "wgpu"))]
-            TrainDevice::Wgpu => Err(TrainError::NoWgpu),
-        }
-    }
-}
-
-/// Everything that determines the result of a training run (compared on `--resume`).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct TrainOptions {
-    /// ESPNetv2 scale `s`.
-    pub scale: f32,
-    /// Input width (a multiple of 32).
-    pub width: u32,
-    /// Input height (a multiple of 32).
-    pub height: u32,
-    /// Pretrained weights (safetensors) to start from; the classifiers start fresh.
-    pub init: Option<PathBuf>,
-    /// Rounds.
-    pub rounds: usize,
-    /// Epochs per round.
-    pub epochs: usize,
-    /// Images per step.
-    pub batch: usize,
-    /// Adam learning rate (fixed).
-    pub lr: f64,
-    /// Seed of the initialisation, the shuffles and the augmentation.
-    pub seed: u64,
-    /// Label update strategy.
-    pub update: UpdateStrategy,
-    /// First round that starts with updated labels.
-    pub update_after: usize,
-    /// Uncertainty-based loss weighting (eq. 7).
-    pub loss_weighting: bool,
-    /// The label update.
-    pub rule: UpdateRule,
-    /// Augmentation.
-    pub augment: Augment,
-    /// Input normalisation mean (RGB, of pixel / 255).
-    pub mean: [f32; 3],
-    /// Input normalisation std.
-    pub std: [f32; 3],
-}
-
-impl Default for TrainOptions {
-    fn default() -> Self {
-        Self {
-            scale: 2.0,
-            width: 480,
-            height: 256,
-            init: None,
-            rounds: 10,
-            epochs: 5,
-            batch: 8,
-            lr: 5e-4,
-            seed: 0,
-            update: UpdateStrategy::Once,
-            update_after: 3,
-            loss_weighting: true,
-            rule: UpdateRule::default(),
-            augment: Augment::default(),
-            mean: [0.485, 0.456, 0.406],
-            std: [0.229, 0.224, 0.225],
-        }
-    }
-}
-
-impl TrainOptions {
-    /// The input the network is trained (and later run) with.
-    pub fn input(&self) -> InputSpec {
-        InputSpec {
-            width: self.width,
-            height: self.height,
-            color: ColorOrder::Rgb,
-            scale: 255.0,
-            mean: self.mean,
-            std: self.std,
-            resize: ResizeMode::Bilinear,
-        }
-    }
-
-    /// Whether the labels are updated before round `r`.
-    pub fn updates_before(&self, r: usize) -> bool {
-        match self.update {
-            UpdateStrategy::Initial => false,
-            UpdateStrategy::Once => r == self.update_after && r > 0,
-            UpdateStrategy::EveryRound => r >= self.update_after && r > 0,
-        }
-    }
-}
-
-/// A training job.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct TrainJob {
-    /// The dataset (export directory or pseudo-label MCAP).
-    pub data: PathBuf,
-    /// Class names overriding the dataset's.
-    pub classes: Option<Vec<String>>,
-    /// Validation hand labels (what `ghlog score --gt` reads).
-    pub val: Option<PathBuf>,
-    /// Frames of the validation labels (default: the training dataset's).
-    pub val_frames: Option<PathBuf>,
-    /// Output directory.
-    pub out: PathBuf,
-    /// The options.
-    pub options: TrainOptions,
-}
-
-/// Why training stopped.
-#[derive(Debug, thiserror::Error)]
-pub enum TrainError {
-    /// The dataset cannot be read.
-    #[error(transparent)]
-    Data(#[from] data::DataError),
-    /// The network cannot be built, loaded or exported.
-    #[error(transparent)]
-    Model(#[from] ModelError),
-    /// Scoring the validation set failed.
-    #[error("validation: {0}")]
-    Score(#[from] ghlog_score::job::ScoreError),
-    /// A checkpoint cannot be written or read.
-    #[error("{}: {reason}", path.display())]
-    Checkpoint {
-        /// The file.
-        path: PathBuf,
-        /// Why.
-        reason: String,
-    },
-    /// `--device wgpu` in a build without burn's wgpu backend.
-    #[error("`--device wgpu`: this ghlog was built without burn's wgpu backend (rebuild with `cargo build --release -p ghlog --features train-wgpu`)")]
-    NoWgpu,
-    /// `--init` weights that do not fit the encoder at this scale.
-    #[error("{}: the checkpoint does not fit an ESPNetv2 encoder at scale {scale} ({loaded} tensors loaded, {missing} encoder tensors missing or of another shape, first: {first})", path.display())]
-    InitMismatch {
-        /// The weights.
-        path: PathBuf,
-        /// The network scale.
-        scale: f32,
-        /// Tensors loaded.
-        loaded: usize,
-        /// Encoder tensors missing or of another shape.
-        missing: usize,
-        /// The first of them.
-        first: String,
-    },
-    /// The training set is empty.
-    #[error("the training data holds no sample")]
-    NoSamples,
-    /// No training frame has a validation label.
-    #[error("no frame of {} has a validation label in `{}` (labels are matched by log time)", frames.display(), labels.display())]
-    NoValidationFrames {
-        /// The frames looked at.
-        frames: PathBuf,
-        /// The labels.
-        labels: PathBuf,
-    },
-    /// Validation scored nothing.
-    #[error("validation produced no score")]
-    NoValidationScore,
-    /// An input size ESPNetv2 cannot take.
-    #[error("input {width}x{height}: ESPNetv2 needs a width and height that are multiples of 32")]
-    InputSize {
-        /// Width.
-        width: u32,
-        /// Height.
-        height: u32,
-    },
-    /// Rounds, epochs or batch of 0.
-    #[error("rounds, epochs and batch size must be at least 1")]
-    EmptySchedule,
-    /// The output directory holds a run and `--resume` was not given.
-    #[error("`{}` holds a training run; pass `--resume` to continue it or choose another output directory", .0.display())]
-    RunExists(PathBuf),
-    /// `--resume` with other options than the interrupted run's.
-    #[error("`--resume` needs the same job as the interrupted run\n  was: {was}\n  now: {now}")]
-    ResumeMismatch {
-        /// The interrupted run's job.
-        was: String,
-        /// This one's.
-        now: String,
-    },
-    /// The loss is NaN or infinite.
-    #[error("the loss became {value} in round {round} epoch {epoch}; try a lower `--lr`")]
-    Diverged {
-        /// The loss.
-        value: f32,
-        /// Round.
-        round: usize,
-        /// Epoch.
-        epoch: usize,
-    },
-}
-
-fn ck_err(path: &Path, reason: impl std::fmt::Display) -> TrainError {
-    TrainError::Checkpoint {
-        path: path.to_path_buf(),
-        reason: reason.to_string(),
-    }
-}
+use crate::checkpoint::{
+    load_labels, save_optim, save_png_atomic, save_record, write_json_atomic, Checkpoint,
+};
+use crate::error::ck_err;
+use crate::relabel::{coverage, relabel};
+use crate::validation::{percent, validate, validation};
 
 /// One epoch's figures.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -301,20 +79,6 @@ pub struct RoundRecord {
     pub val_miou: Option<f64>,
     /// Validation IoU per class (percent).
     pub val_iou: Vec<Option<f64>>,
-}
-
-/// What `checkpoint.json` holds.
-#[derive(Debug, Clone, Serialize, Deserialize)]
-struct Checkpoint {
-    version: u32,
-    job: TrainJob,
-    epochs_done: usize,
-    model: Option<String>,
-    optim: Option<String>,
-    /// The round whose updated labels are current (`labels/round-RR`), if any.
-    labels_round: Option<usize>,
-    history: Vec<EpochRecord>,
-    rounds: Vec<RoundRecord>,
 }
 
 /// Progress, as it happens.
@@ -373,19 +137,6 @@ pub use ghlog_infer::embedded::MODELS_CONFIG_KEY;
 pub const CLASSIFIER_PREFIXES: [&str; 2] =
     ["bu_dec_l4.merge_layer.3.", "aux_decoder.merge_layer.3."];
 
-fn coverage(labels: &[LabelGrid]) -> f64 {
-    let total: usize = labels.iter().map(|l| l.ids.len()).sum();
-    let labelled: usize = labels
-        .iter()
-        .map(|l| l.ids.iter().filter(|&&c| c != IGNORE).count())
-        .sum();
-    if total == 0 {
-        0.0
-    } else {
-        labelled as f64 / total as f64
-    }
-}
-
 fn build(
     opts: &TrainOptions,
     classes: usize,
@@ -431,237 +182,6 @@ fn build(
     Ok((model, report))
 }
 
-/// Eval-mode outputs of a batch.
-struct EvalOut {
-    /// Main-branch softmax `[n, C, H, W]`.
-    probs: Vec<f32>,
-    /// Decoder features at the input size `[n, D, H, W]` (bilinear, as the logits are
-    /// upsampled), when asked for.
-    feat: Option<Vec<f32>>,
-    /// `D`.
-    dim: usize,
-}
-
-fn eval_batch(
-    model: &EspNetV2,
-    x: Vec<f32>,
-    n: usize,
-    h: usize,
-    w: usize,
-    want_feat: bool,
-) -> Result<EvalOut, ModelError> {
-    let device = model
-        .devices()
-        .into_iter()
-        .next()
-        .unwrap_or_else(Device::flex);
-    let x = Tensor::<4>::from_data(TensorData::new(x, [n, 3, h, w]), &device);
-    let o = model.forward(x);
-    let probs = burn::tensor::activation::softmax(o.out, 1);
-    let dim = o.feat.dims()[1];
-    let feat = if want_feat {
-        Some(crate::export::host(resize_bilinear(o.feat, h, w))?)
-    } else {
-        None
-    };
-    Ok(EvalOut {
-        probs: crate::export::host(probs)?,
-        feat,
-        dim,
-    })
-}
-
-fn argmax_planes(probs: &[f32], classes: usize, plane: usize) -> Vec<u8> {
-    (0..plane)
-        .map(|i| {
-            let mut best = 0;
-            for c in 1..classes {
-                if probs[c * plane + i] > probs[best * plane + i] {
-                    best = c;
-                }
-            }
-            best as u8
-        })
-        .collect()
-}
-
-fn save_png_atomic(path: &Path, l: &LabelGrid) -> Result<(), TrainError> {
-    let img = image::GrayImage::from_raw(l.width, l.height, l.ids.clone())
-        .ok_or_else(|| ck_err(path, "label size"))?;
-    let mut bytes = Vec::new();
-    img.write_to(
-        &mut std::io::Cursor::new(&mut bytes),
-        image::ImageFormat::Png,
-    )
-    .map_err(|e| ck_err(path, e))?;
-    write_atomic(path, &bytes)?;
-    Ok(())
-}
-
-fn write_json_atomic<T: Serialize>(path: &Path, v: &T) -> Result<(), TrainError> {
-    let text = serde_json::to_string_pretty(v).map_err(|e| ck_err(path, e))? + "\n";
-    write_atomic(path, text.as_bytes())?;
-    Ok(())
-}
-
-fn rel(out: &Path, p: &Path) -> String {
-    p.strip_prefix(out).unwrap_or(p).display().to_string()
-}
-
-/// The label update before round `round` (eq. 8-10 over the whole training set, eval mode).
-fn relabel(
-    model: &EspNetV2,
-    ds: &Dataset,
-    labels: &[LabelGrid],
-    opts: &TrainOptions,
-) -> Result<Vec<LabelGrid>, TrainError> {
-    let spec = opts.input();
-    let (w, h) = (opts.width as usize, opts.height as usize);
-    let plane = w * h;
-    let classes = ds.classes.len();
-    let batch = opts.batch.max(1);
-    let current: Vec<Vec<u8>> = labels
-        .iter()
-        .map(|l| l.resize_nearest(opts.width, opts.height).ids)
-        .collect();
-    // Pass 1: prototypes under the current labels. Pass 2: the update. The outputs are
-    // recomputed rather than kept (a dataset's worth of features does not fit in memory).
-    let mut sums: Option<PrototypeSum> = None;
-    let run = |start: usize, n: usize| -> Result<(Vec<f32>, Vec<f32>, usize), TrainError> {
-        let mut x = vec![0.0f32; n * 3 * plane];
-        for (k, s) in ds.samples[start..start + n].iter().enumerate() {
-            data::whole(&s.image, &spec, &mut x[k * 3 * plane..(k + 1) * 3 * plane]);
-        }
-        let o = eval_batch(model, x, n, h, w, true)?;
-        Ok((o.probs, o.feat.unwrap_or_default(), o.dim))
-    };
-    for start in (0..ds.samples.len()).step_by(batch) {
-        let n = batch.min(ds.samples.len() - start);
-        let (_, feat, dim) = run(start, n)?;
-        let acc = sums.get_or_insert_with(|| PrototypeSum::new(dim, classes));
-        for k in 0..n {
-            acc.add(
-                &feat[k * dim * plane..(k + 1) * dim * plane],
-                &current[start + k],
-            );
-        }
-    }
-    let protos = sums.map(|s| s.finish()).ok_or(TrainError::NoSamples)?;
-    let mut out = Vec::with_capacity(ds.samples.len());
-    for start in (0..ds.samples.len()).step_by(batch) {
-        let n = batch.min(ds.samples.len() - start);
-        let (probs, feat, dim) = run(start, n)?;
-        for k in 0..n {
-            let mut ids = vec![IGNORE; plane];
-            update_labels(
-                &probs[k * classes * plane..(k + 1) * classes * plane],
-                &feat[k * dim * plane..(k + 1) * dim * plane],
-                &protos,
-                &opts.rule,
-                &mut ids,
-            );
-            out.push(LabelGrid {
-                width: opts.width,
-                height: opts.height,
-                ids,
-            });
-        }
-    }
-    Ok(out)
-}
-
-struct Validation {
-    gt: ghlog_score::job::FrameSource,
-    /// (log time, frame) pairs with a hand label.
-    frames: Vec<(u64, data::RgbFrame)>,
-}
-
-fn validation(job: &TrainJob, ds: &Dataset) -> Result<Option<Validation>, TrainError> {
-    let Some(val) = &job.val else {
-        return Ok(None);
-    };
-    let gt = ghlog_score::job::FrameSource::parse(&val.display().to_string());
-    let times = ghlog_score::job::label_times(&gt)?;
-    let pool: Vec<(u64, data::RgbFrame)> = match &job.val_frames {
-        Some(p) => data::load(p, Some(&ds.classes))?
-            .samples
-            .into_iter()
-            .map(|s| (s.log_time_ns, s.image))
-            .collect(),
-        None => ds
-            .samples
-            .iter()
-            .map(|s| (s.log_time_ns, s.image.clone()))
-            .collect(),
-    };
-    let mut frames: Vec<(u64, data::RgbFrame)> = Vec::new();
-    for (t, img) in pool {
-        if times.contains(&t) && !frames.iter().any(|(u, _)| *u == t) {
-            frames.push((t, img));
-        }
-    }
-    if frames.is_empty() {
-        return Err(TrainError::NoValidationFrames {
-            frames: job.val_frames.as_ref().unwrap_or(&job.data).clone(),
-            labels: val.to_path_buf(),
-        });
-    }
-    Ok(Some(Validation { gt, frames }))
-}
-
-fn validate(
-    model: &EspNetV2,
-    v: &Validation,
-    opts: &TrainOptions,
-    classes: &[String],
-    dir: &Path,
-) -> Result<ghlog_score::confusion::Metrics, TrainError> {
-    fs_err::create_dir_all(dir).map_err(|e| ck_err(dir, e))?;
-    let spec = opts.input();
-    let (w, h) = (opts.width as usize, opts.height as usize);
-    let plane = w * h;
-    for chunk in v.frames.chunks(opts.batch.max(1)) {
-        let mut x = vec![0.0f32; chunk.len() * 3 * plane];
-        for (k, (_, img)) in chunk.iter().enumerate() {
-            data::whole(img, &spec, &mut x[k * 3 * plane..(k + 1) * 3 * plane]);
-        }
-        let probs = eval_batch(model, x, chunk.len(), h, w, false)?.probs;
-        for (k, (t, img)) in chunk.iter().enumerate() {
-            let c = classes.len();
-            let ids = argmax_planes(&probs[k * c * plane..(k + 1) * c * plane], c, plane);
-            let pred = LabelGrid {
-                width: opts.width,
-                height: opts.height,
-                ids,
-            }
-            .resize_nearest(img.width, img.height);
-            save_png_atomic(&dir.join(format!("{t}.png")), &pred)?;
-        }
-    }
-    let report = ghlog_score::job::score(&ghlog_score::job::ScoreSettings {
-        gt: v.gt.clone(),
-        preds: vec![(
-            "target".into(),
-            ghlog_score::job::FrameSource::Dir(dir.to_path_buf()),
-        )],
-        classes: classes.to_vec(),
-        ignore: IGNORE,
-        gt_colors: None,
-        strict: false,
-        per_frame: false,
-    })?;
-    report
-        .predictions
-        .into_iter()
-        .next()
-        .map(|p| p.metrics)
-        .ok_or(TrainError::NoValidationScore)
-}
-
-fn percent(v: Option<f64>) -> Option<f64> {
-    v.map(|x| (x * 1e4).round() / 1e2)
-}
-
 /// The models config of a trained model: one source whose classes are the target classes.
 pub fn models_config(classes: &[String], model_file: &str, input: InputSpec) -> ModelsConfig {
     ModelsConfig {
@@ -688,19 +208,7 @@ pub fn train(
 ) -> Result<TrainReport, TrainError> {
     let opts = &job.options;
     let device = on.device()?;
-    if opts.width == 0
-        || opts.height == 0
-        || !opts.width.is_multiple_of(32)
-        || !opts.height.is_multiple_of(32)
-    {
-        return Err(TrainError::InputSize {
-            width: opts.width,
-            height: opts.height,
-        });
-    }
-    if opts.rounds == 0 || opts.epochs == 0 || opts.batch == 0 {
-        return Err(TrainError::EmptySchedule);
-    }
+    opts.validate()?;
     let out = &job.out;
     let ck_path = out.join("checkpoint.json");
     let previous: Option<Checkpoint> = if ck_path.exists() {
@@ -925,69 +433,6 @@ pub fn train(
     };
     write_json_atomic(&out.join("train.json"), &report)?;
     Ok(report)
-}
-
-fn tmp_of(path: &Path) -> PathBuf {
-    let name = path
-        .file_name()
-        .map(|n| n.to_string_lossy().to_string())
-        .unwrap_or_default();
-    path.with_file_name(format!(".{name}.tmp"))
-}
-
-fn save_record(model: &EspNetV2, path: &Path) -> Result<(), TrainError> {
-    let tmp = tmp_of(path);
-    // Batch norm's running statistics hold their latest update pending per thread; `valid()`
-    // folds it in (as the next training step would), so the record has the current values.
-    let _ = model.valid();
-    model
-        .clone()
-        .into_record()
-        .save(&tmp)
-        .map_err(|e| ck_err(path, format!("{e:?}")))?;
-    fs_err::rename(&tmp, path).map_err(|e| ck_err(path, e))
-}
-
-fn save_optim(optim: &burn::optim::ModuleOptimizer, path: &Path) -> Result<(), TrainError> {
-    let tmp = tmp_of(path);
-    optim
-        .save(&tmp)
-        .map_err(|e| ck_err(path, format!("{e:?}")))?;
-    fs_err::rename(&tmp, path).map_err(|e| ck_err(path, e))
-}
-
-fn load_labels(
-    out: &Path,
-    round: usize,
-    ds: &Dataset,
-    opts: &TrainOptions,
-) -> Result<Vec<LabelGrid>, TrainError> {
-    let dir = out.join("labels").join(format!("round-{round:02}"));
-    ds.samples
-        .iter()
-        .map(|s| {
-            let p = dir.join(format!("{}.png", s.name));
-            let bytes = fs_err::read(&p).map_err(|e| ck_err(&p, e))?;
-            let g = image::load_from_memory(&bytes)
-                .map_err(|e| ck_err(&p, e))?
-                .to_luma8();
-            if (g.width(), g.height()) != (opts.width, opts.height) {
-                return Err(ck_err(&p, "updated label of another size than the input"));
-            }
-            Ok(LabelGrid {
-                width: g.width(),
-                height: g.height(),
-                ids: g.into_raw(),
-            })
-        })
-        .collect::<Result<_, _>>()
-        .map_err(|e| match e {
-            TrainError::Checkpoint { path, reason } => TrainError::Checkpoint {
-                path,
-                reason: format!("{reason} (updated labels of {})", rel(out, &dir)),
-            },
-            other => other,
-        })
 }
 
 #[cfg(test)]

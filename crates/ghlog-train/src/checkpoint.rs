@@ -1,0 +1,118 @@
+//! What survives a killed run: `checkpoint.json` (the job, the epochs done, the current label
+//! set, the history), the weights and Adam state of the last complete epoch, the updated labels,
+//! each written completely before the checkpoint that names them.
+
+use std::path::{Path, PathBuf};
+
+use burn::module::Module;
+use serde::{Deserialize, Serialize};
+
+use crate::data::{Dataset, LabelGrid};
+use crate::error::{ck_err, TrainError};
+use crate::espnetv2::EspNetV2;
+use crate::options::{TrainJob, TrainOptions};
+use crate::train::{EpochRecord, RoundRecord};
+use crate::write_atomic;
+
+/// What `checkpoint.json` holds.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub(crate) struct Checkpoint {
+    pub(crate) version: u32,
+    pub(crate) job: TrainJob,
+    pub(crate) epochs_done: usize,
+    pub(crate) model: Option<String>,
+    pub(crate) optim: Option<String>,
+    /// The round whose updated labels are current (`labels/round-RR`), if any.
+    pub(crate) labels_round: Option<usize>,
+    pub(crate) history: Vec<EpochRecord>,
+    pub(crate) rounds: Vec<RoundRecord>,
+}
+
+pub(crate) fn save_png_atomic(path: &Path, l: &LabelGrid) -> Result<(), TrainError> {
+    let img = image::GrayImage::from_raw(l.width, l.height, l.ids.clone())
+        .ok_or_else(|| ck_err(path, "label size"))?;
+    let mut bytes = Vec::new();
+    img.write_to(
+        &mut std::io::Cursor::new(&mut bytes),
+        image::ImageFormat::Png,
+    )
+    .map_err(|e| ck_err(path, e))?;
+    write_atomic(path, &bytes)?;
+    Ok(())
+}
+
+pub(crate) fn write_json_atomic<T: Serialize>(path: &Path, v: &T) -> Result<(), TrainError> {
+    let text = serde_json::to_string_pretty(v).map_err(|e| ck_err(path, e))? + "\n";
+    write_atomic(path, text.as_bytes())?;
+    Ok(())
+}
+
+pub(crate) fn rel(out: &Path, p: &Path) -> String {
+    p.strip_prefix(out).unwrap_or(p).display().to_string()
+}
+
+pub(crate) fn tmp_of(path: &Path) -> PathBuf {
+    let name = path
+        .file_name()
+        .map(|n| n.to_string_lossy().to_string())
+        .unwrap_or_default();
+    path.with_file_name(format!(".{name}.tmp"))
+}
+
+pub(crate) fn save_record(model: &EspNetV2, path: &Path) -> Result<(), TrainError> {
+    let tmp = tmp_of(path);
+    // Batch norm's running statistics hold their latest update pending per thread; `valid()`
+    // folds it in (as the next training step would), so the record has the current values.
+    let _ = model.valid();
+    model
+        .clone()
+        .into_record()
+        .save(&tmp)
+        .map_err(|e| ck_err(path, format!("{e:?}")))?;
+    fs_err::rename(&tmp, path).map_err(|e| ck_err(path, e))
+}
+
+pub(crate) fn save_optim(
+    optim: &burn::optim::ModuleOptimizer,
+    path: &Path,
+) -> Result<(), TrainError> {
+    let tmp = tmp_of(path);
+    optim
+        .save(&tmp)
+        .map_err(|e| ck_err(path, format!("{e:?}")))?;
+    fs_err::rename(&tmp, path).map_err(|e| ck_err(path, e))
+}
+
+pub(crate) fn load_labels(
+    out: &Path,
+    round: usize,
+    ds: &Dataset,
+    opts: &TrainOptions,
+) -> Result<Vec<LabelGrid>, TrainError> {
+    let dir = out.join("labels").join(format!("round-{round:02}"));
+    ds.samples
+        .iter()
+        .map(|s| {
+            let p = dir.join(format!("{}.png", s.name));
+            let bytes = fs_err::read(&p).map_err(|e| ck_err(&p, e))?;
+            let g = image::load_from_memory(&bytes)
+                .map_err(|e| ck_err(&p, e))?
+                .to_luma8();
+            if (g.width(), g.height()) != (opts.width, opts.height) {
+                return Err(ck_err(&p, "updated label of another size than the input"));
+            }
+            Ok(LabelGrid {
+                width: g.width(),
+                height: g.height(),
+                ids: g.into_raw(),
+            })
+        })
+        .collect::<Result<_, _>>()
+        .map_err(|e| match e {
+            TrainError::Checkpoint { path, reason } => TrainError::Checkpoint {
+                path,
+                reason: format!("{reason} (updated labels of {})", rel(out, &dir)),
+            },
+            other => other,
+        })
+}

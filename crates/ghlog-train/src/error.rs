@@ -1,0 +1,97 @@
+//! Why training stopped, each cause its own variant.
+
+use std::path::{Path, PathBuf};
+
+use crate::{data, ModelError};
+
+/// Why training stopped.
+#[derive(Debug, thiserror::Error)]
+pub enum TrainError {
+    /// The dataset cannot be read.
+    #[error(transparent)]
+    Data(#[from] data::DataError),
+    /// The network cannot be built, loaded or exported.
+    #[error(transparent)]
+    Model(#[from] ModelError),
+    /// Scoring the validation set failed.
+    #[error("validation: {0}")]
+    Score(#[from] ghlog_score::job::ScoreError),
+    /// A checkpoint cannot be written or read.
+    #[error("{}: {reason}", path.display())]
+    Checkpoint {
+        /// The file.
+        path: PathBuf,
+        /// Why.
+        reason: String,
+    },
+    /// `--device wgpu` in a build without burn's wgpu backend.
+    #[error("`--device wgpu`: this ghlog was built without burn's wgpu backend (rebuild with `cargo build --release -p ghlog --features train-wgpu`)")]
+    NoWgpu,
+    /// `--init` weights that do not fit the encoder at this scale.
+    #[error("{}: the checkpoint does not fit an ESPNetv2 encoder at scale {scale} ({loaded} tensors loaded, {missing} encoder tensors missing or of another shape, first: {first})", path.display())]
+    InitMismatch {
+        /// The weights.
+        path: PathBuf,
+        /// The network scale.
+        scale: f32,
+        /// Tensors loaded.
+        loaded: usize,
+        /// Encoder tensors missing or of another shape.
+        missing: usize,
+        /// The first of them.
+        first: String,
+    },
+    /// The training set is empty.
+    #[error("the training data holds no sample")]
+    NoSamples,
+    /// No training frame has a validation label.
+    #[error("no frame of {} has a validation label in `{}` (labels are matched by log time)", frames.display(), labels.display())]
+    NoValidationFrames {
+        /// The frames looked at.
+        frames: PathBuf,
+        /// The labels.
+        labels: PathBuf,
+    },
+    /// Validation scored nothing.
+    #[error("validation produced no score")]
+    NoValidationScore,
+    /// An input size ESPNetv2 cannot take.
+    #[error("input {width}x{height}: ESPNetv2 needs a width and height that are multiples of 32")]
+    InputSize {
+        /// Width.
+        width: u32,
+        /// Height.
+        height: u32,
+    },
+    /// Rounds, epochs or batch of 0.
+    #[error("rounds, epochs and batch size must be at least 1")]
+    EmptySchedule,
+    /// The output directory holds a run and `--resume` was not given.
+    #[error("`{}` holds a training run; pass `--resume` to continue it or choose another output directory", .0.display())]
+    RunExists(PathBuf),
+    /// `--resume` with other options than the interrupted run's.
+    #[error("`--resume` needs the same job as the interrupted run\n  was: {was}\n  now: {now}")]
+    ResumeMismatch {
+        /// The interrupted run's job.
+        was: String,
+        /// This one's.
+        now: String,
+    },
+    /// The loss is NaN or infinite.
+    #[error("the loss became {value} in round {round} epoch {epoch}; try a lower `--lr`")]
+    Diverged {
+        /// The loss.
+        value: f32,
+        /// Round.
+        round: usize,
+        /// Epoch.
+        epoch: usize,
+    },
+}
+
+pub(crate) fn ck_err(path: &Path, reason: impl std::fmt::Display) -> TrainError {
+    TrainError::Checkpoint {
+        path: path.to_path_buf(),
+        reason: reason.to_string(),
+    }
+}

@@ -1,0 +1,170 @@
+//! What a training run is asked to do: the options of Algorithm 1 and the job, checked in one
+//! place ([`TrainOptions::validate`]) before anything is read.
+
+use std::path::PathBuf;
+
+use burn::prelude::*;
+use ghlog_infer::config::{ColorOrder, InputSpec, ResizeMode};
+use serde::{Deserialize, Serialize};
+
+use crate::data::Augment;
+use crate::error::TrainError;
+use crate::proto::UpdateRule;
+
+/// When the pseudo-labels are updated (paper section 5.4).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum UpdateStrategy {
+    /// Never: the initial pseudo-labels throughout.
+    Initial,
+    /// Once, before round `update_after` (default: after three rounds).
+    Once,
+    /// Before every round from `update_after` on.
+    EveryRound,
+}
+
+/// Where training runs. The GPU backend is a cargo feature of this crate (`wgpu`); the default
+/// build trains on the CPU (burn's `flex` backend).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum TrainDevice {
+    /// The CPU.
+    #[default]
+    Cpu,
+    /// The default wgpu adapter (feature `wgpu`).
+    Wgpu,
+}
+
+impl TrainDevice {
+    /// The burn device (with autodiff), or why this build cannot use it.
+    pub fn device(self) -> Result<Device, TrainError> {
+        match self {
+            TrainDevice::Cpu => Ok(Device::flex().autodiff()),
+            #[cfg(feature = "wgpu")]
+            TrainDevice::Wgpu => {
+                Ok(Device::wgpu(burn::tensor::DeviceKind::DefaultDevice).autodiff())
+            }
+            #[cfg(not(feature = "wgpu"))]
+            TrainDevice::Wgpu => Err(TrainError::NoWgpu),
+        }
+    }
+}
+
+/// Everything that determines the result of a training run (compared on `--resume`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct TrainOptions {
+    /// ESPNetv2 scale `s`.
+    pub scale: f32,
+    /// Input width (a multiple of 32).
+    pub width: u32,
+    /// Input height (a multiple of 32).
+    pub height: u32,
+    /// Pretrained weights (safetensors) to start from; the classifiers start fresh.
+    pub init: Option<PathBuf>,
+    /// Rounds.
+    pub rounds: usize,
+    /// Epochs per round.
+    pub epochs: usize,
+    /// Images per step.
+    pub batch: usize,
+    /// Adam learning rate (fixed).
+    pub lr: f64,
+    /// Seed of the initialisation, the shuffles and the augmentation.
+    pub seed: u64,
+    /// Label update strategy.
+    pub update: UpdateStrategy,
+    /// First round that starts with updated labels.
+    pub update_after: usize,
+    /// Uncertainty-based loss weighting (eq. 7).
+    pub loss_weighting: bool,
+    /// The label update.
+    pub rule: UpdateRule,
+    /// Augmentation.
+    pub augment: Augment,
+    /// Input normalisation mean (RGB, of pixel / 255).
+    pub mean: [f32; 3],
+    /// Input normalisation std.
+    pub std: [f32; 3],
+}
+
+impl Default for TrainOptions {
+    fn default() -> Self {
+        Self {
+            scale: 2.0,
+            width: 480,
+            height: 256,
+            init: None,
+            rounds: 10,
+            epochs: 5,
+            batch: 8,
+            lr: 5e-4,
+            seed: 0,
+            update: UpdateStrategy::Once,
+            update_after: 3,
+            loss_weighting: true,
+            rule: UpdateRule::default(),
+            augment: Augment::default(),
+            mean: [0.485, 0.456, 0.406],
+            std: [0.229, 0.224, 0.225],
+        }
+    }
+}
+
+impl TrainOptions {
+    /// The input the network is trained (and later run) with.
+    pub fn input(&self) -> InputSpec {
+        InputSpec {
+            width: self.width,
+            height: self.height,
+            color: ColorOrder::Rgb,
+            scale: 255.0,
+            mean: self.mean,
+            std: self.std,
+            resize: ResizeMode::Bilinear,
+        }
+    }
+
+    /// Checks that the options can work, before anything is read: an input ESPNetv2 can take
+    /// (multiples of 32) and a schedule of at least one round, epoch and image per batch.
+    pub fn validate(&self) -> Result<(), TrainError> {
+        if self.width == 0
+            || self.height == 0
+            || !self.width.is_multiple_of(32)
+            || !self.height.is_multiple_of(32)
+        {
+            return Err(TrainError::InputSize {
+                width: self.width,
+                height: self.height,
+            });
+        }
+        if self.rounds == 0 || self.epochs == 0 || self.batch == 0 {
+            return Err(TrainError::EmptySchedule);
+        }
+        Ok(())
+    }
+
+    /// Whether the labels are updated before round `r`.
+    pub fn updates_before(&self, r: usize) -> bool {
+        match self.update {
+            UpdateStrategy::Initial => false,
+            UpdateStrategy::Once => r == self.update_after && r > 0,
+            UpdateStrategy::EveryRound => r >= self.update_after && r > 0,
+        }
+    }
+}
+
+/// A training job.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct TrainJob {
+    /// The dataset (export directory or pseudo-label MCAP).
+    pub data: PathBuf,
+    /// Class names overriding the dataset's.
+    pub classes: Option<Vec<String>>,
+    /// Validation hand labels (what `ghlog score --gt` reads).
+    pub val: Option<PathBuf>,
+    /// Frames of the validation labels (default: the training dataset's).
+    pub val_frames: Option<PathBuf>,
+    /// Output directory.
+    pub out: PathBuf,
+    /// The options.
+    pub options: TrainOptions,
+}

@@ -1,0 +1,141 @@
+//! The label update between rounds (eq. 8-10): the model's eval-mode probabilities and decoder
+//! features over the training set, the class prototypes, and the rectified labels.
+
+use burn::prelude::*;
+
+use crate::data::{self, Dataset, LabelGrid, IGNORE};
+use crate::error::TrainError;
+use crate::espnetv2::EspNetV2;
+use crate::layers::resize_bilinear;
+use crate::options::TrainOptions;
+use crate::proto::{update_labels, PrototypeSum};
+use crate::ModelError;
+
+pub(crate) fn coverage(labels: &[LabelGrid]) -> f64 {
+    let total: usize = labels.iter().map(|l| l.ids.len()).sum();
+    let labelled: usize = labels
+        .iter()
+        .map(|l| l.ids.iter().filter(|&&c| c != IGNORE).count())
+        .sum();
+    if total == 0 {
+        0.0
+    } else {
+        labelled as f64 / total as f64
+    }
+}
+
+/// Eval-mode outputs of a batch.
+pub(crate) struct EvalOut {
+    /// Main-branch softmax `[n, C, H, W]`.
+    pub(crate) probs: Vec<f32>,
+    /// Decoder features at the input size `[n, D, H, W]` (bilinear, as the logits are
+    /// upsampled), when asked for.
+    pub(crate) feat: Option<Vec<f32>>,
+    /// `D`.
+    pub(crate) dim: usize,
+}
+
+pub(crate) fn eval_batch(
+    model: &EspNetV2,
+    x: Vec<f32>,
+    n: usize,
+    h: usize,
+    w: usize,
+    want_feat: bool,
+) -> Result<EvalOut, ModelError> {
+    let device = model
+        .devices()
+        .into_iter()
+        .next()
+        .unwrap_or_else(Device::flex);
+    let x = Tensor::<4>::from_data(TensorData::new(x, [n, 3, h, w]), &device);
+    let o = model.forward(x);
+    let probs = burn::tensor::activation::softmax(o.out, 1);
+    let dim = o.feat.dims()[1];
+    let feat = if want_feat {
+        Some(crate::export::host(resize_bilinear(o.feat, h, w))?)
+    } else {
+        None
+    };
+    Ok(EvalOut {
+        probs: crate::export::host(probs)?,
+        feat,
+        dim,
+    })
+}
+
+pub(crate) fn argmax_planes(probs: &[f32], classes: usize, plane: usize) -> Vec<u8> {
+    (0..plane)
+        .map(|i| {
+            let mut best = 0;
+            for c in 1..classes {
+                if probs[c * plane + i] > probs[best * plane + i] {
+                    best = c;
+                }
+            }
+            best as u8
+        })
+        .collect()
+}
+
+/// The label update before round `round` (eq. 8-10 over the whole training set, eval mode).
+pub(crate) fn relabel(
+    model: &EspNetV2,
+    ds: &Dataset,
+    labels: &[LabelGrid],
+    opts: &TrainOptions,
+) -> Result<Vec<LabelGrid>, TrainError> {
+    let spec = opts.input();
+    let (w, h) = (opts.width as usize, opts.height as usize);
+    let plane = w * h;
+    let classes = ds.classes.len();
+    let batch = opts.batch.max(1);
+    let current: Vec<Vec<u8>> = labels
+        .iter()
+        .map(|l| l.resize_nearest(opts.width, opts.height).ids)
+        .collect();
+    // Pass 1: prototypes under the current labels. Pass 2: the update. The outputs are
+    // recomputed rather than kept (a dataset's worth of features does not fit in memory).
+    let mut sums: Option<PrototypeSum> = None;
+    let run = |start: usize, n: usize| -> Result<(Vec<f32>, Vec<f32>, usize), TrainError> {
+        let mut x = vec![0.0f32; n * 3 * plane];
+        for (k, s) in ds.samples[start..start + n].iter().enumerate() {
+            data::whole(&s.image, &spec, &mut x[k * 3 * plane..(k + 1) * 3 * plane]);
+        }
+        let o = eval_batch(model, x, n, h, w, true)?;
+        Ok((o.probs, o.feat.unwrap_or_default(), o.dim))
+    };
+    for start in (0..ds.samples.len()).step_by(batch) {
+        let n = batch.min(ds.samples.len() - start);
+        let (_, feat, dim) = run(start, n)?;
+        let acc = sums.get_or_insert_with(|| PrototypeSum::new(dim, classes));
+        for k in 0..n {
+            acc.add(
+                &feat[k * dim * plane..(k + 1) * dim * plane],
+                &current[start + k],
+            );
+        }
+    }
+    let protos = sums.map(|s| s.finish()).ok_or(TrainError::NoSamples)?;
+    let mut out = Vec::with_capacity(ds.samples.len());
+    for start in (0..ds.samples.len()).step_by(batch) {
+        let n = batch.min(ds.samples.len() - start);
+        let (probs, feat, dim) = run(start, n)?;
+        for k in 0..n {
+            let mut ids = vec![IGNORE; plane];
+            update_labels(
+                &probs[k * classes * plane..(k + 1) * classes * plane],
+                &feat[k * dim * plane..(k + 1) * dim * plane],
+                &protos,
+                &opts.rule,
+                &mut ids,
+            );
+            out.push(LabelGrid {
+                width: opts.width,
+                height: opts.height,
+                ids,
+            });
+        }
+    }
+    Ok(out)
+}

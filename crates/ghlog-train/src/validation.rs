@@ -1,0 +1,104 @@
+//! Validation after every round: the model labels the frames with hand labels, the predictions
+//! are written as `<log_time_ns>.png` and scored by `ghlog-score`.
+
+use std::path::Path;
+
+use crate::checkpoint::save_png_atomic;
+use crate::data::{self, Dataset, LabelGrid, IGNORE};
+use crate::error::ck_err;
+use crate::error::TrainError;
+use crate::espnetv2::EspNetV2;
+use crate::options::{TrainJob, TrainOptions};
+use crate::relabel::{argmax_planes, eval_batch};
+
+pub(crate) struct Validation {
+    gt: ghlog_score::job::FrameSource,
+    /// (log time, frame) pairs with a hand label.
+    frames: Vec<(u64, data::RgbFrame)>,
+}
+
+pub(crate) fn validation(job: &TrainJob, ds: &Dataset) -> Result<Option<Validation>, TrainError> {
+    let Some(val) = &job.val else {
+        return Ok(None);
+    };
+    let gt = ghlog_score::job::FrameSource::parse(&val.display().to_string());
+    let times = ghlog_score::job::label_times(&gt)?;
+    let pool: Vec<(u64, data::RgbFrame)> = match &job.val_frames {
+        Some(p) => data::load(p, Some(&ds.classes))?
+            .samples
+            .into_iter()
+            .map(|s| (s.log_time_ns, s.image))
+            .collect(),
+        None => ds
+            .samples
+            .iter()
+            .map(|s| (s.log_time_ns, s.image.clone()))
+            .collect(),
+    };
+    let mut frames: Vec<(u64, data::RgbFrame)> = Vec::new();
+    for (t, img) in pool {
+        if times.contains(&t) && !frames.iter().any(|(u, _)| *u == t) {
+            frames.push((t, img));
+        }
+    }
+    if frames.is_empty() {
+        return Err(TrainError::NoValidationFrames {
+            frames: job.val_frames.as_ref().unwrap_or(&job.data).clone(),
+            labels: val.to_path_buf(),
+        });
+    }
+    Ok(Some(Validation { gt, frames }))
+}
+
+pub(crate) fn validate(
+    model: &EspNetV2,
+    v: &Validation,
+    opts: &TrainOptions,
+    classes: &[String],
+    dir: &Path,
+) -> Result<ghlog_score::confusion::Metrics, TrainError> {
+    fs_err::create_dir_all(dir).map_err(|e| ck_err(dir, e))?;
+    let spec = opts.input();
+    let (w, h) = (opts.width as usize, opts.height as usize);
+    let plane = w * h;
+    for chunk in v.frames.chunks(opts.batch.max(1)) {
+        let mut x = vec![0.0f32; chunk.len() * 3 * plane];
+        for (k, (_, img)) in chunk.iter().enumerate() {
+            data::whole(img, &spec, &mut x[k * 3 * plane..(k + 1) * 3 * plane]);
+        }
+        let probs = eval_batch(model, x, chunk.len(), h, w, false)?.probs;
+        for (k, (t, img)) in chunk.iter().enumerate() {
+            let c = classes.len();
+            let ids = argmax_planes(&probs[k * c * plane..(k + 1) * c * plane], c, plane);
+            let pred = LabelGrid {
+                width: opts.width,
+                height: opts.height,
+                ids,
+            }
+            .resize_nearest(img.width, img.height);
+            save_png_atomic(&dir.join(format!("{t}.png")), &pred)?;
+        }
+    }
+    let report = ghlog_score::job::score(&ghlog_score::job::ScoreSettings {
+        gt: v.gt.clone(),
+        preds: vec![(
+            "target".into(),
+            ghlog_score::job::FrameSource::Dir(dir.to_path_buf()),
+        )],
+        classes: classes.to_vec(),
+        ignore: IGNORE,
+        gt_colors: None,
+        strict: false,
+        per_frame: false,
+    })?;
+    report
+        .predictions
+        .into_iter()
+        .next()
+        .map(|p| p.metrics)
+        .ok_or(TrainError::NoValidationScore)
+}
+
+pub(crate) fn percent(v: Option<f64>) -> Option<f64> {
+    v.map(|x| (x * 1e4).round() / 1e2)
+}
