@@ -153,7 +153,7 @@ pub enum ExtractError {
 
 /// One line of `manifest.jsonl`.
 #[derive(Debug, Clone, Serialize, serde::Deserialize, PartialEq, Eq)]
-pub struct ManifestLine {
+pub struct FrameLine {
     /// Topic.
     pub topic: String,
     /// Log time, ns.
@@ -643,7 +643,7 @@ pub fn extract(
                 match result {
                     Outcome::Written(c) => {
                         let n = c.bytes.len() as u64;
-                        let line = ManifestLine {
+                        let line = FrameLine {
                             topic: topic.clone(),
                             log_time_ns: job.message.log_time,
                             publish_time_ns: job.message.publish_time,
@@ -785,7 +785,7 @@ mod tests {
 
 #[cfg(test)]
 mod schema_tests {
-    use super::ManifestLine;
+    use super::FrameLine;
 
     /// `schemas/manifest-line.schema.json` must describe exactly the fields that are written.
     #[test]
@@ -793,7 +793,7 @@ mod schema_tests {
         let schema: serde_json::Value =
             serde_json::from_str(include_str!("../../../schemas/manifest-line.schema.json"))
                 .unwrap();
-        let line = ManifestLine {
+        let line = FrameLine {
             topic: "/c".into(),
             log_time_ns: 1,
             publish_time_ns: 2,

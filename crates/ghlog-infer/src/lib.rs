@@ -13,6 +13,7 @@
 #![deny(missing_docs)]
 
 pub mod config;
+pub mod dataset;
 pub mod embedded;
 pub mod onnx;
 pub mod process;

@@ -4,18 +4,17 @@
 use std::path::Path;
 
 use ghlog_fuse::IGNORE;
+use ghlog_infer::dataset::{DatasetInfo, SampleLine, INFO_FILE, SAMPLES_FILE};
 
 use crate::error::PseudolabelError;
 use crate::report::PseudolabelReport;
 use crate::settings::PseudolabelSettings;
 use crate::stages::Frame;
 
-pub(crate) fn export_name(f: &Frame) -> String {
-    format!(
-        "{}_{}",
-        ghlog_mcap::write::sample_slug(&f.topic),
-        f.log_time
-    )
+/// The export's sample line of a frame: `images/<slug>_<log time>.png` and
+/// `labels/<slug>_<log time>.png`.
+pub(crate) fn sample_line(f: &Frame) -> SampleLine {
+    SampleLine::new(&ghlog_mcap::write::sample_slug(&f.topic), f.log_time)
 }
 
 fn save_atomic(path: &Path, img: image::DynamicImage) -> Result<(), PseudolabelError> {
@@ -39,21 +38,23 @@ fn write_export_file(path: &Path, bytes: &[u8]) -> Result<(), PseudolabelError> 
     })
 }
 
-pub(crate) fn export_frame(dir: &Path, f: &Frame, fused: &[u8]) -> Result<(), PseudolabelError> {
-    let name = export_name(f);
+/// Writes a frame and its pseudo-label; returns its sample line.
+pub(crate) fn export_frame(
+    dir: &Path,
+    f: &Frame,
+    fused: &[u8],
+) -> Result<SampleLine, PseudolabelError> {
+    let line = sample_line(f);
     let rgb = image::RgbImage::from_raw(f.width, f.height, f.rgb.clone())
         .ok_or_else(|| PseudolabelError::Internal("frame size".into()))?;
-    save_atomic(
-        &dir.join("images").join(format!("{name}.png")),
-        image::DynamicImage::ImageRgb8(rgb),
-    )?;
+    save_atomic(&dir.join(&line.image), image::DynamicImage::ImageRgb8(rgb))?;
     let label = image::GrayImage::from_raw(f.width, f.height, fused.to_vec())
         .ok_or_else(|| PseudolabelError::Internal("label size".into()))?;
     save_atomic(
-        &dir.join("labels").join(format!("{name}.png")),
+        &dir.join(&line.label),
         image::DynamicImage::ImageLuma8(label),
     )?;
-    Ok(())
+    Ok(line)
 }
 
 /// `DIR/manifest.jsonl`: one line per exported frame (`image`, `label` relative to DIR, topic,
@@ -64,36 +65,29 @@ pub(crate) fn write_export_manifest(
     settings: &PseudolabelSettings,
     classes: &[String],
 ) -> Result<(), PseudolabelError> {
-    let mut lines = Vec::new();
     let mut exported = report.exported.clone();
-    exported.sort();
-    for (stem, t) in exported {
-        let topic_slug = stem.rsplit_once('_').map_or(stem.as_str(), |(s, _)| s);
-        lines.push(
-            serde_json::json!({
-                "log_time_ns": t,
-                "topic_slug": topic_slug,
-                "image": format!("images/{stem}.png"),
-                "label": format!("labels/{stem}.png"),
-                "file": format!("labels/{stem}.png"),
-            })
-            .to_string(),
+    exported.sort_by(|a, b| a.image.cmp(&b.image));
+    let mut text = String::new();
+    for line in &exported {
+        text.push_str(
+            &serde_json::to_string(line).map_err(|e| PseudolabelError::Export {
+                path: dir.join(SAMPLES_FILE),
+                source: std::io::Error::other(e),
+            })?,
         );
+        text.push('\n');
     }
+    write_export_file(&dir.join(SAMPLES_FILE), text.as_bytes())?;
+    let info = DatasetInfo {
+        source_log: settings.input.display().to_string(),
+        pseudolabel_log: report.output.display().to_string(),
+        classes: classes.to_vec(),
+        ignore_id: IGNORE,
+        frames: report.frames.clone(),
+        pixel_counts: report.pixel_counts.clone(),
+    };
     write_export_file(
-        &dir.join("manifest.jsonl"),
-        (lines.join("\n") + if lines.is_empty() { "" } else { "\n" }).as_bytes(),
-    )?;
-    let info = serde_json::json!({
-        "source_log": settings.input.display().to_string(),
-        "pseudolabel_log": report.output.display().to_string(),
-        "classes": classes,
-        "ignore_id": IGNORE,
-        "frames": report.frames,
-        "pixel_counts": report.pixel_counts,
-    });
-    write_export_file(
-        &dir.join("dataset.json"),
+        &dir.join(INFO_FILE),
         (serde_json::to_string_pretty(&info).unwrap_or_default() + "\n").as_bytes(),
     )
 }

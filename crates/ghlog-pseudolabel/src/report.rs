@@ -44,8 +44,8 @@ pub struct PseudolabelReport {
     /// Frames run through the models in this run (`frames` = this + `resumed_frames`, less the
     /// skipped ones).
     pub inferred_frames: u64,
-    /// Samples written to the export directory by this run (`<topic slug>_<log time>`, log
-    /// time): its manifest lists these, never files an earlier run left there.
+    /// Samples written to the export directory by this run: its sample list names these,
+    /// never files an earlier run left there.
     #[serde(skip)]
-    pub exported: Vec<(String, u64)>,
+    pub exported: Vec<ghlog_infer::dataset::SampleLine>,
 }

@@ -16,7 +16,7 @@ use ghlog_mcap::write::{label_base, LogWriter, RecordEvent, RecordReader};
 use mcap::records::{MessageHeader, Record};
 
 use crate::error::PseudolabelError;
-use crate::export::{export_frame, export_name};
+use crate::export::export_frame;
 use crate::post::Labels;
 use crate::report::{PseudolabelReport, SkippedFrame};
 use crate::resume::{CachedFrame, Partial};
@@ -128,8 +128,8 @@ impl<'a> LabelWriter<'a> {
         }
         self.count_labels(&f.topic, &fl.fused);
         if let Some(dir) = &self.settings.export {
-            export_frame(dir, f, &fl.fused)?;
-            self.report.exported.push((export_name(f), f.log_time));
+            let line = export_frame(dir, f, &fl.fused)?;
+            self.report.exported.push(line);
         }
         Ok(())
     }

@@ -186,23 +186,17 @@ fn decode_png_label(path: &Path) -> Result<LabelGrid, DataError> {
 }
 
 fn load_export(dir: &Path) -> Result<Dataset, DataError> {
-    let info_path = dir.join("dataset.json");
+    use ghlog_infer::dataset::{DatasetInfo, SampleLine, INFO_FILE, SAMPLES_FILE};
+    let info_path = dir.join(INFO_FILE);
     let classes = match fs_err::read_to_string(&info_path) {
         Ok(text) => {
-            let v: serde_json::Value =
+            let info: DatasetInfo =
                 serde_json::from_str(&text).map_err(|e| data_err(&info_path, e))?;
-            v["classes"]
-                .as_array()
-                .map(|a| {
-                    a.iter()
-                        .filter_map(|c| c.as_str().map(str::to_string))
-                        .collect()
-                })
-                .unwrap_or_default()
+            info.classes
         }
         Err(_) => Vec::new(),
     };
-    let manifest = dir.join("manifest.jsonl");
+    let manifest = dir.join(SAMPLES_FILE);
     let text = fs_err::read_to_string(&manifest).map_err(|e| data_err(&manifest, e))?;
     let mut samples = Vec::new();
     for (i, line) in text.lines().enumerate() {
@@ -210,14 +204,13 @@ fn load_export(dir: &Path) -> Result<Dataset, DataError> {
             continue;
         }
         let at = |reason: String| data_err(&manifest, format!("line {}: {reason}", i + 1));
-        let v: serde_json::Value = serde_json::from_str(line).map_err(|e| at(e.to_string()))?;
-        let (Some(t), Some(image), Some(label)) = (
-            v["log_time_ns"].as_u64(),
-            v["image"].as_str(),
-            v["label"].as_str(),
-        ) else {
-            return Err(at("a line needs `log_time_ns`, `image` and `label`".into()));
-        };
+        let SampleLine {
+            log_time_ns: t,
+            image,
+            label,
+            ..
+        } = serde_json::from_str(line).map_err(|e| at(e.to_string()))?;
+        let (image, label) = (image.as_str(), label.as_str());
         let image_path = dir.join(image);
         let label_path = dir.join(label);
         let name = Path::new(label)

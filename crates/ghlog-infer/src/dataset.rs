@@ -1,0 +1,120 @@
+//! The training dataset `ghlog pseudolabel --export DIR` writes and `ghlog train` reads, as
+//! types shared by the writer and the readers: the sample list `DIR/manifest.jsonl`, one
+//! [`SampleLine`] per line (`schemas/dataset-sample.schema.json`), and `DIR/dataset.json`
+//! ([`DatasetInfo`]). Three files are called "manifest": this sample list, `ghlog extract`'s
+//! frame list (`FrameLine` of `ghlog-extract`) and `ghlog plan`'s log list (`Entry` of
+//! `ghlog-fleet`).
+
+use std::collections::BTreeMap;
+
+use serde::{Deserialize, Serialize};
+
+/// The export's sample list file, relative to its directory.
+pub const SAMPLES_FILE: &str = "manifest.jsonl";
+/// The export's description file, relative to its directory.
+pub const INFO_FILE: &str = "dataset.json";
+
+/// One training sample of an export: a frame and its pseudo-label.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SampleLine {
+    /// The camera message's log time.
+    pub log_time_ns: u64,
+    /// The camera topic as a file-name part.
+    pub topic_slug: String,
+    /// The frame (lossless PNG), relative to the export directory.
+    pub image: String,
+    /// The pseudo-label (8-bit class ids, 255 unlabelled), relative to the export directory.
+    pub label: String,
+    /// The label again, under the name `ghlog score --gt` reads manifests by.
+    pub file: String,
+}
+
+impl SampleLine {
+    /// The line of sample `<topic_slug>_<log_time_ns>` (`images/<name>.png`,
+    /// `labels/<name>.png`).
+    pub fn new(topic_slug: &str, log_time_ns: u64) -> Self {
+        let name = format!("{topic_slug}_{log_time_ns}");
+        Self {
+            log_time_ns,
+            topic_slug: topic_slug.to_string(),
+            image: format!("images/{name}.png"),
+            label: format!("labels/{name}.png"),
+            file: format!("labels/{name}.png"),
+        }
+    }
+}
+
+/// `dataset.json`: what the export holds and where it came from.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct DatasetInfo {
+    /// The pseudo-labelled log.
+    pub source_log: String,
+    /// The pseudo-label MCAP written beside the export.
+    pub pseudolabel_log: String,
+    /// Target class names, ids 0, 1, 2, ... in order.
+    pub classes: Vec<String>,
+    /// The id of unlabelled pixels.
+    pub ignore_id: u8,
+    /// Frames labelled per camera topic.
+    pub frames: BTreeMap<String, u64>,
+    /// Fused label pixels per target class, then unlabelled (last).
+    pub pixel_counts: Vec<u64>,
+}
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used)]
+    use super::*;
+
+    /// `schemas/dataset-sample.schema.json` must describe exactly the fields that are written.
+    #[test]
+    fn the_checked_in_schema_lists_exactly_the_sample_fields() {
+        let schema: serde_json::Value =
+            serde_json::from_str(include_str!("../../../schemas/dataset-sample.schema.json"))
+                .unwrap();
+        let value = serde_json::to_value(SampleLine::new("camera_image_raw", 7)).unwrap();
+        let mut written: Vec<&str> = value
+            .as_object()
+            .unwrap()
+            .keys()
+            .map(String::as_str)
+            .collect();
+        let mut required: Vec<&str> = schema["required"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|v| v.as_str().unwrap())
+            .collect();
+        let mut properties: Vec<&str> = schema["properties"]
+            .as_object()
+            .unwrap()
+            .keys()
+            .map(String::as_str)
+            .collect();
+        written.sort();
+        required.sort();
+        properties.sort();
+        assert_eq!(written, required);
+        assert_eq!(written, properties);
+        for (key, v) in value.as_object().unwrap() {
+            let ty = schema["properties"][key]["type"].as_str().unwrap();
+            let ok = match ty {
+                "string" => v.is_string(),
+                "integer" => v.is_u64(),
+                _ => false,
+            };
+            assert!(ok, "{key}: {v} is not {ty}");
+        }
+    }
+
+    #[test]
+    fn a_sample_line_round_trips_and_unknown_fields_are_refused() {
+        let line = SampleLine::new("cam", 42);
+        let text = serde_json::to_string(&line).unwrap();
+        assert_eq!(serde_json::from_str::<SampleLine>(&text).unwrap(), line);
+        assert_eq!(line.label, "labels/cam_42.png");
+        let extra = text.replace('}', r#","oops":1}"#);
+        assert!(serde_json::from_str::<SampleLine>(&extra).is_err());
+    }
+}
