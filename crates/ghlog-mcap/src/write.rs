@@ -56,6 +56,17 @@ pub fn label_base(topic: &str) -> &str {
     topic.strip_suffix("/compressed").unwrap_or(topic)
 }
 
+/// Whether a topic is one ghlog writes labels on (`<base>/pseudolabel`, `<base>/segmentation`,
+/// their `/color` overlays, `<base>/source/<name>`): such an image topic is not a camera.
+pub fn is_label_topic(topic: &str) -> bool {
+    let t = topic.strip_suffix("/color").unwrap_or(topic);
+    t.ends_with("/pseudolabel")
+        || t.ends_with("/segmentation")
+        || topic
+            .rsplit_once("/source/")
+            .is_some_and(|(_, n)| !n.contains('/'))
+}
+
 /// A topic as a file-name part of a training sample: `/camera/image_raw/compressed` ->
 /// `camera_image_raw_compressed` (samples are `<slug>_<log_time_ns>`).
 pub fn sample_slug(topic: &str) -> String {
@@ -121,6 +132,9 @@ pub struct LogWriter {
     /// Ids of new channels count down from here, away from the low ids recorders use.
     next_channel: u16,
     new_channels: BTreeMap<u16, String>,
+    /// Channel ids of the input (from its summary, and as its channel records are copied):
+    /// never given to a new channel.
+    input_channels: std::collections::BTreeSet<u16>,
     schemas: BTreeMap<(Family, ImageKind), u16>,
 }
 
@@ -170,6 +184,7 @@ impl LogWriter {
             overwrite,
             next_channel: u16::MAX,
             new_channels: BTreeMap::new(),
+            input_channels: Default::default(),
             schemas: BTreeMap::new(),
         })
     }
@@ -197,6 +212,7 @@ impl LogWriter {
                 .add_schema_with_id(header.id, &header.name, &header.encoding, data)
                 .map(|_| ()),
             Record::Channel(c) => {
+                self.input_channels.insert(c.id);
                 if self.new_channels.contains_key(&c.id) {
                     return Err(WriteError::ChannelIdTaken(c.id));
                 }
@@ -224,6 +240,12 @@ impl LogWriter {
         result.map_err(|e| self.mcap_err(e))
     }
 
+    /// Channel ids the input uses (its summary's): new channels never take them, even when the
+    /// input's channel records come after the new channel is added.
+    pub fn reserve_input_channels(&mut self, ids: impl IntoIterator<Item = u16>) {
+        self.input_channels.extend(ids);
+    }
+
     /// Adds an image channel of a family on a topic; returns its id.
     pub fn add_image_channel(
         &mut self,
@@ -243,8 +265,13 @@ impl LogWriter {
                 id
             }
         };
-        let id = self.next_channel;
-        self.next_channel -= 1;
+        // Counting down from the top, past every id the input uses (a log ghlog wrote before
+        // has its own label channels there).
+        let mut id = self.next_channel;
+        while self.input_channels.contains(&id) || self.new_channels.contains_key(&id) {
+            id = id.checked_sub(1).ok_or(WriteError::ChannelIdTaken(0))?;
+        }
+        self.next_channel = id.saturating_sub(1);
         let encoding = image_schema(family, kind).message_encoding;
         self.w()
             .add_channel_with_id(id, schema_id, topic, encoding, &BTreeMap::new())

@@ -34,6 +34,9 @@ pub enum PseudolabelError {
         /// Log time of the frame.
         log_time_ns: u64,
     },
+    /// The input already has the label topic this run would write (it was labelled before).
+    #[error("the input already has `{0}`: it was labelled before; label the original log, or write other topics (`ghlog segment` writes `/segmentation`)")]
+    LabelsExist(String),
     /// Two camera topics would write one label topic.
     #[error("camera topics `{first}` and `{second}` would both be labelled on `{base}/...`; pick one with `--topic`")]
     LabelTopicClash {

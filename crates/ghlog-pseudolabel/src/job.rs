@@ -27,6 +27,21 @@ use crate::resume::{job_tag, load_partial, Partial};
 use crate::stages::{decode_stage, infer_stage, yield_to_models, Inferred, Prepared, ToDecode};
 use crate::writer::{copy_and_label, LabelWriter, IN_FLIGHT};
 
+/// The channel ids and topics the input's summary names, if it has one.
+fn input_channels(input: &Path) -> (Vec<u16>, Vec<String>) {
+    ghlog_mcap::read::LogFile::open(input)
+        .ok()
+        .and_then(|f| {
+            f.summary().map(|s| {
+                (
+                    s.channels.keys().copied().collect(),
+                    s.channels.values().map(|c| c.topic.clone()).collect(),
+                )
+            })
+        })
+        .unwrap_or_default()
+}
+
 /// Checks the models config and every model (files, shapes, the runtime) without reading a
 /// log: what a sharded run checks once before its first log, so a bad config fails the shard
 /// (exit 1) instead of failing every log.
@@ -98,7 +113,12 @@ pub fn run(settings: &PseudolabelSettings) -> Result<PseudolabelReport, Pseudola
                     .as_ref()
                     .and_then(|s| classify(&c.message_encoding, &s.name, &s.encoding))
                     .is_some();
-                image && (globs.is_empty() || globs.iter().any(|g| g.is_match(&c.topic)))
+                let selected = if globs.is_empty() {
+                    !ghlog_mcap::write::is_label_topic(&c.topic)
+                } else {
+                    globs.iter().any(|g| g.is_match(&c.topic))
+                };
+                image && selected
             });
             if !any {
                 return Err(PseudolabelError::NoImageTopic {
@@ -141,6 +161,8 @@ pub fn run(settings: &PseudolabelSettings) -> Result<PseudolabelReport, Pseudola
         (Partial::none(), Vec::new())
     };
     let mut writer = LogWriter::create_tagged(&settings.output, &tag, settings.overwrite)?;
+    let (input_ids, input_topics) = input_channels(&settings.input);
+    writer.reserve_input_channels(input_ids);
     let mut report = PseudolabelReport {
         pixel_counts: vec![0; n_targets + 1],
         ..PseudolabelReport::default()
@@ -198,6 +220,7 @@ pub fn run(settings: &PseudolabelSettings) -> Result<PseudolabelReport, Pseudola
                 yield_to_models();
                 let mut labels =
                     LabelWriter::new(writer, &lab_rx, settings, sources_ref, report, cache);
+                labels.input_topics.extend(input_topics);
                 copy_and_label(reader, dec_tx, globs, &mut labels)
             })
             .join()

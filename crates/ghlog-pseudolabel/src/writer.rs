@@ -12,7 +12,7 @@ use ghlog_infer::config::Source;
 use ghlog_mcap::image_msg::{
     classify, decode_image, encode_image, Family, ImageKind, ImagePayload, ImageSchema,
 };
-use ghlog_mcap::write::{label_base, LogWriter, RecordEvent, RecordReader};
+use ghlog_mcap::write::{is_label_topic, label_base, LogWriter, RecordEvent, RecordReader};
 use mcap::records::{MessageHeader, Record};
 
 use crate::error::PseudolabelError;
@@ -42,6 +42,10 @@ pub(crate) struct LabelWriter<'a> {
     waiting: Waiting,
     /// Per camera topic: the label, colour and per-source channel ids.
     channels: HashMap<String, (u16, u16, Vec<u16>)>,
+    /// Topics of the input (its summary's, and every channel copied so far).
+    pub(crate) input_topics: std::collections::HashSet<String>,
+    /// Label bases of the selected cameras.
+    pub(crate) camera_bases: std::collections::HashSet<String>,
 }
 
 impl<'a> LabelWriter<'a> {
@@ -62,7 +66,16 @@ impl<'a> LabelWriter<'a> {
             cache,
             waiting: Waiting::new(),
             channels: HashMap::new(),
+            input_topics: Default::default(),
+            camera_bases: Default::default(),
         }
+    }
+
+    /// Whether an input topic is where this run writes a selected camera's labels.
+    fn labels_clash(&self, topic: &str) -> bool {
+        topic
+            .strip_suffix(&format!("/{}", self.settings.label_name))
+            .is_some_and(|base| self.camera_bases.contains(base))
     }
 
     /// Waits for the labels of the oldest waiting frame and writes them.
@@ -264,8 +277,20 @@ pub(crate) fn copy_and_label(
                 let schema = schemas
                     .get(&c.schema_id)
                     .and_then(|(n, e)| classify(&c.message_encoding, n, e));
-                if let Some(s) = schema {
-                    if globs.is_empty() || globs.iter().any(|g| g.is_match(&c.topic)) {
+                // A label topic of an earlier run (in ghlog's own output) is not a camera,
+                // unless `--topic` names it; nor may this run's labels go to a topic the input
+                // already has.
+                if w.labels_clash(&c.topic) {
+                    return Err(PseudolabelError::LabelsExist(c.topic.clone()));
+                }
+                w.input_topics.insert(c.topic.clone());
+                let selected = if globs.is_empty() {
+                    !is_label_topic(&c.topic)
+                } else {
+                    globs.iter().any(|g| g.is_match(&c.topic))
+                };
+                if let Some(s) = schema.filter(|_| selected) {
+                    {
                         // Two cameras whose labels would go to one topic
                         // (`/cam/image_raw` and `/cam/image_raw/compressed`) are refused: their
                         // labels could not be told apart by score or train.
@@ -279,6 +304,11 @@ pub(crate) fn copy_and_label(
                                 base: label_base(&c.topic).to_string(),
                             });
                         }
+                        let label = format!("{}/{}", label_base(&c.topic), w.settings.label_name);
+                        if w.input_topics.contains(&label) {
+                            return Err(PseudolabelError::LabelsExist(label));
+                        }
+                        w.camera_bases.insert(label_base(&c.topic).to_string());
                         cameras.insert(c.id, (c.topic.clone(), s));
                     }
                 }

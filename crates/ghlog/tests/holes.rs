@@ -447,3 +447,88 @@ fn train_reports_a_cut_pseudo_label_log_instead_of_ignoring_it() {
         ds.warnings
     );
 }
+
+#[test]
+fn ghlog_reads_its_own_output_and_never_labels_a_topic_twice() {
+    if !runtime_available() {
+        return;
+    }
+    let dir = tempfile::tempdir().unwrap();
+    // A camera on channel id 65535, the id new channels used to start at.
+    let cam = dir.path().join("cam.mcap");
+    {
+        let schema = ghlog_mcap::schemas::image_schema(Family::Ros2, ImageKind::Raw);
+        let mut w = mcap::WriteOptions::new()
+            .create(std::io::BufWriter::new(
+                std::fs::File::create(&cam).unwrap(),
+            ))
+            .unwrap();
+        let sid = w
+            .add_schema(schema.name, schema.encoding, &schema.data)
+            .unwrap();
+        w.add_channel_with_id(
+            u16::MAX,
+            sid,
+            "/cam/image_raw",
+            schema.message_encoding,
+            &Default::default(),
+        )
+        .unwrap();
+        let msg = ImageMessage {
+            stamp: Stamp { sec: 1, nsec: 0 },
+            frame_id: "cam".into(),
+            payload: ImagePayload::Raw(ghlog_mcap::image_msg::RawImage {
+                width: 16,
+                height: 12,
+                encoding: "rgb8".into(),
+                is_bigendian: false,
+                step: 48,
+                data: vec![60u8; 16 * 12 * 3].into(),
+            }),
+        };
+        for i in 0..3u32 {
+            w.write_to_known_channel(
+                &mcap::records::MessageHeader {
+                    channel_id: u16::MAX,
+                    sequence: i,
+                    log_time: 10 + u64::from(i),
+                    publish_time: 10,
+                },
+                &encode_image(Family::Ros2, &msg),
+            )
+            .unwrap();
+        }
+        w.finish().unwrap();
+    }
+    let models = write_test_models(&dir.path().join("models")).unwrap();
+    let p = dir.path().join("p.mcap");
+    let o = ghlog(&[
+        "pseudolabel",
+        &s(&cam),
+        "--models",
+        &s(&models),
+        "-o",
+        &s(&p),
+    ]);
+    assert_eq!(code(&o), 0, "{}", stderr(&o));
+    // Its own output: the label topics are not cameras, and labelling the camera again would
+    // write a second `/cam/image_raw/pseudolabel`: refused, naming the topic.
+    let again = dir.path().join("again.mcap");
+    let o = ghlog(&[
+        "pseudolabel",
+        &s(&p),
+        "--models",
+        &s(&models),
+        "-o",
+        &s(&again),
+    ]);
+    assert_eq!(code(&o), 1, "{}", stderr(&o));
+    assert!(
+        stderr(&o).contains("already has `/cam/image_raw/pseudolabel`"),
+        "{}",
+        stderr(&o)
+    );
+    assert!(!again.exists());
+    let o = ghlog(&["info", &s(&p)]);
+    assert_eq!(code(&o), 0, "{}", stderr(&o));
+}
