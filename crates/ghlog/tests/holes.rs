@@ -28,6 +28,18 @@ fn log(dir: &Path, name: &str, frames: u32, seed: u64) -> PathBuf {
 
 /// A ROS 2 log with raw frames (`rgb8`, or `mono8` for 0-sized ones) on each of `topics`.
 fn log_on_topics(path: &Path, topics: &[&str], frames: u32, width: u32, height: u32) {
+    log_on_channels(path, topics, None, frames, width, height);
+}
+
+/// [`log_on_topics`] with the channel ids counting down from `top_id` when given.
+fn log_on_channels(
+    path: &Path,
+    topics: &[&str],
+    top_id: Option<u16>,
+    frames: u32,
+    width: u32,
+    height: u32,
+) {
     let (encoding, bpp) = if width == 0 {
         ("mono8", 1)
     } else {
@@ -44,9 +56,17 @@ fn log_on_topics(path: &Path, topics: &[&str], frames: u32, width: u32, height: 
         .unwrap();
     let chans: Vec<u16> = topics
         .iter()
-        .map(|t| {
-            w.add_channel(sid, t, schema.message_encoding, &Default::default())
-                .unwrap()
+        .enumerate()
+        .map(|(i, t)| match top_id {
+            Some(top) => {
+                let id = top - i as u16;
+                w.add_channel_with_id(id, sid, t, schema.message_encoding, &Default::default())
+                    .unwrap();
+                id
+            }
+            None => w
+                .add_channel(sid, t, schema.message_encoding, &Default::default())
+                .unwrap(),
         })
         .collect();
     let data = vec![90u8; (width * height * bpp) as usize];
@@ -456,50 +476,7 @@ fn ghlog_reads_its_own_output_and_never_labels_a_topic_twice() {
     let dir = tempfile::tempdir().unwrap();
     // A camera on channel id 65535, the id new channels used to start at.
     let cam = dir.path().join("cam.mcap");
-    {
-        let schema = ghlog_mcap::schemas::image_schema(Family::Ros2, ImageKind::Raw);
-        let mut w = mcap::WriteOptions::new()
-            .create(std::io::BufWriter::new(
-                std::fs::File::create(&cam).unwrap(),
-            ))
-            .unwrap();
-        let sid = w
-            .add_schema(schema.name, schema.encoding, &schema.data)
-            .unwrap();
-        w.add_channel_with_id(
-            u16::MAX,
-            sid,
-            "/cam/image_raw",
-            schema.message_encoding,
-            &Default::default(),
-        )
-        .unwrap();
-        let msg = ImageMessage {
-            stamp: Stamp { sec: 1, nsec: 0 },
-            frame_id: "cam".into(),
-            payload: ImagePayload::Raw(ghlog_mcap::image_msg::RawImage {
-                width: 16,
-                height: 12,
-                encoding: "rgb8".into(),
-                is_bigendian: false,
-                step: 48,
-                data: vec![60u8; 16 * 12 * 3].into(),
-            }),
-        };
-        for i in 0..3u32 {
-            w.write_to_known_channel(
-                &mcap::records::MessageHeader {
-                    channel_id: u16::MAX,
-                    sequence: i,
-                    log_time: 10 + u64::from(i),
-                    publish_time: 10,
-                },
-                &encode_image(Family::Ros2, &msg),
-            )
-            .unwrap();
-        }
-        w.finish().unwrap();
-    }
+    log_on_channels(&cam, &["/cam/image_raw"], Some(u16::MAX), 3, 16, 12);
     let models = write_test_models(&dir.path().join("models")).unwrap();
     let p = dir.path().join("p.mcap");
     let o = ghlog(&[
