@@ -131,11 +131,20 @@ impl TempFile {
         &self.dest
     }
 
-    /// Flushes the file to disk and publishes it under its final name.
-    pub fn publish(mut self, overwrite: bool) -> Result<PathBuf, OutputError> {
+    /// Flushes the file's content to the disk (before publishing an output whose loss on a
+    /// power cut would cost a long run; small per-frame files skip it, as before).
+    pub fn sync(&mut self) -> Result<(), OutputError> {
         if let Some(f) = self.file.as_mut() {
             f.flush().map_err(|e| OutputError::io(&self.dest, e))?;
             f.sync_all().map_err(|e| OutputError::io(&self.dest, e))?;
+        }
+        Ok(())
+    }
+
+    /// Publishes the file under its final name.
+    pub fn publish(mut self, overwrite: bool) -> Result<PathBuf, OutputError> {
+        if let Some(f) = self.file.as_mut() {
+            f.flush().map_err(|e| OutputError::io(&self.dest, e))?;
         }
         publish(&self.tmp, &self.dest, overwrite)?;
         // Published: nothing left to remove (the lock goes with the file handle).

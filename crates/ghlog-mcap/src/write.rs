@@ -314,11 +314,18 @@ impl LogWriter {
             source: e.into_error(),
         })?;
         let overwrite = self.overwrite;
-        // The guard's own handle is flushed and synced by `publish`.
-        let tmp = self
+        let mut tmp = self
             .tmp
             .take()
             .unwrap_or_else(|| unreachable!("finish called twice"));
+        // A long run's output reaches the disk before it gets its name.
+        tmp.sync().map_err(|e| match e {
+            crate::output::OutputError::Io { path, source } => WriteError::Io { path, source },
+            other => WriteError::Io {
+                path: self.tmp_path.clone(),
+                source: std::io::Error::other(other.to_string()),
+            },
+        })?;
         tmp.publish(overwrite).map_err(|e| match e {
             crate::output::OutputError::Exists(p) => WriteError::Exists(p),
             crate::output::OutputError::Io { path, source } => WriteError::Io { path, source },
