@@ -8,7 +8,7 @@ mod common;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
-use common::{code, ghlog, runtime_available, s, stderr};
+use common::{code, expect, ghlog, runtime_available, s, stderr};
 use ghlog_fixtures::models::write_test_models;
 use ghlog_fixtures::{write_log, FrameEncoding, LogSpec};
 use ghlog_mcap::image_msg::{encode_image, Family, ImageKind, ImageMessage, ImagePayload, Stamp};
@@ -177,12 +177,7 @@ fn two_cameras_never_write_one_label_topic() {
         "-o",
         &s(&out),
     ]);
-    assert_eq!(code(&o), 1, "{}", stderr(&o));
-    assert!(
-        stderr(&o).contains("would both be labelled"),
-        "{}",
-        stderr(&o)
-    );
+    expect(&o, 1, "would both be labelled");
     assert!(!out.exists());
     // One of them, chosen: fine.
     let o = ghlog(&[
@@ -238,8 +233,7 @@ fn score_refuses_two_label_files_of_one_log_time_and_names_ignored_files() {
         "--pred",
         &format!("p={}", s(&pred)),
     ]);
-    assert_eq!(code(&o), 3, "{}", stderr(&o));
-    assert!(stderr(&o).contains("legend.png"), "{}", stderr(&o));
+    expect(&o, 3, "legend.png");
     // `extract` names a second frame at one log time `5-1.png`: ambiguous, refused.
     img.save(pred.join("5-1.png")).unwrap();
     let o = ghlog(&[
@@ -249,12 +243,7 @@ fn score_refuses_two_label_files_of_one_log_time_and_names_ignored_files() {
         "--pred",
         &format!("p={}", s(&pred)),
     ]);
-    assert_eq!(code(&o), 1, "{}", stderr(&o));
-    assert!(
-        stderr(&o).contains("two files for log time 5"),
-        "{}",
-        stderr(&o)
-    );
+    expect(&o, 1, "two files for log time 5");
 }
 
 #[test]
@@ -329,12 +318,7 @@ fn resume_with_export_is_refused_and_resume_keys_on_content() {
         &s(&dir.path().join("ds")),
         "--resume",
     ]);
-    assert_eq!(code(&o), 1, "{}", stderr(&o));
-    assert!(
-        stderr(&o).contains("--resume` cannot be combined"),
-        "{}",
-        stderr(&o)
-    );
+    expect(&o, 1, "--resume` cannot be combined");
     // Two logs of one path and size but other frames: a partial of the first is not resumed
     // into the second's output.
     let spec = |seed| {
@@ -436,8 +420,7 @@ fn a_source_with_more_than_255_classes_is_refused() {
         "-o",
         &s(&dir.path().join("p.mcap")),
     ]);
-    assert_eq!(code(&o), 1, "{}", stderr(&o));
-    assert!(stderr(&o).contains("at most 255"), "{}", stderr(&o));
+    expect(&o, 1, "at most 255");
 }
 
 #[cfg(feature = "train")]
@@ -499,12 +482,7 @@ fn ghlog_reads_its_own_output_and_never_labels_a_topic_twice() {
         "-o",
         &s(&again),
     ]);
-    assert_eq!(code(&o), 1, "{}", stderr(&o));
-    assert!(
-        stderr(&o).contains("already has `/cam/image_raw/pseudolabel`"),
-        "{}",
-        stderr(&o)
-    );
+    expect(&o, 1, "already has `/cam/image_raw/pseudolabel`");
     assert!(!again.exists());
     let o = ghlog(&["info", &s(&p)]);
     assert_eq!(code(&o), 0, "{}", stderr(&o));

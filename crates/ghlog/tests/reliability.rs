@@ -9,7 +9,7 @@ mod common;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output, Stdio};
 
-use common::{code, ghlog, runtime_available, s, stderr, tmp_files, walk, workspace};
+use common::{code, expect, ghlog, runtime_available, s, stderr, tmp_files, walk, workspace};
 use ghlog_fixtures::models::write_test_models;
 use ghlog_fixtures::{write_log, FrameEncoding, LogSpec};
 use ghlog_mcap::image_msg::{encode_image, Family, ImageMessage, ImagePayload, Stamp};
@@ -138,13 +138,11 @@ fn plan_never_writes_over_an_input_or_an_existing_file() {
         let mut args = vec!["plan", a.to_str().unwrap(), "-o", a.to_str().unwrap()];
         args.extend_from_slice(extra);
         let o = ghlog(&args);
-        assert_eq!(code(&o), 1, "{}", stderr(&o));
-        assert!(stderr(&o).contains("one of the inputs"), "{}", stderr(&o));
+        expect(&o, 1, "one of the inputs");
     }
     // `ghlog plan -o logs/*.mcap`: the shell made a log the output.
     let o = ghlog(&["plan", "-o", &s(&a), &s(&b), "--overwrite"]);
-    assert_eq!(code(&o), 1, "{}", stderr(&o));
-    assert!(stderr(&o).contains("is an MCAP log"), "{}", stderr(&o));
+    expect(&o, 1, "is an MCAP log");
     assert_eq!((sha(&a), sha(&b)), (ha, hb));
     // An existing unrelated file: refused without --overwrite, replaced with it.
     let m = dir.path().join("manifest.jsonl");
@@ -261,8 +259,7 @@ fn decompression_bombs_are_skipped_from_the_header_in_every_command() {
     std::fs::create_dir_all(&gt).unwrap();
     std::fs::write(gt.join("5.png"), bomb_png()).unwrap();
     let o = ghlog(&["score", "--gt", &s(&gt), "--pred", &format!("p={}", s(&gt))]);
-    assert_eq!(code(&o), 1, "{}", stderr(&o));
-    assert!(stderr(&o).contains("over the limit"), "{}", stderr(&o));
+    expect(&o, 1, "over the limit");
     if !runtime_available() {
         return;
     }
@@ -275,8 +272,7 @@ fn decompression_bombs_are_skipped_from_the_header_in_every_command() {
         "-o",
         &s(&dir.path().join("p.mcap")),
     ]);
-    assert_eq!(code(&o), 3, "{}", stderr(&o));
-    assert!(stderr(&o).contains("over the limit"), "{}", stderr(&o));
+    expect(&o, 3, "over the limit");
 }
 
 /// Runs a command under an address-space limit (so an allocation of a record's claimed length
@@ -337,8 +333,7 @@ fn a_huge_record_length_is_corruption_not_an_allocation() {
             "-o",
             &s(&dir.path().join(format!("z-{len}"))),
         ]);
-        assert_eq!(code(&o), 1, "{}", stderr(&o));
-        assert!(stderr(&o).contains("corrupt near byte"), "{}", stderr(&o));
+        expect(&o, 1, "corrupt near byte");
     }
 }
 
@@ -442,8 +437,7 @@ fn a_bad_length_inside_a_crc_protected_chunk_is_corruption_in_every_command() {
     std::fs::write(&bad, &bytes).unwrap();
     let x = dir.path().join("x");
     let o = ghlog(&["extract", &s(&bad), "-o", &s(&x)]);
-    assert_eq!(code(&o), 1, "{}", stderr(&o));
-    assert!(stderr(&o).contains("corrupt near byte"), "{}", stderr(&o));
+    expect(&o, 1, "corrupt near byte");
     // The frame before the fault is written, with its manifest line.
     let manifest = std::fs::read_to_string(x.join("manifest.jsonl")).unwrap();
     assert_eq!(manifest.lines().count(), 1, "{manifest}");
@@ -745,8 +739,7 @@ fn export_never_writes_into_a_non_empty_directory() {
         "--export",
         &s(&export),
     ]);
-    assert_eq!(code(&o), 1, "{}", stderr(&o));
-    assert!(stderr(&o).contains("not empty"), "{}", stderr(&o));
+    expect(&o, 1, "not empty");
     assert_eq!(
         std::fs::read(export.join("manifest.jsonl")).unwrap(),
         b"mine\n"
@@ -845,8 +838,7 @@ fn score_refuses_ambiguous_classes_colours_and_unscorable_labels() {
         "--gt-colors",
         &s(&colors),
     ]);
-    assert_eq!(code(&o), 1, "{}", stderr(&o));
-    assert!(stderr(&o).contains("mapped twice"), "{}", stderr(&o));
+    expect(&o, 1, "mapped twice");
     std::fs::write(&colors, r##"{"#00ff00": 0, "#00ff00": 1}"##).unwrap();
     let o = ghlog(&[
         "score",
@@ -865,12 +857,7 @@ fn score_refuses_ambiguous_classes_colours_and_unscorable_labels() {
         .save(empty.join("1.png"))
         .unwrap();
     let o = ghlog(&["score", "--gt", &s(&empty), "--pred", &pred]);
-    assert_eq!(code(&o), 1, "{}", stderr(&o));
-    assert!(
-        stderr(&o).contains("nothing can be scored"),
-        "{}",
-        stderr(&o)
-    );
+    expect(&o, 1, "nothing can be scored");
 }
 
 #[test]
@@ -902,12 +889,7 @@ fn pipes_are_refused_at_once_instead_of_hanging() {
             std::thread::sleep(std::time::Duration::from_millis(10));
         }
         let o = child.wait_with_output().unwrap();
-        assert_eq!(code(&o), 1, "{}", stderr(&o));
-        assert!(
-            stderr(&o).contains("pipe (FIFO), not a file"),
-            "{}",
-            stderr(&o)
-        );
+        expect(&o, 1, "pipe (FIFO), not a file");
     }
 }
 
@@ -986,8 +968,7 @@ fn messages_name_the_problem() {
         "--start",
         "1000",
     ]);
-    assert_eq!(code(&o), 1, "{}", stderr(&o));
-    assert!(stderr(&o).contains("no message between"), "{}", stderr(&o));
+    expect(&o, 1, "no message between");
     assert!(!stderr(&o).contains("no topics at all"), "{}", stderr(&o));
     // A 0x0 raw frame.
     let raw = dir.path().join("empty.mcap");
@@ -1030,12 +1011,7 @@ fn messages_name_the_problem() {
         w.finish().unwrap();
     }
     let o = ghlog(&["extract", &s(&raw), "-o", &s(&dir.path().join("y"))]);
-    assert_eq!(code(&o), 3, "{}", stderr(&o));
-    assert!(
-        stderr(&o).contains("the image is empty (0x0)"),
-        "{}",
-        stderr(&o)
-    );
+    expect(&o, 3, "the image is empty (0x0)");
     assert!(
         !stderr(&o).contains("PNG encoding failed"),
         "{}",
@@ -1066,7 +1042,6 @@ fn messages_name_the_problem() {
         "--pred",
         &format!("p={}", s(&log)),
     ]);
-    assert_eq!(code(&o), 2, "{}", stderr(&o));
-    assert!(stderr(&o).contains(":TOPIC"), "{}", stderr(&o));
+    expect(&o, 2, ":TOPIC");
     assert!(!stderr(&o).contains("Not a directory"), "{}", stderr(&o));
 }

@@ -82,3 +82,10 @@ pub fn tmp_files(dir: &Path) -> Vec<PathBuf> {
         .filter(|p| p.to_string_lossy().ends_with(".tmp"))
         .collect()
 }
+
+/// Asserts a finished run's exit code and that its stderr says `needle`.
+pub fn expect(o: &std::process::Output, want: i32, needle: &str) {
+    let err = stderr(o);
+    assert_eq!(code(o), want, "{err}");
+    assert!(err.contains(needle), "expected `{needle}` in: {err}");
+}
