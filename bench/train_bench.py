@@ -1,59 +1,87 @@
 #!/usr/bin/env python3
-"""Training benchmark (docs/benchmarks.md): `ghlog train` step time per image on the CPU at
-480x256, batch 8, on frames and pseudo-labels the project generates (the three test models on
-a synthetic greenhouse log), with peak memory and where the time goes: the network's forward
-and backward passes, the loss, the Adam step, batch preparation, checkpointing. Each setting
-runs `--rounds 1 --epochs E`; figures are from the last epoch (the first one warms up).
-Settings alternate in one run; each also runs with glibc's allocator told to keep freed memory
-(`MALLOC_MMAP_THRESHOLD_` etc.), side by side, since the CPU backend allocates a buffer per op.
+"""Training benchmark (docs/benchmarks.md): `ghlog train` against the real PyTorch training
+step, side by side in one run, rounds alternating. The same step everywhere: ESPNetv2 s=2.0 in
+MS2PL's layout with the auxiliary decoder, 3 classes, the paper's L_rect loss, Adam, batch 8,
+480x256, on the CPU with the same threads.
 
-usage: train_bench.py [--frames N] [--epochs E] [--scales 2.0,0.5] [--repeat R] [--threads T]
+- PyTorch: `bench/torch_train_reference.py` (the authors' own model code, imported from a
+  checkout of ShigemichiMatsuzaki/EdgeNets given with `--edgenets`; median step time).
+- ghlog: `ghlog train --engine libtorch` (the default) and `--engine burn` (pure Rust), on
+  frames and pseudo-labels the project generates (the three test models on a synthetic
+  greenhouse log), `--rounds 1 --epochs E`; the figure is the last epoch's (the first ones warm
+  up) training time per image, data waiting included, checkpoint excluded; with where the
+  time goes and the batch loader's own images/s (it runs on a thread beside the step).
+
+Each setting's figure is the median over `--repeat` rounds; the ratio is PyTorch's ms/image
+over ghlog's (>= 1 is faster than PyTorch).
+
+usage: train_bench.py [--frames 32] [--epochs 3] [--repeat 3] [--threads 2]
+                      [--edgenets DIR] [--engines libtorch,burn] [--device cpu]
 """
 import argparse
 import json
 import os
+import statistics
 import subprocess
 import tempfile
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
 BIN = ROOT / "target" / "release"
-KEEP = {
-    "MALLOC_MMAP_THRESHOLD_": "33554432",
-    "MALLOC_TRIM_THRESHOLD_": "4294967296",
-    "MALLOC_TOP_PAD_": "268435456",
-}
 
 
-def train_once(ds: Path, work: Path, scale: str, epochs: int, threads: int, keep: bool):
-    out = work / f"train-{scale}-{int(keep)}"
-    if out.exists():
-        subprocess.run(["rm", "-rf", str(out)], check=True)
-    env = dict(os.environ)
-    if keep:
-        env.update(KEEP)
+def ghlog_train(ds: Path, work: Path, engine: str, a) -> dict:
+    out = work / f"train-{engine}"
+    subprocess.run(["rm", "-rf", str(out)], check=True)
     cmd = [str(BIN / "ghlog"), "train", str(ds), "-o", str(out), "--rounds", "1", "--epochs",
-           str(epochs), "--batch", "8", "--input", "480x256", "--scale", scale,
-           "--threads", str(threads)]
-    p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=env)
+           str(a.epochs), "--batch", "8", "--input", "480x256", "--scale", "2.0",
+           "--threads", str(a.threads), "--engine", engine, "--device",
+           a.device if engine == "libtorch" else "cpu"]
+    p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
     _, _, usage = os.wait4(p.pid, 0)
     err = p.stderr.read().decode()
     p.stdout.close()
     p.stderr.close()
-    report = json.loads((out / "train.json").read_text()) if (out / "train.json").exists() else None
-    if report is None:
-        raise SystemExit(f"{cmd}: {err}")
-    e = report["history"][-1]
-    return e, usage.ru_maxrss / 1024.0
+    report = out / "train.json"
+    if not report.exists():
+        raise SystemExit(f"{' '.join(cmd)}:\n{err}")
+    e = json.loads(report.read_text())["history"][-1]
+    t = e["seconds"] - e["checkpoint_seconds"]
+    return {
+        "ms": 1e3 * t / e["images"],
+        "forward": e["forward_seconds"] / t,
+        "backward": e["backward_seconds"] / t,
+        "loss": e["loss_seconds"] / t,
+        "adam": e["step_seconds"] / t,
+        "wait": e["data_seconds"] / t,
+        "loader": e["images"] / max(e.get("loader_seconds", 0.0), 1e-9),
+        # The parent's peak; the libtorch engine's trainer process is its child (ru_maxrss of
+        # RUSAGE_CHILDREN covers the largest of them).
+        "rss": usage.ru_maxrss / 1024.0,
+    }
+
+
+def pytorch(a) -> dict:
+    cmd = [str(ROOT / ".venv" / "bin" / "python"), str(ROOT / "bench" / "torch_train_reference.py"),
+           "--edgenets", a.edgenets, "--steps", "6", "--warmup", "4", "--threads", str(a.threads),
+           "--device", a.device, "--json"]
+    env = dict(os.environ, PYTHONPATH=str(ROOT / ".torch"))
+    p = subprocess.run(cmd, capture_output=True, text=True, env=env)
+    if p.returncode != 0:
+        raise SystemExit(f"{' '.join(cmd)}:\n{p.stderr}")
+    r = json.loads(p.stdout.strip().splitlines()[-1])
+    return {"ms": r["ms_per_image"], "torch": r["torch"]}
 
 
 def main() -> None:
     ap = argparse.ArgumentParser()
-    ap.add_argument("--frames", type=int, default=24)
-    ap.add_argument("--epochs", type=int, default=2)
-    ap.add_argument("--scales", default="2.0")
-    ap.add_argument("--repeat", type=int, default=1)
-    ap.add_argument("--threads", type=int, default=0)
+    ap.add_argument("--frames", type=int, default=32)
+    ap.add_argument("--epochs", type=int, default=3)
+    ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--threads", type=int, default=os.cpu_count())
+    ap.add_argument("--edgenets", help="a checkout of ShigemichiMatsuzaki/EdgeNets (the PyTorch reference)")
+    ap.add_argument("--engines", default="libtorch,burn")
+    ap.add_argument("--device", default="cpu")
     a = ap.parse_args()
     work = Path(tempfile.mkdtemp(prefix="ghlog-train-bench-"))
     subprocess.run([str(BIN / "ghlog-fixtures"), "--out", str(work / "logs"), "--frames",
@@ -64,27 +92,31 @@ def main() -> None:
     subprocess.run([str(BIN / "ghlog"), "pseudolabel", str(log), "--models",
                     str(work / "logs" / "models" / "models.json"), "-o",
                     str(work / "p.mcap"), "--export", str(ds)], check=True, capture_output=True)
-    print(f"{a.frames} frames 640x480, input 480x256, batch 8, last of {a.epochs} epochs, "
-          f"threads {a.threads or os.cpu_count()}")
-    print("| scale | allocator | ms/image | images/s | forward | backward | loss | Adam step "
-          "| batches | checkpoint | outside fwd/bwd | peak RSS |")
-    print("|---|---|---|---|---|---|---|---|---|---|---|---|")
-    for _ in range(a.repeat):
-        for scale in a.scales.split(","):
-            rates = {}
-            for keep in (False, True):
-                e, rss = train_once(ds, work, scale, a.epochs, a.threads, keep)
-                t = e["seconds"]
-                share = lambda k: f"{100.0 * e[k] / t:.1f}%"  # noqa: E731
-                outside = t - e["forward_seconds"] - e["backward_seconds"]
-                rates[keep] = e["images"] / t
-                print(f"| {scale} | {'glibc, keep freed' if keep else 'glibc default'} "
-                      f"| {1e3 * t / e['images']:.0f} | {e['images'] / t:.2f} "
-                      f"| {share('forward_seconds')} | {share('backward_seconds')} "
-                      f"| {share('loss_seconds')} | {share('step_seconds')} "
-                      f"| {share('data_seconds')} | {share('checkpoint_seconds')} "
-                      f"| {100.0 * outside / t:.1f}% | {rss:.0f} MiB |")
-            print(f"<!-- scale {scale}: keep-freed / default = {rates[True] / rates[False]:.2f}x -->")
+    settings = (["pytorch"] if a.edgenets else []) + a.engines.split(",")
+    runs = {s: [] for s in settings}
+    for r in range(a.repeat):
+        for s in settings:
+            runs[s].append(pytorch(a) if s == "pytorch" else ghlog_train(ds, work, s, a))
+            print(f"round {r + 1} {s}: {runs[s][-1]['ms']:.0f} ms/image", flush=True)
+    med = {s: statistics.median(x["ms"] for x in runs[s]) for s in settings}
+    print(f"\n{a.frames} frames 640x480, input 480x256, batch 8, ESPNetv2 s=2.0 + aux, L_rect, "
+          f"Adam; {a.device}, threads {a.threads}; median of {a.repeat} rounds")
+    print("| implementation | ms per image (rounds) | images/s | vs PyTorch | forward | backward "
+          "| loss | Adam | waiting for data | loader alone | peak RSS |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|")
+    for s in settings:
+        ms = med[s]
+        rounds = ", ".join(f"{x['ms']:.0f}" for x in runs[s])
+        ratio = f"{med['pytorch'] / ms:.2f}" if "pytorch" in med else "-"
+        if s == "pytorch":
+            print(f"| PyTorch {runs[s][0]['torch']} | {ms:.0f} ({rounds}) | {1e3 / ms:.2f} | 1.00 "
+                  "| | | | | | | |")
+            continue
+        x = min(runs[s], key=lambda v: abs(v["ms"] - ms))
+        pct = lambda k: f"{100 * x[k]:.1f}%"  # noqa: E731
+        print(f"| ghlog train --engine {s} | {ms:.0f} ({rounds}) | {1e3 / ms:.2f} | {ratio} "
+              f"| {pct('forward')} | {pct('backward')} | {pct('loss')} | {pct('adam')} "
+              f"| {pct('wait')} | {x['loader']:.1f} images/s | {x['rss']:.0f} MiB |")
 
 
 if __name__ == "__main__":

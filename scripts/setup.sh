@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # Installs what ghlog's tests, demo and benchmarks need, into the checkout: a Python virtual
 # environment `.venv` with the interop packages (requirements-dev.txt), the ONNX Runtime library
-# in `.ort/` (from the onnxruntime wheel), then builds the workspace.
+# in `.ort/` (from the onnxruntime wheel), libtorch in `.torch/` (from the torch wheel, for the
+# training engine and the PyTorch reference benchmark), then builds the workspace.
 # Idempotent: a second run only checks.
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -21,5 +22,14 @@ ORT_VERSION=1.32.0
 if [ ! -f .ort/onnxruntime/capi/libonnxruntime.so.$ORT_VERSION ]; then
   rm -rf .ort
   .venv/bin/pip install --quiet --disable-pip-version-check --no-deps --target .ort "onnxruntime==$ORT_VERSION"
+fi
+# libtorch for `ghlog train` (crates/ghlog-torch links it; .cargo/config.toml points the build
+# at `.torch/torch`): the torch wheel with its CUDA libraries from PyPI, so that one build
+# trains on the CPU and on NVIDIA GPUs. pip's cache keeps the wheels for the next install.
+TORCH_VERSION=2.9.1
+if ! grep -qx "$TORCH_VERSION" .torch/.installed-torch 2>/dev/null; then
+  rm -rf .torch
+  .venv/bin/pip install --quiet --disable-pip-version-check --target .torch "torch==$TORCH_VERSION"
+  echo "$TORCH_VERSION" > .torch/.installed-torch
 fi
 cargo build --release --quiet --workspace

@@ -19,6 +19,9 @@ use crate::write_atomic;
 pub(crate) struct Checkpoint {
     pub(crate) version: u32,
     pub(crate) job: TrainJob,
+    /// The engine that wrote the weights (`burn` when absent: runs from before engines).
+    #[serde(default)]
+    pub(crate) engine: Option<String>,
     pub(crate) epochs_done: usize,
     pub(crate) model: Option<String>,
     pub(crate) optim: Option<String>,

@@ -77,6 +77,20 @@ pub enum TrainError {
         /// This one's.
         now: String,
     },
+    /// `--resume` on another engine than the run's.
+    #[error("`--resume`: the run was trained on the {was} engine, this is the {now} engine; resume it on the same engine")]
+    EngineMismatch {
+        /// The run's engine.
+        was: String,
+        /// This run's.
+        now: String,
+    },
+    /// The batch loader thread stopped (it panicked).
+    #[error("the batch loader stopped")]
+    Loader,
+    /// The libtorch engine failed (a CUDA runtime missing, a device out of memory).
+    #[error("libtorch: {0}")]
+    Torch(String),
     /// The loss is NaN or infinite.
     #[error("the loss became {value} in round {round} epoch {epoch}; try a lower `--lr`")]
     Diverged {

@@ -549,6 +549,19 @@ impl EspNetV2 {
         })
     }
 
+    /// The network on the CPU (`flex`) from a full `state_dict` held in memory, loaded
+    /// strictly; `label` names it in errors.
+    pub fn from_state_dict(
+        config: Config,
+        tensors: crate::fresh::Tensors,
+        label: &str,
+    ) -> Result<Self, ModelError> {
+        let weights = crate::weights::Weights::from_tensors(std::path::Path::new(label), tensors);
+        let model = Self::new(&Init::new(Device::flex(), Some(&weights)), config)?;
+        weights.check_all_taken()?;
+        Ok(model)
+    }
+
     /// Forward pass on `[N, 3, H, W]` (H and W multiples of 32).
     pub fn forward(&self, x: Tensor<4>) -> Outputs {
         let [_, _, h, w] = x.dims();

@@ -7,29 +7,63 @@ use burn::nn::conv::{Conv2d, Conv2dConfig, ConvTranspose2d, ConvTranspose2dConfi
 use burn::nn::{BatchNorm, BatchNormConfig, PRelu, PReluConfig, PaddingConfig2d};
 use burn::prelude::*;
 
+use std::cell::RefCell;
+
 use crate::export::{OnnxBuilder, Value};
+use crate::fresh::{Fill, Tensors};
 use crate::weights::Weights;
 use crate::ModelError;
 
-/// Where parameters come from: the device, and a checkpoint or none (fresh initialisation).
+/// Where parameters come from: the device, a checkpoint or none, and how fresh tensors are
+/// drawn.
 pub struct Init<'a> {
     /// The device the modules live on.
     pub device: Device,
     /// The checkpoint, if loading.
     pub weights: Option<&'a Weights>,
+    /// Tensors the checkpoint does not give are drawn from this seed by [`crate::fresh`] (as
+    /// EdgeNets initialises them), the same on every engine; without a seed, burn's own
+    /// initialisers draw them.
+    pub seed: Option<u64>,
+    /// Every tensor given (loaded or drawn), by key, when set: the network's full `state_dict`,
+    /// for another engine to start from the same values.
+    pub record: Option<RefCell<Tensors>>,
 }
 
-impl Init<'_> {
+impl<'a> Init<'a> {
+    /// Loading from `weights` (or fresh with burn's initialisers), nothing recorded.
+    pub fn new(device: Device, weights: Option<&'a Weights>) -> Self {
+        Self {
+            device,
+            weights,
+            seed: None,
+            record: None,
+        }
+    }
+
     fn tensor<const D: usize>(
         &self,
         key: &str,
         shape: [usize; D],
+        fill: Fill,
     ) -> Result<Option<Tensor<D>>, ModelError> {
-        let Some(w) = self.weights else {
-            return Ok(None);
+        let loaded = match self.weights {
+            Some(w) => w.take_opt(key, &shape)?,
+            None => None,
         };
-        Ok(w.take_opt(key, &shape)?
-            .map(|values| Tensor::from_data(TensorData::new(values, shape), &self.device)))
+        let values = match (loaded, self.seed) {
+            (Some(v), _) => v,
+            (None, Some(seed)) => crate::fresh::draw(seed, key, &shape, fill),
+            (None, None) => return Ok(None),
+        };
+        if let Some(r) = &self.record {
+            r.borrow_mut()
+                .insert(key.to_string(), (shape.to_vec(), values.clone()));
+        }
+        Ok(Some(Tensor::from_data(
+            TensorData::new(values, shape),
+            &self.device,
+        )))
     }
 }
 
@@ -107,11 +141,12 @@ pub fn conv(init: &Init, key: &str, s: ConvSpec) -> Result<Conv2d, ModelError> {
     if let Some(w) = init.tensor(
         &format!("{key}.weight"),
         [s.cout, s.cin / s.groups, s.k, s.k],
+        Fill::KaimingFanOut,
     )? {
         c.weight = Param::from_tensor(w);
     }
     if s.bias {
-        if let Some(b) = init.tensor(&format!("{key}.bias"), [s.cout])? {
+        if let Some(b) = init.tensor(&format!("{key}.bias"), [s.cout], Fill::Zeros)? {
             c.bias = Some(Param::from_tensor(b));
         }
     }
@@ -129,7 +164,11 @@ pub fn conv_transpose_2x2(
         .with_stride([2, 2])
         .with_bias(false)
         .init(&init.device);
-    if let Some(w) = init.tensor(&format!("{key}.weight"), [cin, cout, 2, 2])? {
+    if let Some(w) = init.tensor(
+        &format!("{key}.weight"),
+        [cin, cout, 2, 2],
+        Fill::KaimingFanOut,
+    )? {
         c.weight = Param::from_tensor(w);
     }
     Ok(c)
@@ -138,16 +177,16 @@ pub fn conv_transpose_2x2(
 /// Batch norm from `key.{weight,bias,running_mean,running_var}`.
 pub fn batch_norm(init: &Init, key: &str, c: usize, eps: f64) -> Result<BatchNorm, ModelError> {
     let mut bn = BatchNormConfig::new(c).with_epsilon(eps).init(&init.device);
-    if let Some(g) = init.tensor(&format!("{key}.weight"), [c])? {
+    if let Some(g) = init.tensor(&format!("{key}.weight"), [c], Fill::Ones)? {
         bn.gamma = Param::from_tensor(g);
     }
-    if let Some(b) = init.tensor(&format!("{key}.bias"), [c])? {
+    if let Some(b) = init.tensor(&format!("{key}.bias"), [c], Fill::Zeros)? {
         bn.beta = Param::from_tensor(b);
     }
-    if let Some(m) = init.tensor(&format!("{key}.running_mean"), [c])? {
+    if let Some(m) = init.tensor(&format!("{key}.running_mean"), [c], Fill::Zeros)? {
         bn.running_mean = RunningState::new(m);
     }
-    if let Some(v) = init.tensor(&format!("{key}.running_var"), [c])? {
+    if let Some(v) = init.tensor(&format!("{key}.running_var"), [c], Fill::Ones)? {
         bn.running_var = RunningState::new(v);
     }
     Ok(bn)
@@ -159,7 +198,7 @@ pub fn prelu(init: &Init, key: &str, c: usize) -> Result<PRelu, ModelError> {
         .with_num_parameters(c)
         .with_alpha(0.25)
         .init(&init.device);
-    if let Some(a) = init.tensor(&format!("{key}.weight"), [c])? {
+    if let Some(a) = init.tensor(&format!("{key}.weight"), [c], Fill::Const(0.25))? {
         p.alpha = Param::from_tensor(a);
     }
     Ok(p)

@@ -25,16 +25,20 @@ use burn::prelude::*;
 
 mod checkpoint;
 pub mod data;
+pub mod engine;
 mod error;
 pub mod espnet;
 pub mod espnetv2;
 pub mod export;
+pub mod flex;
+pub mod fresh;
 pub mod layers;
 pub mod loss;
 pub mod npy;
 mod options;
 pub mod proto;
-mod relabel;
+pub mod relabel;
+pub mod remote;
 pub mod rng;
 pub mod train;
 mod validation;
@@ -174,7 +178,7 @@ impl SegModel {
         weights: Option<&Weights>,
         device: Device,
     ) -> Result<Self, ModelError> {
-        let init = Init { device, weights };
+        let init = Init::new(device, weights);
         let model = match arch {
             Arch::EspNetV2 { scale, aux } => SegModel::EspNetV2(espnetv2::EspNetV2::new(
                 &init,

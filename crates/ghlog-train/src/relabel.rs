@@ -4,6 +4,7 @@
 use burn::prelude::*;
 
 use crate::data::{self, Dataset, LabelGrid, IGNORE};
+use crate::engine::Engine;
 use crate::error::TrainError;
 use crate::espnetv2::EspNetV2;
 use crate::layers::resize_bilinear;
@@ -25,17 +26,18 @@ pub(crate) fn coverage(labels: &[LabelGrid]) -> f64 {
 }
 
 /// Eval-mode outputs of a batch.
-pub(crate) struct EvalOut {
+pub struct EvalOut {
     /// Main-branch softmax `[n, C, H, W]`.
-    pub(crate) probs: Vec<f32>,
+    pub probs: Vec<f32>,
     /// Decoder features at the input size `[n, D, H, W]` (bilinear, as the logits are
     /// upsampled), when asked for.
-    pub(crate) feat: Option<Vec<f32>>,
+    pub feat: Option<Vec<f32>>,
     /// `D`.
-    pub(crate) dim: usize,
+    pub dim: usize,
 }
 
-pub(crate) fn eval_batch(
+/// Eval-mode outputs of burn modules on a batch `[n, 3, h, w]`.
+pub fn eval_batch(
     model: &EspNetV2,
     x: Vec<f32>,
     n: usize,
@@ -64,7 +66,8 @@ pub(crate) fn eval_batch(
     })
 }
 
-pub(crate) fn argmax_planes(probs: &[f32], classes: usize, plane: usize) -> Vec<u8> {
+/// The class of highest probability per pixel of `[classes, plane]` planes.
+pub fn argmax_planes(probs: &[f32], classes: usize, plane: usize) -> Vec<u8> {
     (0..plane)
         .map(|i| {
             let mut best = 0;
@@ -80,7 +83,7 @@ pub(crate) fn argmax_planes(probs: &[f32], classes: usize, plane: usize) -> Vec<
 
 /// The label update before round `round` (eq. 8-10 over the whole training set, eval mode).
 pub(crate) fn relabel(
-    model: &EspNetV2,
+    engine: &dyn Engine,
     ds: &Dataset,
     labels: &[LabelGrid],
     opts: &TrainOptions,
@@ -102,7 +105,7 @@ pub(crate) fn relabel(
         for (k, s) in ds.samples[start..start + n].iter().enumerate() {
             data::whole(&s.image, &spec, &mut x[k * 3 * plane..(k + 1) * 3 * plane]);
         }
-        let o = eval_batch(model, x, n, h, w, true)?;
+        let o = engine.eval(x, n, h, w, true)?;
         Ok((o.probs, o.feat.unwrap_or_default(), o.dim))
     };
     for start in (0..ds.samples.len()).step_by(batch) {

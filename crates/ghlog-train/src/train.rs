@@ -17,16 +17,19 @@
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
-use burn::module::Module;
-use burn::optim::{AdamConfig, GradientsParams};
+use std::cell::RefCell;
+use std::sync::mpsc;
+
 use burn::prelude::*;
 use ghlog_infer::config::{InputSpec, ModelsConfig, SourceConfig};
 use serde::{Deserialize, Serialize};
 
-use crate::data::{self, LabelGrid, IGNORE};
+use crate::data::{self, Dataset, LabelGrid, IGNORE};
+use crate::engine::{Batch, MakeEngine, Start};
 use crate::espnetv2::{self, EspNetV2};
+use crate::flex::FlexEngine;
+use crate::fresh::Tensors;
 use crate::layers::Init;
-use crate::loss::{rect_loss, Targets};
 use crate::rng::stream;
 use crate::weights::{LoadReport, Weights};
 use crate::write_atomic;
@@ -34,9 +37,7 @@ use crate::write_atomic;
 pub use crate::error::TrainError;
 pub use crate::options::{TrainDevice, TrainJob, TrainOptions, UpdateStrategy};
 
-use crate::checkpoint::{
-    load_labels, save_optim, save_png_atomic, save_record, write_json_atomic, Checkpoint,
-};
+use crate::checkpoint::{load_labels, save_png_atomic, write_json_atomic, Checkpoint};
 use crate::error::ck_err;
 use crate::relabel::{coverage, relabel};
 use crate::validation::{percent, validate, validation};
@@ -62,8 +63,12 @@ pub struct EpochRecord {
     pub backward_seconds: f64,
     /// Of which in the optimizer step (Adam).
     pub step_seconds: f64,
-    /// Of which preparing batches (crop, resize, normalise, flip, tensors).
+    /// Of which waiting for the next batch (the loader thread fell behind the step).
     pub data_seconds: f64,
+    /// Time the loader thread spent making the epoch's batches (crop, resize, normalise,
+    /// flip), beside the step: its images/s is `images / loader_seconds`.
+    #[serde(default)]
+    pub loader_seconds: f64,
     /// Of which writing the checkpoint (and validating, at a round's end).
     pub checkpoint_seconds: f64,
 }
@@ -82,7 +87,7 @@ pub struct RoundRecord {
 }
 
 /// Progress, as it happens.
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, Serialize, Deserialize)]
 pub enum Progress {
     /// The network was built.
     Built {
@@ -92,6 +97,8 @@ pub enum Progress {
         parameters: usize,
         /// Training samples.
         samples: usize,
+        /// The engine (`libtorch`, `burn`).
+        engine: String,
     },
     /// Continuing from a checkpoint.
     Resumed {
@@ -107,6 +114,23 @@ pub enum Progress {
         /// Labelled share before.
         before: f64,
     },
+    /// A training step ended.
+    Step {
+        /// Round (0-based).
+        round: usize,
+        /// Epoch within the round (0-based).
+        epoch: usize,
+        /// Steps done in this epoch.
+        step: usize,
+        /// Steps in the epoch.
+        steps: usize,
+        /// Images trained on in this epoch so far.
+        images: usize,
+        /// Seconds since the epoch began.
+        seconds: f64,
+        /// Mean loss of the epoch so far.
+        loss: f64,
+    },
     /// An epoch ended (and was checkpointed).
     Epoch(EpochRecord),
     /// A round ended.
@@ -114,7 +138,7 @@ pub enum Progress {
 }
 
 /// What a finished run wrote.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct TrainReport {
     /// The ONNX model.
     pub onnx: PathBuf,
@@ -137,28 +161,28 @@ pub use ghlog_infer::embedded::MODELS_CONFIG_KEY;
 pub const CLASSIFIER_PREFIXES: [&str; 2] =
     ["bu_dec_l4.merge_layer.3.", "aux_decoder.merge_layer.3."];
 
-fn build(
+/// The network's starting `state_dict`: EdgeNets' fresh draws under the seed, with the
+/// pretrained tensors of `init` (all but the classifiers) over them.
+pub fn initial_state(
     opts: &TrainOptions,
     classes: usize,
-    device: &Device,
-) -> Result<(EspNetV2, Option<LoadReport>), TrainError> {
-    device.seed(opts.seed);
+) -> Result<(Start, Option<LoadReport>), TrainError> {
     let weights = match &opts.init {
         Some(p) => Some(Weights::open(p)?.partial(&CLASSIFIER_PREFIXES)),
         None => None,
     };
-    let init = Init {
-        device: device.clone(),
-        weights: weights.as_ref(),
+    let config = espnetv2::Config {
+        scale: opts.scale,
+        classes,
+        variant: espnetv2::Variant::Ms2pl,
     };
-    let model = EspNetV2::new(
-        &init,
-        espnetv2::Config {
-            scale: opts.scale,
-            classes,
-            variant: espnetv2::Variant::Ms2pl,
-        },
-    )?;
+    let init = Init {
+        device: Device::flex(),
+        weights: weights.as_ref(),
+        seed: Some(opts.seed),
+        record: Some(RefCell::new(Tensors::new())),
+    };
+    EspNetV2::new(&init, config)?;
     let report = weights.as_ref().map(|w| w.report());
     if let (Some(r), Some(p)) = (&report, &opts.init) {
         let encoder_fresh = r
@@ -179,7 +203,12 @@ fn build(
             });
         }
     }
-    Ok((model, report))
+    let start = Start {
+        config,
+        weights: init.record.map(RefCell::into_inner).unwrap_or_default(),
+        lr: opts.lr,
+    };
+    Ok((start, report))
 }
 
 /// The models config of a trained model: one source whose classes are the target classes.
@@ -199,15 +228,69 @@ pub fn models_config(classes: &[String], model_file: &str, input: InputSpec) -> 
     }
 }
 
-/// Runs (or, with `resume`, continues) a training job, reporting progress to `progress`.
+/// Runs (or, with `resume`, continues) a training job on burn's engine (`flex` on the CPU, or
+/// wgpu), reporting progress to `progress`.
 pub fn train(
     job: &TrainJob,
     resume: bool,
     on: TrainDevice,
     progress: &mut dyn FnMut(&Progress),
 ) -> Result<TrainReport, TrainError> {
-    let opts = &job.options;
     let device = on.device()?;
+    train_with(
+        job,
+        resume,
+        &mut |start| Ok(Box::new(FlexEngine::new(start, device.clone())?)),
+        progress,
+    )
+}
+
+/// Builds a batch: the augmented crops of `chunk` for epoch `e`, labels from `labels`.
+fn batch(
+    ds: &Dataset,
+    labels: &[LabelGrid],
+    opts: &TrainOptions,
+    e: usize,
+    chunk: &[usize],
+) -> Batch {
+    let spec = opts.input();
+    let (w, h) = (opts.width as usize, opts.height as usize);
+    let plane = w * h;
+    let n = chunk.len();
+    let mut x = vec![0.0f32; n * 3 * plane];
+    let mut y = vec![IGNORE; n * plane];
+    for (k, &i) in chunk.iter().enumerate() {
+        let mut rng = stream(opts.seed, &[2, e as u64, i as u64]);
+        data::augmented(
+            &ds.samples[i].image,
+            &labels[i],
+            &spec,
+            &opts.augment,
+            &mut rng,
+            &mut x[k * 3 * plane..(k + 1) * 3 * plane],
+            &mut y[k * plane..(k + 1) * plane],
+        );
+    }
+    Batch {
+        x,
+        labels: y,
+        n,
+        h,
+        w,
+    }
+}
+
+/// Batches prepared ahead of the step on a thread of their own.
+const BATCHES_AHEAD: usize = 2;
+
+/// [`train`] on the engine `make` builds.
+pub fn train_with(
+    job: &TrainJob,
+    resume: bool,
+    make: &mut MakeEngine,
+    progress: &mut dyn FnMut(&Progress),
+) -> Result<TrainReport, TrainError> {
+    let opts = &job.options;
     opts.validate()?;
     let out = &job.out;
     let ck_path = out.join("checkpoint.json");
@@ -233,11 +316,12 @@ pub fn train(
         fs_err::create_dir_all(out.join(d)).map_err(|e| ck_err(&out.join(d), e))?;
     }
 
-    let (mut model, init_report) = build(opts, classes.len(), &device)?;
-    let mut optim = AdamConfig::new().with_epsilon(1e-8).init();
+    let (start, init_report) = initial_state(opts, classes.len())?;
+    let mut engine = make(start)?;
     let mut ck = Checkpoint {
         version: 1,
         job: job.clone(),
+        engine: Some(engine.name().to_string()),
         epochs_done: 0,
         model: None,
         optim: None,
@@ -247,24 +331,27 @@ pub fn train(
     };
     progress(&Progress::Built {
         init: init_report,
-        parameters: model.num_params(),
+        parameters: engine.parameters(),
         samples: ds.samples.len(),
+        engine: engine.name().to_string(),
     });
     let mut labels: Vec<LabelGrid> = ds.samples.iter().map(|s| s.label.clone()).collect();
     if let Some(prev) = previous {
+        let was = prev.engine.as_deref().unwrap_or("burn");
+        if was != engine.name() {
+            return Err(TrainError::EngineMismatch {
+                was: was.to_string(),
+                now: engine.name().to_string(),
+            });
+        }
         if let (Some(m), Some(o)) = (&prev.model, &prev.optim) {
-            let (mp, op) = (out.join(m), out.join(o));
-            let record =
-                burn::store::ModuleRecord::load(&mp).map_err(|e| ck_err(&mp, format!("{e:?}")))?;
-            model = model
-                .try_load_record(record)
-                .map_err(|e| ck_err(&mp, format!("{e:?}")))?;
-            optim = optim.load(&op).map_err(|e| ck_err(&op, format!("{e:?}")))?;
+            engine.load(&out.join(m), &out.join(o))?;
         }
         if let Some(r) = prev.labels_round {
             labels = load_labels(out, r, &ds, opts)?;
         }
         ck = prev;
+        ck.engine = Some(engine.name().to_string());
         progress(&Progress::Resumed {
             epochs_done: ck.epochs_done,
         });
@@ -272,13 +359,12 @@ pub fn train(
 
     let spec = opts.input();
     let (w, h) = (opts.width as usize, opts.height as usize);
-    let plane = w * h;
     let total = opts.rounds * opts.epochs;
     for e in ck.epochs_done..total {
         let (round, epoch) = (e / opts.epochs, e % opts.epochs);
         if epoch == 0 && opts.updates_before(round) && ck.labels_round != Some(round) {
             let before = coverage(&labels);
-            let updated = relabel(&model.valid(), &ds, &labels, opts)?;
+            let updated = relabel(engine.as_ref(), &ds, &labels, opts)?;
             let dir = out.join("labels").join(format!("round-{round:02}"));
             fs_err::create_dir_all(&dir).map_err(|e| ck_err(&dir, e))?;
             for (s, l) in ds.samples.iter().zip(&updated) {
@@ -293,59 +379,64 @@ pub fn train(
                 before,
             });
         }
-        // One epoch: a shuffle of its own, an augmentation stream per (epoch, sample).
+        // One epoch: a shuffle of its own, an augmentation stream per (epoch, sample); the
+        // batches are made on a thread of their own while the engine steps.
         let started = Instant::now();
         let mut order: Vec<usize> = (0..ds.samples.len()).collect();
         stream(opts.seed, &[1, e as u64]).shuffle(&mut order);
+        let chunks: Vec<&[usize]> = order.chunks(opts.batch).collect();
         let (mut loss_sum, mut steps, mut images) = (0.0f64, 0usize, 0usize);
-        let mut times = [Duration::ZERO; 5]; // data, forward, loss, backward, step
-        for chunk in order.chunks(opts.batch) {
-            let t0 = Instant::now();
-            let n = chunk.len();
-            let mut x = vec![0.0f32; n * 3 * plane];
-            let mut y = vec![IGNORE; n * plane];
-            for (k, &i) in chunk.iter().enumerate() {
-                let mut rng = stream(opts.seed, &[2, e as u64, i as u64]);
-                data::augmented(
-                    &ds.samples[i].image,
-                    &labels[i],
-                    &spec,
-                    &opts.augment,
-                    &mut rng,
-                    &mut x[k * 3 * plane..(k + 1) * 3 * plane],
-                    &mut y[k * plane..(k + 1) * plane],
-                );
-            }
-            let xt = Tensor::<4>::from_data(TensorData::new(x, [n, 3, h, w]), &device);
-            let targets = Targets::new(&y, n, h, w, &device);
-            let t1 = Instant::now();
-            let o = model.forward(xt);
-            let t2 = Instant::now();
-            let loss = rect_loss(o.out, o.aux, &targets, opts.loss_weighting);
-            let value = loss.clone().into_scalar::<f32>();
-            let t3 = Instant::now();
-            let grads = loss.backward();
-            let grads = GradientsParams::from_grads(grads, &model);
-            let t4 = Instant::now();
-            model = optim.step(opts.lr, model, grads);
-            let t5 = Instant::now();
-            for (acc, d) in times
-                .iter_mut()
-                .zip([t1 - t0, t2 - t1, t3 - t2, t4 - t3, t5 - t4])
-            {
-                *acc += d;
-            }
-            if !value.is_finite() {
-                return Err(TrainError::Diverged {
-                    value,
+        let mut times = [Duration::ZERO; 6]; // waiting for data, forward, loss, backward, step, loader
+        let (ds_ref, labels_ref) = (&ds, &labels);
+        std::thread::scope(|scope| -> Result<(), TrainError> {
+            let (tx, rx) = mpsc::sync_channel::<(Batch, Duration)>(BATCHES_AHEAD);
+            let chunks_ref = &chunks;
+            scope.spawn(move || {
+                for chunk in chunks_ref {
+                    let t = Instant::now();
+                    let b = batch(ds_ref, labels_ref, opts, e, chunk);
+                    if tx.send((b, t.elapsed())).is_err() {
+                        return;
+                    }
+                }
+            });
+            for (k, _) in chunks.iter().enumerate() {
+                let t0 = Instant::now();
+                let Ok((b, made)) = rx.recv() else {
+                    return Err(TrainError::Loader);
+                };
+                times[0] += t0.elapsed();
+                times[5] += made;
+                let f = engine.step(&b, opts.loss_weighting)?;
+                for (acc, d) in
+                    times[1..5]
+                        .iter_mut()
+                        .zip([f.forward, f.loss_time, f.backward, f.step])
+                {
+                    *acc += d;
+                }
+                if !f.loss.is_finite() {
+                    return Err(TrainError::Diverged {
+                        value: f.loss,
+                        round,
+                        epoch,
+                    });
+                }
+                loss_sum += f64::from(f.loss);
+                steps += 1;
+                images += b.n;
+                progress(&Progress::Step {
                     round,
                     epoch,
+                    step: k + 1,
+                    steps: chunks.len(),
+                    images,
+                    seconds: started.elapsed().as_secs_f64(),
+                    loss: loss_sum / steps as f64,
                 });
             }
-            loss_sum += f64::from(value);
-            steps += 1;
-            images += n;
-        }
+            Ok(())
+        })?;
         let trained = Instant::now();
         let mut record = EpochRecord {
             round,
@@ -358,12 +449,13 @@ pub fn train(
             backward_seconds: times[3].as_secs_f64(),
             step_seconds: times[4].as_secs_f64(),
             data_seconds: times[0].as_secs_f64(),
+            loader_seconds: times[5].as_secs_f64(),
             checkpoint_seconds: 0.0,
         };
         let round_record = if epoch + 1 == opts.epochs {
             let metrics = match &val {
                 Some(v) => Some(validate(
-                    &model.valid(),
+                    engine.as_ref(),
                     v,
                     opts,
                     &classes,
@@ -386,9 +478,9 @@ pub fn train(
         };
         // The checkpoint: weights and optimizer state under new names, then the pointer.
         let stem = format!("checkpoints/epoch-{:04}", e + 1);
-        let (m_rel, o_rel) = (format!("{stem}.model.bpk"), format!("{stem}.optim.bpk"));
-        save_record(&model, &out.join(&m_rel))?;
-        save_optim(&optim, &out.join(&o_rel))?;
+        let ext = engine.file_extension();
+        let (m_rel, o_rel) = (format!("{stem}.model.{ext}"), format!("{stem}.optim.{ext}"));
+        engine.save(&out.join(&m_rel), &out.join(&o_rel))?;
         let old = (ck.model.take(), ck.optim.take());
         ck.model = Some(m_rel);
         ck.optim = Some(o_rel);
@@ -405,13 +497,12 @@ pub fn train(
             progress(&Progress::Round(r));
         }
     }
-
     // Export: the trained network (eval mode) with its models config in the metadata.
     let onnx_path = out.join("target.onnx");
     let cfg = models_config(&classes, "target.onnx", spec.clone());
     let cfg_text = serde_json::to_string_pretty(&cfg).map_err(|e| ck_err(&onnx_path, e))?;
     let (mut b, x) = crate::export::OnnxBuilder::new("espnetv2", h, w);
-    model.valid().onnx(&mut b, &x)?;
+    engine.network()?.onnx(&mut b, &x)?;
     b.metadata(MODELS_CONFIG_KEY, &cfg_text);
     // The job without its output directory: the same training gives the same bytes anywhere.
     let mut provenance = job.clone();

@@ -5,11 +5,11 @@ use std::path::Path;
 
 use crate::checkpoint::save_png_atomic;
 use crate::data::{self, Dataset, LabelGrid, IGNORE};
+use crate::engine::Engine;
 use crate::error::ck_err;
 use crate::error::TrainError;
-use crate::espnetv2::EspNetV2;
 use crate::options::{TrainJob, TrainOptions};
-use crate::relabel::{argmax_planes, eval_batch};
+use crate::relabel::argmax_planes;
 
 pub(crate) struct Validation {
     gt: ghlog_score::job::FrameSource,
@@ -51,7 +51,7 @@ pub(crate) fn validation(job: &TrainJob, ds: &Dataset) -> Result<Option<Validati
 }
 
 pub(crate) fn validate(
-    model: &EspNetV2,
+    engine: &dyn Engine,
     v: &Validation,
     opts: &TrainOptions,
     classes: &[String],
@@ -66,7 +66,7 @@ pub(crate) fn validate(
         for (k, (_, img)) in chunk.iter().enumerate() {
             data::whole(img, &spec, &mut x[k * 3 * plane..(k + 1) * 3 * plane]);
         }
-        let probs = eval_batch(model, x, chunk.len(), h, w, false)?.probs;
+        let probs = engine.eval(x, chunk.len(), h, w, false)?.probs;
         for (k, (t, img)) in chunk.iter().enumerate() {
             let c = classes.len();
             let ids = argmax_planes(&probs[k * c * plane..(k + 1) * c * plane], c, plane);

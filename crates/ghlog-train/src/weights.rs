@@ -12,6 +12,7 @@ use std::path::{Path, PathBuf};
 
 use safetensors::{Dtype, SafeTensors};
 
+use crate::fresh::Tensors;
 use crate::ModelError;
 
 /// The float tensors of a checkpoint, by key.
@@ -27,7 +28,7 @@ pub struct Weights {
 }
 
 /// What a partial load took and left (see [`Weights::partial`]).
-#[derive(Debug, Clone, Default, PartialEq, Eq)]
+#[derive(Debug, Clone, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 pub struct LoadReport {
     /// Tensors loaded from the checkpoint.
     pub loaded: usize,
@@ -89,6 +90,17 @@ impl Weights {
         })
     }
 
+    /// Weights held in memory (another engine's `state_dict`); `path` names them in errors.
+    pub fn from_tensors(path: &Path, tensors: Tensors) -> Self {
+        Self {
+            path: path.to_path_buf(),
+            tensors,
+            taken: RefCell::default(),
+            fresh: None,
+            skipped: RefCell::default(),
+        }
+    }
+
     /// Partial loading, for fine-tuning (PyTorch's `strict=False` with a report): a key the
     /// network asks for is loaded when the checkpoint has it with the same shape and it does
     /// not start with one of the `fresh` prefixes (the classifier layers); otherwise the layer
@@ -143,6 +155,11 @@ impl Weights {
         }
     }
 
+    /// Every tensor of the file, by key.
+    pub fn tensors(&self) -> &Tensors {
+        &self.tensors
+    }
+
     /// Whether a key exists.
     pub fn contains(&self, key: &str) -> bool {
         self.tensors.contains_key(key)
@@ -194,4 +211,28 @@ impl Weights {
             })
         }
     }
+}
+
+/// `tensors` as a safetensors file (F32, PyTorch's key names): what `torch.load` of
+/// `safetensors.torch.load_file` reads as a `state_dict`.
+pub fn safetensors_bytes(tensors: &Tensors) -> Result<Vec<u8>, ModelError> {
+    let bytes: Vec<(String, Vec<usize>, Vec<u8>)> = tensors
+        .iter()
+        .map(|(k, (shape, v))| {
+            (
+                k.clone(),
+                shape.clone(),
+                v.iter().flat_map(|x| x.to_le_bytes()).collect(),
+            )
+        })
+        .collect();
+    let views = bytes
+        .iter()
+        .map(|(k, shape, b)| {
+            safetensors::tensor::TensorView::new(Dtype::F32, shape.clone(), b)
+                .map(|v| (k.clone(), v))
+                .map_err(|e| ModelError::Export(format!("tensor `{k}`: {e}")))
+        })
+        .collect::<Result<Vec<_>, _>>()?;
+    safetensors::serialize(views, None).map_err(|e| ModelError::Export(e.to_string()))
 }

@@ -172,13 +172,27 @@ pub struct TrainArgs {
     /// CPU threads (0: one per core).
     #[arg(long, default_value_t = 0)]
     pub threads: usize,
-    /// Where to train: `cpu`, or `wgpu` (a GPU through Vulkan / Metal; needs a build with
-    /// `--features train-wgpu`).
+    /// Where to train: `cpu`, or `cuda` / `cuda:N` (an NVIDIA GPU) on the libtorch engine;
+    /// `cpu` or `wgpu` (a GPU through Vulkan / Metal, in a build with `--features
+    /// train-wgpu`) on the burn engine.
     #[arg(long, default_value = "cpu")]
     pub device: String,
+    /// The training engine: `libtorch` (libtorch's kernels and autograd, PyTorch's speed; the
+    /// `ghlog-torch-train` executable beside `ghlog`), or `burn` (pure Rust, in-process).
+    #[arg(long, value_enum, default_value_t = EngineArg::Libtorch)]
+    pub engine: EngineArg,
     /// Print the report as JSON on stdout.
     #[arg(long)]
     pub json: bool,
+}
+
+/// `ghlog train --engine`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum EngineArg {
+    /// libtorch, in the `ghlog-torch-train` process.
+    Libtorch,
+    /// burn (`flex` on the CPU, or wgpu), in-process.
+    Burn,
 }
 
 #[derive(Args)]

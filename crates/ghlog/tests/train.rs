@@ -396,3 +396,86 @@ fn init_from_pretrained_weights_loads_everything_but_the_classifiers() {
         "{err}"
     );
 }
+
+#[test]
+fn both_engines_train_the_same_run_for_the_same_seed() {
+    if !runtime_available() {
+        return;
+    }
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path();
+    let (_, gt, ds) = dataset(dir, 12);
+    let run = |engine: &str| -> serde_json::Value {
+        let out = dir.join(format!("train-{engine}"));
+        let args: Vec<String> = [
+            "train",
+            &s(&ds),
+            "-o",
+            &s(&out),
+            "--val",
+            &s(&gt),
+            "--rounds",
+            "2",
+            "--epochs",
+            "3",
+            "--update-after",
+            "1",
+            "--no-confidence",
+            "--alpha",
+            "0.5",
+            "--seed",
+            "5",
+            "--scale",
+            "0.5",
+            "--input",
+            "96x64",
+            "--batch",
+            "4",
+            "--engine",
+            engine,
+            "--json",
+        ]
+        .iter()
+        .map(|a| a.to_string())
+        .collect();
+        let args: Vec<&str> = args.iter().map(String::as_str).collect();
+        serde_json::from_slice(&ghlog(&args).stdout).unwrap()
+    };
+    let (torch, burn) = (run("libtorch"), run("burn"));
+    let losses = |r: &serde_json::Value| -> Vec<f64> {
+        r["history"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|e| e["loss"].as_f64().unwrap())
+            .collect()
+    };
+    let (lt, lb) = (losses(&torch), losses(&burn));
+    eprintln!("losses: libtorch {lt:?}, burn {lb:?}");
+    assert_eq!(lt.len(), 6);
+    // Every epoch's mean loss agrees within 3% (measured: within 1.5%): the engines differ
+    // only by float rounding, which Adam's updates carry forward (see
+    // crates/ghlog-torch/tests/engine.rs).
+    for (a, b) in lt.iter().zip(&lb) {
+        assert!((a - b).abs() < 0.03 * b, "{lt:?} vs {lb:?}");
+    }
+    // The label update before round 2 and the validation of both rounds agree.
+    for (rt, rb) in torch["rounds"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .zip(burn["rounds"].as_array().unwrap())
+    {
+        let (ct, cb) = (
+            rt["label_coverage"].as_f64().unwrap(),
+            rb["label_coverage"].as_f64().unwrap(),
+        );
+        let (mt, mb) = (
+            rt["val_miou"].as_f64().unwrap(),
+            rb["val_miou"].as_f64().unwrap(),
+        );
+        eprintln!("coverage {ct:.4} / {cb:.4}, val mIoU {mt:.2} / {mb:.2}");
+        assert!((ct - cb).abs() < 0.02, "coverage {ct} vs {cb}");
+        assert!((mt - mb).abs() < 3.0, "val mIoU {mt} vs {mb}");
+    }
+}

@@ -1,13 +1,18 @@
 //! `ghlog train`: the target model, through the companion crate's training loop.
 
+use std::io::{BufRead, BufReader, Write};
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
+
 use anyhow::anyhow;
 use ghlog_train::data::Augment;
 use ghlog_train::proto::UpdateRule;
+use ghlog_train::remote::{ErrorKind, Message, Request, TRAINER_EXE};
 use ghlog_train::train::{
-    train, Progress, TrainDevice, TrainError, TrainJob, TrainOptions, UpdateStrategy,
+    train, Progress, TrainDevice, TrainError, TrainJob, TrainOptions, TrainReport, UpdateStrategy,
 };
 
-use crate::cli::{TrainArgs, UpdateArg};
+use crate::cli::{EngineArg, TrainArgs, UpdateArg};
 use crate::commands::model::parse_size;
 use crate::{Hinted, Outcome};
 
@@ -92,25 +97,126 @@ fn pct(v: Option<f64>) -> String {
     v.map_or_else(|| "-".into(), |x| format!("{x:.1}"))
 }
 
-fn device(s: &str) -> Result<TrainDevice, Hinted> {
+fn burn_device(s: &str) -> Result<TrainDevice, Hinted> {
     match s {
         "cpu" => Ok(TrainDevice::Cpu),
         "wgpu" => Ok(TrainDevice::Wgpu),
+        other if other.starts_with("cuda") => Err(Hinted::usage(anyhow!(
+            "`--device {other}` is the libtorch engine's; drop `--engine burn`"
+        ))),
         other => Err(Hinted::usage(anyhow!(
-            "`--device {other}`: expected `cpu` or `wgpu`"
+            "`--device {other}`: expected `cpu` or `wgpu` on the burn engine"
         ))),
     }
 }
 
+fn torch_device(s: &str) -> Result<String, Hinted> {
+    let ok = s == "cpu"
+        || s == "cuda"
+        || s.strip_prefix("cuda:")
+            .is_some_and(|i| i.parse::<usize>().is_ok());
+    if ok {
+        return Ok(s.to_string());
+    }
+    if s == "wgpu" {
+        return Err(Hinted::usage(anyhow!(
+            "`--device wgpu` is the burn engine's: add `--engine burn`"
+        )));
+    }
+    Err(Hinted::usage(anyhow!(
+        "`--device {s}`: expected `cpu`, `cuda` or `cuda:N`"
+    )))
+}
+
+fn duration(secs: f64) -> String {
+    let s = secs.max(0.0).round() as u64;
+    if s >= 3600 {
+        format!("{}h{:02}m", s / 3600, (s % 3600) / 60)
+    } else if s >= 60 {
+        format!("{}m{:02}s", s / 60, s % 60)
+    } else {
+        format!("{s}s")
+    }
+}
+
+/// Runs the job in the libtorch trainer process, passing its progress to `on_progress`.
+fn train_in_trainer(
+    job: &TrainJob,
+    args: &TrainArgs,
+    device: String,
+    on_progress: &mut dyn FnMut(&Progress),
+) -> Result<TrainReport, Hinted> {
+    let exe = std::env::current_exe()
+        .map_err(|e| anyhow!("cannot find ghlog's own executable: {e}"))?
+        .with_file_name(TRAINER_EXE);
+    if !exe.is_file() {
+        return Err(Hinted::with_hint(
+            anyhow!(
+                "the libtorch trainer `{}` is not installed beside ghlog",
+                exe.display()
+            ),
+            "`bash scripts/setup.sh` installs libtorch and builds it; or train on the \
+             pure-Rust engine with `--engine burn`",
+        ));
+    }
+    let request = Request {
+        job: job.clone(),
+        resume: args.resume,
+        device,
+        threads: args.threads,
+    };
+    let mut child = Command::new(&exe)
+        .stdin(Stdio::piped())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::inherit())
+        .spawn()
+        .map_err(|e| anyhow!("cannot start `{}`: {e}", exe.display()))?;
+    // The request line; stdin then stays open until the trainer is done (its end stops it).
+    let mut stdin = child.stdin.take();
+    if let Some(pipe) = stdin.as_mut() {
+        let text = serde_json::to_string(&request)? + "\n";
+        pipe.write_all(text.as_bytes())
+            .and_then(|()| pipe.flush())
+            .map_err(|e| anyhow!("`{}`: cannot send the job: {e}", exe.display()))?;
+    }
+    let mut outcome: Option<Result<TrainReport, Hinted>> = None;
+    if let Some(stdout) = child.stdout.take() {
+        for line in BufReader::new(stdout).lines() {
+            let Ok(line) = line else { break };
+            match serde_json::from_str::<Message>(&line) {
+                Ok(Message::Progress(p)) => on_progress(&p),
+                Ok(Message::Done(report)) => outcome = Some(Ok(report)),
+                Ok(Message::Error { message, kind }) => {
+                    let e = anyhow!("{message}");
+                    outcome = Some(Err(match kind {
+                        ErrorKind::RunExists | ErrorKind::ResumeMismatch => {
+                            Hinted::with_hint(e, RESUME_HINT)
+                        }
+                        ErrorKind::Request | ErrorKind::Other => e.into(),
+                    }));
+                }
+                Err(e) => {
+                    errln!("warning: unreadable line from the trainer ({e}): {line}");
+                }
+            }
+        }
+    }
+    let status = child.wait();
+    drop(stdin);
+    let status = status.map_err(|e| anyhow!("`{}`: {e}", exe.display()))?;
+    outcome.unwrap_or_else(|| {
+        Err(anyhow!(
+            "the libtorch trainer `{}` stopped without a result ({status})",
+            exe.display()
+        )
+        .into())
+    })
+}
+
+const RESUME_HINT: &str = "`ghlog train ... --resume` continues after the last complete epoch";
+
 pub fn run(args: TrainArgs) -> Result<Outcome, Hinted> {
     let options = options(&args)?;
-    let on = device(&args.device)?;
-    if args.threads > 0 {
-        rayon::ThreadPoolBuilder::new()
-            .num_threads(args.threads)
-            .build_global()
-            .map_err(|e| anyhow!("--threads {}: {e}", args.threads))?;
-    }
     let job = TrainJob {
         data: args.data.clone(),
         classes: args.classes.clone(),
@@ -120,15 +226,18 @@ pub fn run(args: TrainArgs) -> Result<Outcome, Hinted> {
         options,
     };
     let total = job.options.rounds * job.options.epochs;
+    const STEP_EVERY: Duration = Duration::from_secs(10);
+    let mut last_step = Instant::now();
     let mut on_progress = |p: &Progress| match p {
         Progress::Built {
             init,
             parameters,
             samples,
+            engine,
         } => {
             errln!(
-                "ESPNetv2 s={} with the auxiliary branch: {parameters} parameters; {samples} training frames at {}x{}",
-                job.options.scale, job.options.width, job.options.height
+                "ESPNetv2 s={} with the auxiliary branch: {parameters} parameters; {samples} training frames at {}x{}; {engine} on {}",
+                job.options.scale, job.options.width, job.options.height, args.device
             );
             if let Some(r) = init {
                 errln!(
@@ -153,6 +262,30 @@ pub fn run(args: TrainArgs) -> Result<Outcome, Hinted> {
             before * 100.0,
             coverage * 100.0
         ),
+        Progress::Step {
+            round,
+            epoch,
+            step,
+            steps,
+            images,
+            seconds,
+            loss,
+        } => {
+            // At most every 10 s, and never for the last step (the epoch line follows).
+            if *step < *steps && last_step.elapsed() >= STEP_EVERY {
+                last_step = Instant::now();
+                let rate = *images as f64 / seconds.max(1e-9);
+                let eta = seconds / *step as f64 * (*steps - *step) as f64;
+                errln!(
+                    "round {}/{} epoch {}/{}: step {step}/{steps}, loss {loss:.4}, {rate:.2} images/s, epoch ends in {}",
+                    round + 1,
+                    job.options.rounds,
+                    epoch + 1,
+                    job.options.epochs,
+                    duration(eta)
+                );
+            }
+        }
         Progress::Epoch(e) => errln!(
             "round {}/{} epoch {}/{}: loss {:.4}, {:.2} images/s ({:.0}% in forward/backward)",
             e.round + 1,
@@ -178,13 +311,27 @@ pub fn run(args: TrainArgs) -> Result<Outcome, Hinted> {
             }
         }
     };
-    let report = train(&job, args.resume, on, &mut on_progress).map_err(|e| match e {
-        TrainError::RunExists(_) | TrainError::ResumeMismatch { .. } => Hinted::with_hint(
-            e,
-            "`ghlog train ... --resume` continues after the last complete epoch",
-        ),
-        other => other.into(),
-    })?;
+    let report = match args.engine {
+        EngineArg::Libtorch => {
+            let device = torch_device(&args.device)?;
+            train_in_trainer(&job, &args, device, &mut on_progress)?
+        }
+        EngineArg::Burn => {
+            let on = burn_device(&args.device)?;
+            if args.threads > 0 {
+                rayon::ThreadPoolBuilder::new()
+                    .num_threads(args.threads)
+                    .build_global()
+                    .map_err(|e| anyhow!("--threads {}: {e}", args.threads))?;
+            }
+            train(&job, args.resume, on, &mut on_progress).map_err(|e| match e {
+                TrainError::RunExists(_) | TrainError::ResumeMismatch { .. } => {
+                    Hinted::with_hint(e, RESUME_HINT)
+                }
+                other => other.into(),
+            })?
+        }
+    };
     if args.json {
         outln!("{}", serde_json::to_string_pretty(&report)?);
     }

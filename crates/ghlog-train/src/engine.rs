@@ -1,0 +1,89 @@
+//! What the training loop of [`crate::train`] asks of the code that runs the network: a
+//! training step on a batch, eval-mode outputs for the label update and validation, the
+//! checkpoint of weights and optimizer state, and the trained network as burn modules for the
+//! ONNX writer. Two engines implement it: burn's pure-Rust `flex` ([`crate::flex`]) and
+//! libtorch (the `ghlog-torch` crate). Both start from the same `state_dict`
+//! ([`Start::weights`]), so the same seed gives the same run on either, within float
+//! tolerance.
+
+use std::path::Path;
+use std::time::Duration;
+
+use crate::error::TrainError;
+use crate::espnetv2::{self, EspNetV2};
+use crate::fresh::Tensors;
+use crate::relabel::EvalOut;
+
+/// A batch of training inputs: normalised images `[n, 3, h, w]` and pseudo-labels `[n, h, w]`
+/// ([`crate::data::IGNORE`] where unlabelled).
+#[derive(Debug, Clone)]
+pub struct Batch {
+    /// Images, row-major.
+    pub x: Vec<f32>,
+    /// Label ids, row-major.
+    pub labels: Vec<u8>,
+    /// Images in the batch.
+    pub n: usize,
+    /// Height.
+    pub h: usize,
+    /// Width.
+    pub w: usize,
+}
+
+/// What a training step measured.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct StepFigures {
+    /// The batch's loss before the update.
+    pub loss: f32,
+    /// Time in the network's forward pass.
+    pub forward: Duration,
+    /// Time computing the loss.
+    pub loss_time: Duration,
+    /// Time in the backward pass.
+    pub backward: Duration,
+    /// Time in the optimizer step.
+    pub step: Duration,
+}
+
+/// What an engine is built from.
+#[derive(Debug, Clone)]
+pub struct Start {
+    /// The network.
+    pub config: espnetv2::Config,
+    /// Its full `state_dict` under EdgeNets' key names (fresh draws and pretrained tensors).
+    pub weights: Tensors,
+    /// Adam's learning rate.
+    pub lr: f64,
+}
+
+/// A training engine.
+pub trait Engine {
+    /// Its name, kept in `checkpoint.json` (a run resumes on the engine that wrote it).
+    fn name(&self) -> &'static str;
+    /// Trainable parameters.
+    fn parameters(&self) -> usize;
+    /// One step: forward (train mode), the loss of [`crate::loss`], backward, Adam.
+    fn step(&mut self, batch: &Batch, weighting: bool) -> Result<StepFigures, TrainError>;
+    /// Eval-mode softmax (and decoder features at the input size when `want_feat`) of
+    /// normalised images `[n, 3, h, w]`.
+    fn eval(
+        &self,
+        x: Vec<f32>,
+        n: usize,
+        h: usize,
+        w: usize,
+        want_feat: bool,
+    ) -> Result<EvalOut, TrainError>;
+    /// The checkpoint files' extension (`bpk`, `safetensors`).
+    fn file_extension(&self) -> &'static str;
+    /// Writes the weights to `model` and the optimizer state to `optim` (each complete
+    /// before it has its name).
+    fn save(&self, model: &Path, optim: &Path) -> Result<(), TrainError>;
+    /// Reads what [`Engine::save`] wrote.
+    fn load(&mut self, model: &Path, optim: &Path) -> Result<(), TrainError>;
+    /// The network as it is now, as burn modules on the CPU (for the ONNX writer).
+    fn network(&self) -> Result<EspNetV2, TrainError>;
+}
+
+/// Builds an engine from a [`Start`].
+pub type MakeEngine<'a> = dyn FnMut(Start) -> Result<Box<dyn Engine>, TrainError> + 'a;
