@@ -42,8 +42,19 @@ plan=(
 if [ "$DRY" = 1 ]; then
   echo "device-check (dry run): the pieces are there; on a GPU machine it runs:"
   printf '  %s\n' "${plan[@]}"
-  # The trainer starts and answers for the device: on a machine without a GPU, a clear error.
-  "$BIN/ghlog" train "$work" -o "$work/none" --device "$DEVICE" 2>&1 | tail -1 || true
+  # The trainer starts and answers for the device: on a machine without a GPU, a clear error
+  # (exit 1), never a silent CPU run.
+  set +e
+  msg=$("$BIN/ghlog" train "$work" -o "$work/none" --device "$DEVICE" 2>&1)
+  rc=$?
+  set -e
+  echo "  ghlog train --device $DEVICE here: exit $rc: $(echo "$msg" | tail -1)"
+  if ! command -v nvidia-smi >/dev/null; then
+    if [ "$rc" != 1 ] || ! echo "$msg" | grep -q "no CUDA device is usable"; then
+      echo "device-check: expected a clear error for --device $DEVICE without a GPU" >&2
+      exit 1
+    fi
+  fi
   exit 0
 fi
 

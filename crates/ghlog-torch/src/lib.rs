@@ -103,7 +103,7 @@ impl TorchEngine {
     }
 
     /// The network's `state_dict` as host arrays.
-    pub fn state_dict(&self) -> Tensors {
+    pub fn tensors(&self) -> Tensors {
         self.net
             .tensors()
             .iter()
@@ -221,7 +221,7 @@ impl Engine for TorchEngine {
 
     fn save(&self, model: &Path, optim: &Path) -> Result<(), TrainError> {
         let (m, o) = guard("reading the weights", || {
-            (self.state_dict(), self.optim_state())
+            (self.tensors(), self.optim_state())
         })?;
         write(model, &m)?;
         write(optim, &o)
@@ -260,8 +260,12 @@ impl Engine for TorchEngine {
         })?
     }
 
+    fn state_dict(&self) -> Result<Option<Tensors>, TrainError> {
+        guard("reading the weights", || Some(self.tensors()))
+    }
+
     fn network(&self) -> Result<EspNetV2, TrainError> {
-        let tensors = guard("reading the weights", || self.state_dict())?;
+        let tensors = guard("reading the weights", || self.tensors())?;
         Ok(EspNetV2::from_state_dict(
             self.config,
             tensors,

@@ -70,7 +70,7 @@ fn same_weights_give_the_same_outputs_loss_and_updates() {
     // PyTorch's count (798,870 at s=2.0, as MS2PL's model has); burn's also counts batch
     // norm's running statistics.
     let running: usize = torch
-        .state_dict()
+        .tensors()
         .iter()
         .filter(|(k, _)| ghlog_torch::net::is_buffer(k))
         .map(|(_, (_, v))| v.len())
@@ -129,6 +129,41 @@ fn the_trained_network_goes_back_to_burn_modules_exactly() {
 }
 
 #[test]
+fn the_saved_state_dict_is_what_model_import_reads() {
+    let (mut torch, _) = engines(0.5, 8);
+    torch.step(&batch(2, 64, 64), true).unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("target.safetensors");
+    let sd = torch.state_dict().unwrap().unwrap();
+    std::fs::write(&path, ghlog_train::weights::safetensors_bytes(&sd).unwrap()).unwrap();
+    // `ghlog model import`'s loader: strict, EdgeNets' key names.
+    let arch = ghlog_train::Arch::EspNetV2 {
+        scale: 0.5,
+        aux: true,
+    };
+    let model = ghlog_train::SegModel::load(arch, 3, &path).unwrap();
+    let x = noise(3 * 64 * 64, 12);
+    let theirs = model.infer(&x, 1, 64, 64).unwrap();
+    let ours = torch.eval(x, 1, 64, 64, false).unwrap();
+    let softmax = |logits: &[f32]| -> Vec<f32> {
+        let plane = 64 * 64;
+        let mut p = logits.to_vec();
+        for i in 0..plane {
+            let m = (0..3)
+                .map(|c| logits[c * plane + i])
+                .fold(f32::MIN, f32::max);
+            let z: f32 = (0..3).map(|c| (logits[c * plane + i] - m).exp()).sum();
+            for c in 0..3 {
+                p[c * plane + i] = (logits[c * plane + i] - m).exp() / z;
+            }
+        }
+        p
+    };
+    let e = max_rel(&softmax(&theirs.out), &ours.probs);
+    assert!(e < 1e-4, "{e}");
+}
+
+#[test]
 fn checkpoints_restore_weights_and_adam_state() {
     let dir = tempfile::tempdir().unwrap();
     let (m, o) = (
@@ -145,7 +180,7 @@ fn checkpoints_restore_weights_and_adam_state() {
     let la = a.step(&b, true).unwrap().loss;
     let lr = resumed.step(&b, true).unwrap().loss;
     assert_eq!(la.to_bits(), lr.to_bits(), "{la} vs {lr}");
-    assert_eq!(a.state_dict(), resumed.state_dict());
+    assert_eq!(a.tensors(), resumed.tensors());
     // A file of another network is refused, naming the file.
     let (other, _) = engines(1.0, 6);
     other.save(&m, &o).unwrap();

@@ -83,6 +83,12 @@ pub trait Engine {
     fn load(&mut self, model: &Path, optim: &Path) -> Result<(), TrainError>;
     /// The network as it is now, as burn modules on the CPU (for the ONNX writer).
     fn network(&self) -> Result<EspNetV2, TrainError>;
+    /// The network's `state_dict` under EdgeNets' key names, where the engine keeps one (the
+    /// run then also writes `target.safetensors`, which PyTorch and `ghlog model import`
+    /// read).
+    fn state_dict(&self) -> Result<Option<Tensors>, TrainError> {
+        Ok(None)
+    }
 }
 
 /// Builds an engine from a [`Start`].

@@ -8,11 +8,14 @@
 //! - `checkpoint.json`: the job, the epochs done, the current label set and the history; the
 //!   file a resumed run starts from. It is replaced (temp file and rename) only after the
 //!   files it names are complete, so a run killed at any moment resumes from the last epoch.
-//! - `checkpoints/epoch-NNNN.{model,optim}.bpk`: weights and Adam state (burnpack).
+//! - `checkpoints/epoch-NNNN.{model,optim}.{safetensors,bpk}`: weights and Adam state (libtorch:
+//!   safetensors under EdgeNets' key names; burn: burnpack).
 //! - `labels/round-RR/<sample>.png`: updated pseudo-labels (at the input size).
 //! - `val/round-RR/<log_time_ns>.png`: validation predictions, scored by `ghlog-score`.
 //! - `target.onnx` (with ghlog's models config in its metadata), `target.models.json` and
-//!   `train.json` (the report) when training ends.
+//!   `train.json` (the report) when training ends; on the libtorch engine also
+//!   `target.safetensors`, the `state_dict` under EdgeNets' key names (PyTorch's
+//!   `load_state_dict` and `ghlog model import` read it).
 
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
@@ -512,6 +515,12 @@ pub fn train_with(
         &serde_json::to_string(&provenance).unwrap_or_default(),
     );
     write_atomic(&onnx_path, &b.finish("ghlog-train"))?;
+    if let Some(sd) = engine.state_dict()? {
+        write_atomic(
+            &out.join("target.safetensors"),
+            &crate::weights::safetensors_bytes(&sd)?,
+        )?;
+    }
     let cfg_path = out.join("target.models.json");
     write_atomic(&cfg_path, (cfg_text + "\n").as_bytes())?;
     let report = TrainReport {
