@@ -2,7 +2,7 @@
 //! `ghlog_train::loss::rect_loss`: per pixel `exp(-D_kl) * CE + D_kl` over the labelled pixels,
 //! their mean; without weighting the two branches' cross entropies.
 
-use ghlog_train::data::IGNORE;
+use ghlog_train::loss::target_arrays;
 use tch::{Device, Kind, Tensor};
 
 /// Pseudo-labels of a batch on the device: class ids (ignored pixels 0) `[N, 1, H, W]`, the
@@ -20,19 +20,12 @@ pub struct Targets {
 impl Targets {
     /// From label ids `[N, H, W]`.
     pub fn new(labels: &[u8], n: usize, h: usize, w: usize, device: Device) -> Self {
-        let index: Vec<i64> = labels
-            .iter()
-            .map(|&c| if c == IGNORE { 0 } else { i64::from(c) })
-            .collect();
-        let mask: Vec<f32> = labels
-            .iter()
-            .map(|&c| if c == IGNORE { 0.0 } else { 1.0 })
-            .collect();
+        let (index, mask, count) = target_arrays(labels);
         let shape = [n as i64, 1, h as i64, w as i64];
         Self {
             index: Tensor::from_slice(&index).reshape(shape).to_device(device),
             mask: Tensor::from_slice(&mask).reshape(shape).to_device(device),
-            count: labels.iter().filter(|&&c| c != IGNORE).count(),
+            count,
         }
     }
 }

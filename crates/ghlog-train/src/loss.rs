@@ -26,21 +26,28 @@ pub struct Targets {
 impl Targets {
     /// From label ids `[N, H, W]`.
     pub fn new(labels: &[u8], n: usize, h: usize, w: usize, device: &Device) -> Self {
-        let index: Vec<i64> = labels
-            .iter()
-            .map(|&c| if c == IGNORE { 0 } else { i64::from(c) })
-            .collect();
-        let mask: Vec<f32> = labels
-            .iter()
-            .map(|&c| if c == IGNORE { 0.0 } else { 1.0 })
-            .collect();
-        let count = labels.iter().filter(|&&c| c != IGNORE).count();
+        let (index, mask, count) = target_arrays(labels);
         Self {
             index: Tensor::from_data(TensorData::new(index, [n, 1, h, w]), device),
             mask: Tensor::from_data(TensorData::new(mask, [n, 1, h, w]), device),
             count,
         }
     }
+}
+
+/// Label ids as the loss takes them: class indices (ignored pixels 0), the labelled mask (1
+/// where labelled) and the labelled count; every engine builds its targets from these.
+pub fn target_arrays(labels: &[u8]) -> (Vec<i64>, Vec<f32>, usize) {
+    let index = labels
+        .iter()
+        .map(|&c| if c == IGNORE { 0 } else { i64::from(c) })
+        .collect();
+    let mask = labels
+        .iter()
+        .map(|&c| if c == IGNORE { 0.0 } else { 1.0 })
+        .collect();
+    let count = labels.iter().filter(|&&c| c != IGNORE).count();
+    (index, mask, count)
 }
 
 /// Per-pixel `D_kl(main || aux)` from the two branches' logits, `[N, 1, H, W]`.

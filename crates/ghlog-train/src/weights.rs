@@ -1,4 +1,8 @@
-//! PyTorch `state_dict`s stored as safetensors, read by their original key names.
+//! PyTorch `state_dict`s, read by their original key names: safetensors files, and PyTorch
+//! checkpoints (`.pth` / `.pt`, as `torch.save` writes them: zip, legacy or tar format) read
+//! without Python, whether the `state_dict` is the whole file or under a wrapper key such as
+//! `state_dict` or `model`. The file's first bytes decide which; anything else is refused,
+//! saying what it looks like.
 //!
 //! Loading is strict, as PyTorch's `load_state_dict(strict=True)`: every float tensor of the
 //! file must be taken by the network ([`Weights::unused`]), and every key the network asks for
@@ -14,6 +18,45 @@ use safetensors::{Dtype, SafeTensors};
 
 use crate::fresh::Tensors;
 use crate::ModelError;
+
+/// The wrapper keys a training script saves a `state_dict` under.
+const PTH_WRAPPERS: [&str; 5] = ["state_dict", "model_state_dict", "model", "net", "network"];
+
+/// What a weights file is, from its first bytes.
+enum FileKind {
+    Safetensors,
+    Pytorch,
+    /// Neither: what it looks like.
+    Other(String),
+}
+
+impl FileKind {
+    fn of(bytes: &[u8]) -> Self {
+        let starts = |m: &[u8]| bytes.starts_with(m);
+        if bytes.len() > 8 && bytes[8] == b'{' {
+            FileKind::Safetensors
+        } else if starts(b"PK\x03\x04")
+            || bytes.first() == Some(&0x80)
+            || bytes.get(257..262) == Some(b"ustar")
+        {
+            FileKind::Pytorch
+        } else if starts(b"\x89PNG") {
+            FileKind::Other("a PNG image".into())
+        } else if starts(b"\x08") && bytes.len() > 4 {
+            FileKind::Other(
+                "not a weights file (an ONNX model? `ghlog model import` makes ONNX from weights)"
+                    .into(),
+            )
+        } else if bytes.is_empty() {
+            FileKind::Other("an empty file".into())
+        } else {
+            FileKind::Other(format!(
+                "an unknown file (it starts with {:02x?})",
+                &bytes[..bytes.len().min(8)]
+            ))
+        }
+    }
+}
 
 /// The float tensors of a checkpoint, by key.
 #[derive(Debug)]
@@ -44,7 +87,88 @@ impl Weights {
     /// Reads a safetensors file.
     pub fn open(path: &Path) -> Result<Self, ModelError> {
         let bytes = fs_err::read(path).map_err(|e| ModelError::Io(e.to_string()))?;
-        Self::from_bytes(path, &bytes)
+        match FileKind::of(&bytes) {
+            FileKind::Safetensors => Self::from_bytes(path, &bytes),
+            FileKind::Pytorch => {
+                drop(bytes);
+                Self::from_pytorch(path)
+            }
+            FileKind::Other(what) => Err(ModelError::Weights {
+                path: path.to_path_buf(),
+                reason: format!(
+                    "{what}; expected a safetensors file or a PyTorch checkpoint (`.pth` / \
+                     `.pt`: a `state_dict`, or one under `state_dict` / `model`, as \
+                     `torch.save` writes it)"
+                ),
+            }),
+        }
+    }
+
+    /// A PyTorch checkpoint (`torch.save`'s zip format, or the legacy and tar formats), read
+    /// without Python: a plain `state_dict`, or one under a wrapper key (`state_dict`,
+    /// `model_state_dict`, `model`, `net`, `network`), `module.` prefixes stripped.
+    pub fn from_pytorch(path: &Path) -> Result<Self, ModelError> {
+        let bad = |reason: String| ModelError::Weights {
+            path: path.to_path_buf(),
+            reason,
+        };
+        // The reader parses pickles from outside; a panic in it is a malformed file.
+        let guarded = |key: Option<&str>| {
+            std::panic::catch_unwind(|| match key {
+                None => pytorch_reader::PytorchReader::new(path),
+                Some(k) => pytorch_reader::PytorchReader::with_top_level_key(path, k),
+            })
+            .map_err(|_| bad("not a readable PyTorch checkpoint (its pickle is malformed)".into()))?
+            .map_err(|e| bad(format!("not a readable PyTorch checkpoint: {e}")))
+        };
+        let mut reader = guarded(None)?;
+        let keys = reader.keys();
+        if let Some(w) = PTH_WRAPPERS
+            .iter()
+            .find(|w| keys.iter().any(|k| k.starts_with(&format!("{w}."))))
+        {
+            reader = guarded(Some(w))?;
+        }
+        let mut tensors = BTreeMap::new();
+        let all = reader.into_tensors();
+        let strip = !all.is_empty() && all.keys().all(|k| k.starts_with("module."));
+        for (key, t) in all {
+            let key = if strip {
+                key["module.".len()..].to_string()
+            } else {
+                key
+            };
+            let raw = t.read().map_err(|e| bad(e.to_string()))?;
+            let values: Vec<f32> = match t.dtype() {
+                pytorch_reader::DType::F32 => raw
+                    .chunks_exact(4)
+                    .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
+                    .collect(),
+                pytorch_reader::DType::F64 => raw
+                    .chunks_exact(8)
+                    .map(|b| {
+                        f64::from_le_bytes([b[0], b[1], b[2], b[3], b[4], b[5], b[6], b[7]]) as f32
+                    })
+                    .collect(),
+                pytorch_reader::DType::I64 if key.ends_with("num_batches_tracked") => continue,
+                other => {
+                    return Err(bad(format!(
+                        "tensor `{key}` has dtype {other:?}; only float weights (and I64 \
+                         `num_batches_tracked`) are expected"
+                    )))
+                }
+            };
+            if values.len() != t.shape().iter().product::<usize>() {
+                return Err(bad(format!(
+                    "tensor `{key}`: its data does not fill its shape"
+                )));
+            }
+            tensors.insert(key, (t.shape().to_vec(), values));
+        }
+        if tensors.is_empty() {
+            return Err(bad("a PyTorch file with no float tensors".into()));
+        }
+        Ok(Self::from_tensors(path, tensors))
     }
 
     /// Parses safetensors bytes; `path` is used in errors only.
