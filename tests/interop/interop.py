@@ -349,6 +349,60 @@ def cmd_check_pseudo(log, family):
     print(f"interop: {len(labels)} label frames of {log} read by the Python decoders, synced to the camera")
 
 
+def cmd_write_rosbag2(bag_dir):
+    """A rosbag2 bag with MCAP storage, written by rosbags (profile `ros2`, a `rosbag2` metadata
+    record): two image topics (rgba8, PNG)."""
+    expected = {}
+    write_rosbags(Path(bag_dir), expected)
+    print(next(Path(bag_dir).glob("*.mcap")))
+
+
+def cmd_check_ros2_tools(log, labels, encoding):
+    """A ghlog output of a ROS 2 log as ROS 2 tools see it: with ROS 2 labels, rosbags'
+    AnyReader opens it (it needs the `ros2` profile) and reads every message the Python mcap
+    reader reads, the label messages deserialize with rosbags' own typestore; with labels of
+    another encoding the file claims no profile (a `ros2` profile would promise ROS 2 channels).
+    `labels` label frames per label topic; no `rosbag2` metadata record describes another
+    file's messages."""
+    from mcap.reader import make_reader
+    from rosbags.highlevel import AnyReader
+
+    with open(log, "rb") as f:
+        r = make_reader(f)
+        profile = r.get_header().profile
+        counts = {}
+        for _, channel, _ in r.iter_messages():
+            counts[channel.topic] = counts.get(channel.topic, 0) + 1
+        stale = [m.name for m in r.iter_metadata() if m.name == "rosbag2"]
+    if stale:
+        raise SystemExit(f"{log}: a copied rosbag2 metadata record describes the input")
+    label_topics = [t for t in counts if t.endswith("/pseudolabel")]
+    if not label_topics or any(counts[t] != int(labels) for t in label_topics):
+        raise SystemExit(f"label topics {label_topics}: {counts}")
+    if encoding != "ros2":
+        if profile != "":
+            raise SystemExit(f"{log}: {encoding} labels under profile {profile!r}")
+        print(f"ros2 tools: {encoding} labels, no profile claimed; the mcap reader reads "
+              f"{sum(counts.values())} messages")
+        return
+    if profile != "ros2":
+        raise SystemExit(f"{log}: profile {profile!r}, not ros2")
+    got = {}
+    decoded = 0
+    with AnyReader([Path(log)]) as ar:
+        for conn, t, raw in ar.messages():
+            got[conn.topic] = got.get(conn.topic, 0) + 1
+            if conn.topic.endswith("/pseudolabel") and conn.msgtype == "sensor_msgs/msg/Image":
+                m = ar.deserialize(raw, conn.msgtype)
+                if m.encoding != "mono8" or m.height * m.step != len(m.data):
+                    raise SystemExit(f"{conn.topic} at {t}: bad label image")
+                decoded += 1
+    if got != counts:
+        raise SystemExit(f"rosbags read {got}, the mcap reader {counts}")
+    print(f"ros2 tools: rosbags reads {sum(got.values())} messages on {len(got)} topics of {log}, "
+          f"{decoded} label images decoded")
+
+
 if __name__ == "__main__":
     if len(sys.argv) == 3 and sys.argv[1] == "write":
         cmd_write(sys.argv[2])
@@ -358,5 +412,9 @@ if __name__ == "__main__":
         cmd_check_log(sys.argv[2], sys.argv[3])
     elif len(sys.argv) == 4 and sys.argv[1] == "check-pseudo":
         cmd_check_pseudo(sys.argv[2], sys.argv[3])
+    elif len(sys.argv) == 3 and sys.argv[1] == "write-rosbag2":
+        cmd_write_rosbag2(sys.argv[2])
+    elif len(sys.argv) == 5 and sys.argv[1] == "check-ros2-tools":
+        cmd_check_ros2_tools(sys.argv[2], sys.argv[3], sys.argv[4])
     else:
         raise SystemExit(__doc__)

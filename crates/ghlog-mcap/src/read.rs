@@ -32,6 +32,8 @@ pub struct LogFile {
     /// A broken record chain in the data section of an indexed file: the offset and what is
     /// wrong (chunks from there on are not read).
     data_end: Option<(u64, String)>,
+    /// The header's profile (`ros2`, `ros1`, empty when none or unreadable).
+    profile: String,
 }
 
 impl std::fmt::Debug for LogFile {
@@ -76,10 +78,12 @@ impl LogFile {
         let complete = ends_with_magic(file.file_mut(), size).map_err(io_err)?;
         // A file cut short has no footer: a linear scan reads it and reports the cut. One that
         // was not cut but whose summary or index does not hold up is scanned too, with a warning.
+        let header = check_header(file.file_mut(), size);
+        let profile = header.clone().unwrap_or_default();
         let (summary, damage) = if !complete {
             (None, None)
         } else {
-            if let Err(reason) = check_header(file.file_mut(), size) {
+            if let Err(reason) = header {
                 return Err(ReadError::Corrupt {
                     path: path.to_path_buf(),
                     offset: 8,
@@ -114,6 +118,7 @@ impl LogFile {
             complete,
             damage,
             data_end: data_end.err(),
+            profile,
         })
     }
 
@@ -185,6 +190,12 @@ impl LogFile {
         Ok(Some(m.metadata))
     }
 
+    /// The header's profile (`ros2`, `ros1`; empty when the log has none): what an output
+    /// copied from this log declares, so that ROS tools open it as they open the input.
+    pub fn profile(&self) -> &str {
+        &self.profile
+    }
+
     /// Whether reads go through the chunk index (otherwise they are a linear scan).
     pub fn is_indexed(&self) -> bool {
         self.summary
@@ -193,8 +204,9 @@ impl LogFile {
     }
 }
 
-/// The header record (the first after the magic) must be a header whose two strings fill it.
-fn check_header(file: &mut std::fs::File, size: u64) -> Result<(), String> {
+/// The header record (the first after the magic) must be a header whose two strings fill it;
+/// returns its profile.
+fn check_header(file: &mut std::fs::File, size: u64) -> Result<String, String> {
     let mut head = [0u8; 9];
     file.seek(SeekFrom::Start(8))
         .and_then(|_| read_up_to(file, &mut head))
@@ -221,7 +233,8 @@ fn check_header(file: &mut std::fs::File, size: u64) -> Result<(), String> {
     if fits != Some(true) {
         return Err("the header record's profile and library do not fill it".into());
     }
-    Ok(())
+    let n = str_len(0).unwrap_or(0);
+    Ok(String::from_utf8_lossy(body.get(4..4 + n).unwrap_or_default()).into_owned())
 }
 
 /// Walks the data section's records by their length fields alone (one 9-byte read per record:

@@ -122,6 +122,9 @@ pub fn partials_of(dest: &Path, tag: &str) -> Vec<PathBuf> {
     found.into_iter().map(|(_, p)| p).collect()
 }
 
+/// The metadata record rosbag2 writes into its MCAP files.
+pub const ROSBAG2_METADATA: &str = "rosbag2";
+
 /// A log being written: a copy of an input plus new channels.
 pub struct LogWriter {
     writer: Option<mcap::Writer<BufWriter<std::fs::File>>>,
@@ -142,13 +145,20 @@ impl LogWriter {
     /// Starts writing `dest` (through a temporary file beside it), zstd-compressed chunks; it
     /// is published without replacing a file that is there.
     pub fn create(dest: &Path) -> Result<Self, WriteError> {
-        Self::create_tagged(dest, "", false)
+        Self::create_tagged(dest, "", false, "")
     }
 
     /// [`LogWriter::create`] through `.<dest>.<tag>.<pid>.tmp` (a tag naming the job, so a
     /// later run of the same job can find what a killed one wrote: [`partials_of`]); `overwrite`
-    /// lets [`LogWriter::finish`] replace an existing `dest`.
-    pub fn create_tagged(dest: &Path, tag: &str, overwrite: bool) -> Result<Self, WriteError> {
+    /// lets [`LogWriter::finish`] replace an existing `dest`; `profile` is the input's header
+    /// profile (`ros2`, ...), which the copy keeps so that ROS tools read it as they read the
+    /// input.
+    pub fn create_tagged(
+        dest: &Path,
+        tag: &str,
+        overwrite: bool,
+        profile: &str,
+    ) -> Result<Self, WriteError> {
         // The process id in the name: two runs of the same job (a duplicated shard) never write
         // into one temporary file; without `overwrite` the second to finish fails.
         let mut tmp = crate::output::TempFile::create(dest, tag).map_err(|e| match e {
@@ -171,6 +181,7 @@ impl LogWriter {
             // Compressed on the writing thread: zstd's own worker threads would only compete
             // with the pipeline's for the same cores.
             .compression_threads(0)
+            .profile(profile)
             .library(concat!("ghlog ", env!("CARGO_PKG_VERSION")))
             .create(BufWriter::with_capacity(1 << 20, file))
             .map_err(|source| WriteError::Mcap {
@@ -227,6 +238,10 @@ impl LogWriter {
                     .map(|_| ())
             }
             Record::Message { header, data } => self.w().write_to_known_channel(header, data),
+            // rosbag2's record describes the input's messages and topics (counts, duration);
+            // copied, it would misdescribe the output, so it is dropped (ROS 2 tools read the
+            // output's own summary instead).
+            Record::Metadata(m) if m.name == ROSBAG2_METADATA => Ok(()),
             Record::Metadata(m) => self.w().write_metadata(m),
             Record::Attachment { header, data, .. } => self.w().attach(&mcap::Attachment {
                 log_time: header.log_time,

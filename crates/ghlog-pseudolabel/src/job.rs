@@ -11,7 +11,7 @@ use ghlog_fuse::Fusion;
 use ghlog_infer::config::ModelsConfig;
 use ghlog_infer::runtime::{init_runtime, SourceModel};
 use ghlog_mcap::digest::sha256_file;
-use ghlog_mcap::image_msg::classify;
+use ghlog_mcap::image_msg::{classify, Family};
 use ghlog_mcap::write::{LogWriter, RecordReader};
 use ghlog_mcap::ReadError;
 
@@ -28,18 +28,21 @@ use crate::stages::{decode_stage, infer_stage, yield_to_models, Inferred, Prepar
 use crate::writer::{copy_and_label, LabelWriter, IN_FLIGHT};
 
 /// The channel ids and topics the input's summary names, if it has one.
-fn input_channels(input: &Path) -> (Vec<u16>, Vec<String>) {
-    ghlog_mcap::read::LogFile::open(input)
-        .ok()
-        .and_then(|f| {
-            f.summary().map(|s| {
-                (
-                    s.channels.keys().copied().collect(),
-                    s.channels.values().map(|c| c.topic.clone()).collect(),
-                )
-            })
+/// The input's channel ids and topics (from its summary, when it has one) and its profile.
+fn input_channels(input: &Path) -> (Vec<u16>, Vec<String>, String) {
+    let Ok(f) = ghlog_mcap::read::LogFile::open(input) else {
+        return Default::default();
+    };
+    let (ids, topics) = f
+        .summary()
+        .map(|s| {
+            (
+                s.channels.keys().copied().collect(),
+                s.channels.values().map(|c| c.topic.clone()).collect(),
+            )
         })
-        .unwrap_or_default()
+        .unwrap_or_default();
+    (ids, topics, f.profile().to_string())
 }
 
 /// Checks the models config and every model (files, shapes, the runtime) without reading a
@@ -160,8 +163,18 @@ pub fn run(settings: &PseudolabelSettings) -> Result<PseudolabelReport, Pseudola
         ghlog_mcap::output::remove_stale(&settings.output);
         (Partial::none(), Vec::new())
     };
-    let mut writer = LogWriter::create_tagged(&settings.output, &tag, settings.overwrite)?;
-    let (input_ids, input_topics) = input_channels(&settings.input);
+    let (input_ids, input_topics, profile) = input_channels(&settings.input);
+    // A profile promises the encoding of every channel: the input's holds for the copy when
+    // the label channels are of its family (the camera's, by default); otherwise none.
+    let keeps = match (profile.as_str(), settings.encoding) {
+        (_, None) => true,
+        ("ros2", Some(f)) => f == Family::Ros2,
+        ("ros1", Some(f)) => f == Family::Ros1,
+        _ => false,
+    };
+    let profile = if keeps { profile } else { String::new() };
+    let mut writer =
+        LogWriter::create_tagged(&settings.output, &tag, settings.overwrite, &profile)?;
     writer.reserve_input_channels(input_ids);
     let mut report = PseudolabelReport {
         pixel_counts: vec![0; n_targets + 1],

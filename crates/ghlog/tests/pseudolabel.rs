@@ -701,3 +701,68 @@ fn python_readers_accept_the_output() {
         assert!(text.contains("3 label frames"), "{text}");
     }
 }
+
+#[test]
+fn ros2_tools_read_the_output_of_a_rosbag2_log() {
+    if !runtime_available() {
+        return;
+    }
+    let py = workspace().join(".venv/bin/python");
+    if !py.exists() {
+        assert!(
+            std::env::var("GHLOG_REQUIRE_INTEROP").as_deref() != Ok("1"),
+            "no .venv"
+        );
+        eprintln!("SKIPPED ros2_tools_read_the_output_of_a_rosbag2_log: no .venv");
+        return;
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let interop = workspace().join("tests/interop/interop.py");
+    let bag = dir.path().join("bag");
+    let o = Command::new(&py)
+        .arg(&interop)
+        .arg("write-rosbag2")
+        .arg(&bag)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let log = PathBuf::from(String::from_utf8_lossy(&o.stdout).trim());
+    let models = write_test_models(&dir.path().join("models")).unwrap();
+    // ROS 2 labels: rosbags opens the file and reads every message, and deserializes the
+    // labels; other encodings claim no profile. The input's rosbag2 record (its counts) is
+    // not carried into the output.
+    for encoding in ["ros2", "ros1", "foxglove-protobuf", "foxglove-json"] {
+        let out = dir.path().join(format!("out-{encoding}.mcap"));
+        ok(&ghlog(&[
+            "pseudolabel",
+            log.to_str().unwrap(),
+            "--models",
+            models.to_str().unwrap(),
+            "--keep-sources",
+            "--encoding",
+            encoding,
+            "-o",
+            out.to_str().unwrap(),
+        ]));
+        let o = Command::new(&py)
+            .arg(&interop)
+            .arg("check-ros2-tools")
+            .arg(&out)
+            .arg("4")
+            .arg(encoding)
+            .output()
+            .unwrap();
+        let text = format!(
+            "{}{}",
+            String::from_utf8_lossy(&o.stdout),
+            String::from_utf8_lossy(&o.stderr)
+        );
+        assert!(o.status.success(), "{encoding}: {text}");
+        let says = if encoding == "ros2" {
+            "8 label images decoded"
+        } else {
+            "no profile claimed"
+        };
+        assert!(text.contains(says), "{encoding}: {text}");
+    }
+}
