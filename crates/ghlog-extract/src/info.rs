@@ -7,6 +7,7 @@ use std::sync::Arc;
 use ghlog_mcap::frame::compressed_dimensions;
 use ghlog_mcap::image_msg::{classify, decode_image, Family, ImageKind, ImagePayload, ImageSchema};
 use ghlog_mcap::read::{LogSet, ReadEvent, ReadFilter};
+use ghlog_mcap::time::rfc3339;
 use ghlog_mcap::ReadError;
 use serde::Serialize;
 
@@ -23,6 +24,10 @@ pub struct LogInfo {
     pub start_ns: Option<u64>,
     /// Last message log time, ns.
     pub end_ns: Option<u64>,
+    /// `start_ns` in RFC 3339 (UTC).
+    pub start: Option<String>,
+    /// `end_ns` in RFC 3339 (UTC).
+    pub end: Option<String>,
     /// Channels, merged across files by topic, schema and encoding; sorted by topic.
     pub channels: Vec<ChannelInfo>,
     /// Problems met (truncated files, unreadable first frames).
@@ -38,6 +43,18 @@ pub struct FileInfo {
     pub size: u64,
     /// Whether it has a summary with a chunk index (otherwise it was scanned).
     pub indexed: bool,
+    /// The header's profile (`ros2`, `ros1`; empty when none).
+    pub profile: String,
+    /// The header's library (what wrote the file).
+    pub library: String,
+    /// Chunks (from the summary; `None` when the file has none).
+    pub chunks: Option<usize>,
+    /// The chunks' compressions (`zstd`, `lz4`, `` for none), from the summary.
+    pub compression: Vec<String>,
+    /// Metadata records (from the summary).
+    pub metadata: Option<usize>,
+    /// Attachments (from the summary).
+    pub attachments: Option<usize>,
 }
 
 /// One topic.
@@ -53,6 +70,9 @@ pub struct ChannelInfo {
     pub schema_encoding: String,
     /// Messages on the topic.
     pub message_count: u64,
+    /// Mean rate over the log's time range (messages - 1 over its span), when the topic has
+    /// two messages or more and the log a span.
+    pub rate_hz: Option<f64>,
     /// Set when ghlog reads the topic as images.
     pub image: Option<ImageTopicInfo>,
 }
@@ -248,12 +268,19 @@ pub fn inspect(inputs: &[PathBuf]) -> Result<LogInfo, ReadError> {
                         error: None,
                     })
             });
+            let span = match (start, end) {
+                (Some(s), Some(e)) if e > s => Some((e - s) as f64 / 1e9),
+                _ => None,
+            };
             ChannelInfo {
                 topic: k.0,
                 message_encoding: k.1,
                 schema_name: k.2,
                 schema_encoding: k.3,
                 message_count,
+                rate_hz: span
+                    .filter(|_| message_count > 1)
+                    .map(|s| (message_count - 1) as f64 / s),
                 image,
             }
         })
@@ -261,10 +288,29 @@ pub fn inspect(inputs: &[PathBuf]) -> Result<LogInfo, ReadError> {
     let files = set
         .files()
         .iter()
-        .map(|f| FileInfo {
-            path: f.path().to_path_buf(),
-            size: f.size(),
-            indexed: f.is_indexed(),
+        .map(|f| {
+            let s = f.summary();
+            let mut compression: Vec<String> = s
+                .map(|s| {
+                    s.chunk_indexes
+                        .iter()
+                        .map(|c| c.compression.clone())
+                        .collect()
+                })
+                .unwrap_or_default();
+            compression.sort();
+            compression.dedup();
+            FileInfo {
+                path: f.path().to_path_buf(),
+                size: f.size(),
+                indexed: f.is_indexed(),
+                profile: f.profile().to_string(),
+                library: f.library().to_string(),
+                chunks: s.map(|s| s.chunk_indexes.len()),
+                compression,
+                metadata: s.map(|s| s.metadata_indexes.len()),
+                attachments: s.map(|s| s.attachment_indexes.len()),
+            }
         })
         .collect();
     Ok(LogInfo {
@@ -272,7 +318,38 @@ pub fn inspect(inputs: &[PathBuf]) -> Result<LogInfo, ReadError> {
         message_count: total,
         start_ns: start,
         end_ns: end,
+        start: start.map(rfc3339),
+        end: end.map(rfc3339),
         channels,
         warnings,
     })
+}
+
+/// One metadata record of a log.
+#[derive(Debug, Serialize)]
+pub struct MetadataRecord {
+    /// The file it is in.
+    pub file: PathBuf,
+    /// Its name (`ghlog.pseudolabel`, `rosbag2`, ...).
+    pub name: String,
+    /// Its key-value pairs.
+    pub values: BTreeMap<String, String>,
+}
+
+/// The metadata records of the logs (those named `name`, when given), in file order.
+pub fn metadata(inputs: &[PathBuf], name: Option<&str>) -> Result<Vec<MetadataRecord>, ReadError> {
+    let set = LogSet::open(inputs)?;
+    let mut out = Vec::new();
+    for f in set.files() {
+        for (n, values) in f.metadata_records()? {
+            if name.is_none_or(|want| want == n) {
+                out.push(MetadataRecord {
+                    file: f.path().to_path_buf(),
+                    name: n,
+                    values,
+                });
+            }
+        }
+    }
+    Ok(out)
 }

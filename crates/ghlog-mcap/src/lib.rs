@@ -32,6 +32,7 @@ pub mod read;
 pub mod ros1;
 pub mod scan;
 pub mod schemas;
+pub mod time;
 pub mod write;
 
 use std::path::PathBuf;

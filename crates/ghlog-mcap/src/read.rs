@@ -19,6 +19,9 @@ use mcap::{Channel, McapError, Schema, Summary};
 use crate::scan::{ends_with_magic, read_up_to, record_limit, Scan, Scanned};
 use crate::ReadError;
 
+/// A metadata record's key-value pairs.
+pub type MetadataValues = std::collections::BTreeMap<String, String>;
+
 /// One opened MCAP file and what its summary says, if it has one.
 pub struct LogFile {
     path: PathBuf,
@@ -34,6 +37,8 @@ pub struct LogFile {
     data_end: Option<(u64, String)>,
     /// The header's profile (`ros2`, `ros1`, empty when none or unreadable).
     profile: String,
+    /// The header's library (the writer), empty when none or unreadable.
+    library: String,
 }
 
 impl std::fmt::Debug for LogFile {
@@ -79,7 +84,7 @@ impl LogFile {
         // A file cut short has no footer: a linear scan reads it and reports the cut. One that
         // was not cut but whose summary or index does not hold up is scanned too, with a warning.
         let header = check_header(file.file_mut(), size);
-        let profile = header.clone().unwrap_or_default();
+        let (profile, library) = header.clone().unwrap_or_default();
         let (summary, damage) = if !complete {
             (None, None)
         } else {
@@ -119,6 +124,7 @@ impl LogFile {
             damage,
             data_end: data_end.err(),
             profile,
+            library,
         })
     }
 
@@ -160,6 +166,14 @@ impl LogFile {
         else {
             return Ok(None);
         };
+        self.metadata_at(index).map(Some)
+    }
+
+    /// The metadata record a summary index entry points at.
+    fn metadata_at(
+        &self,
+        index: &mcap::records::MetadataIndex,
+    ) -> Result<std::collections::BTreeMap<String, String>, ReadError> {
         let io_err = |source: std::io::Error| ReadError::Io {
             path: self.path.clone(),
             source,
@@ -187,13 +201,41 @@ impl LogFile {
             offset: index.offset,
             cause: source,
         })?;
-        Ok(Some(m.metadata))
+        Ok(m.metadata)
     }
 
     /// The header's profile (`ros2`, `ros1`; empty when the log has none): what an output
     /// copied from this log declares, so that ROS tools open it as they open the input.
     pub fn profile(&self) -> &str {
         &self.profile
+    }
+
+    /// The header's library (what wrote the file), empty when it names none.
+    pub fn library(&self) -> &str {
+        &self.library
+    }
+
+    /// Every metadata record, in file order: through the summary's metadata index when the
+    /// file has one, else by a linear scan of its records (a file cut short: those before the
+    /// cut).
+    pub fn metadata_records(
+        &self,
+    ) -> Result<Vec<(String, MetadataValues)>, ReadError> {
+        if let Some(s) = &self.summary {
+            return s
+                .metadata_indexes
+                .iter()
+                .map(|i| Ok((i.name.clone(), self.metadata_at(i)?)))
+                .collect();
+        }
+        let mut reader = crate::write::RecordReader::open(&self.path)?;
+        let mut out = Vec::new();
+        while let Some(ev) = reader.next_record()? {
+            if let crate::write::RecordEvent::Record(mcap::records::Record::Metadata(m)) = ev {
+                out.push((m.name, m.metadata));
+            }
+        }
+        Ok(out)
     }
 
     /// Whether reads go through the chunk index (otherwise they are a linear scan).
@@ -205,8 +247,8 @@ impl LogFile {
 }
 
 /// The header record (the first after the magic) must be a header whose two strings fill it;
-/// returns its profile.
-fn check_header(file: &mut std::fs::File, size: u64) -> Result<String, String> {
+/// returns its profile and library.
+fn check_header(file: &mut std::fs::File, size: u64) -> Result<(String, String), String> {
     let mut head = [0u8; 9];
     file.seek(SeekFrom::Start(8))
         .and_then(|_| read_up_to(file, &mut head))
@@ -233,8 +275,13 @@ fn check_header(file: &mut std::fs::File, size: u64) -> Result<String, String> {
     if fits != Some(true) {
         return Err("the header record's profile and library do not fill it".into());
     }
-    let n = str_len(0).unwrap_or(0);
-    Ok(String::from_utf8_lossy(body.get(4..4 + n).unwrap_or_default()).into_owned())
+    let text = |at: usize| {
+        let n = str_len(at).unwrap_or(0);
+        String::from_utf8_lossy(body.get(at + 4..at + 4 + n).unwrap_or_default()).into_owned()
+    };
+    let profile = text(0);
+    let library = text(4 + profile.len());
+    Ok((profile, library))
 }
 
 /// Walks the data section's records by their length fields alone (one 9-byte read per record:

@@ -442,6 +442,10 @@ pub struct InfoArgs {
     /// Print JSON instead of a table.
     #[arg(long)]
     pub json: bool,
+    /// Print the metadata records (all, or those named NAME, e.g. `ghlog.pseudolabel`: the
+    /// provenance of a pseudo-label log) instead of the summary.
+    #[arg(long, value_name = "NAME", num_args = 0..=1, default_missing_value = "")]
+    pub metadata: Option<String>,
 }
 
 #[derive(Clone, Copy, ValueEnum)]

@@ -547,3 +547,101 @@ fn info_reports_counts_range_and_image_topics() {
         "{text}"
     );
 }
+
+#[test]
+fn info_shows_the_header_chunks_rates_and_rfc3339_times() {
+    let dir = tempfile::tempdir().unwrap();
+    let spec = LogSpec::new(Family::Ros2, FrameEncoding::Jpeg)
+        .frames(10)
+        .size(40, 30);
+    let log = dir.path().join("r2.mcap");
+    write_log(&log, &spec).unwrap();
+    let o = ghlog(&["info", log.to_str().unwrap(), "--json"]);
+    assert_eq!(code(&o), 0, "{}", stderr(&o));
+    let info: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    let f = &info["files"][0];
+    assert_eq!(f["library"], "ghlog-fixtures");
+    assert_eq!(f["profile"], "");
+    assert!(f["chunks"].as_u64().unwrap() >= 1, "{f}");
+    assert_eq!(f["metadata"], 0);
+    assert_eq!(f["attachments"], 0);
+    let (t0, t9) = (spec.log_time(0), spec.log_time(9));
+    assert_eq!(
+        info["start"].as_str().unwrap(),
+        ghlog_mcap::time::rfc3339(t0)
+    );
+    assert!(info["end"].as_str().unwrap().ends_with('Z'));
+    let rate = info["channels"][0]["rate_hz"].as_f64().unwrap();
+    let want = 9.0 / ((t9 - t0) as f64 / 1e9);
+    assert!((rate - want).abs() < 1e-9, "{rate} vs {want}");
+    let o = ghlog(&["info", log.to_str().unwrap()]);
+    let text = String::from_utf8_lossy(&o.stdout);
+    assert!(
+        text.contains("profile (none), library ghlog-fixtures"),
+        "{text}"
+    );
+    assert!(text.contains(&ghlog_mcap::time::rfc3339(t0)), "{text}");
+    assert!(text.contains(&format!("{want:.2} Hz")), "{text}");
+}
+
+#[test]
+fn info_metadata_prints_the_records_indexed_or_scanned() {
+    let dir = tempfile::tempdir().unwrap();
+    let log = dir.path().join("meta.mcap");
+    let mut w = ghlog_mcap::write::LogWriter::create(&log).unwrap();
+    let kv = |pairs: &[(&str, &str)]| {
+        pairs
+            .iter()
+            .map(|(k, v)| (k.to_string(), v.to_string()))
+            .collect()
+    };
+    w.metadata(
+        "ghlog.pseudolabel",
+        kv(&[("coverage", "0.5"), ("fusion", "\"unanimity\"")]),
+    )
+    .unwrap();
+    w.metadata("calibration", kv(&[("fx", "500")])).unwrap();
+    w.finish().unwrap();
+    let o = ghlog(&["info", log.to_str().unwrap(), "--metadata"]);
+    assert_eq!(code(&o), 0, "{}", stderr(&o));
+    let text = String::from_utf8_lossy(&o.stdout);
+    assert!(
+        text.contains("metadata ghlog.pseudolabel") && text.contains("  coverage: 0.5"),
+        "{text}"
+    );
+    assert!(
+        text.contains("metadata calibration") && text.contains("  fx: 500"),
+        "{text}"
+    );
+    let o = ghlog(&[
+        "info",
+        log.to_str().unwrap(),
+        "--metadata",
+        "calibration",
+        "--json",
+    ]);
+    let records: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(records.as_array().unwrap().len(), 1);
+    assert_eq!(records[0]["values"]["fx"], "500");
+    let o = ghlog(&["info", log.to_str().unwrap(), "--metadata", "nosuch"]);
+    assert_eq!(code(&o), 1);
+    assert!(
+        stderr(&o).contains(
+            "no metadata record named `nosuch` (the log has ghlog.pseudolabel, calibration)"
+        ),
+        "{}",
+        stderr(&o)
+    );
+    // Without its summary (cut before the footer) the records are found by a scan.
+    let bytes = std::fs::read(&log).unwrap();
+    let cut = dir.path().join("cut.mcap");
+    std::fs::write(&cut, &bytes[..bytes.len() - 40]).unwrap();
+    let o = ghlog(&[
+        "info",
+        cut.to_str().unwrap(),
+        "--metadata",
+        "ghlog.pseudolabel",
+    ]);
+    assert_eq!(code(&o), 0, "{}", stderr(&o));
+    assert!(String::from_utf8_lossy(&o.stdout).contains("  coverage: 0.5"));
+}

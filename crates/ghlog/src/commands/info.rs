@@ -1,24 +1,66 @@
 //! `ghlog info`.
 
-use ghlog_extract::info::inspect;
+use anyhow::anyhow;
+use ghlog_extract::info::{inspect, metadata};
 
 use crate::cli::InfoArgs;
 use crate::commands::seconds;
 use crate::{Hinted, Outcome};
 
-pub fn run(args: InfoArgs) -> Result<Outcome, Hinted> {
-    let info = inspect(&args.logs).map_err(|e| {
-        let hint = match &e {
-            ghlog_mcap::ReadError::NotMcap { .. } => {
-                Some("ghlog reads MCAP files; convert ROS 1 `.bag` or ROS 2 `.db3` bags with `mcap convert` first")
-            }
-            _ => None,
-        };
-        match hint {
-            Some(h) => Hinted::with_hint(e, h),
-            None => e.into(),
+fn read_error(e: ghlog_mcap::ReadError) -> Hinted {
+    let hint = match &e {
+        ghlog_mcap::ReadError::NotMcap { .. } => {
+            Some("ghlog reads MCAP files; convert ROS 1 `.bag` or ROS 2 `.db3` bags with `mcap convert` first")
         }
-    })?;
+        _ => None,
+    };
+    match hint {
+        Some(h) => Hinted::with_hint(e, h),
+        None => e.into(),
+    }
+}
+
+/// `ghlog info --metadata [NAME]`.
+fn print_metadata(args: &InfoArgs, name: &str) -> Result<Outcome, Hinted> {
+    let want = (!name.is_empty()).then_some(name);
+    let records = metadata(&args.logs, want).map_err(read_error)?;
+    if records.is_empty() {
+        if let Some(n) = want {
+            let all = metadata(&args.logs, None).map_err(read_error)?;
+            let mut names: Vec<&str> = all.iter().map(|r| r.name.as_str()).collect();
+            names.dedup();
+            return Err(anyhow!(
+                "no metadata record named `{n}` (the log has {})",
+                if names.is_empty() {
+                    "none".to_string()
+                } else {
+                    names.join(", ")
+                }
+            )
+            .into());
+        }
+    }
+    if args.json {
+        outln!("{}", serde_json::to_string_pretty(&records)?);
+        return Ok(Outcome::Ok);
+    }
+    if records.is_empty() {
+        outln!("no metadata records");
+    }
+    for r in &records {
+        outln!("metadata {} ({})", r.name, r.file.display());
+        for (k, v) in &r.values {
+            outln!("  {k}: {v}");
+        }
+    }
+    Ok(Outcome::Ok)
+}
+
+pub fn run(args: InfoArgs) -> Result<Outcome, Hinted> {
+    if let Some(name) = &args.metadata {
+        return print_metadata(&args, name);
+    }
+    let info = inspect(&args.logs).map_err(read_error)?;
     if args.json {
         outln!("{}", serde_json::to_string_pretty(&info)?);
     } else {
@@ -33,15 +75,45 @@ pub fn run(args: InfoArgs) -> Result<Outcome, Hinted> {
                     "no index: scanned"
                 }
             );
+            let or_none = |s: &str| {
+                if s.is_empty() {
+                    "(none)".to_string()
+                } else {
+                    s.to_string()
+                }
+            };
+            outln!(
+                "         profile {}, library {}",
+                or_none(&f.profile),
+                or_none(&f.library)
+            );
+            if let (Some(c), Some(m), Some(a)) = (f.chunks, f.metadata, f.attachments) {
+                let comp: Vec<String> = f.compression.iter().map(|c| or_none(c)).collect();
+                outln!(
+                    "         {c} chunks ({}), {m} metadata records, {a} attachments",
+                    if comp.is_empty() {
+                        "-".to_string()
+                    } else {
+                        comp.join(", ")
+                    }
+                );
+            }
         }
         match (info.start_ns, info.end_ns) {
-            (Some(s), Some(e)) => outln!(
-                "time     {} .. {} ({:.3} s), {} messages",
-                seconds(s),
-                seconds(e),
-                (e - s) as f64 / 1e9,
-                info.message_count
-            ),
+            (Some(s), Some(e)) => {
+                outln!(
+                    "time     {} .. {} ({:.3} s), {} messages",
+                    seconds(s),
+                    seconds(e),
+                    (e - s) as f64 / 1e9,
+                    info.message_count
+                );
+                outln!(
+                    "         {} .. {}",
+                    info.start.as_deref().unwrap_or("?"),
+                    info.end.as_deref().unwrap_or("?")
+                );
+            }
             _ => outln!("time     no messages"),
         }
         let width = info
@@ -52,16 +124,19 @@ pub fn run(args: InfoArgs) -> Result<Outcome, Hinted> {
             .unwrap_or(5)
             .max(5);
         outln!(
-            "\n{:width$}  {:>9}  {:<36} encoding",
+            "\n{:width$}  {:>9}  {:>8}  {:<36} encoding",
             "topic",
             "messages",
+            "rate",
             "schema"
         );
         for c in &info.channels {
             outln!(
-                "{:width$}  {:>9}  {:<36} {}/{}",
+                "{:width$}  {:>9}  {:>8}  {:<36} {}/{}",
                 c.topic,
                 c.message_count,
+                c.rate_hz
+                    .map_or_else(|| "-".to_string(), |r| format!("{r:.2} Hz")),
                 c.schema_name,
                 c.message_encoding,
                 c.schema_encoding
