@@ -29,50 +29,8 @@ pub enum OutputFormat {
     Jpeg,
 }
 
-/// A time bound: seconds from the start of the logs, or an absolute log time.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub enum TimeBound {
-    /// Seconds after the first message of all inputs.
-    Relative(f64),
-    /// Nanoseconds of log time.
-    Absolute(u64),
-}
-
-impl TimeBound {
-    /// Parses `12.5` / `12.5s` (seconds from the start), `1700000000000000000` (an integer of 13
-    /// digits or more: no log lasts 30,000 years, so it is an absolute log time) or
-    /// `1700000000000000000ns`.
-    pub fn parse(s: &str) -> Result<Self, String> {
-        let s = s.trim();
-        if let Some(ns) = s.strip_suffix("ns") {
-            return ns
-                .trim()
-                .parse()
-                .map(TimeBound::Absolute)
-                .map_err(|e| format!("`{s}`: {e}"));
-        }
-        let secs = s.strip_suffix('s').unwrap_or(s);
-        if secs.len() >= 13 && secs.bytes().all(|b| b.is_ascii_digit()) {
-            return secs
-                .parse()
-                .map(TimeBound::Absolute)
-                .map_err(|e| format!("`{s}`: {e}"));
-        }
-        match secs.parse::<f64>() {
-            Ok(v) if v.is_finite() && v >= 0.0 => Ok(TimeBound::Relative(v)),
-            _ => Err(format!(
-                "`{s}` is neither seconds from the log start (e.g. `12.5`) nor nanoseconds of log time (e.g. `1700000000000000000ns`)"
-            )),
-        }
-    }
-
-    fn resolve(self, start: u64) -> u64 {
-        match self {
-            TimeBound::Absolute(ns) => ns,
-            TimeBound::Relative(s) => start.saturating_add((s * 1e9).round() as u64),
-        }
-    }
-}
+use ghlog_mcap::time::rfc3339;
+pub use ghlog_mcap::time::TimeBound;
 
 /// Validated settings of one extraction.
 #[derive(Debug, Clone)]
@@ -124,7 +82,7 @@ pub enum ExtractError {
         topics: Vec<String>,
     },
     /// The time range selects no message.
-    #[error("no message between log times {from} and {to} ns (the logs start at {start} ns); `ghlog info` shows their time range")]
+    #[error("no frames between {} and {} (the logs span {} .. {}); `ghlog info` shows their time range", rfc3339(*.from), if *.to == u64::MAX { "the end".to_string() } else { rfc3339(*.to) }, rfc3339(*.start), rfc3339(*.end))]
     EmptyRange {
         /// First log time asked for.
         from: u64,
@@ -132,6 +90,8 @@ pub enum ExtractError {
         to: u64,
         /// The logs' first log time.
         start: u64,
+        /// The logs' last log time.
+        end: u64,
     },
     /// Topic globs that match no image topic.
     #[error("`--topic {pattern}` matches no image topic; image topics: {}", if .image_topics.is_empty() { "none".to_string() } else { .image_topics.join(", ") })]
@@ -453,6 +413,16 @@ pub fn extract(
     prepare_out_dir(&settings.out, settings.overwrite)?;
 
     let start_ns = set.start_time()?.unwrap_or(0);
+    // The logs' end, read only when a bound counts back from it.
+    let end_of_logs = std::cell::OnceCell::new();
+    let end_ns = || -> Result<u64, ReadError> {
+        if let Some(e) = end_of_logs.get() {
+            return Ok(*e);
+        }
+        let e = set.end_time()?.unwrap_or(start_ns);
+        Ok(*end_of_logs.get_or_init(|| e))
+    };
+    let resolve = |b: Option<TimeBound>| b.map(|b| b.resolve(start_ns, end_ns)).transpose();
     let filter = ReadFilter {
         channels: {
             let globs = globs.clone();
@@ -460,8 +430,8 @@ pub fn extract(
                 globs.is_empty() || globs.iter().any(|(_, m)| m.is_match(&c.topic))
             }))
         },
-        start_ns: settings.start.map(|b| b.resolve(start_ns)),
-        end_ns: settings.end.map(|b| b.resolve(start_ns)),
+        start_ns: resolve(settings.start)?,
+        end_ns: resolve(settings.end)?,
     };
 
     let manifest_path = settings.out.join("manifest.jsonl");
@@ -685,30 +655,20 @@ pub fn extract(
         Ok(())
     })?;
 
-    manifest.into_inner().map_err(|e| ExtractError::Write {
-        path: manifest_tmp.clone(),
-        source: e.into_error(),
-    })?;
-    manifest_guard
-        .publish(settings.overwrite)
-        .map_err(|e| ExtractError::Write {
-            path: manifest_path.clone(),
-            source: std::io::Error::other(e),
-        })?;
-    report.elapsed = started.elapsed();
-    if let Some(e) = read_error {
-        return Err(e.into());
-    }
-    if !any_image_channel && report.frames() == 0 && report.skipped.is_empty() {
-        if !report.warnings.is_empty() {
-            // A cut or damaged log: the warnings say why nothing was read.
-            return Ok(report);
-        }
+    // Nothing read and nothing wrong: the selection is empty. Said before the manifest is
+    // published, so an empty selection leaves no `manifest.jsonl` behind.
+    let nothing = read_error.is_none()
+        && !any_image_channel
+        && report.frames() == 0
+        && report.skipped.is_empty()
+        && report.warnings.is_empty();
+    if nothing {
         if settings.start.is_some() || settings.end.is_some() {
             return Err(ExtractError::EmptyRange {
                 from: filter.start_ns.unwrap_or(start_ns),
                 to: filter.end_ns.unwrap_or(u64::MAX),
                 start: start_ns,
+                end: end_ns()?,
             });
         }
         if globs.is_empty() {
@@ -722,6 +682,20 @@ pub fn extract(
                 image_topics: Vec::new(),
             });
         }
+    }
+    manifest.into_inner().map_err(|e| ExtractError::Write {
+        path: manifest_tmp.clone(),
+        source: e.into_error(),
+    })?;
+    manifest_guard
+        .publish(settings.overwrite)
+        .map_err(|e| ExtractError::Write {
+            path: manifest_path.clone(),
+            source: std::io::Error::other(e),
+        })?;
+    report.elapsed = started.elapsed();
+    if let Some(e) = read_error {
+        return Err(e.into());
     }
     Ok(report)
 }
@@ -762,25 +736,6 @@ fn prepare_out_dir(out: &Path, overwrite: bool) -> Result<(), ExtractError> {
         path: out.to_path_buf(),
         source,
     })
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn time_bounds_parse_both_forms() {
-        assert_eq!(TimeBound::parse("12.5").unwrap(), TimeBound::Relative(12.5));
-        assert_eq!(TimeBound::parse("3s").unwrap(), TimeBound::Relative(3.0));
-        assert_eq!(
-            TimeBound::parse("1700000000000000000").unwrap(),
-            TimeBound::Absolute(1_700_000_000_000_000_000)
-        );
-        assert_eq!(TimeBound::parse("5ns").unwrap(), TimeBound::Absolute(5));
-        assert!(TimeBound::parse("-1").is_err());
-        assert!(TimeBound::parse("soon").is_err());
-        assert_eq!(TimeBound::Relative(1.5).resolve(1_000), 1_500_001_000);
-    }
 }
 
 #[cfg(test)]

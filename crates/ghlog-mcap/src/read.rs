@@ -218,9 +218,7 @@ impl LogFile {
     /// Every metadata record, in file order: through the summary's metadata index when the
     /// file has one, else by a linear scan of its records (a file cut short: those before the
     /// cut).
-    pub fn metadata_records(
-        &self,
-    ) -> Result<Vec<(String, MetadataValues)>, ReadError> {
+    pub fn metadata_records(&self) -> Result<Vec<(String, MetadataValues)>, ReadError> {
         if let Some(s) = &self.summary {
             return s
                 .metadata_indexes
@@ -578,6 +576,32 @@ impl LogSet {
             }
         }
         Ok(start)
+    }
+
+    /// The latest message log time of all files: from the summaries, or for a file without
+    /// one, by reading it through. `None` when no file holds a message.
+    pub fn end_time(&self) -> Result<Option<u64>, ReadError> {
+        let mut end: Option<u64> = None;
+        for (i, f) in self.files.iter().enumerate() {
+            let last = match f.summary.as_ref().and_then(|s| s.stats.as_ref()) {
+                Some(stats) if stats.message_count > 0 => Some(stats.message_end_time),
+                Some(_) => None,
+                None => {
+                    let mut stream = FileStream::new(i, f, ReadFilter::default())?;
+                    let mut last: Option<u64> = None;
+                    while let Some(ev) = stream.next_event()? {
+                        if let ReadEvent::Message(m) = ev {
+                            last = Some(last.map_or(m.log_time, |l| l.max(m.log_time)));
+                        }
+                    }
+                    last
+                }
+            };
+            if let Some(t) = last {
+                end = Some(end.map_or(t, |e: u64| e.max(t)));
+            }
+        }
+        Ok(end)
     }
 
     /// Streams messages of all files merged by log time (ties keep file order).

@@ -471,11 +471,13 @@ pub struct ExtractArgs {
     /// Topics to extract, glob patterns (repeatable); default: every image topic.
     #[arg(long = "topic", value_name = "GLOB")]
     pub topics: Vec<String>,
-    /// First frame time: seconds from the log start (`12.5`) or log time in ns (`1700000000000000000`).
-    #[arg(long)]
+    /// First frame time: seconds from the log start (`12.5`, `1500ms`, `2min`), back from its
+    /// end (`-1s`), epoch seconds (`1700000001.5`), nanoseconds (`1700000000000000000`) or
+    /// RFC 3339 (`2023-11-14T22:13:21Z`).
+    #[arg(long, allow_hyphen_values = true)]
     pub start: Option<String>,
     /// Last frame time (inclusive), same forms as `--start`.
-    #[arg(long)]
+    #[arg(long, allow_hyphen_values = true)]
     pub end: Option<String>,
     /// Keep every N-th frame of each topic.
     #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u32).range(1..))]

@@ -240,6 +240,58 @@ fn time_range_and_subsampling_select_the_right_frames() {
     );
     let out = run("glob", &["--topic", "/camera/*"]);
     assert_eq!(times(&out).len(), 30);
+    // What `ghlog info` prints and what people type: RFC 3339, epoch seconds, units, and
+    // offsets back from the end.
+    let rfc = ghlog_mcap::time::rfc3339(spec.log_time(20));
+    let epoch = format!("{:.1}", spec.log_time(25) as f64 / 1e9);
+    let out = run("rfc", &["--start", &rfc, "--end", &epoch]);
+    assert_eq!(
+        times(&out),
+        (20..=25).map(|i| spec.log_time(i)).collect::<Vec<_>>()
+    );
+    let out = run("units", &["--start", "1500ms", "--end", "-1s"]);
+    assert_eq!(
+        times(&out),
+        (15..=19).map(|i| spec.log_time(i)).collect::<Vec<_>>()
+    );
+    let out = run("last", &["--start", "-0.25s"]);
+    assert_eq!(
+        times(&out),
+        (27..30).map(|i| spec.log_time(i)).collect::<Vec<_>>()
+    );
+    // An empty selection says what it asked for and what the log spans, and leaves no
+    // manifest behind.
+    let empty = dir.path().join("empty");
+    let o = ghlog(&[
+        "extract",
+        log,
+        "-o",
+        empty.to_str().unwrap(),
+        "--start",
+        "1h",
+    ]);
+    assert_eq!(code(&o), 1, "{}", stderr(&o));
+    let span = format!(
+        "(the logs span {} .. {})",
+        ghlog_mcap::time::rfc3339(spec.log_time(0)),
+        ghlog_mcap::time::rfc3339(spec.log_time(29))
+    );
+    assert!(
+        stderr(&o).contains("no frames between") && stderr(&o).contains(&span),
+        "{}",
+        stderr(&o)
+    );
+    assert!(!empty.join("manifest.jsonl").exists());
+    let o = ghlog(&[
+        "extract",
+        log,
+        "-o",
+        empty.to_str().unwrap(),
+        "--start",
+        "soon",
+    ]);
+    assert_eq!(code(&o), 2, "{}", stderr(&o));
+    assert!(stderr(&o).contains("RFC 3339"), "{}", stderr(&o));
 }
 
 #[test]
