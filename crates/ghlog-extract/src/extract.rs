@@ -4,7 +4,6 @@ use std::borrow::Cow;
 use std::collections::{BTreeMap, HashMap, HashSet};
 use std::io::Write as _;
 use std::path::{Path, PathBuf};
-use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{mpsc, Arc};
 use std::time::{Duration, Instant};
 
@@ -165,14 +164,7 @@ impl ExtractReport {
     }
 }
 
-/// Progress counters the caller can poll (for a progress bar).
-#[derive(Debug, Default)]
-pub struct Progress {
-    /// Frames written so far.
-    pub frames: AtomicU64,
-    /// Frames expected, when the summaries tell (0 = unknown).
-    pub expected: AtomicU64,
-}
+pub use ghlog_mcap::progress::Progress;
 
 struct Job {
     message: LogMessage,
@@ -409,7 +401,7 @@ pub fn extract(
         report.unreadable_topics.sort();
         report.unreadable_topics.dedup();
     }
-    progress.expected.store(expected, Ordering::Relaxed);
+    progress.expect(expected);
     prepare_out_dir(&settings.out, settings.overwrite)?;
 
     let start_ns = set.start_time()?.unwrap_or(0);
@@ -636,7 +628,7 @@ pub fn extract(
                         })?;
                         *report.written.entry(topic).or_default() += 1;
                         report.bytes_written += n;
-                        progress.frames.fetch_add(1, Ordering::Relaxed);
+                        progress.tick();
                     }
                     Outcome::Skipped(reason) => {
                         *report.skipped.entry(topic.clone()).or_default() += 1;

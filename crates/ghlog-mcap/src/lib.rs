@@ -27,6 +27,7 @@ pub mod digest;
 pub mod frame;
 pub mod image_msg;
 pub mod output;
+pub mod progress;
 pub mod protobuf;
 pub mod read;
 pub mod ros1;

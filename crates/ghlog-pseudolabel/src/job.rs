@@ -12,6 +12,7 @@ use ghlog_infer::config::ModelsConfig;
 use ghlog_infer::runtime::{init_runtime, SourceModel};
 use ghlog_mcap::digest::sha256_file;
 use ghlog_mcap::image_msg::{classify, Family};
+use ghlog_mcap::progress::Progress;
 use ghlog_mcap::write::{LogWriter, RecordReader};
 use ghlog_mcap::ReadError;
 
@@ -64,6 +65,15 @@ pub fn check_models(settings: &PseudolabelSettings) -> Result<(), PseudolabelErr
 
 /// Runs the job.
 pub fn run(settings: &PseudolabelSettings) -> Result<PseudolabelReport, PseudolabelError> {
+    run_with_progress(settings, &Progress::default())
+}
+
+/// [`run`], counting the frames labelled into `progress` (and the frames expected, when the
+/// input's summary tells).
+pub fn run_with_progress(
+    settings: &PseudolabelSettings,
+    progress: &Progress,
+) -> Result<PseudolabelReport, PseudolabelError> {
     let started = Instant::now();
     // Everything that can be checked before a frame is read, is.
     let config = match &settings.config {
@@ -110,20 +120,32 @@ pub fn run(settings: &PseudolabelSettings) -> Result<PseudolabelReport, Pseudola
     {
         let set = ghlog_mcap::read::LogSet::open(std::slice::from_ref(&settings.input))?;
         if set.all_summarized() {
-            let any = set.summary_channels().iter().any(|(_, c)| {
-                let image = c
-                    .schema
-                    .as_ref()
-                    .and_then(|s| classify(&c.message_encoding, &s.name, &s.encoding))
-                    .is_some();
-                let selected = if globs.is_empty() {
-                    !ghlog_mcap::write::is_label_topic(&c.topic)
-                } else {
-                    globs.iter().any(|g| g.is_match(&c.topic))
-                };
-                image && selected
-            });
-            if !any {
+            let cameras: Vec<_> = set
+                .summary_channels()
+                .into_iter()
+                .filter(|(_, c)| {
+                    let image = c
+                        .schema
+                        .as_ref()
+                        .and_then(|s| classify(&c.message_encoding, &s.name, &s.encoding))
+                        .is_some();
+                    let selected = if globs.is_empty() {
+                        !ghlog_mcap::write::is_label_topic(&c.topic)
+                    } else {
+                        globs.iter().any(|g| g.is_match(&c.topic))
+                    };
+                    image && selected
+                })
+                .collect();
+            let expected: u64 = cameras
+                .iter()
+                .filter_map(|(i, c)| {
+                    let stats = set.files().get(*i)?.summary()?.stats.as_ref()?;
+                    stats.channel_message_counts.get(&c.id).copied()
+                })
+                .sum();
+            progress.expect(expected);
+            if cameras.is_empty() {
                 return Err(PseudolabelError::NoImageTopic {
                     path: settings.input.clone(),
                     selected: settings.topics.clone(),
@@ -234,6 +256,7 @@ pub fn run(settings: &PseudolabelSettings) -> Result<PseudolabelReport, Pseudola
                 let mut labels =
                     LabelWriter::new(writer, &lab_rx, settings, sources_ref, report, cache);
                 labels.input_topics.extend(input_topics);
+                labels.progress = Some(progress);
                 copy_and_label(reader, dec_tx, globs, &mut labels)
             })
             .join()

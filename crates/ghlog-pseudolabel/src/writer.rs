@@ -46,6 +46,8 @@ pub(crate) struct LabelWriter<'a> {
     pub(crate) input_topics: std::collections::HashSet<String>,
     /// Label bases of the selected cameras.
     pub(crate) camera_bases: std::collections::HashSet<String>,
+    /// Frames labelled (written or resumed), for the caller's progress display.
+    pub(crate) progress: Option<&'a ghlog_mcap::progress::Progress>,
 }
 
 impl<'a> LabelWriter<'a> {
@@ -68,6 +70,7 @@ impl<'a> LabelWriter<'a> {
             channels: HashMap::new(),
             input_topics: Default::default(),
             camera_bases: Default::default(),
+            progress: None,
         }
     }
 
@@ -187,6 +190,9 @@ impl<'a> LabelWriter<'a> {
             self.report.pixel_counts[usize::from(l).min(n)] += 1;
         }
         *self.report.frames.entry(topic.to_string()).or_default() += 1;
+        if let Some(p) = self.progress {
+            p.tick();
+        }
     }
 
     /// Writes a frame's label messages as a killed run wrote them, and counts them.

@@ -14,6 +14,9 @@ pub struct Cli {
     /// decoding; a larger frame is skipped with a warning). Default 64 million.
     #[arg(long, global = true, value_name = "N", default_value_t = ghlog_mcap::frame::DEFAULT_MAX_PIXELS)]
     pub max_pixels: u64,
+    /// No progress display (errors and warnings still print).
+    #[arg(short, long, global = true)]
+    pub quiet: bool,
 }
 
 #[derive(Subcommand)]

@@ -6,6 +6,7 @@
 mod output;
 mod cli;
 mod commands;
+mod progress;
 
 use std::process::ExitCode;
 
@@ -88,6 +89,7 @@ impl Hinted {
 fn main() -> ExitCode {
     let args = cli::Cli::parse();
     ghlog_mcap::frame::set_max_pixels(args.max_pixels);
+    progress::set_quiet(args.quiet);
     let result = match args.command {
         cli::Command::Info(a) => commands::info::run(a),
         cli::Command::Extract(a) => commands::extract::run(a),

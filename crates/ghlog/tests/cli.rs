@@ -697,3 +697,34 @@ fn info_metadata_prints_the_records_indexed_or_scanned() {
     assert_eq!(code(&o), 0, "{}", stderr(&o));
     assert!(String::from_utf8_lossy(&o.stdout).contains("  coverage: 0.5"));
 }
+
+#[test]
+fn long_commands_print_progress_lines_off_a_terminal_and_none_with_quiet() {
+    let dir = tempfile::tempdir().unwrap();
+    let (log, _) = jpeg_log(dir.path(), 30);
+    let run = |out: &str, quiet: bool| -> String {
+        let mut cmd = Command::new(env!("CARGO_BIN_EXE_ghlog"));
+        cmd.args(["extract", log.to_str().unwrap(), "-o"])
+            .arg(dir.path().join(out))
+            .args(["--format", "png"])
+            .env("GHLOG_PROGRESS_EVERY", "0.000001");
+        if quiet {
+            cmd.arg("--quiet");
+        }
+        let o = cmd.output().unwrap();
+        assert_eq!(code(&o), 0, "{}", stderr(&o));
+        stderr(&o)
+    };
+    // stderr is a pipe here: plain lines with the count, the total from the summary, the rate.
+    let text = run("a", false);
+    let line = text
+        .lines()
+        .find(|l| l.starts_with("extract: ") && l.contains("/30 frames,"))
+        .unwrap_or_else(|| panic!("no progress line with the total in {text}"));
+    assert!(
+        line.contains("frames/s") && line.ends_with(" left"),
+        "{line}"
+    );
+    let text = run("b", true);
+    assert!(!text.contains("extract: "), "{text}");
+}

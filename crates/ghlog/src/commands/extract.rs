@@ -1,8 +1,6 @@
 //! `ghlog extract`.
 
-use std::sync::atomic::Ordering;
 use std::sync::Arc;
-use std::time::Duration;
 
 use ghlog_extract::extract::{
     extract, ExtractError, ExtractSettings, OutputFormat, Progress, TimeBound,
@@ -88,31 +86,9 @@ pub fn run(args: ExtractArgs) -> Result<Outcome, Hinted> {
 
 fn execute(settings: &ExtractSettings, json: bool) -> Result<(Outcome, serde_json::Value), Hinted> {
     let progress = Arc::new(Progress::default());
-    let bar =
-        indicatif::ProgressBar::with_draw_target(None, indicatif::ProgressDrawTarget::stderr());
-    bar.set_style(
-        indicatif::ProgressStyle::with_template(
-            "{spinner} {pos}/{len} frames  {per_sec}  eta {eta}",
-        )
-        .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
-    );
-    let ticker = {
-        let (progress, bar) = (progress.clone(), bar.clone());
-        std::thread::spawn(move || loop {
-            let expected = progress.expected.load(Ordering::Relaxed);
-            if expected > 0 {
-                bar.set_length(expected);
-            }
-            bar.set_position(progress.frames.load(Ordering::Relaxed));
-            if bar.is_finished() {
-                return;
-            }
-            std::thread::sleep(Duration::from_millis(100));
-        })
-    };
+    let meter = crate::progress::Meter::start("extract", progress.clone());
     let result = extract(settings, &progress);
-    bar.finish_and_clear();
-    let _ = ticker.join();
+    meter.finish();
     let report = result.map_err(|e| {
         let failure = e.failure();
         match e {

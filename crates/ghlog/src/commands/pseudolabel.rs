@@ -3,7 +3,7 @@
 use ghlog_fuse::Fusion;
 use ghlog_infer::runtime::Device;
 use ghlog_mcap::image_msg::Family;
-use ghlog_pseudolabel::job::{run as run_job, PseudolabelError, PseudolabelSettings};
+use ghlog_pseudolabel::job::{run_with_progress as run_job, PseudolabelError, PseudolabelSettings};
 
 use std::path::PathBuf;
 
@@ -143,7 +143,16 @@ pub fn execute(
     settings: &PseudolabelSettings,
     json: bool,
 ) -> Result<(Outcome, ghlog_pseudolabel::job::PseudolabelReport), Hinted> {
-    let report = run_job(settings).map_err(hint)?;
+    let progress = std::sync::Arc::new(ghlog_mcap::progress::Progress::default());
+    let what = if settings.label_name == "segmentation" {
+        "segment"
+    } else {
+        "pseudolabel"
+    };
+    let meter = crate::progress::Meter::start(what, progress.clone());
+    let result = run_job(settings, &progress);
+    meter.finish();
+    let report = result.map_err(hint)?;
     if json {
         outln!("{}", serde_json::to_string_pretty(&report)?);
     }

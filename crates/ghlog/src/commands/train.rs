@@ -272,7 +272,7 @@ pub fn run(args: TrainArgs) -> Result<Outcome, Hinted> {
             loss,
         } => {
             // At most every 10 s, and never for the last step (the epoch line follows).
-            if *step < *steps && last_step.elapsed() >= STEP_EVERY {
+            if *step < *steps && last_step.elapsed() >= STEP_EVERY && !crate::progress::quiet() {
                 last_step = Instant::now();
                 let rate = *images as f64 / seconds.max(1e-9);
                 let eta = seconds / *step as f64 * (*steps - *step) as f64;
