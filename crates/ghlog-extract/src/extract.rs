@@ -28,6 +28,7 @@ pub enum OutputFormat {
     Jpeg,
 }
 
+use ghlog_mcap::select::{FrameSelection, Selector, Verdict};
 use ghlog_mcap::time::rfc3339;
 pub use ghlog_mcap::time::TimeBound;
 
@@ -173,11 +174,9 @@ struct Job {
     slug: String,
 }
 
-/// Per-topic subsampling state.
+/// Per-topic state: the file names taken.
 #[derive(Default)]
 struct TopicState {
-    seen: u64,
-    last_kept: Option<u64>,
     names: HashSet<String>,
 }
 
@@ -414,7 +413,14 @@ pub fn extract(
         let e = set.end_time()?.unwrap_or(start_ns);
         Ok(*end_of_logs.get_or_init(|| e))
     };
-    let resolve = |b: Option<TimeBound>| b.map(|b| b.resolve(start_ns, end_ns)).transpose();
+    let selection = FrameSelection {
+        start: settings.start,
+        end: settings.end,
+        every: settings.every,
+        hz: settings.hz,
+    }
+    .resolve(start_ns, end_ns)?;
+    let mut selector = Selector::new(selection);
     let filter = ReadFilter {
         channels: {
             let globs = globs.clone();
@@ -422,8 +428,8 @@ pub fn extract(
                 globs.is_empty() || globs.iter().any(|(_, m)| m.is_match(&c.topic))
             }))
         },
-        start_ns: resolve(settings.start)?,
-        end_ns: resolve(settings.end)?,
+        start_ns: selection.start_ns,
+        end_ns: selection.end_ns,
     };
 
     let manifest_path = settings.out.join("manifest.jsonl");
@@ -527,23 +533,10 @@ pub fn extract(
                 report.bytes_read += message.data.len() as u64;
                 let topic = message.channel.topic.clone();
                 let state = states.entry(topic.clone()).or_default();
-                if let Some(hz) = settings.hz {
-                    // A 5% tolerance keeps jittery stamps from dropping every other frame.
-                    let period = 1e9 / hz;
-                    if let Some(last) = state.last_kept {
-                        if ((message.log_time.saturating_sub(last)) as f64) < period * 0.95 {
-                            report.subsampled += 1;
-                            continue;
-                        }
-                    }
-                }
-                let index = state.seen;
-                state.seen += 1;
-                if !index.is_multiple_of(u64::from(settings.every.max(1))) {
+                if selector.judge(&topic, message.log_time) != Verdict::Keep {
                     report.subsampled += 1;
                     continue;
                 }
-                state.last_kept = Some(message.log_time);
                 let slug = match topic_dirs.get(&topic) {
                     Some(s) => s.clone(),
                     None => {

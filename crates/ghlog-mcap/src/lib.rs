@@ -33,6 +33,7 @@ pub mod read;
 pub mod ros1;
 pub mod scan;
 pub mod schemas;
+pub mod select;
 pub mod time;
 pub mod write;
 

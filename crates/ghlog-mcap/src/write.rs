@@ -93,11 +93,17 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
 /// largest first: those whose writer is gone (their lock is free), never a file another run is
 /// still writing.
 pub fn partials_of(dest: &Path, tag: &str) -> Vec<PathBuf> {
+    partials_tagged(dest, &format!("{tag}."))
+}
+
+/// [`partials_of`] for every job whose tag starts with `tag_prefix` (the same job with other
+/// options, when a tag is made of parts).
+pub fn partials_tagged(dest: &Path, tag_prefix: &str) -> Vec<PathBuf> {
     let name = dest
         .file_name()
         .map(|n| n.to_string_lossy().into_owned())
         .unwrap_or_default();
-    let prefix = format!(".{name}.{tag}.");
+    let prefix = format!(".{name}.{tag_prefix}");
     let dir = match dest.parent() {
         Some(d) if !d.as_os_str().is_empty() => d.to_path_buf(),
         _ => PathBuf::from("."),
@@ -107,7 +113,8 @@ pub fn partials_of(dest: &Path, tag: &str) -> Vec<PathBuf> {
             rd.filter_map(|e| e.ok())
                 .filter_map(|e| {
                     let n = e.file_name().to_string_lossy().into_owned();
-                    let pid = n.strip_prefix(&prefix)?.strip_suffix(".tmp")?.to_string();
+                    let rest = n.strip_prefix(&prefix)?.strip_suffix(".tmp")?;
+                    let pid = rest.rsplit('.').next()?.to_string();
                     if pid.parse::<u32>().ok()? == std::process::id() {
                         return None;
                     }

@@ -47,6 +47,9 @@ pub enum PseudolabelError {
         /// Their label base.
         base: String,
     },
+    /// `resume` where the interrupted run labelled another frame selection.
+    #[error("`--resume`: the interrupted run of `{}` labelled another frame selection (`--start`, `--end`, `--every`, `--hz`); resume it with the same options, or run without `--resume` to start afresh", .0.display())]
+    ResumeSelection(PathBuf),
     /// `resume` and `export` together (the export needs every frame decoded again).
     #[error("`--resume` cannot be combined with `--export`: the export needs every frame decoded, so nothing could be resumed")]
     ResumeWithExport,

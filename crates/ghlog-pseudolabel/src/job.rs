@@ -117,7 +117,8 @@ pub fn run_with_progress(
         })
         .collect::<Result<_, _>>()?;
     // The selection must hold an image topic; with a summary this is known before reading.
-    {
+    // The frame selection's bounds resolve against the log's own times.
+    let selection = {
         let set = ghlog_mcap::read::LogSet::open(std::slice::from_ref(&settings.input))?;
         if set.all_summarized() {
             let cameras: Vec<_> = set
@@ -152,7 +153,11 @@ pub fn run_with_progress(
                 });
             }
         }
-    }
+        let start = set.start_time()?.unwrap_or(0);
+        settings
+            .selection
+            .resolve(start, || set.end_time().map(|e| e.unwrap_or(start)))?
+    };
     init_runtime(settings.ort_lib.as_deref(), settings.threads)?;
     let mut models = Vec::with_capacity(sources.len());
     for s in &sources {
@@ -177,7 +182,11 @@ pub fn run_with_progress(
     }
 
     let n_targets = config.target_classes.len();
-    let tag = job_tag(settings, &config, &hashes)?;
+    let job = job_tag(settings, &config, &hashes, &selection)?;
+    if settings.resume {
+        job.check_resume(&settings.output)?;
+    }
+    let tag = job.full();
     let (mut cache, partials) = if settings.resume {
         load_partial(settings, &tag, &sources)
     } else {
@@ -257,6 +266,7 @@ pub fn run_with_progress(
                     LabelWriter::new(writer, &lab_rx, settings, sources_ref, report, cache);
                 labels.input_topics.extend(input_topics);
                 labels.progress = Some(progress);
+                labels.selector = Some(ghlog_mcap::select::Selector::new(selection));
                 copy_and_label(reader, dec_tx, globs, &mut labels)
             })
             .join()
@@ -323,6 +333,17 @@ pub fn run_with_progress(
         serde_json::to_string(&report.frames).unwrap_or_default(),
     );
     meta.insert("skipped_frames".into(), report.skipped.len().to_string());
+    if !selection.is_all() {
+        report.selection = Some(selection);
+        meta.insert(
+            "selection".into(),
+            serde_json::to_string(&selection).unwrap_or_default(),
+        );
+        meta.insert(
+            "unselected_frames".into(),
+            report.unselected_frames.to_string(),
+        );
+    }
     writer.metadata(&format!("ghlog.{}", settings.label_name), meta)?;
     report.output = writer.finish()?;
     // What a killed run left is now part of a complete output.

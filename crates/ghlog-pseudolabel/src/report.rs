@@ -21,6 +21,11 @@ pub struct SkippedFrame {
 pub struct PseudolabelReport {
     /// Frames labelled per camera topic.
     pub frames: BTreeMap<String, u64>,
+    /// The frame selection that ran (time bounds as log times), when frames were selected.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub selection: Option<ghlog_mcap::select::ResolvedSelection>,
+    /// Camera frames the selection left out (copied without labels).
+    pub unselected_frames: u64,
     /// Frames that could not be decoded (camera message still copied, no label).
     pub skipped: Vec<SkippedFrame>,
     /// Fused label pixels per target class, then unlabelled (last).

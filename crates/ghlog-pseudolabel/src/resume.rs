@@ -8,6 +8,7 @@ use std::path::{Path, PathBuf};
 use ghlog_infer::config::{ModelsConfig, Source};
 use ghlog_mcap::digest::sha256_file;
 use ghlog_mcap::image_msg::Family;
+use ghlog_mcap::select::ResolvedSelection;
 use ghlog_mcap::write::{RecordEvent, RecordReader};
 use ghlog_mcap::ReadError;
 use mcap::records::Record;
@@ -142,7 +143,8 @@ impl Partial {
 }
 
 /// A digest of everything but the input that decides a run's output (the models config, the
-/// model files' contents, fusion and its options, label family, topics, batch, device, version):
+/// model files' contents, fusion and its options, label family, topics, frame selection, batch,
+/// device, version):
 /// a sharded run's result record carries it, and a record of another job does not count as done.
 pub fn job_digest(settings: &PseudolabelSettings) -> Result<String, PseudolabelError> {
     let config = match &settings.config {
@@ -158,7 +160,11 @@ pub fn job_digest(settings: &PseudolabelSettings) -> Result<String, PseudolabelE
         })?;
         hashes.insert(s.name.clone(), h);
     }
-    let key = job_key(settings, &config, &hashes);
+    // The frame selection as given (each log resolves it against its own times).
+    let key = serde_json::json!({
+        "job": job_key(settings, &config, &hashes),
+        "selection": format!("{:?}", settings.selection),
+    });
     Ok(format!(
         "{:x}",
         sha2::Sha256::digest(key.to_string().as_bytes())
@@ -192,7 +198,8 @@ pub(crate) fn job_tag(
     settings: &PseudolabelSettings,
     config: &ModelsConfig,
     hashes: &BTreeMap<String, String>,
-) -> Result<String, PseudolabelError> {
+    selection: &ResolvedSelection,
+) -> Result<JobTag, PseudolabelError> {
     // The input by its content: a log replaced by another of the same path and size is
     // another job.
     let input = sha256_file(&settings.input).map_err(|source| ReadError::Io {
@@ -203,8 +210,42 @@ pub(crate) fn job_tag(
         "input_sha256": input,
         "job": job_key(settings, config, hashes),
     });
-    let digest = sha2::Sha256::digest(key.to_string().as_bytes());
-    Ok(digest.iter().take(8).map(|b| format!("{b:02x}")).collect())
+    let hex = |bytes: &[u8], n: usize| -> String {
+        bytes.iter().take(n).map(|b| format!("{b:02x}")).collect()
+    };
+    let job = hex(&sha2::Sha256::digest(key.to_string().as_bytes()), 8);
+    let sel = serde_json::to_string(selection).unwrap_or_default();
+    let sel = hex(&sha2::Sha256::digest(sel.as_bytes()), 4);
+    Ok(JobTag {
+        job,
+        selection: sel,
+    })
+}
+
+/// The name of a job's partial outputs: the job (input, models, options) and its frame
+/// selection, so that a resumed run can tell "another job" (start afresh) from "this job on
+/// other frames" (refused).
+#[derive(Debug, Clone)]
+pub(crate) struct JobTag {
+    pub(crate) job: String,
+    pub(crate) selection: String,
+}
+
+impl JobTag {
+    /// The whole tag.
+    pub(crate) fn full(&self) -> String {
+        format!("{}-{}", self.job, self.selection)
+    }
+
+    /// With `--resume`: an error when the only partials of this job are of another selection.
+    pub(crate) fn check_resume(&self, output: &Path) -> Result<(), PseudolabelError> {
+        let same = ghlog_mcap::write::partials_of(output, &self.full());
+        let any = ghlog_mcap::write::partials_tagged(output, &format!("{}-", self.job));
+        if same.is_empty() && !any.is_empty() {
+            return Err(PseudolabelError::ResumeSelection(output.to_path_buf()));
+        }
+        Ok(())
+    }
 }
 
 /// The largest readable partial output of this job that holds complete frames, and every

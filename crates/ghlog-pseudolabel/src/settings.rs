@@ -49,4 +49,7 @@ pub struct PseudolabelSettings {
     /// an uninterrupted run writes. Not with `export` (the frames would have to be decoded
     /// anyway).
     pub resume: bool,
+    /// Which camera frames to label (time range, rate cap, every N-th; `extract`'s options);
+    /// the others are copied unchanged, without labels.
+    pub selection: ghlog_mcap::select::FrameSelection,
 }

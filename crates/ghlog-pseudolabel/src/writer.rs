@@ -48,6 +48,8 @@ pub(crate) struct LabelWriter<'a> {
     pub(crate) camera_bases: std::collections::HashSet<String>,
     /// Frames labelled (written or resumed), for the caller's progress display.
     pub(crate) progress: Option<&'a ghlog_mcap::progress::Progress>,
+    /// Which camera frames get labels.
+    pub(crate) selector: Option<ghlog_mcap::select::Selector>,
 }
 
 impl<'a> LabelWriter<'a> {
@@ -71,6 +73,7 @@ impl<'a> LabelWriter<'a> {
             input_topics: Default::default(),
             camera_bases: Default::default(),
             progress: None,
+            selector: None,
         }
     }
 
@@ -324,6 +327,14 @@ pub(crate) fn copy_and_label(
         w.out.copy(&record)?;
         if let Record::Message { header, data } = record {
             if let Some((topic, schema)) = cameras.get(&header.channel_id) {
+                let taken = w.selector.as_mut().is_none_or(|s| {
+                    s.judge(topic, header.log_time) == ghlog_mcap::select::Verdict::Keep
+                });
+                if !taken {
+                    // Copied above, unchanged; no labels.
+                    w.report.unselected_frames += 1;
+                    continue;
+                }
                 let family = w.settings.encoding.unwrap_or(schema.family);
                 let key = (label_base(topic).to_string(), header.log_time, seq as u32);
                 if w.cache.keys.contains(&key) {

@@ -298,9 +298,31 @@ pub enum DeviceArg {
     Cuda,
 }
 
+/// Which frames of the logs a command takes: the same options, with the same meaning, for
+/// `extract`, `pseudolabel` and `segment`.
+#[derive(Args)]
+pub struct SelectionArgs {
+    /// First frame time: seconds from the log start (`12.5`, `1500ms`, `2min`), back from its
+    /// end (`-1s`), epoch seconds (`1700000001.5`), nanoseconds (`1700000000000000000`) or
+    /// RFC 3339 (`2023-11-14T22:13:21Z`).
+    #[arg(long, allow_hyphen_values = true)]
+    pub start: Option<String>,
+    /// Last frame time (inclusive), same forms as `--start`.
+    #[arg(long, allow_hyphen_values = true)]
+    pub end: Option<String>,
+    /// Take every N-th frame of each topic (after `--hz`).
+    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u32).range(1..))]
+    pub every: u32,
+    /// Take at most F frames per second of each topic.
+    #[arg(long)]
+    pub hz: Option<f64>,
+}
+
 /// The pipeline's options, shared by `pseudolabel` and `segment`.
 #[derive(Args)]
 pub struct PipelineArgs {
+    #[command(flatten)]
+    pub select: SelectionArgs,
     /// Message family of the label channels (default: the camera's).
     #[arg(long, value_enum)]
     pub encoding: Option<EncodingArg>,
@@ -474,20 +496,8 @@ pub struct ExtractArgs {
     /// Topics to extract, glob patterns (repeatable); default: every image topic.
     #[arg(long = "topic", value_name = "GLOB")]
     pub topics: Vec<String>,
-    /// First frame time: seconds from the log start (`12.5`, `1500ms`, `2min`), back from its
-    /// end (`-1s`), epoch seconds (`1700000001.5`), nanoseconds (`1700000000000000000`) or
-    /// RFC 3339 (`2023-11-14T22:13:21Z`).
-    #[arg(long, allow_hyphen_values = true)]
-    pub start: Option<String>,
-    /// Last frame time (inclusive), same forms as `--start`.
-    #[arg(long, allow_hyphen_values = true)]
-    pub end: Option<String>,
-    /// Keep every N-th frame of each topic.
-    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u32).range(1..))]
-    pub every: u32,
-    /// Keep at most F frames per second of each topic.
-    #[arg(long)]
-    pub hz: Option<f64>,
+    #[command(flatten)]
+    pub select: SelectionArgs,
     /// Output format.
     #[arg(long, value_enum, default_value_t = FormatArg::Keep)]
     pub format: FormatArg,

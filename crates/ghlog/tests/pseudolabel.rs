@@ -766,3 +766,176 @@ fn ros2_tools_read_the_output_of_a_rosbag2_log() {
         assert!(text.contains(says), "{encoding}: {text}");
     }
 }
+
+/// The log times of the frames under `topic` glob in `log`, as `ghlog extract` writes them.
+fn extracted_times(log: &Path, dir: &Path, extra: &[&str]) -> Vec<u64> {
+    let _ = std::fs::remove_dir_all(dir);
+    let mut args = vec![
+        "extract",
+        log.to_str().unwrap(),
+        "-o",
+        dir.to_str().unwrap(),
+    ];
+    args.extend_from_slice(extra);
+    ok(&ghlog(&args));
+    let text = std::fs::read_to_string(dir.join("manifest.jsonl")).unwrap();
+    let mut times: Vec<u64> = text
+        .lines()
+        .map(|l| {
+            let v: serde_json::Value = serde_json::from_str(l).unwrap();
+            v["log_time_ns"].as_u64().unwrap()
+        })
+        .collect();
+    times.sort_unstable();
+    times
+}
+
+#[test]
+fn frame_selection_labels_exactly_what_extract_selects() {
+    if !runtime_available() {
+        return;
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let (log, models, spec) = setup(dir.path(), Family::Ros2, FrameEncoding::Jpeg, 30);
+    for (name, sel) in [
+        ("range", vec!["--start", "1.0", "--end", "2s"]),
+        ("every", vec!["--every", "3"]),
+        ("hz", vec!["--hz", "4"]),
+        ("tail", vec!["--start", "-1s", "--every", "2"]),
+    ] {
+        let want = extracted_times(&log, &dir.path().join(format!("x-{name}")), &sel);
+        assert!(!want.is_empty() && want.len() < 30, "{name}: {want:?}");
+        let out = dir.path().join(format!("{name}.mcap"));
+        let mut args = vec![
+            "pseudolabel",
+            log.to_str().unwrap(),
+            "--models",
+            models.to_str().unwrap(),
+            "-o",
+            out.to_str().unwrap(),
+            "--json",
+        ];
+        args.extend_from_slice(&sel);
+        let o = ghlog(&args);
+        ok(&o);
+        let report: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+        // Labelled: the frames extract selects, at the same log times.
+        let labelled = extracted_times(
+            &out,
+            &dir.path().join(format!("l-{name}")),
+            &["--topic", "*/pseudolabel"],
+        );
+        assert_eq!(labelled, want, "{name}");
+        assert_eq!(report["unselected_frames"], 30 - want.len(), "{name}");
+        assert!(report["selection"].is_object(), "{name}: {report}");
+        // Every camera frame is still in the output, unchanged.
+        let cams = extracted_times(
+            &out,
+            &dir.path().join(format!("c-{name}")),
+            &["--topic", "/camera/image_raw/compressed"],
+        );
+        assert_eq!(cams, (0..30).map(|i| spec.log_time(i)).collect::<Vec<_>>());
+        // The provenance names the selection.
+        let meta = ghlog(&[
+            "info",
+            out.to_str().unwrap(),
+            "--metadata",
+            "ghlog.pseudolabel",
+        ]);
+        let text = String::from_utf8_lossy(&meta.stdout);
+        assert!(
+            text.contains("selection: {") && text.contains("unselected_frames:"),
+            "{text}"
+        );
+    }
+}
+
+#[test]
+fn a_resume_with_another_frame_selection_is_refused() {
+    if !runtime_available() {
+        return;
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let models = write_test_models(&dir.path().join("models")).unwrap();
+    let spec = LogSpec::new(Family::Ros2, FrameEncoding::Png)
+        .frames(240)
+        .size(320, 240);
+    let log = dir.path().join("long.mcap");
+    write_log(&log, &spec).unwrap();
+    let out = dir.path().join("long.pseudo.mcap");
+    let args = |extra: &[&str]| -> Vec<String> {
+        let mut a: Vec<String> = [
+            "pseudolabel",
+            log.to_str().unwrap(),
+            "--models",
+            models.to_str().unwrap(),
+            "-o",
+            out.to_str().unwrap(),
+        ]
+        .iter()
+        .map(|s| s.to_string())
+        .collect();
+        a.extend(extra.iter().map(|s| s.to_string()));
+        a
+    };
+    let mut child = Command::new(env!("CARGO_BIN_EXE_ghlog"))
+        .args(args(&["--every", "2"]))
+        .current_dir(workspace())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    // Killed once its partial output holds half the log (labels of about 60 frames).
+    let log_size = std::fs::metadata(&log).unwrap().len();
+    let writing = || {
+        std::fs::read_dir(dir.path()).unwrap().any(|e| {
+            let e = e.unwrap();
+            let n = e.file_name().to_string_lossy().into_owned();
+            n.starts_with(".long.pseudo.mcap.")
+                && n.ends_with(".tmp")
+                && e.metadata().is_ok_and(|m| m.len() >= log_size / 2)
+        })
+    };
+    let start = std::time::Instant::now();
+    while !writing() && start.elapsed() < std::time::Duration::from_secs(60) {
+        std::thread::sleep(std::time::Duration::from_millis(5));
+    }
+    assert!(writing(), "the run wrote half the log within 60 s");
+    assert!(
+        child.try_wait().unwrap().is_none(),
+        "finished before the kill"
+    );
+    child.kill().unwrap();
+    child.wait().unwrap();
+    // Other frames: refused, naming the options.
+    let run = |a: Vec<String>| {
+        let a: Vec<&str> = a.iter().map(String::as_str).collect();
+        ghlog(&a)
+    };
+    let o = run(args(&["--every", "3", "--resume"]));
+    assert_eq!(
+        o.status.code(),
+        Some(1),
+        "{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(err.contains("another frame selection"), "{err}");
+    assert!(!out.exists());
+    // The same frames: resumed.
+    let o = run(args(&["--every", "2", "--resume", "--json"]));
+    assert_eq!(
+        o.status.code(),
+        Some(0),
+        "{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    let report: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    let resumed = report["resumed_frames"].as_u64().unwrap();
+    assert!(resumed > 0, "{report}");
+    assert_eq!(
+        resumed + report["inferred_frames"].as_u64().unwrap(),
+        120,
+        "{report}"
+    );
+    assert_eq!(report["unselected_frames"], 120);
+}

@@ -2,9 +2,7 @@
 
 use std::sync::Arc;
 
-use ghlog_extract::extract::{
-    extract, ExtractError, ExtractSettings, OutputFormat, Progress, TimeBound,
-};
+use ghlog_extract::extract::{extract, ExtractError, ExtractSettings, OutputFormat, Progress};
 
 use crate::cli::{ExtractArgs, FormatArg};
 use crate::commands::fleet::{run_shard, shard, LogResult};
@@ -15,27 +13,15 @@ fn settings(
     inputs: Vec<std::path::PathBuf>,
     out: std::path::PathBuf,
 ) -> Result<ExtractSettings, Hinted> {
-    let bound = |name: &str, v: &Option<String>| -> Result<Option<TimeBound>, Hinted> {
-        v.as_deref()
-            .map(TimeBound::parse)
-            .transpose()
-            .map_err(|e| Hinted::usage(anyhow::anyhow!("invalid `--{name}`: {e}")))
-    };
-    if let Some(hz) = args.hz {
-        if !(hz.is_finite() && hz > 0.0) {
-            return Err(Hinted::usage(anyhow::anyhow!(
-                "invalid `--hz {hz}`: must be a positive rate"
-            )));
-        }
-    }
+    let sel = crate::commands::selection(&args.select)?;
     Ok(ExtractSettings {
         inputs,
         out,
         topics: args.topics.clone(),
-        start: bound("start", &args.start)?,
-        end: bound("end", &args.end)?,
-        every: args.every,
-        hz: args.hz,
+        start: sel.start,
+        end: sel.end,
+        every: sel.every,
+        hz: sel.hz,
         format: match args.format {
             FormatArg::Keep => OutputFormat::Keep,
             FormatArg::Png => OutputFormat::Png,

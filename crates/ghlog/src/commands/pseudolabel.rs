@@ -74,6 +74,7 @@ fn settings(
         config: None,
         label_name: "pseudolabel".into(),
         resume: args.run.resume,
+        selection: crate::commands::selection(&args.run.select)?,
     })
 }
 

@@ -34,6 +34,7 @@ pub fn run(args: SegmentArgs) -> Result<Outcome, Hinted> {
         ),
         other => other.into(),
     })?;
+    let selection = crate::commands::selection(&args.run.select)?;
     let settings =
         |input: PathBuf, output: PathBuf, overwrite: bool, resume: bool| PseudolabelSettings {
             input,
@@ -53,6 +54,7 @@ pub fn run(args: SegmentArgs) -> Result<Outcome, Hinted> {
             config: Some(config.clone()),
             label_name: "segmentation".into(),
             resume,
+            selection,
         };
     if let Some(entries) = entries {
         // One model for every log: checked once, before any log is touched.
