@@ -11,7 +11,7 @@ use serde::{Deserialize, Serialize};
 use crate::time::TimeBound;
 
 /// The options as given (time bounds unresolved).
-#[derive(Debug, Clone, Copy, PartialEq, Default)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
 pub struct FrameSelection {
     /// First log time to take.
     pub start: Option<TimeBound>,

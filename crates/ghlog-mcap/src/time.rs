@@ -29,7 +29,8 @@ fn days_from_civil(y: i64, m: u32, d: u32) -> i64 {
 }
 
 /// A bound of a time selection.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
 pub enum TimeBound {
     /// Seconds after the first message of the logs.
     Relative(f64),

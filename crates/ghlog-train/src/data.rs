@@ -12,6 +12,7 @@ use ghlog_infer::process::preprocess;
 use ghlog_mcap::frame::{decode_compressed, decode_raw};
 use ghlog_mcap::image_msg::{classify, decode_image, ImagePayload, ImageSchema};
 use ghlog_mcap::read::{LogFile, LogSet, ReadEvent, ReadFilter};
+use ghlog_mcap::select::{FrameSelection, Selector, Verdict};
 use ghlog_mcap::write::{label_base, sample_slug};
 
 use crate::rng::Rng;
@@ -108,11 +109,22 @@ fn data_err(path: &Path, reason: impl std::fmt::Display) -> DataError {
 /// Reads a dataset: a directory written by `ghlog pseudolabel --export`, or a pseudo-label
 /// MCAP (`ghlog pseudolabel`'s output log). `classes` overrides the class names the dataset
 /// records (needed for an MCAP without ghlog's metadata).
-pub fn load(path: &Path, classes: Option<&[String]>) -> Result<Dataset, DataError> {
+pub fn load(
+    path: &Path,
+    classes: Option<&[String]>,
+    selection: &FrameSelection,
+) -> Result<Dataset, DataError> {
     let mut ds = if path.is_dir() {
+        if !selection.is_all() {
+            return Err(data_err(
+                path,
+                "`--start`, `--end`, `--every` and `--hz` select frames of a pseudo-label MCAP; \
+                 an export directory holds the frames its `pseudolabel --export` run selected",
+            ));
+        }
         load_export(path)?
     } else if path.extension().is_some_and(|e| e == "mcap") {
-        load_mcap(path)?
+        load_mcap(path, selection)?
     } else {
         return Err(data_err(
             path,
@@ -234,7 +246,7 @@ fn load_export(dir: &Path) -> Result<Dataset, DataError> {
     })
 }
 
-fn load_mcap(path: &Path) -> Result<Dataset, DataError> {
+fn load_mcap(path: &Path, selection: &FrameSelection) -> Result<Dataset, DataError> {
     let classes = LogFile::open(path)
         .and_then(|f| f.metadata("ghlog.pseudolabel"))
         .map_err(|e| data_err(path, e))?
@@ -249,6 +261,16 @@ fn load_mcap(path: &Path) -> Result<Dataset, DataError> {
         })
         .unwrap_or_default();
     let set = LogSet::open(&[path.to_path_buf()]).map_err(|e| data_err(path, e))?;
+    let start = set
+        .start_time()
+        .map_err(|e| data_err(path, e))?
+        .unwrap_or(0);
+    let resolved = selection
+        .resolve(start, || set.end_time().map(|e| e.unwrap_or(start)))
+        .map_err(|e| data_err(path, e))?;
+    // Judged per camera on the labelled frames, in log order: what `extract` with the same
+    // options takes from the label topic.
+    let mut selector = Selector::new(resolved);
     let mut warnings = Vec::new();
     let filter = ReadFilter {
         channels: Some(Arc::new(|c: &mcap::Channel<'_>| {
@@ -343,6 +365,11 @@ fn load_mcap(path: &Path) -> Result<Dataset, DataError> {
             continue;
         };
         let t = key.1;
+        if selector.judge(&key.0, t) != Verdict::Keep {
+            cameras.remove(&key);
+            labels.remove(&key);
+            continue;
+        }
         let bad = |reason: String| DataError {
             path: path.to_path_buf(),
             at: Some(t),

@@ -167,4 +167,8 @@ pub struct TrainJob {
     pub out: PathBuf,
     /// The options.
     pub options: TrainOptions,
+    /// Which labelled frames of a pseudo-label MCAP to train on (`extract`'s selection; an
+    /// export directory is taken whole).
+    #[serde(default)]
+    pub selection: ghlog_mcap::select::FrameSelection,
 }

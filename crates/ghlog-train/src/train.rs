@@ -312,7 +312,7 @@ pub fn train_with(
     } else {
         None
     };
-    let ds = data::load(&job.data, job.classes.as_deref())?;
+    let ds = data::load(&job.data, job.classes.as_deref(), &job.selection)?;
     let classes = ds.classes.clone();
     let val = validation(job, &ds)?;
     for d in ["checkpoints", "labels", "val"] {

@@ -24,7 +24,7 @@ pub(crate) fn validation(job: &TrainJob, ds: &Dataset) -> Result<Option<Validati
     let gt = ghlog_score::job::FrameSource::parse(&val.display().to_string());
     let times = ghlog_score::job::label_times(&gt)?;
     let pool: Vec<(u64, data::RgbFrame)> = match &job.val_frames {
-        Some(p) => data::load(p, Some(&ds.classes))?
+        Some(p) => data::load(p, Some(&ds.classes), &Default::default())?
             .samples
             .into_iter()
             .map(|s| (s.log_time_ns, s.image))

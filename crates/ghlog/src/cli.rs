@@ -172,6 +172,9 @@ pub struct TrainArgs {
     /// Continue the run in `--out` after its last complete epoch.
     #[arg(long)]
     pub resume: bool,
+    /// Which labelled frames of a pseudo-label MCAP to train on.
+    #[command(flatten)]
+    pub select: SelectionArgs,
     /// CPU threads (0: one per core).
     #[arg(long, default_value_t = 0)]
     pub threads: usize,

@@ -210,7 +210,7 @@ fn train_refuses_a_pseudo_label_log_where_two_cameras_share_a_label_topic() {
         8,
         6,
     );
-    let err = ghlog_train::data::load(&both, Some(&["a".into()])).unwrap_err();
+    let err = ghlog_train::data::load(&both, Some(&["a".into()]), &Default::default()).unwrap_err();
     assert!(err.to_string().contains("share the label topic"), "{err}");
 }
 
@@ -442,7 +442,7 @@ fn train_reports_a_cut_pseudo_label_log_instead_of_ignoring_it() {
     let classes: Vec<String> = ["plant", "artificial_object", "ground"]
         .map(String::from)
         .to_vec();
-    let ds = ghlog_train::data::load(&cut, Some(&classes)).unwrap();
+    let ds = ghlog_train::data::load(&cut, Some(&classes), &Default::default()).unwrap();
     assert!(!ds.samples.is_empty());
     assert!(
         ds.warnings.iter().any(|w| w.contains("truncated")),

@@ -479,3 +479,78 @@ fn both_engines_train_the_same_run_for_the_same_seed() {
         assert!((mt - mb).abs() < 3.0, "val mIoU {mt} vs {mb}");
     }
 }
+
+#[test]
+fn training_frames_of_an_mcap_follow_the_frame_selection() {
+    if !runtime_available() {
+        return;
+    }
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path();
+    let (_, _, ds) = dataset(dir, 12);
+    let pseudo = dir.join("pseudo.mcap");
+    let sel = ["--start", "0.2", "--every", "3"];
+    // What extract takes from the label topic with the same options.
+    let x = dir.join("x");
+    let mut args = vec![
+        "extract".to_string(),
+        s(&pseudo),
+        "-o".into(),
+        s(&x),
+        "--topic".into(),
+        "*/pseudolabel".into(),
+    ];
+    args.extend(sel.iter().map(|a| a.to_string()));
+    let args: Vec<&str> = args.iter().map(String::as_str).collect();
+    ghlog(&args);
+    let want = std::fs::read_to_string(x.join("manifest.jsonl"))
+        .unwrap()
+        .lines()
+        .count();
+    assert!(want > 0 && want < 12, "{want}");
+    let train_args = |data: &Path, out: &str| -> Vec<String> {
+        let mut a: Vec<String> = [
+            "train",
+            &s(data),
+            "-o",
+            &s(&dir.join(out)),
+            "--rounds",
+            "1",
+            "--epochs",
+            "1",
+            "--scale",
+            "0.5",
+            "--input",
+            "64x32",
+            "--batch",
+            "4",
+        ]
+        .iter()
+        .map(|a| a.to_string())
+        .collect();
+        a.extend(sel.iter().map(|a| a.to_string()));
+        a
+    };
+    let a = train_args(&pseudo, "t");
+    let a: Vec<&str> = a.iter().map(String::as_str).collect();
+    let o = ghlog(&a);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        err.contains(&format!("; {want} training frames at 64x32")),
+        "want {want}: {err}"
+    );
+    // An export directory is taken whole: a selection there is refused, saying why.
+    let a = train_args(&ds, "t2");
+    let a: Vec<&str> = a.iter().map(String::as_str).collect();
+    let o = Command::new(env!("CARGO_BIN_EXE_ghlog"))
+        .args(&a)
+        .current_dir(workspace())
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(1));
+    assert!(
+        String::from_utf8_lossy(&o.stderr).contains("select frames of a pseudo-label MCAP"),
+        "{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+}

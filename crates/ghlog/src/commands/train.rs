@@ -224,6 +224,7 @@ pub fn run(args: TrainArgs) -> Result<Outcome, Hinted> {
         val_frames: args.val_frames.clone(),
         out: args.out.clone(),
         options,
+        selection: crate::commands::selection(&args.select)?,
     };
     let total = job.options.rounds * job.options.epochs;
     const STEP_EVERY: Duration = Duration::from_secs(10);
