@@ -39,27 +39,7 @@ impl std::fmt::Display for Warning {
     }
 }
 
-/// Turns a topic into a directory name: `/camera/image_raw/compressed` becomes
-/// `camera_image_raw_compressed`.
-pub fn topic_slug(topic: &str) -> String {
-    let slug: String = topic
-        .trim_matches('/')
-        .chars()
-        .map(|c| {
-            if c.is_ascii_alphanumeric() || c == '-' || c == '_' || c == '.' {
-                c
-            } else {
-                '_'
-            }
-        })
-        .collect();
-    let slug = slug.trim_start_matches('.').to_string();
-    if slug.is_empty() {
-        "root".into()
-    } else {
-        slug
-    }
-}
+pub use ghlog_mcap::write::topic_slug;
 
 #[cfg(test)]
 mod tests {

@@ -209,15 +209,43 @@ impl RawImage<'_> {
     }
 }
 
-fn decode_ros2(kind: ImageKind, bytes: &[u8]) -> Result<ImageMessage<'_>, DecodeError> {
-    let mut r = CdrReader::new(bytes)?;
-    let sec = r.i32("header.stamp.sec")?;
-    let nsec = r.u32("header.stamp.nanosec")?;
-    let frame_id = r.string("header.frame_id")?;
-    let stamp = Stamp {
-        sec: i64::from(sec),
-        nsec,
+/// The field reads the ROS 1 and ROS 2 serializations share (their layouts of
+/// `sensor_msgs/Image` and `CompressedImage` after the header are the same).
+trait RosFields<'a> {
+    fn u8(&mut self, field: &'static str) -> Result<u8, DecodeError>;
+    fn u32(&mut self, field: &'static str) -> Result<u32, DecodeError>;
+    fn string(&mut self, field: &'static str) -> Result<&'a str, DecodeError>;
+    fn bytes(&mut self, field: &'static str) -> Result<&'a [u8], DecodeError>;
+}
+
+macro_rules! ros_fields {
+    ($reader:ident) => {
+        impl<'a> RosFields<'a> for $reader<'a> {
+            fn u8(&mut self, field: &'static str) -> Result<u8, DecodeError> {
+                $reader::u8(self, field)
+            }
+            fn u32(&mut self, field: &'static str) -> Result<u32, DecodeError> {
+                $reader::u32(self, field)
+            }
+            fn string(&mut self, field: &'static str) -> Result<&'a str, DecodeError> {
+                $reader::string(self, field)
+            }
+            fn bytes(&mut self, field: &'static str) -> Result<&'a [u8], DecodeError> {
+                $reader::bytes(self, field)
+            }
+        }
     };
+}
+ros_fields!(CdrReader);
+ros_fields!(Ros1Reader);
+
+/// The image after the header (`height` .. `data`, or `format`, `data`), and the message.
+fn ros_image<'a>(
+    r: &mut impl RosFields<'a>,
+    kind: ImageKind,
+    stamp: Stamp,
+    frame_id: &'a str,
+) -> Result<ImageMessage<'a>, DecodeError> {
     let payload = match kind {
         ImageKind::Raw => {
             let height = r.u32("height")?;
@@ -251,6 +279,18 @@ fn decode_ros2(kind: ImageKind, bytes: &[u8]) -> Result<ImageMessage<'_>, Decode
     })
 }
 
+fn decode_ros2(kind: ImageKind, bytes: &[u8]) -> Result<ImageMessage<'_>, DecodeError> {
+    let mut r = CdrReader::new(bytes)?;
+    let sec = r.i32("header.stamp.sec")?;
+    let nsec = r.u32("header.stamp.nanosec")?;
+    let frame_id = r.string("header.frame_id")?;
+    let stamp = Stamp {
+        sec: i64::from(sec),
+        nsec,
+    };
+    ros_image(&mut r, kind, stamp, frame_id)
+}
+
 fn decode_ros1(kind: ImageKind, bytes: &[u8]) -> Result<ImageMessage<'_>, DecodeError> {
     let mut r = Ros1Reader::new(bytes);
     let _seq = r.u32("header.seq")?;
@@ -261,37 +301,7 @@ fn decode_ros1(kind: ImageKind, bytes: &[u8]) -> Result<ImageMessage<'_>, Decode
         sec: i64::from(sec),
         nsec,
     };
-    let payload = match kind {
-        ImageKind::Raw => {
-            let height = r.u32("height")?;
-            let width = r.u32("width")?;
-            let encoding = r.string("encoding")?;
-            let is_bigendian = r.u8("is_bigendian")? != 0;
-            let step = r.u32("step")?;
-            let data = r.bytes("data")?;
-            ImagePayload::Raw(RawImage {
-                width,
-                height,
-                encoding: Cow::Borrowed(encoding),
-                is_bigendian,
-                step,
-                data: Cow::Borrowed(data),
-            })
-        }
-        ImageKind::Compressed => {
-            let format = r.string("format")?;
-            let data = r.bytes("data")?;
-            ImagePayload::Compressed {
-                format: Cow::Borrowed(format),
-                data: Cow::Borrowed(data),
-            }
-        }
-    };
-    Ok(ImageMessage {
-        stamp,
-        frame_id: Cow::Borrowed(frame_id),
-        payload,
-    })
+    ros_image(&mut r, kind, stamp, frame_id)
 }
 
 fn proto_str<'a>(field: &'static str, value: Field<'a>, at: usize) -> Result<&'a str, DecodeError> {

@@ -14,7 +14,7 @@ use crate::stages::Frame;
 /// The export's sample line of a frame: `images/<slug>_<log time>.png` and
 /// `labels/<slug>_<log time>.png`.
 pub(crate) fn sample_line(f: &Frame) -> SampleLine {
-    SampleLine::new(&ghlog_mcap::write::sample_slug(&f.topic), f.log_time)
+    SampleLine::new(&ghlog_mcap::write::topic_slug(&f.topic), f.log_time)
 }
 
 fn save_atomic(path: &Path, img: image::DynamicImage) -> Result<(), PseudolabelError> {

@@ -13,7 +13,7 @@ use ghlog_mcap::frame::{decode_compressed, decode_raw};
 use ghlog_mcap::image_msg::{classify, decode_image, ImagePayload, ImageSchema};
 use ghlog_mcap::read::{LogFile, LogSet, ReadEvent, ReadFilter};
 use ghlog_mcap::select::{FrameSelection, Selector, Verdict};
-use ghlog_mcap::write::{label_base, sample_slug};
+use ghlog_mcap::write::{label_base, topic_slug};
 
 use crate::rng::Rng;
 
@@ -382,7 +382,7 @@ fn load_mcap(path: &Path, selection: &FrameSelection) -> Result<Dataset, DataErr
         }
         .map_err(|e| bad(e.to_string()))?
         .to_rgb8();
-        let name = format!("{}_{t}", sample_slug(topic));
+        let name = format!("{}_{t}", topic_slug(topic));
         let label = label.clone();
         samples.push(Sample {
             name,

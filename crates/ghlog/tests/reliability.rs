@@ -968,7 +968,7 @@ fn messages_name_the_problem() {
         "--start",
         "1000",
     ]);
-    expect(&o, 1, "no message between");
+    expect(&o, 1, "no frames between");
     assert!(!stderr(&o).contains("no topics at all"), "{}", stderr(&o));
     // A 0x0 raw frame.
     let raw = dir.path().join("empty.mcap");
