@@ -6,8 +6,9 @@ use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
 
-/// The label id of pixels outside the target classes (unlabelled, not trained on).
-pub const OTHER: u8 = 255;
+/// The label id of pixels outside the target classes (unlabelled, not trained on): the one
+/// ignore id of the project, `ghlog_fuse::IGNORE`, which fusion, scoring and training use.
+pub const OTHER: u8 = ghlog_fuse::IGNORE;
 
 /// Channel order of a model's input.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]

@@ -17,8 +17,8 @@ use ghlog_mcap::write::{label_base, topic_slug};
 
 use crate::rng::Rng;
 
-/// The label of pixels that are not trained on.
-pub const IGNORE: u8 = 255;
+/// The label of pixels that are not trained on (the project's one ignore id).
+pub const IGNORE: u8 = ghlog_infer::config::OTHER;
 
 /// An RGB frame, 3 bytes per pixel, row-major.
 #[derive(Debug, Clone, PartialEq, Eq)]
