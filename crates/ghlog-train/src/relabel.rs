@@ -66,21 +66,6 @@ pub fn eval_batch(
     })
 }
 
-/// The class of highest probability per pixel of `[classes, plane]` planes.
-pub fn argmax_planes(probs: &[f32], classes: usize, plane: usize) -> Vec<u8> {
-    (0..plane)
-        .map(|i| {
-            let mut best = 0;
-            for c in 1..classes {
-                if probs[c * plane + i] > probs[best * plane + i] {
-                    best = c;
-                }
-            }
-            best as u8
-        })
-        .collect()
-}
-
 /// The label update before round `round` (eq. 8-10 over the whole training set, eval mode).
 pub(crate) fn relabel(
     engine: &dyn Engine,

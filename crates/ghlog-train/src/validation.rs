@@ -9,7 +9,6 @@ use crate::engine::Engine;
 use crate::error::ck_err;
 use crate::error::TrainError;
 use crate::options::{TrainJob, TrainOptions};
-use crate::relabel::argmax_planes;
 
 pub(crate) struct Validation {
     gt: ghlog_score::job::FrameSource,
@@ -69,7 +68,14 @@ pub(crate) fn validate(
         let probs = engine.eval(x, chunk.len(), h, w, false)?.probs;
         for (k, (t, img)) in chunk.iter().enumerate() {
             let c = classes.len();
-            let ids = argmax_planes(&probs[k * c * plane..(k + 1) * c * plane], c, plane);
+            let mut ids = vec![0u8; plane];
+            ghlog_infer::process::argmax(
+                &probs[k * c * plane..(k + 1) * c * plane],
+                c,
+                plane,
+                &mut ids,
+                None,
+            );
             let pred = LabelGrid {
                 width: opts.width,
                 height: opts.height,
