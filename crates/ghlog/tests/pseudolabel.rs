@@ -12,7 +12,7 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
-use common::{runtime_available, workspace};
+use common::{kill_once_written, runtime_available, workspace};
 use ghlog_fixtures::models::{test_models, write_test_models};
 use ghlog_fixtures::{write_log, FrameEncoding, LogSpec};
 use ghlog_mcap::image_msg::{classify, decode_image, Family, ImagePayload};
@@ -625,29 +625,9 @@ fn a_killed_run_leaves_no_output_file() {
         .stderr(std::process::Stdio::null())
         .spawn()
         .unwrap();
-    // Wait until it has written labelled frames (a temporary file of 1 MiB, not just an
-    // opened one), then kill it.
-    // `.long.pseudo.mcap.<tag>.<pid>.tmp`
-    let writing = || {
-        std::fs::read_dir(dir.path()).unwrap().any(|e| {
-            let e = e.unwrap();
-            let n = e.file_name().to_string_lossy().into_owned();
-            n.starts_with(".long.pseudo.mcap.")
-                && n.ends_with(".tmp")
-                && e.metadata().is_ok_and(|m| m.len() >= 1 << 20)
-        })
-    };
-    let start = std::time::Instant::now();
-    while !writing() && start.elapsed() < std::time::Duration::from_secs(20) {
-        std::thread::sleep(std::time::Duration::from_millis(5));
-    }
-    assert!(writing(), "the run wrote no frames within 20 s");
-    assert!(
-        child.try_wait().unwrap().is_none(),
-        "the run finished before it could be killed"
-    );
-    child.kill().unwrap();
-    child.wait().unwrap();
+    // Killed once it has written labelled frames (a temporary file of 1 MiB, not just an
+    // opened one).
+    kill_once_written(&mut child, dir.path(), "long.pseudo.mcap", 1 << 20);
     assert!(
         !out.exists(),
         "a killed run left a partial output at the output path"
@@ -886,26 +866,7 @@ fn a_resume_with_another_frame_selection_is_refused() {
         .unwrap();
     // Killed once its partial output holds half the log (labels of about 60 frames).
     let log_size = std::fs::metadata(&log).unwrap().len();
-    let writing = || {
-        std::fs::read_dir(dir.path()).unwrap().any(|e| {
-            let e = e.unwrap();
-            let n = e.file_name().to_string_lossy().into_owned();
-            n.starts_with(".long.pseudo.mcap.")
-                && n.ends_with(".tmp")
-                && e.metadata().is_ok_and(|m| m.len() >= log_size / 2)
-        })
-    };
-    let start = std::time::Instant::now();
-    while !writing() && start.elapsed() < std::time::Duration::from_secs(60) {
-        std::thread::sleep(std::time::Duration::from_millis(5));
-    }
-    assert!(writing(), "the run wrote half the log within 60 s");
-    assert!(
-        child.try_wait().unwrap().is_none(),
-        "finished before the kill"
-    );
-    child.kill().unwrap();
-    child.wait().unwrap();
+    kill_once_written(&mut child, dir.path(), "long.pseudo.mcap", log_size / 2);
     // Other frames: refused, naming the options.
     let run = |a: Vec<String>| {
         let a: Vec<&str> = a.iter().map(String::as_str).collect();

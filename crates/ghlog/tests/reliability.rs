@@ -9,7 +9,10 @@ mod common;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output, Stdio};
 
-use common::{code, expect, ghlog, runtime_available, s, stderr, tmp_files, walk, workspace};
+use common::{
+    code, expect, ghlog, kill_once_written, runtime_available, s, stderr, tmp_files, walk,
+    workspace,
+};
 use ghlog_fixtures::models::write_test_models;
 use ghlog_fixtures::{write_log, FrameEncoding, LogSpec};
 use ghlog_mcap::image_msg::{encode_image, Family, ImageMessage, ImagePayload, Stamp};
@@ -684,26 +687,8 @@ fn resumed_frames_are_not_run_through_the_models_again() {
         .spawn()
         .unwrap();
     // Kill it once its partial output holds a good share of the frames.
-    let partial_size = || {
-        std::fs::read_dir(dir.path())
-            .unwrap()
-            .flatten()
-            .filter(|e| e.file_name().to_string_lossy().ends_with(".tmp"))
-            .map(|e| e.metadata().map(|m| m.len()).unwrap_or(0))
-            .max()
-            .unwrap_or(0)
-    };
     let log_size = std::fs::metadata(&log).unwrap().len();
-    let start = std::time::Instant::now();
-    while partial_size() < log_size / 2 && start.elapsed() < std::time::Duration::from_secs(60) {
-        std::thread::sleep(std::time::Duration::from_millis(5));
-    }
-    assert!(
-        child.try_wait().unwrap().is_none(),
-        "finished before the kill"
-    );
-    child.kill().unwrap();
-    child.wait().unwrap();
+    kill_once_written(&mut child, dir.path(), "long.pseudo.mcap", log_size / 2);
     let o = ghlog(&args);
     assert_eq!(code(&o), 0, "{}", stderr(&o));
     let (frames, resumed, inferred) = counts(&o);

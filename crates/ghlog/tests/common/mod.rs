@@ -89,3 +89,32 @@ pub fn expect(o: &std::process::Output, want: i32, needle: &str) {
     assert_eq!(code(o), want, "{err}");
     assert!(err.contains(needle), "expected `{needle}` in: {err}");
 }
+
+/// Kills `child` once a temporary file of its output (`.<name>.*.tmp` in `dir`) holds at least
+/// `bytes` (a killed run with that much written), failing the test when that does not happen
+/// within a minute or the run finishes first.
+pub fn kill_once_written(child: &mut std::process::Child, dir: &Path, name: &str, bytes: u64) {
+    let prefix = format!(".{name}.");
+    let written = || {
+        std::fs::read_dir(dir).unwrap().flatten().any(|e| {
+            let n = e.file_name().to_string_lossy().into_owned();
+            n.starts_with(&prefix)
+                && n.ends_with(".tmp")
+                && e.metadata().is_ok_and(|m| m.len() >= bytes)
+        })
+    };
+    let start = std::time::Instant::now();
+    while !written() && start.elapsed() < std::time::Duration::from_secs(60) {
+        std::thread::sleep(std::time::Duration::from_millis(5));
+    }
+    assert!(
+        written(),
+        "the run wrote {bytes} bytes of `{name}` within 60 s"
+    );
+    assert!(
+        child.try_wait().unwrap().is_none(),
+        "the run finished before it could be killed"
+    );
+    child.kill().unwrap();
+    child.wait().unwrap();
+}
