@@ -239,9 +239,15 @@ impl JobTag {
 
     /// With `--resume`: an error when the only partials of this job are of another selection.
     pub(crate) fn check_resume(&self, output: &Path) -> Result<(), PseudolabelError> {
-        let same = ghlog_mcap::write::partials_of(output, &self.full());
+        // One listing (a partial of a run finishing meanwhile must not be seen by one look
+        // and missed by another): of this job, any of this selection?
+        let mine = format!(".{}.", self.full());
         let any = ghlog_mcap::write::partials_tagged(output, &format!("{}-", self.job));
-        if same.is_empty() && !any.is_empty() {
+        let same = any.iter().any(|p| {
+            p.file_name()
+                .is_some_and(|n| n.to_string_lossy().contains(&mine))
+        });
+        if !same && !any.is_empty() {
             return Err(PseudolabelError::ResumeSelection(output.to_path_buf()));
         }
         Ok(())
