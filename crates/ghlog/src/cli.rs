@@ -23,6 +23,8 @@ pub struct Cli {
 pub enum Command {
     /// Show channels, schemas, counts, time range and the image topics of logs.
     Info(InfoArgs),
+    /// Print a shell completion script (`ghlog completions bash > ~/.local/share/bash-completion/completions/ghlog`).
+    Completions(CompletionsArgs),
     /// Write the camera frames of logs to files, with a manifest.
     Extract(ExtractArgs),
     /// Score predictions against coarse hand labels: per-class IoU, mIoU, coverage.
@@ -513,4 +515,11 @@ pub struct ExtractArgs {
     /// Print the summary as JSON on stdout.
     #[arg(long)]
     pub json: bool,
+}
+
+#[derive(Args)]
+pub struct CompletionsArgs {
+    /// The shell.
+    #[arg(value_enum)]
+    pub shell: clap_complete::Shell,
 }

@@ -92,6 +92,13 @@ fn main() -> ExitCode {
     progress::set_quiet(args.quiet);
     let result = match args.command {
         cli::Command::Info(a) => commands::info::run(a),
+        cli::Command::Completions(a) => {
+            let mut cmd = <cli::Cli as clap::CommandFactory>::command();
+            let mut script = Vec::new();
+            clap_complete::generate(a.shell, &mut cmd, "ghlog", &mut script);
+            out!("{}", String::from_utf8_lossy(&script));
+            Ok(Outcome::Ok)
+        }
         cli::Command::Extract(a) => commands::extract::run(a),
         cli::Command::Score(a) => commands::score::run(a),
         cli::Command::Plan(a) => commands::fleet::plan(a),

@@ -728,3 +728,41 @@ fn long_commands_print_progress_lines_off_a_terminal_and_none_with_quiet() {
     let text = run("b", true);
     assert!(!text.contains("extract: "), "{text}");
 }
+
+#[test]
+fn bash_completions_complete_subcommands_and_options() {
+    let o = ghlog(&["completions", "bash"]);
+    assert_eq!(code(&o), 0, "{}", stderr(&o));
+    let dir = tempfile::tempdir().unwrap();
+    let script = dir.path().join("ghlog.bash");
+    std::fs::write(&script, &o.stdout).unwrap();
+    // Bash itself runs the completion function, as a shell does on TAB.
+    let complete = |words: &[&str]| -> String {
+        let words_sh = words
+            .iter()
+            .map(|w| format!("'{w}'"))
+            .collect::<Vec<_>>()
+            .join(" ");
+        let cur = words.last().unwrap();
+        let prev = words[words.len() - 2];
+        let sh = format!(
+            "source '{}'; COMP_WORDS=({words_sh}); COMP_CWORD={}; _ghlog ghlog '{cur}' '{prev}'; echo \"${{COMPREPLY[@]}}\"",
+            script.display(),
+            words.len() - 1
+        );
+        let o = Command::new("bash").args(["-c", &sh]).output().unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        String::from_utf8_lossy(&o.stdout).trim().to_string()
+    };
+    assert_eq!(complete(&["ghlog", "pse"]), "pseudolabel");
+    assert_eq!(complete(&["ghlog", "train", "ds", "--eng"]), "--engine");
+    assert!(complete(&["ghlog", "info", "--"]).contains("--metadata"));
+    for shell in ["zsh", "fish"] {
+        let o = ghlog(&["completions", shell]);
+        assert_eq!(code(&o), 0);
+        assert!(
+            String::from_utf8_lossy(&o.stdout).contains("pseudolabel"),
+            "{shell}"
+        );
+    }
+}
