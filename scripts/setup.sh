@@ -25,7 +25,7 @@ if [ ! -f .ort/onnxruntime/capi/libonnxruntime.so.$ORT_VERSION ]; then
 fi
 # libtorch for `ghlog train` (crates/ghlog-torch links it; .cargo/config.toml points the build
 # at `.torch/torch`): the torch wheel with its CUDA libraries from PyPI, so that one build
-# trains on the CPU and on NVIDIA GPUs. pip's cache keeps the wheels for the next install.
+# trains on the CPU and on NVIDIA GPUs (6.7 GB installed; 1m45s on this project's machines).
 TORCH_VERSION=2.9.1
 if ! grep -qx "$TORCH_VERSION" .torch/.installed-torch 2>/dev/null; then
   rm -rf .torch
