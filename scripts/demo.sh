@@ -11,7 +11,7 @@ LOG=demo/logs/greenhouse_ros2_jpeg.mcap
 "$BIN/ghlog" info "$LOG"
 "$BIN/ghlog" extract "$LOG" -o demo/frames --format png
 # Three source models (built in code, three label spaces), fused into pseudo-labels.
-"$BIN/ghlog" pseudolabel "$LOG" --models demo/logs/models/models.json --keep-sources \
+"$BIN/ghlog" pseudolabel "$LOG" --models demo/logs/models/models.json --keep-sources --maps \
   -o demo/run.pseudo.mcap --export demo/dataset
 # How good are they? Each source alone and fused, against the hand labels.
 P=demo/run.pseudo.mcap

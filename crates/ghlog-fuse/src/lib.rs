@@ -4,8 +4,15 @@
 //! - [`fuse_unanimous`] (paper eq. 5): a pixel gets class `c` only where every source says `c`
 //!   and `c` is not other.
 //! - [`fuse_majority`]: more than half of the sources say `c` (not other).
-//! - Confidence: a source's vote counts only where its maximum softmax probability is at least
-//!   the threshold; with unanimity a pixel then needs every source to vote, confidently.
+//! - Confidence: a source's vote for class `c` counts only where its maximum softmax probability
+//!   is at least the threshold of `c` (`thresholds[c]`, one per target class; a missing entry
+//!   is 0); with unanimity a pixel then needs every source to vote, confidently.
+//! - The doubt maps of a fused label ([`agreement`], [`vote_confidence`]): per pixel the number
+//!   of sources whose prediction is the fused class, and the fused label's confidence: for
+//!   unanimity and majority the minimum of the maximum softmax probabilities of the sources
+//!   whose vote made it (prediction = fused class, confidence at least its threshold); for
+//!   soft fusion the fused distribution's maximum `max_c Q(c)` ([`fuse_soft`] writes it). Both
+//!   are 0 where the pixel is unlabelled.
 //! - [`fuse_soft`] (MS2PL, arXiv 2303.00979), the formula implemented:
 //!   for source `i` with softmax `p_i(k)` over its classes `k` and conversion `xi_i`, the
 //!   target score of class `c` is `s_i(c) = max { p_i(k) : xi_i(k) = c }` (0 when no class maps
@@ -15,14 +22,14 @@
 //!   `w_i = 1 / (eps + mean_pixels(H(q_i) / ln C))`, `eps = 1e-6`, `C` the number of target
 //!   classes. The fused distribution is `Q(c) = sum_i w_i q_i(c) / sum_i w_i` and the label is
 //!   `argmax_c Q(c)` (first maximum wins), or `IGNORE` when `Q` is all zero or its maximum is
-//!   below the confidence threshold.
+//!   below the threshold of that class.
 //!
 //! ```
 //! use ghlog_fuse::{fuse_unanimous, IGNORE};
 //! let a = [0, 1, 2, IGNORE];
 //! let b = [0, 2, 2, IGNORE];
 //! let mut out = [0; 4];
-//! fuse_unanimous(&[&a, &b], &[None, None], 0.0, &mut out);
+//! fuse_unanimous(&[&a, &b], &[None, None], &[], &mut out);
 //! assert_eq!(out, [0, IGNORE, 2, IGNORE]);
 //! ```
 #![deny(missing_docs)]
@@ -44,22 +51,32 @@ pub enum Fusion {
     Soft,
 }
 
-fn vote(label: u8, conf: Option<&[f32]>, i: usize, threshold: f32) -> u8 {
+/// The threshold of a class (0 where none is given).
+fn threshold_of(thresholds: &[f32], label: u8) -> f32 {
+    thresholds.get(usize::from(label)).copied().unwrap_or(0.0)
+}
+
+fn vote(label: u8, conf: Option<&[f32]>, i: usize, thresholds: &[f32]) -> u8 {
     match conf {
-        Some(c) if c[i] < threshold => IGNORE,
+        Some(c) if c[i] < threshold_of(thresholds, label) => IGNORE,
         _ => label,
     }
 }
 
 /// Unanimity: `out[i] = c` where every source predicts `c != IGNORE` (with confidence at least
-/// `threshold` where a confidence map is given), else `IGNORE`.
-pub fn fuse_unanimous(preds: &[&[u8]], confs: &[Option<&[f32]>], threshold: f32, out: &mut [u8]) {
+/// `thresholds[c]` where a confidence map is given), else `IGNORE`.
+pub fn fuse_unanimous(
+    preds: &[&[u8]],
+    confs: &[Option<&[f32]>],
+    thresholds: &[f32],
+    out: &mut [u8],
+) {
     for (i, o) in out.iter_mut().enumerate() {
-        let first = vote(preds[0][i], confs.first().copied().flatten(), i, threshold);
+        let first = vote(preds[0][i], confs.first().copied().flatten(), i, thresholds);
         let agree =
             first != IGNORE
                 && preds.iter().enumerate().skip(1).all(|(s, p)| {
-                    vote(p[i], confs.get(s).copied().flatten(), i, threshold) == first
+                    vote(p[i], confs.get(s).copied().flatten(), i, thresholds) == first
                 });
         *o = if agree { first } else { IGNORE };
     }
@@ -67,7 +84,12 @@ pub fn fuse_unanimous(preds: &[&[u8]], confs: &[Option<&[f32]>], threshold: f32,
 
 /// Majority: `out[i] = c` where more than half of all sources vote `c != IGNORE`, else
 /// `IGNORE`. Low-confidence votes are abstentions but still count in the total.
-pub fn fuse_majority(preds: &[&[u8]], confs: &[Option<&[f32]>], threshold: f32, out: &mut [u8]) {
+pub fn fuse_majority(
+    preds: &[&[u8]],
+    confs: &[Option<&[f32]>],
+    thresholds: &[f32],
+    out: &mut [u8],
+) {
     let m = preds.len();
     let mut counts = [0u16; 256];
     for (i, o) in out.iter_mut().enumerate() {
@@ -75,7 +97,7 @@ pub fn fuse_majority(preds: &[&[u8]], confs: &[Option<&[f32]>], threshold: f32, 
         let mut nt = 0;
         let mut best = IGNORE;
         for (s, p) in preds.iter().enumerate() {
-            let v = vote(p[i], confs.get(s).copied().flatten(), i, threshold);
+            let v = vote(p[i], confs.get(s).copied().flatten(), i, thresholds);
             if v == IGNORE {
                 continue;
             }
@@ -109,13 +131,15 @@ pub struct SoftSource<'a> {
 }
 
 /// Soft fusion over `classes` target classes for `pixels` pixels; see the crate docs for the
-/// formula. Returns the source weights used.
+/// formula. Writes the fused distribution's maximum into `confidence` where given (0 where
+/// unlabelled). Returns the source weights used.
 pub fn fuse_soft(
     sources: &[SoftSource<'_>],
     classes: usize,
     pixels: usize,
-    threshold: f32,
+    thresholds: &[f32],
     out: &mut [u8],
+    mut confidence: Option<&mut [f32]>,
 ) -> Vec<f64> {
     let eps = 1e-6;
     let ln_c = (classes.max(2) as f64).ln();
@@ -174,13 +198,51 @@ pub fn fuse_soft(
                 best = c as u8;
             }
         }
-        *o = if best_v > 0.0 && best_v >= f64::from(threshold) {
-            best
-        } else {
-            IGNORE
-        };
+        let keep = best_v > 0.0 && best_v >= f64::from(threshold_of(thresholds, best));
+        *o = if keep { best } else { IGNORE };
+        if let Some(c) = confidence.as_deref_mut() {
+            c[i] = if keep { best_v as f32 } else { 0.0 };
+        }
     }
     weights
+}
+
+/// Per pixel, how many sources predict the fused class (0 where `fused` is `IGNORE`).
+pub fn agreement(preds: &[&[u8]], fused: &[u8], out: &mut [u8]) {
+    for (i, (o, &f)) in out.iter_mut().zip(fused).enumerate() {
+        *o = if f == IGNORE {
+            0
+        } else {
+            preds.iter().filter(|p| p[i] == f).count().min(255) as u8
+        };
+    }
+}
+
+/// The confidence of a fused label from unanimity or majority: per pixel the minimum maximum
+/// softmax probability of the sources whose vote made it (prediction = fused class, confidence
+/// at least its threshold); 0 where `fused` is `IGNORE`. A source without a confidence map
+/// counts as 1.
+pub fn vote_confidence(
+    preds: &[&[u8]],
+    confs: &[Option<&[f32]>],
+    thresholds: &[f32],
+    fused: &[u8],
+    out: &mut [f32],
+) {
+    for (i, (o, &f)) in out.iter_mut().zip(fused).enumerate() {
+        if f == IGNORE {
+            *o = 0.0;
+            continue;
+        }
+        let t = threshold_of(thresholds, f);
+        *o = preds
+            .iter()
+            .enumerate()
+            .filter(|(_, p)| p[i] == f)
+            .map(|(s, _)| confs.get(s).copied().flatten().map_or(1.0, |c| c[i]))
+            .filter(|&c| c >= t)
+            .fold(1.0, f32::min);
+    }
 }
 
 #[cfg(test)]
@@ -195,10 +257,10 @@ mod tests {
         let b = [0, 1, 1, I, 1];
         let c = [0, 2, 1, I, 1];
         let mut out = [9; 5];
-        fuse_unanimous(&[&a, &b, &c], &[None, None, None], 0.0, &mut out);
+        fuse_unanimous(&[&a, &b, &c], &[None, None, None], &[], &mut out);
         assert_eq!(out, [0, I, I, I, 1]);
         // One source: its own labels.
-        fuse_unanimous(&[&a], &[None], 0.0, &mut out);
+        fuse_unanimous(&[&a], &[None], &[], &mut out);
         assert_eq!(out, a);
     }
 
@@ -208,8 +270,11 @@ mod tests {
         let b = [0, 0];
         let conf_b = [0.9, 0.4];
         let mut out = [9; 2];
-        fuse_unanimous(&[&a, &b], &[None, Some(&conf_b)], 0.5, &mut out);
+        fuse_unanimous(&[&a, &b], &[None, Some(&conf_b)], &[0.5], &mut out);
         assert_eq!(out, [0, I]);
+        // A threshold of another class leaves class 0 alone.
+        fuse_unanimous(&[&a, &b], &[None, Some(&conf_b)], &[0.0, 0.95], &mut out);
+        assert_eq!(out, [0, 0]);
     }
 
     #[test]
@@ -219,13 +284,13 @@ mod tests {
         let c = [1, 2, 0, 0, I];
         let d = [1, 2, 0, 0, I];
         let mut out = [9; 5];
-        fuse_majority(&[&a, &b, &c], &[None, None, None], 0.0, &mut out);
+        fuse_majority(&[&a, &b, &c], &[None, None, None], &[], &mut out);
         assert_eq!(out, [0, I, 1, I, 2]);
         // 2 of 4 is not more than half: ties give nothing.
-        fuse_majority(&[&a, &b, &c, &d], &[None; 4], 0.0, &mut out);
+        fuse_majority(&[&a, &b, &c, &d], &[None; 4], &[], &mut out);
         assert_eq!(out, [I, I, I, I, I]);
         // All-other pixels stay unlabelled.
-        fuse_majority(&[&[I, I], &[I, I]], &[None, None], 0.0, &mut out[..2]);
+        fuse_majority(&[&[I, I], &[I, I]], &[None, None], &[], &mut out[..2]);
         assert_eq!(&out[..2], &[I, I]);
     }
 
@@ -245,7 +310,8 @@ mod tests {
             to_target: &[1, 0],
         };
         let mut out = [9; 2];
-        let w = fuse_soft(&[sa, sb], 2, 2, 0.0, &mut out);
+        let mut conf = [9f32; 2];
+        let w = fuse_soft(&[sa, sb], 2, 2, &[], &mut out, Some(&mut conf));
         // q_A: px0 (2/3, 1/3), px1 (0.5, 0.5); q_B: px0 (0.8, 0.2), px1 (0.1, 0.9).
         let h = |p: f64| -(p * p.ln() + (1.0 - p) * (1.0 - p).ln()) / 2f64.ln();
         let wa = 1.0 / (1e-6 + (h(2.0 / 3.0) + h(0.5)) / 2.0);
@@ -256,10 +322,21 @@ mod tests {
         );
         // px0: Q(0) = (wa*2/3 + wb*0.8)/(wa+wb) > 0.5 -> 0; px1: Q(0) = (wa*0.5 + wb*0.1)/.. < 0.5 -> 1.
         assert_eq!(out, [0, 1]);
-        // A threshold above the fused maximum leaves the pixel unlabelled.
+        let q0 = (wa * 2.0 / 3.0 + wb * 0.8) / (wa + wb);
         let q1 = (wa * 0.5 + wb * 0.9) / (wa + wb);
-        fuse_soft(&[sa, sb], 2, 2, (q1 + 0.01) as f32, &mut out);
-        assert_eq!(out[1], I);
+        assert!((f64::from(conf[0]) - q0).abs() < 1e-5 && (f64::from(conf[1]) - q1).abs() < 1e-5);
+        // A threshold of class 1 above the fused maximum leaves that pixel unlabelled (and its
+        // confidence 0), class 0's pixel keeps its label.
+        fuse_soft(
+            &[sa, sb],
+            2,
+            2,
+            &[0.0, (q1 + 0.01) as f32],
+            &mut out,
+            Some(&mut conf),
+        );
+        assert_eq!(out, [0, I]);
+        assert_eq!(conf[1], 0.0);
     }
 
     #[test]
@@ -272,7 +349,36 @@ mod tests {
             to_target: &[0, 1, I],
         };
         let mut out = [9; 3];
-        fuse_soft(&[s], 2, 3, 0.0, &mut out);
+        fuse_soft(&[s], 2, 3, &[], &mut out, None);
         assert_eq!(out, [1, 0, I]);
+    }
+
+    #[test]
+    fn agreement_counts_the_sources_of_the_fused_class_and_confidence_is_their_minimum() {
+        let a = [0, 1, 2, 0];
+        let b = [0, 1, 1, 0];
+        let c = [0, 2, 1, I];
+        let ca = [0.9, 0.8, 0.7, 0.6];
+        let cb = [0.5, 0.95, 0.6, 0.9];
+        let cc = [0.7, 0.9, 0.99, 0.9];
+        let preds: [&[u8]; 3] = [&a, &b, &c];
+        let confs = [Some(&ca[..]), Some(&cb[..]), Some(&cc[..])];
+        let mut fused = [9; 4];
+        fuse_majority(&preds, &confs, &[], &mut fused);
+        assert_eq!(fused, [0, 1, 1, 0]);
+        let mut agree = [9; 4];
+        agreement(&preds, &fused, &mut agree);
+        assert_eq!(agree, [3, 2, 2, 2]);
+        let mut conf = [9f32; 4];
+        vote_confidence(&preds, &confs, &[], &fused, &mut conf);
+        assert_eq!(conf, [0.5, 0.8, 0.6, 0.6]);
+        // A vote below its class's threshold made nothing: pixel 0's source b (0.5) is left
+        // out of the minimum; unlabelled pixels have 0 for both.
+        vote_confidence(&preds, &confs, &[0.55], &fused, &mut conf);
+        assert_eq!(conf[0], 0.7);
+        let unlabelled = [I, 1, I, I];
+        agreement(&preds, &unlabelled, &mut agree);
+        vote_confidence(&preds, &confs, &[], &unlabelled, &mut conf);
+        assert_eq!((agree[0], conf[0], agree[1]), (0, 0.0, 2));
     }
 }

@@ -57,9 +57,14 @@ pub fn label_base(topic: &str) -> &str {
 }
 
 /// Whether a topic is one ghlog writes labels on (`<base>/pseudolabel`, `<base>/segmentation`,
-/// their `/color` overlays, `<base>/source/<name>`): such an image topic is not a camera.
+/// their `/color` overlays, their doubt maps `/agreement`, `/agreement/color`, `/confidence`,
+/// `<base>/source/<name>`): such an image topic is not a camera.
 pub fn is_label_topic(topic: &str) -> bool {
     let t = topic.strip_suffix("/color").unwrap_or(topic);
+    let t = t
+        .strip_suffix("/agreement")
+        .or_else(|| topic.strip_suffix("/confidence"))
+        .unwrap_or(t);
     t.ends_with("/pseudolabel")
         || t.ends_with("/segmentation")
         || topic
@@ -420,6 +425,35 @@ impl RecordReader {
                 self.ended = true;
                 Ok((!self.complete).then_some(RecordEvent::Truncated(self.size)))
             }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn label_topics_are_every_topic_ghlog_writes_and_no_camera() {
+        for t in [
+            "/cam/pseudolabel",
+            "/cam/pseudolabel/color",
+            "/cam/pseudolabel/agreement",
+            "/cam/pseudolabel/agreement/color",
+            "/cam/pseudolabel/confidence",
+            "/cam/segmentation/confidence",
+            "/cam/source/camvid",
+        ] {
+            assert!(is_label_topic(t), "{t}");
+        }
+        for t in [
+            "/cam/image_raw",
+            "/cam/color",
+            "/cam/confidence",
+            "/cam/agreement/color",
+            "/cam/source/a/b",
+        ] {
+            assert!(!is_label_topic(t), "{t}");
         }
     }
 }

@@ -67,6 +67,16 @@ pub enum PseudolabelError {
         /// The globs.
         selected: Vec<String>,
     },
+    /// `--min-confidence` names a class the models config does not have.
+    #[error(
+        "`--min-confidence`: `{class}` is not a target class of the models config (it has {known})"
+    )]
+    UnknownThresholdClass {
+        /// The class named.
+        class: String,
+        /// The target classes, listed.
+        known: String,
+    },
     /// A bad glob.
     #[error("`--topic {0}` is not a valid glob")]
     BadGlob(String),

@@ -7,7 +7,6 @@ use std::path::Path;
 use std::sync::mpsc::sync_channel;
 use std::time::{Duration, Instant};
 
-use ghlog_fuse::Fusion;
 use ghlog_infer::config::ModelsConfig;
 use ghlog_infer::runtime::{init_runtime, SourceModel};
 use ghlog_mcap::digest::sha256_file;
@@ -17,13 +16,13 @@ use ghlog_mcap::write::{LogWriter, RecordReader};
 use ghlog_mcap::ReadError;
 
 pub use crate::error::PseudolabelError;
-pub use crate::report::{PseudolabelReport, SkippedFrame};
+pub use crate::report::{ClassSurvival, PseudolabelReport, SkippedFrame};
 pub use crate::resume::job_digest;
-pub use crate::settings::PseudolabelSettings;
+pub use crate::settings::{BadMinConfidence, MinConfidence, PseudolabelSettings};
 pub use ghlog_mcap::write::label_base;
 
 use crate::export::write_export_manifest;
-use crate::post::{postprocess, Labels, Needs};
+use crate::post::{postprocess, FuseSettings, Labels};
 use crate::resume::{job_tag, load_partial, Partial};
 use crate::stages::{decode_stage, infer_stage, yield_to_models, Inferred, Prepared, ToDecode};
 use crate::writer::{copy_and_label, LabelWriter, IN_FLIGHT};
@@ -82,6 +81,22 @@ pub fn run_with_progress(
     };
     let base = settings.models.parent().unwrap_or(Path::new("."));
     let sources = config.validate(base)?;
+    let how = FuseSettings {
+        fusion: settings.fusion,
+        thresholds: settings
+            .min_confidence
+            .per_class(&config.target_classes)
+            .map_err(|class| PseudolabelError::UnknownThresholdClass {
+                class,
+                known: config
+                    .target_classes
+                    .iter()
+                    .map(|c| format!("`{c}`"))
+                    .collect::<Vec<_>>()
+                    .join(", "),
+            })?,
+        maps: settings.maps,
+    };
     let in_abs = std::fs::canonicalize(&settings.input).map_err(|source| ReadError::Open {
         path: settings.input.clone(),
         source,
@@ -227,13 +242,10 @@ pub fn run_with_progress(
         // Decoder: camera message -> RGB frame -> one input tensor per source.
         scope.spawn(move || decode_stage(dec_rx, inf_tx, sources_ref));
         // Inference: batches through every model.
-        let needs = Needs {
-            confidence: settings.min_confidence.is_some(),
-            probs: settings.fusion == Fusion::Soft,
-        };
+        let needs = how.needs();
         let infer = scope.spawn(move || infer_stage(inf_rx, post_tx, models, batch, needs));
         // Post-processing: conversion, fusion.
-        let (fusion, min_conf) = (settings.fusion, settings.min_confidence);
+        let how = &how;
         scope.spawn(move || {
             yield_to_models();
             for item in post_rx {
@@ -242,7 +254,7 @@ pub fn run_with_progress(
                         let seq = inf.frame.seq;
                         Labels {
                             seq,
-                            result: Ok(postprocess(inf, sources_ref, fusion, min_conf, n_targets)),
+                            result: Ok(postprocess(inf, sources_ref, how, n_targets)),
                         }
                     }
                     Err((seq, reason)) => Labels {
@@ -314,10 +326,19 @@ pub fn run_with_progress(
     );
     meta.insert(
         "min_confidence".into(),
-        settings
-            .min_confidence
-            .map_or_else(|| "none".to_string(), |c| c.to_string()),
+        match &settings.min_confidence {
+            MinConfidence::Off => "none".to_string(),
+            other => other.to_json().to_string(),
+        },
     );
+    if settings.min_confidence.is_set() {
+        report.survival = survival_table(&report, &config.target_classes, &how.thresholds);
+        meta.insert(
+            "survival".into(),
+            serde_json::to_string(&report.survival).unwrap_or_default(),
+        );
+    }
+    meta.insert("maps".into(), settings.maps.to_string());
     let mut counts = serde_json::Map::new();
     for (i, c) in config.target_classes.iter().enumerate() {
         counts.insert(c.clone(), report.pixel_counts[i].into());
@@ -357,4 +378,30 @@ pub fn run_with_progress(
     report.inference_s = inference.as_secs_f64();
     report.elapsed_s = started.elapsed().as_secs_f64();
     Ok(report)
+}
+
+/// The thresholds' toll per class from the counts the writer summed.
+fn survival_table(
+    report: &PseudolabelReport,
+    classes: &[String],
+    thresholds: &[f32],
+) -> Vec<crate::report::ClassSurvival> {
+    classes
+        .iter()
+        .enumerate()
+        .map(|(i, class)| {
+            let (before, kept) = report.survival_counts.get(i).copied().unwrap_or((0, 0));
+            crate::report::ClassSurvival {
+                class: class.clone(),
+                // As given (`0.6`, not the f32's `0.6000000238418579`).
+                threshold: thresholds
+                    .get(i)
+                    .map_or(0.0, |t| t.to_string().parse().unwrap_or(0.0)),
+                before,
+                kept,
+                removed: before - kept,
+                survival: (before > 0).then(|| kept as f64 / before as f64),
+            }
+        })
+        .collect()
 }

@@ -22,4 +22,5 @@ mod report;
 mod resume;
 mod settings;
 mod stages;
+mod topics;
 mod writer;

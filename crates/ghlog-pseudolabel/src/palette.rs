@@ -10,6 +10,11 @@
 //!
 //! The colourised image is the camera frame with labelled pixels blended half and half with
 //! their class colour, so one Foxglove image panel shows both.
+//!
+//! The agreement view (`--maps`) is drawn the same way: a pixel that `k` of `m` sources gave
+//! the fused class is blended with a colour on a ramp from red (`k = 1`) through yellow to
+//! green (`k = m`, every source); an unlabelled pixel (`k = 0`) is the camera pixel at half
+//! brightness, so doubt stands out as red and dark.
 
 /// Class colours by id.
 pub const PALETTE: [[u8; 3]; 8] = [
@@ -45,9 +50,56 @@ pub fn overlay(rgb: &[u8], labels: &[u8]) -> Vec<u8> {
     out
 }
 
+/// The agreement ramp's colour for `k` of `m` sources (`k >= 1`): red, yellow, green.
+pub fn agreement_colour(k: u8, m: usize) -> [u8; 3] {
+    let t = if m <= 1 {
+        1.0
+    } else {
+        (f32::from(k.max(1)) - 1.0) / (m as f32 - 1.0)
+    }
+    .clamp(0.0, 1.0);
+    if t < 0.5 {
+        [255, (510.0 * t).round() as u8, 0]
+    } else {
+        [(255.0 * (2.0 - 2.0 * t)).round() as u8, 255, 0]
+    }
+}
+
+/// The agreement view over an RGB frame: `(camera + ramp colour) / 2` where `k >= 1` sources
+/// agree, half the camera pixel where unlabelled.
+pub fn agreement_overlay(rgb: &[u8], agreement: &[u8], sources: usize) -> Vec<u8> {
+    let mut out = rgb.to_vec();
+    for (px, &k) in out.chunks_exact_mut(3).zip(agreement) {
+        if k == 0 {
+            for v in px.iter_mut() {
+                *v /= 2;
+            }
+        } else {
+            let c = agreement_colour(k, sources);
+            for i in 0..3 {
+                px[i] = ((u16::from(px[i]) + u16::from(c[i])) / 2) as u8;
+            }
+        }
+    }
+    out
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn agreement_runs_red_to_green_and_unlabelled_is_dimmed() {
+        assert_eq!(agreement_colour(1, 3), [255, 0, 0]);
+        assert_eq!(agreement_colour(2, 3), [255, 255, 0]);
+        assert_eq!(agreement_colour(3, 3), [0, 255, 0]);
+        assert_eq!(agreement_colour(1, 1), [0, 255, 0]);
+        let rgb = [100, 100, 100, 100, 100, 100];
+        assert_eq!(
+            agreement_overlay(&rgb, &[0, 3], 3),
+            vec![50, 50, 50, 50, 177, 50]
+        );
+    }
 
     #[test]
     fn overlay_blends_labelled_pixels_only() {

@@ -2,7 +2,10 @@
 //! the fusion needs them), predictions resized to the frame and converted to the target
 //! classes, and the sources fused. Unit-tested without ONNX Runtime.
 
-use ghlog_fuse::{fuse_majority, fuse_soft, fuse_unanimous, Fusion, SoftSource, IGNORE};
+use ghlog_fuse::{
+    agreement, fuse_majority, fuse_soft, fuse_unanimous, vote_confidence, Fusion, SoftSource,
+    IGNORE,
+};
 use ghlog_infer::config::Source;
 use ghlog_infer::process::{argmax, resize_nearest, softmax, to_target};
 
@@ -16,7 +19,8 @@ pub(crate) struct SourceOutput {
     pub(crate) w: usize,
     /// Argmax class per pixel.
     pub(crate) labels: Vec<u8>,
-    /// Max softmax probability per pixel (with `--min-confidence`).
+    /// Max softmax probability per pixel (with `--min-confidence`, or `--maps` for unanimity
+    /// and majority).
     pub(crate) confidence: Option<Vec<f32>>,
     /// Softmax `[C, h, w]` (soft fusion only).
     pub(crate) probs: Option<Vec<f32>>,
@@ -78,15 +82,63 @@ pub(crate) struct FrameLabels {
     pub(crate) frame: Frame,
     pub(crate) fused: Vec<u8>,
     pub(crate) sources: Vec<Vec<u8>>,
+    /// With `--maps`: the frame's doubt maps.
+    pub(crate) maps: Option<DoubtMaps>,
+    /// With thresholds: per target class, the pixels fused without thresholds and those of
+    /// them still of that class with them.
+    pub(crate) survival: Option<Vec<(u64, u64)>>,
+}
+
+/// A frame's doubt maps, mono8 at the frame's size (`ghlog_fuse` defines them).
+pub(crate) struct DoubtMaps {
+    /// Sources predicting the fused class (0 where unlabelled).
+    pub(crate) agreement: Vec<u8>,
+    /// The fused label's confidence scaled to 0-255 (`round(255 c)`; 0 where unlabelled).
+    pub(crate) confidence: Vec<u8>,
+}
+
+/// How a frame is fused: the strategy, a threshold per target class, and what else to write.
+#[derive(Debug, Clone)]
+pub(crate) struct FuseSettings {
+    pub(crate) fusion: Fusion,
+    /// One per target class (0: none).
+    pub(crate) thresholds: Vec<f32>,
+    pub(crate) maps: bool,
+}
+
+impl FuseSettings {
+    fn thresholded(&self) -> bool {
+        self.thresholds.iter().any(|&t| t > 0.0)
+    }
+
+    /// What the fusion needs of the logits.
+    pub(crate) fn needs(&self) -> Needs {
+        let soft = self.fusion == Fusion::Soft;
+        Needs {
+            confidence: !soft && (self.thresholded() || self.maps),
+            probs: soft,
+        }
+    }
+}
+
+/// Per class: pixels of `before` of that class, and of those, pixels `after` keeps.
+fn survival(before: &[u8], after: &[u8], classes: usize) -> Vec<(u64, u64)> {
+    let mut out = vec![(0u64, 0u64); classes];
+    for (&b, &a) in before.iter().zip(after) {
+        if let Some(slot) = out.get_mut(usize::from(b)) {
+            slot.0 += 1;
+            slot.1 += u64::from(a == b);
+        }
+    }
+    out
 }
 
 /// Post-processing of one frame: per source nearest resize of the reduced outputs to the frame,
-/// conversion to target ids; fusion.
+/// conversion to target ids; fusion; the doubt maps and the thresholds' toll where asked.
 pub(crate) fn postprocess(
     inf: Inferred,
     sources: &[Source],
-    fusion: Fusion,
-    min_confidence: Option<f32>,
+    how: &FuseSettings,
     n_targets: usize,
 ) -> FrameLabels {
     let (fw, fh) = (inf.frame.width as usize, inf.frame.height as usize);
@@ -113,10 +165,26 @@ pub(crate) fn postprocess(
     let mut fused = vec![IGNORE; pixels];
     let preds: Vec<&[u8]> = converted.iter().map(Vec::as_slice).collect();
     let confs: Vec<Option<&[f32]>> = confidences.iter().map(|c| c.as_deref()).collect();
-    let threshold = min_confidence.unwrap_or(0.0);
-    match fusion {
-        Fusion::Unanimity => fuse_unanimous(&preds, &confs, threshold, &mut fused),
-        Fusion::Majority => fuse_majority(&preds, &confs, threshold, &mut fused),
+    let thresholds = &how.thresholds;
+    let mut confidence = how.maps.then(|| vec![0f32; pixels]);
+    let mut toll = None;
+    match how.fusion {
+        Fusion::Unanimity | Fusion::Majority => {
+            let fuse = if how.fusion == Fusion::Unanimity {
+                fuse_unanimous
+            } else {
+                fuse_majority
+            };
+            fuse(&preds, &confs, thresholds, &mut fused);
+            if how.thresholded() {
+                let mut before = vec![IGNORE; pixels];
+                fuse(&preds, &confs, &[], &mut before);
+                toll = Some(survival(&before, &fused, n_targets));
+            }
+            if let Some(c) = confidence.as_deref_mut() {
+                vote_confidence(&preds, &confs, thresholds, &fused, c);
+            }
+        }
         Fusion::Soft => {
             let soft: Vec<SoftSource<'_>> = probs_full
                 .iter()
@@ -126,13 +194,43 @@ pub(crate) fn postprocess(
                     to_target: &s.to_target,
                 })
                 .collect();
-            fuse_soft(&soft, n_targets, pixels, threshold, &mut fused);
+            // Thresholds do not change the weights or the distribution: fuse once without
+            // them, then drop the labels below their class's threshold.
+            let mut q = vec![0f32; pixels];
+            fuse_soft(&soft, n_targets, pixels, &[], &mut fused, Some(&mut q));
+            if how.thresholded() {
+                let before = fused.clone();
+                for (l, v) in fused.iter_mut().zip(q.iter_mut()) {
+                    let t = thresholds.get(usize::from(*l)).copied().unwrap_or(0.0);
+                    if *l != IGNORE && *v < t {
+                        *l = IGNORE;
+                        *v = 0.0;
+                    }
+                }
+                toll = Some(survival(&before, &fused, n_targets));
+            }
+            if let Some(c) = confidence.as_mut() {
+                *c = q;
+            }
         }
     }
+    let maps = confidence.map(|c| {
+        let mut agree = vec![0u8; pixels];
+        agreement(&preds, &fused, &mut agree);
+        DoubtMaps {
+            agreement: agree,
+            confidence: c
+                .iter()
+                .map(|&v| (v.clamp(0.0, 1.0) * 255.0).round() as u8)
+                .collect(),
+        }
+    });
     FrameLabels {
         frame: inf.frame,
         fused,
         sources: converted,
+        maps,
+        survival: toll,
     }
 }
 
@@ -206,19 +304,48 @@ mod tests {
         let a = reduce(&[0.0, 5.0, 5.0, 0.0], [1, 2, 1, 2], NEEDS).unwrap();
         let b = reduce(&[5.0, 5.0, 0.0, 0.0], [1, 2, 1, 2], NEEDS).unwrap();
         let sources = [source(vec![1, 0]), source(vec![0, 2])];
+        let how = FuseSettings {
+            fusion: Fusion::Unanimity,
+            thresholds: vec![0.0; 3],
+            maps: true,
+        };
         let labels = postprocess(
             Inferred {
-                frame,
+                frame: frame.clone(),
                 outputs: vec![a, b],
             },
             &sources,
-            Fusion::Unanimity,
-            None,
+            &how,
             3,
         );
         // Nearest upsampling to 4x1, then: source 0 -> targets (0, 0, 1, 1), source 1 ->
         // (0, 0, 0, 0): they agree on the left half only.
         assert_eq!(labels.sources, vec![vec![0, 0, 1, 1], vec![0, 0, 0, 0]]);
         assert_eq!(labels.fused, vec![0, 0, IGNORE, IGNORE]);
+        // Both sources say target 0 on the left with confidence sigmoid(5): the minimum,
+        // scaled; the right is unlabelled: 0 and 0.
+        let maps = labels.maps.unwrap();
+        let c = (255.0 / (1.0 + (-5.0f32).exp())).round() as u8;
+        assert_eq!(maps.agreement, vec![2, 2, 0, 0]);
+        assert_eq!(maps.confidence, vec![c, c, 0, 0]);
+        assert!(labels.survival.is_none());
+        // A threshold above sigmoid(5) for target 0: the left half goes, and the toll says so.
+        let a = reduce(&[0.0, 5.0, 5.0, 0.0], [1, 2, 1, 2], NEEDS).unwrap();
+        let b = reduce(&[5.0, 5.0, 0.0, 0.0], [1, 2, 1, 2], NEEDS).unwrap();
+        let how = FuseSettings {
+            thresholds: vec![0.999, 0.0, 0.0],
+            ..how
+        };
+        let labels = postprocess(
+            Inferred {
+                frame,
+                outputs: vec![a, b],
+            },
+            &sources,
+            &how,
+            3,
+        );
+        assert_eq!(labels.fused, vec![IGNORE; 4]);
+        assert_eq!(labels.survival.unwrap(), vec![(2, 0), (0, 0), (0, 0)]);
     }
 }

@@ -16,6 +16,23 @@ pub struct SkippedFrame {
     pub reason: String,
 }
 
+/// What a class's threshold cost.
+#[derive(Debug, Clone, Serialize)]
+pub struct ClassSurvival {
+    /// The target class.
+    pub class: String,
+    /// Its threshold (0: none).
+    pub threshold: f64,
+    /// Pixels fused to the class without thresholds.
+    pub before: u64,
+    /// Of those, the pixels still of the class with the thresholds.
+    pub kept: u64,
+    /// `before - kept`: what the thresholds removed.
+    pub removed: u64,
+    /// `kept / before` (`null` when the class had no pixel).
+    pub survival: Option<f64>,
+}
+
 /// What a run did.
 #[derive(Debug, Default, Serialize)]
 pub struct PseudolabelReport {
@@ -30,6 +47,13 @@ pub struct PseudolabelReport {
     pub skipped: Vec<SkippedFrame>,
     /// Fused label pixels per target class, then unlabelled (last).
     pub pixel_counts: Vec<u64>,
+    /// With thresholds (`min_confidence`): per target class, the pixels the fusion gave that
+    /// class without them, and how many kept it with them (over the frames run through the
+    /// models in this run).
+    pub survival: Vec<ClassSurvival>,
+    /// The sums behind `survival`, per target class: (without thresholds, kept).
+    #[serde(skip)]
+    pub survival_counts: Vec<(u64, u64)>,
     /// Labelled share of all pixels.
     pub coverage: f64,
     /// The input was cut short after this many bytes.

@@ -17,21 +17,18 @@ use sha2::Digest as _;
 use crate::error::PseudolabelError;
 use crate::settings::PseudolabelSettings;
 
-/// A frame's label messages as a killed run wrote them.
+/// A frame's label messages as a killed run wrote them, one per topic of
+/// [`crate::topics::frame_suffixes`], in its order.
 #[derive(Debug, Clone, Default)]
 pub(crate) struct CachedFrame {
     pub(crate) family: Option<Family>,
     pub(crate) publish_time: u64,
-    pub(crate) label: Option<Vec<u8>>,
-    pub(crate) color: Option<Vec<u8>>,
-    pub(crate) sources: Vec<Option<Vec<u8>>>,
+    pub(crate) messages: Vec<Option<Vec<u8>>>,
 }
 
 impl CachedFrame {
-    fn complete(&self, keep_sources: bool) -> bool {
-        self.label.is_some()
-            && self.color.is_some()
-            && (!keep_sources || self.sources.iter().all(Option::is_some))
+    fn complete(&self) -> bool {
+        !self.messages.is_empty() && self.messages.iter().all(Option::is_some)
     }
 }
 
@@ -47,10 +44,8 @@ pub(crate) struct Partial {
     pub(crate) reader: Option<RecordReader>,
     pub(crate) topics: HashMap<u16, String>,
     pub(crate) pending: HashMap<Key, CachedFrame>,
-    pub(crate) label_sfx: String,
-    pub(crate) color_sfx: String,
-    pub(crate) sources: Vec<String>,
-    pub(crate) keep_sources: bool,
+    /// The topic suffixes of a frame's messages.
+    pub(crate) suffixes: Vec<String>,
 }
 
 impl Partial {
@@ -61,10 +56,7 @@ impl Partial {
             reader: None,
             topics: HashMap::new(),
             pending: HashMap::new(),
-            label_sfx: String::new(),
-            color_sfx: String::new(),
-            sources: Vec::new(),
-            keep_sources: false,
+            suffixes: Vec::new(),
         }
     }
 
@@ -86,39 +78,25 @@ impl Partial {
                 let Some(topic) = self.topics.get(&header.channel_id) else {
                     return true;
                 };
-                let (base, slot) = if let Some(b) = topic.strip_suffix(&self.color_sfx) {
-                    (b, None)
-                } else if let Some(b) = topic.strip_suffix(&self.label_sfx) {
-                    (b, Some(usize::MAX))
-                } else if let Some((b, src)) = topic.rsplit_once("/source/") {
-                    match self.sources.iter().position(|s| s == src) {
-                        Some(i) => (b, Some(i)),
-                        None => return true,
-                    }
-                } else {
+                let Some((base, slot)) = crate::topics::split_topic(topic, &self.suffixes) else {
                     return true;
                 };
                 let key = (base.to_string(), header.log_time, header.sequence);
                 if keep_data && !self.keys.contains(&key) {
                     return true;
                 }
-                let n = self.sources.len();
+                let n = self.suffixes.len();
                 let e = self.pending.entry(key).or_insert_with(|| CachedFrame {
-                    sources: vec![None; n],
+                    messages: vec![None; n],
                     ..CachedFrame::default()
                 });
                 e.publish_time = header.publish_time;
                 // The first pass only needs to know a message is there.
-                let data = Some(if keep_data {
+                e.messages[slot] = Some(if keep_data {
                     data.into_owned()
                 } else {
                     Vec::new()
                 });
-                match slot {
-                    None => e.color = data,
-                    Some(usize::MAX) => e.label = data,
-                    Some(i) => e.sources[i] = data,
-                }
             }
             _ => {}
         }
@@ -128,11 +106,7 @@ impl Partial {
     /// The messages of a frame in `keys`, reading forward as far as needed.
     pub(crate) fn take(&mut self, key: &Key) -> Option<CachedFrame> {
         loop {
-            if self
-                .pending
-                .get(key)
-                .is_some_and(|c| c.complete(self.keep_sources))
-            {
+            if self.pending.get(key).is_some_and(CachedFrame::complete) {
                 return self.pending.remove(key);
             }
             if !self.pull(true) {
@@ -181,8 +155,9 @@ pub(crate) fn job_key(
         "config": config,
         "models": hashes,
         "fusion": settings.fusion,
-        "min_confidence": settings.min_confidence,
+        "min_confidence": settings.min_confidence.to_json(),
         "keep_sources": settings.keep_sources,
+        "maps": settings.maps,
         "encoding": settings.encoding.map(|f| f.as_str()),
         "topics": settings.topics,
         "batch": settings.batch,
@@ -262,15 +237,12 @@ pub(crate) fn load_partial(
     sources: &[Source],
 ) -> (Partial, Vec<PathBuf>) {
     let partials = ghlog_mcap::write::partials_of(&settings.output, tag);
-    let name = &settings.label_name;
+    let suffixes = crate::topics::frame_suffixes(settings, sources);
     let open = |p: &Path| -> Option<Partial> {
         Some(Partial {
             reader: Some(RecordReader::open(p).ok()?),
             path: Some(p.to_path_buf()),
-            label_sfx: format!("/{name}"),
-            color_sfx: format!("/{name}/color"),
-            sources: sources.iter().map(|s| s.name.clone()).collect(),
-            keep_sources: settings.keep_sources,
+            suffixes: suffixes.clone(),
             ..Partial::none()
         })
     };
@@ -282,7 +254,7 @@ pub(crate) fn load_partial(
         let keys: std::collections::HashSet<Key> = scan
             .pending
             .into_iter()
-            .filter(|(_, c)| c.complete(settings.keep_sources))
+            .filter(|(_, c)| c.complete())
             .map(|(k, _)| k)
             .collect();
         if keys.is_empty() {

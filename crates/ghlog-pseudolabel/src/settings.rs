@@ -20,10 +20,13 @@ pub struct PseudolabelSettings {
     pub topics: Vec<String>,
     /// Fusion strategy.
     pub fusion: Fusion,
-    /// A source's vote counts only where its max softmax probability is at least this.
-    pub min_confidence: Option<f32>,
+    /// A source's vote for a class counts only where its max softmax probability is at least
+    /// that class's threshold.
+    pub min_confidence: MinConfidence,
     /// Also write each source's converted prediction.
     pub keep_sources: bool,
+    /// Also write the doubt maps (agreement, its colour view, confidence) of each frame.
+    pub maps: bool,
     /// Also write the training dataset here.
     pub export: Option<PathBuf>,
     /// Family of the label channels (default: the camera's).
@@ -46,10 +49,145 @@ pub struct PseudolabelSettings {
     pub label_name: String,
     /// Pick up what a killed run of the same job wrote (its temporary output): frames whose
     /// labels it holds are not run through the models again, and the output is the same bytes
-    /// an uninterrupted run writes. Not with `export` (the frames would have to be decoded
-    /// anyway).
+    /// an uninterrupted run writes (with thresholds, but for the metadata's survival table,
+    /// which covers the frames this run inferred). Not with `export` (the frames would have to
+    /// be decoded anyway).
     pub resume: bool,
     /// Which camera frames to label (time range, rate cap, every N-th; `extract`'s options);
     /// the others are copied unchanged, without labels.
     pub selection: ghlog_mcap::select::FrameSelection,
+}
+
+/// `--min-confidence`: no threshold, one for every class, or one per named target class
+/// (classes not named: none).
+#[derive(Debug, Clone, PartialEq, Default)]
+pub enum MinConfidence {
+    /// Every vote counts.
+    #[default]
+    Off,
+    /// One threshold for every class.
+    All(f32),
+    /// Thresholds by target class name, in the order given.
+    PerClass(Vec<(String, f32)>),
+}
+
+/// Why a `--min-confidence` value is not one.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("`--min-confidence {given}`: {reason}; give one threshold (`0.8`) or thresholds per class (`plant=0.8,ground=0.6`), each within 0..1")]
+pub struct BadMinConfidence {
+    /// The value given.
+    pub given: String,
+    /// What is wrong with it.
+    pub reason: String,
+}
+
+impl std::str::FromStr for MinConfidence {
+    type Err = BadMinConfidence;
+
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        let bad = |reason: String| BadMinConfidence {
+            given: s.to_string(),
+            reason,
+        };
+        let threshold = |v: &str| -> Result<f32, BadMinConfidence> {
+            let t: f32 = v
+                .trim()
+                .parse()
+                .map_err(|_| bad(format!("`{v}` is not a number")))?;
+            if !(0.0..=1.0).contains(&t) {
+                return Err(bad(format!("{t} is not within 0..1")));
+            }
+            Ok(t)
+        };
+        if !s.contains('=') {
+            return threshold(s).map(MinConfidence::All);
+        }
+        let mut out: Vec<(String, f32)> = Vec::new();
+        for part in s.split(',') {
+            let Some((name, v)) = part.split_once('=') else {
+                return Err(bad(format!("`{part}` is not `class=threshold`")));
+            };
+            let name = name.trim();
+            if name.is_empty() {
+                return Err(bad(format!("`{part}` names no class")));
+            }
+            if out.iter().any(|(n, _)| n == name) {
+                return Err(bad(format!("class `{name}` is given twice")));
+            }
+            out.push((name.to_string(), threshold(v)?));
+        }
+        Ok(MinConfidence::PerClass(out))
+    }
+}
+
+impl MinConfidence {
+    /// Whether any vote can be dropped.
+    pub fn is_set(&self) -> bool {
+        !matches!(self, MinConfidence::Off)
+    }
+
+    /// One threshold per target class (0 for none), or the name of a class the config does not
+    /// have.
+    pub fn per_class(&self, targets: &[String]) -> Result<Vec<f32>, String> {
+        match self {
+            MinConfidence::Off => Ok(vec![0.0; targets.len()]),
+            MinConfidence::All(t) => Ok(vec![*t; targets.len()]),
+            MinConfidence::PerClass(list) => {
+                let mut out = vec![0.0; targets.len()];
+                for (name, t) in list {
+                    let i = targets
+                        .iter()
+                        .position(|c| c == name)
+                        .ok_or_else(|| name.clone())?;
+                    out[i] = *t;
+                }
+                Ok(out)
+            }
+        }
+    }
+
+    /// As JSON, for the job's digest and the metadata record: `null`, a number, or an object of
+    /// class name to threshold.
+    pub fn to_json(&self) -> serde_json::Value {
+        // As written (`0.6`, not the f32's `0.6000000238418579`).
+        let number = |t: &f32| serde_json::json!(t.to_string().parse::<f64>().unwrap_or(0.0));
+        match self {
+            MinConfidence::Off => serde_json::Value::Null,
+            MinConfidence::All(t) => number(t),
+            MinConfidence::PerClass(list) => serde_json::Value::Object(
+                list.iter().map(|(n, t)| (n.clone(), number(t))).collect(),
+            ),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn min_confidence_is_one_threshold_or_one_per_named_class() {
+        assert_eq!("0.8".parse(), Ok(MinConfidence::All(0.8)));
+        let per: MinConfidence = "plant=0.8, ground=0.6".parse().unwrap_or_default();
+        let targets = ["plant", "artificial_object", "ground"].map(String::from);
+        assert_eq!(per.per_class(&targets), Ok(vec![0.8, 0.0, 0.6]));
+        assert_eq!(
+            MinConfidence::All(0.5).per_class(&targets),
+            Ok(vec![0.5; 3])
+        );
+        let tree: MinConfidence = "tree=0.5".parse().unwrap_or_default();
+        assert_eq!(tree.per_class(&targets), Err("tree".to_string()));
+        for bad in [
+            "1.5",
+            "plant",
+            "plant=x",
+            "=0.5",
+            "plant=0.5,plant=0.6",
+            "plant=-1",
+        ] {
+            let e = bad.parse::<MinConfidence>();
+            assert!(e.is_err(), "{bad} parsed: {e:?}");
+        }
+        assert_eq!(per.to_json().to_string(), r#"{"ground":0.6,"plant":0.8}"#);
+    }
 }

@@ -16,6 +16,7 @@ use ghlog_mcap::image_msg::{
 use crate::error::PseudolabelError;
 use crate::post::{reduce, BadOutput, Needs, SourceOutput};
 
+#[derive(Clone)]
 pub(crate) struct Frame {
     pub(crate) seq: u64,
     pub(crate) topic: String,

@@ -40,8 +40,10 @@ pub(crate) struct LabelWriter<'a> {
     pub(crate) report: &'a mut PseudolabelReport,
     cache: &'a mut Partial,
     waiting: Waiting,
-    /// Per camera topic: the label, colour and per-source channel ids.
-    channels: HashMap<String, (u16, u16, Vec<u16>)>,
+    /// Per camera topic: the channel ids of its label topics, in the order of `suffixes`.
+    channels: HashMap<String, Vec<u16>>,
+    /// The topic suffixes of a frame's label messages.
+    suffixes: Vec<String>,
     /// Topics of the input (its summary's, and every channel copied so far).
     pub(crate) input_topics: std::collections::HashSet<String>,
     /// Label bases of the selected cameras.
@@ -70,6 +72,7 @@ impl<'a> LabelWriter<'a> {
             cache,
             waiting: Waiting::new(),
             channels: HashMap::new(),
+            suffixes: crate::topics::frame_suffixes(settings, sources),
             input_topics: Default::default(),
             camera_bases: Default::default(),
             progress: None,
@@ -123,29 +126,41 @@ impl<'a> LabelWriter<'a> {
             }
         };
         let f = &fl.frame;
-        let (label_ch, color_ch, source_chs) = self.channels_for(&f.topic, f.family)?;
-        let header = |channel_id: u16| MessageHeader {
-            channel_id,
-            sequence: f.seq as u32,
-            log_time: f.log_time,
-            publish_time: f.publish_time,
-        };
-        self.out.write(
-            &header(label_ch),
-            &encode_image(f.family, &label_message(f, "mono8", &fl.fused, f.width)),
-        )?;
-        let overlay = crate::palette::overlay(&f.rgb, &fl.fused);
-        self.out.write(
-            &header(color_ch),
-            &encode_image(f.family, &label_message(f, "rgb8", &overlay, f.width * 3)),
-        )?;
-        for (ch, pred) in source_chs.iter().zip(&fl.sources) {
-            self.out.write(
-                &header(*ch),
-                &encode_image(f.family, &label_message(f, "mono8", pred, f.width)),
-            )?;
+        let channels = self.channels_for(&f.topic, f.family)?;
+        // In the order of `frame_suffixes`: label, colour, maps, sources.
+        let mono = |data: &[u8]| encode_image(f.family, &label_message(f, "mono8", data, f.width));
+        let rgb =
+            |data: &[u8]| encode_image(f.family, &label_message(f, "rgb8", data, f.width * 3));
+        let mut messages = vec![
+            mono(&fl.fused),
+            rgb(&crate::palette::overlay(&f.rgb, &fl.fused)),
+        ];
+        if let Some(maps) = &fl.maps {
+            let view =
+                crate::palette::agreement_overlay(&f.rgb, &maps.agreement, self.sources.len());
+            messages.extend([mono(&maps.agreement), rgb(&view), mono(&maps.confidence)]);
+        }
+        if self.settings.keep_sources {
+            messages.extend(fl.sources.iter().map(|p| mono(p)));
+        }
+        for (&channel_id, data) in channels.iter().zip(&messages) {
+            let header = MessageHeader {
+                channel_id,
+                sequence: f.seq as u32,
+                log_time: f.log_time,
+                publish_time: f.publish_time,
+            };
+            self.out.write(&header, data)?;
         }
         self.count_labels(&f.topic, &fl.fused);
+        if let Some(toll) = &fl.survival {
+            let total = &mut self.report.survival_counts;
+            total.resize(toll.len(), (0, 0));
+            for (t, (before, kept)) in total.iter_mut().zip(toll) {
+                t.0 += before;
+                t.1 += kept;
+            }
+        }
         if let Some(dir) = &self.settings.export {
             let line = export_frame(dir, f, &fl.fused)?;
             self.report.exported.push(line);
@@ -153,35 +168,20 @@ impl<'a> LabelWriter<'a> {
         Ok(())
     }
 
-    /// The label channels of a camera topic, created at its first labelled frame.
-    fn channels_for(
-        &mut self,
-        topic: &str,
-        family: Family,
-    ) -> Result<(u16, u16, Vec<u16>), PseudolabelError> {
+    /// The label channels of a camera topic (one per suffix), created at its first labelled
+    /// frame.
+    fn channels_for(&mut self, topic: &str, family: Family) -> Result<Vec<u16>, PseudolabelError> {
         if !self.channels.contains_key(topic) {
             let base = label_base(topic).to_string();
-            let name = &self.settings.label_name;
-            let label =
-                self.out
-                    .add_image_channel(&format!("{base}/{name}"), family, ImageKind::Raw)?;
-            let color = self.out.add_image_channel(
-                &format!("{base}/{name}/color"),
-                family,
-                ImageKind::Raw,
-            )?;
-            let mut per_source = Vec::new();
-            if self.settings.keep_sources {
-                for s in self.sources {
-                    per_source.push(self.out.add_image_channel(
-                        &format!("{base}/source/{}", s.name),
-                        family,
-                        ImageKind::Raw,
-                    )?);
-                }
+            let mut ids = Vec::with_capacity(self.suffixes.len());
+            for sfx in &self.suffixes {
+                ids.push(self.out.add_image_channel(
+                    &format!("{base}{sfx}"),
+                    family,
+                    ImageKind::Raw,
+                )?);
             }
-            self.channels
-                .insert(topic.to_string(), (label, color, per_source));
+            self.channels.insert(topic.to_string(), ids);
         }
         Ok(self.channels[topic].clone())
     }
@@ -209,20 +209,18 @@ impl<'a> LabelWriter<'a> {
         let family = c
             .family
             .ok_or_else(|| PseudolabelError::Internal("cached frame without family".into()))?;
-        let (label_ch, color_ch, source_chs) = self.channels_for(topic, family)?;
-        let header = |channel_id: u16| MessageHeader {
-            channel_id,
-            sequence: seq as u32,
-            log_time,
-            publish_time: c.publish_time,
-        };
-        let label = c.label.unwrap_or_default();
-        self.out.write(&header(label_ch), &label)?;
-        self.out
-            .write(&header(color_ch), &c.color.unwrap_or_default())?;
-        for (ch, data) in source_chs.iter().zip(c.sources) {
-            self.out.write(&header(*ch), &data.unwrap_or_default())?;
+        let channels = self.channels_for(topic, family)?;
+        for (&channel_id, data) in channels.iter().zip(&c.messages) {
+            let header = MessageHeader {
+                channel_id,
+                sequence: seq as u32,
+                log_time,
+                publish_time: c.publish_time,
+            };
+            self.out
+                .write(&header, data.as_deref().unwrap_or_default())?;
         }
+        let label = c.messages.first().cloned().flatten().unwrap_or_default();
         let schema = ImageSchema {
             family,
             kind: ImageKind::Raw,

@@ -336,10 +336,8 @@ fn load_mcap(path: &Path, selection: &FrameSelection) -> Result<Dataset, DataErr
                 },
             );
             key
-        } else if topic.ends_with("/color")
-            || topic.contains("/source/")
-            || topic.ends_with("/segmentation")
-        {
+        } else if ghlog_mcap::write::is_label_topic(&topic) {
+            // Overlays, doubt maps, per-source predictions, segmentations: not cameras.
             continue;
         } else {
             let base = label_base(&topic).to_string();

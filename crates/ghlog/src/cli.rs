@@ -46,6 +46,47 @@ pub enum Command {
     /// Write a manifest of input logs (path, size, SHA-256, output directory), one line per
     /// log, for sharded runs (`--manifest M --shard-index I --shard-count N`).
     Plan(PlanArgs),
+    /// Pick the frames of pseudo-label MCAPs most worth hand-labelling next (source
+    /// disagreement, low confidence, flicker, rare classes; spread over time and logs) and write
+    /// them with their pseudo-labels.
+    #[command(
+        after_help = "Example:\n  ghlog pseudolabel run.mcap --models models.json --keep-sources --maps -o run.pseudo.mcap\n  ghlog select run.pseudo.mcap --count 20 --min-gap 2 -o to-label/"
+    )]
+    Select(SelectArgs),
+}
+
+#[derive(Args)]
+pub struct SelectArgs {
+    /// Pseudo-label MCAPs (`ghlog pseudolabel` output; `--keep-sources` and `--maps` give the
+    /// disagreement and confidence criteria). Never modified.
+    #[arg(required = true)]
+    pub logs: Vec<PathBuf>,
+    /// How many frames to choose.
+    #[arg(long, short = 'n', default_value_t = 20)]
+    pub count: usize,
+    /// Output directory (new or empty): `images/`, `labels/`, `manifest.jsonl`, `report.json`.
+    #[arg(short, long)]
+    pub out: PathBuf,
+    /// No two chosen frames of one camera of one log closer than this many seconds.
+    #[arg(long, value_name = "SECONDS", default_value_t = 1.0)]
+    pub min_gap: f64,
+    /// Criteria weights, `criterion=w,...` (disagreement, confidence, flicker, rarity; each 1
+    /// unless given; 0 turns one off).
+    #[arg(long, value_name = "NAME=W,..")]
+    pub weights: Option<ghlog_review::criteria::Weights>,
+    /// Read `T/segmentation` labels (`ghlog segment` output) instead of `T/pseudolabel`.
+    #[arg(long)]
+    pub segmentation: bool,
+    /// Choose at random (this seed) under the same gap and spread rules: a baseline to compare
+    /// the criteria's choice against.
+    #[arg(long, value_name = "SEED", conflicts_with = "weights")]
+    pub random: Option<u64>,
+    /// Write into a directory that holds files.
+    #[arg(long)]
+    pub overwrite: bool,
+    /// The report as JSON on stdout.
+    #[arg(long)]
+    pub json: bool,
 }
 
 #[derive(Args)]
@@ -223,6 +264,10 @@ pub struct SegmentArgs {
     /// Also write the frames and label PNGs to DIR (as `ghlog pseudolabel --export`).
     #[arg(long, value_name = "DIR")]
     pub export: Option<PathBuf>,
+    /// Also write `T/segmentation/confidence` (mono8, the model's max softmax probability x
+    /// 255) and the agreement maps (as `ghlog pseudolabel --maps`; one source, so 1 or 0).
+    #[arg(long)]
+    pub maps: bool,
     #[command(flatten)]
     pub run: PipelineArgs,
 }
@@ -374,12 +419,19 @@ pub struct PseudolabelArgs {
     /// Fusion strategy.
     #[arg(long, value_enum, default_value_t = FusionArg::Unanimity)]
     pub fusion: FusionArg,
-    /// A source's vote counts only where its max softmax probability is at least T.
-    #[arg(long, value_name = "T")]
-    pub min_confidence: Option<f32>,
+    /// A source's vote for a class counts only where its max softmax probability is at least
+    /// the threshold: one for every class (`0.8`) or per target class (`plant=0.8,ground=0.6`;
+    /// classes not named: none). The report's `survival` gives, per class, what it removed.
+    #[arg(long, value_name = "T|CLASS=T,..")]
+    pub min_confidence: Option<ghlog_pseudolabel::job::MinConfidence>,
     /// Also write each source's converted prediction as `T/source/<name>`.
     #[arg(long)]
     pub keep_sources: bool,
+    /// Also write the doubt maps: `T/pseudolabel/agreement` (mono8, sources agreeing with the
+    /// fused class), `T/pseudolabel/agreement/color` (red to green over the frame) and
+    /// `T/pseudolabel/confidence` (mono8, the fused label's confidence x 255).
+    #[arg(long)]
+    pub maps: bool,
     /// Also write the training dataset (frames, pseudo-label PNGs, manifest) to DIR.
     #[arg(long, value_name = "DIR")]
     pub export: Option<PathBuf>,

@@ -108,6 +108,7 @@ fn main() -> ExitCode {
         #[cfg(feature = "train")]
         cli::Command::Train(a) => commands::train::run(a),
         cli::Command::Segment(a) => commands::segment::run(a),
+        cli::Command::Select(a) => commands::select::run(a),
     };
     match result {
         Ok(Outcome::Ok) => ExitCode::SUCCESS,

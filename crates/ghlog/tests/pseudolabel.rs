@@ -12,10 +12,10 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
-use common::{kill_once_written, runtime_available, workspace};
+use common::{kill_once_written, raw_topics, runtime_available, workspace};
 use ghlog_fixtures::models::{test_models, write_test_models};
 use ghlog_fixtures::{write_log, FrameEncoding, LogSpec};
-use ghlog_mcap::image_msg::{classify, decode_image, Family, ImagePayload};
+use ghlog_mcap::image_msg::Family;
 use ghlog_mcap::read::{LogSet, ReadEvent, ReadFilter};
 
 fn ghlog(args: &[&str]) -> Output {
@@ -33,43 +33,6 @@ fn ok(o: &Output) {
         "{}",
         String::from_utf8_lossy(&o.stderr)
     );
-}
-
-/// Topic -> (log time -> (width, height, pixel bytes)) of the raw image topics of a log.
-/// Per topic: log time -> (width, height, pixels).
-type RawTopics = BTreeMap<String, BTreeMap<u64, (u32, u32, Vec<u8>)>>;
-
-fn raw_topics(path: &Path) -> RawTopics {
-    let set = LogSet::open(&[path.to_path_buf()]).unwrap();
-    let mut out: RawTopics = BTreeMap::new();
-    for ev in set.read(&ReadFilter::default()).unwrap() {
-        let ReadEvent::Message(m) = ev.unwrap() else {
-            continue;
-        };
-        let Some(s) = m.channel.schema.as_ref() else {
-            continue;
-        };
-        let Some(schema) = classify(&m.channel.message_encoding, &s.name, &s.encoding) else {
-            continue;
-        };
-        // The camera frames of a deliberately broken log do not decode: they are not labels.
-        let Ok(msg) = decode_image(schema, &m.data) else {
-            continue;
-        };
-        if let ImagePayload::Raw(raw) = msg.payload {
-            let bpp = if raw.encoding == "rgb8" { 3 } else { 1 };
-            let mut px = Vec::new();
-            for y in 0..raw.height as usize {
-                px.extend_from_slice(
-                    &raw.data[y * raw.step as usize..][..raw.width as usize * bpp],
-                );
-            }
-            out.entry(m.channel.topic.clone())
-                .or_default()
-                .insert(m.log_time, (raw.width, raw.height, px));
-        }
-    }
-    out
 }
 
 fn setup(

@@ -8,6 +8,7 @@ pub mod model;
 pub mod pseudolabel;
 pub mod score;
 pub mod segment;
+pub mod select;
 #[cfg(feature = "train")]
 pub mod train;
 

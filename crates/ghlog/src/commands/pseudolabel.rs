@@ -41,13 +41,6 @@ fn settings(
     out: Option<PathBuf>,
 ) -> Result<PseudolabelSettings, Hinted> {
     let device = device(args.run.device)?;
-    if let Some(t) = args.min_confidence {
-        if !(0.0..=1.0).contains(&t) {
-            return Err(Hinted::usage(anyhow::anyhow!(
-                "`--min-confidence {t}` must be within 0..1"
-            )));
-        }
-    }
     let output = match out {
         Some(o) => o,
         None => beside(&input, "pseudo"),
@@ -62,8 +55,9 @@ fn settings(
             FusionArg::Majority => Fusion::Majority,
             FusionArg::Soft => Fusion::Soft,
         },
-        min_confidence: args.min_confidence,
+        min_confidence: args.min_confidence.clone().unwrap_or_default(),
         keep_sources: args.keep_sources,
+        maps: args.maps,
         export: args.export.clone(),
         encoding: args.run.encoding.map(family),
         batch: args.run.batch as usize,

@@ -118,3 +118,44 @@ pub fn kill_once_written(child: &mut std::process::Child, dir: &Path, name: &str
     child.kill().unwrap();
     child.wait().unwrap();
 }
+
+/// Per topic: log time -> (width, height, pixels).
+pub type RawTopics =
+    std::collections::BTreeMap<String, std::collections::BTreeMap<u64, (u32, u32, Vec<u8>)>>;
+
+/// The raw image topics of a log: per topic, per log time, the image's size and its pixels
+/// (rows without padding).
+pub fn raw_topics(path: &Path) -> RawTopics {
+    let set = ghlog_mcap::read::LogSet::open(&[path.to_path_buf()]).unwrap();
+    let mut out: RawTopics = std::collections::BTreeMap::new();
+    for ev in set.read(&ghlog_mcap::read::ReadFilter::default()).unwrap() {
+        let ghlog_mcap::read::ReadEvent::Message(m) = ev.unwrap() else {
+            continue;
+        };
+        let Some(s) = m.channel.schema.as_ref() else {
+            continue;
+        };
+        let Some(schema) =
+            ghlog_mcap::image_msg::classify(&m.channel.message_encoding, &s.name, &s.encoding)
+        else {
+            continue;
+        };
+        // The camera frames of a deliberately broken log do not decode: they are not labels.
+        let Ok(msg) = ghlog_mcap::image_msg::decode_image(schema, &m.data) else {
+            continue;
+        };
+        if let ghlog_mcap::image_msg::ImagePayload::Raw(raw) = msg.payload {
+            let bpp = if raw.encoding == "rgb8" { 3 } else { 1 };
+            let mut px = Vec::new();
+            for y in 0..raw.height as usize {
+                px.extend_from_slice(
+                    &raw.data[y * raw.step as usize..][..raw.width as usize * bpp],
+                );
+            }
+            out.entry(m.channel.topic.clone())
+                .or_default()
+                .insert(m.log_time, (raw.width, raw.height, px));
+        }
+    }
+    out
+}

@@ -1,0 +1,94 @@
+//! `ghlog select`.
+
+use std::sync::Arc;
+
+use ghlog_mcap::progress::Progress;
+use ghlog_review::error::ReviewError;
+use ghlog_review::select::{run as select, SelectSettings};
+
+use crate::cli::SelectArgs;
+use crate::{Hinted, Outcome};
+
+pub fn run(args: SelectArgs) -> Result<Outcome, Hinted> {
+    if args.count == 0 {
+        return Err(Hinted::usage(anyhow::anyhow!(
+            "`--count 0` chooses nothing"
+        )));
+    }
+    if !(args.min_gap.is_finite() && args.min_gap >= 0.0) {
+        return Err(Hinted::usage(anyhow::anyhow!(
+            "`--min-gap {}` must be a number of seconds, at least 0",
+            args.min_gap
+        )));
+    }
+    let settings = SelectSettings {
+        inputs: args.logs.clone(),
+        output: args.out.clone(),
+        count: args.count,
+        min_gap_s: args.min_gap,
+        weights: args.weights.unwrap_or_default(),
+        label: if args.segmentation {
+            "segmentation".into()
+        } else {
+            "pseudolabel".into()
+        },
+        random: args.random,
+        overwrite: args.overwrite,
+    };
+    let progress = Arc::new(Progress::default());
+    let meter = crate::progress::Meter::start("select", progress.clone());
+    let result = select(&settings, &progress);
+    meter.finish();
+    let report = result.map_err(|e| match e {
+        ReviewError::NotEmpty(_) => Hinted::with_hint(
+            e,
+            "pass `--overwrite` to write into it anyway, or choose another `-o`",
+        ),
+        ReviewError::NoLabels { .. } => Hinted::with_hint(
+            e,
+            "`ghlog select` ranks the frames of `ghlog pseudolabel` output logs",
+        ),
+        other => other.into(),
+    })?;
+    if args.json {
+        outln!("{}", serde_json::to_string_pretty(&report)?);
+    }
+    errln!(
+        "chose {} of {} labelled frames into `{}` in {:.2} s",
+        report.chosen.len(),
+        report.frames,
+        settings.output.display(),
+        report.elapsed_s
+    );
+    for c in report.chosen.iter().take(10) {
+        errln!(
+            "  {:>2}. {} {} at {}: score {:.3}",
+            c.rank + 1,
+            c.log.display(),
+            c.topic,
+            crate::commands::seconds(c.log_time_ns),
+            c.score
+        );
+    }
+    if report.chosen.len() < settings.count && (report.chosen.len() as u64) < report.frames {
+        errln!(
+            "notice: only {} frames are at least {} s apart on each camera; lower `--min-gap` for more",
+            report.chosen.len(),
+            settings.min_gap_s
+        );
+    }
+    if report.chosen.len() > 10 {
+        errln!("  ... manifest.jsonl lists all {}", report.chosen.len());
+    }
+    for m in &report.missing {
+        errln!("notice: no {m}");
+    }
+    for w in &report.warnings {
+        errln!("warning: {w}");
+    }
+    Ok(if report.warnings.is_empty() {
+        Outcome::Ok
+    } else {
+        Outcome::Warnings
+    })
+}
