@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # Installs what ghlog's tests, demo and benchmarks need, into the checkout: a Python virtual
-# environment `.venv` with the interop packages (requirements-dev.txt), the ONNX Runtime library
+# environment `.venv` with the interop packages (requirements-dev.txt), Label Studio and datumaro
+# in environments of their own (requirements-annotation.txt), the ONNX Runtime library
 # in `.ort/` (from the onnxruntime wheel), libtorch in `.torch/` (from the torch wheel, for the
 # training engine and the PyTorch reference benchmark), then builds the workspace.
 # Idempotent: a second run only checks.
@@ -16,6 +17,19 @@ if ! .venv/bin/python -c "import mcap, mcap_ros2, rosbags, foxglove, numpy, PIL"
   .venv/bin/pip install --quiet --disable-pip-version-check -r requirements-dev.txt
   cp requirements-dev.txt .venv/.installed-requirements
 fi
+# The annotation tools export-labels / import-labels are tested against (CVAT's format through
+# datumaro; a real Label Studio server on loopback): one environment each, their pins conflict
+# (1m20s and 20s, 1.0 and 0.6 GB on this project's machines).
+for tool in label-studio datumaro; do
+  venv=.venv-${tool//-/}
+  pin=$(grep -x "$tool==.*" requirements-annotation.txt)
+  if ! grep -qx "$pin" "$venv/.installed" 2>/dev/null; then
+    rm -rf "$venv"
+    "$PY" -m venv "$venv"
+    "$venv/bin/pip" install --quiet --disable-pip-version-check "$pin"
+    echo "$pin" > "$venv/.installed"
+  fi
+done
 # ONNX Runtime for inference: the library from the onnxruntime wheel, loaded at run time by
 # ghlog (ort's load-dynamic); nothing is downloaded from anywhere but PyPI.
 ORT_VERSION=1.32.0

@@ -46,6 +46,14 @@ pub enum ReviewError {
     /// The output directory holds files.
     #[error("output directory `{}` is not empty (pass `--overwrite` to write into it)", .0.display())]
     NotEmpty(PathBuf),
+    /// An annotation file (a manifest, a CVAT or Label Studio export) is wrong.
+    #[error("`{}`: {reason}", path.display())]
+    Annotation {
+        /// The file.
+        path: PathBuf,
+        /// What is wrong with it.
+        reason: String,
+    },
     /// An image cannot be encoded.
     #[error("cannot encode `{}`: {reason}", path.display())]
     Encode {

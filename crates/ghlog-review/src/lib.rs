@@ -10,7 +10,12 @@
 #![deny(missing_docs)]
 
 pub mod criteria;
+pub mod cvat;
 pub mod error;
+pub mod exchange;
 pub mod frames;
+pub mod label_studio;
 pub mod pick;
+pub mod rle;
+pub mod samples;
 pub mod select;

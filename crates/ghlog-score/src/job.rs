@@ -337,7 +337,12 @@ fn load_pred(src: &FrameSource, ignored: &mut Vec<PathBuf>) -> Result<PredFrames
 
 /// The log times of a label source's frames (a directory or a manifest of label PNGs).
 pub fn label_times(src: &FrameSource) -> Result<BTreeSet<u64>, ScoreError> {
-    Ok(list_files(src, &mut Vec::new())?.into_keys().collect())
+    Ok(label_files(src)?.into_keys().collect())
+}
+
+/// The label PNGs of a label source (a directory or a manifest) by log time.
+pub fn label_files(src: &FrameSource) -> Result<BTreeMap<u64, PathBuf>, ScoreError> {
+    list_files(src, &mut Vec::new())
 }
 
 /// Runs a scoring job.

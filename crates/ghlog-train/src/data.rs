@@ -197,6 +197,68 @@ fn decode_png_label(path: &Path) -> Result<LabelGrid, DataError> {
     })
 }
 
+/// Replaces the labels of the samples that `labels` (hand labels: a directory of
+/// `<log_time_ns>.png` or a manifest, as `ghlog import-labels` writes) has a label for, matched
+/// by log time; returns the indices of those samples. A label of another size than its frame,
+/// or a log time several samples share, is an error naming the file.
+pub fn override_labels(ds: &mut Dataset, labels: &Path) -> Result<Vec<usize>, DataError> {
+    let src = ghlog_score::job::FrameSource::parse(&labels.display().to_string());
+    let files = ghlog_score::job::label_files(&src).map_err(|e| data_err(labels, e))?;
+    let mut out = Vec::new();
+    for (t, file) in files {
+        let at: Vec<usize> = (0..ds.samples.len())
+            .filter(|&i| ds.samples[i].log_time_ns == t)
+            .collect();
+        let i = match at[..] {
+            [] => continue,
+            [i] => i,
+            _ => {
+                return Err(DataError {
+                    path: file,
+                    at: Some(t),
+                    reason: format!(
+                        "{} frames of the dataset have this log time (several cameras): which one it labels cannot be told",
+                        at.len()
+                    ),
+                })
+            }
+        };
+        let grid = decode_png_label(&file)?;
+        let s = &mut ds.samples[i];
+        if (grid.width, grid.height) != (s.image.width, s.image.height) {
+            return Err(DataError {
+                path: file,
+                at: Some(t),
+                reason: format!(
+                    "the label is {}x{} but frame `{}` is {}x{}",
+                    grid.width, grid.height, s.name, s.image.width, s.image.height
+                ),
+            });
+        }
+        s.label = grid;
+        out.push(i);
+    }
+    Ok(out)
+}
+
+/// `label` resized (nearest) to the size of `like`.
+pub fn resized(label: &LabelGrid, like: &LabelGrid) -> LabelGrid {
+    if (label.width, label.height) == (like.width, like.height) {
+        return label.clone();
+    }
+    LabelGrid {
+        width: like.width,
+        height: like.height,
+        ids: ghlog_infer::process::resize_nearest(
+            &label.ids,
+            label.width as usize,
+            label.height as usize,
+            like.width as usize,
+            like.height as usize,
+        ),
+    }
+}
+
 fn load_export(dir: &Path) -> Result<Dataset, DataError> {
     use ghlog_infer::dataset::{DatasetInfo, SampleLine, INFO_FILE, SAMPLES_FILE};
     let info_path = dir.join(INFO_FILE);

@@ -52,6 +52,14 @@ pub enum TrainError {
         /// The labels.
         labels: PathBuf,
     },
+    /// A hand label trained on (`labels`) is also a validation label.
+    #[error("the frame at log time {log_time_ns} has a hand label in `{}` (trained on) and a validation label: validation would score labels the model was trained on; keep the two sets apart", labels.display())]
+    ValidatesOnTraining {
+        /// The hand labels.
+        labels: PathBuf,
+        /// A frame in both.
+        log_time_ns: u64,
+    },
     /// Validation scored nothing.
     #[error("validation produced no score")]
     NoValidationScore,

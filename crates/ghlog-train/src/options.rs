@@ -163,6 +163,10 @@ pub struct TrainJob {
     pub val: Option<PathBuf>,
     /// Frames of the validation labels (default: the training dataset's).
     pub val_frames: Option<PathBuf>,
+    /// Hand labels that replace the pseudo-labels of their frames (matched by log time) and
+    /// are kept through the label updates.
+    #[serde(default)]
+    pub labels: Option<PathBuf>,
     /// Output directory.
     pub out: PathBuf,
     /// The options.

@@ -98,6 +98,8 @@ pub enum Progress {
         init: Option<LoadReport>,
         /// Trainable parameters.
         parameters: usize,
+        /// Training samples whose labels are hand labels (`labels`).
+        hand_labelled: usize,
         /// Training samples.
         samples: usize,
         /// The engine (`libtorch`, `burn`).
@@ -312,9 +314,22 @@ pub fn train_with(
     } else {
         None
     };
-    let ds = data::load(&job.data, job.classes.as_deref(), &job.selection)?;
+    let mut ds = data::load(&job.data, job.classes.as_deref(), &job.selection)?;
+    let hand = match &job.labels {
+        Some(dir) => data::override_labels(&mut ds, dir)?,
+        None => Vec::new(),
+    };
     let classes = ds.classes.clone();
     let val = validation(job, &ds)?;
+    if let (Some(v), Some(labels)) = (&val, &job.labels) {
+        let trained: Vec<u64> = hand.iter().map(|&i| ds.samples[i].log_time_ns).collect();
+        if let Some(t) = v.times().find(|t| trained.contains(t)) {
+            return Err(TrainError::ValidatesOnTraining {
+                labels: labels.clone(),
+                log_time_ns: t,
+            });
+        }
+    }
     for d in ["checkpoints", "labels", "val"] {
         fs_err::create_dir_all(out.join(d)).map_err(|e| ck_err(&out.join(d), e))?;
     }
@@ -335,6 +350,7 @@ pub fn train_with(
     progress(&Progress::Built {
         init: init_report,
         parameters: engine.parameters(),
+        hand_labelled: hand.len(),
         samples: ds.samples.len(),
         engine: engine.name().to_string(),
     });
@@ -367,7 +383,11 @@ pub fn train_with(
         let (round, epoch) = (e / opts.epochs, e % opts.epochs);
         if epoch == 0 && opts.updates_before(round) && ck.labels_round != Some(round) {
             let before = coverage(&labels);
-            let updated = relabel(engine.as_ref(), &ds, &labels, opts)?;
+            let mut updated = relabel(engine.as_ref(), &ds, &labels, opts)?;
+            // Hand labels are not the model's to change.
+            for &i in &hand {
+                updated[i] = data::resized(&ds.samples[i].label, &updated[i]);
+            }
             let dir = out.join("labels").join(format!("round-{round:02}"));
             fs_err::create_dir_all(&dir).map_err(|e| ck_err(&dir, e))?;
             for (s, l) in ds.samples.iter().zip(&updated) {

@@ -16,6 +16,13 @@ pub(crate) struct Validation {
     frames: Vec<(u64, data::RgbFrame)>,
 }
 
+impl Validation {
+    /// The log times of the validation frames.
+    pub(crate) fn times(&self) -> impl Iterator<Item = u64> + '_ {
+        self.frames.iter().map(|(t, _)| *t)
+    }
+}
+
 pub(crate) fn validation(job: &TrainJob, ds: &Dataset) -> Result<Option<Validation>, TrainError> {
     let Some(val) = &job.val else {
         return Ok(None);

@@ -53,6 +53,81 @@ pub enum Command {
         after_help = "Example:\n  ghlog pseudolabel run.mcap --models models.json --keep-sources --maps -o run.pseudo.mcap\n  ghlog select run.pseudo.mcap --count 20 --min-gap 2 -o to-label/"
     )]
     Select(SelectArgs),
+    /// Write frames and their pseudo-labels (a `select` or `pseudolabel --export` directory) as
+    /// pre-annotations for CVAT ("Segmentation mask 1.1") or Label Studio (tasks + config).
+    #[command(
+        after_help = "Examples:\n  ghlog export-labels to-label/ --format cvat -o to-label.cvat/\n  ghlog export-labels to-label/ --format label-studio -o to-label.ls/"
+    )]
+    ExportLabels(ExportLabelsArgs),
+    /// Turn a corrected CVAT or Label Studio export back into `<log_time_ns>.png` class-id
+    /// labels for `score --gt`, `train --val` and `train --labels`.
+    #[command(
+        after_help = "Examples:\n  ghlog import-labels corrected.cvat/ --format cvat -o hand-labels/\n  ghlog import-labels project-export.json --format label-studio -o hand-labels/"
+    )]
+    ImportLabels(ImportLabelsArgs),
+}
+
+#[derive(Clone, Copy, ValueEnum, PartialEq, Eq)]
+pub enum AnnotationFormat {
+    /// CVAT "Segmentation mask 1.1" (PASCAL VOC segmentation with `labelmap.txt`).
+    Cvat,
+    /// Label Studio brush labels (tasks JSON with predictions, labelling config XML).
+    LabelStudio,
+}
+
+#[derive(Args)]
+pub struct ExportLabelsArgs {
+    /// A `ghlog select -o` or `ghlog pseudolabel --export` directory.
+    pub dir: PathBuf,
+    /// The annotation tool.
+    #[arg(long, value_enum)]
+    pub format: AnnotationFormat,
+    /// Output directory (new or empty).
+    #[arg(short, long)]
+    pub out: PathBuf,
+    /// Class names, ids 0, 1, 2, ... (default: those the directory records).
+    #[arg(long, value_delimiter = ',')]
+    pub classes: Option<Vec<String>>,
+    /// Label Studio: URL prefix of the images in the tasks (default
+    /// `/data/local-files/?d=<OUT's name>/`, for Label Studio's local file serving with
+    /// OUT's parent as its document root).
+    #[arg(long, value_name = "URL")]
+    pub image_url: Option<String>,
+    /// Write into a directory that holds files.
+    #[arg(long)]
+    pub overwrite: bool,
+    /// The report as JSON on stdout.
+    #[arg(long)]
+    pub json: bool,
+}
+
+#[derive(Args)]
+pub struct ImportLabelsArgs {
+    /// A CVAT "Segmentation mask 1.1" export (unzipped directory) or a Label Studio JSON
+    /// export (file).
+    pub input: PathBuf,
+    /// The annotation tool.
+    #[arg(long, value_enum)]
+    pub format: AnnotationFormat,
+    /// Output directory of `<log_time_ns>.png` labels and a manifest (new or empty).
+    #[arg(short, long)]
+    pub out: PathBuf,
+    /// Target class names, ids 0, 1, 2, ... in order.
+    #[arg(
+        long,
+        value_delimiter = ',',
+        default_value = "plant,artificial_object,ground"
+    )]
+    pub classes: Vec<String>,
+    /// Label Studio: take a task's prediction (the pre-annotation) where nobody annotated it.
+    #[arg(long)]
+    pub predictions: bool,
+    /// Write into a directory that holds files.
+    #[arg(long)]
+    pub overwrite: bool,
+    /// The report as JSON on stdout.
+    #[arg(long)]
+    pub json: bool,
 }
 
 #[derive(Args)]
@@ -146,6 +221,11 @@ pub struct TrainArgs {
     /// training data's frames with the same log times).
     #[arg(long, value_name = "DATA")]
     pub val_frames: Option<PathBuf>,
+    /// Hand labels (`ghlog import-labels` output: `<log_time_ns>.png` or a manifest) that
+    /// replace the pseudo-labels of their frames and are kept through the label updates; a frame
+    /// also in `--val` is refused.
+    #[arg(long, value_name = "LABELS")]
+    pub labels: Option<PathBuf>,
     /// Class names, ids 0, 1, ... (default: the dataset's).
     #[arg(long, value_delimiter = ',')]
     pub classes: Option<Vec<String>>,

@@ -109,6 +109,8 @@ fn main() -> ExitCode {
         cli::Command::Train(a) => commands::train::run(a),
         cli::Command::Segment(a) => commands::segment::run(a),
         cli::Command::Select(a) => commands::select::run(a),
+        cli::Command::ExportLabels(a) => commands::labels::export(a),
+        cli::Command::ImportLabels(a) => commands::labels::import(a),
     };
     match result {
         Ok(Outcome::Ok) => ExitCode::SUCCESS,

@@ -11,38 +11,9 @@ mod common;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
-use common::{code, ghlog, raw_topics, runtime_available, s, stderr, RawTopics};
-use ghlog_fixtures::models::write_test_models;
-use ghlog_fixtures::{write_log, FrameEncoding, LogSpec};
-use ghlog_mcap::image_msg::Family;
+use common::{code, ghlog, labelled, raw_topics, runtime_available, s, stderr, RawTopics};
 
 const CAM: &str = "/camera/image_raw";
-
-/// A pseudo-labelled log of `frames` frames (10 a second) with sources and maps.
-fn labelled(dir: &Path, name: &str, frames: u32, seed: u64) -> PathBuf {
-    let models = write_test_models(&dir.join("models")).unwrap();
-    let log = dir.join(format!("{name}.mcap"));
-    let mut spec = LogSpec::new(Family::Ros2, FrameEncoding::Raw("rgb8"))
-        .frames(frames)
-        .size(96, 72);
-    spec.seed = seed;
-    write_log(&log, &spec).unwrap();
-    let out = dir.join(format!("{name}.pseudo.mcap"));
-    let o = ghlog(&[
-        "pseudolabel",
-        &s(&log),
-        "--models",
-        &s(&models),
-        "-o",
-        &s(&out),
-        "--fusion",
-        "majority",
-        "--keep-sources",
-        "--maps",
-    ]);
-    assert_eq!(code(&o), 0, "{}", stderr(&o));
-    out
-}
 
 fn manifest(dir: &Path) -> Vec<serde_json::Value> {
     std::fs::read_to_string(dir.join("manifest.jsonl"))

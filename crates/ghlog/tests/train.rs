@@ -554,3 +554,93 @@ fn training_frames_of_an_mcap_follow_the_frame_selection() {
         String::from_utf8_lossy(&o.stderr)
     );
 }
+
+#[test]
+fn hand_labels_replace_pseudo_labels_and_survive_the_label_updates() {
+    if !runtime_available() {
+        return;
+    }
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path();
+    let (_, gt, ds) = dataset(dir, 8);
+    // Two frames hand-labelled (as `import-labels` writes them: `<log_time_ns>.png`).
+    let hand = dir.join("hand");
+    std::fs::create_dir_all(&hand).unwrap();
+    let mut times: Vec<String> = std::fs::read_dir(&gt)
+        .unwrap()
+        .flatten()
+        .map(|e| e.file_name().to_string_lossy().into_owned())
+        .collect();
+    times.sort();
+    for t in &times[..2] {
+        std::fs::copy(gt.join(t), hand.join(t)).unwrap();
+    }
+    let out = dir.join("run");
+    let mut args = vec![
+        "train".to_string(),
+        s(&ds),
+        "-o".into(),
+        s(&out),
+        "--labels".into(),
+        s(&hand),
+        "--rounds".into(),
+        "2".into(),
+        "--epochs".into(),
+        "1".into(),
+        "--update-after".into(),
+        "1".into(),
+        "--update".into(),
+        "every-round".into(),
+        // Without it a model this small changes no label in one epoch.
+        "--no-confidence".into(),
+    ];
+    args.extend(SMALL.iter().map(|x| x.to_string()));
+    let o = ghlog(&args.iter().map(String::as_str).collect::<Vec<_>>());
+    let log = String::from_utf8_lossy(&o.stderr);
+    assert!(log.contains("2 of them with hand labels"), "{log}");
+    // After the update before round 1, the hand-labelled frames carry exactly their hand
+    // labels (at the input size).
+    let round = out.join("labels/round-01");
+    let mut kept = 0;
+    for f in std::fs::read_dir(&round).unwrap().flatten() {
+        let name = f.file_name().to_string_lossy().into_owned();
+        let t = name
+            .trim_end_matches(".png")
+            .rsplit('_')
+            .next()
+            .unwrap()
+            .to_string();
+        let updated = image::open(f.path()).unwrap().to_luma8();
+        if let Some(h) = times[..2].iter().find(|h| h.trim_end_matches(".png") == t) {
+            let h = image::open(hand.join(h)).unwrap().to_luma8();
+            let want = ghlog_infer::process::resize_nearest(
+                h.as_raw(),
+                h.width() as usize,
+                h.height() as usize,
+                updated.width() as usize,
+                updated.height() as usize,
+            );
+            assert!(
+                want == *updated.as_raw(),
+                "{name}: the update changed a hand label"
+            );
+            kept += 1;
+        }
+    }
+    assert_eq!(kept, 2);
+    // Validation on a frame trained on is refused.
+    let mut val = args.clone();
+    *val.iter_mut().find(|a| **a == s(&out)).unwrap() = s(&dir.join("run2"));
+    val.extend(["--val".into(), s(&gt)]);
+    let refused = Command::new(env!("CARGO_BIN_EXE_ghlog"))
+        .args(&val)
+        .current_dir(workspace())
+        .output()
+        .unwrap();
+    assert_eq!(refused.status.code(), Some(1));
+    let err = String::from_utf8_lossy(&refused.stderr);
+    assert!(
+        err.contains("hand label") && err.contains("keep the two sets apart"),
+        "{err}"
+    );
+}

@@ -3,6 +3,7 @@
 pub mod extract;
 pub mod fleet;
 pub mod info;
+pub mod labels;
 #[cfg(feature = "train")]
 pub mod model;
 pub mod pseudolabel;

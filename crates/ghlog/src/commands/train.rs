@@ -222,6 +222,7 @@ pub fn run(args: TrainArgs) -> Result<Outcome, Hinted> {
         classes: args.classes.clone(),
         val: args.val.clone(),
         val_frames: args.val_frames.clone(),
+        labels: args.labels.clone(),
         out: args.out.clone(),
         options,
         selection: crate::commands::selection(&args.select)?,
@@ -233,6 +234,7 @@ pub fn run(args: TrainArgs) -> Result<Outcome, Hinted> {
         Progress::Built {
             init,
             parameters,
+            hand_labelled,
             samples,
             engine,
         } => {
@@ -240,6 +242,11 @@ pub fn run(args: TrainArgs) -> Result<Outcome, Hinted> {
                 "ESPNetv2 s={} with the auxiliary branch: {parameters} parameters; {samples} training frames at {}x{}; {engine} on {}",
                 job.options.scale, job.options.width, job.options.height, args.device
             );
+            if job.labels.is_some() {
+                errln!(
+                    "  {hand_labelled} of them with hand labels in place of their pseudo-labels"
+                );
+            }
             if let Some(r) = init {
                 errln!(
                     "  from `{}`: {} tensors loaded, {} fresh (classifiers and layers of another shape), {} unused",

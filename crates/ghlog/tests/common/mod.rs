@@ -159,3 +159,33 @@ pub fn raw_topics(path: &Path) -> RawTopics {
     }
     out
 }
+
+/// `DIR/<name>.mcap` (`frames` frames of 96x72 raw RGB, 10 a second) pseudo-labelled by the
+/// test models into `DIR/<name>.pseudo.mcap` (majority fusion, sources and maps kept).
+pub fn labelled(dir: &Path, name: &str, frames: u32, seed: u64) -> PathBuf {
+    let models = ghlog_fixtures::models::write_test_models(&dir.join("models")).unwrap();
+    let log = dir.join(format!("{name}.mcap"));
+    let mut spec = ghlog_fixtures::LogSpec::new(
+        ghlog_mcap::image_msg::Family::Ros2,
+        ghlog_fixtures::FrameEncoding::Raw("rgb8"),
+    )
+    .frames(frames)
+    .size(96, 72);
+    spec.seed = seed;
+    ghlog_fixtures::write_log(&log, &spec).unwrap();
+    let out = dir.join(format!("{name}.pseudo.mcap"));
+    let o = ghlog(&[
+        "pseudolabel",
+        &s(&log),
+        "--models",
+        &s(&models),
+        "-o",
+        &s(&out),
+        "--fusion",
+        "majority",
+        "--keep-sources",
+        "--maps",
+    ]);
+    assert_eq!(code(&o), 0, "{}", stderr(&o));
+    out
+}

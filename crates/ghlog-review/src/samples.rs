@@ -1,0 +1,120 @@
+//! The frames an export of labels starts from: a `ghlog select` directory or a `ghlog
+//! pseudolabel --export` directory, both a `manifest.jsonl` of lines with `image`, `label`
+//! (paths relative to the directory) and `log_time_ns`, and the class names in `report.json`
+//! or `dataset.json`.
+
+use std::path::{Path, PathBuf};
+
+use crate::error::ReviewError;
+
+/// One frame to annotate.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Sample {
+    /// Its name in the annotation tool (the label file's stem).
+    pub name: String,
+    /// The camera frame.
+    pub image: PathBuf,
+    /// Its pseudo-label (mono8 class ids, 255 unlabelled).
+    pub label: PathBuf,
+    /// The frame's log time.
+    pub log_time_ns: u64,
+    /// Its camera topic, where the manifest says.
+    pub topic: Option<String>,
+    /// Its log, where the manifest says.
+    pub log: Option<String>,
+}
+
+/// The samples and class names of a directory.
+#[derive(Debug, Clone)]
+pub struct Samples {
+    /// The frames, in the manifest's order.
+    pub samples: Vec<Sample>,
+    /// Target class names, ids 0, 1, 2, ...
+    pub classes: Vec<String>,
+}
+
+fn bad(path: &Path, reason: impl std::fmt::Display) -> ReviewError {
+    ReviewError::Annotation {
+        path: path.to_path_buf(),
+        reason: reason.to_string(),
+    }
+}
+
+/// Reads `dir/manifest.jsonl` and the classes (`classes` overrides those the directory names).
+pub fn read_samples(dir: &Path, classes: Option<&[String]>) -> Result<Samples, ReviewError> {
+    let manifest = dir.join("manifest.jsonl");
+    let text = std::fs::read_to_string(&manifest).map_err(|e| bad(&manifest, e))?;
+    let mut samples = Vec::new();
+    for (n, line) in text
+        .lines()
+        .enumerate()
+        .filter(|(_, l)| !l.trim().is_empty())
+    {
+        let v: serde_json::Value = serde_json::from_str(line)
+            .map_err(|e| bad(&manifest, format!("line {}: {e}", n + 1)))?;
+        let field = |k: &str| {
+            v[k].as_str()
+                .map(str::to_string)
+                .ok_or_else(|| bad(&manifest, format!("line {}: no `{k}`", n + 1)))
+        };
+        let (image, label) = (field("image")?, field("label")?);
+        let log_time_ns = v["log_time_ns"]
+            .as_u64()
+            .ok_or_else(|| bad(&manifest, format!("line {}: no `log_time_ns`", n + 1)))?;
+        // Paths stay inside the directory.
+        for p in [&image, &label] {
+            if Path::new(p).is_absolute() || p.split('/').any(|c| c == "..") {
+                return Err(bad(
+                    &manifest,
+                    format!("line {}: `{p}` leaves the directory", n + 1),
+                ));
+            }
+        }
+        let name = Path::new(&label)
+            .file_stem()
+            .map(|s| s.to_string_lossy().into_owned())
+            .unwrap_or_default();
+        samples.push(Sample {
+            name,
+            image: dir.join(image),
+            label: dir.join(label),
+            log_time_ns,
+            topic: v["topic"].as_str().map(str::to_string),
+            log: v["log"].as_str().map(str::to_string),
+        });
+    }
+    let classes = match classes {
+        Some(c) => c.to_vec(),
+        None => named_classes(dir)?,
+    };
+    if classes.is_empty() {
+        return Err(bad(
+            dir,
+            "names no classes (no `report.json` or `dataset.json` with them); pass `--classes`",
+        ));
+    }
+    Ok(Samples { samples, classes })
+}
+
+/// The `classes` of `report.json` (select) or `dataset.json` (export).
+fn named_classes(dir: &Path) -> Result<Vec<String>, ReviewError> {
+    for f in ["report.json", "dataset.json"] {
+        let p = dir.join(f);
+        let Ok(text) = std::fs::read_to_string(&p) else {
+            continue;
+        };
+        let v: serde_json::Value = serde_json::from_str(&text).map_err(|e| bad(&p, e))?;
+        if let Some(a) = v["classes"].as_array() {
+            return Ok(a
+                .iter()
+                .filter_map(|c| c.as_str().map(str::to_string))
+                .collect());
+        }
+    }
+    Ok(Vec::new())
+}
+
+/// The log time at the end of a sample name (`..._<log_time_ns>`), as ghlog names frames.
+pub fn time_of_name(name: &str) -> Option<u64> {
+    name.rsplit('_').next()?.parse().ok()
+}
