@@ -13,6 +13,13 @@
 //!   whose vote made it (prediction = fused class, confidence at least its threshold); for
 //!   soft fusion the fused distribution's maximum `max_c Q(c)` ([`fuse_soft`] writes it). Both
 //!   are 0 where the pixel is unlabelled.
+//! - [`fuse_weighted`]: each source's vote for class `c` weighs `w_s(c)`, its measured
+//!   reliability for `c` on hand-labelled frames ([`Reliability`], written by `ghlog score
+//!   --reliability-out`); the support of `c` is `sum_{s votes c} w_s(c) / sum_s w_s(c)`, the
+//!   share of the class's total reliability that voted for it, and the label is the class of
+//!   largest support (first maximum wins) where that support is at least `min_support`, else
+//!   `IGNORE` (a class no source is reliable for, `sum_s w_s(c) = 0`, is never given). With
+//!   equal weights and `min_support` just above 0.5 this is majority fusion.
 //! - [`fuse_soft`] (MS2PL, arXiv 2303.00979), the formula implemented:
 //!   for source `i` with softmax `p_i(k)` over its classes `k` and conversion `xi_i`, the
 //!   target score of class `c` is `s_i(c) = max { p_i(k) : xi_i(k) = c }` (0 when no class maps
@@ -49,6 +56,8 @@ pub enum Fusion {
     Majority,
     /// Entropy-weighted soft fusion (MS2PL).
     Soft,
+    /// Votes weighted by each source's measured reliability per class.
+    Weighted,
 }
 
 /// The threshold of a class (0 where none is given).
@@ -118,6 +127,100 @@ pub fn fuse_majority(
             counts = [0; 256];
         }
         *o = best;
+    }
+}
+
+/// Weighted vote: see the crate docs. `weights[s][c]` is source `s`'s weight for class `c`
+/// (missing: 0).
+pub fn fuse_weighted(
+    preds: &[&[u8]],
+    confs: &[Option<&[f32]>],
+    thresholds: &[f32],
+    weights: &[Vec<f32>],
+    min_support: f32,
+    out: &mut [u8],
+) {
+    let classes = weights.iter().map(Vec::len).max().unwrap_or(0);
+    let totals: Vec<f32> = (0..classes)
+        .map(|c| {
+            weights
+                .iter()
+                .map(|w| w.get(c).copied().unwrap_or(0.0))
+                .sum()
+        })
+        .collect();
+    let mut support = vec![0f32; classes];
+    for (i, o) in out.iter_mut().enumerate() {
+        support.iter_mut().for_each(|v| *v = 0.0);
+        for (s, p) in preds.iter().enumerate() {
+            let v = vote(p[i], confs.get(s).copied().flatten(), i, thresholds);
+            if let Some(slot) = support.get_mut(usize::from(v)) {
+                *slot += weights
+                    .get(s)
+                    .and_then(|w| w.get(usize::from(v)))
+                    .copied()
+                    .unwrap_or(0.0);
+            }
+        }
+        let mut best = IGNORE;
+        let mut best_v = 0f32;
+        for (c, (&v, &t)) in support.iter().zip(&totals).enumerate() {
+            if t > 0.0 && v / t > best_v {
+                best_v = v / t;
+                best = c as u8;
+            }
+        }
+        *o = if best != IGNORE && best_v >= min_support {
+            best
+        } else {
+            IGNORE
+        };
+    }
+}
+
+/// How reliable each source is per target class, measured on hand-labelled frames (`ghlog
+/// score --reliability-out`): the weights of [`fuse_weighted`].
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Reliability {
+    /// Target classes, ids 0, 1, 2, ...
+    pub classes: Vec<String>,
+    /// Hand-labelled frames the figures come from.
+    pub frames: u64,
+    /// Per source (by the name it was scored under, which must be its name in the models
+    /// config): precision and IoU per class, `null` where undefined.
+    pub sources: std::collections::BTreeMap<String, SourceReliability>,
+}
+
+/// One source's figures.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct SourceReliability {
+    /// TP / (TP + FP) per class: of the pixels it gave the class, the share that are.
+    pub precision: Vec<Option<f64>>,
+    /// IoU per class (unlabelled pixels count as misses).
+    pub iou: Vec<Option<f64>>,
+}
+
+/// Which figure weighs a vote.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "lowercase")]
+pub enum ReliabilityMetric {
+    /// Precision per class.
+    #[default]
+    Precision,
+    /// IoU per class.
+    Iou,
+}
+
+impl Reliability {
+    /// The weights of `source` per class (undefined figures: 0), or `None` for a source the
+    /// file does not have.
+    pub fn weights(&self, source: &str, metric: ReliabilityMetric) -> Option<Vec<f32>> {
+        let s = self.sources.get(source)?;
+        let v = match metric {
+            ReliabilityMetric::Precision => &s.precision,
+            ReliabilityMetric::Iou => &s.iou,
+        };
+        Some(v.iter().map(|x| x.unwrap_or(0.0) as f32).collect())
     }
 }
 
@@ -380,5 +483,41 @@ mod tests {
         agreement(&preds, &unlabelled, &mut agree);
         vote_confidence(&preds, &confs, &[], &unlabelled, &mut conf);
         assert_eq!((agree[0], conf[0], agree[1]), (0, 0.0, 2));
+    }
+
+    #[test]
+    fn weighted_votes_follow_the_reliability_and_the_minimum_support() {
+        // Two classes. Source a is reliable for class 0 only, b for class 1 only, c for both.
+        let a = [0, 1, 0, 1];
+        let b = [1, 1, 0, 0];
+        let c = [0, 0, 1, 1];
+        let w = vec![vec![0.9, 0.1], vec![0.1, 0.9], vec![0.5, 0.5]];
+        let preds: [&[u8]; 3] = [&a, &b, &c];
+        let mut out = [9; 4];
+        fuse_weighted(&preds, &[None; 3], &[], &w, 0.5, &mut out);
+        // Pixel 0: class 0 gets (0.9 + 0.5) / 1.5, class 1 gets 0.1 / 1.5 -> 0.
+        // Pixel 1: 0 gets 0.5 / 1.5, 1 gets (0.1 + 0.9) / 1.5 -> 1.
+        // Pixel 2: 0 gets (0.9 + 0.1) / 1.5, 1 gets 0.5 / 1.5 -> 0.
+        // Pixel 3: 0 gets 0.1 / 1.5, 1 gets (0.1 + 0.5) / 1.5 = 0.4 < 0.5 -> unlabelled.
+        assert_eq!(out, [0, 1, 0, I]);
+        fuse_weighted(&preds, &[None; 3], &[], &w, 0.35, &mut out);
+        assert_eq!(out[3], 1);
+        // Equal weights: majority.
+        let eq = vec![vec![1.0, 1.0]; 3];
+        let mut maj = [9; 4];
+        fuse_weighted(&preds, &[None; 3], &[], &eq, 0.51, &mut out);
+        fuse_majority(&preds, &[None; 3], &[], &mut maj);
+        assert_eq!(out, maj);
+        // A class no source is reliable for is never given; other never is.
+        let none = vec![vec![1.0, 0.0]; 3];
+        fuse_weighted(
+            &[&[1, 1], &[1, I], &[1, 0]],
+            &[None; 3],
+            &[],
+            &none,
+            0.0,
+            &mut out[..2],
+        );
+        assert_eq!(&out[..2], &[I, 0]);
     }
 }

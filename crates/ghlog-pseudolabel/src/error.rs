@@ -77,6 +77,14 @@ pub enum PseudolabelError {
         /// The target classes, listed.
         known: String,
     },
+    /// The reliability file of weighted fusion cannot be used.
+    #[error("reliability file `{}`: {reason}", path.display())]
+    Reliability {
+        /// The file.
+        path: PathBuf,
+        /// Why.
+        reason: String,
+    },
     /// A bad glob.
     #[error("`--topic {0}` is not a valid glob")]
     BadGlob(String),

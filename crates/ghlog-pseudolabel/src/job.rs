@@ -96,6 +96,8 @@ pub fn run_with_progress(
                     .join(", "),
             })?,
         maps: settings.maps,
+        weights: weights(settings, &config.target_classes, &sources)?,
+        min_support: settings.min_support,
     };
     let in_abs = std::fs::canonicalize(&settings.input).map_err(|source| ReadError::Open {
         path: settings.input.clone(),
@@ -339,6 +341,13 @@ pub fn run_with_progress(
         );
     }
     meta.insert("maps".into(), settings.maps.to_string());
+    if settings.fusion == ghlog_fuse::Fusion::Weighted {
+        meta.insert(
+            "weights".into(),
+            serde_json::to_string(&how.weights).unwrap_or_default(),
+        );
+        meta.insert("min_support".into(), settings.min_support.to_string());
+    }
     let mut counts = serde_json::Map::new();
     for (i, c) in config.target_classes.iter().enumerate() {
         counts.insert(c.clone(), report.pixel_counts[i].into());
@@ -402,6 +411,53 @@ fn survival_table(
                 removed: before - kept,
                 survival: (before > 0).then(|| kept as f64 / before as f64),
             }
+        })
+        .collect()
+}
+
+/// Weighted fusion's weights, per source and class, from the reliability file (empty for the
+/// other fusions).
+fn weights(
+    settings: &PseudolabelSettings,
+    classes: &[String],
+    sources: &[ghlog_infer::config::Source],
+) -> Result<Vec<Vec<f32>>, PseudolabelError> {
+    let Some(path) = &settings.reliability else {
+        if settings.fusion == ghlog_fuse::Fusion::Weighted {
+            return Err(PseudolabelError::Reliability {
+                path: Default::default(),
+                reason: "weighted fusion needs one (`--reliability FILE`)".into(),
+            });
+        }
+        return Ok(Vec::new());
+    };
+    let bad = |reason: String| PseudolabelError::Reliability {
+        path: path.clone(),
+        reason,
+    };
+    let text = std::fs::read_to_string(path).map_err(|e| bad(e.to_string()))?;
+    let r: ghlog_fuse::Reliability = serde_json::from_str(&text).map_err(|e| {
+        bad(format!(
+            "not a reliability file (`ghlog score --reliability-out`): {e}"
+        ))
+    })?;
+    if r.classes != classes {
+        return Err(bad(format!(
+            "its classes are {}, the models config's {}",
+            r.classes.join(", "),
+            classes.join(", ")
+        )));
+    }
+    sources
+        .iter()
+        .map(|s| {
+            r.weights(&s.name, settings.reliability_metric).ok_or_else(|| {
+                bad(format!(
+                    "no figures for source `{}` (it has {}): score each source under its name in the models config",
+                    s.name,
+                    r.sources.keys().map(|k| format!("`{k}`")).collect::<Vec<_>>().join(", ")
+                ))
+            })
         })
         .collect()
 }

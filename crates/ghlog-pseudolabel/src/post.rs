@@ -3,8 +3,8 @@
 //! classes, and the sources fused. Unit-tested without ONNX Runtime.
 
 use ghlog_fuse::{
-    agreement, fuse_majority, fuse_soft, fuse_unanimous, vote_confidence, Fusion, SoftSource,
-    IGNORE,
+    agreement, fuse_majority, fuse_soft, fuse_unanimous, fuse_weighted, vote_confidence, Fusion,
+    SoftSource, IGNORE,
 };
 use ghlog_infer::config::Source;
 use ghlog_infer::process::{argmax, resize_nearest, softmax, to_target};
@@ -104,6 +104,10 @@ pub(crate) struct FuseSettings {
     /// One per target class (0: none).
     pub(crate) thresholds: Vec<f32>,
     pub(crate) maps: bool,
+    /// Weighted fusion: per source, per class, its weight.
+    pub(crate) weights: Vec<Vec<f32>>,
+    /// Weighted fusion: the least support a label needs.
+    pub(crate) min_support: f32,
 }
 
 impl FuseSettings {
@@ -169,16 +173,23 @@ pub(crate) fn postprocess(
     let mut confidence = how.maps.then(|| vec![0f32; pixels]);
     let mut toll = None;
     match how.fusion {
-        Fusion::Unanimity | Fusion::Majority => {
-            let fuse = if how.fusion == Fusion::Unanimity {
-                fuse_unanimous
-            } else {
-                fuse_majority
+        Fusion::Unanimity | Fusion::Majority | Fusion::Weighted => {
+            let fuse = |thresholds: &[f32], out: &mut [u8]| match how.fusion {
+                Fusion::Unanimity => fuse_unanimous(&preds, &confs, thresholds, out),
+                Fusion::Majority => fuse_majority(&preds, &confs, thresholds, out),
+                _ => fuse_weighted(
+                    &preds,
+                    &confs,
+                    thresholds,
+                    &how.weights,
+                    how.min_support,
+                    out,
+                ),
             };
-            fuse(&preds, &confs, thresholds, &mut fused);
+            fuse(thresholds, &mut fused);
             if how.thresholded() {
                 let mut before = vec![IGNORE; pixels];
-                fuse(&preds, &confs, &[], &mut before);
+                fuse(&[], &mut before);
                 toll = Some(survival(&before, &fused, n_targets));
             }
             if let Some(c) = confidence.as_deref_mut() {
@@ -308,6 +319,8 @@ mod tests {
             fusion: Fusion::Unanimity,
             thresholds: vec![0.0; 3],
             maps: true,
+            weights: Vec::new(),
+            min_support: 0.0,
         };
         let labels = postprocess(
             Inferred {

@@ -27,6 +27,12 @@ pub struct PseudolabelSettings {
     pub keep_sources: bool,
     /// Also write the doubt maps (agreement, its colour view, confidence) of each frame.
     pub maps: bool,
+    /// Weighted fusion: the sources' reliability file (`ghlog score --reliability-out`).
+    pub reliability: Option<PathBuf>,
+    /// Weighted fusion: which figure weighs a vote.
+    pub reliability_metric: ghlog_fuse::ReliabilityMetric,
+    /// Weighted fusion: the least support a label needs (0..1).
+    pub min_support: f32,
     /// Also write the training dataset here.
     pub export: Option<PathBuf>,
     /// Family of the label channels (default: the camera's).

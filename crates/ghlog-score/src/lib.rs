@@ -25,4 +25,5 @@ pub mod job;
 pub mod labels;
 pub mod partial;
 pub mod plot;
+pub mod reliability;
 pub mod report;

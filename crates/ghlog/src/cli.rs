@@ -406,6 +406,16 @@ pub enum FusionArg {
     Majority,
     /// Entropy-weighted soft fusion (MS2PL).
     Soft,
+    /// Votes weighted by each source's measured per-class reliability (`--reliability`).
+    Weighted,
+}
+
+#[derive(Clone, Copy, ValueEnum)]
+pub enum ReliabilityMetricArg {
+    /// Precision per class: of the pixels a source gave the class, the share that are.
+    Precision,
+    /// IoU per class.
+    Iou,
 }
 
 #[derive(Clone, Copy, ValueEnum)]
@@ -507,6 +517,18 @@ pub struct PseudolabelArgs {
     /// Also write each source's converted prediction as `T/source/<name>`.
     #[arg(long)]
     pub keep_sources: bool,
+    /// `--fusion weighted`: the sources' per-class reliability, measured on hand-labelled
+    /// frames by `ghlog score --reliability-out FILE` (each source scored under its name in the
+    /// models config).
+    #[arg(long, value_name = "FILE")]
+    pub reliability: Option<PathBuf>,
+    /// `--fusion weighted`: which figure of the reliability file weighs a vote.
+    #[arg(long, value_enum, default_value_t = ReliabilityMetricArg::Precision)]
+    pub reliability_metric: ReliabilityMetricArg,
+    /// `--fusion weighted`: the least share of a class's total reliability that must vote for
+    /// it (0..1); below it the pixel stays unlabelled.
+    #[arg(long, value_name = "S", default_value_t = 0.5)]
+    pub min_support: f32,
     /// Also write the doubt maps: `T/pseudolabel/agreement` (mono8, sources agreeing with the
     /// fused class), `T/pseudolabel/agreement/color` (red to green over the frame) and
     /// `T/pseudolabel/confidence` (mono8, the fused label's confidence x 255).
@@ -527,6 +549,11 @@ pub struct ScoreMergeArgs {
     /// Also write the merged partial here (merging is associative and commutative).
     #[arg(long, value_name = "FILE.json")]
     pub partial: Option<PathBuf>,
+    /// Also write each prediction's per-class precision and IoU here: the reliability file
+    /// of `ghlog pseudolabel --fusion weighted --reliability` (name each source's prediction as
+    /// in the models config).
+    #[arg(long, value_name = "FILE.json")]
+    pub reliability_out: Option<PathBuf>,
     /// Draw the confusion matrices and a per-class IoU bar chart into this PNG.
     #[arg(long, value_name = "FILE.png")]
     pub plot: Option<PathBuf>,
@@ -556,6 +583,11 @@ pub struct ScoreArgs {
     /// Write the confusion matrices (a partial for `ghlog score merge`) to this file.
     #[arg(long, value_name = "FILE.json")]
     pub partial: Option<PathBuf>,
+    /// Also write each prediction's per-class precision and IoU here: the reliability file
+    /// of `ghlog pseudolabel --fusion weighted --reliability` (name each source's prediction as
+    /// in the models config).
+    #[arg(long, value_name = "FILE.json")]
+    pub reliability_out: Option<PathBuf>,
     /// Ground truth: a directory of `<log_time_ns>.png` class-id labels, or a manifest
     /// (`.jsonl` with `log_time_ns` and `file`).
     #[arg(long, required = true)]

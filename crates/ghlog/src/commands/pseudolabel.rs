@@ -7,7 +7,7 @@ use ghlog_pseudolabel::job::{run_with_progress as run_job, PseudolabelError, Pse
 
 use std::path::PathBuf;
 
-use crate::cli::{DeviceArg, EncodingArg, FusionArg, PseudolabelArgs};
+use crate::cli::{DeviceArg, EncodingArg, FusionArg, PseudolabelArgs, ReliabilityMetricArg};
 use crate::commands::fleet::{beside, run_shard, shard, stem, LogResult};
 use crate::{Hinted, Outcome};
 
@@ -41,6 +41,18 @@ fn settings(
     out: Option<PathBuf>,
 ) -> Result<PseudolabelSettings, Hinted> {
     let device = device(args.run.device)?;
+    let weighted = matches!(args.fusion, FusionArg::Weighted);
+    if weighted != args.reliability.is_some() {
+        return Err(Hinted::usage(anyhow::anyhow!(
+            "`--fusion weighted` and `--reliability FILE` go together (the file: `ghlog score --reliability-out FILE` on hand-labelled frames)"
+        )));
+    }
+    if !(0.0..=1.0).contains(&args.min_support) {
+        return Err(Hinted::usage(anyhow::anyhow!(
+            "`--min-support {}` must be within 0..1",
+            args.min_support
+        )));
+    }
     let output = match out {
         Some(o) => o,
         None => beside(&input, "pseudo"),
@@ -54,7 +66,14 @@ fn settings(
             FusionArg::Unanimity => Fusion::Unanimity,
             FusionArg::Majority => Fusion::Majority,
             FusionArg::Soft => Fusion::Soft,
+            FusionArg::Weighted => Fusion::Weighted,
         },
+        reliability: args.reliability.clone(),
+        reliability_metric: match args.reliability_metric {
+            ReliabilityMetricArg::Precision => ghlog_fuse::ReliabilityMetric::Precision,
+            ReliabilityMetricArg::Iou => ghlog_fuse::ReliabilityMetric::Iou,
+        },
+        min_support: args.min_support,
         min_confidence: args.min_confidence.clone().unwrap_or_default(),
         keep_sources: args.keep_sources,
         maps: args.maps,

@@ -115,12 +115,16 @@ struct ReportFiles<'a> {
     csv: Option<&'a Path>,
     plot: Option<&'a Path>,
     partial: Option<&'a Path>,
+    reliability: Option<&'a Path>,
     overwrite: bool,
 }
 
 impl ReportFiles<'_> {
     fn check(&self, inputs: &[PathBuf]) -> Result<(), Hinted> {
-        for p in [self.csv, self.plot, self.partial].into_iter().flatten() {
+        for p in [self.csv, self.plot, self.partial, self.reliability]
+            .into_iter()
+            .flatten()
+        {
             ghlog_mcap::output::check_dest(p, inputs, self.overwrite)?;
         }
         Ok(())
@@ -149,6 +153,10 @@ impl ReportFiles<'_> {
         if let Some(path) = self.csv {
             self.write(path, report::csv(report).as_bytes())?;
         }
+        if let Some(path) = self.reliability {
+            let r = ghlog_score::reliability::of_report(report);
+            self.write(path, (serde_json::to_string_pretty(&r)? + "\n").as_bytes())?;
+        }
         if let Some(path) = self.plot {
             let mut png = Vec::new();
             ghlog_score::plot::plot(report)
@@ -166,6 +174,7 @@ fn merge(args: &ScoreMergeArgs) -> Result<Outcome, Hinted> {
         csv: args.csv.as_deref(),
         plot: args.plot.as_deref(),
         partial: args.partial.as_deref(),
+        reliability: args.reliability_out.as_deref(),
         overwrite: args.overwrite,
     };
     files.check(&args.partials)?;
@@ -206,6 +215,7 @@ pub fn run(args: ScoreArgs) -> Result<Outcome, Hinted> {
         csv: args.csv.as_deref(),
         plot: args.plot.as_deref(),
         partial: args.partial.as_deref(),
+        reliability: args.reliability_out.as_deref(),
         overwrite: args.overwrite,
     };
     let mut inputs: Vec<PathBuf> = args.gt.iter().cloned().collect();
