@@ -64,6 +64,38 @@ pub struct PseudolabelSettings {
     pub selection: ghlog_mcap::select::FrameSelection,
 }
 
+impl PseudolabelSettings {
+    /// The settings of `ghlog pseudolabel INPUT --models MODELS -o OUTPUT` with every other
+    /// option at its default (unanimity, no thresholds, no maps or sources, the camera's
+    /// family, batch 1, one thread per core, the CPU, every frame).
+    pub fn new(input: PathBuf, output: PathBuf, models: PathBuf) -> Self {
+        Self {
+            input,
+            output,
+            models,
+            topics: Vec::new(),
+            fusion: Fusion::Unanimity,
+            min_confidence: MinConfidence::Off,
+            keep_sources: false,
+            maps: false,
+            reliability: None,
+            reliability_metric: Default::default(),
+            min_support: 0.5,
+            export: None,
+            encoding: None,
+            batch: 1,
+            threads: 0,
+            ort_lib: None,
+            device: Default::default(),
+            overwrite: false,
+            config: None,
+            label_name: "pseudolabel".into(),
+            resume: false,
+            selection: Default::default(),
+        }
+    }
+}
+
 /// `--min-confidence`: no threshold, one for every class, or one per named target class
 /// (classes not named: none).
 #[derive(Debug, Clone, PartialEq, Default)]

@@ -152,6 +152,13 @@ pub struct SelectArgs {
     /// Read `T/segmentation` labels (`ghlog segment` output) instead of `T/pseudolabel`.
     #[arg(long)]
     pub segmentation: bool,
+    /// The logs are camera logs: pseudo-label them first with this models config (with
+    /// `--keep-sources --maps`, into `OUT/pseudolabel/<stem>.pseudo.mcap`), then choose.
+    #[arg(long, value_name = "FILE", conflicts_with = "segmentation")]
+    pub models: Option<PathBuf>,
+    /// With `--models`: the fusion of that run.
+    #[arg(long, value_enum, default_value_t = FusionArg::Unanimity, requires = "models")]
+    pub fusion: FusionArg,
     /// Choose at random (this seed) under the same gap and spread rules: a baseline to compare
     /// the criteria's choice against.
     #[arg(long, value_name = "SEED", conflicts_with = "weights")]

@@ -143,3 +143,83 @@ fn real_models_pseudolabel_the_camvid_log_and_fusion_beats_each_source() {
         );
     }
 }
+
+/// What `docs/benchmarks.md` claims of `ghlog select` on this log: with majority fusion, the
+/// frames it chooses have worse pseudo-labels than random choices under the same rules.
+#[test]
+fn select_points_at_worse_labels_than_random_choices_on_the_camvid_log() {
+    let shared = workspace().join("../shared");
+    let log = shared.join("data/mcap/camvid_seq05vd_ros2_jpeg.mcap");
+    let weights = shared.join("models/espnetv2_s2.0_city_512x256.safetensors");
+    if !log.exists() || !weights.exists() {
+        eprintln!("SKIPPED: {} not found", log.display());
+        return;
+    }
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path();
+    let o = |f: &str| dir.join(f).to_str().unwrap().to_string();
+    let script = workspace().join("scripts/import-real-models.sh");
+    let status = Command::new("bash")
+        .arg(&script)
+        .arg(shared.join("models"))
+        .arg(dir.join("models"))
+        .env("GHLOG", env!("CARGO_BIN_EXE_ghlog"))
+        .status()
+        .unwrap();
+    assert!(status.success());
+    let run = o("majority.mcap");
+    ghlog(&[
+        "pseudolabel",
+        log.to_str().unwrap(),
+        "--models",
+        &o("models/models.json"),
+        "--fusion",
+        "majority",
+        "--keep-sources",
+        "--maps",
+        "-o",
+        &run,
+    ]);
+    let labels = shared.join("data/mcap/labels");
+    let miou = |name: &str, extra: &[&str]| -> f64 {
+        let out = o(name);
+        let mut a = vec!["select", &run, "-n", "10", "--min-gap", "0.5", "-o", &out];
+        a.extend_from_slice(extra);
+        ghlog(&a);
+        let pred = format!("chosen={out}/manifest.jsonl");
+        // Exit 3: the labels of frames not chosen have no prediction.
+        let r = Command::new(env!("CARGO_BIN_EXE_ghlog"))
+            .args([
+                "score",
+                "--gt",
+                labels.to_str().unwrap(),
+                "--pred",
+                &pred,
+                "--json",
+            ])
+            .output()
+            .unwrap();
+        assert_eq!(
+            r.status.code(),
+            Some(3),
+            "{}",
+            String::from_utf8_lossy(&r.stderr)
+        );
+        let v: serde_json::Value = serde_json::from_slice(&r.stdout).unwrap();
+        // Random choices may fit fewer than 10 frames 0.5 s apart.
+        let chosen = std::fs::read_to_string(format!("{out}/manifest.jsonl"))
+            .unwrap()
+            .lines()
+            .count();
+        assert!(chosen >= 8, "{name}: {chosen} frames");
+        assert_eq!(v["predictions"][0]["counts"]["frames"], chosen as u64);
+        v["predictions"][0]["miou"].as_f64().unwrap()
+    };
+    let chosen = miou("chosen", &[]);
+    let random: Vec<f64> = (0..10)
+        .map(|seed| miou(&format!("random{seed}"), &["--random", &seed.to_string()]))
+        .collect();
+    let mean = random.iter().sum::<f64>() / random.len() as f64;
+    eprintln!("select: mIoU {chosen:.4}; random: mean {mean:.4} of {random:?}");
+    assert!(chosen < mean, "select {chosen} is not below random {mean}");
+}

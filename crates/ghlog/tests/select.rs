@@ -207,3 +207,83 @@ fn gaps_spread_over_logs_and_random_choices_keep_the_rules() {
     );
     assert!(!out.join("manifest.jsonl").exists());
 }
+
+#[test]
+fn given_a_models_config_select_pseudo_labels_first_and_chooses_the_same() {
+    if !runtime_available() {
+        return;
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let d = dir.path();
+    let models = ghlog_fixtures::models::write_test_models(&d.join("models")).unwrap();
+    let log = d.join("cam.mcap");
+    let spec = ghlog_fixtures::LogSpec::new(
+        ghlog_mcap::image_msg::Family::Ros2,
+        ghlog_fixtures::FrameEncoding::Jpeg,
+    )
+    .frames(20)
+    .size(96, 72);
+    ghlog_fixtures::write_log(&log, &spec).unwrap();
+    let before = std::fs::read(&log).unwrap();
+    // In one go.
+    let one = d.join("one");
+    let o = ghlog(&[
+        "select",
+        &s(&log),
+        "--models",
+        &s(&models),
+        "--fusion",
+        "majority",
+        "-n",
+        "4",
+        "--min-gap",
+        "0.3",
+        "-o",
+        &s(&one),
+    ]);
+    assert_eq!(code(&o), 0, "{}", stderr(&o));
+    assert!(one.join("pseudolabel/cam.pseudo.mcap").is_file());
+    assert_eq!(std::fs::read(&log).unwrap(), before, "the input changed");
+    // In two steps.
+    let pseudo = d.join("cam.pseudo.mcap");
+    let o = ghlog(&[
+        "pseudolabel",
+        &s(&log),
+        "--models",
+        &s(&models),
+        "--fusion",
+        "majority",
+        "--keep-sources",
+        "--maps",
+        "-o",
+        &s(&pseudo),
+    ]);
+    assert_eq!(code(&o), 0, "{}", stderr(&o));
+    let two = d.join("two");
+    let o = ghlog(&[
+        "select",
+        &s(&pseudo),
+        "-n",
+        "4",
+        "--min-gap",
+        "0.3",
+        "-o",
+        &s(&two),
+    ]);
+    assert_eq!(code(&o), 0, "{}", stderr(&o));
+    let strip = |v: Vec<serde_json::Value>| -> Vec<serde_json::Value> {
+        v.into_iter()
+            .map(|mut l| {
+                l.as_object_mut().unwrap().remove("log");
+                l
+            })
+            .collect()
+    };
+    let (a, b) = (strip(manifest(&one)), strip(manifest(&two)));
+    assert_eq!(a.len(), 4);
+    assert_eq!(a, b);
+    // A used directory is refused before anything runs.
+    let o = ghlog(&["select", &s(&log), "--models", &s(&models), "-o", &s(&one)]);
+    assert_eq!(code(&o), 1, "{}", stderr(&o));
+    assert!(stderr(&o).contains("not empty"), "{}", stderr(&o));
+}

@@ -25,6 +25,16 @@ pub fn device(arg: DeviceArg) -> Result<Device, Hinted> {
     Ok(device)
 }
 
+/// The `--fusion` strategy.
+pub fn fusion(f: FusionArg) -> Fusion {
+    match f {
+        FusionArg::Unanimity => Fusion::Unanimity,
+        FusionArg::Majority => Fusion::Majority,
+        FusionArg::Soft => Fusion::Soft,
+        FusionArg::Weighted => Fusion::Weighted,
+    }
+}
+
 /// The `--encoding` family.
 pub fn family(e: EncodingArg) -> Family {
     match e {
@@ -62,12 +72,7 @@ fn settings(
         output,
         models: args.models.clone(),
         topics: args.topics.clone(),
-        fusion: match args.fusion {
-            FusionArg::Unanimity => Fusion::Unanimity,
-            FusionArg::Majority => Fusion::Majority,
-            FusionArg::Soft => Fusion::Soft,
-            FusionArg::Weighted => Fusion::Weighted,
-        },
+        fusion: fusion(args.fusion),
         reliability: args.reliability.clone(),
         reliability_metric: match args.reliability_metric {
             ReliabilityMetricArg::Precision => ghlog_fuse::ReliabilityMetric::Precision,

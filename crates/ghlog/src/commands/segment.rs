@@ -1,7 +1,6 @@
 //! `ghlog segment`: one trained model over a log, through the pseudolabel pipeline (a single
 //! source whose classes are the target classes, so its label is the model's argmax).
 
-use ghlog_fuse::Fusion;
 use ghlog_infer::embedded::{embedded_config, EmbeddedError};
 use ghlog_infer::runtime::init_runtime;
 use ghlog_pseudolabel::job::PseudolabelSettings;
@@ -37,17 +36,8 @@ pub fn run(args: SegmentArgs) -> Result<Outcome, Hinted> {
     let selection = crate::commands::selection(&args.run.select)?;
     let settings =
         |input: PathBuf, output: PathBuf, overwrite: bool, resume: bool| PseudolabelSettings {
-            input,
-            output,
-            models: args.model.clone(),
             topics: args.topics.clone(),
-            fusion: Fusion::Unanimity,
-            min_confidence: Default::default(),
-            keep_sources: false,
             maps: args.maps,
-            reliability: None,
-            reliability_metric: Default::default(),
-            min_support: 0.5,
             export: args.export.clone(),
             encoding: args.run.encoding.map(family),
             batch: args.run.batch as usize,
@@ -59,6 +49,7 @@ pub fn run(args: SegmentArgs) -> Result<Outcome, Hinted> {
             label_name: "segmentation".into(),
             resume,
             selection,
+            ..PseudolabelSettings::new(input, output, args.model.clone())
         };
     if let Some(entries) = entries {
         // One model for every log: checked once, before any log is touched.

@@ -21,8 +21,15 @@ pub fn run(args: SelectArgs) -> Result<Outcome, Hinted> {
             args.min_gap
         )));
     }
+    let mut inputs = args.logs.clone();
+    let mut overwrite = args.overwrite;
+    if let Some(models) = &args.models {
+        inputs = pseudolabel_first(&args, models)?;
+        // The directory was new or empty; what is in it now is this run's.
+        overwrite = true;
+    }
     let settings = SelectSettings {
-        inputs: args.logs.clone(),
+        inputs,
         output: args.out.clone(),
         count: args.count,
         min_gap_s: args.min_gap,
@@ -33,7 +40,7 @@ pub fn run(args: SelectArgs) -> Result<Outcome, Hinted> {
             "pseudolabel".into()
         },
         random: args.random,
-        overwrite: args.overwrite,
+        overwrite,
     };
     let progress = Arc::new(Progress::default());
     let meter = crate::progress::Meter::start("select", progress.clone());
@@ -91,4 +98,55 @@ pub fn run(args: SelectArgs) -> Result<Outcome, Hinted> {
     } else {
         Outcome::Warnings
     })
+}
+
+/// `--models`: each log pseudo-labelled (sources and maps kept) into `OUT/pseudolabel/`, after
+/// the same check of OUT that select makes; returns the pseudo-label logs.
+fn pseudolabel_first(
+    args: &SelectArgs,
+    models: &std::path::Path,
+) -> Result<Vec<std::path::PathBuf>, Hinted> {
+    let holds_files = std::fs::read_dir(&args.out).is_ok_and(|mut rd| rd.next().is_some());
+    if holds_files && !args.overwrite {
+        return Err(Hinted::with_hint(
+            ReviewError::NotEmpty(args.out.clone()),
+            "pass `--overwrite` to write into it anyway, or choose another `-o`",
+        ));
+    }
+    let dir = args.out.join("pseudolabel");
+    let mut stems = std::collections::HashSet::new();
+    let mut out = Vec::new();
+    for log in &args.logs {
+        let stem = log
+            .file_stem()
+            .map(|s| s.to_string_lossy().into_owned())
+            .unwrap_or_default();
+        let mut name = stem.clone();
+        let mut n = 1;
+        while !stems.insert(name.clone()) {
+            n += 1;
+            name = format!("{stem}-{n}");
+        }
+        let output = dir.join(format!("{name}.pseudo.mcap"));
+        std::fs::create_dir_all(&dir)?;
+        let settings = ghlog_pseudolabel::job::PseudolabelSettings {
+            fusion: crate::commands::pseudolabel::fusion(args.fusion),
+            keep_sources: true,
+            maps: true,
+            overwrite: args.overwrite,
+            ..ghlog_pseudolabel::job::PseudolabelSettings::new(
+                log.clone(),
+                output.clone(),
+                models.to_path_buf(),
+            )
+        };
+        if settings.fusion == ghlog_fuse::Fusion::Weighted {
+            return Err(Hinted::usage(anyhow::anyhow!(
+                "`--fusion weighted` needs a reliability file: run `ghlog pseudolabel --fusion weighted` first and select from its output"
+            )));
+        }
+        crate::commands::pseudolabel::execute(&settings, false)?;
+        out.push(output);
+    }
+    Ok(out)
 }
