@@ -42,16 +42,21 @@ def main() -> int:
     report_out = os.fdopen(os.dup(1), "w")
     os.dup2(2, 1)
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--manifest", required=True, type=Path)
-    ap.add_argument("--shards", required=True, type=int)
+    ap.add_argument("--manifest", required=True, type=Path,
+                    help="the manifest `ghlog plan LOGS -o M --out-dir DIR` wrote")
+    ap.add_argument("--shards", required=True, type=int,
+                    help="how many shards (one Ray task each; `--shard-count`)")
     ap.add_argument("--ghlog", default="ghlog", help="the ghlog command (split like a shell)")
     ap.add_argument("--address", default=None, help="an existing cluster (default: a local one)")
     ap.add_argument("--num-cpus", type=int, default=None, help="task slots of the local cluster")
-    ap.add_argument("--retries", type=int, default=3)
-    ap.add_argument("--work", type=Path, default=None)
+    ap.add_argument("--retries", type=int, default=3,
+                    help="times a shard that exits 75 (worth retrying) is run again")
+    ap.add_argument("--work", type=Path, default=None,
+                    help="scratch directory of the run (Ray's temp dir, score partials)")
     ap.add_argument("--gt-template", default=None, help="hand labels of a log, `{stem}` replaced")
     ap.add_argument("--topic", default=None, help="the label topic to score")
-    ap.add_argument("command", nargs=argparse.REMAINDER)
+    ap.add_argument("command", nargs=argparse.REMAINDER,
+                    help="the ghlog command and its options, e.g. `pseudolabel --models M.json`")
     a = ap.parse_args()
     command = a.command[1:] if a.command[:1] == ["--"] else a.command
     if not command:

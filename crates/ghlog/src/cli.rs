@@ -185,6 +185,9 @@ pub struct PlanArgs {
     /// Replace an existing manifest (never one of the logs).
     #[arg(long)]
     pub overwrite: bool,
+    /// The plan as JSON on stdout (logs, bytes, manifest, output directory).
+    #[arg(long)]
+    pub json: bool,
 }
 
 /// Sharded runs over a manifest (`ghlog plan`).
@@ -403,6 +406,9 @@ pub struct ImportArgs {
     /// The ONNX file to write (atomically).
     #[arg(short, long)]
     pub output: PathBuf,
+    /// The result as JSON on stdout (file, bytes, size, classes, outputs, multiply-adds).
+    #[arg(long)]
+    pub json: bool,
 }
 
 #[derive(Clone, Copy, ValueEnum)]

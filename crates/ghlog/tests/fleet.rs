@@ -169,6 +169,20 @@ fn shards_killed_rerun_and_duplicated_equal_a_single_process_run() {
     assert_eq!(lines.len(), 6);
     assert_eq!(lines[2]["index"], 2);
     assert!(lines[2]["sha256"].as_str().unwrap().len() == 64);
+    // `--json`: what was planned.
+    let o = ghlog(&[
+        "plan",
+        &s(&logs),
+        "-o",
+        &s(&dir.join("json.jsonl")),
+        "--out-dir",
+        &s(&dir.join("single")),
+        "--json",
+    ]);
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(v["logs"], 6);
+    let bytes: u64 = lines.iter().map(|l| l["size"].as_u64().unwrap()).sum();
+    assert_eq!(v["bytes"], bytes);
 
     // One process over the whole manifest.
     let m_single = s(&dir.join("single.jsonl"));

@@ -90,7 +90,9 @@ fn convert(py: &Path, torch: &Path, src: &Path, out: &Path) {
 
 fn imports_the_same(weights: &Path, extra: &[&str], dir: &Path) {
     let want_path = dir.join("from-safetensors.onnx");
-    let o = import(weights, extra, &want_path);
+    let mut with_json = extra.to_vec();
+    with_json.push("--json");
+    let o = import(weights, &with_json, &want_path);
     assert_eq!(
         o.status.code(),
         Some(0),
@@ -98,6 +100,8 @@ fn imports_the_same(weights: &Path, extra: &[&str], dir: &Path) {
         String::from_utf8_lossy(&o.stderr)
     );
     let want = std::fs::read(&want_path).unwrap();
+    let report: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(report["bytes"], want.len() as u64, "{report}");
     for name in ["plain", "wrapped", "dataparallel", "legacy"] {
         let out = dir.join(format!("{name}.onnx"));
         let o = import(&dir.join(format!("{name}.pth")), extra, &out);

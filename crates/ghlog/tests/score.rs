@@ -170,7 +170,9 @@ fn unmatched_frames_are_listed_and_sizes_resized_or_refused() {
     assert_eq!(o.status.code(), Some(3));
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(
-        err.contains("1 prediction frames have no label: 3"),
+        err.contains(
+            "note: `small`: 1 prediction frames have no label (scored on the 1 labelled ones): 3"
+        ),
         "{err}"
     );
     assert!(err.contains("1 labels have no prediction: 2"), "{err}");
@@ -178,6 +180,26 @@ fn unmatched_frames_are_listed_and_sizes_resized_or_refused() {
     let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
     assert_eq!(v["predictions"][0]["iou"]["plant"], 1.0);
     assert_eq!(v["predictions"][0]["iou"]["artificial_object"], 1.0);
+    // Sparse hand labels alone (a prediction of every frame, labels of a few) are no warning.
+    let full = dir.path().join("full");
+    for t in [1, 2, 3] {
+        write_label(&full, t, 8, 4, |_, _| 0);
+    }
+    let sparse = dir.path().join("sparse");
+    write_label(&sparse, 2, 8, 4, |_, _| 0);
+    let o = ghlog(&[
+        "score",
+        "--gt",
+        sparse.to_str().unwrap(),
+        "--pred",
+        &format!("full={}", full.display()),
+    ]);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(0), "{err}");
+    assert!(
+        err.contains("note: `full`: 2 prediction frames have no label"),
+        "{err}"
+    );
     let o = ghlog(&[
         "score",
         "--gt",

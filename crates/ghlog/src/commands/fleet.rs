@@ -35,6 +35,15 @@ pub fn plan(args: PlanArgs) -> Result<Outcome, Hinted> {
     };
     let entries = ghlog_fleet::plan(&args.logs, &out_dir).map_err(fleet_err)?;
     ghlog_fleet::plan::write_manifest(&args.output, &entries, args.overwrite).map_err(fleet_err)?;
+    if args.json {
+        let report = serde_json::json!({
+            "manifest": args.output,
+            "out_dir": out_dir,
+            "logs": entries.len(),
+            "bytes": entries.iter().map(|e| e.size).sum::<u64>(),
+        });
+        outln!("{}", serde_json::to_string_pretty(&report)?);
+    }
     errln!(
         "planned {} logs ({:.1} MB) into `{}`; outputs under `{}`",
         entries.len(),

@@ -48,6 +48,19 @@ pub fn import(args: ImportArgs) -> Result<Outcome, Hinted> {
         Some(h) => Hinted::with_hint(anyhow!("{e}"), h),
         None => Hinted::from(anyhow!("{e}")),
     })?;
+    if args.json {
+        let report = serde_json::json!({
+            "output": args.output,
+            "bytes": imported.bytes,
+            "width": width,
+            "height": height,
+            "classes": args.classes,
+            "outputs": if args.aux { vec!["logits", "aux"] } else { vec!["logits"] },
+            "multiply_adds": imported.multiply_adds,
+            "seconds": started.elapsed().as_secs_f64(),
+        });
+        outln!("{}", serde_json::to_string_pretty(&report)?);
+    }
     errln!(
         "wrote {} ({:.1} MB, {width}x{height}, {} classes{}, {:.3} G multiply-adds per frame) \
          in {:.2} s",

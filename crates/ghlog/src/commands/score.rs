@@ -253,14 +253,15 @@ pub fn run(args: ScoreArgs) -> Result<Outcome, Hinted> {
                 }
             )
         };
+        // Sparse hand labels are the normal case: prediction frames without one are left out.
         if !p.unmatched_pred.is_empty() {
             errln!(
-                "warning: `{}`: {} prediction frames have no label: {}",
+                "note: `{}`: {} prediction frames have no label (scored on the {} labelled ones): {}",
                 p.name,
                 p.unmatched_pred.len(),
+                p.frames,
                 list(&p.unmatched_pred)
             );
-            warned = true;
         }
         if !p.unmatched_gt.is_empty() {
             errln!(
