@@ -8,6 +8,7 @@
 
 pub mod extract;
 pub mod info;
+pub mod layout;
 
 use std::path::PathBuf;
 

@@ -22,15 +22,30 @@ pub struct Cli {
 #[derive(Subcommand)]
 pub enum Command {
     /// Show channels, schemas, counts, time range and the image topics of logs.
+    #[command(
+        after_help = "Examples:\n  ghlog info run.mcap\n  ghlog info run.pseudo.mcap --metadata ghlog.pseudolabel"
+    )]
     Info(InfoArgs),
     /// Print a shell completion script (`ghlog completions bash > ~/.local/share/bash-completion/completions/ghlog`).
+    #[command(
+        after_help = "Example:\n  ghlog completions bash > ~/.local/share/bash-completion/completions/ghlog"
+    )]
     Completions(CompletionsArgs),
     /// Write the camera frames of logs to files, with a manifest.
+    #[command(
+        after_help = "Examples:\n  ghlog extract run.mcap -o frames/ --format png\n  ghlog extract logs/ -o frames/ --topic '/camera/*' --start 10s --end -5s --hz 2"
+    )]
     Extract(ExtractArgs),
     /// Score predictions against coarse hand labels: per-class IoU, mIoU, coverage.
+    #[command(
+        after_help = "Examples:\n  ghlog score --gt labels/ --pred fused=run.pseudo.mcap:/camera/image_raw/pseudolabel\n  ghlog score --gt labels/ --pred a=preds/ --pred b=run.segment.mcap:/camera/image_raw/segmentation --plot score.png --json"
+    )]
     Score(ScoreArgs),
     /// Label every camera frame with several source models, fuse, and write the labels into a
     /// new MCAP beside the original records.
+    #[command(
+        after_help = "Examples:\n  ghlog pseudolabel run.mcap --models models.json\n  ghlog pseudolabel run.mcap --models models.json --fusion majority --keep-sources --maps --export dataset/"
+    )]
     Pseudolabel(PseudolabelArgs),
     /// Source and target networks: import pretrained PyTorch weights to ONNX.
     #[cfg(feature = "train")]
@@ -39,12 +54,21 @@ pub enum Command {
     /// Train the target model (ESPNetv2 with the auxiliary branch) on pseudo-labels: rounds of
     /// epochs, uncertainty-weighted loss, prototype-based label updates, checkpoints, ONNX.
     #[cfg(feature = "train")]
+    #[command(
+        after_help = "Examples:\n  ghlog train dataset/ -o run/ --val labels/\n  ghlog train run.pseudo.mcap -o run/ --labels hand-labels/ --rounds 2 --epochs 5"
+    )]
     Train(TrainArgs),
     /// Run one trained model over a log and write `T/segmentation` (+ colorized) into a new
     /// MCAP, as `ghlog pseudolabel` writes its labels.
+    #[command(
+        after_help = "Example:\n  ghlog segment run.mcap --model run/target.onnx -o run.segment.mcap --maps"
+    )]
     Segment(SegmentArgs),
     /// Write a manifest of input logs (path, size, SHA-256, output directory), one line per
     /// log, for sharded runs (`--manifest M --shard-index I --shard-count N`).
+    #[command(
+        after_help = "Examples:\n  ghlog plan logs/ -o manifest.jsonl --out-dir out/\n  ghlog pseudolabel --manifest manifest.jsonl --shard-index 0 --shard-count 4 --models models.json"
+    )]
     Plan(PlanArgs),
     /// Pick the frames of pseudo-label MCAPs most worth hand-labelling next (source
     /// disagreement, low confidence, flicker, rare classes; spread over time and logs) and write
@@ -65,6 +89,27 @@ pub enum Command {
         after_help = "Examples:\n  ghlog import-labels corrected.cvat/ --format cvat -o hand-labels/\n  ghlog import-labels project-export.json --format label-studio -o hand-labels/"
     )]
     ImportLabels(ImportLabelsArgs),
+    /// Write a Foxglove layout for the topics a log has: each camera with the label views ghlog
+    /// wrote beside it (overlay, labels, agreement, confidence, segmentation, sources).
+    #[command(
+        after_help = "Example:\n  ghlog layout run.pseudo.mcap -o layout.json   # then import layout.json in Foxglove"
+    )]
+    Layout(LayoutArgs),
+}
+
+#[derive(Args)]
+pub struct LayoutArgs {
+    /// The log (typically `ghlog pseudolabel` or `ghlog segment` output).
+    pub log: PathBuf,
+    /// The layout file to write.
+    #[arg(short, long)]
+    pub out: PathBuf,
+    /// Target classes, for the colour map's range over the raw label ids.
+    #[arg(long, default_value_t = 3)]
+    pub classes: usize,
+    /// Replace an existing layout file.
+    #[arg(long)]
+    pub overwrite: bool,
 }
 
 #[derive(Clone, Copy, ValueEnum, PartialEq, Eq)]
@@ -366,6 +411,9 @@ pub struct SegmentArgs {
 pub enum ModelCommand {
     /// Build a network from a PyTorch checkpoint (safetensors, original key names, loaded
     /// strictly) and export it to ONNX (opset 18, dynamic batch) for `ghlog pseudolabel`.
+    #[command(
+        after_help = "Example:\n  ghlog model import espnetv2_s_2.0_city_512x256.pth --arch espnetv2 --classes 20 --input 512x256 -o city.onnx"
+    )]
     Import(ImportArgs),
 }
 
@@ -585,6 +633,7 @@ pub struct ScoreMergeArgs {
 pub enum ScoreCommand {
     /// Combine score partials (confusion matrices) of shards into one report, equal to a
     /// single run over all their frames.
+    #[command(after_help = "Example:\n  ghlog score merge partials/*.json --json")]
     Merge(ScoreMergeArgs),
 }
 

@@ -111,6 +111,7 @@ fn main() -> ExitCode {
         cli::Command::Select(a) => commands::select::run(a),
         cli::Command::ExportLabels(a) => commands::labels::export(a),
         cli::Command::ImportLabels(a) => commands::labels::import(a),
+        cli::Command::Layout(a) => commands::layout::run(a),
     };
     match result {
         Ok(Outcome::Ok) => ExitCode::SUCCESS,

@@ -766,3 +766,67 @@ fn bash_completions_complete_subcommands_and_options() {
         );
     }
 }
+
+/// Every subcommand's `--help` ends with an example, and every `--flag` an example uses is an
+/// option of that subcommand (or, in a second command line of the example, of that one).
+#[test]
+fn every_subcommand_shows_examples_that_use_its_own_options() {
+    let commands: [&[&str]; 14] = [
+        &["info"],
+        &["completions"],
+        &["extract"],
+        &["score"],
+        &["score", "merge"],
+        &["pseudolabel"],
+        &["model", "import"],
+        &["train"],
+        &["segment"],
+        &["plan"],
+        &["select"],
+        &["export-labels"],
+        &["import-labels"],
+        &["layout"],
+    ];
+    for cmd in commands {
+        let mut args = cmd.to_vec();
+        args.push("--help");
+        let o = ghlog(&args);
+        assert_eq!(code(&o), 0, "{cmd:?}");
+        let help = String::from_utf8_lossy(&o.stdout).into_owned();
+        let (_, examples) = help
+            .split_once("Example")
+            .unwrap_or_else(|| panic!("{cmd:?} --help has no example:\n{help}"));
+        let mut checked = 0;
+        for line in examples
+            .lines()
+            .map(str::trim)
+            .filter(|l| l.starts_with("ghlog "))
+        {
+            // The subcommand the example line runs (its first words that are not paths).
+            let words: Vec<&str> = line.split_whitespace().skip(1).collect();
+            let sub: Vec<&str> = words
+                .iter()
+                .take_while(|w| w.chars().all(|c| c.is_ascii_lowercase() || c == '-'))
+                .take(2)
+                .copied()
+                .filter(|w| !w.starts_with('-'))
+                .collect();
+            let mut h = sub.clone();
+            h.push("--help");
+            let sub_help = String::from_utf8_lossy(&ghlog(&h).stdout).into_owned();
+            for flag in words.iter().filter(|w| w.starts_with("--")) {
+                assert!(
+                    sub_help.contains(&format!("{flag} "))
+                        || sub_help.contains(&format!("{flag}\n")),
+                    "{cmd:?}: example `{line}` uses {flag}, which `ghlog {}` does not have",
+                    sub.join(" ")
+                );
+                checked += 1;
+            }
+        }
+        assert!(
+            checked > 0 || cmd == ["completions"] || cmd == ["layout"],
+            "{cmd:?}: no flag checked"
+        );
+    }
+}

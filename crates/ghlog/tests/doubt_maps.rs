@@ -89,6 +89,34 @@ fn agreement_counts_the_agreeing_sources_and_confidence_marks_exactly_the_labels
                 "the layout shows `{shown}`"
             );
         }
+        // `ghlog layout` shows what this log has: the camera and its seven label views.
+        let generated = dir.path().join(format!("{fusion}-layout.json"));
+        let o = ghlog(&["layout", &s(&out), "-o", &s(&generated)]);
+        assert_eq!(code(&o), 0, "{}", stderr(&o));
+        let layout: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(&generated).unwrap()).unwrap();
+        let shown: Vec<&str> = layout["configById"]
+            .as_object()
+            .unwrap()
+            .values()
+            .map(|p| p["imageMode"]["imageTopic"].as_str().unwrap())
+            .collect();
+        assert_eq!(shown.len(), 8, "{shown:?}");
+        for t in &shown {
+            assert!(
+                topics.contains_key(*t) || *t == format!("{CAM}/compressed"),
+                "{t}"
+            );
+        }
+        // Every panel is placed in the layout tree exactly once.
+        let tree = layout["layout"].to_string();
+        for id in layout["configById"].as_object().unwrap().keys() {
+            assert_eq!(
+                tree.matches(&format!("\"{id}\"")).count(),
+                1,
+                "{id} in {tree}"
+            );
+        }
         let topic = |sfx: &str| &topics[&format!("{CAM}{sfx}")];
         let fused = topic("/pseudolabel");
         let (agreement, view, confidence) = (

@@ -4,6 +4,7 @@ pub mod extract;
 pub mod fleet;
 pub mod info;
 pub mod labels;
+pub mod layout;
 #[cfg(feature = "train")]
 pub mod model;
 pub mod pseudolabel;
