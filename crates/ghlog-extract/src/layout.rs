@@ -2,7 +2,8 @@
 //! topic that is no label topic), an image panel for the camera and one for each label view
 //! ghlog wrote beside it, in this order: the pseudo-label overlay, the raw pseudo-labels (turbo
 //! colour map over the class ids), the agreement view, the confidence (turbo over 0-255), the
-//! segmentation overlay, the raw segmentation, then each source's prediction. Per camera the
+//! segmentation overlay, the raw segmentation, then each source's prediction (its overlay where
+//! the log has one). Per camera the
 //! overlay and the camera are stacked on the left and the other views on the right; cameras sit
 //! side by side.
 
@@ -124,15 +125,19 @@ pub fn layout(path: &Path, classes: usize) -> Result<serde_json::Value, LayoutEr
         ]
         .iter()
         .map(|(sfx, map)| (format!("{base}{sfx}"), *map))
-        .chain(
-            topics
-                .iter()
-                .filter(|t| {
-                    t.strip_prefix(&format!("{base}/source/"))
-                        .is_some_and(|n| !n.contains('/'))
-                })
-                .map(|t| (t.clone(), Some(class_max))),
-        )
+        .chain(topics.iter().filter_map(|t| {
+            let name = t.strip_prefix(&format!("{base}/source/"))?;
+            if name.contains('/') {
+                return None;
+            }
+            // A source's overlay where the log has it, else its raw labels.
+            let colour = format!("{t}/color");
+            Some(if topics.contains(&colour) {
+                (colour, None)
+            } else {
+                (t.clone(), Some(class_max))
+            })
+        }))
         .filter(|(t, _)| topics.contains(t))
         .collect();
         let mut ids = Vec::new();

@@ -58,7 +58,7 @@ pub fn label_base(topic: &str) -> &str {
 
 /// Whether a topic is one ghlog writes labels on (`<base>/pseudolabel`, `<base>/segmentation`,
 /// their `/color` overlays, their doubt maps `/agreement`, `/agreement/color`, `/confidence`,
-/// `<base>/source/<name>`): such an image topic is not a camera.
+/// `<base>/source/<name>` and its `/color` overlay): such an image topic is not a camera.
 pub fn is_label_topic(topic: &str) -> bool {
     let t = topic.strip_suffix("/color").unwrap_or(topic);
     let t = t
@@ -67,8 +67,7 @@ pub fn is_label_topic(topic: &str) -> bool {
         .unwrap_or(t);
     t.ends_with("/pseudolabel")
         || t.ends_with("/segmentation")
-        || topic
-            .rsplit_once("/source/")
+        || t.rsplit_once("/source/")
             .is_some_and(|(_, n)| !n.contains('/'))
 }
 
@@ -443,6 +442,7 @@ mod tests {
             "/cam/pseudolabel/confidence",
             "/cam/segmentation/confidence",
             "/cam/source/camvid",
+            "/cam/source/camvid/color",
         ] {
             assert!(is_label_topic(t), "{t}");
         }

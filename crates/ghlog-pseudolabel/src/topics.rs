@@ -7,7 +7,8 @@ use crate::settings::PseudolabelSettings;
 
 /// The topic suffixes of a frame's label messages (appended to the camera's label base):
 /// `/<name>`, `/<name>/color`; with maps `/<name>/agreement`, `/<name>/agreement/color`,
-/// `/<name>/confidence`; with `keep_sources` `/source/<source>` for each source.
+/// `/<name>/confidence`; with `keep_sources` `/source/<source>` and its overlay
+/// `/source/<source>/color` for each source.
 pub(crate) fn frame_suffixes(settings: &PseudolabelSettings, sources: &[Source]) -> Vec<String> {
     let name = &settings.label_name;
     let mut out = vec![format!("/{name}"), format!("/{name}/color")];
@@ -17,7 +18,10 @@ pub(crate) fn frame_suffixes(settings: &PseudolabelSettings, sources: &[Source])
         }
     }
     if settings.keep_sources {
-        out.extend(sources.iter().map(|s| format!("/source/{}", s.name)));
+        for s in sources {
+            out.push(format!("/source/{}", s.name));
+            out.push(format!("/source/{}/color", s.name));
+        }
     }
     out
 }
@@ -50,6 +54,7 @@ mod tests {
             "/pseudolabel/agreement/color",
             "/pseudolabel/confidence",
             "/source/a",
+            "/source/a/color",
         ]
         .map(String::from)
         .to_vec();
@@ -63,6 +68,7 @@ mod tests {
             Some(("/cam", 3))
         );
         assert_eq!(split_topic("/cam/source/a", &sfx), Some(("/cam", 5)));
+        assert_eq!(split_topic("/cam/source/a/color", &sfx), Some(("/cam", 6)));
         assert_eq!(split_topic("/cam/source/b", &sfx), None);
         assert_eq!(split_topic("/cam/image_raw", &sfx), None);
     }

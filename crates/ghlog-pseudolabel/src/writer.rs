@@ -141,7 +141,10 @@ impl<'a> LabelWriter<'a> {
             messages.extend([mono(&maps.agreement), rgb(&view), mono(&maps.confidence)]);
         }
         if self.settings.keep_sources {
-            messages.extend(fl.sources.iter().map(|p| mono(p)));
+            for p in &fl.sources {
+                messages.push(mono(p));
+                messages.push(rgb(&crate::palette::overlay(&f.rgb, p)));
+            }
         }
         for (&channel_id, data) in channels.iter().zip(&messages) {
             let header = MessageHeader {

@@ -129,6 +129,15 @@ fn agreement_counts_the_agreeing_sources_and_confidence_marks_exactly_the_labels
             .map(|n| topic(&format!("/source/{n}")))
             .collect();
         assert_eq!(fused.len(), 4, "{fusion}");
+        // Each source's prediction has its colour view too, one frame for each labelled one.
+        for n in ["camvid", "cityscapes", "forest"] {
+            let view = topic(&format!("/source/{n}/color"));
+            assert_eq!(view.len(), 4, "{fusion} {n}");
+            for (t, (w, h, px)) in view {
+                assert_eq!((*w, *h), (fused[t].0, fused[t].1));
+                assert_eq!(px.len(), fused[t].2.len() * 3);
+            }
+        }
         let floor = (threshold.parse::<f32>().unwrap() * 255.0).floor() as u8;
         let (mut labelled, mut disagreeing) = (0, 0);
         for (t, (w, h, labels)) in fused {

@@ -22,7 +22,8 @@ fn label_topics(log: &Path) -> String {
         .map(|(_, c)| c.topic.clone())
         .filter(|t| {
             let last = t.rsplit('/').next().unwrap_or("");
-            matches!(last, "pseudolabel" | "segmentation") || t.contains("/source/")
+            matches!(last, "pseudolabel" | "segmentation")
+                || (t.contains("/source/") && last != "color")
         })
         .collect();
     topics.sort();
