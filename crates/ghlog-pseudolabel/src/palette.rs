@@ -6,10 +6,13 @@
 //! | 1 | artificial object | 255, 140, 0 (orange) |
 //! | 2 | ground | 150, 75, 0 (brown) |
 //! | 3.. | further target classes | from a fixed list |
-//! | 255 | unlabelled / other | the camera pixel, unchanged |
+//! | 255 | other: every source said so | the camera pixel, unchanged |
+//! | 255 | unlabelled: the sources disagree, or a vote was not confident | the camera pixel in grey at half brightness |
 //!
 //! The colourised image is the camera frame with labelled pixels blended half and half with
-//! their class colour, so one Foxglove image panel shows both.
+//! their class colour, so one Foxglove image panel shows both; a pixel left unlabelled although
+//! some source gave it a target class is dark grey, so doubt is told apart from "other" (sky,
+//! people) at a glance.
 //!
 //! The agreement view (`--maps`) is drawn the same way: a pixel that `k` of `m` sources gave
 //! the fused class is blended with a colour on a ramp from red (`k = 1`) through yellow to
@@ -45,6 +48,21 @@ pub fn overlay(rgb: &[u8], labels: &[u8]) -> Vec<u8> {
             for k in 0..3 {
                 px[k] = ((u16::from(px[k]) + u16::from(c[k])) / 2) as u8;
             }
+        }
+    }
+    out
+}
+
+/// [`overlay`] of fused labels, with the pixels left unlabelled although some source gave them
+/// a target class (in `sources`, the sources' converted predictions) in grey at half brightness.
+pub fn fused_overlay(rgb: &[u8], fused: &[u8], sources: &[Vec<u8>]) -> Vec<u8> {
+    let mut out = overlay(rgb, fused);
+    for (i, (px, &l)) in out.chunks_exact_mut(3).zip(fused).enumerate() {
+        let doubtful = l == 255 && sources.iter().any(|s| s.get(i).is_some_and(|&v| v != 255));
+        if doubtful {
+            let luma =
+                (299 * u32::from(px[0]) + 587 * u32::from(px[1]) + 114 * u32::from(px[2])) / 1000;
+            px.fill((luma / 2) as u8);
         }
     }
     out
@@ -87,6 +105,16 @@ pub fn agreement_overlay(rgb: &[u8], agreement: &[u8], sources: usize) -> Vec<u8
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn doubt_is_dark_grey_and_other_keeps_the_camera_pixel() {
+        let rgb = [100, 100, 100, 200, 0, 0, 10, 20, 30];
+        // Pixel 0 labelled 0; pixel 1 unlabelled, one source said 1; pixel 2 all said other.
+        let sources = vec![vec![0, 1, 255], vec![0, 255, 255]];
+        let out = fused_overlay(&rgb, &[0, 255, 255], &sources);
+        let luma = (299 * 200 / 1000 / 2) as u8;
+        assert_eq!(out, vec![50, 150, 50, luma, luma, luma, 10, 20, 30]);
+    }
 
     #[test]
     fn agreement_runs_red_to_green_and_unlabelled_is_dimmed() {

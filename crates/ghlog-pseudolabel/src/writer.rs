@@ -133,7 +133,11 @@ impl<'a> LabelWriter<'a> {
             |data: &[u8]| encode_image(f.family, &label_message(f, "rgb8", data, f.width * 3));
         let mut messages = vec![
             mono(&fl.fused),
-            rgb(&crate::palette::overlay(&f.rgb, &fl.fused)),
+            rgb(&crate::palette::fused_overlay(
+                &f.rgb,
+                &fl.fused,
+                &fl.sources,
+            )),
         ];
         if let Some(maps) = &fl.maps {
             let view =

@@ -56,6 +56,36 @@ fn the_most_doubtful_frames_are_chosen_and_written_as_the_log_holds_them() {
     let before = std::fs::read(&log).unwrap();
     let topics = raw_topics(&log);
     let doubt = doubt(&topics);
+    // The overlay tells doubt (unlabelled, some source gave a class: dark grey) from other
+    // (every source said so: the camera pixel) and blends the labelled pixels.
+    let (mut dark, mut other) = (0, 0);
+    for (t, (_, _, fused)) in &topics[&format!("{CAM}/pseudolabel")] {
+        let cam = &topics[CAM][t].2;
+        let view = &topics[&format!("{CAM}/pseudolabel/color")][t].2;
+        let srcs: Vec<&Vec<u8>> = ["camvid", "cityscapes", "forest"]
+            .iter()
+            .map(|n| &topics[&format!("{CAM}/source/{n}")][t].2)
+            .collect();
+        for (i, &l) in fused.iter().enumerate() {
+            let (c, v) = (&cam[i * 3..i * 3 + 3], &view[i * 3..i * 3 + 3]);
+            if l != 255 {
+                assert_ne!(c, v, "frame {t} pixel {i}: a label not drawn");
+            } else if srcs.iter().all(|s| s[i] == 255) {
+                assert_eq!(c, v, "frame {t} pixel {i}: other is the camera pixel");
+                other += 1;
+            } else {
+                let luma =
+                    (299 * u32::from(c[0]) + 587 * u32::from(c[1]) + 114 * u32::from(c[2])) / 1000;
+                assert_eq!(
+                    v,
+                    [(luma / 2) as u8; 3],
+                    "frame {t} pixel {i}: doubt is dark grey"
+                );
+                dark += 1;
+            }
+        }
+    }
+    assert!(dark > 0 && other > 0, "dark {dark}, other {other}");
     let out = dir.path().join("pick");
     let args = [
         "select",
