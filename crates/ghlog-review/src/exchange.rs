@@ -128,9 +128,13 @@ fn sample_label(s: &Sample, classes: usize) -> Result<(u32, u32, Vec<u8>, Vec<u8
     Ok((iw, ih, ids, image))
 }
 
-/// Exports the frames of `settings.input`.
-pub fn export_labels(settings: &ExportSettings) -> Result<ExportReport, ReviewError> {
+/// Exports the frames of `settings.input`, counting them into `progress`.
+pub fn export_labels(
+    settings: &ExportSettings,
+    progress: &ghlog_mcap::progress::Progress,
+) -> Result<ExportReport, ReviewError> {
     let set = read_samples(&settings.input, settings.classes.as_deref())?;
+    progress.expect(set.samples.len() as u64);
     let inputs: Vec<PathBuf> = set
         .samples
         .iter()
@@ -157,6 +161,7 @@ pub fn export_labels(settings: &ExportSettings) -> Result<ExportReport, ReviewEr
             .extension()
             .map(|e| e.to_string_lossy().into_owned())
             .unwrap_or_else(|| "png".into());
+        progress.tick();
         frames_lines.push_str(
             &serde_json::json!({
                 "name": s.name, "log_time_ns": s.log_time_ns, "topic": s.topic, "log": s.log,
@@ -270,8 +275,11 @@ struct Imported {
     ids: Vec<u8>,
 }
 
-/// Imports corrected masks.
-pub fn import_labels(settings: &ImportSettings) -> Result<ImportReport, ReviewError> {
+/// Imports corrected masks, counting the frames written into `progress`.
+pub fn import_labels(
+    settings: &ImportSettings,
+    progress: &ghlog_mcap::progress::Progress,
+) -> Result<ImportReport, ReviewError> {
     check_output(
         &settings.output,
         std::slice::from_ref(&settings.input),
@@ -285,7 +293,9 @@ pub fn import_labels(settings: &ImportSettings) -> Result<ImportReport, ReviewEr
     };
     let mut by_time: BTreeMap<u64, &str> = BTreeMap::new();
     let mut manifest = String::new();
+    progress.expect(frames.len() as u64);
     for f in &frames {
+        progress.tick();
         if let Some(other) = by_time.insert(f.log_time_ns, &f.name) {
             return Err(annotation(
                 &settings.input,

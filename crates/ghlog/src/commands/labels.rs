@@ -34,7 +34,11 @@ pub fn export(args: ExportLabelsArgs) -> Result<Outcome, Hinted> {
         image_url: args.image_url.clone(),
         overwrite: args.overwrite,
     };
-    let report = export_labels(&settings).map_err(hint)?;
+    let progress = std::sync::Arc::new(ghlog_mcap::progress::Progress::default());
+    let meter = crate::progress::Meter::start("export-labels", progress.clone());
+    let result = export_labels(&settings, &progress);
+    meter.finish();
+    let report = result.map_err(hint)?;
     if args.json {
         outln!("{}", serde_json::to_string_pretty(&report)?);
     }
@@ -65,7 +69,11 @@ pub fn import(args: ImportLabelsArgs) -> Result<Outcome, Hinted> {
         predictions: args.predictions,
         overwrite: args.overwrite,
     };
-    let report = import_labels(&settings).map_err(hint)?;
+    let progress = std::sync::Arc::new(ghlog_mcap::progress::Progress::default());
+    let meter = crate::progress::Meter::start("import-labels", progress.clone());
+    let result = import_labels(&settings, &progress);
+    meter.finish();
+    let report = result.map_err(hint)?;
     if args.json {
         outln!("{}", serde_json::to_string_pretty(&report)?);
     }
