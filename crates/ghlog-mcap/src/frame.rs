@@ -3,7 +3,7 @@
 
 use image::{DynamicImage, ImageBuffer, Luma, Rgb, Rgba};
 
-use crate::image_msg::RawImage;
+use crate::image_msg::{ImagePayload, RawImage};
 use crate::DecodeError;
 
 /// The raw encodings ghlog converts, for error messages and `info`.
@@ -125,6 +125,14 @@ pub fn compressed_dimensions(data: &[u8], format: &str) -> Result<(u32, u32), De
     image::ImageReader::with_format(std::io::Cursor::new(data), kind.image_format())
         .into_dimensions()
         .map_err(codec_error)
+}
+
+/// Decodes an image message's payload, raw or compressed, to pixels.
+pub fn decode_payload(payload: &ImagePayload<'_>) -> Result<DynamicImage, DecodeError> {
+    match payload {
+        ImagePayload::Raw(raw) => decode_raw(raw),
+        ImagePayload::Compressed { data, format } => decode_compressed(data, format),
+    }
 }
 
 /// Decodes a compressed payload to pixels.

@@ -8,7 +8,7 @@ use std::time::Duration;
 use ghlog_infer::config::Source;
 use ghlog_infer::process::preprocess;
 use ghlog_infer::runtime::{InferError, SourceModel};
-use ghlog_mcap::frame::{decode_compressed, decode_raw};
+use ghlog_mcap::frame::decode_payload;
 use ghlog_mcap::image_msg::{
     decode_image, Family, ImageMessage, ImagePayload, ImageSchema, RawImage, Stamp,
 };
@@ -71,11 +71,7 @@ pub(crate) fn decode_frame(msg: &ToDecode) -> Result<Frame, String> {
         data,
     } = msg;
     let m = decode_image(*schema, data).map_err(|e| e.to_string())?;
-    let img = match &m.payload {
-        ImagePayload::Raw(raw) => decode_raw(raw),
-        ImagePayload::Compressed { data, format } => decode_compressed(data, format),
-    }
-    .map_err(|e| e.to_string())?;
+    let img = decode_payload(&m.payload).map_err(|e| e.to_string())?;
     let (width, height) = (img.width(), img.height());
     if width == 0 || height == 0 {
         return Err("the image is empty".into());

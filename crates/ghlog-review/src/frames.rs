@@ -9,8 +9,8 @@ use std::collections::{BTreeMap, HashMap};
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
-use ghlog_mcap::frame::{decode_compressed, decode_raw};
-use ghlog_mcap::image_msg::{classify, decode_image, ImagePayload, ImageSchema};
+use ghlog_mcap::frame::decode_payload;
+use ghlog_mcap::image_msg::{classify, decode_image, ImageSchema};
 use ghlog_mcap::read::{LogFile, LogSet, ReadEvent, ReadFilter};
 use ghlog_mcap::write::{is_label_topic, label_base};
 
@@ -142,11 +142,8 @@ pub fn read_frames(
             Some((topic, schema, bytes)) if camera(&base, t) => {
                 let msg =
                     decode_image(schema, &bytes).map_err(|e| bad(&topic, t, e.to_string()))?;
-                let img = match &msg.payload {
-                    ImagePayload::Raw(raw) => decode_raw(raw),
-                    ImagePayload::Compressed { data, format } => decode_compressed(data, format),
-                }
-                .map_err(|e| bad(&topic, t, e.to_string()))?;
+                let img =
+                    decode_payload(&msg.payload).map_err(|e| bad(&topic, t, e.to_string()))?;
                 Some(img.to_rgb8())
             }
             _ => None,

@@ -9,8 +9,8 @@ use std::sync::Arc;
 
 use ghlog_infer::config::InputSpec;
 use ghlog_infer::process::preprocess;
-use ghlog_mcap::frame::{decode_compressed, decode_raw};
-use ghlog_mcap::image_msg::{classify, decode_image, ImagePayload, ImageSchema};
+use ghlog_mcap::frame::{decode_compressed, decode_payload};
+use ghlog_mcap::image_msg::{classify, decode_image, ImageSchema};
 use ghlog_mcap::read::{LogFile, LogSet, ReadEvent, ReadFilter};
 use ghlog_mcap::select::{FrameSelection, Selector, Verdict};
 use ghlog_mcap::write::{label_base, topic_slug};
@@ -436,12 +436,9 @@ fn load_mcap(path: &Path, selection: &FrameSelection) -> Result<Dataset, DataErr
             reason: format!("topic `{topic}`: {reason}"),
         };
         let msg = decode_image(*schema, bytes).map_err(|e| bad(e.to_string()))?;
-        let img = match &msg.payload {
-            ImagePayload::Raw(raw) => decode_raw(raw),
-            ImagePayload::Compressed { format, data } => decode_compressed(data, format),
-        }
-        .map_err(|e| bad(e.to_string()))?
-        .to_rgb8();
+        let img = decode_payload(&msg.payload)
+            .map_err(|e| bad(e.to_string()))?
+            .to_rgb8();
         let name = format!("{}_{t}", topic_slug(topic));
         let label = label.clone();
         samples.push(Sample {
