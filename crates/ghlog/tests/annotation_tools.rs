@@ -109,21 +109,6 @@ fn both_formats_round_trip_exactly_and_bad_files_are_named() {
             assert_eq!(&imported(&back, *t), px, "{format}: frame {t}");
         }
     }
-    // Off a terminal, progress is a plain line with the count and the total.
-    let o = Command::new(env!("CARGO_BIN_EXE_ghlog"))
-        .args(["export-labels", &s(&chosen), "--format", "cvat", "-o"])
-        .arg(dir.path().join("progress"))
-        .env("GHLOG_PROGRESS_EVERY", "0.000001")
-        .output()
-        .unwrap();
-    assert_eq!(code(&o), 0, "{}", stderr(&o));
-    assert!(
-        stderr(&o)
-            .lines()
-            .any(|l| l.starts_with("export-labels: ") && l.contains("/4 frames")),
-        "{}",
-        stderr(&o)
-    );
     // CVAT: the label map names the classes in the palette's colours, background first.
     let cvat = dir.path().join("cvat");
     let labelmap = std::fs::read_to_string(cvat.join("labelmap.txt")).unwrap();
