@@ -5,14 +5,21 @@
 Optionally each log's labels are scored against hand labels (one task per log writing a score
 partial) and the partials merged with `ghlog score merge`. Prints a JSON report on stdout.
 
+With --cells N instead of --manifest it spreads a study's cells instead: task I runs
+`ghlog experiment ARGS --cells-shard I --cell-count N -o WORK/cells-I` and the driver then
+assembles the study with `ghlog experiment merge WORK/cells-* -o OUT` (--out). Each shard runs
+the shared inference pass of the logs once for itself.
+
 Without --address it starts a private single-node cluster on loopback in a fresh temporary
 folder (RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER=0 keeps every socket on 127.0.0.1, usage stats off,
 an auth token file in that folder), and stops it at the end.
 
-usage: ray_driver.py --manifest M --shards N [--ghlog CMD] [--address ADDR] [--num-cpus C]
+usage: ray_driver.py (--manifest M --shards N | --cells N --out DIR) [--ghlog CMD] [--address ADDR] [--num-cpus C]
                      [--retries R] [--work DIR] [--gt-template 'labels/{stem}' --topic TOPIC]
                      -- COMMAND ARGS...
 example: ray_driver.py --manifest m.jsonl --shards 8 -- pseudolabel --models models.json
+         ray_driver.py --cells 4 --out study/ -- experiment sources --models models.json \
+             --train a.mcap --test b.mcap --gt labels/ --quick
 """
 import argparse
 import json
@@ -42,10 +49,14 @@ def main() -> int:
     report_out = os.fdopen(os.dup(1), "w")
     os.dup2(2, 1)
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--manifest", required=True, type=Path,
+    ap.add_argument("--manifest", type=Path,
                     help="the manifest `ghlog plan LOGS -o M --out-dir DIR` wrote")
-    ap.add_argument("--shards", required=True, type=int,
+    ap.add_argument("--shards", type=int,
                     help="how many shards (one Ray task each; `--shard-count`)")
+    ap.add_argument("--cells", type=int, default=None,
+                    help="spread an `experiment` command's cells over this many tasks")
+    ap.add_argument("--out", type=Path, default=None,
+                    help="with --cells: the merged study's directory")
     ap.add_argument("--ghlog", default="ghlog", help="the ghlog command (split like a shell)")
     ap.add_argument("--address", default=None, help="an existing cluster (default: a local one)")
     ap.add_argument("--num-cpus", type=int, default=None, help="task slots of the local cluster")
@@ -61,7 +72,13 @@ def main() -> int:
     command = a.command[1:] if a.command[:1] == ["--"] else a.command
     if not command:
         ap.error("give the ghlog command after `--`, e.g. `-- pseudolabel --models models.json`")
-    manifest = a.manifest.resolve()
+    if a.cells is not None:
+        if command[0] != "experiment" or a.out is None or a.manifest is not None:
+            ap.error("--cells runs `-- experiment ...` into --out, without --manifest")
+        a.shards = a.cells
+    elif a.manifest is None or a.shards is None:
+        ap.error("give --manifest and --shards (or --cells and --out for an experiment)")
+    manifest = a.manifest.resolve() if a.manifest else None
     work = (a.work or Path(tempfile.mkdtemp(prefix="ghlog-ray-"))).resolve()
     work.mkdir(parents=True, exist_ok=True)
     # Ray's own folder: fresh per run (`ray stop` leaves a pointer to a dead cluster behind), and
@@ -90,15 +107,21 @@ def main() -> int:
     def shard(i: int, n: int) -> dict:
         (attempts / f"{i}.{time.time_ns()}").touch()
         t = time.perf_counter()
-        p = subprocess.run(ghlog + command + ["--manifest", str(manifest), "--shard-index",
-                                              str(i), "--shard-count", str(n)],
-                           capture_output=True, text=True)
+        if a.cells is not None:
+            sharding = ["--cells-shard", str(i), "--cell-count", str(n),
+                        "-o", str(work / f"cells-{i}")]
+        else:
+            sharding = ["--manifest", str(manifest), "--shard-index", str(i),
+                        "--shard-count", str(n)]
+        p = subprocess.run(ghlog + command + sharding, capture_output=True, text=True)
         if p.returncode == RETRY:
             raise Retryable(f"shard {i}: {p.stderr.strip()[-2000:]}")
         if p.returncode == BAD_INPUT:
             raise BadInput(f"shard {i}: {p.stderr.strip()[-2000:]}")
         if p.returncode not in (0, 3):
             raise RuntimeError(f"shard {i} exited {p.returncode}: {p.stderr.strip()[-2000:]}")
+        if a.cells is not None:
+            return {"shard": i, "records": [], "seconds": time.perf_counter() - t}
         recs = [json.loads(line) for line in p.stdout.splitlines() if line.strip()]
         return {"shard": i, "records": recs, "seconds": time.perf_counter() - t}
 
@@ -115,7 +138,8 @@ def main() -> int:
                 "retry" if isinstance(e.cause, Retryable) else "error")
             failed.append({"shard": i, "failure": kind, "error": str(e.cause)[-2000:]})
     shards_done = time.perf_counter()
-    entries = [json.loads(line) for line in manifest.read_text().splitlines() if line.strip()]
+    entries = ([json.loads(line) for line in manifest.read_text().splitlines() if line.strip()]
+               if manifest else [])
     name = command[0]
     report = {
         "logs": len(entries),
@@ -126,6 +150,17 @@ def main() -> int:
         "init_seconds": report_init_s,
         "run_seconds": shards_done - submitted,
     }
+    if a.cells is not None and not failed:
+        merged = subprocess.run(ghlog + ["experiment", "merge",
+                                         *[str(work / f"cells-{i}") for i in range(a.cells)],
+                                         "-o", str(a.out), "--json"],
+                                capture_output=True, text=True)
+        if merged.returncode != 0:
+            failed.append({"shard": None, "failure": "error", "error": merged.stderr[-2000:]})
+        else:
+            study = json.loads(merged.stdout)
+            report["study"] = {"cells": len(study["cells"]), "out": str(a.out),
+                               "table": str(a.out / "table.md")}
     if a.gt_template and a.topic and not failed:
         @ray.remote
         def partial(e: dict) -> str:

@@ -20,6 +20,17 @@ pub fn select(
     index: Option<usize>,
     count: Option<usize>,
 ) -> Result<Vec<Entry>, FleetError> {
+    let (index, count) = shard_of(index, count)?;
+    Ok(read_manifest(manifest)?
+        .into_iter()
+        .filter(|e| e.index % count == index)
+        .collect())
+}
+
+/// This shard's `(index, count)`: `count` defaults to 1, `index` to the first of
+/// [`INDEX_VARS`] that is set (or 0 when there is one shard). Also what `ghlog experiment`
+/// spreads its cells by.
+pub fn shard_of(index: Option<usize>, count: Option<usize>) -> Result<(usize, usize), FleetError> {
     let count = count.unwrap_or(1);
     if count == 0 {
         return Err(FleetError::Usage(
@@ -54,10 +65,7 @@ pub fn select(
             "shard index {index} is not below the shard count {count}"
         )));
     }
-    Ok(read_manifest(manifest)?
-        .into_iter()
-        .filter(|e| e.index % count == index)
-        .collect())
+    Ok((index, count))
 }
 
 #[cfg(test)]

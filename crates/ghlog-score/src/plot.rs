@@ -64,17 +64,43 @@ fn short(name: &str, n: usize) -> String {
 
 /// Where the bar chart is: left x of the first group, and the y of its baseline (0% IoU).
 pub fn bar_origin(report: &ScoreReport) -> (u32, u32) {
-    (
-        MARGIN + 40,
-        matrices_height(report) + MARGIN * 3 + 16 + CHART_H,
-    )
+    origin_below(matrices_height(report))
+}
+
+/// The bar chart's origin when it starts at `top`.
+fn origin_below(top: u32) -> (u32, u32) {
+    (MARGIN + 40, top + MARGIN * 3 + 16 + CHART_H)
 }
 
 /// Left x of the bar of prediction `p` in group `g` (class `g`, or mIoU after the classes).
 pub fn bar_x(report: &ScoreReport, g: usize, p: usize) -> u32 {
-    let (x0, _) = bar_origin(report);
+    bar_x_from(bar_origin(report).0, report, g, p)
+}
+
+fn bar_x_from(x0: u32, report: &ScoreReport, g: usize, p: usize) -> u32 {
     let group_w = BAR_W * report.predictions.len() as u32 + GROUP_GAP;
     x0 + g as u32 * group_w + p as u32 * BAR_W
+}
+
+/// The bar chart alone (per-class IoU and mIoU, one bar per prediction, with its legend):
+/// `ghlog experiment`'s figure, one prediction per cell.
+pub fn bar_chart(report: &ScoreReport) -> RgbImage {
+    let n = report.classes.len() as u32;
+    let preds = report.predictions.len() as u32;
+    let chart_w = 40 + (n + 1) * (BAR_W * preds + GROUP_GAP) + MARGIN;
+    let legend_h = 12 * (n + 2) + 12 * preds;
+    let longest = report
+        .predictions
+        .iter()
+        .map(|p| p.name.chars().count() as u32)
+        .max()
+        .unwrap_or(0);
+    let width = (MARGIN + chart_w).max(MARGIN * 2 + 12 + 8 * longest.max(30));
+    let origin = origin_below(0);
+    let height = origin.1 + 24 + legend_h + MARGIN;
+    let mut img = RgbImage::from_pixel(width, height, WHITE);
+    draw_bars(&mut img, report, origin, chart_w);
+    img
 }
 
 fn matrices_height(report: &ScoreReport) -> u32 {
@@ -155,14 +181,21 @@ pub fn plot(report: &ScoreReport) -> RgbImage {
         }
     }
 
-    // Bars: IoU per class and mIoU, 0..100 %.
-    let (bx, base) = bar_origin(report);
-    text(&mut img, MARGIN, base - CHART_H - 16, "IoU %", BLACK);
+    draw_bars(&mut img, report, bar_origin(report), chart_w);
+    img
+}
+
+/// Bars (IoU per class and mIoU, 0..100 %) with their axis and legend, from `origin`.
+fn draw_bars(img: &mut RgbImage, report: &ScoreReport, origin: (u32, u32), chart_w: u32) {
+    let n = report.classes.len() as u32;
+    let groups = n + 1;
+    let (bx, base) = origin;
+    text(img, MARGIN, base - CHART_H - 16, "IoU %", BLACK);
     for tick in 0..=4u32 {
         let y = base - CHART_H * tick / 4;
-        rect(&mut img, bx - 4, y, chart_w - 40, 1, GRID);
+        rect(img, bx - 4, y, chart_w - 40, 1, GRID);
         text(
-            &mut img,
+            img,
             MARGIN,
             y.saturating_sub(4),
             &format!("{:>3}", tick * 25),
@@ -181,8 +214,8 @@ pub fn plot(report: &ScoreReport) -> RgbImage {
             if let Some(v) = v {
                 let h = (v.clamp(0.0, 1.0) * f64::from(CHART_H)).round() as u32;
                 rect(
-                    &mut img,
-                    bar_x(report, g, k),
+                    img,
+                    bar_x_from(bx, report, g, k),
                     base - h,
                     BAR_W - 2,
                     h,
@@ -197,29 +230,28 @@ pub fn plot(report: &ScoreReport) -> RgbImage {
         } else {
             g.to_string()
         };
-        text(&mut img, bar_x(report, g, 0), base + 4, &head, BLACK);
+        text(img, bar_x_from(bx, report, g, 0), base + 4, &head, BLACK);
     }
     // Legend: class ids, then predictions by colour.
     let mut y = base + 24;
     for (i, c) in report.classes.iter().enumerate() {
-        text(&mut img, MARGIN, y, &format!("{i} {c}"), BLACK);
+        text(img, MARGIN, y, &format!("{i} {c}"), BLACK);
         y += 12;
     }
-    text(&mut img, MARGIN, y, "U unlabelled, m mIoU", BLACK);
+    text(img, MARGIN, y, "U unlabelled, m mIoU", BLACK);
     y += 12;
     for (k, pred) in report.predictions.iter().enumerate() {
         rect(
-            &mut img,
+            img,
             MARGIN,
             y,
             8,
             8,
             Rgb(BAR_COLOURS[k % BAR_COLOURS.len()]),
         );
-        text(&mut img, MARGIN + 12, y, &pred.name, BLACK);
+        text(img, MARGIN + 12, y, &pred.name, BLACK);
         y += 12;
     }
-    img
 }
 
 #[cfg(test)]

@@ -89,12 +89,112 @@ pub enum Command {
         after_help = "Examples:\n  ghlog import-labels corrected.cvat/ --format cvat -o hand-labels/\n  ghlog import-labels project-export.json --format label-studio -o hand-labels/"
     )]
     ImportLabels(ImportLabelsArgs),
+    /// Run one of the paper's studies (or a spec of your own) on your logs: every cell
+    /// pseudo-labels the training logs, trains, segments the held-out test logs and scores them
+    /// against their hand labels; the table, CSV, results and a chart go to `-o`.
+    #[cfg(feature = "train")]
+    #[command(
+        after_help = "Studies (the paper's tables): sources (2), fusion (5), update (6), ablation (7), alpha (8).\n\nExamples:\n  ghlog experiment sources --models models.json --train run1.mcap run2.mcap --test run3.mcap --gt labels/ -o study-sources/ --quick\n  ghlog experiment fusion --models models.json --train run.mcap --train-end 40s --test run.mcap --test-start 40s --gt labels/ -o study-fusion/\n  ghlog experiment --spec my-grid.json --models models.json --train a.mcap --test b.mcap --gt labels/ -o study/ --cells-shard 0 --cell-count 4\n  ghlog experiment merge study-0/ study-1/ study-2/ study-3/ -o study/"
+    )]
+    Experiment(ExperimentArgs),
     /// Write a Foxglove layout for the topics a log has: each camera with the label views ghlog
     /// wrote beside it (overlay, labels, agreement, confidence, segmentation, sources).
     #[command(
         after_help = "Example:\n  ghlog layout run.pseudo.mcap -o layout.json   # then import layout.json in Foxglove"
     )]
     Layout(LayoutArgs),
+}
+
+#[derive(Subcommand)]
+pub enum ExperimentCommand {
+    /// Assemble a study from the directories of its shards (`--cells-shard I --cell-count N`).
+    #[command(after_help = "Example:\n  ghlog experiment merge study-0/ study-1/ -o study/")]
+    Merge(ExperimentMergeArgs),
+}
+
+#[derive(Args)]
+pub struct ExperimentMergeArgs {
+    /// The shards' study directories.
+    #[arg(required = true)]
+    pub dirs: Vec<PathBuf>,
+    /// Where the whole study's table and results go (new, empty, or a study's directory).
+    #[arg(short, long)]
+    pub out: PathBuf,
+    /// The results as JSON on stdout.
+    #[arg(long)]
+    pub json: bool,
+}
+
+#[derive(Args)]
+#[command(args_conflicts_with_subcommands = true, subcommand_negates_reqs = true)]
+pub struct ExperimentArgs {
+    #[command(subcommand)]
+    pub command: Option<ExperimentCommand>,
+    /// The study: `sources`, `fusion`, `update`, `ablation` or `alpha` (or `--spec FILE`).
+    #[arg(required_unless_present = "spec", conflicts_with = "spec")]
+    pub study: Option<String>,
+    /// A study of your own: a JSON spec of cells (`schemas/experiment-spec.schema.json`).
+    #[arg(long, value_name = "FILE.json")]
+    pub spec: Option<PathBuf>,
+    /// The source models config (as for `ghlog pseudolabel --models`).
+    #[arg(long, required = true)]
+    pub models: Option<PathBuf>,
+    /// Training logs (pseudo-labelled, never scored).
+    #[arg(long, num_args = 1.., required = true, value_name = "LOG")]
+    pub train: Vec<PathBuf>,
+    /// Test logs (held out: segmented and scored against `--gt`, never trained on).
+    #[arg(long, num_args = 1.., required = true, value_name = "LOG")]
+    pub test: Vec<PathBuf>,
+    /// The test logs' hand labels: a directory of `<log_time_ns>.png` class ids, or a manifest.
+    #[arg(long, required = true, value_name = "LABELS")]
+    pub gt: Option<PathBuf>,
+    /// The study's directory: its table, results and every cell's files (a rerun with the same
+    /// directory skips finished cells and resumes a killed training).
+    #[arg(short, long, required = true)]
+    pub out: Option<PathBuf>,
+    /// A short training (ESPNetv2 s=0.5, 256x128 input, 3 rounds of 2 epochs, label update
+    /// after round 1, batch 4) so a study finishes in minutes on a laptop CPU; the table says so.
+    #[arg(long)]
+    pub quick: bool,
+    /// A `ghlog train` option for every cell, `KEY=VALUE` or `KEY` for a flag (e.g.
+    /// `epochs=1`, `engine=burn`); a cell's own settings win. Repeatable.
+    #[arg(long = "train-opt", value_name = "KEY[=VALUE]")]
+    pub train_opts: Vec<String>,
+    /// Camera topics, glob patterns (repeatable); default every image topic.
+    #[arg(long = "topic", value_name = "GLOB")]
+    pub topics: Vec<String>,
+    /// First frame of the training logs (as `--start` of `extract`).
+    #[arg(long, allow_hyphen_values = true, value_name = "T")]
+    pub train_start: Option<String>,
+    /// Last frame of the training logs (inclusive).
+    #[arg(long, allow_hyphen_values = true, value_name = "T")]
+    pub train_end: Option<String>,
+    /// First frame of the test logs.
+    #[arg(long, allow_hyphen_values = true, value_name = "T")]
+    pub test_start: Option<String>,
+    /// Last frame of the test logs (inclusive).
+    #[arg(long, allow_hyphen_values = true, value_name = "T")]
+    pub test_end: Option<String>,
+    /// Run even when hand-labelled test frames are training frames too (the table says how
+    /// many; the figures are then not held-out).
+    #[arg(long)]
+    pub allow_overlap: bool,
+    /// This shard's cells: those `k` with `k % N == I` (default: `JOB_COMPLETION_INDEX`,
+    /// `SLURM_ARRAY_TASK_ID` or `AWS_BATCH_JOB_ARRAY_INDEX` when `--cell-count` is given).
+    #[arg(long, value_name = "I")]
+    pub cells_shard: Option<usize>,
+    /// Shards the cells are spread over.
+    #[arg(long, value_name = "N")]
+    pub cell_count: Option<usize>,
+    /// CPU threads of every command (0: one per core).
+    #[arg(long, default_value_t = 0)]
+    pub threads: usize,
+    /// The ONNX Runtime library (default: `ORT_DYLIB_PATH`, else the wheel in `.ort/`).
+    #[arg(long, value_name = "PATH")]
+    pub ort_lib: Option<PathBuf>,
+    /// The results as JSON on stdout.
+    #[arg(long)]
+    pub json: bool,
 }
 
 #[derive(Args)]

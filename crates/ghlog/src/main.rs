@@ -112,6 +112,8 @@ fn main() -> ExitCode {
         cli::Command::ExportLabels(a) => commands::labels::export(a),
         cli::Command::ImportLabels(a) => commands::labels::import(a),
         cli::Command::Layout(a) => commands::layout::run(a),
+        #[cfg(feature = "train")]
+        cli::Command::Experiment(a) => commands::experiment::run(a),
     };
     match result {
         Ok(Outcome::Ok) => ExitCode::SUCCESS,

@@ -1,5 +1,7 @@
 //! One module per subcommand, each with one `run(args)`.
 
+#[cfg(feature = "train")]
+pub mod experiment;
 pub mod extract;
 pub mod fleet;
 pub mod info;

@@ -45,7 +45,7 @@ pub fn family(e: EncodingArg) -> Family {
     }
 }
 
-fn settings(
+pub(crate) fn settings(
     args: &PseudolabelArgs,
     input: PathBuf,
     out: Option<PathBuf>,

@@ -9,10 +9,17 @@ use crate::cli::SegmentArgs;
 use std::path::PathBuf;
 
 use crate::commands::fleet::{beside, run_shard, shard, stem, LogResult};
-use crate::commands::pseudolabel::{device, execute, family, hint, run_settings};
+use crate::commands::pseudolabel::{device, execute, family, hint};
 use crate::{Hinted, Outcome};
 
 pub fn run(args: SegmentArgs) -> Result<Outcome, Hinted> {
+    execute_args(args).map(|(o, _)| o)
+}
+
+/// [`run`], also giving the report of a single log's run (`None` with `--manifest`).
+pub fn execute_args(
+    args: SegmentArgs,
+) -> Result<(Outcome, Option<ghlog_pseudolabel::job::PseudolabelReport>), Hinted> {
     let entries = shard(&args.shard)?;
     if entries.is_some() && (args.log.is_some() || args.out.is_some() || args.export.is_some()) {
         return Err(Hinted::usage(anyhow::anyhow!(
@@ -68,15 +75,17 @@ pub fn run(args: SegmentArgs) -> Result<Outcome, Hinted> {
                 report: serde_json::to_value(&report)?,
                 outputs: vec![name],
             })
-        });
+        })
+        .map(|o| (o, None));
     }
     let input = args.log.clone().unwrap_or_default();
     let output = match &args.out {
         Some(o) => o.clone(),
         None => beside(&input, "segment"),
     };
-    run_settings(
+    let (outcome, report) = execute(
         &settings(input, output, args.run.overwrite, args.run.resume),
         args.run.json,
-    )
+    )?;
+    Ok((outcome, Some(report)))
 }

@@ -216,6 +216,11 @@ fn train_in_trainer(
 const RESUME_HINT: &str = "`ghlog train ... --resume` continues after the last complete epoch";
 
 pub fn run(args: TrainArgs) -> Result<Outcome, Hinted> {
+    execute(args).map(|(o, _)| o)
+}
+
+/// [`run`], also giving the report (`ghlog experiment` trains its cells through it).
+pub fn execute(args: TrainArgs) -> Result<(Outcome, TrainReport), Hinted> {
     let options = options(&args)?;
     let job = TrainJob {
         data: args.data.clone(),
@@ -352,9 +357,10 @@ pub fn run(args: TrainArgs) -> Result<Outcome, Hinted> {
     for w in &report.warnings {
         errln!("warning: {w}");
     }
-    Ok(if report.warnings.is_empty() {
+    let outcome = if report.warnings.is_empty() {
         Outcome::Ok
     } else {
         Outcome::Warnings
-    })
+    };
+    Ok((outcome, report))
 }

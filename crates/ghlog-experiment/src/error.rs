@@ -1,0 +1,78 @@
+//! Why a study cannot run or be assembled.
+
+use std::path::PathBuf;
+
+/// A study's error.
+#[derive(Debug, thiserror::Error)]
+pub enum ExperimentError {
+    /// A spec that cannot be run.
+    #[error("study spec {origin}: {reason}")]
+    Spec {
+        /// The file, or the named study.
+        origin: String,
+        /// What is wrong.
+        reason: String,
+    },
+    /// The test data overlaps the training data.
+    #[error("{0}")]
+    Overlap(String),
+    /// A command a cell runs failed.
+    #[error("cell `{cell}`: `ghlog {command}` failed: {reason}")]
+    Step {
+        /// The cell (or `sources` for the shared inference pass).
+        cell: String,
+        /// The command line after `ghlog`.
+        command: String,
+        /// Its error.
+        reason: String,
+    },
+    /// Scoring failed.
+    #[error("cell `{cell}`: scoring: {source}")]
+    Score {
+        /// The cell.
+        cell: String,
+        /// Why.
+        #[source]
+        source: ghlog_score::job::ScoreError,
+    },
+    /// A log or label file cannot be read.
+    #[error("`{path}`: {reason}")]
+    Read {
+        /// The file.
+        path: PathBuf,
+        /// Why.
+        reason: String,
+    },
+    /// An output cannot be written.
+    #[error("cannot write `{path}`: {reason}")]
+    Write {
+        /// The file.
+        path: PathBuf,
+        /// Why.
+        reason: String,
+    },
+    /// The output directory holds something else.
+    #[error("`{0}` holds files that are not a ghlog experiment's; choose a new or empty directory (or the `-o` of an earlier run of the study to resume it)")]
+    NotAnExperiment(PathBuf),
+    /// Shard results that do not make one study.
+    #[error("{0}")]
+    Merge(String),
+}
+
+impl ExperimentError {
+    /// A read error.
+    pub fn read(path: &std::path::Path, reason: impl std::fmt::Display) -> Self {
+        Self::Read {
+            path: path.to_path_buf(),
+            reason: reason.to_string(),
+        }
+    }
+
+    /// A write error.
+    pub fn write(path: &std::path::Path, reason: impl std::fmt::Display) -> Self {
+        Self::Write {
+            path: path.to_path_buf(),
+            reason: reason.to_string(),
+        }
+    }
+}
