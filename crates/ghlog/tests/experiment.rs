@@ -542,3 +542,79 @@ fn shards_run_their_share_of_the_cells_and_merge_into_the_study() {
     assert_eq!(m["shard"], serde_json::Value::Null);
     assert!(merged.join("table.md").is_file());
 }
+
+#[test]
+fn the_ray_driver_spreads_a_studys_cells_and_merges_them() {
+    if !runtime_available() {
+        return;
+    }
+    let py = workspace().join(".venv/bin/python");
+    let has_ray = py.is_file()
+        && Command::new(&py)
+            .args(["-c", "import ray"])
+            .status()
+            .is_ok_and(|s| s.success());
+    if !has_ray {
+        assert!(
+            std::env::var("GHLOG_REQUIRE_INTEROP").as_deref() != Ok("1"),
+            "no `ray` in .venv (scripts/setup.sh installs it)"
+        );
+        eprintln!("SKIPPED: no `ray` in .venv (run scripts/setup.sh)");
+        return;
+    }
+    let tmp = tempfile::tempdir().unwrap();
+    let d = data(tmp.path());
+    let spec = tmp.path().join("noadapt.json");
+    std::fs::write(
+        &spec,
+        r#"{"study": "n", "cells": [{"sources": "each", "no_adapt": true}]}"#,
+    )
+    .unwrap();
+    let out = tmp.path().join("study");
+    let o = Command::new(&py)
+        .args([
+            s(&workspace().join("examples/fleet/ray_driver.py")),
+            "--cells".into(),
+            "2".into(),
+            "--out".into(),
+            s(&out),
+            "--work".into(),
+            s(&tmp.path().join("work")),
+            "--num-cpus".into(),
+            "2".into(),
+            "--ghlog".into(),
+            env!("CARGO_BIN_EXE_ghlog").into(),
+            "--".into(),
+            "experiment".into(),
+            "--spec".into(),
+            s(&spec),
+            "--models".into(),
+            s(&d.models),
+            "--train".into(),
+            s(&d.train),
+            "--test".into(),
+            s(&d.test),
+            "--gt".into(),
+            s(&d.gt),
+        ])
+        .current_dir(workspace())
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let report: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(report["study"]["cells"], 3, "{report}");
+    assert_eq!(report["failed"], serde_json::json!([]));
+    let r = results(&out);
+    assert_eq!(r["cells"].as_array().unwrap().len(), 3);
+    // The merged study's figures are those of a run without shards.
+    let single = tmp.path().join("single");
+    let mut a = study_args(&d, "x", &single);
+    a[1] = "--spec".into();
+    a.insert(2, s(&spec));
+    run_ok(&a);
+    let one = results(&single);
+    for (m, u) in r["cells"].as_array().unwrap().iter().zip(one["cells"].as_array().unwrap()) {
+        assert_eq!(m["score"], u["score"], "{}", m["name"]);
+        assert_eq!(m["key"], u["key"]);
+    }
+}
