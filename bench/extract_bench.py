@@ -20,7 +20,7 @@ ROOT = Path(__file__).resolve().parent.parent
 BIN = ROOT / "target" / "release"
 
 
-def measured(cmd):
+def measured(cmd, env=None):
     """Runs cmd in a fresh child of a fresh interpreter so that peak RSS is that of cmd alone."""
     probe = (
         "import resource, subprocess, sys, time, json\n"
@@ -29,7 +29,8 @@ def measured(cmd):
         "u = resource.getrusage(resource.RUSAGE_CHILDREN)\n"
         "print(json.dumps({'rc': r.returncode, 'wall': wall, 'cpu': u.ru_utime + u.ru_stime, 'rss_kb': u.ru_maxrss}))\n"
     )
-    out = subprocess.run([sys.executable, "-c", probe, *map(str, cmd)], capture_output=True, text=True, check=True)
+    out = subprocess.run([sys.executable, "-c", probe, *map(str, cmd)], capture_output=True, text=True, check=True,
+                         env=env)
     res = json.loads(out.stdout.strip().splitlines()[-1])
     if res["rc"] != 0:
         raise SystemExit(f"{cmd} exited {res['rc']}")

@@ -1,9 +1,14 @@
 #!/usr/bin/env python3
 """ghlog pseudolabel benchmark, side by side in one run on the same machine:
 
-1. pure inference: the sessions of the same models run in a loop on tensors prepared once
-   (`infer_loop` example, same runtime set-up as ghlog: one global thread pool, no spinning);
-2. `ghlog pseudolabel` end to end (read, decode, preprocess, infer, fuse, colourise, write);
+1. pure inference: the sessions of the same models run in a loop on tensors prepared once, in
+   every runtime set-up tried (`--setups`): Python's onnxruntime with one global pool and its
+   default spinning (`py:global-spin`), a pool per session with and without spinning
+   (`py:session-spin`, `py:session-nospin`, bench/pure_ort_loop.py), and ghlog's own set-up
+   (`infer_loop` example: one global pool, spinning off `rs:nospin` or on `rs:spin`); the
+   reference is the best of them (highest median);
+2. `ghlog pseudolabel` end to end (read, decode, preprocess, infer, fuse, colourise, write),
+   as shipped (ONNX Runtime's threads not spinning) and with `GHLOG_ORT_SPIN=1` (spinning);
 3. the Python pipeline doing the same job (bench/python_pseudolabel.py: mcap + onnxruntime +
    numpy + Pillow);
 4. peak RSS of ghlog on a log `--long` times longer.
@@ -29,6 +34,21 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from extract_bench import BIN, ROOT, measured  # noqa: E402
 
 EXAMPLE = ROOT / "target" / "release" / "examples" / "infer_loop"
+SETUPS = ["py:global-spin", "py:session-spin", "py:session-nospin", "rs:nospin", "rs:spin"]
+
+
+def pure_loop(setup, models, frames, threads):
+    """Frames/s of one pure inference loop in `setup`."""
+    kind, name = setup.split(":")
+    env = dict(os.environ)
+    if kind == "py":
+        cmd = [sys.executable, ROOT / "bench" / "pure_ort_loop.py", models, "--setup", name,
+               "--frames", str(frames), "--threads", str(threads)]
+    else:
+        cmd = [EXAMPLE, models, str(frames), "1", str(threads)]
+        env["GHLOG_ORT_SPIN"] = "1" if name == "spin" else "0"
+    r = subprocess.run(cmd, capture_output=True, text=True, check=True, env=env)
+    return json.loads(r.stdout)["fps"]
 
 
 def generate(work, frames):
@@ -51,6 +71,8 @@ def main():
     ap.add_argument("--work", type=Path, default=ROOT / "target" / "bench-pseudolabel")
     ap.add_argument("--models", type=Path, help="a models config to use instead of the bench models "
                     "(e.g. models/real/models.json from scripts/import-real-models.sh)")
+    ap.add_argument("--setups", default=",".join(SETUPS),
+                    help="pure-loop set-ups to run each round (comma-separated)")
     a = ap.parse_args()
     a.work.mkdir(parents=True, exist_ok=True)
     log, models, labels = generate(a.work, a.frames)
@@ -60,15 +82,21 @@ def main():
     # The onnxruntime wheel of the set-up step, for the Python pipeline.
     os.environ["PYTHONPATH"] = str(ROOT / ".ort")
     out = a.work / "out.pseudo.mcap"
-    pure, ghlog, python = [], [], []
-    for _ in range(a.repeat):
-        r = subprocess.run([EXAMPLE, models, str(a.frames), "1", str(a.threads)], capture_output=True, text=True,
-                           check=True)
-        pure.append(json.loads(r.stdout)["fps"])
-        m = measured([BIN / "ghlog", "pseudolabel", log, "--models", models, "-o", out, "--overwrite",
-                      "--threads", str(a.threads)])
-        m["fps"] = a.frames / m["wall"]
-        ghlog.append(m)
+    setups = a.setups.split(",")
+    pure = {k: [] for k in setups}
+    ghlog, ghlog_spin, python = [], [], []
+    for i in range(a.repeat):
+        # Everything once per round, the order rotated so no set-up always runs first.
+        jobs = [("pure", k) for k in setups] + [("ghlog", "0"), ("ghlog", "1")]
+        jobs = jobs[i % len(jobs):] + jobs[:i % len(jobs)]
+        for kind, what in jobs:
+            if kind == "pure":
+                pure[what].append(pure_loop(what, models, a.frames, a.threads))
+                continue
+            m = measured([BIN / "ghlog", "pseudolabel", log, "--models", models, "-o", out, "--overwrite",
+                          "--threads", str(a.threads), "-q"], env={**os.environ, "GHLOG_ORT_SPIN": what})
+            m["fps"] = a.frames / m["wall"]
+            (ghlog if what == "0" else ghlog_spin).append(m)
     for _ in range(a.python_repeat):
         m = measured([sys.executable, ROOT / "bench" / "python_pseudolabel.py", log, models, a.work / "py.mcap",
                       "--threads", str(a.threads)])
@@ -82,21 +110,28 @@ def main():
                             "--pred", f"ghlog={out}:/camera/image_raw/pseudolabel",
                             "--pred", f"python={a.work / 'py.mcap'}:/camera/image_raw/pseudolabel"],
                            capture_output=True, text=True)
-    pure_fps = statistics.median(pure)
+    medians = {k: statistics.median(v) for k, v in pure.items()}
+    best = max(medians, key=medians.get)
+    pure_fps = medians[best]
     g = statistics.median(x["fps"] for x in ghlog)
+    gs = statistics.median(x["fps"] for x in ghlog_spin)
     p = statistics.median(x["fps"] for x in python)
     g_rss = max(x["rss_kb"] for x in ghlog) / 1024
     result = {
         "frames": a.frames, "models_gmacs_per_frame": {k: v / 1e9 for k, v in macs.items()},
-        "pure_inference_fps": pure, "ghlog_fps": [x["fps"] for x in ghlog], "python_fps": [x["fps"] for x in python],
-        "ghlog_vs_pure": g / pure_fps, "ghlog_vs_python": g / p,
-        "ghlog_cpu_s": [x["cpu"] for x in ghlog], "python_cpu_s": [x["cpu"] for x in python],
+        "pure_inference_fps": pure, "pure_medians": medians, "best_pure": best,
+        "ghlog_fps": [x["fps"] for x in ghlog], "ghlog_spin_fps": [x["fps"] for x in ghlog_spin],
+        "python_fps": [x["fps"] for x in python],
+        "ghlog_vs_pure": g / pure_fps, "ghlog_spin_vs_pure": gs / pure_fps, "ghlog_vs_python": g / p,
+        "ghlog_cpu_s": [x["cpu"] for x in ghlog], "ghlog_spin_cpu_s": [x["cpu"] for x in ghlog_spin], "python_cpu_s": [x["cpu"] for x in python],
         "rss_mb": {f"ghlog {a.frames} frames": g_rss, f"ghlog {a.frames * a.long} frames": long_run["rss_kb"] / 1024,
                    f"python {a.frames} frames": max(x["rss_kb"] for x in python) / 1024},
     }
     print(json.dumps(result, indent=2))
-    print(f"\nghlog {g:.2f} frames/s = {100 * g / pure_fps:.1f}% of pure inference ({pure_fps:.2f} frames/s), "
-          f"{g / p:.2f}x the Python pipeline ({p:.2f} frames/s)")
+    for k, v in medians.items():
+        print(f"pure {k}: median {v:.2f} frames/s of {', '.join(f'{x:.2f}' for x in pure[k])}")
+    print(f"\nghlog {g:.2f} frames/s = {100 * g / pure_fps:.1f}% of the best pure loop ({best}, {pure_fps:.2f} frames/s), "
+          f"{g / p:.2f}x the Python pipeline ({p:.2f} frames/s); with GHLOG_ORT_SPIN=1 {gs:.2f} = {100 * gs / pure_fps:.1f}%")
     print(f"peak RSS: ghlog {g_rss:.0f} MB ({a.frames} frames), {long_run['rss_kb'] / 1024:.0f} MB "
           f"({a.frames * a.long} frames); python {result['rss_mb'][f'python {a.frames} frames']:.0f} MB")
     print(score.stdout)

@@ -106,13 +106,30 @@ fn fused_frames(
 fn save_png(path: &Path, width: u32, height: u32, ids: Vec<u8>) -> Result<(), ExperimentError> {
     let img = image::GrayImage::from_raw(width, height, ids)
         .ok_or_else(|| ExperimentError::write(path, "label size"))?;
-    let mut bytes = Vec::new();
-    img.write_to(
-        &mut std::io::Cursor::new(&mut bytes),
-        image::ImageFormat::Png,
-    )
-    .map_err(|e| ExperimentError::write(path, e))?;
-    ghlog_mcap::output::write_file(path, &bytes, true).map_err(|e| ExperimentError::write(path, e))
+    ghlog_mcap::output::write_png(path, &image::DynamicImage::ImageLuma8(img), true)
+        .map_err(|e| ExperimentError::write(path, e))
+}
+
+/// The sample lines of an export directory's `manifest.jsonl`.
+pub fn read_samples(dir: &Path) -> Result<Vec<SampleLine>, ExperimentError> {
+    let path = dir.join(SAMPLES_FILE);
+    let text = fs_err::read_to_string(&path).map_err(|e| ExperimentError::read(&path, e))?;
+    text.lines()
+        .filter(|l| !l.trim().is_empty())
+        .map(|l| serde_json::from_str(l).map_err(|e| ExperimentError::read(&path, e)))
+        .collect()
+}
+
+/// Writes `dir/manifest.jsonl` of `lines`.
+pub fn write_samples(dir: &Path, lines: &[SampleLine]) -> Result<(), ExperimentError> {
+    let mut text = String::new();
+    for l in lines {
+        text.push_str(&serde_json::to_string(l).map_err(|e| ExperimentError::write(dir, e))?);
+        text.push('\n');
+    }
+    let manifest = dir.join(SAMPLES_FILE);
+    ghlog_mcap::output::write_file(&manifest, text.as_bytes(), true)
+        .map_err(|e| ExperimentError::write(&manifest, e))
 }
 
 /// Writes the training dataset of `sources` fused by `fusion` into `dir` (new): a label per
@@ -157,14 +174,7 @@ pub fn write_dataset(
             Ok(())
         })?;
     }
-    let mut text = String::new();
-    for l in &lines {
-        text.push_str(&serde_json::to_string(l).map_err(|e| ExperimentError::write(dir, e))?);
-        text.push('\n');
-    }
-    let manifest = dir.join(SAMPLES_FILE);
-    ghlog_mcap::output::write_file(&manifest, text.as_bytes(), true)
-        .map_err(|e| ExperimentError::write(&manifest, e))?;
+    write_samples(dir, &lines)?;
     let info = DatasetInfo {
         source_log: passes
             .iter()

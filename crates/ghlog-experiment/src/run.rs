@@ -19,7 +19,9 @@ use ghlog_score::job::{FrameSource, ScoreSettings};
 use serde::{Deserialize, Serialize};
 
 use crate::error::ExperimentError;
-use crate::labels::{reusable, write_dataset, write_scored, TrainPass};
+use crate::labels::{
+    read_samples, reusable, write_dataset, write_samples, write_scored, TrainPass,
+};
 use crate::results::{
     CellResult, InputFile, Inputs, PlannedCell, Results, RoundValidation, Score, Timings,
     RESULTS_FILE,
@@ -138,16 +140,7 @@ fn read_json<T: for<'de> Deserialize<'de>>(path: &Path) -> Option<T> {
 
 /// The log times of an export directory's samples.
 fn export_times(dir: &Path) -> Result<BTreeSet<u64>, ExperimentError> {
-    let path = dir.join(ghlog_infer::dataset::SAMPLES_FILE);
-    let text = fs_err::read_to_string(&path).map_err(|e| ExperimentError::read(&path, e))?;
-    text.lines()
-        .filter(|l| !l.trim().is_empty())
-        .map(|l| {
-            serde_json::from_str::<ghlog_infer::dataset::SampleLine>(l)
-                .map(|s| s.log_time_ns)
-                .map_err(|e| ExperimentError::read(&path, e))
-        })
-        .collect()
+    Ok(read_samples(dir)?.iter().map(|s| s.log_time_ns).collect())
 }
 
 /// One log's shared pass: every source, predictions kept, frames exported.
@@ -364,15 +357,8 @@ pub fn write_outputs(dir: &Path, results: &Results) -> Result<(), ExperimentErro
             .map_err(|e| ExperimentError::write(&path, e))?;
     }
     let path = dir.join("chart.png");
-    let mut bytes = Vec::new();
-    crate::table::chart(results)
-        .write_to(
-            &mut std::io::Cursor::new(&mut bytes),
-            image::ImageFormat::Png,
-        )
-        .map_err(|e| ExperimentError::write(&path, e))?;
-    ghlog_mcap::output::write_file(&path, &bytes, true)
-        .map_err(|e| ExperimentError::write(&path, e))
+    let chart = image::DynamicImage::ImageRgb8(crate::table::chart(results));
+    ghlog_mcap::output::write_png(&path, &chart, true).map_err(|e| ExperimentError::write(&path, e))
 }
 
 impl Study<'_> {
@@ -471,29 +457,19 @@ impl Study<'_> {
         // The test frames in one export, for per-round validation.
         let dir = req.out.join("sources").join("test-frames");
         fs_err::create_dir_all(&dir).map_err(|e| ExperimentError::write(&dir, e))?;
-        let mut text = String::new();
+        let mut lines = Vec::new();
         for t in &self.test {
-            let path = t.export.join(ghlog_infer::dataset::SAMPLES_FILE);
-            let lines =
-                fs_err::read_to_string(&path).map_err(|e| ExperimentError::read(&path, e))?;
             let rel = PathBuf::from("..")
                 .join(t.dir.file_name().unwrap_or_default())
                 .join("export");
-            for l in lines.lines().filter(|l| !l.trim().is_empty()) {
-                let mut s: ghlog_infer::dataset::SampleLine =
-                    serde_json::from_str(l).map_err(|e| ExperimentError::read(&path, e))?;
+            for mut s in read_samples(&t.export)? {
                 s.image = rel.join(&s.image).to_string_lossy().into_owned();
                 s.label = rel.join(&s.label).to_string_lossy().into_owned();
                 s.file = s.label.clone();
-                text.push_str(
-                    &serde_json::to_string(&s).map_err(|e| ExperimentError::write(&dir, e))?,
-                );
-                text.push('\n');
+                lines.push(s);
             }
         }
-        let manifest = dir.join(ghlog_infer::dataset::SAMPLES_FILE);
-        ghlog_mcap::output::write_file(&manifest, text.as_bytes(), true)
-            .map_err(|e| ExperimentError::write(&manifest, e))?;
+        write_samples(&dir, &lines)?;
         if let Some(t) = self.test.first() {
             let info = t.export.join(ghlog_infer::dataset::INFO_FILE);
             let bytes = fs_err::read(&info).map_err(|e| ExperimentError::read(&info, e))?;
@@ -827,7 +803,7 @@ impl Study<'_> {
             commands.push(format!("pseudolabel {}", args.join(" ")));
             Ok(())
         };
-        let mut lines = String::new();
+        let mut lines = Vec::new();
         for (i, log) in req.train.iter().enumerate() {
             let export = dir.join(format!("train{i}"));
             run(
@@ -837,12 +813,7 @@ impl Study<'_> {
                 Some(&export),
                 &req.train_selection,
             )?;
-            let path = export.join(ghlog_infer::dataset::SAMPLES_FILE);
-            let text =
-                fs_err::read_to_string(&path).map_err(|e| ExperimentError::read(&path, e))?;
-            for l in text.lines().filter(|l| !l.trim().is_empty()) {
-                let mut s: ghlog_infer::dataset::SampleLine =
-                    serde_json::from_str(l).map_err(|e| ExperimentError::read(&path, e))?;
+            for mut s in read_samples(&export)? {
                 let rel = PathBuf::from("..").join(format!("train{i}"));
                 s.image = rel.join(&s.image).to_string_lossy().into_owned();
                 // The log's index in the label's name keeps two logs' frames apart.
@@ -857,10 +828,7 @@ impl Study<'_> {
                 fs_err::copy(&from, &to).map_err(|e| ExperimentError::write(&to, e))?;
                 s.label = label.clone();
                 s.file = label;
-                lines.push_str(
-                    &serde_json::to_string(&s).map_err(|e| ExperimentError::write(dir, e))?,
-                );
-                lines.push('\n');
+                lines.push(s);
             }
             if i == 0 {
                 let info = export.join(ghlog_infer::dataset::INFO_FILE);
@@ -868,9 +836,7 @@ impl Study<'_> {
                 fs_err::copy(&info, &dest).map_err(|e| ExperimentError::write(&dest, e))?;
             }
         }
-        let manifest = dir.join("data").join(ghlog_infer::dataset::SAMPLES_FILE);
-        ghlog_mcap::output::write_file(&manifest, lines.as_bytes(), true)
-            .map_err(|e| ExperimentError::write(&manifest, e))?;
+        write_samples(&dir.join("data"), &lines)?;
         let mut preds = Vec::new();
         for (j, log) in req.test.iter().enumerate() {
             let mcap = dir.join(format!("test{j}.mcap"));

@@ -56,23 +56,40 @@ pub fn argmax(
     labels: &mut [u8],
     mut confidence: Option<&mut [f32]>,
 ) {
-    for i in 0..plane {
-        let mut best = 0usize;
-        let mut best_v = logits[i];
+    // Channel by channel over blocks of pixels: every pass reads one contiguous row of logits
+    // and compares lane by lane (vectorized), where a pixel-by-pixel loop strides across `C`
+    // planes. Same result: the first maximum wins, and the softmax sum adds the classes in order.
+    const BLOCK: usize = 1024;
+    let mut best = [0f32; BLOCK];
+    let mut start = 0;
+    while start < plane {
+        let n = BLOCK.min(plane - start);
+        let (best, ids) = (&mut best[..n], &mut labels[start..start + n]);
+        best.copy_from_slice(&logits[start..start + n]);
+        ids.fill(0);
         for c in 1..classes {
-            let v = logits[c * plane + i];
-            if v > best_v {
-                best_v = v;
-                best = c;
+            let row = &logits[c * plane + start..c * plane + start + n];
+            let id = c as u8;
+            for ((b, l), &v) in best.iter_mut().zip(ids.iter_mut()).zip(row) {
+                let greater = v > *b;
+                *b = if greater { v } else { *b };
+                *l = if greater { id } else { *l };
             }
         }
-        labels[i] = best as u8;
         if let Some(conf) = confidence.as_deref_mut() {
-            let sum: f32 = (0..classes)
-                .map(|c| (logits[c * plane + i] - best_v).exp())
-                .sum();
-            conf[i] = 1.0 / sum;
+            let sums = &mut conf[start..start + n];
+            sums.fill(0.0);
+            for c in 0..classes {
+                let row = &logits[c * plane + start..c * plane + start + n];
+                for ((s, &b), &v) in sums.iter_mut().zip(best.iter()).zip(row) {
+                    *s += (v - b).exp();
+                }
+            }
+            for s in sums.iter_mut() {
+                *s = 1.0 / *s;
+            }
         }
+        start += n;
     }
 }
 
@@ -167,6 +184,45 @@ mod tests {
         let mut out = [0.0; 12];
         preprocess(&rgb, 4, 1, &s, &mut out);
         assert!((out[3] - (30.0 / 255.0 - 0.5) / 0.25).abs() < 1e-6);
+    }
+
+    #[test]
+    fn argmax_by_blocks_equals_the_pixel_by_pixel_reduction_bit_for_bit() {
+        // The plain per-pixel loop, as the reference; a plane over several blocks with ties.
+        let (classes, plane) = (12, 2500);
+        let mut state = 7u32;
+        let logits: Vec<f32> = (0..classes * plane)
+            .map(|_| {
+                state = state.wrapping_mul(1_664_525).wrapping_add(1_013_904_223);
+                ((state >> 20) % 64) as f32 / 8.0 - 4.0
+            })
+            .collect();
+        let mut want_l = vec![0u8; plane];
+        let mut want_c = vec![0f32; plane];
+        for i in 0..plane {
+            let (mut best, mut best_v) = (0, logits[i]);
+            for c in 1..classes {
+                if logits[c * plane + i] > best_v {
+                    (best, best_v) = (c, logits[c * plane + i]);
+                }
+            }
+            want_l[i] = best as u8;
+            let sum: f32 = (0..classes)
+                .map(|c| (logits[c * plane + i] - best_v).exp())
+                .sum();
+            want_c[i] = 1.0 / sum;
+        }
+        let mut l = vec![0u8; plane];
+        let mut c = vec![0f32; plane];
+        argmax(&logits, classes, plane, &mut l, Some(&mut c));
+        assert_eq!(l, want_l);
+        assert!(c
+            .iter()
+            .zip(&want_c)
+            .all(|(a, b)| a.to_bits() == b.to_bits()));
+        let mut l2 = vec![0u8; plane];
+        argmax(&logits, classes, plane, &mut l2, None);
+        assert_eq!(l2, want_l);
     }
 
     #[test]

@@ -94,6 +94,14 @@ pub fn library_candidates(explicit: Option<&Path>) -> Vec<PathBuf> {
     out
 }
 
+/// Whether the pool's idle threads spin a while before they sleep (ONNX Runtime's default):
+/// off unless `GHLOG_ORT_SPIN=1`. Two side-by-side runs of the pseudolabel benchmark disagreed on
+/// which is faster (`docs/benchmarks.md`), and spinning costs 10-17% more CPU time, which the
+/// pipeline's own threads need on a small machine.
+pub fn spinning() -> bool {
+    std::env::var("GHLOG_ORT_SPIN").is_ok_and(|v| v.trim() == "1")
+}
+
 /// Loads ONNX Runtime once per process, with one global intra-op pool of `threads` threads
 /// (0 = one per core) shared by every session: per-session pools spin idle threads that steal
 /// the cores from each other.
@@ -116,7 +124,7 @@ pub fn init_runtime(explicit: Option<&Path>, threads: usize) -> Result<PathBuf, 
         let builder = ort::init_from(&path).map_err(|e| fail(&e))?;
         let pool = ort::environment::GlobalThreadPoolOptions::default()
             .with_intra_threads(threads)
-            .and_then(|p| p.with_spin_control(false))
+            .and_then(|p| p.with_spin_control(spinning()))
             .map_err(|e| fail(&e))?;
         let env = builder
             .with_name("ghlog")

@@ -195,6 +195,30 @@ pub fn write_file(dest: &Path, bytes: &[u8], overwrite: bool) -> Result<(), Outp
     t.publish(overwrite).map(|_| ())
 }
 
+/// `img` as PNG bytes (the `image` crate's encoder, its default compression).
+pub fn png_bytes(img: &image::DynamicImage) -> Result<Vec<u8>, image::ImageError> {
+    let mut bytes = Vec::new();
+    img.write_to(
+        &mut std::io::Cursor::new(&mut bytes),
+        image::ImageFormat::Png,
+    )?;
+    Ok(bytes)
+}
+
+/// Writes `img` as a PNG file atomically, as [`write_file`] does, creating its directory: the
+/// one way ghlog writes label, mask, frame and chart images.
+pub fn write_png(
+    dest: &Path,
+    img: &image::DynamicImage,
+    overwrite: bool,
+) -> Result<(), OutputError> {
+    let bytes = png_bytes(img).map_err(|e| OutputError::io(dest, std::io::Error::other(e)))?;
+    if let Some(dir) = dest.parent().filter(|d| !d.as_os_str().is_empty()) {
+        std::fs::create_dir_all(dir).map_err(|e| OutputError::io(dir, e))?;
+    }
+    write_file(dest, &bytes, overwrite)
+}
+
 /// Removes the temporary files that dead writers left for `dest` (their lock is free; never
 /// one a live process holds). Returns how many.
 pub fn remove_stale(dest: &Path) -> usize {

@@ -18,16 +18,10 @@ pub(crate) fn sample_line(f: &Frame) -> SampleLine {
 }
 
 fn save_atomic(path: &Path, img: image::DynamicImage) -> Result<(), PseudolabelError> {
-    let mut bytes = Vec::new();
-    img.write_to(
-        &mut std::io::Cursor::new(&mut bytes),
-        image::ImageFormat::Png,
-    )
-    .map_err(|e| PseudolabelError::Export {
+    ghlog_mcap::output::write_png(path, &img, true).map_err(|e| PseudolabelError::Export {
         path: path.to_path_buf(),
         source: std::io::Error::other(e),
-    })?;
-    write_export_file(path, &bytes)
+    })
 }
 
 /// One file of the export, atomically (the directory was checked empty, or `--overwrite`).

@@ -51,7 +51,9 @@ pub(crate) fn reduce(
     if h == 0 || w == 0 || c == 0 {
         return Err(BadOutput::Empty);
     }
-    if !logits.iter().all(|v| v.is_finite()) {
+    // By chunks, each folded without a branch (vectorized); stops at the first bad chunk.
+    let finite = |c: &[f32]| c.iter().fold(true, |ok, v| ok & v.is_finite());
+    if !logits.chunks(4096).all(finite) {
         return Err(BadOutput::NonFinite);
     }
     let plane = h * w;

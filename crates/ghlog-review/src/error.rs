@@ -54,12 +54,4 @@ pub enum ReviewError {
         /// What is wrong with it.
         reason: String,
     },
-    /// An image cannot be encoded.
-    #[error("cannot encode `{}`: {reason}", path.display())]
-    Encode {
-        /// The file.
-        path: PathBuf,
-        /// Why.
-        reason: String,
-    },
 }

@@ -84,19 +84,6 @@ fn write(path: &Path, bytes: &[u8], overwrite: bool) -> Result<(), ReviewError> 
     Ok(ghlog_mcap::output::write_file(path, bytes, overwrite)?)
 }
 
-fn png(path: &Path, img: image::DynamicImage) -> Result<Vec<u8>, ReviewError> {
-    let mut bytes = Vec::new();
-    img.write_to(
-        &mut std::io::Cursor::new(&mut bytes),
-        image::ImageFormat::Png,
-    )
-    .map_err(|e| ReviewError::Encode {
-        path: path.to_path_buf(),
-        reason: e.to_string(),
-    })?;
-    Ok(bytes)
-}
-
 /// A sample's label ids and size, checked against its image's size.
 fn sample_label(s: &Sample, classes: usize) -> Result<(u32, u32, Vec<u8>, Vec<u8>), ReviewError> {
     let label = image::open(&s.label).map_err(|e| annotation(&s.label, e))?;
@@ -179,11 +166,7 @@ pub fn export_labels(
                 let mask = image::RgbImage::from_raw(w, h, cvat::class_mask(&ids, n))
                     .ok_or_else(|| annotation(&s.label, "mask size"))?;
                 let path = out.join(format!("SegmentationClass/{}.png", s.name));
-                write(
-                    &path,
-                    &png(&path, image::DynamicImage::ImageRgb8(mask))?,
-                    ow,
-                )?;
+                ghlog_mcap::output::write_png(&path, &image::DynamicImage::ImageRgb8(mask), ow)?;
                 names.push_str(&s.name);
                 names.push('\n');
             }
@@ -309,9 +292,9 @@ pub fn import_labels(
         let path = settings.output.join(&file);
         let img = image::GrayImage::from_raw(f.width, f.height, f.ids.clone())
             .ok_or_else(|| annotation(&settings.input, "mask size"))?;
-        write(
+        ghlog_mcap::output::write_png(
             &path,
-            &png(&path, image::DynamicImage::ImageLuma8(img))?,
+            &image::DynamicImage::ImageLuma8(img),
             settings.overwrite,
         )?;
         manifest.push_str(

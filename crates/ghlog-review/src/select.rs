@@ -354,20 +354,5 @@ fn log_stems(inputs: &[PathBuf]) -> Vec<String> {
 }
 
 fn save_png(path: &Path, img: image::DynamicImage, overwrite: bool) -> Result<(), ReviewError> {
-    let mut bytes = Vec::new();
-    img.write_to(
-        &mut std::io::Cursor::new(&mut bytes),
-        image::ImageFormat::Png,
-    )
-    .map_err(|e| ReviewError::Encode {
-        path: path.to_path_buf(),
-        reason: e.to_string(),
-    })?;
-    if let Some(dir) = path.parent() {
-        std::fs::create_dir_all(dir).map_err(|source| ghlog_mcap::output::OutputError::Io {
-            path: dir.to_path_buf(),
-            source,
-        })?;
-    }
-    Ok(ghlog_mcap::output::write_file(path, &bytes, overwrite)?)
+    Ok(ghlog_mcap::output::write_png(path, &img, overwrite)?)
 }

@@ -229,24 +229,6 @@ fn copy_dir(from: &Path, to: &Path) {
     }
 }
 
-/// The interpreter of a tool's environment, or `None` (skip) unless CI requires it.
-fn tool_python(venv: &str, module: &str) -> Option<PathBuf> {
-    let p = workspace().join(venv).join("bin/python");
-    let ok = Command::new(&p)
-        .args(["-c", &format!("import {module}")])
-        .output()
-        .is_ok_and(|o| o.status.success());
-    if ok {
-        return Some(p);
-    }
-    assert!(
-        std::env::var("GHLOG_REQUIRE_INTEROP").as_deref() != Ok("1"),
-        "GHLOG_REQUIRE_INTEROP=1 but `{venv}` has no `{module}`; run scripts/setup.sh"
-    );
-    eprintln!("SKIPPED: no `{module}` in `{venv}` (run scripts/setup.sh)");
-    None
-}
-
 fn driver(python: &Path, args: &[&str]) -> serde_json::Value {
     let o = Command::new(python)
         .arg(workspace().join("tests/interop/annotation_tools.py"))
@@ -268,7 +250,7 @@ fn datumaro_reads_the_cvat_export_pixel_for_pixel() {
     if !runtime_available() {
         return;
     }
-    let Some(python) = tool_python(".venv-datumaro", "datumaro") else {
+    let Some(python) = common::tool_python(".venv-datumaro", "datumaro") else {
         return;
     };
     let dir = tempfile::tempdir().unwrap();
@@ -299,7 +281,7 @@ fn a_real_label_studio_server_round_trips_an_edited_annotation() {
     if !runtime_available() {
         return;
     }
-    let Some(python) = tool_python(".venv-labelstudio", "label_studio") else {
+    let Some(python) = common::tool_python(".venv-labelstudio", "label_studio") else {
         return;
     };
     let dir = tempfile::tempdir().unwrap();

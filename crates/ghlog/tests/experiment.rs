@@ -272,20 +272,9 @@ fn every_named_study_runs_quick_and_its_table_is_what_ghlog_score_says() {
 
 #[test]
 fn shipped_studies_follow_the_spec_schema() {
-    let py = workspace().join(".venv/bin/python");
-    let has = py.is_file()
-        && Command::new(&py)
-            .args(["-c", "import jsonschema"])
-            .status()
-            .is_ok_and(|s| s.success());
-    if !has {
-        assert!(
-            std::env::var("GHLOG_REQUIRE_INTEROP").as_deref() != Ok("1"),
-            "no `jsonschema` in .venv (scripts/setup.sh installs it)"
-        );
-        eprintln!("SKIPPED: no `jsonschema` in .venv (run scripts/setup.sh)");
+    let Some(py) = common::tool_python(".venv", "jsonschema") else {
         return;
-    }
+    };
     let script = r#"
 import json, sys, glob, jsonschema
 schema = json.load(open(sys.argv[1]))
@@ -312,6 +301,17 @@ print(len(files))
         .unwrap();
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     assert_eq!(String::from_utf8_lossy(&o.stdout).trim(), "5");
+}
+
+/// A study of the no-adapt cells alone (no training: fast).
+fn no_adapt_spec(dir: &Path) -> PathBuf {
+    let spec = dir.join("noadapt.json");
+    std::fs::write(
+        &spec,
+        r#"{"study": "n", "cells": [{"sources": "each", "no_adapt": true}]}"#,
+    )
+    .unwrap();
+    spec
 }
 
 fn spec_file(dir: &Path, alpha_b: f64) -> PathBuf {
@@ -414,12 +414,7 @@ fn the_test_must_be_held_out_unless_split_by_time_or_allowed() {
     let tmp = tempfile::tempdir().unwrap();
     let d = data(tmp.path());
     // One log as both: refused.
-    let spec = tmp.path().join("noadapt.json");
-    std::fs::write(
-        &spec,
-        r#"{"study": "n", "cells": [{"sources": "each", "no_adapt": true}]}"#,
-    )
-    .unwrap();
+    let spec = no_adapt_spec(tmp.path());
     let gt = d.gt.clone();
     let both = |out: &str, extra: &[&str]| {
         let mut a = vec![
@@ -466,12 +461,7 @@ fn shards_run_their_share_of_the_cells_and_merge_into_the_study() {
     }
     let tmp = tempfile::tempdir().unwrap();
     let d = data(tmp.path());
-    let spec = tmp.path().join("noadapt.json");
-    std::fs::write(
-        &spec,
-        r#"{"study": "n", "cells": [{"sources": "each", "no_adapt": true}]}"#,
-    )
-    .unwrap();
+    let spec = no_adapt_spec(tmp.path());
     let shard = |i: &str, env: bool| {
         let out = tmp.path().join(format!("shard{i}"));
         let mut cmd = Command::new(env!("CARGO_BIN_EXE_ghlog"));
@@ -548,28 +538,12 @@ fn the_ray_driver_spreads_a_studys_cells_and_merges_them() {
     if !runtime_available() {
         return;
     }
-    let py = workspace().join(".venv/bin/python");
-    let has_ray = py.is_file()
-        && Command::new(&py)
-            .args(["-c", "import ray"])
-            .status()
-            .is_ok_and(|s| s.success());
-    if !has_ray {
-        assert!(
-            std::env::var("GHLOG_REQUIRE_INTEROP").as_deref() != Ok("1"),
-            "no `ray` in .venv (scripts/setup.sh installs it)"
-        );
-        eprintln!("SKIPPED: no `ray` in .venv (run scripts/setup.sh)");
+    let Some(py) = common::tool_python(".venv", "ray") else {
         return;
-    }
+    };
     let tmp = tempfile::tempdir().unwrap();
     let d = data(tmp.path());
-    let spec = tmp.path().join("noadapt.json");
-    std::fs::write(
-        &spec,
-        r#"{"study": "n", "cells": [{"sources": "each", "no_adapt": true}]}"#,
-    )
-    .unwrap();
+    let spec = no_adapt_spec(tmp.path());
     let out = tmp.path().join("study");
     let o = Command::new(&py)
         .args([
@@ -613,7 +587,12 @@ fn the_ray_driver_spreads_a_studys_cells_and_merges_them() {
     a.insert(2, s(&spec));
     run_ok(&a);
     let one = results(&single);
-    for (m, u) in r["cells"].as_array().unwrap().iter().zip(one["cells"].as_array().unwrap()) {
+    for (m, u) in r["cells"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .zip(one["cells"].as_array().unwrap())
+    {
         assert_eq!(m["score"], u["score"], "{}", m["name"]);
         assert_eq!(m["key"], u["key"]);
     }

@@ -467,21 +467,9 @@ fn the_ray_driver_runs_a_manifest_with_retries_on_loopback() {
     if !runtime_available() {
         return;
     }
-    let py = workspace().join(".venv/bin/python");
-    let has_ray = py.exists()
-        && Command::new(&py)
-            .args(["-c", "import ray"])
-            .output()
-            .map(|o| o.status.success())
-            .unwrap_or(false);
-    if !has_ray {
-        assert!(
-            std::env::var("GHLOG_REQUIRE_INTEROP").as_deref() != Ok("1"),
-            "no `ray` in .venv (scripts/setup.sh installs it)"
-        );
-        eprintln!("SKIPPED: no `ray` in .venv (run scripts/setup.sh)");
+    let Some(py) = common::tool_python(".venv", "ray") else {
         return;
-    }
+    };
     let tmp = tempfile::tempdir().unwrap();
     let dir = tmp.path();
     let (logs, models) = fleet(dir, 4, 6);

@@ -159,9 +159,8 @@ impl ReportFiles<'_> {
             self.write(path, (serde_json::to_string_pretty(&r)? + "\n").as_bytes())?;
         }
         if let Some(path) = self.plot {
-            let mut png = Vec::new();
-            ghlog_score::plot::plot(report)
-                .write_to(&mut std::io::Cursor::new(&mut png), image::ImageFormat::Png)
+            let plot = image::DynamicImage::ImageRgb8(ghlog_score::plot::plot(report));
+            let png = ghlog_mcap::output::png_bytes(&plot)
                 .map_err(|e| anyhow::anyhow!("cannot encode plot `{}`: {e}", path.display()))?;
             self.write(path, &png)?;
         }

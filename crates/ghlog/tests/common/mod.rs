@@ -34,6 +34,26 @@ pub fn runtime_available() -> bool {
     false
 }
 
+/// The interpreter of a Python environment of the workspace (`.venv`, `.venv-labelstudio`, ...)
+/// when it imports `module`; without it `None` (the test skips, saying so), unless
+/// `GHLOG_REQUIRE_INTEROP=1`, where that is a failure.
+pub fn tool_python(venv: &str, module: &str) -> Option<PathBuf> {
+    let p = workspace().join(venv).join("bin/python");
+    let ok = std::process::Command::new(&p)
+        .args(["-c", &format!("import {module}")])
+        .output()
+        .is_ok_and(|o| o.status.success());
+    if ok {
+        return Some(p);
+    }
+    assert!(
+        std::env::var("GHLOG_REQUIRE_INTEROP").as_deref() != Ok("1"),
+        "GHLOG_REQUIRE_INTEROP=1 but `{venv}` has no `{module}`; run scripts/setup.sh"
+    );
+    eprintln!("SKIPPED: no `{module}` in `{venv}` (run scripts/setup.sh)");
+    None
+}
+
 /// A path as a string argument.
 pub fn s(p: &Path) -> String {
     p.to_str().unwrap().to_string()
