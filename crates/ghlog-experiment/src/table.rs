@@ -213,6 +213,7 @@ pub fn chart(r: &Results) -> RgbImage {
                 unmatched_gt: Vec::new(),
                 resized: Vec::new(),
                 per_frame: Vec::new(),
+                scored: None,
             }
         })
         .collect();

@@ -47,6 +47,15 @@ impl FrameSource {
         }
     }
 
+    /// The source as it is given on the command line (`PATH` or `LOG.mcap:TOPIC`): what a
+    /// score partial names a prediction's frames by.
+    pub fn spec(&self) -> String {
+        match self {
+            FrameSource::Dir(p) | FrameSource::Manifest(p) => p.display().to_string(),
+            FrameSource::Mcap { path, topic } => format!("{}:{topic}", path.display()),
+        }
+    }
+
     fn describe(&self) -> String {
         match self {
             FrameSource::Dir(p) | FrameSource::Manifest(p) => format!("`{}`", p.display()),
@@ -173,6 +182,10 @@ pub struct PredictionScore {
     pub unmatched_gt: Vec<u64>,
     /// Frames whose prediction was resized to the label.
     pub resized: Vec<u64>,
+    /// The prediction's source ([`FrameSource::spec`]) and the log times of its scored frames,
+    /// for the partials (a merge tells a frame counted twice).
+    #[serde(skip)]
+    pub scored: Option<(String, Vec<u64>)>,
     /// Per-frame figures, when asked for.
     #[serde(skip_serializing_if = "Vec::is_empty")]
     pub per_frame: Vec<FrameScore>,
@@ -463,6 +476,7 @@ pub fn score(settings: &ScoreSettings) -> Result<ScoreReport, ScoreError> {
                 .collect(),
             resized,
             per_frame: frames,
+            scored: Some((src.spec(), matched.clone())),
         });
     }
     Ok(ScoreReport {

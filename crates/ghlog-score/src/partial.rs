@@ -20,6 +20,10 @@ pub struct PartialPrediction {
     pub frames: u64,
     /// Rows: true class; columns: predicted class, then unlabelled.
     pub matrix: Vec<Vec<u64>>,
+    /// The scored frames: log times by the prediction's source (`PATH` or `LOG.mcap:TOPIC`, as
+    /// given), so a merge can tell a frame counted twice. Absent in partials of older ghlogs.
+    #[serde(default, skip_serializing_if = "std::collections::BTreeMap::is_empty")]
+    pub scored: std::collections::BTreeMap<String, Vec<u64>>,
 }
 
 /// A partial.
@@ -91,17 +95,62 @@ pub fn of_report(report: &ScoreReport, ignore: u8) -> Partial {
                 name: p.name.clone(),
                 frames: p.frames,
                 matrix: p.matrix.rows(),
+                scored: p.scored.iter().cloned().collect(),
             })
             .collect(),
     }
+}
+
+/// A frame that two partials both scored for one prediction: summed twice by a merge.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Overlap {
+    /// The prediction.
+    pub name: String,
+    /// Its source.
+    pub source: String,
+    /// The frame.
+    pub log_time_ns: u64,
+    /// The partials (0-based, in the order given) that hold it.
+    pub partials: (usize, usize),
+}
+
+/// The frames that more than one of `parts` scored (same prediction, source and log time), in
+/// order; a merge counts each of them twice. Partials without frame lists are not checked.
+pub fn overlaps(parts: &[Partial]) -> Vec<Overlap> {
+    let mut first: std::collections::BTreeMap<(&str, &str, u64), usize> = Default::default();
+    let mut out = Vec::new();
+    for (index, p) in parts.iter().enumerate() {
+        for pred in &p.predictions {
+            for (source, times) in &pred.scored {
+                for &t in times {
+                    match first.entry((pred.name.as_str(), source.as_str(), t)) {
+                        std::collections::btree_map::Entry::Vacant(v) => {
+                            v.insert(index);
+                        }
+                        std::collections::btree_map::Entry::Occupied(o) => out.push(Overlap {
+                            name: pred.name.clone(),
+                            source: source.clone(),
+                            log_time_ns: t,
+                            partials: (*o.get(), index),
+                        }),
+                    }
+                }
+            }
+        }
+    }
+    out
 }
 
 /// Sums partials, prediction by prediction (by name; the merged report lists them by name).
 pub fn merge(parts: &[Partial]) -> Result<Partial, MergeError> {
     let first = parts.first().ok_or(MergeError::Empty)?;
     let n = first.classes.len();
-    let mut by_name: std::collections::BTreeMap<String, (u64, ConfusionMatrix)> =
-        std::collections::BTreeMap::new();
+    type Sum = (
+        u64,
+        ConfusionMatrix,
+        std::collections::BTreeMap<String, Vec<u64>>,
+    );
+    let mut by_name: std::collections::BTreeMap<String, Sum> = std::collections::BTreeMap::new();
     let mut unknown = 0;
     for (index, p) in parts.iter().enumerate() {
         if p.version != VERSION {
@@ -130,9 +179,12 @@ pub fn merge(parts: &[Partial]) -> Result<Partial, MergeError> {
             })?;
             let e = by_name
                 .entry(pred.name.clone())
-                .or_insert_with(|| (0, ConfusionMatrix::new(n, p.ignore)));
+                .or_insert_with(|| (0, ConfusionMatrix::new(n, p.ignore), Default::default()));
             e.0 += pred.frames;
             e.1.merge(&m);
+            for (source, times) in &pred.scored {
+                e.2.entry(source.clone()).or_default().extend(times);
+            }
         }
     }
     Ok(Partial {
@@ -142,10 +194,11 @@ pub fn merge(parts: &[Partial]) -> Result<Partial, MergeError> {
         unknown_gt_colors: unknown,
         predictions: by_name
             .into_iter()
-            .map(|(name, (frames, m))| PartialPrediction {
+            .map(|(name, (frames, m, scored))| PartialPrediction {
                 name,
                 frames,
                 matrix: m.rows(),
+                scored,
             })
             .collect(),
     })
@@ -172,6 +225,7 @@ pub fn report(p: &Partial) -> ScoreReport {
                     unmatched_gt: Vec::new(),
                     resized: Vec::new(),
                     per_frame: Vec::new(),
+                    scored: None,
                 }
             })
             .collect(),
@@ -194,8 +248,50 @@ mod tests {
                 name: name.into(),
                 frames,
                 matrix: rows,
+                scored: Default::default(),
             }],
         }
+    }
+
+    #[test]
+    fn a_frame_in_two_partials_is_an_overlap_and_merged_frame_lists_add_up() {
+        let with = |times: &[u64], source: &str| {
+            let mut p = part(
+                "fused",
+                vec![vec![1, 0, 0], vec![0, 1, 0]],
+                times.len() as u64,
+            );
+            p.predictions[0]
+                .scored
+                .insert(source.into(), times.to_vec());
+            p
+        };
+        let (a, b) = (with(&[1, 2], "x.mcap:/t"), with(&[3], "x.mcap:/t"));
+        assert!(overlaps(&[a.clone(), b.clone()]).is_empty());
+        // Another log's frame at the same log time is another frame.
+        assert!(overlaps(&[a.clone(), with(&[2], "y.mcap:/t")]).is_empty());
+        let again = overlaps(&[a.clone(), b.clone(), with(&[2, 3], "x.mcap:/t")]);
+        assert_eq!(
+            again,
+            vec![
+                Overlap {
+                    name: "fused".into(),
+                    source: "x.mcap:/t".into(),
+                    log_time_ns: 2,
+                    partials: (0, 2)
+                },
+                Overlap {
+                    name: "fused".into(),
+                    source: "x.mcap:/t".into(),
+                    log_time_ns: 3,
+                    partials: (1, 2)
+                }
+            ]
+        );
+        // A merge keeps the frame lists, so merging merges is checked too.
+        let m = merge(&[a, b]).expect("merges");
+        assert_eq!(m.predictions[0].scored["x.mcap:/t"], vec![1, 2, 3]);
+        assert_eq!(overlaps(&[m.clone(), with(&[1], "x.mcap:/t")]).len(), 1);
     }
 
     #[test]

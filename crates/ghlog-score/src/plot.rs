@@ -272,6 +272,7 @@ mod tests {
             unmatched_gt: vec![],
             resized: vec![],
             per_frame: vec![],
+            scored: None,
         }
     }
 

@@ -347,6 +347,14 @@ fn shards_killed_rerun_and_duplicated_equal_a_single_process_run() {
         None,
     );
     assert_eq!(all, grouped);
+    // The same partial twice: its frames are counted twice, and the merge says so (exit 3).
+    let o = Command::new(env!("CARGO_BIN_EXE_ghlog"))
+        .args(["score", "merge", &partials[0], &partials[0]])
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(3), "{err}");
+    assert!(err.contains("counted twice"), "{err}");
     assert_eq!(all["predictions"][0]["counts"]["frames"], 6 * 120);
     // One partial merged alone gives what scoring that log directly gives.
     let direct: serde_json::Value = serde_json::from_slice(

@@ -190,6 +190,23 @@ fn merge(args: &ScoreMergeArgs) -> Result<Outcome, Hinted> {
         parts.push(part);
     }
     let merged = ghlog_score::partial::merge(&parts)?;
+    let twice = ghlog_score::partial::overlaps(&parts);
+    for o in twice.iter().take(20) {
+        errln!(
+            "warning: frame at log time {} of `{}` (prediction `{}`) is in partials `{}` and `{}`: it is counted twice",
+            o.log_time_ns,
+            o.source,
+            o.name,
+            args.partials[o.partials.0].display(),
+            args.partials[o.partials.1].display()
+        );
+    }
+    if twice.len() > 20 {
+        errln!(
+            "warning: ... and {} more frames counted twice",
+            twice.len() - 20
+        );
+    }
     files.write_partial(&merged)?;
     let report = ghlog_score::partial::report(&merged);
     files.outputs(&report, args.json)?;
@@ -203,7 +220,11 @@ fn merge(args: &ScoreMergeArgs) -> Result<Outcome, Hinted> {
             .max()
             .unwrap_or(0)
     );
-    Ok(Outcome::Ok)
+    Ok(if twice.is_empty() {
+        Outcome::Ok
+    } else {
+        Outcome::Warnings
+    })
 }
 
 pub fn run(args: ScoreArgs) -> Result<Outcome, Hinted> {
