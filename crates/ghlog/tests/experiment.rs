@@ -303,6 +303,27 @@ print(len(files))
     assert_eq!(String::from_utf8_lossy(&o.stdout).trim(), "5");
 }
 
+/// `experiment --spec SPEC` on `train` and the test log into `out`.
+fn spec_argv(d: &Data, spec: &Path, train: &Path, out: &Path) -> Vec<String> {
+    [
+        "experiment",
+        "--spec",
+        &s(spec),
+        "--models",
+        &s(&d.models),
+        "--train",
+        &s(train),
+        "--test",
+        &s(&d.test),
+        "--gt",
+        &s(&d.gt),
+        "-o",
+        &s(out),
+    ]
+    .map(String::from)
+    .to_vec()
+}
+
 /// A study of the no-adapt cells alone (no training: fast).
 fn no_adapt_spec(dir: &Path) -> PathBuf {
     let spec = dir.join("noadapt.json");
@@ -415,23 +436,8 @@ fn the_test_must_be_held_out_unless_split_by_time_or_allowed() {
     let d = data(tmp.path());
     // One log as both: refused.
     let spec = no_adapt_spec(tmp.path());
-    let gt = d.gt.clone();
     let both = |out: &str, extra: &[&str]| {
-        let mut a = vec![
-            "experiment".to_string(),
-            "--spec".into(),
-            s(&spec),
-            "--models".into(),
-            s(&d.models),
-            "--train".into(),
-            s(&d.test),
-            "--test".into(),
-            s(&d.test),
-            "--gt".into(),
-            s(&gt),
-            "-o".into(),
-            s(&tmp.path().join(out)),
-        ];
+        let mut a = spec_argv(&d, &spec, &d.test, &tmp.path().join(out));
         a.extend(extra.iter().map(|x| x.to_string()));
         let refs: Vec<&str> = a.iter().map(String::as_str).collect();
         ghlog(&refs)
@@ -465,23 +471,8 @@ fn shards_run_their_share_of_the_cells_and_merge_into_the_study() {
     let shard = |i: &str, env: bool| {
         let out = tmp.path().join(format!("shard{i}"));
         let mut cmd = Command::new(env!("CARGO_BIN_EXE_ghlog"));
-        cmd.args([
-            "experiment",
-            "--spec",
-            &s(&spec),
-            "--models",
-            &s(&d.models),
-            "--train",
-            &s(&d.train),
-            "--test",
-            &s(&d.test),
-            "--gt",
-            &s(&d.gt),
-            "-o",
-            &s(&out),
-            "--cell-count",
-            "2",
-        ]);
+        cmd.args(spec_argv(&d, &spec, &d.train, &out))
+            .args(["--cell-count", "2"]);
         if env {
             cmd.env("JOB_COMPLETION_INDEX", i);
         } else {
