@@ -42,7 +42,7 @@ PRESETS = {
     "forest": [G, P, P, O, A],
     "greenhouse": [P, A, G],
 }
-PALETTE = np.array([[0, 200, 0], [255, 140, 0], [150, 75, 0]], dtype=np.uint16)
+PALETTE = np.array([[0, 158, 115], [230, 159, 0], [0, 114, 178]], dtype=np.uint16)
 
 
 def main():

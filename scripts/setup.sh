@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # Installs what ghlog's tests, demo and benchmarks need, into the checkout: a Python virtual
 # environment `.venv` with the interop packages (requirements-dev.txt), Label Studio and datumaro
-# in environments of their own (requirements-annotation.txt), the ONNX Runtime library
+# in environments of their own (requirements-annotation.txt), rerun-sdk in one too
+# (requirements-viewer.txt), the ONNX Runtime library
 # in `.ort/` (from the onnxruntime wheel), libtorch in `.torch/` (from the torch wheel, for the
 # training engine and the PyTorch reference benchmark), then builds the workspace.
 # Idempotent: a second run only checks.
@@ -18,11 +19,12 @@ if ! .venv/bin/python -c "import mcap, mcap_ros2, rosbags, foxglove, numpy, PIL"
   cp requirements-dev.txt .venv/.installed-requirements
 fi
 # The annotation tools export-labels / import-labels are tested against (CVAT's format through
-# datumaro; a real Label Studio server on loopback): one environment each, their pins conflict
-# (1m20s and 20s, 1.0 and 0.6 GB on this project's machines).
-for tool in label-studio datumaro; do
+# datumaro; a real Label Studio server on loopback) and the viewer the outputs are checked
+# against (rerun-sdk): one environment each, their pins conflict (1m20s, 20s and 30s, 1.0, 0.6
+# and 0.8 GB on this project's machines).
+for tool in label-studio datumaro rerun-sdk; do
   venv=.venv-${tool//-/}
-  pin=$(grep -x "$tool==.*" requirements-annotation.txt)
+  pin=$(grep -hx "$tool==.*" requirements-annotation.txt requirements-viewer.txt)
   if ! grep -qx "$pin" "$venv/.installed" 2>/dev/null; then
     rm -rf "$venv"
     "$PY" -m venv "$venv"

@@ -104,9 +104,8 @@ fn fused_frames(
 }
 
 fn save_png(path: &Path, width: u32, height: u32, ids: Vec<u8>) -> Result<(), ExperimentError> {
-    let img = image::GrayImage::from_raw(width, height, ids)
-        .ok_or_else(|| ExperimentError::write(path, "label size"))?;
-    ghlog_mcap::output::write_png(path, &image::DynamicImage::ImageLuma8(img), true)
+    let palette = ghlog_infer::palette::png_palette();
+    ghlog_mcap::output::write_label_png(path, (width, height), &ids, &palette, true)
         .map_err(|e| ExperimentError::write(path, e))
 }
 
@@ -183,9 +182,10 @@ pub fn write_dataset(
             .join(", "),
         pseudolabel_log: String::new(),
         classes: classes.to_vec(),
+        colors: ghlog_infer::palette::colours(classes.len()),
         ignore_id: IGNORE,
         frames: Default::default(),
-        pixel_counts,
+        pixel_counts: ghlog_infer::dataset::pixel_counts_by_class(classes, &pixel_counts),
     };
     let path = dir.join(INFO_FILE);
     let json = serde_json::to_string_pretty(&info).map_err(|e| ExperimentError::write(&path, e))?;

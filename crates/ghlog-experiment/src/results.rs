@@ -54,10 +54,10 @@ impl Score {
 pub struct RoundValidation {
     /// The round (1-based).
     pub round: usize,
-    /// Its mIoU (0..100, as `ghlog train` reports it).
+    /// Its mIoU (0..1, as `ghlog train` and the scores give it).
     pub miou: Option<f64>,
-    /// Per class.
-    pub iou: Vec<Option<f64>>,
+    /// IoU by class name (0..1).
+    pub iou: std::collections::BTreeMap<String, Option<f64>>,
 }
 
 /// Seconds each part of a cell took (0 for parts it reused).

@@ -24,7 +24,8 @@ pub struct SampleLine {
     pub topic_slug: String,
     /// The frame (lossless PNG), relative to the export directory.
     pub image: String,
-    /// The pseudo-label (8-bit class ids, 255 unlabelled), relative to the export directory.
+    /// The pseudo-label (an 8-bit palette PNG whose pixel values are the class ids, 255
+    /// unlabelled), relative to the export directory.
     pub label: String,
     /// The label again, under the name `ghlog score --gt` reads manifests by.
     pub file: String,
@@ -54,12 +55,51 @@ pub struct DatasetInfo {
     pub pseudolabel_log: String,
     /// Target class names, ids 0, 1, 2, ... in order.
     pub classes: Vec<String>,
+    /// The colour of each class in the label PNGs' palette ([`crate::palette`]), in `classes`'
+    /// order (empty in exports from before palette PNGs).
+    #[serde(default)]
+    pub colors: Vec<[u8; 3]>,
     /// The id of unlabelled pixels.
     pub ignore_id: u8,
     /// Frames labelled per camera topic.
     pub frames: BTreeMap<String, u64>,
-    /// Fused label pixels per target class, then unlabelled (last).
-    pub pixel_counts: Vec<u64>,
+    /// Fused label pixels by class name, and `unlabelled` (empty when read from an export of
+    /// before class names, which listed them by id).
+    #[serde(default, deserialize_with = "counts_by_name")]
+    pub pixel_counts: BTreeMap<String, u64>,
+}
+
+/// Pixel counts by class id (the ids of `classes`, then unlabelled last) keyed by class name,
+/// unlabelled as `unlabelled`: the one shape of pixel counts in reports, `dataset.json` and
+/// the pseudo-label metadata record.
+pub fn pixel_counts_by_class(classes: &[String], counts: &[u64]) -> BTreeMap<String, u64> {
+    let mut out: BTreeMap<String, u64> = classes
+        .iter()
+        .cloned()
+        .zip(counts.iter().copied())
+        .collect();
+    out.insert(
+        "unlabelled".into(),
+        counts.get(classes.len()).copied().unwrap_or(0),
+    );
+    out
+}
+
+/// `pixel_counts` keyed by name, or an older export's list by id (read as empty: the names
+/// it lacks cannot be told apart from its ids safely).
+fn counts_by_name<'de, D: serde::Deserializer<'de>>(
+    d: D,
+) -> Result<BTreeMap<String, u64>, D::Error> {
+    #[derive(Deserialize)]
+    #[serde(untagged)]
+    enum Counts {
+        ByName(BTreeMap<String, u64>),
+        ById(serde::de::IgnoredAny),
+    }
+    Ok(match Counts::deserialize(d)? {
+        Counts::ByName(m) => m,
+        Counts::ById(_) => BTreeMap::new(),
+    })
 }
 
 #[cfg(test)]

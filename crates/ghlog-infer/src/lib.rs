@@ -16,5 +16,6 @@ pub mod config;
 pub mod dataset;
 pub mod embedded;
 pub mod onnx;
+pub mod palette;
 pub mod process;
 pub mod runtime;

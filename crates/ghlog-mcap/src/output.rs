@@ -206,17 +206,61 @@ pub fn png_bytes(img: &image::DynamicImage) -> Result<Vec<u8>, image::ImageError
 }
 
 /// Writes `img` as a PNG file atomically, as [`write_file`] does, creating its directory: the
-/// one way ghlog writes label, mask, frame and chart images.
+/// one way ghlog writes mask, frame and chart images.
 pub fn write_png(
     dest: &Path,
     img: &image::DynamicImage,
     overwrite: bool,
 ) -> Result<(), OutputError> {
     let bytes = png_bytes(img).map_err(|e| OutputError::io(dest, std::io::Error::other(e)))?;
+    write_file_in_dir(dest, &bytes, overwrite)
+}
+
+/// Class ids as an 8-bit palette PNG: the pixel value is the class id (what `ghlog score`,
+/// `ghlog train` and VOC/CVAT-style tools read), `palette` (RGB triples, at most 256) only
+/// shows it. `None` when `ids` does not hold `width * height` values.
+pub fn label_png_bytes(width: u32, height: u32, ids: &[u8], palette: &[u8]) -> Option<Vec<u8>> {
+    if ids.len() as u64 != u64::from(width) * u64::from(height) {
+        return None;
+    }
+    let mut bytes = Vec::new();
+    let mut enc = png::Encoder::new(&mut bytes, width, height);
+    enc.set_color(png::ColorType::Indexed);
+    enc.set_depth(png::BitDepth::Eight);
+    enc.set_palette(palette.get(..palette.len().min(768) / 3 * 3)?.to_vec());
+    let mut w = enc.write_header().ok()?;
+    w.write_image_data(ids).ok()?;
+    w.finish().ok()?;
+    Some(bytes)
+}
+
+/// Writes class ids as a palette PNG ([`label_png_bytes`]) atomically, as [`write_png`] does:
+/// the one way ghlog writes label images.
+pub fn write_label_png(
+    dest: &Path,
+    (width, height): (u32, u32),
+    ids: &[u8],
+    palette: &[u8],
+    overwrite: bool,
+) -> Result<(), OutputError> {
+    let bytes = label_png_bytes(width, height, ids, palette).ok_or_else(|| {
+        OutputError::io(
+            dest,
+            std::io::Error::other(format!(
+                "{} class ids for a {width}x{height} label",
+                ids.len()
+            )),
+        )
+    })?;
+    write_file_in_dir(dest, &bytes, overwrite)
+}
+
+/// [`write_file`], creating the destination's directory first.
+fn write_file_in_dir(dest: &Path, bytes: &[u8], overwrite: bool) -> Result<(), OutputError> {
     if let Some(dir) = dest.parent().filter(|d| !d.as_os_str().is_empty()) {
         std::fs::create_dir_all(dir).map_err(|e| OutputError::io(dir, e))?;
     }
-    write_file(dest, &bytes, overwrite)
+    write_file(dest, bytes, overwrite)
 }
 
 /// Removes the temporary files that dead writers left for `dest` (their lock is free; never

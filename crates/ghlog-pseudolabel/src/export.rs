@@ -42,12 +42,18 @@ pub(crate) fn export_frame(
     let rgb = image::RgbImage::from_raw(f.width, f.height, f.rgb.clone())
         .ok_or_else(|| PseudolabelError::Internal("frame size".into()))?;
     save_atomic(&dir.join(&line.image), image::DynamicImage::ImageRgb8(rgb))?;
-    let label = image::GrayImage::from_raw(f.width, f.height, fused.to_vec())
-        .ok_or_else(|| PseudolabelError::Internal("label size".into()))?;
-    save_atomic(
-        &dir.join(&line.label),
-        image::DynamicImage::ImageLuma8(label),
-    )?;
+    let path = dir.join(&line.label);
+    ghlog_mcap::output::write_label_png(
+        &path,
+        (f.width, f.height),
+        fused,
+        &ghlog_infer::palette::png_palette(),
+        true,
+    )
+    .map_err(|e| PseudolabelError::Export {
+        path: path.clone(),
+        source: std::io::Error::other(e),
+    })?;
     Ok(line)
 }
 
@@ -76,9 +82,10 @@ pub(crate) fn write_export_manifest(
         source_log: settings.input.display().to_string(),
         pseudolabel_log: report.output.display().to_string(),
         classes: classes.to_vec(),
+        colors: ghlog_infer::palette::colours(classes.len()),
         ignore_id: IGNORE,
         frames: report.frames.clone(),
-        pixel_counts: report.pixel_counts.clone(),
+        pixel_counts: report.pixel_counts_by_class.clone(),
     };
     write_export_file(
         &dir.join(INFO_FILE),

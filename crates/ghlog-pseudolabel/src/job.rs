@@ -303,6 +303,18 @@ pub fn run_with_progress(
     } else {
         labelled as f64 / total as f64
     };
+    let suffixes = crate::topics::frame_suffixes(settings, &sources);
+    report.topics_written = report
+        .frames
+        .keys()
+        .map(|camera| {
+            let base = label_base(camera);
+            let topics = suffixes.iter().map(|s| format!("{base}{s}")).collect();
+            (camera.clone(), topics)
+        })
+        .collect();
+    report.pixel_counts_by_class =
+        ghlog_infer::dataset::pixel_counts_by_class(&config.target_classes, &report.pixel_counts);
     // A log cut before its first frame is a cut log (a warning, like `extract`'s), not one
     // without cameras.
     if report.frames.is_empty() && report.skipped.is_empty() && report.truncated_at.is_none() {
@@ -348,14 +360,9 @@ pub fn run_with_progress(
         );
         meta.insert("min_support".into(), settings.min_support.to_string());
     }
-    let mut counts = serde_json::Map::new();
-    for (i, c) in config.target_classes.iter().enumerate() {
-        counts.insert(c.clone(), report.pixel_counts[i].into());
-    }
-    counts.insert("unlabelled".into(), report.pixel_counts[n_targets].into());
     meta.insert(
         "pixel_counts".into(),
-        serde_json::Value::Object(counts).to_string(),
+        serde_json::to_string(&report.pixel_counts_by_class).unwrap_or_default(),
     );
     meta.insert("coverage".into(), format!("{:.6}", report.coverage));
     meta.insert(

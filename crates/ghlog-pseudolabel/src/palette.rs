@@ -1,11 +1,10 @@
 //! The colours of the colourised labels, and the overlay drawn for Foxglove.
 //!
-//! | id | class | colour (RGB) |
+//! The class colours are `ghlog_infer::palette`'s (colour-blind safe, the same in the label
+//! PNGs and `dataset.json`); id 255 is drawn two ways:
+//!
+//! | id | meaning | drawn as |
 //! |---|---|---|
-//! | 0 | plant | 0, 200, 0 (green) |
-//! | 1 | artificial object | 255, 140, 0 (orange) |
-//! | 2 | ground | 150, 75, 0 (brown) |
-//! | 3.. | further target classes | from a fixed list |
 //! | 255 | other: every source said so | the camera pixel, unchanged |
 //! | 255 | unlabelled: the sources disagree, or a vote was not confident | the camera pixel in grey at half brightness |
 //!
@@ -19,26 +18,7 @@
 //! green (`k = m`, every source); an unlabelled pixel (`k = 0`) is the camera pixel at half
 //! brightness, so doubt stands out as red and dark.
 
-/// Class colours by id.
-pub const PALETTE: [[u8; 3]; 8] = [
-    [0, 200, 0],
-    [255, 140, 0],
-    [150, 75, 0],
-    [0, 120, 255],
-    [230, 0, 230],
-    [0, 230, 230],
-    [255, 255, 0],
-    [128, 0, 0],
-];
-
-/// The colour of a class id (`None` for unlabelled).
-pub fn colour(id: u8) -> Option<[u8; 3]> {
-    if id == 255 {
-        None
-    } else {
-        Some(PALETTE[usize::from(id) % PALETTE.len()])
-    }
-}
+pub use ghlog_infer::palette::{colour, PALETTE};
 
 /// Blends labels over an RGB frame: `(camera + colour) / 2` where labelled.
 pub fn overlay(rgb: &[u8], labels: &[u8]) -> Vec<u8> {
@@ -113,7 +93,7 @@ mod tests {
         let sources = vec![vec![0, 1, 255], vec![0, 255, 255]];
         let out = fused_overlay(&rgb, &[0, 255, 255], &sources);
         let luma = (299 * 200 / 1000 / 2) as u8;
-        assert_eq!(out, vec![50, 150, 50, luma, luma, luma, 10, 20, 30]);
+        assert_eq!(out, vec![50, 129, 107, luma, luma, luma, 10, 20, 30]);
     }
 
     #[test]
@@ -132,6 +112,6 @@ mod tests {
     #[test]
     fn overlay_blends_labelled_pixels_only() {
         let rgb = [100, 100, 100, 10, 20, 30];
-        assert_eq!(overlay(&rgb, &[0, 255]), vec![50, 150, 50, 10, 20, 30]);
+        assert_eq!(overlay(&rgb, &[0, 255]), vec![50, 129, 107, 10, 20, 30]);
     }
 }

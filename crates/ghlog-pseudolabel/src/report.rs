@@ -38,6 +38,9 @@ pub struct ClassSurvival {
 pub struct PseudolabelReport {
     /// Frames labelled per camera topic.
     pub frames: BTreeMap<String, u64>,
+    /// The label topics written per camera topic (the labels, their colour view, the maps and
+    /// the sources' topics asked for), in the order each frame's messages are written.
+    pub topics_written: BTreeMap<String, Vec<String>>,
     /// The frame selection that ran (time bounds as log times), when frames were selected.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub selection: Option<ghlog_mcap::select::ResolvedSelection>,
@@ -45,8 +48,14 @@ pub struct PseudolabelReport {
     pub unselected_frames: u64,
     /// Frames that could not be decoded (camera message still copied, no label).
     pub skipped: Vec<SkippedFrame>,
-    /// Fused label pixels per target class, then unlabelled (last).
+    /// Fused label pixels per target class id, then unlabelled (last); serialized as
+    /// [`Self::pixel_counts_by_class`].
+    #[serde(skip)]
     pub pixel_counts: Vec<u64>,
+    /// Fused label pixels by class name, and `unlabelled` (as `dataset.json` and the metadata
+    /// record give them).
+    #[serde(rename = "pixel_counts")]
+    pub pixel_counts_by_class: BTreeMap<String, u64>,
     /// With thresholds (`min_confidence`): per target class, the pixels the fusion gave that
     /// class without them, and how many kept it with them (over the frames run through the
     /// models in this run).
@@ -54,7 +63,8 @@ pub struct PseudolabelReport {
     /// The sums behind `survival`, per target class: (without thresholds, kept).
     #[serde(skip)]
     pub survival_counts: Vec<(u64, u64)>,
-    /// Labelled share of all pixels.
+    /// Labelled share of all pixels of the labelled frames (a fraction; `ghlog score`'s
+    /// coverage is the labelled share of the hand-labelled pixels).
     pub coverage: f64,
     /// The input was cut short after this many bytes.
     pub truncated_at: Option<u64>,

@@ -86,26 +86,27 @@ fn write(path: &Path, bytes: &[u8], overwrite: bool) -> Result<(), ReviewError> 
 
 /// A sample's label ids and size, checked against its image's size.
 fn sample_label(s: &Sample, classes: usize) -> Result<(u32, u32, Vec<u8>, Vec<u8>), ReviewError> {
-    let label = image::open(&s.label).map_err(|e| annotation(&s.label, e))?;
+    let bytes = std::fs::read(&s.label).map_err(|e| annotation(&s.label, e))?;
+    let label = ghlog_score::labels::decode_label_png(&bytes, None, 255)
+        .map_err(|e| annotation(&s.label, e))?;
     let image = std::fs::read(&s.image).map_err(|e| annotation(&s.image, e))?;
     let (iw, ih) = image::ImageReader::new(std::io::Cursor::new(&image))
         .with_guessed_format()
         .map_err(|e| annotation(&s.image, e))?
         .into_dimensions()
         .map_err(|e| annotation(&s.image, e))?;
-    let label = label.to_luma8();
-    if label.dimensions() != (iw, ih) {
+    if (label.width, label.height) != (iw, ih) {
         return Err(annotation(
             &s.label,
             format!(
                 "the label is {}x{} but its frame `{}` is {iw}x{ih}",
-                label.width(),
-                label.height(),
+                label.width,
+                label.height,
                 s.image.display()
             ),
         ));
     }
-    let ids = label.into_raw();
+    let ids = label.ids;
     if let Some(bad) = ids.iter().find(|&&l| l != 255 && usize::from(l) >= classes) {
         return Err(annotation(
             &s.label,
@@ -290,11 +291,11 @@ pub fn import_labels(
         }
         let file = format!("{}.png", f.log_time_ns);
         let path = settings.output.join(&file);
-        let img = image::GrayImage::from_raw(f.width, f.height, f.ids.clone())
-            .ok_or_else(|| annotation(&settings.input, "mask size"))?;
-        ghlog_mcap::output::write_png(
+        ghlog_mcap::output::write_label_png(
             &path,
-            &image::DynamicImage::ImageLuma8(img),
+            (f.width, f.height),
+            &f.ids,
+            &ghlog_infer::palette::png_palette(),
             settings.overwrite,
         )?;
         manifest.push_str(

@@ -254,20 +254,13 @@ pub fn run(settings: &SelectSettings, progress: &Progress) -> Result<SelectRepor
                 image::DynamicImage::ImageRgb8(img),
                 settings.overwrite,
             )?;
-            let label =
-                image::GrayImage::from_raw(f.width, f.height, f.fused).ok_or_else(|| {
-                    ReviewError::Frame {
-                        path: log.clone(),
-                        topic: c.topic.clone(),
-                        log_time_ns: c.log_time_ns,
-                        reason: "labels of the wrong size".into(),
-                    }
-                })?;
-            save_png(
+            Ok(ghlog_mcap::output::write_label_png(
                 &settings.output.join(&c.label),
-                image::DynamicImage::ImageLuma8(label),
+                (f.width, f.height),
+                &f.fused,
+                &ghlog_infer::palette::png_palette(),
                 settings.overwrite,
-            )
+            )?)
         };
         read_frames(log, &settings.label, &camera, &mut each)?;
     }

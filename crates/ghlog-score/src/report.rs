@@ -1,5 +1,6 @@
 //! Scores as a terminal table like the paper's Table 2, as CSV and as JSON. Pure formatting.
 
+use crate::confusion::Metrics;
 use crate::job::ScoreReport;
 
 fn fmt(v: Option<f64>) -> String {
@@ -121,47 +122,81 @@ pub fn csv(report: &ScoreReport) -> String {
 /// `miou`, coverage, counts and the confusion matrix (rows: true class; columns: predicted
 /// class, then `unlabelled`).
 pub fn json(report: &ScoreReport) -> serde_json::Value {
-    let by_class = |v: &[Option<f64>]| -> serde_json::Map<String, serde_json::Value> {
-        report
-            .classes
-            .iter()
-            .zip(v)
-            .map(|(c, x)| (c.clone(), serde_json::json!(x)))
-            .collect()
-    };
     let preds: Vec<serde_json::Value> = report
         .predictions
         .iter()
         .map(|p| {
             let mut cols = report.classes.clone();
             cols.push("unlabelled".into());
-            let mut v = serde_json::json!({
-                "name": p.name,
-                "iou": by_class(&p.metrics.iou),
-                "miou": p.metrics.miou,
-                "pixel_accuracy": p.metrics.pixel_accuracy,
-                "coverage": p.metrics.coverage,
-                "labelled": {
-                    "iou": by_class(&p.metrics.labelled_iou),
-                    "precision": by_class(&p.metrics.precision),
-                    "miou": p.metrics.labelled_miou,
-                    "accuracy": p.metrics.labelled_accuracy,
-                },
-                "counts": {
-                    "frames": p.frames,
-                    "scored_pixels": p.metrics.scored_pixels,
-                    "labelled_pixels": p.metrics.labelled_pixels,
-                    "unmatched_pred": p.unmatched_pred,
-                    "unmatched_gt": p.unmatched_gt,
-                    "resized": p.resized,
-                },
-                "confusion": { "rows": report.classes, "columns": cols, "matrix": p.matrix.rows() },
-            });
+            let mut v = serde_json::json!({ "name": p.name });
+            merge(&mut v, metrics_json(&p.metrics, &report.classes));
+            merge(
+                &mut v,
+                serde_json::json!({
+                    "counts": {
+                        "frames": p.frames,
+                        "scored_pixels": p.metrics.scored_pixels,
+                        "labelled_pixels": p.metrics.labelled_pixels,
+                        "unmatched_pred": p.unmatched_pred,
+                        "unmatched_gt": p.unmatched_gt,
+                        "resized": p.resized,
+                    },
+                    "confusion": { "rows": report.classes, "columns": cols, "matrix": p.matrix.rows() },
+                }),
+            );
             if !p.per_frame.is_empty() {
-                v["per_frame"] = serde_json::to_value(&p.per_frame).unwrap_or_default();
+                // Each frame in the shape of the whole: the same keys, IoU keyed by class.
+                let frames: Vec<serde_json::Value> = p
+                    .per_frame
+                    .iter()
+                    .map(|f| {
+                        let mut v = serde_json::json!({ "log_time_ns": f.log_time_ns });
+                        merge(&mut v, metrics_json(&f.metrics, &report.classes));
+                        merge(
+                            &mut v,
+                            serde_json::json!({ "counts": {
+                                "scored_pixels": f.metrics.scored_pixels,
+                                "labelled_pixels": f.metrics.labelled_pixels,
+                            }}),
+                        );
+                        v
+                    })
+                    .collect();
+                v["per_frame"] = serde_json::Value::Array(frames);
             }
             v
         })
         .collect();
     serde_json::json!({ "classes": report.classes, "predictions": preds, "unknown_gt_colors": report.unknown_gt_colors })
+}
+
+/// The figures of `m` as `--json` gives them, for a prediction and for each of its frames:
+/// IoU, precision as fractions keyed by class name.
+fn metrics_json(m: &Metrics, classes: &[String]) -> serde_json::Value {
+    let by_class = |v: &[Option<f64>]| -> serde_json::Map<String, serde_json::Value> {
+        classes
+            .iter()
+            .zip(v)
+            .map(|(c, x)| (c.clone(), serde_json::json!(x)))
+            .collect()
+    };
+    serde_json::json!({
+        "iou": by_class(&m.iou),
+        "miou": m.miou,
+        "pixel_accuracy": m.pixel_accuracy,
+        "coverage": m.coverage,
+        "labelled": {
+            "iou": by_class(&m.labelled_iou),
+            "precision": by_class(&m.precision),
+            "miou": m.labelled_miou,
+            "accuracy": m.labelled_accuracy,
+        },
+    })
+}
+
+/// Adds the keys of the object `extra` to the object `v`.
+fn merge(v: &mut serde_json::Value, extra: serde_json::Value) {
+    if let (Some(v), serde_json::Value::Object(extra)) = (v.as_object_mut(), extra) {
+        v.extend(extra);
+    }
 }

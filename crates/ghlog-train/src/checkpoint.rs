@@ -7,7 +7,7 @@ use std::path::{Path, PathBuf};
 use burn::module::Module;
 use serde::{Deserialize, Serialize};
 
-use crate::data::{Dataset, LabelGrid};
+use crate::data::{Dataset, LabelGrid, IGNORE};
 use crate::error::{ck_err, TrainError};
 use crate::espnetv2::EspNetV2;
 use crate::options::{TrainJob, TrainOptions};
@@ -31,15 +31,16 @@ pub(crate) struct Checkpoint {
     pub(crate) rounds: Vec<RoundRecord>,
 }
 
+/// The folder of round `round`'s (0-based) updated labels or validation predictions:
+/// `<out>/<kind>/round-RR`, numbered from 1 as the console and `train.json` number rounds.
+pub(crate) fn round_dir(out: &Path, kind: &str, round: usize) -> PathBuf {
+    out.join(kind).join(format!("round-{:02}", round + 1))
+}
+
 pub(crate) fn save_png_atomic(path: &Path, l: &LabelGrid) -> Result<(), TrainError> {
-    let img = image::GrayImage::from_raw(l.width, l.height, l.ids.clone())
+    let palette = ghlog_infer::palette::png_palette();
+    let bytes = ghlog_mcap::output::label_png_bytes(l.width, l.height, &l.ids, &palette)
         .ok_or_else(|| ck_err(path, "label size"))?;
-    let mut bytes = Vec::new();
-    img.write_to(
-        &mut std::io::Cursor::new(&mut bytes),
-        image::ImageFormat::Png,
-    )
-    .map_err(|e| ck_err(path, e))?;
     write_atomic(path, &bytes)?;
     Ok(())
 }
@@ -92,22 +93,21 @@ pub(crate) fn load_labels(
     ds: &Dataset,
     opts: &TrainOptions,
 ) -> Result<Vec<LabelGrid>, TrainError> {
-    let dir = out.join("labels").join(format!("round-{round:02}"));
+    let dir = round_dir(out, "labels", round);
     ds.samples
         .iter()
         .map(|s| {
             let p = dir.join(format!("{}.png", s.name));
             let bytes = fs_err::read(&p).map_err(|e| ck_err(&p, e))?;
-            let g = image::load_from_memory(&bytes)
-                .map_err(|e| ck_err(&p, e))?
-                .to_luma8();
-            if (g.width(), g.height()) != (opts.width, opts.height) {
+            let g = ghlog_score::labels::decode_label_png(&bytes, None, IGNORE)
+                .map_err(|e| ck_err(&p, e))?;
+            if (g.width, g.height) != (opts.width, opts.height) {
                 return Err(ck_err(&p, "updated label of another size than the input"));
             }
             Ok(LabelGrid {
-                width: g.width(),
-                height: g.height(),
-                ids: g.into_raw(),
+                width: g.width,
+                height: g.height,
+                ids: g.ids,
             })
         })
         .collect::<Result<_, _>>()

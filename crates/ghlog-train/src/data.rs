@@ -179,21 +179,12 @@ fn decode_png_rgb(path: &Path) -> Result<RgbFrame, DataError> {
 
 fn decode_png_label(path: &Path) -> Result<LabelGrid, DataError> {
     let bytes = fs_err::read(path).map_err(|e| data_err(path, e))?;
-    let img = decode_compressed(&bytes, "png").map_err(|e| data_err(path, e))?;
-    if !matches!(img, image::DynamicImage::ImageLuma8(_)) {
-        return Err(data_err(
-            path,
-            format!(
-                "a label PNG must be 8-bit greyscale class ids, this one is {:?}",
-                img.color()
-            ),
-        ));
-    }
-    let g = img.to_luma8();
+    let g = ghlog_score::labels::decode_label_png(&bytes, None, IGNORE)
+        .map_err(|e| data_err(path, e))?;
     Ok(LabelGrid {
-        width: g.width(),
-        height: g.height(),
-        ids: g.into_raw(),
+        width: g.width,
+        height: g.height,
+        ids: g.ids,
     })
 }
 

@@ -17,6 +17,7 @@
 //!   `target.safetensors`, the `state_dict` under EdgeNets' key names (PyTorch's
 //!   `load_state_dict` and `ghlog model import` read it).
 
+use std::collections::BTreeMap;
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
@@ -40,17 +41,17 @@ use crate::write_atomic;
 pub use crate::error::TrainError;
 pub use crate::options::{TrainDevice, TrainJob, TrainOptions, UpdateStrategy};
 
-use crate::checkpoint::{load_labels, save_png_atomic, write_json_atomic, Checkpoint};
+use crate::checkpoint::{load_labels, round_dir, save_png_atomic, write_json_atomic, Checkpoint};
 use crate::error::ck_err;
 use crate::relabel::{coverage, relabel};
-use crate::validation::{percent, validate, validation};
+use crate::validation::{validate, validation};
 
 /// One epoch's figures.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct EpochRecord {
-    /// Round (0-based).
+    /// Round (1-based, as the console and `labels/round-RR` number it).
     pub round: usize,
-    /// Epoch within the round (0-based).
+    /// Epoch within the round (1-based).
     pub epoch: usize,
     /// Mean loss over the epoch's steps.
     pub loss: f64,
@@ -76,17 +77,22 @@ pub struct EpochRecord {
     pub checkpoint_seconds: f64,
 }
 
+/// The `checkpoint.json` layout this version writes and resumes (2: rounds and epochs numbered
+/// from 1, validation IoU as fractions by class name).
+const CHECKPOINT_VERSION: u64 = 2;
+
 /// One round's validation.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct RoundRecord {
-    /// Round (0-based).
+    /// Round (1-based, as the console and `val/round-RR` number it).
     pub round: usize,
-    /// Labelled share of the training labels the round trained on.
+    /// Labelled share of the training labels the round trained on (a fraction).
     pub label_coverage: f64,
-    /// Validation mIoU (percent), when there is a validation set.
+    /// Validation mIoU (a fraction, as `ghlog score --json` gives it), when there is a
+    /// validation set.
     pub val_miou: Option<f64>,
-    /// Validation IoU per class (percent).
-    pub val_iou: Vec<Option<f64>>,
+    /// Validation IoU by class name (fractions; empty without a validation set).
+    pub val_iou: BTreeMap<String, Option<f64>>,
 }
 
 /// Progress, as it happens.
@@ -112,7 +118,7 @@ pub enum Progress {
     },
     /// The labels were updated before a round.
     LabelsUpdated {
-        /// The round.
+        /// The round (1-based).
         round: usize,
         /// Labelled share after the update.
         coverage: f64,
@@ -121,9 +127,9 @@ pub enum Progress {
     },
     /// A training step ended.
     Step {
-        /// Round (0-based).
+        /// Round (1-based).
         round: usize,
-        /// Epoch within the round (0-based).
+        /// Epoch within the round (1-based).
         epoch: usize,
         /// Steps done in this epoch.
         step: usize,
@@ -304,6 +310,18 @@ pub fn train_with(
             return Err(TrainError::RunExists(out.to_path_buf()));
         }
         let text = fs_err::read_to_string(&ck_path).map_err(|e| ck_err(&ck_path, e))?;
+        let version = serde_json::from_str::<serde_json::Value>(&text)
+            .ok()
+            .and_then(|v| v["version"].as_u64());
+        if version != Some(CHECKPOINT_VERSION) {
+            return Err(ck_err(
+                &ck_path,
+                format!(
+                    "checkpoint version {}, but this ghlog reads version {CHECKPOINT_VERSION} (rounds numbered from 1, IoU as fractions); train into a new directory",
+                    version.map_or_else(|| "unknown".to_string(), |v| v.to_string())
+                ),
+            ));
+        }
         let ck: Checkpoint = serde_json::from_str(&text).map_err(|e| ck_err(&ck_path, e))?;
         if ck.job != *job {
             let was = serde_json::to_string(&ck.job).unwrap_or_default();
@@ -337,7 +355,7 @@ pub fn train_with(
     let (start, init_report) = initial_state(opts, classes.len())?;
     let mut engine = make(start)?;
     let mut ck = Checkpoint {
-        version: 1,
+        version: CHECKPOINT_VERSION as u32,
         job: job.clone(),
         engine: Some(engine.name().to_string()),
         epochs_done: 0,
@@ -388,7 +406,7 @@ pub fn train_with(
             for &i in &hand {
                 updated[i] = data::resized(&ds.samples[i].label, &updated[i]);
             }
-            let dir = out.join("labels").join(format!("round-{round:02}"));
+            let dir = round_dir(out, "labels", round);
             fs_err::create_dir_all(&dir).map_err(|e| ck_err(&dir, e))?;
             for (s, l) in ds.samples.iter().zip(&updated) {
                 save_png_atomic(&dir.join(format!("{}.png", s.name)), l)?;
@@ -397,7 +415,7 @@ pub fn train_with(
             ck.labels_round = Some(round);
             write_json_atomic(&ck_path, &ck)?;
             progress(&Progress::LabelsUpdated {
-                round,
+                round: round + 1,
                 coverage: coverage(&labels),
                 before,
             });
@@ -449,8 +467,8 @@ pub fn train_with(
                 steps += 1;
                 images += b.n;
                 progress(&Progress::Step {
-                    round,
-                    epoch,
+                    round: round + 1,
+                    epoch: epoch + 1,
                     step: k + 1,
                     steps: chunks.len(),
                     images,
@@ -462,8 +480,8 @@ pub fn train_with(
         })?;
         let trained = Instant::now();
         let mut record = EpochRecord {
-            round,
-            epoch,
+            round: round + 1,
+            epoch: epoch + 1,
             loss: loss_sum / steps.max(1) as f64,
             images,
             seconds: 0.0,
@@ -482,16 +500,16 @@ pub fn train_with(
                     v,
                     opts,
                     &classes,
-                    &out.join("val").join(format!("round-{round:02}")),
+                    &round_dir(out, "val", round),
                 )?),
                 None => None,
             };
             let r = RoundRecord {
-                round,
+                round: round + 1,
                 label_coverage: coverage(&labels),
-                val_miou: percent(metrics.as_ref().and_then(|m| m.miou)),
+                val_miou: metrics.as_ref().and_then(|m| m.miou),
                 val_iou: metrics
-                    .map(|m| m.iou.into_iter().map(percent).collect())
+                    .map(|m| classes.iter().cloned().zip(m.iou).collect())
                     .unwrap_or_default(),
             };
             ck.rounds.push(r.clone());

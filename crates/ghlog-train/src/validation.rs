@@ -111,7 +111,3 @@ pub(crate) fn validate(
         .map(|p| p.metrics)
         .ok_or(TrainError::NoValidationScore)
 }
-
-pub(crate) fn percent(v: Option<f64>) -> Option<f64> {
-    v.map(|x| (x * 1e4).round() / 1e2)
-}

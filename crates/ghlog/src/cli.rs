@@ -17,6 +17,10 @@ pub struct Cli {
     /// No progress display (errors and warnings still print).
     #[arg(short, long, global = true)]
     pub quiet: bool,
+    /// Details on stderr: `pseudolabel` and `segment` show their settings before the run and
+    /// the pixels per class after; `train` every step, and each epoch's time by part.
+    #[arg(short, long, global = true, conflicts_with = "quiet")]
+    pub verbose: bool,
 }
 
 #[derive(Subcommand)]

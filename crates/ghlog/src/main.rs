@@ -90,6 +90,7 @@ fn main() -> ExitCode {
     let args = cli::Cli::parse();
     ghlog_mcap::frame::set_max_pixels(args.max_pixels);
     progress::set_quiet(args.quiet);
+    progress::set_verbose(args.verbose);
     let result = match args.command {
         cli::Command::Info(a) => commands::info::run(a),
         cli::Command::Completions(a) => {

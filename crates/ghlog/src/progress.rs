@@ -11,6 +11,7 @@ use std::time::{Duration, Instant};
 use ghlog_mcap::progress::Progress;
 
 static QUIET: AtomicBool = AtomicBool::new(false);
+static VERBOSE: AtomicBool = AtomicBool::new(false);
 
 /// Between two plain progress lines (`GHLOG_PROGRESS_EVERY` seconds overrides it).
 pub const LINE_EVERY: Duration = Duration::from_secs(30);
@@ -23,6 +24,16 @@ pub fn set_quiet(quiet: bool) {
 /// Whether `--quiet` is set.
 pub fn quiet() -> bool {
     QUIET.load(Ordering::Relaxed)
+}
+
+/// `--verbose`: details besides the progress.
+pub fn set_verbose(verbose: bool) {
+    VERBOSE.store(verbose, Ordering::Relaxed);
+}
+
+/// Whether `--verbose` is set.
+pub fn verbose() -> bool {
+    VERBOSE.load(Ordering::Relaxed)
 }
 
 /// A running display of a job's progress; [`Meter::finish`] ends it.

@@ -42,20 +42,14 @@ fn selected_labels(chosen: &Path) -> Vec<(u64, Vec<u8>)> {
         .lines()
         .map(|l| {
             let v: serde_json::Value = serde_json::from_str(l).unwrap();
-            let img = image::open(chosen.join(v["label"].as_str().unwrap())).unwrap();
-            (
-                v["log_time_ns"].as_u64().unwrap(),
-                img.to_luma8().into_raw(),
-            )
+            let img = common::label_png(&chosen.join(v["label"].as_str().unwrap()));
+            (v["log_time_ns"].as_u64().unwrap(), img.into_raw())
         })
         .collect()
 }
 
 fn imported(dir: &Path, t: u64) -> Vec<u8> {
-    image::open(dir.join(format!("{t}.png")))
-        .unwrap()
-        .to_luma8()
-        .into_raw()
+    common::label_png(&dir.join(format!("{t}.png"))).into_raw()
 }
 
 fn run_ok(args: &[&str]) {
@@ -113,7 +107,7 @@ fn both_formats_round_trip_exactly_and_bad_files_are_named() {
     let cvat = dir.path().join("cvat");
     let labelmap = std::fs::read_to_string(cvat.join("labelmap.txt")).unwrap();
     assert!(
-        labelmap.contains("background:0,0,0::\nplant:0,200,0::"),
+        labelmap.contains("background:0,0,0::\nplant:0,158,115::"),
         "{labelmap}"
     );
 

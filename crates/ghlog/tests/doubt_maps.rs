@@ -213,12 +213,12 @@ fn the_survival_table_adds_up_against_a_run_without_thresholds() {
             // Without thresholds the fusion gives `before`; with them the output has `kept`.
             assert_eq!(
                 before,
-                plain["pixel_counts"][i].as_u64().unwrap(),
+                plain["pixel_counts"][names[i]].as_u64().unwrap(),
                 "{fusion}: {row}"
             );
             assert_eq!(
                 kept,
-                per_class["pixel_counts"][i].as_u64().unwrap(),
+                per_class["pixel_counts"][names[i]].as_u64().unwrap(),
                 "{fusion}: {row}"
             );
             assert_eq!(row["removed"].as_u64().unwrap(), before - kept);

@@ -299,7 +299,13 @@ fn shards_killed_rerun_and_duplicated_equal_a_single_process_run() {
     for l in &lines {
         conforms("plan-line.schema.json", l);
     }
-    assert_eq!(rec["report"]["pixel_counts"].as_array().unwrap().len(), 4);
+    let counts = rec["report"]["pixel_counts"].as_object().unwrap();
+    let names: Vec<&str> = counts.keys().map(String::as_str).collect();
+    assert_eq!(
+        names,
+        ["artificial_object", "ground", "plant", "unlabelled"],
+        "pixel counts by class name"
+    );
     assert_eq!(rec["outputs"][0], "log1.pseudo.mcap");
 
     // Score partials, one per log, merged in two groupings, and against a direct run.

@@ -12,7 +12,7 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
-use common::{kill_once_written, raw_topics, runtime_available, workspace};
+use common::{kill_once_written, label_png, raw_topics, runtime_available, workspace};
 use ghlog_fixtures::models::{test_models, write_test_models};
 use ghlog_fixtures::{write_log, FrameEncoding, LogSpec};
 use ghlog_mcap::image_msg::Family;
@@ -338,9 +338,19 @@ fn foxglove_cameras_get_foxglove_labels_and_the_export_is_complete() {
     let topics = raw_topics(&out);
     for l in &lines {
         let t = l["log_time_ns"].as_u64().unwrap();
-        let png = image::open(export.join(l["label"].as_str().unwrap()))
-            .unwrap()
-            .to_luma8();
+        let label_path = export.join(l["label"].as_str().unwrap());
+        let png = label_png(&label_path);
+        // A palette PNG whose palette is ghlog's: tools show the colours, read the ids.
+        let reader = png::Decoder::new(std::io::BufReader::new(
+            std::fs::File::open(&label_path).unwrap(),
+        ))
+        .read_info()
+        .unwrap();
+        assert_eq!(reader.info().color_type, png::ColorType::Indexed);
+        assert_eq!(
+            reader.info().palette.as_deref(),
+            Some(&ghlog_infer::palette::png_palette()[..])
+        );
         assert_eq!(
             png.as_raw(),
             &topics["/camera/image_raw/pseudolabel"][&t].2,
@@ -356,6 +366,10 @@ fn foxglove_cameras_get_foxglove_labels_and_the_export_is_complete() {
         serde_json::json!(["plant", "artificial_object", "ground"])
     );
     assert_eq!(info["ignore_id"], 255);
+    assert_eq!(
+        info["colors"],
+        serde_json::json!([[0, 158, 115], [230, 159, 0], [0, 114, 178]])
+    );
     // --encoding overrides the family.
     let out2 = dir.path().join("ros2.mcap");
     ok(&ghlog(&[
@@ -862,4 +876,66 @@ fn a_resume_with_another_frame_selection_is_refused() {
         "{report}"
     );
     assert_eq!(report["unselected_frames"], 120);
+    // The summary says so, names every topic written and what the coverage is a share of.
+    let said = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        said.contains(&format!(
+            "{resumed} of them resumed from a killed run's output"
+        )),
+        "{said}"
+    );
+    assert!(
+        said.contains("120 camera frames outside the selection"),
+        "{said}"
+    );
+    assert!(
+        said.contains("the share of all pixels of these frames given a target class"),
+        "{said}"
+    );
+    let written = report["topics_written"].as_object().unwrap();
+    for topics in written.values() {
+        for t in topics.as_array().unwrap() {
+            assert!(said.contains(t.as_str().unwrap()), "{t} not in {said}");
+        }
+    }
+}
+
+/// `-v`: the settings before the run and the pixels per class after; without it neither.
+#[test]
+fn verbose_tells_the_settings_and_quiet_says_nothing() {
+    if !runtime_available() {
+        return;
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let (log, models, _) = setup(dir.path(), Family::Ros2, FrameEncoding::Jpeg, 3);
+    let run = |flag: &str, name: &str| -> String {
+        let o = ghlog(&[
+            "pseudolabel",
+            log.to_str().unwrap(),
+            "--models",
+            models.to_str().unwrap(),
+            "--keep-sources",
+            "-o",
+            dir.path().join(name).to_str().unwrap(),
+            flag,
+        ]);
+        ok(&o);
+        String::from_utf8_lossy(&o.stderr).into_owned()
+    };
+    let said = run("-v", "v.mcap");
+    for needle in [
+        "models config",
+        "fusion unanimity",
+        "pixels plant:",
+        "pixels unlabelled:",
+        "/camera/image_raw/source/forest/color",
+    ] {
+        assert!(said.contains(needle), "`{needle}` not in {said}");
+    }
+    let plain = run("-q", "q.mcap");
+    assert!(plain.contains("labelled 3 frames"), "{plain}");
+    assert!(
+        !plain.contains("models config") && !plain.contains("pixels plant"),
+        "{plain}"
+    );
 }

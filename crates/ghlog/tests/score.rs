@@ -150,6 +150,45 @@ fn hand_made_frames_give_hand_computed_figures_and_a_table() {
     assert!(!dir.path().join("plot.png.tmp").exists());
 }
 
+/// `--per-frame`: each frame's figures in the shape of the whole prediction's (IoU as
+/// fractions keyed by class name, the same keys), and a single frame's equal the whole.
+#[test]
+fn per_frame_figures_have_the_shape_of_the_whole() {
+    let dir = tempfile::tempdir().unwrap();
+    let (gt, pred) = (dir.path().join("gt"), dir.path().join("pred"));
+    write_label(&gt, 10, 4, 1, |x, _| [0, 0, 1, 2][x as usize]);
+    write_label(&pred, 10, 4, 1, |x, _| [0, 1, 1, 255][x as usize]);
+    write_label(&gt, 20, 4, 1, |_, _| 0);
+    write_label(&pred, 20, 4, 1, |_, _| 0);
+    let p = format!("a={}", pred.display());
+    let v = json_of(&ghlog(&[
+        "score",
+        "--gt",
+        gt.to_str().unwrap(),
+        "--pred",
+        &p,
+        "--json",
+        "--per-frame",
+    ]));
+    let x = &v["predictions"][0];
+    let frames = x["per_frame"].as_array().unwrap();
+    assert_eq!(frames.len(), 2);
+    let f = &frames[0];
+    assert_eq!(f["log_time_ns"], 10);
+    assert_eq!(f["iou"]["plant"], 0.5);
+    assert_eq!(f["iou"]["artificial_object"], 0.5);
+    assert_eq!(f["coverage"], 0.75);
+    assert_eq!(frames[1]["iou"]["plant"], 1.0);
+    assert_eq!(frames[1]["counts"]["scored_pixels"], 4);
+    for key in ["iou", "miou", "pixel_accuracy", "coverage", "labelled"] {
+        assert!(f.get(key).is_some(), "per-frame `{key}` missing: {f}");
+    }
+    let keys =
+        |o: &serde_json::Value| -> Vec<String> { o.as_object().unwrap().keys().cloned().collect() };
+    assert_eq!(keys(&f["iou"]), keys(&x["iou"]));
+    assert_eq!(keys(&f["labelled"]), keys(&x["labelled"]));
+}
+
 #[test]
 fn unmatched_frames_are_listed_and_sizes_resized_or_refused() {
     let dir = tempfile::tempdir().unwrap();

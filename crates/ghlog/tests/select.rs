@@ -119,9 +119,9 @@ fn the_most_doubtful_frames_are_chosen_and_written_as_the_log_holds_them() {
         assert!((l["score"].as_f64().unwrap() - d).abs() < 1e-9, "{l}");
         // The label PNG is the log's pseudo-label, the image its camera frame.
         let t = l["log_time_ns"].as_u64().unwrap();
-        let label = image::open(out.join(l["label"].as_str().unwrap())).unwrap();
+        let label = common::label_png(&out.join(l["label"].as_str().unwrap()));
         assert_eq!(
-            label.to_luma8().into_raw(),
+            label.into_raw(),
             topics[&format!("{CAM}/pseudolabel")][&t].2
         );
         let img = image::open(out.join(l["image"].as_str().unwrap())).unwrap();

@@ -73,7 +73,7 @@ fn add_noise(ds: &Path) {
         .collect();
     files.sort();
     for f in files {
-        let mut img = image::open(&f).unwrap().to_luma8();
+        let mut img = common::label_png(&f);
         let (w, h) = img.dimensions();
         for by in (0..h).step_by(8) {
             for bx in (0..w).step_by(8) {
@@ -151,9 +151,30 @@ fn training_on_noisy_pseudo_labels_beats_them_and_segment_runs_the_model() {
     let rounds = report["rounds"].as_array().unwrap();
     assert_eq!(rounds.len(), 6);
     assert_eq!(report["history"].as_array().unwrap().len(), 18);
+    // Rounds and epochs are numbered from 1 alike in train.json, the folders and the console.
+    let numbers: Vec<u64> = rounds
+        .iter()
+        .map(|r| r["round"].as_u64().unwrap())
+        .collect();
+    assert_eq!(numbers, [1, 2, 3, 4, 5, 6]);
+    let first = &report["history"][0];
+    assert_eq!(
+        (first["round"].as_u64(), first["epoch"].as_u64()),
+        (Some(1), Some(1))
+    );
+    for n in 1..=6 {
+        assert!(
+            out.join(format!("val/round-{n:02}")).is_dir(),
+            "val/round-{n:02}"
+        );
+    }
+    assert!(!out.join("val/round-00").exists());
+    let console = String::from_utf8_lossy(&trained.stderr);
+    assert!(console.contains("round 1/6 epoch 1/3"), "{console}");
+    assert!(console.contains("round 6: validation mIoU"), "{console}");
     let vals: Vec<f64> = rounds
         .iter()
-        .map(|r| r["val_miou"].as_f64().unwrap())
+        .map(|r| r["val_miou"].as_f64().unwrap() * 100.0)
         .collect();
     let final_miou = *vals.last().unwrap();
     eprintln!(
@@ -174,7 +195,7 @@ fn training_on_noisy_pseudo_labels_beats_them_and_segment_runs_the_model() {
     assert!(losses[losses.len() - 1] < 0.5 * losses[0], "{losses:?}");
     // The label update ran before round 5 and its labels are on disk.
     assert_eq!(
-        std::fs::read_dir(out.join("labels/round-04"))
+        std::fs::read_dir(out.join("labels/round-05"))
             .unwrap()
             .count(),
         24
@@ -476,7 +497,7 @@ fn both_engines_train_the_same_run_for_the_same_seed() {
         );
         eprintln!("coverage {ct:.4} / {cb:.4}, val mIoU {mt:.2} / {mb:.2}");
         assert!((ct - cb).abs() < 0.02, "coverage {ct} vs {cb}");
-        assert!((mt - mb).abs() < 3.0, "val mIoU {mt} vs {mb}");
+        assert!((mt - mb).abs() < 0.03, "val mIoU {mt} vs {mb}");
     }
 }
 
@@ -598,9 +619,9 @@ fn hand_labels_replace_pseudo_labels_and_survive_the_label_updates() {
     let o = ghlog(&args.iter().map(String::as_str).collect::<Vec<_>>());
     let log = String::from_utf8_lossy(&o.stderr);
     assert!(log.contains("2 of them with hand labels"), "{log}");
-    // After the update before round 1, the hand-labelled frames carry exactly their hand
+    // After the update before round 2, the hand-labelled frames carry exactly their hand
     // labels (at the input size).
-    let round = out.join("labels/round-01");
+    let round = out.join("labels/round-02");
     let mut kept = 0;
     for f in std::fs::read_dir(&round).unwrap().flatten() {
         let name = f.file_name().to_string_lossy().into_owned();
@@ -610,7 +631,7 @@ fn hand_labels_replace_pseudo_labels_and_survive_the_label_updates() {
             .next()
             .unwrap()
             .to_string();
-        let updated = image::open(f.path()).unwrap().to_luma8();
+        let updated = common::label_png(&f.path());
         if let Some(h) = times[..2].iter().find(|h| h.trim_end_matches(".png") == t) {
             let h = image::open(hand.join(h)).unwrap().to_luma8();
             let want = ghlog_infer::process::resize_nearest(

@@ -69,7 +69,7 @@ impl Steps for InProcess {
                 .iter()
                 .filter(|r| r.val_miou.is_some())
                 .map(|r| RoundValidation {
-                    round: r.round + 1,
+                    round: r.round,
                     miou: r.val_miou,
                     iou: r.val_iou.clone(),
                 })

@@ -157,6 +157,100 @@ pub fn run_settings(settings: &PseudolabelSettings, json: bool) -> Result<Outcom
     execute(settings, json).map(|(o, _)| o)
 }
 
+/// What a run did, on stderr (also with `--quiet`, which silences only the progress): frames,
+/// time, the topics written per camera, what the coverage is a share of, frames resumed; with
+/// `--verbose` the pixel counts.
+fn print_summary(report: &ghlog_pseudolabel::job::PseudolabelReport) {
+    let frames: u64 = report.frames.values().sum();
+    errln!(
+        "labelled {frames} frames into `{}` in {:.2} s ({:.1} frames/s; models {:.2} s)",
+        report.output.display(),
+        report.elapsed_s,
+        frames as f64 / report.elapsed_s.max(1e-9),
+        report.inference_s,
+    );
+    if report.resumed_frames > 0 {
+        errln!(
+            "  {} of them resumed from a killed run's output (not run through the models again), {} inferred",
+            report.resumed_frames,
+            report.inferred_frames
+        );
+    }
+    if report.unselected_frames > 0 {
+        errln!(
+            "  {} camera frames outside the selection copied without labels",
+            report.unselected_frames
+        );
+    }
+    errln!(
+        "  coverage {:.1}%: the share of all pixels of these frames given a target class (`ghlog score`'s coverage is the same share of the hand-labelled pixels only)",
+        report.coverage * 100.0
+    );
+    for (topic, n) in &report.frames {
+        let written = report
+            .topics_written
+            .get(topic)
+            .map(|t| t.join(", "))
+            .unwrap_or_default();
+        errln!("  {topic}: {n} frames -> {written}");
+    }
+    if crate::progress::verbose() {
+        let total: u64 = report.pixel_counts_by_class.values().sum();
+        for (class, n) in &report.pixel_counts_by_class {
+            errln!(
+                "  pixels {class}: {n} ({:.1}%)",
+                100.0 * *n as f64 / total.max(1) as f64
+            );
+        }
+    }
+}
+
+/// `--verbose`: what the run is about to do.
+fn print_settings(settings: &PseudolabelSettings) {
+    errln!(
+        "{} `{}` -> `{}`",
+        if settings.label_name == "segmentation" {
+            "segment"
+        } else {
+            "pseudolabel"
+        },
+        settings.input.display(),
+        settings.output.display()
+    );
+    if settings.config.is_none() {
+        errln!("  models config `{}`", settings.models.display());
+    }
+    if let Some(c) = &settings.config {
+        for s in &c.sources {
+            errln!("  model `{}`", s.model.display());
+        }
+    }
+    errln!(
+        "  fusion {}, confidence thresholds {}, device {}, ONNX Runtime threads {}, batch {}",
+        serde_json::to_value(settings.fusion)
+            .ok()
+            .and_then(|v| v.as_str().map(str::to_string))
+            .unwrap_or_default(),
+        settings.min_confidence.to_json(),
+        format!("{:?}", settings.device).to_lowercase(),
+        if settings.threads == 0 {
+            "one per core".to_string()
+        } else {
+            settings.threads.to_string()
+        },
+        settings.batch
+    );
+    errln!(
+        "  topics {}, selection {}",
+        if settings.topics.is_empty() {
+            "every camera".to_string()
+        } else {
+            settings.topics.join(" ")
+        },
+        serde_json::to_string(&settings.selection).unwrap_or_default()
+    );
+}
+
 /// [`run_settings`], also giving the report.
 pub fn execute(
     settings: &PseudolabelSettings,
@@ -168,6 +262,9 @@ pub fn execute(
     } else {
         "pseudolabel"
     };
+    if crate::progress::verbose() {
+        print_settings(settings);
+    }
     let meter = crate::progress::Meter::start(what, progress.clone());
     let result = run_job(settings, &progress);
     meter.finish();
@@ -175,22 +272,7 @@ pub fn execute(
     if json {
         outln!("{}", serde_json::to_string_pretty(&report)?);
     }
-    let frames: u64 = report.frames.values().sum();
-    errln!(
-        "labelled {frames} frames into `{}` in {:.2} s ({:.1} frames/s; models {:.2} s), coverage {:.1}%",
-        report.output.display(),
-        report.elapsed_s,
-        frames as f64 / report.elapsed_s.max(1e-9),
-        report.inference_s,
-        report.coverage * 100.0
-    );
-    for (topic, n) in &report.frames {
-        errln!(
-            "  {topic}: {n} frames -> {}/{}",
-            ghlog_pseudolabel::job::label_base(topic),
-            settings.label_name
-        );
-    }
+    print_summary(&report);
     let mut warned = false;
     for s in report.skipped.iter().take(20) {
         errln!(

@@ -93,8 +93,9 @@ fn options(args: &TrainArgs) -> Result<TrainOptions, Hinted> {
     })
 }
 
+/// A fraction as a percentage with one decimal (`-` when there is none).
 fn pct(v: Option<f64>) -> String {
-    v.map_or_else(|| "-".into(), |x| format!("{x:.1}"))
+    v.map_or_else(|| "-".into(), |x| format!("{:.1}%", 100.0 * x))
 }
 
 fn burn_device(s: &str) -> Result<TrainDevice, Hinted> {
@@ -271,7 +272,7 @@ pub fn execute(args: TrainArgs) -> Result<(Outcome, TrainReport), Hinted> {
             before,
         } => errln!(
             "round {}: pseudo-labels updated, coverage {:.1}% -> {:.1}%",
-            round + 1,
+            round,
             before * 100.0,
             coverage * 100.0
         ),
@@ -284,42 +285,59 @@ pub fn execute(args: TrainArgs) -> Result<(Outcome, TrainReport), Hinted> {
             seconds,
             loss,
         } => {
-            // At most every 10 s, and never for the last step (the epoch line follows).
-            if *step < *steps && last_step.elapsed() >= STEP_EVERY && !crate::progress::quiet() {
+            // At most every 10 s (every step with --verbose), and never for the last step (the
+            // epoch line follows).
+            let due = crate::progress::verbose() || last_step.elapsed() >= STEP_EVERY;
+            if *step < *steps && due && !crate::progress::quiet() {
                 last_step = Instant::now();
                 let rate = *images as f64 / seconds.max(1e-9);
                 let eta = seconds / *step as f64 * (*steps - *step) as f64;
                 errln!(
                     "round {}/{} epoch {}/{}: step {step}/{steps}, loss {loss:.4}, {rate:.2} images/s, epoch ends in {}",
-                    round + 1,
+                    round,
                     job.options.rounds,
-                    epoch + 1,
+                    epoch,
                     job.options.epochs,
                     duration(eta)
                 );
             }
         }
-        Progress::Epoch(e) => errln!(
-            "round {}/{} epoch {}/{}: loss {:.4}, {:.2} images/s ({:.0}% in forward/backward)",
-            e.round + 1,
-            job.options.rounds,
-            e.epoch + 1,
-            job.options.epochs,
-            e.loss,
-            e.images as f64 / e.seconds.max(1e-9),
-            100.0 * (e.forward_seconds + e.backward_seconds) / e.seconds.max(1e-9)
-        ),
+        Progress::Epoch(e) => {
+            errln!(
+                "round {}/{} epoch {}/{}: loss {:.4}, {:.2} images/s ({:.0}% in forward/backward)",
+                e.round,
+                job.options.rounds,
+                e.epoch,
+                job.options.epochs,
+                e.loss,
+                e.images as f64 / e.seconds.max(1e-9),
+                100.0 * (e.forward_seconds + e.backward_seconds) / e.seconds.max(1e-9)
+            );
+            if crate::progress::verbose() {
+                errln!(
+                    "  {:.2} s: forward {:.2}, loss {:.2}, backward {:.2}, optimizer {:.2}, waiting for batches {:.2}, checkpoint {:.2} (the loader made the batches in {:.2} s beside the step)",
+                    e.seconds,
+                    e.forward_seconds,
+                    e.loss_seconds,
+                    e.backward_seconds,
+                    e.step_seconds,
+                    e.data_seconds,
+                    e.checkpoint_seconds,
+                    e.loader_seconds
+                );
+            }
+        }
         Progress::Round(r) => {
             if r.val_miou.is_some() {
                 errln!(
-                    "round {}: validation mIoU {} (per class {})",
-                    r.round + 1,
+                    "round {}: validation mIoU {} ({})",
+                    r.round,
                     pct(r.val_miou),
                     r.val_iou
                         .iter()
-                        .map(|v| pct(*v))
+                        .map(|(c, v)| format!("{c} {}", pct(*v)))
                         .collect::<Vec<_>>()
-                        .join(" / ")
+                        .join(", ")
                 );
             }
         }

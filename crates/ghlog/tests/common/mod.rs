@@ -54,6 +54,14 @@ pub fn tool_python(venv: &str, module: &str) -> Option<PathBuf> {
     None
 }
 
+/// The class ids of a label PNG (grey or palette: the pixel values, not the colours), as a
+/// grey image.
+pub fn label_png(path: &Path) -> image::GrayImage {
+    let bytes = std::fs::read(path).unwrap();
+    let m = ghlog_score::labels::decode_label_png(&bytes, None, 255).unwrap();
+    image::GrayImage::from_raw(m.width, m.height, m.ids).unwrap()
+}
+
 /// A path as a string argument.
 pub fn s(p: &Path) -> String {
     p.to_str().unwrap().to_string()
