@@ -1,20 +1,25 @@
 #!/usr/bin/env bash
 # Builds every fuzz target of fuzz/ on the stable toolchain with libFuzzer's coverage
 # instrumentation (sanitizer-coverage; no address sanitizer, which needs nightly) and runs each
-# for a short, bounded time on a seed corpus of generated logs and label PNGs:
-#   bash scripts/fuzz-smoke.sh [SECONDS_PER_TARGET]      (default 15)
+# for a fixed number of inputs from a fixed seed (the same run every time, so CI does not fail
+# by chance) on a seed corpus of generated logs and label PNGs:
+#   bash scripts/fuzz-smoke.sh [SCALE]      (default 1: about 5-10 s a target on 2 cores)
 # A crash fails the script and leaves its input in fuzz/artifacts/<target>/ (docs/fuzzing.md).
 # CI runs it; longer hunts: cargo fuzz (docs/fuzzing.md).
 set -euo pipefail
 cd "$(dirname "$0")/.."
-secs=${1:-15}
+scale=${1:-1}
 targets=(decode_image read_mcap record_reader label_png)
-export RUSTFLAGS="--cfg fuzzing -Cpasses=sancov-module -Cllvm-args=-sanitizer-coverage-level=4 \
+# Inputs per target at scale 1 (the MCAP targets run about 2,500 inputs/s, the others 30-90k).
+declare -A runs=([decode_image]=400000 [read_mcap]=15000 [record_reader]=15000 [label_png]=200000)
+flags="--cfg fuzzing -Cpasses=sancov-module -Cllvm-args=-sanitizer-coverage-level=4 \
 -Cllvm-args=-sanitizer-coverage-inline-8bit-counters -Cllvm-args=-sanitizer-coverage-pc-table \
 -Cllvm-args=-sanitizer-coverage-trace-compares -Cdebug-assertions -Coverflow-checks"
-# Its own target directory: other flags than the workspace's builds.
-export CARGO_TARGET_DIR=target/fuzz
-cargo build --release --quiet --manifest-path fuzz/Cargo.toml --bins
+# Its own target directory: other flags than the workspace's builds. An explicit --target keeps
+# the flags off build scripts and proc macros (as cargo-fuzz does).
+host=$(rustc -vV | sed -n 's/^host: //p')
+RUSTFLAGS="$flags" CARGO_TARGET_DIR=target/fuzz \
+  cargo build --release --quiet --manifest-path fuzz/Cargo.toml --bins --target "$host"
 # Seeds: small valid logs of every family and encoding, and label PNGs (grey, palette, RGB).
 seeds=target/fuzz/seeds
 if [ ! -d "$seeds/logs" ]; then
@@ -32,8 +37,12 @@ for t in "${targets[@]}"; do
   esac
   corpus=target/fuzz/corpus/$t
   mkdir -p "$corpus" "fuzz/artifacts/$t"
-  echo "fuzz $t: ${secs}s"
-  target/fuzz/release/$t "$corpus" "$seed" -max_total_time="$secs" -rss_limit_mb=2048 \
+  n=$((runs[$t] * scale))
+  echo "fuzz $t: $n inputs"
+  # The MCAP limits of docs/fuzzing.md: a huge declared string length is a large *virtual*
+  # reservation in the mcap crate, not a crash.
+  "target/fuzz/$host/release/$t" "$corpus" "$seed" -runs="$n" -seed=1 -max_len=65536 \
+    -rss_limit_mb=6000 -malloc_limit_mb=4300 \
     -artifact_prefix="fuzz/artifacts/$t/" -print_final_stats=1 2>"target/fuzz/$t.log" \
     || { tail -40 "target/fuzz/$t.log" >&2; echo "fuzz $t found a crash: fuzz/artifacts/$t/" >&2; exit 1; }
   grep -E "^stat::number_of_executed_units" "target/fuzz/$t.log" | sed "s/^/  /"
