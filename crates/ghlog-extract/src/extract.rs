@@ -8,7 +8,7 @@ use std::sync::{mpsc, Arc};
 use std::time::{Duration, Instant};
 
 use ghlog_mcap::frame::{decode_compressed, decode_raw, sniff_compressed, CompressedFormat};
-use ghlog_mcap::image_msg::{classify, decode_image, ImagePayload, ImageSchema};
+use ghlog_mcap::image_msg::{channel_schema, decode_image, ImagePayload, ImageSchema};
 use ghlog_mcap::read::{LogMessage, LogSet, ReadEvent, ReadFilter};
 use ghlog_mcap::{DecodeError, ReadError};
 use image::DynamicImage;
@@ -291,11 +291,6 @@ fn convert(job: &Job, format: OutputFormat, quality: u8) -> Result<Converted<'_>
         encoding: msg.source_encoding().to_string(),
         frame_id: msg.frame_id.into_owned(),
     })
-}
-
-fn channel_schema(c: &mcap::Channel<'_>) -> Option<ImageSchema> {
-    let s = c.schema.as_ref()?;
-    classify(&c.message_encoding, &s.name, &s.encoding)
 }
 
 fn describe(c: &mcap::Channel<'_>) -> String {

@@ -5,7 +5,7 @@ use std::path::PathBuf;
 use std::sync::Arc;
 
 use ghlog_mcap::frame::compressed_dimensions;
-use ghlog_mcap::image_msg::{classify, decode_image, Family, ImageKind, ImagePayload, ImageSchema};
+use ghlog_mcap::image_msg::{channel_schema, decode_image, Family, ImageKind, ImagePayload};
 use ghlog_mcap::read::{LogSet, ReadEvent, ReadFilter};
 use ghlog_mcap::time::rfc3339;
 use ghlog_mcap::ReadError;
@@ -105,11 +105,6 @@ fn key_of(c: &mcap::Channel<'_>) -> Key {
     (c.topic.clone(), c.message_encoding.clone(), name, enc)
 }
 
-fn image_schema_of(c: &mcap::Channel<'_>) -> Option<ImageSchema> {
-    let s = c.schema.as_ref()?;
-    classify(&c.message_encoding, &s.name, &s.encoding)
-}
-
 /// Describes the logs. Counts and time range come from the summaries when every file has one;
 /// otherwise the files are scanned. Image topics are described by their first message.
 pub fn inspect(inputs: &[PathBuf]) -> Result<LogInfo, ReadError> {
@@ -178,7 +173,7 @@ pub fn inspect(inputs: &[PathBuf]) -> Result<LogInfo, ReadError> {
     // First frame of each image topic.
     let image_topics: Vec<String> = examples
         .iter()
-        .filter(|(_, c)| image_schema_of(c).is_some())
+        .filter(|(_, c)| channel_schema(c).is_some())
         .map(|(k, _)| k.0.clone())
         .collect();
     let mut firsts: HashMap<Key, ImageTopicInfo> = HashMap::new();
@@ -186,7 +181,7 @@ pub fn inspect(inputs: &[PathBuf]) -> Result<LogInfo, ReadError> {
         let wanted = image_topics.clone();
         let filter = ReadFilter {
             channels: Some(Arc::new(move |c: &mcap::Channel<'_>| {
-                wanted.contains(&c.topic) && image_schema_of(c).is_some()
+                wanted.contains(&c.topic) && channel_schema(c).is_some()
             })),
             ..ReadFilter::default()
         };
@@ -201,7 +196,7 @@ pub fn inspect(inputs: &[PathBuf]) -> Result<LogInfo, ReadError> {
             if firsts.contains_key(&k) {
                 continue;
             }
-            let Some(schema) = image_schema_of(&m.channel) else {
+            let Some(schema) = channel_schema(&m.channel) else {
                 continue;
             };
             let mut info = ImageTopicInfo {
@@ -258,7 +253,7 @@ pub fn inspect(inputs: &[PathBuf]) -> Result<LogInfo, ReadError> {
             let image = firsts.remove(&k).or_else(|| {
                 examples
                     .get(&k)
-                    .and_then(|c| image_schema_of(c))
+                    .and_then(|c| channel_schema(c))
                     .map(|s| ImageTopicInfo {
                         family: s.family,
                         kind: s.kind,

@@ -56,6 +56,13 @@ pub struct ImageSchema {
     pub kind: ImageKind,
 }
 
+/// The image schema of a channel ([`classify`] of its message encoding and schema), `None`
+/// for a channel without a schema or of another kind.
+pub fn channel_schema(c: &mcap::Channel<'_>) -> Option<ImageSchema> {
+    let s = c.schema.as_ref()?;
+    classify(&c.message_encoding, &s.name, &s.encoding)
+}
+
 /// Recognises an image channel from its message encoding and its schema's name and encoding.
 /// Returns `None` for anything else (the caller reports it as not an image topic).
 pub fn classify(
@@ -238,6 +245,53 @@ macro_rules! ros_fields {
 }
 ros_fields!(CdrReader);
 ros_fields!(Ros1Reader);
+
+/// The field writes the ROS 1 and ROS 2 serializations share, as [`RosFields`] reads them.
+trait RosFieldWriter {
+    fn u8(&mut self, v: u8);
+    fn u32(&mut self, v: u32);
+    fn string(&mut self, s: &str);
+    fn bytes(&mut self, b: &[u8]);
+}
+
+macro_rules! ros_field_writer {
+    ($writer:ident) => {
+        impl RosFieldWriter for $writer {
+            fn u8(&mut self, v: u8) {
+                $writer::u8(self, v)
+            }
+            fn u32(&mut self, v: u32) {
+                $writer::u32(self, v)
+            }
+            fn string(&mut self, s: &str) {
+                $writer::string(self, s)
+            }
+            fn bytes(&mut self, b: &[u8]) {
+                $writer::bytes(self, b)
+            }
+        }
+    };
+}
+ros_field_writer!(CdrWriter);
+ros_field_writer!(Ros1Writer);
+
+/// The image after the header, as [`ros_image`] reads it.
+fn write_ros_payload(w: &mut impl RosFieldWriter, payload: &ImagePayload<'_>) {
+    match payload {
+        ImagePayload::Raw(raw) => {
+            w.u32(raw.height);
+            w.u32(raw.width);
+            w.string(&raw.encoding);
+            w.u8(u8::from(raw.is_bigendian));
+            w.u32(raw.step);
+            w.bytes(&raw.data);
+        }
+        ImagePayload::Compressed { format, data } => {
+            w.string(format);
+            w.bytes(data);
+        }
+    }
+}
 
 /// The image after the header (`height` .. `data`, or `format`, `data`), and the message.
 fn ros_image<'a>(
@@ -518,20 +572,7 @@ pub fn encode_image(family: Family, msg: &ImageMessage<'_>) -> Vec<u8> {
             w.i32(msg.stamp.sec as i32);
             w.u32(msg.stamp.nsec);
             w.string(&msg.frame_id);
-            match &msg.payload {
-                ImagePayload::Raw(raw) => {
-                    w.u32(raw.height);
-                    w.u32(raw.width);
-                    w.string(&raw.encoding);
-                    w.u8(u8::from(raw.is_bigendian));
-                    w.u32(raw.step);
-                    w.bytes(&raw.data);
-                }
-                ImagePayload::Compressed { format, data } => {
-                    w.string(format);
-                    w.bytes(data);
-                }
-            }
+            write_ros_payload(&mut w, &msg.payload);
             w.finish()
         }
         Family::Ros1 => {
@@ -540,20 +581,7 @@ pub fn encode_image(family: Family, msg: &ImageMessage<'_>) -> Vec<u8> {
             w.u32(msg.stamp.sec as u32);
             w.u32(msg.stamp.nsec);
             w.string(&msg.frame_id);
-            match &msg.payload {
-                ImagePayload::Raw(raw) => {
-                    w.u32(raw.height);
-                    w.u32(raw.width);
-                    w.string(&raw.encoding);
-                    w.u8(u8::from(raw.is_bigendian));
-                    w.u32(raw.step);
-                    w.bytes(&raw.data);
-                }
-                ImagePayload::Compressed { format, data } => {
-                    w.string(format);
-                    w.bytes(data);
-                }
-            }
+            write_ros_payload(&mut w, &msg.payload);
             w.finish()
         }
         Family::FoxgloveProtobuf => {

@@ -411,6 +411,16 @@ pub struct ReadFilter {
 }
 
 impl ReadFilter {
+    /// Every image channel ([`crate::image_msg::channel_schema`]), at every time.
+    pub fn images() -> Self {
+        Self {
+            channels: Some(Arc::new(|c: &Channel<'_>| {
+                crate::image_msg::channel_schema(c).is_some()
+            })),
+            ..Self::default()
+        }
+    }
+
     fn wants_time(&self, t: u64) -> bool {
         self.start_ns.is_none_or(|s| t >= s) && self.end_ns.is_none_or(|e| t <= e)
     }
@@ -461,6 +471,29 @@ pub enum ReadEvent {
         /// What is wrong.
         reason: String,
     },
+}
+
+/// The image messages of a read, each with its image schema (messages of other channels are
+/// passed over); the warnings of the other events (a file cut short, a damaged index) are
+/// added to `warnings`.
+pub fn image_messages<'w, I, E>(
+    events: I,
+    warnings: &'w mut Vec<String>,
+) -> impl Iterator<Item = Result<(LogMessage, crate::image_msg::ImageSchema), E>> + 'w
+where
+    I: IntoIterator<Item = Result<ReadEvent, E>>,
+    I::IntoIter: 'w,
+{
+    events.into_iter().filter_map(move |ev| match ev {
+        Err(e) => Some(Err(e)),
+        Ok(ReadEvent::Message(m)) => {
+            crate::image_msg::channel_schema(&m.channel).map(|s| Ok((m, s)))
+        }
+        Ok(other) => {
+            warnings.extend(other.warning());
+            None
+        }
+    })
 }
 
 impl ReadEvent {

@@ -10,7 +10,7 @@ use std::time::{Duration, Instant};
 use ghlog_infer::config::ModelsConfig;
 use ghlog_infer::runtime::{init_runtime, SourceModel};
 use ghlog_mcap::digest::sha256_file;
-use ghlog_mcap::image_msg::{classify, Family};
+use ghlog_mcap::image_msg::{channel_schema, Family};
 use ghlog_mcap::progress::Progress;
 use ghlog_mcap::write::{LogWriter, RecordReader};
 use ghlog_mcap::ReadError;
@@ -142,11 +142,7 @@ pub fn run_with_progress(
                 .summary_channels()
                 .into_iter()
                 .filter(|(_, c)| {
-                    let image = c
-                        .schema
-                        .as_ref()
-                        .and_then(|s| classify(&c.message_encoding, &s.name, &s.encoding))
-                        .is_some();
+                    let image = channel_schema(c).is_some();
                     let selected = if globs.is_empty() {
                         !ghlog_mcap::write::is_label_topic(&c.topic)
                     } else {

@@ -7,11 +7,10 @@
 
 use std::collections::{BTreeMap, HashMap};
 use std::path::{Path, PathBuf};
-use std::sync::Arc;
 
 use ghlog_mcap::frame::decode_payload;
-use ghlog_mcap::image_msg::{classify, decode_image, ImageSchema};
-use ghlog_mcap::read::{LogFile, LogSet, ReadEvent, ReadFilter};
+use ghlog_mcap::image_msg::{decode_image, ImageSchema};
+use ghlog_mcap::read::{image_messages, LogFile, LogSet, ReadFilter};
 use ghlog_mcap::write::{is_label_topic, label_base};
 
 use crate::error::ReviewError;
@@ -95,15 +94,7 @@ pub fn read_frames(
     each: &mut dyn FnMut(LabelledFrame) -> Result<(), ReviewError>,
 ) -> Result<Vec<String>, ReviewError> {
     let set = LogSet::open(&[path.to_path_buf()])?;
-    let filter = ReadFilter {
-        channels: Some(Arc::new(|c: &mcap::Channel<'_>| {
-            c.schema
-                .as_ref()
-                .and_then(|s| classify(&c.message_encoding, &s.name, &s.encoding))
-                .is_some()
-        })),
-        ..ReadFilter::default()
-    };
+    let filter = ReadFilter::images();
     let label_sfx = format!("/{label}");
     let conf_sfx = format!("/{label}/confidence");
     let mut warnings = Vec::new();
@@ -160,23 +151,9 @@ pub fn read_frames(
             camera: image,
         })
     };
-    for ev in set.read(&filter)? {
-        let m = match ev? {
-            ReadEvent::Message(m) => m,
-            other => {
-                warnings.extend(other.warning());
-                continue;
-            }
-        };
+    for item in image_messages(set.read(&filter)?, &mut warnings) {
+        let (m, schema) = item?;
         let topic = m.channel.topic.as_str();
-        let Some(schema) = m
-            .channel
-            .schema
-            .as_ref()
-            .and_then(|s| classify(&m.channel.message_encoding, &s.name, &s.encoding))
-        else {
-            continue;
-        };
         enum Part {
             Label,
             Confidence,

@@ -5,7 +5,7 @@ use std::collections::{BTreeMap, BTreeSet};
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
-use ghlog_mcap::image_msg::{classify, decode_image};
+use ghlog_mcap::image_msg::decode_image;
 use ghlog_mcap::read::{LogSet, ReadEvent, ReadFilter};
 use rayon::prelude::*;
 use serde::Serialize;
@@ -320,12 +320,7 @@ fn load_pred(src: &FrameSource, ignored: &mut Vec<PathBuf>) -> Result<PredFrames
                 let ReadEvent::Message(m) = ev.map_err(|e| source_err(src, e))? else {
                     continue;
                 };
-                let s = m
-                    .channel
-                    .schema
-                    .as_ref()
-                    .and_then(|s| classify(&m.channel.message_encoding, &s.name, &s.encoding));
-                let Some(s) = s else {
+                let Some(s) = ghlog_mcap::image_msg::channel_schema(&m.channel) else {
                     return Err(ScoreError::Source {
                         what: src.describe(),
                         source: "the topic does not carry image messages".into(),

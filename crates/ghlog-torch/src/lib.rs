@@ -184,13 +184,7 @@ impl Engine for TorchEngine {
             self.adam.step(self.net.parameters());
             self.sync();
             let t4 = Instant::now();
-            StepFigures {
-                loss: value,
-                forward: t1 - t0,
-                loss_time: t2 - t1,
-                backward: t3 - t2,
-                step: t4 - t3,
-            }
+            StepFigures::timed(value, [t0, t1, t2, t3, t4])
         })
     }
 

@@ -55,36 +55,37 @@ pub(crate) fn rel(out: &Path, p: &Path) -> String {
     p.strip_prefix(out).unwrap_or(p).display().to_string()
 }
 
-pub(crate) fn tmp_of(path: &Path) -> PathBuf {
-    let name = path
-        .file_name()
-        .map(|n| n.to_string_lossy().to_string())
-        .unwrap_or_default();
-    path.with_file_name(format!(".{name}.tmp"))
+/// Writes `path` through ghlog's temporary-file guard (`ghlog_mcap::output::TempFile`) for a
+/// writer that takes a path (burn's recorders): `write` fills the temporary name, which is
+/// then published; a failure leaves nothing.
+fn save_through_temp(
+    path: &Path,
+    write: impl FnOnce(&Path) -> Result<(), String>,
+) -> Result<(), TrainError> {
+    let tmp = ghlog_mcap::output::TempFile::create(path, "").map_err(|e| ck_err(path, e))?;
+    write(tmp.path()).map_err(|e| ck_err(path, e))?;
+    tmp.publish(true).map_err(|e| ck_err(path, e))?;
+    Ok(())
 }
 
 pub(crate) fn save_record(model: &EspNetV2, path: &Path) -> Result<(), TrainError> {
-    let tmp = tmp_of(path);
     // Batch norm's running statistics hold their latest update pending per thread; `valid()`
     // folds it in (as the next training step would), so the record has the current values.
     let _ = model.valid();
-    model
-        .clone()
-        .into_record()
-        .save(&tmp)
-        .map_err(|e| ck_err(path, format!("{e:?}")))?;
-    fs_err::rename(&tmp, path).map_err(|e| ck_err(path, e))
+    save_through_temp(path, |tmp| {
+        model
+            .clone()
+            .into_record()
+            .save(tmp)
+            .map_err(|e| format!("{e:?}"))
+    })
 }
 
 pub(crate) fn save_optim(
     optim: &burn::optim::ModuleOptimizer,
     path: &Path,
 ) -> Result<(), TrainError> {
-    let tmp = tmp_of(path);
-    optim
-        .save(&tmp)
-        .map_err(|e| ck_err(path, format!("{e:?}")))?;
-    fs_err::rename(&tmp, path).map_err(|e| ck_err(path, e))
+    save_through_temp(path, |tmp| optim.save(tmp).map_err(|e| format!("{e:?}")))
 }
 
 pub(crate) fn load_labels(

@@ -5,13 +5,12 @@
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
-use std::sync::Arc;
 
 use ghlog_infer::config::InputSpec;
 use ghlog_infer::process::preprocess;
 use ghlog_mcap::frame::{decode_compressed, decode_payload};
-use ghlog_mcap::image_msg::{classify, decode_image, ImageSchema};
-use ghlog_mcap::read::{LogFile, LogSet, ReadEvent, ReadFilter};
+use ghlog_mcap::image_msg::{decode_image, ImageSchema};
+use ghlog_mcap::read::{image_messages, LogFile, LogSet, ReadFilter};
 use ghlog_mcap::select::{FrameSelection, Selector, Verdict};
 use ghlog_mcap::write::{label_base, topic_slug};
 
@@ -325,15 +324,7 @@ fn load_mcap(path: &Path, selection: &FrameSelection) -> Result<Dataset, DataErr
     // options takes from the label topic.
     let mut selector = Selector::new(resolved);
     let mut warnings = Vec::new();
-    let filter = ReadFilter {
-        channels: Some(Arc::new(|c: &mcap::Channel<'_>| {
-            c.schema
-                .as_ref()
-                .and_then(|s| classify(&c.message_encoding, &s.name, &s.encoding))
-                .is_some()
-        })),
-        ..ReadFilter::default()
-    };
+    let filter = ReadFilter::images();
     // Camera messages by (label base, log time); label messages by (their base, log time).
     // A pair is decoded as soon as both halves are read (a label is written right after its
     // frame's camera message, at the same log time), and camera messages older than a base's
@@ -344,23 +335,10 @@ fn load_mcap(path: &Path, selection: &FrameSelection) -> Result<Dataset, DataErr
     let mut camera_of_base: BTreeMap<String, String> = BTreeMap::new();
     let mut any_label = false;
     let mut samples = Vec::new();
-    for ev in set.read(&filter).map_err(|e| data_err(path, e))? {
-        let m = match ev.map_err(|e| data_err(path, e))? {
-            ReadEvent::Message(m) => m,
-            other => {
-                warnings.extend(other.warning());
-                continue;
-            }
-        };
+    let events = set.read(&filter).map_err(|e| data_err(path, e))?;
+    for item in image_messages(events, &mut warnings) {
+        let (m, schema) = item.map_err(|e| data_err(path, e))?;
         let topic = m.channel.topic.clone();
-        let Some(schema) = m
-            .channel
-            .schema
-            .as_ref()
-            .and_then(|s| classify(&m.channel.message_encoding, &s.name, &s.encoding))
-        else {
-            continue;
-        };
         let bad = |reason: String| DataError {
             path: path.to_path_buf(),
             at: Some(m.log_time),

@@ -7,7 +7,7 @@
 //! tolerance.
 
 use std::path::Path;
-use std::time::Duration;
+use std::time::{Duration, Instant};
 
 use crate::error::TrainError;
 use crate::espnetv2::{self, EspNetV2};
@@ -43,6 +43,20 @@ pub struct StepFigures {
     pub backward: Duration,
     /// Time in the optimizer step.
     pub step: Duration,
+}
+
+impl StepFigures {
+    /// The figures of a step whose parts began at `t[0]` (forward), `t[1]` (loss), `t[2]`
+    /// (backward), `t[3]` (optimizer) and ended at `t[4]`.
+    pub fn timed(loss: f32, t: [Instant; 5]) -> Self {
+        Self {
+            loss,
+            forward: t[1] - t[0],
+            loss_time: t[2] - t[1],
+            backward: t[3] - t[2],
+            step: t[4] - t[3],
+        }
+    }
 }
 
 /// What an engine is built from.

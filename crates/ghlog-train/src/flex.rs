@@ -65,13 +65,7 @@ impl Engine for FlexEngine {
         let t3 = Instant::now();
         self.model = self.optim.step(self.lr, self.model.clone(), grads);
         let t4 = Instant::now();
-        Ok(StepFigures {
-            loss: value,
-            forward: t1 - t0,
-            loss_time: t2 - t1,
-            backward: t3 - t2,
-            step: t4 - t3,
-        })
+        Ok(StepFigures::timed(value, [t0, t1, t2, t3, t4]))
     }
 
     fn eval(

@@ -7,7 +7,9 @@ use ghlog_pseudolabel::job::{run_with_progress as run_job, PseudolabelError, Pse
 
 use std::path::PathBuf;
 
-use crate::cli::{DeviceArg, EncodingArg, FusionArg, PseudolabelArgs, ReliabilityMetricArg};
+use crate::cli::{
+    DeviceArg, EncodingArg, FusionArg, PipelineArgs, PseudolabelArgs, ReliabilityMetricArg,
+};
 use crate::commands::fleet::{beside, run_shard, shard, stem, LogResult};
 use crate::{Hinted, Outcome};
 
@@ -45,12 +47,31 @@ pub fn family(e: EncodingArg) -> Family {
     }
 }
 
+/// `settings` with what the pipeline options decide (`--encoding`, `--batch`, `--threads`,
+/// `--ort-lib`, `--device`, `--overwrite`, `--resume`, the frame selection): the same for
+/// `pseudolabel` and `segment`.
+pub(crate) fn with_pipeline(
+    settings: PseudolabelSettings,
+    run: &PipelineArgs,
+) -> Result<PseudolabelSettings, Hinted> {
+    Ok(PseudolabelSettings {
+        encoding: run.encoding.map(family),
+        batch: run.batch as usize,
+        threads: run.threads,
+        ort_lib: run.ort_lib.clone(),
+        device: device(run.device)?,
+        overwrite: run.overwrite,
+        resume: run.resume,
+        selection: crate::commands::selection(&run.select)?,
+        ..settings
+    })
+}
+
 pub(crate) fn settings(
     args: &PseudolabelArgs,
     input: PathBuf,
     out: Option<PathBuf>,
 ) -> Result<PseudolabelSettings, Hinted> {
-    let device = device(args.run.device)?;
     let weighted = matches!(args.fusion, FusionArg::Weighted);
     if weighted != args.reliability.is_some() {
         return Err(Hinted::usage(anyhow::anyhow!(
@@ -67,10 +88,7 @@ pub(crate) fn settings(
         Some(o) => o,
         None => beside(&input, "pseudo"),
     };
-    Ok(PseudolabelSettings {
-        input,
-        output,
-        models: args.models.clone(),
+    let settings = PseudolabelSettings {
         topics: args.topics.clone(),
         fusion: fusion(args.fusion),
         reliability: args.reliability.clone(),
@@ -83,17 +101,9 @@ pub(crate) fn settings(
         keep_sources: args.keep_sources,
         maps: args.maps,
         export: args.export.clone(),
-        encoding: args.run.encoding.map(family),
-        batch: args.run.batch as usize,
-        threads: args.run.threads,
-        ort_lib: args.run.ort_lib.clone(),
-        device,
-        overwrite: args.run.overwrite,
-        config: None,
-        label_name: "pseudolabel".into(),
-        resume: args.run.resume,
-        selection: crate::commands::selection(&args.run.select)?,
-    })
+        ..PseudolabelSettings::new(input, output, args.models.clone())
+    };
+    with_pipeline(settings, &args.run)
 }
 
 pub fn run(args: PseudolabelArgs) -> Result<Outcome, Hinted> {

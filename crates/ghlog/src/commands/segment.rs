@@ -9,7 +9,7 @@ use crate::cli::SegmentArgs;
 use std::path::PathBuf;
 
 use crate::commands::fleet::{beside, run_shard, shard, stem, LogResult};
-use crate::commands::pseudolabel::{device, execute, family, hint};
+use crate::commands::pseudolabel::{execute, hint, with_pipeline};
 use crate::{Hinted, Outcome};
 
 pub fn run(args: SegmentArgs) -> Result<Outcome, Hinted> {
@@ -26,7 +26,6 @@ pub fn execute_args(
             "with `--manifest`, outputs go to each log's manifest directory: drop the log, `-o` and `--export`"
         )));
     }
-    let device = device(args.run.device)?;
     init_runtime(args.run.ort_lib.as_deref(), args.run.threads).map_err(|e| {
         Hinted::with_hint(
             e,
@@ -40,23 +39,24 @@ pub fn execute_args(
         ),
         other => other.into(),
     })?;
-    let selection = crate::commands::selection(&args.run.select)?;
-    let settings =
-        |input: PathBuf, output: PathBuf, overwrite: bool, resume: bool| PseudolabelSettings {
+    let base = with_pipeline(
+        PseudolabelSettings {
             topics: args.topics.clone(),
             maps: args.maps,
             export: args.export.clone(),
-            encoding: args.run.encoding.map(family),
-            batch: args.run.batch as usize,
-            threads: args.run.threads,
-            ort_lib: args.run.ort_lib.clone(),
-            device,
-            overwrite,
-            config: Some(config.clone()),
+            config: Some(config),
             label_name: "segmentation".into(),
+            ..PseudolabelSettings::new(PathBuf::new(), PathBuf::new(), args.model.clone())
+        },
+        &args.run,
+    )?;
+    let settings =
+        |input: PathBuf, output: PathBuf, overwrite: bool, resume: bool| PseudolabelSettings {
+            input,
+            output,
+            overwrite,
             resume,
-            selection,
-            ..PseudolabelSettings::new(input, output, args.model.clone())
+            ..base.clone()
         };
     if let Some(entries) = entries {
         // One model for every log: checked once, before any log is touched.
