@@ -26,6 +26,7 @@ use burn::prelude::*;
 mod checkpoint;
 pub mod data;
 pub mod engine;
+mod epoch;
 mod error;
 pub mod espnet;
 pub mod espnetv2;

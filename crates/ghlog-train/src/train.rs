@@ -19,22 +19,20 @@
 
 use std::collections::BTreeMap;
 use std::path::PathBuf;
-use std::time::{Duration, Instant};
+use std::time::Instant;
 
 use std::cell::RefCell;
-use std::sync::mpsc;
 
 use burn::prelude::*;
 use ghlog_infer::config::{InputSpec, ModelsConfig, SourceConfig};
 use serde::{Deserialize, Serialize};
 
-use crate::data::{self, Dataset, LabelGrid, IGNORE};
-use crate::engine::{Batch, MakeEngine, Start};
+use crate::data::{self, LabelGrid};
+use crate::engine::{MakeEngine, Start};
 use crate::espnetv2::{self, EspNetV2};
 use crate::flex::FlexEngine;
 use crate::fresh::Tensors;
 use crate::layers::Init;
-use crate::rng::stream;
 use crate::weights::{LoadReport, Weights};
 use crate::write_atomic;
 
@@ -42,6 +40,7 @@ pub use crate::error::TrainError;
 pub use crate::options::{TrainDevice, TrainJob, TrainOptions, UpdateStrategy};
 
 use crate::checkpoint::{load_labels, round_dir, save_png_atomic, write_json_atomic, Checkpoint};
+use crate::epoch::run_epoch;
 use crate::error::ck_err;
 use crate::relabel::{coverage, relabel};
 use crate::validation::{validate, validation};
@@ -256,44 +255,6 @@ pub fn train(
     )
 }
 
-/// Builds a batch: the augmented crops of `chunk` for epoch `e`, labels from `labels`.
-fn batch(
-    ds: &Dataset,
-    labels: &[LabelGrid],
-    opts: &TrainOptions,
-    e: usize,
-    chunk: &[usize],
-) -> Batch {
-    let spec = opts.input();
-    let (w, h) = (opts.width as usize, opts.height as usize);
-    let plane = w * h;
-    let n = chunk.len();
-    let mut x = vec![0.0f32; n * 3 * plane];
-    let mut y = vec![IGNORE; n * plane];
-    for (k, &i) in chunk.iter().enumerate() {
-        let mut rng = stream(opts.seed, &[2, e as u64, i as u64]);
-        data::augmented(
-            &ds.samples[i].image,
-            &labels[i],
-            &spec,
-            &opts.augment,
-            &mut rng,
-            &mut x[k * 3 * plane..(k + 1) * 3 * plane],
-            &mut y[k * plane..(k + 1) * plane],
-        );
-    }
-    Batch {
-        x,
-        labels: y,
-        n,
-        h,
-        w,
-    }
-}
-
-/// Batches prepared ahead of the step on a thread of their own.
-const BATCHES_AHEAD: usize = 2;
-
 /// [`train`] on the engine `make` builds.
 pub fn train_with(
     job: &TrainJob,
@@ -420,79 +381,10 @@ pub fn train_with(
                 before,
             });
         }
-        // One epoch: a shuffle of its own, an augmentation stream per (epoch, sample); the
-        // batches are made on a thread of their own while the engine steps.
+        // One epoch: its record, then the validation and the checkpoint.
         let started = Instant::now();
-        let mut order: Vec<usize> = (0..ds.samples.len()).collect();
-        stream(opts.seed, &[1, e as u64]).shuffle(&mut order);
-        let chunks: Vec<&[usize]> = order.chunks(opts.batch).collect();
-        let (mut loss_sum, mut steps, mut images) = (0.0f64, 0usize, 0usize);
-        let mut times = [Duration::ZERO; 6]; // waiting for data, forward, loss, backward, step, loader
-        let (ds_ref, labels_ref) = (&ds, &labels);
-        std::thread::scope(|scope| -> Result<(), TrainError> {
-            let (tx, rx) = mpsc::sync_channel::<(Batch, Duration)>(BATCHES_AHEAD);
-            let chunks_ref = &chunks;
-            scope.spawn(move || {
-                for chunk in chunks_ref {
-                    let t = Instant::now();
-                    let b = batch(ds_ref, labels_ref, opts, e, chunk);
-                    if tx.send((b, t.elapsed())).is_err() {
-                        return;
-                    }
-                }
-            });
-            for (k, _) in chunks.iter().enumerate() {
-                let t0 = Instant::now();
-                let Ok((b, made)) = rx.recv() else {
-                    return Err(TrainError::Loader);
-                };
-                times[0] += t0.elapsed();
-                times[5] += made;
-                let f = engine.step(&b, opts.loss_weighting)?;
-                for (acc, d) in
-                    times[1..5]
-                        .iter_mut()
-                        .zip([f.forward, f.loss_time, f.backward, f.step])
-                {
-                    *acc += d;
-                }
-                if !f.loss.is_finite() {
-                    return Err(TrainError::Diverged {
-                        value: f.loss,
-                        round,
-                        epoch,
-                    });
-                }
-                loss_sum += f64::from(f.loss);
-                steps += 1;
-                images += b.n;
-                progress(&Progress::Step {
-                    round: round + 1,
-                    epoch: epoch + 1,
-                    step: k + 1,
-                    steps: chunks.len(),
-                    images,
-                    seconds: started.elapsed().as_secs_f64(),
-                    loss: loss_sum / steps as f64,
-                });
-            }
-            Ok(())
-        })?;
+        let mut record = run_epoch(engine.as_mut(), &ds, &labels, opts, e, progress)?;
         let trained = Instant::now();
-        let mut record = EpochRecord {
-            round: round + 1,
-            epoch: epoch + 1,
-            loss: loss_sum / steps.max(1) as f64,
-            images,
-            seconds: 0.0,
-            forward_seconds: times[1].as_secs_f64(),
-            loss_seconds: times[2].as_secs_f64(),
-            backward_seconds: times[3].as_secs_f64(),
-            step_seconds: times[4].as_secs_f64(),
-            data_seconds: times[0].as_secs_f64(),
-            loader_seconds: times[5].as_secs_f64(),
-            checkpoint_seconds: 0.0,
-        };
         let round_record = if epoch + 1 == opts.epochs {
             let metrics = match &val {
                 Some(v) => Some(validate(
