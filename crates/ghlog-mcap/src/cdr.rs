@@ -22,21 +22,22 @@ impl<'a> CdrReader<'a> {
         // Byte 0 is 0; byte 1 selects the representation: 0 = CDR big endian, 1 = CDR little
         // endian. Parameter-list and XCDR2 representations are not produced by ROS 2 for these
         // plain structs, so they are refused instead of misread.
-        let little_endian = match (header[0], header[1]) {
-            (0, 0) => false,
-            (0, 1) => true,
+        let little_endian = match (header.first(), header.get(1)) {
+            (Some(0), Some(0)) => false,
+            (Some(0), Some(1)) => true,
             (a, b) => {
+                let (a, b) = (a.copied().unwrap_or(0), b.copied().unwrap_or(0));
                 return Err(DecodeError::Invalid {
                     field: "CDR encapsulation header",
                     offset: 0,
                     reason: format!(
                         "representation id 0x{a:02x}{b:02x} is not plain CDR (0x0000 or 0x0001)"
                     ),
-                })
+                });
             }
         };
         Ok(Self {
-            body: &bytes[4..],
+            body: bytes.get(4..).unwrap_or_default(),
             pos: 0,
             little_endian,
         })
@@ -63,16 +64,23 @@ impl<'a> CdrReader<'a> {
                 field,
                 offset: self.offset(),
             })?;
-        let out = &self.body[self.pos..end];
+        let out = self.body.get(self.pos..end).unwrap_or_default();
         self.pos = end;
         Ok(out)
+    }
+
+    /// The next `N` bytes as an array.
+    fn take_array<const N: usize>(&mut self, field: &'static str) -> Result<[u8; N], DecodeError> {
+        let offset = self.offset();
+        self.take(N, field)?
+            .try_into()
+            .map_err(|_| DecodeError::Truncated { field, offset })
     }
 
     /// A `uint32` (also used for `int32` fields by reinterpretation).
     pub fn u32(&mut self, field: &'static str) -> Result<u32, DecodeError> {
         self.align(4);
-        let b = self.take(4, field)?;
-        let arr = [b[0], b[1], b[2], b[3]];
+        let arr = self.take_array::<4>(field)?;
         Ok(if self.little_endian {
             u32::from_le_bytes(arr)
         } else {
@@ -87,7 +95,8 @@ impl<'a> CdrReader<'a> {
 
     /// A `uint8`.
     pub fn u8(&mut self, field: &'static str) -> Result<u8, DecodeError> {
-        Ok(self.take(1, field)?[0])
+        let [b] = self.take_array::<1>(field)?;
+        Ok(b)
     }
 
     /// A `string`: length including the terminating NUL, the bytes, the NUL.

@@ -18,7 +18,7 @@ pub fn sha256_file(path: &Path) -> std::io::Result<String> {
             Err(e) if e.kind() == std::io::ErrorKind::Interrupted => continue,
             Err(e) => return Err(e),
         };
-        h.update(&buf[..n]);
+        h.update(buf.get(..n).unwrap_or_default());
     }
     Ok(format!("{:x}", h.finalize()))
 }

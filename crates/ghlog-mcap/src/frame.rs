@@ -60,7 +60,7 @@ pub fn sniff_compressed(data: &[u8]) -> Option<CompressedFormat> {
         Some(CompressedFormat::Jpeg)
     } else if data.starts_with(b"\x89PNG\r\n\x1a\n") {
         Some(CompressedFormat::Png)
-    } else if data.len() >= 12 && data.starts_with(b"RIFF") && &data[8..12] == b"WEBP" {
+    } else if data.starts_with(b"RIFF") && data.get(8..12) == Some(b"WEBP".as_slice()) {
         Some(CompressedFormat::Webp)
     } else {
         None
@@ -163,7 +163,12 @@ pub fn decode_raw(raw: &RawImage<'_>) -> Result<DynamicImage, DecodeError> {
     let step = raw.step as usize;
     let mut packed = Vec::with_capacity(row * h);
     for y in 0..h {
-        packed.extend_from_slice(&raw.data[y * step..y * step + row]);
+        // `decode_image` checked that `step * height` bytes are there and `step >= row`.
+        let line = raw
+            .data
+            .get(y * step..y * step + row)
+            .ok_or_else(|| DecodeError::Codec(format!("row {y} is past the image data")))?;
+        packed.extend_from_slice(line);
     }
     let too_big = || DecodeError::Codec("image dimensions overflow".into());
     let image = match &*raw.encoding {
@@ -202,10 +207,12 @@ pub fn decode_raw(raw: &RawImage<'_>) -> Result<DynamicImage, DecodeError> {
             let values: Vec<u16> = packed
                 .chunks_exact(2)
                 .map(|b| {
+                    // `chunks_exact(2)`: always two bytes.
+                    let pair: [u8; 2] = b.try_into().unwrap_or_default();
                     if raw.is_bigendian {
-                        u16::from_be_bytes([b[0], b[1]])
+                        u16::from_be_bytes(pair)
                     } else {
-                        u16::from_le_bytes([b[0], b[1]])
+                        u16::from_le_bytes(pair)
                     }
                 })
                 .collect();

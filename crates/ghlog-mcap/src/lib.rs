@@ -21,6 +21,10 @@
 //! assert_eq!(decode_image(schema, &bytes).unwrap(), msg);
 //! ```
 #![deny(missing_docs)]
+// Every byte this crate reads comes from a log: no indexing that could panic (checked by
+// `clippy::indexing_slicing`, denied in CI); the other crates index buffers they sized
+// themselves and are not held to the lint (yet).
+#![cfg_attr(not(test), warn(clippy::indexing_slicing))]
 
 pub mod cdr;
 pub mod digest;

@@ -83,7 +83,7 @@ impl<'a> FieldReader<'a> {
                 field: "protobuf field",
                 offset: self.offset(),
             })?;
-        let out = &self.bytes[self.pos..end];
+        let out = self.bytes.get(self.pos..end).unwrap_or_default();
         self.pos = end;
         Ok(out)
     }
@@ -119,8 +119,9 @@ impl<'a> FieldReader<'a> {
                 return Ok((number, Field::Bytes(data), value_offset));
             }
             5 => {
+                // `take` gave exactly 4 bytes.
                 let b = self.take(4)?;
-                Field::Fixed32(u32::from_le_bytes([b[0], b[1], b[2], b[3]]))
+                Field::Fixed32(u32::from_le_bytes(b.try_into().unwrap_or_default()))
             }
             other => {
                 return Err(DecodeError::Invalid {

@@ -67,7 +67,12 @@ impl LogFile {
         let mut magic = [0u8; 8];
         let got = read_up_to(&mut file, &mut magic).map_err(io_err)?;
         if got < 8 || magic != mcap::MAGIC {
-            let head: Vec<String> = magic[..got].iter().map(|b| format!("{b:02x}")).collect();
+            let head: Vec<String> = magic
+                .get(..got)
+                .unwrap_or_default()
+                .iter()
+                .map(|b| format!("{b:02x}"))
+                .collect();
             return Err(ReadError::NotMcap {
                 path: path.to_path_buf(),
                 reason: if got == 0 {
@@ -264,7 +269,8 @@ fn check_header(file: &mut std::fs::File, size: u64) -> Result<(String, String),
     read_up_to(file, &mut body).map_err(|e| e.to_string())?;
     let str_len = |at: usize| {
         body.get(at..at + 4)
-            .map(|b| u32::from_le_bytes([b[0], b[1], b[2], b[3]]) as usize)
+            .and_then(|b| b.try_into().ok())
+            .map(|b| u32::from_le_bytes(b) as usize)
     };
     let fits = str_len(0).and_then(|p| {
         let lib = 4 + p;
@@ -695,13 +701,17 @@ struct Head {
 
 impl MergedStream<'_> {
     fn advance(&mut self, i: usize) -> Result<(), ReadError> {
+        // `i` is a stream's index: the heads hold only the indices of `streams`.
+        let Some(stream) = self.streams.get_mut(i) else {
+            return Ok(());
+        };
         loop {
-            match self.streams[i].next_event()? {
+            match stream.next_event()? {
                 None => return Ok(()),
                 Some(ReadEvent::Message(m)) => {
-                    let order = self.streams[i].yielded;
+                    let order = stream.yielded;
                     self.heads.push(std::cmp::Reverse((m.log_time, i, order)));
-                    self.streams[i].head = Some(Head { message: m });
+                    stream.head = Some(Head { message: m });
                     return Ok(());
                 }
                 Some(warning) => self.pending.push_back(warning),
@@ -722,7 +732,7 @@ impl Iterator for MergedStream<'_> {
             return Some(Err(e));
         }
         let std::cmp::Reverse((_, i, _)) = self.heads.pop()?;
-        let head = self.streams[i].head.take()?;
+        let head = self.streams.get_mut(i)?.head.take()?;
         if let Err(e) = self.advance(i) {
             self.error = Some(e);
         }
@@ -1017,7 +1027,8 @@ impl<'a> FileStream<'a> {
                 opcode != op::MESSAGE
                     || data
                         .get(..2)
-                        .map(|b| u16::from_le_bytes([b[0], b[1]]))
+                        .and_then(|b| b.try_into().ok())
+                        .map(u16::from_le_bytes)
                         .is_none_or(|id| verdicts.get(&id).copied().unwrap_or(true))
             };
             let record = match scan.next_record(keep)? {

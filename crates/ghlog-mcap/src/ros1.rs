@@ -24,20 +24,28 @@ impl<'a> Ros1Reader<'a> {
                 field,
                 offset: self.pos,
             })?;
-        let out = &self.bytes[self.pos..end];
+        let out = self.bytes.get(self.pos..end).unwrap_or_default();
         self.pos = end;
         Ok(out)
     }
 
+    /// The next `N` bytes as an array.
+    fn take_array<const N: usize>(&mut self, field: &'static str) -> Result<[u8; N], DecodeError> {
+        let offset = self.pos;
+        self.take(N, field)?
+            .try_into()
+            .map_err(|_| DecodeError::Truncated { field, offset })
+    }
+
     /// A `uint32`.
     pub fn u32(&mut self, field: &'static str) -> Result<u32, DecodeError> {
-        let b = self.take(4, field)?;
-        Ok(u32::from_le_bytes([b[0], b[1], b[2], b[3]]))
+        Ok(u32::from_le_bytes(self.take_array::<4>(field)?))
     }
 
     /// A `uint8`.
     pub fn u8(&mut self, field: &'static str) -> Result<u8, DecodeError> {
-        Ok(self.take(1, field)?[0])
+        let [b] = self.take_array::<1>(field)?;
+        Ok(b)
     }
 
     /// A `string`.

@@ -129,10 +129,11 @@ pub fn parse_rfc3339(s: &str) -> Option<u64> {
         let t = s.get(r)?;
         (!t.is_empty() && t.bytes().all(|c| c.is_ascii_digit())).then(|| t.parse().ok())?
     };
-    if b.len() < 20 || b[4] != b'-' || b[7] != b'-' || !matches!(b[10], b'T' | b't' | b' ') {
+    let at = |i: usize| b.get(i).copied();
+    if b.len() < 20 || at(4) != Some(b'-') || at(7) != Some(b'-') {
         return None;
     }
-    if b[13] != b':' || b[16] != b':' {
+    if !matches!(at(10), Some(b'T' | b't' | b' ')) || at(13) != Some(b':') || at(16) != Some(b':') {
         return None;
     }
     let (y, mo, d) = (num(0..4)?, num(5..7)?, num(8..10)?);

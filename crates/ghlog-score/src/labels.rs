@@ -1,6 +1,10 @@
 //! Label images to class ids: PNGs of class ids (8-bit grey or palette indices, which are read
 //! as indices, not colours), RGB colour-coded masks through a colour table, and raw mono8 label
 //! messages. Resizing by nearest neighbour.
+//!
+//! These bytes come from outside (hand labels, predictions, logs): no indexing that could
+//! panic (`clippy::indexing_slicing`, denied in CI), rows through [`bytes_at`].
+#![cfg_attr(not(test), warn(clippy::indexing_slicing))]
 
 use std::collections::BTreeMap;
 use std::io::Cursor;
@@ -59,8 +63,12 @@ impl LabelMap {
         let mut ids = Vec::with_capacity(width as usize * height as usize);
         for y in 0..u64::from(height) {
             let sy = ((2 * y + 1) * sh / (2 * u64::from(height))) as usize;
-            let row = &self.ids[sy * sw as usize..(sy + 1) * sw as usize];
-            ids.extend(xs.iter().map(|&x| row[x]));
+            // `ids` holds `sw * sh` values (checked above), `sy < sh` and every `x < sw`.
+            let row = self
+                .ids
+                .get(sy * sw as usize..(sy + 1) * sw as usize)
+                .unwrap_or_default();
+            ids.extend(xs.iter().map(|&x| row.get(x).copied().unwrap_or(u8::MAX)));
         }
         LabelMap {
             width,
@@ -69,6 +77,19 @@ impl LabelMap {
             unknown_colors: 0,
         }
     }
+}
+
+/// `len` bytes of `buf` from `start`: a row of a decoded image, which its decoder sized (an
+/// error, never a panic, if it did not).
+fn bytes_at(buf: &[u8], start: usize, len: usize) -> Result<&[u8], LabelError> {
+    start
+        .checked_add(len)
+        .and_then(|end| buf.get(start..end))
+        .ok_or_else(short_row)
+}
+
+fn short_row() -> LabelError {
+    LabelError::Png("a row of the image is shorter than its width".into())
 }
 
 /// Decodes a label PNG. Grey and palette images give their values / indices; RGB(A) images go
@@ -100,7 +121,7 @@ pub fn decode_label_png(
     match (info.color_type, info.bit_depth) {
         (ColorType::Grayscale | ColorType::Indexed, BitDepth::Eight) => {
             for y in 0..h {
-                ids.extend_from_slice(&buf[y * line..y * line + w]);
+                ids.extend_from_slice(bytes_at(&buf, y * line, w)?);
             }
         }
         (
@@ -110,21 +131,17 @@ pub fn decode_label_png(
             let bits = depth as usize;
             let mask = (1u16 << bits) as u8 - 1;
             for y in 0..h {
-                let row = &buf[y * line..(y + 1) * line];
+                let row = bytes_at(&buf, y * line, line)?;
                 for x in 0..w {
                     let bit = x * bits;
-                    let byte = row[bit / 8];
+                    let byte = *row.get(bit / 8).ok_or_else(short_row)?;
                     ids.push((byte >> (8 - bits - bit % 8)) & mask);
                 }
             }
         }
         (ColorType::GrayscaleAlpha, BitDepth::Eight) => {
             for y in 0..h {
-                ids.extend(
-                    buf[y * line..y * line + 2 * w]
-                        .chunks_exact(2)
-                        .map(|p| p[0]),
-                );
+                ids.extend(bytes_at(&buf, y * line, 2 * w)?.iter().step_by(2).copied());
             }
         }
         (ColorType::Rgb | ColorType::Rgba, BitDepth::Eight) => {
@@ -141,8 +158,12 @@ pub fn decode_label_png(
                 4
             };
             for y in 0..h {
-                for p in buf[y * line..y * line + bpp * w].chunks_exact(bpp) {
-                    match colors.get(&[p[0], p[1], p[2]]) {
+                for p in bytes_at(&buf, y * line, bpp * w)?.chunks_exact(bpp) {
+                    let rgb: [u8; 3] = p
+                        .get(..3)
+                        .and_then(|c| c.try_into().ok())
+                        .unwrap_or_default();
+                    match colors.get(&rgb) {
                         Some(&id) => ids.push(id),
                         None => {
                             unknown += 1;
@@ -180,7 +201,7 @@ pub fn decode_label_message(
             let (w, h, step) = (raw.width as usize, raw.height as usize, raw.step as usize);
             let mut ids = Vec::with_capacity(w * h);
             for y in 0..h {
-                ids.extend_from_slice(&raw.data[y * step..y * step + w]);
+                ids.extend_from_slice(bytes_at(&raw.data, y * step, w)?);
             }
             Ok(LabelMap {
                 width: raw.width,
