@@ -20,11 +20,13 @@ ROOT = Path(__file__).resolve().parent.parent
 BIN = ROOT / "target" / "release"
 
 
-def measured(cmd, env=None):
-    """Runs cmd in a fresh child of a fresh interpreter so that peak RSS is that of cmd alone."""
+def measured(cmd, env=None, stdout=None):
+    """Runs cmd in a fresh child of a fresh interpreter so that peak RSS is that of cmd alone;
+    its stdout goes to the file `stdout` when given."""
+    sink = "subprocess.DEVNULL" if stdout is None else f"open({str(stdout)!r}, 'wb')"
     probe = (
         "import resource, subprocess, sys, time, json\n"
-        "t = time.perf_counter(); r = subprocess.run(sys.argv[1:], stdout=subprocess.DEVNULL)\n"
+        f"t = time.perf_counter(); r = subprocess.run(sys.argv[1:], stdout={sink})\n"
         "wall = time.perf_counter() - t\n"
         "u = resource.getrusage(resource.RUSAGE_CHILDREN)\n"
         "print(json.dumps({'rc': r.returncode, 'wall': wall, 'cpu': u.ru_utime + u.ru_stime, 'rss_kb': u.ru_maxrss}))\n"

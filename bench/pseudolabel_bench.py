@@ -17,7 +17,9 @@ Models: the bench models of ghlog-fixtures (`--bench-models`): the colour classi
 dense convolution trunk, at the real models' input sizes (CamVid 480x360, Cityscapes 512x256,
 Forest 480x288). Frames: generated 640x480 JPEG greenhouse logs. Frames/s of ghlog and Python are
 whole-process wall time (start-up included); the pure loop excludes session creation and one
-warm-up run.
+warm-up run. ghlog's rate once running (its report's `steady_frames_per_s`: the frames after the
+first over the time from the first one written to the last) leaves out its start-up alike, and
+both ratios are printed.
 
 usage: python bench/pseudolabel_bench.py [--frames 300] [--long 3] [--repeat 4] [--work DIR]
 Run it through scripts/bench-pseudolabel.sh, which builds the release binaries first.
@@ -93,9 +95,12 @@ def main():
             if kind == "pure":
                 pure[what].append(pure_loop(what, models, a.frames, a.threads))
                 continue
+            report = a.work / "report.json"
             m = measured([BIN / "ghlog", "pseudolabel", log, "--models", models, "-o", out, "--overwrite",
-                          "--threads", str(a.threads), "-q"], env={**os.environ, "GHLOG_ORT_SPIN": what})
+                          "--threads", str(a.threads), "-q", "--json"], env={**os.environ, "GHLOG_ORT_SPIN": what},
+                         stdout=report)
             m["fps"] = a.frames / m["wall"]
+            m["steady_fps"] = json.loads(report.read_text())["steady_frames_per_s"]
             (ghlog if what == "0" else ghlog_spin).append(m)
     for _ in range(a.python_repeat):
         m = measured([sys.executable, ROOT / "bench" / "python_pseudolabel.py", log, models, a.work / "py.mcap",
@@ -115,6 +120,8 @@ def main():
     pure_fps = medians[best]
     g = statistics.median(x["fps"] for x in ghlog)
     gs = statistics.median(x["fps"] for x in ghlog_spin)
+    g_steady = statistics.median(x["steady_fps"] for x in ghlog)
+    gs_steady = statistics.median(x["steady_fps"] for x in ghlog_spin)
     p = statistics.median(x["fps"] for x in python)
     g_rss = max(x["rss_kb"] for x in ghlog) / 1024
     result = {
@@ -122,7 +129,10 @@ def main():
         "pure_inference_fps": pure, "pure_medians": medians, "best_pure": best,
         "ghlog_fps": [x["fps"] for x in ghlog], "ghlog_spin_fps": [x["fps"] for x in ghlog_spin],
         "python_fps": [x["fps"] for x in python],
+        "ghlog_steady_fps": [x["steady_fps"] for x in ghlog],
+        "ghlog_spin_steady_fps": [x["steady_fps"] for x in ghlog_spin],
         "ghlog_vs_pure": g / pure_fps, "ghlog_spin_vs_pure": gs / pure_fps, "ghlog_vs_python": g / p,
+        "ghlog_steady_vs_pure": g_steady / pure_fps, "ghlog_spin_steady_vs_pure": gs_steady / pure_fps,
         "ghlog_cpu_s": [x["cpu"] for x in ghlog], "ghlog_spin_cpu_s": [x["cpu"] for x in ghlog_spin], "python_cpu_s": [x["cpu"] for x in python],
         "rss_mb": {f"ghlog {a.frames} frames": g_rss, f"ghlog {a.frames * a.long} frames": long_run["rss_kb"] / 1024,
                    f"python {a.frames} frames": max(x["rss_kb"] for x in python) / 1024},
@@ -132,6 +142,9 @@ def main():
         print(f"pure {k}: median {v:.2f} frames/s of {', '.join(f'{x:.2f}' for x in pure[k])}")
     print(f"\nghlog {g:.2f} frames/s = {100 * g / pure_fps:.1f}% of the best pure loop ({best}, {pure_fps:.2f} frames/s), "
           f"{g / p:.2f}x the Python pipeline ({p:.2f} frames/s); with GHLOG_ORT_SPIN=1 {gs:.2f} = {100 * gs / pure_fps:.1f}%")
+    print(f"once running (start-up and the end left out, as the pure loop leaves out its sessions' creation "
+          f"and first run): ghlog {g_steady:.2f} frames/s = {100 * g_steady / pure_fps:.1f}% of the best pure loop; "
+          f"with GHLOG_ORT_SPIN=1 {gs_steady:.2f} = {100 * gs_steady / pure_fps:.1f}%")
     print(f"peak RSS: ghlog {g_rss:.0f} MB ({a.frames} frames), {long_run['rss_kb'] / 1024:.0f} MB "
           f"({a.frames * a.long} frames); python {result['rss_mb'][f'python {a.frames} frames']:.0f} MB")
     print(score.stdout)

@@ -1,16 +1,24 @@
 #!/usr/bin/env bash
-# The GPU check (docs/benchmarks.md, "Training on an NVIDIA GPU"): on a machine with an NVIDIA
-# GPU and the checkout set up (scripts/setup.sh: libtorch with its CUDA libraries in .torch/),
-# prints the GPU, trains briefly on `--device cuda` (a generated log's pseudo-labels, two
-# epochs, checked end to end: the ONNX model exists and its report has a finite loss), then runs
-# the training benchmark on the GPU: ghlog's libtorch engine against the PyTorch reference step
-# side by side when EDGENETS names a checkout of ShigemichiMatsuzaki/EdgeNets.
+# The GPU check (docs/benchmarks.md, "Training on an NVIDIA GPU" and "Pseudolabel on an NVIDIA
+# GPU"): on a machine with an NVIDIA GPU and the checkout set up (scripts/setup.sh: libtorch
+# with its CUDA libraries in .torch/), it
+# 1. prints the GPU, trains briefly on `--device cuda` (a generated log's pseudo-labels, two
+#    epochs, checked end to end: the ONNX model exists and its report has a finite loss), then
+#    runs the training benchmark on the GPU: ghlog's libtorch engine against the PyTorch
+#    reference step side by side when EDGENETS names a checkout of ShigemichiMatsuzaki/EdgeNets;
+# 2. installs ONNX Runtime's GPU build (the `onnxruntime-gpu` wheel, the CPU wheel's version)
+#    into .ort-gpu/, builds ghlog and the pure inference loop with `--features cuda`, labels a
+#    generated 1000-frame 640x480 log with the real models (scripts/import-real-models.sh) on
+#    the CPU and on the GPU, and prints frames/s of ghlog (whole run and once running) and of
+#    the pure GPU inference loop, and the share of label pixels the GPU run gives as the CPU
+#    run does (bench/label_agreement.py; it fails below 99.9%).
 #
 #   bash scripts/device-check.sh            # on the GPU machine
 #   bash scripts/device-check.sh --dry-run  # anywhere: checks the pieces exist, prints the plan
 #
 # Environment: EDGENETS (the PyTorch reference's model code), FRAMES (default 32), REPEAT
-# (default 3), DEVICE (default cuda).
+# (default 3), DEVICE (default cuda), PL_FRAMES (the pseudolabel log, default 1000), PARTS
+# (default "train pseudolabel").
 set -euo pipefail
 cd "$(dirname "$0")/.."
 DRY=0
@@ -18,7 +26,11 @@ DRY=0
 DEVICE=${DEVICE:-cuda}
 FRAMES=${FRAMES:-32}
 REPEAT=${REPEAT:-3}
+PL_FRAMES=${PL_FRAMES:-1000}
+PARTS=${PARTS:-train pseudolabel}
 BIN=target/release
+ORT_VERSION=1.32.0
+ORT_GPU_LIB=.ort-gpu/onnxruntime/capi/libonnxruntime.so.$ORT_VERSION
 
 need() {
   if [ ! -e "$1" ]; then
@@ -33,15 +45,47 @@ need "$BIN/ghlog-fixtures" "run scripts/setup.sh: the build"
 
 work=$(mktemp -d)
 trap 'rm -rf "$work"' EXIT
+need bench/label_agreement.py "the checkout"
+need scripts/import-real-models.sh "the checkout"
 plan=(
   "$BIN/ghlog-fixtures --out $work/logs --frames 16 --width 640 --height 480 --encoding jpeg"
   "$BIN/ghlog pseudolabel $work/logs/greenhouse_ros2_jpeg.mcap --models $work/logs/models/models.json -o $work/p.mcap --export $work/ds"
   "$BIN/ghlog train $work/ds -o $work/train --device $DEVICE --rounds 1 --epochs 2 --batch 8"
   ".venv/bin/python bench/train_bench.py --device $DEVICE --frames $FRAMES --repeat $REPEAT --engines libtorch ${EDGENETS:+--edgenets $EDGENETS}"
 )
+# The CUDA libraries ONNX Runtime's provider loads (cuDNN, cuBLAS, cuFFT, ...): those of the
+# torch wheel in .torch/ (CUDA 12), unless LD_LIBRARY_PATH already has them.
+cuda_libs=$(ls -d "$PWD"/.torch/nvidia/*/lib 2>/dev/null | paste -sd: -)
+gpu_env="ORT_DYLIB_PATH=$PWD/$ORT_GPU_LIB LD_LIBRARY_PATH=${cuda_libs}${LD_LIBRARY_PATH:+:$LD_LIBRARY_PATH}"
+pl_log=$work/gpu/greenhouse_ros2_jpeg.mcap
+pl_plan=(
+  "[ -e $ORT_GPU_LIB ] || .venv/bin/pip install --quiet --no-deps --target .ort-gpu onnxruntime-gpu==$ORT_VERSION"
+  "cargo build --release -p ghlog --features cuda"
+  "cargo build --release -p ghlog-pseudolabel --example infer_loop --features ghlog-infer/cuda"
+  "[ -e models/real/models.json ] || bash scripts/import-real-models.sh"
+  "$BIN/ghlog-fixtures --out $work/gpu --frames $PL_FRAMES --width 640 --height 480 --encoding jpeg"
+  "$BIN/ghlog pseudolabel $pl_log --models models/real/models.json -o $work/cpu.mcap -q --json > $work/cpu.json"
+  "env $gpu_env $BIN/ghlog pseudolabel $pl_log --models models/real/models.json -o $work/gpu.mcap --device cuda -q --json > $work/gpu.json"
+  "env $gpu_env $BIN/examples/infer_loop models/real/models.json $PL_FRAMES 1 0 cuda > $work/pure.json"
+  ".venv/bin/python bench/label_agreement.py $work/cpu.mcap $work/gpu.mcap --min 0.999 > $work/agreement.json"
+)
 if [ "$DRY" = 1 ]; then
   echo "device-check (dry run): the pieces are there; on a GPU machine it runs:"
-  printf '  %s\n' "${plan[@]}"
+  printf '  %s\n' "${plan[@]}" "${pl_plan[@]}"
+  # A build without the CUDA provider says so for `pseudolabel --device cuda`, never a silent
+  # CPU run (the log: any generated one; the models are not opened before the device check).
+  dry=$(mktemp -d)
+  "$BIN/ghlog-fixtures" --out "$dry" --frames 2 --width 64 --height 48 >/dev/null
+  set +e
+  msg=$("$BIN/ghlog" pseudolabel "$dry/greenhouse_ros2_jpeg.mcap" --models "$dry/models/models.json" -o "$dry/cuda.mcap" --device cuda 2>&1)
+  rc=$?
+  set -e
+  echo "  ghlog pseudolabel --device cuda here: exit $rc: $(echo "$msg" | tail -1)"
+  if [ "$rc" = 0 ] && ! command -v nvidia-smi >/dev/null; then
+    echo "device-check: pseudolabel --device cuda ran on a machine without a GPU" >&2
+    exit 1
+  fi
+  rm -rf "$dry"
   # The trainer starts and answers for the device: on a machine without a GPU, a clear error
   # (exit 1), never a silent CPU run.
   set +e
@@ -59,6 +103,7 @@ if [ "$DRY" = 1 ]; then
 fi
 
 command -v nvidia-smi >/dev/null && nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv
+if [[ " $PARTS " == *" train "* ]]; then
 for step in "${plan[@]:0:3}"; do
   echo "+ $step"
   $step
@@ -74,3 +119,24 @@ PY
 test -s "$work/train/target.onnx"
 echo "+ ${plan[3]}"
 ${plan[3]}
+fi
+
+if [[ " $PARTS " == *" pseudolabel "* ]]; then
+for step in "${pl_plan[@]}"; do
+  echo "+ $step"
+  bash -c "$step"
+done
+python3 - "$work" "$PL_FRAMES" <<'PY'
+import json, sys
+work, frames = sys.argv[1], int(sys.argv[2])
+cpu, gpu = (json.load(open(f"{work}/{k}.json")) for k in ("cpu", "gpu"))
+pure = json.load(open(f"{work}/pure.json"))
+agree = json.load(open(f"{work}/agreement.json"))
+for name, r in (("CPU", cpu), ("GPU", gpu)):
+    print(f"ghlog pseudolabel on the {name}: {frames / r['elapsed_s']:.2f} frames/s whole run, "
+          f"{r['steady_frames_per_s']:.2f} once running ({r['elapsed_s']:.1f} s for {frames} frames)")
+print(f"pure GPU inference loop: {pure['fps']:.2f} frames/s; ghlog once running = "
+      f"{100 * gpu['steady_frames_per_s'] / pure['fps']:.1f}% of it")
+print(f"labels: {100 * agree['agreement']:.4f}% of {agree['pixels']} pixels as on the CPU")
+PY
+fi

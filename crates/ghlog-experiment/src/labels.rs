@@ -157,7 +157,9 @@ pub fn write_dataset(
                 ));
             }
             for &l in &ids {
-                pixel_counts[usize::from(l).min(classes.len())] += 1;
+                if let Some(n) = pixel_counts.get_mut(usize::from(l).min(classes.len())) {
+                    *n += 1;
+                }
             }
             // The log's index keeps frames of two logs at one log time apart.
             let name = format!("{i}_{slug}_{t}");

@@ -287,11 +287,14 @@ pub fn run(req: &Request, steps: &mut dyn Steps) -> Result<Results, ExperimentEr
         sources_pass_s,
         wall_s: 0.0,
     };
-    let mine: Vec<usize> = (0..cells.len())
-        .filter(|k| req.shard.is_none_or(|(i, n)| k % n == i))
+    let mine: Vec<(&Cell, &String)> = cells
+        .iter()
+        .zip(&keys)
+        .enumerate()
+        .filter(|(k, _)| req.shard.is_none_or(|(i, n)| k % n == i))
+        .map(|(_, ck)| ck)
         .collect();
-    for (done, &k) in mine.iter().enumerate() {
-        let (cell, key) = (&cells[k], &keys[k]);
+    for (done, &(cell, key)) in mine.iter().enumerate() {
         let dir = req.out.join("cells").join(short(key));
         let result_path = dir.join("result.json");
         if let Some(r) = read_json::<CellResult>(&result_path).filter(|r| r.key == *key) {
@@ -607,7 +610,8 @@ impl Study<'_> {
                 commands.push(format!("train {}", args.join(" ")));
                 let t = Instant::now();
                 let mut preds = Vec::new();
-                for (j, log) in self.req.test.iter().enumerate() {
+                let tests = self.req.test.iter().zip(&self.test_cameras);
+                for (j, (log, camera)) in tests.enumerate() {
                     let out = dir.join(format!("test{j}.segment.mcap"));
                     let mut args = vec![
                         display(log),
@@ -626,7 +630,7 @@ impl Study<'_> {
                     commands.push(format!("segment {}", args.join(" ")));
                     preds.push(FrameSource::Mcap {
                         path: out,
-                        topic: format!("{}/segmentation", label_base(&self.test_cameras[j])),
+                        topic: format!("{}/segmentation", label_base(camera)),
                     });
                 }
                 timings.segment_s = t.elapsed().as_secs_f64();
@@ -838,12 +842,12 @@ impl Study<'_> {
         }
         write_samples(&dir.join("data"), &lines)?;
         let mut preds = Vec::new();
-        for (j, log) in req.test.iter().enumerate() {
+        for (j, (log, camera)) in req.test.iter().zip(&test_cameras).enumerate() {
             let mcap = dir.join(format!("test{j}.mcap"));
             run(&mut *self.steps, log, &mcap, None, &req.test_selection)?;
             preds.push(FrameSource::Mcap {
                 path: mcap,
-                topic: format!("{}/pseudolabel", label_base(&test_cameras[j])),
+                topic: format!("{}/pseudolabel", label_base(camera)),
             });
         }
         let score = self.score(&cell.name, &preds)?;

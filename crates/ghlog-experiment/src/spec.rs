@@ -335,6 +335,10 @@ fn check_options(what: &str, opts: &Options, own: &[&str]) -> Result<(), String>
 }
 
 /// Every subset of two or more, by size, then lexicographically by position.
+#[allow(
+    clippy::indexing_slicing,
+    reason = "`pick` holds `size <= n` increasing positions below `n`; `i < size` and `j - 1 >= i`"
+)]
 fn combinations(sources: &[String]) -> Vec<Vec<String>> {
     let n = sources.len();
     let mut out = Vec::new();

@@ -98,7 +98,8 @@ pub fn markdown(r: &Results) -> String {
                 .map(|&m| if m { "✓".to_string() } else { String::new() }),
         );
         for (k, v) in score_values(c).into_iter().enumerate() {
-            row.push(marked(pct(v), columns[k][i]));
+            let rank = columns.get(k).and_then(|col| col.get(i)).copied().flatten();
+            row.push(marked(pct(v), rank));
         }
         match &c.pseudo_labels {
             Some(pl) => {

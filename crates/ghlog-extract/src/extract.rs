@@ -311,6 +311,10 @@ const BATCH_BYTES: usize = 24 << 20;
 const QUEUE: usize = 8;
 
 /// Runs an extraction.
+#[allow(
+    clippy::indexing_slicing,
+    reason = "a message's `file` is its position in `set.files()`, given by the set's own reader"
+)]
 pub fn extract(
     settings: &ExtractSettings,
     progress: &Progress,

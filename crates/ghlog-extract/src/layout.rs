@@ -73,13 +73,16 @@ fn image_topics(path: &Path) -> Result<BTreeSet<String>, LayoutError> {
 
 /// One image panel: its id and its config.
 fn panel(id: String, topic: &str, colour_map: Option<u32>) -> (String, serde_json::Value) {
-    let mut mode = serde_json::json!({ "imageTopic": topic });
-    if let Some(max) = colour_map {
-        mode["colorMode"] = "colormap".into();
-        mode["colorMap"] = "turbo".into();
-        mode["minValue"] = 0.into();
-        mode["maxValue"] = max.into();
-    }
+    let mode = match colour_map {
+        None => serde_json::json!({ "imageTopic": topic }),
+        Some(max) => serde_json::json!({
+            "imageTopic": topic,
+            "colorMode": "colormap",
+            "colorMap": "turbo",
+            "minValue": 0,
+            "maxValue": max,
+        }),
+    };
     (
         id,
         serde_json::json!({ "imageMode": mode, "cameraState": {} }),
@@ -91,10 +94,9 @@ fn split(ids: &[String], direction: &str) -> serde_json::Value {
     match ids {
         [] => serde_json::Value::Null,
         [one] => one.clone().into(),
-        _ => {
-            let (first, second) = ids.split_at(1);
+        [first, second @ ..] => {
             serde_json::json!({
-                "first": first[0],
+                "first": first,
                 "second": split(second, direction),
                 "direction": direction,
                 "splitPercentage": 100.0 / ids.len() as f64,
@@ -144,7 +146,10 @@ pub fn layout(path: &Path, classes: usize) -> Result<serde_json::Value, LayoutEr
         let shown = std::iter::once(((*cam).clone(), None)).chain(views);
         // The overlay, where there is one, on top; the camera next.
         let mut shown: Vec<(String, Option<u32>)> = shown.collect();
-        if shown.len() > 1 && shown[1].0.ends_with("/pseudolabel/color") {
+        if shown
+            .get(1)
+            .is_some_and(|(t, _)| t.ends_with("/pseudolabel/color"))
+        {
             shown.swap(0, 1);
         }
         for (i, (topic, map)) in shown.iter().enumerate() {

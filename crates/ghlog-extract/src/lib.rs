@@ -5,6 +5,9 @@
 //! `DIR/manifest.jsonl`, each file atomically. Bad frames are skipped and reported, never
 //! fatal; a broken log structure is an error after everything before it has been written.
 #![deny(missing_docs)]
+// Every index or slice that can panic is a checked `get` or carries a reasoned `#[allow]`
+// (docs/reliability.md); tests may index.
+#![cfg_attr(not(test), warn(clippy::indexing_slicing))]
 
 pub mod extract;
 pub mod info;

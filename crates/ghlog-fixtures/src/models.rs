@@ -276,11 +276,11 @@ impl TestModel {
     /// The model's class for a normalised pixel (nearest prototype; first on ties), the
     /// reference the tests check ONNX Runtime's output against.
     pub fn classify(&self, x: [f32; 3]) -> usize {
-        let d = |m: &[f32; 3]| (0..3).map(|k| (x[k] - m[k]).powi(2)).sum::<f32>();
-        let mut best = 0;
+        let d = |m: &[f32; 3]| x.iter().zip(m).map(|(a, b)| (a - b).powi(2)).sum::<f32>();
+        let (mut best, mut best_d) = (0, f32::INFINITY);
         for (i, m) in self.prototypes.iter().enumerate() {
-            if d(m) < d(&self.prototypes[best]) {
-                best = i;
+            if d(m) < best_d {
+                (best, best_d) = (i, d(m));
             }
         }
         best
@@ -326,9 +326,12 @@ fn write_models(dir: &Path, models: Vec<TestModel>, bench: bool) -> std::io::Res
         if bench {
             macs.insert(m.name.to_string(), m.bench_macs().into());
         }
-        if m.name == "camvid" && !bench {
-            source["output"] = "logits".into();
-            source["aux_output"] = "aux".into();
+        if let Some(source) = source
+            .as_object_mut()
+            .filter(|_| m.name == "camvid" && !bench)
+        {
+            source.insert("output".into(), "logits".into());
+            source.insert("aux_output".into(), "aux".into());
         }
         sources.push(source);
     }

@@ -6,6 +6,9 @@
 //! writes one result record per log. How each log failed comes from the library error itself
 //! ([`ghlog_mcap::Failure`]); the binary maps a shard's [`record::Summary`] to an exit code.
 #![deny(missing_docs)]
+// Every index or slice that can panic is a checked `get` or carries a reasoned `#[allow]`
+// (docs/reliability.md); tests may index.
+#![cfg_attr(not(test), warn(clippy::indexing_slicing))]
 
 pub mod plan;
 pub mod record;

@@ -40,6 +40,9 @@
 //! assert_eq!(out, [0, IGNORE, 2, IGNORE]);
 //! ```
 #![deny(missing_docs)]
+// Every index or slice that can panic is a checked `get` or carries a reasoned `#[allow]`
+// (docs/reliability.md); tests may index.
+#![cfg_attr(not(test), warn(clippy::indexing_slicing))]
 
 use serde::{Deserialize, Serialize};
 
@@ -65,6 +68,10 @@ fn threshold_of(thresholds: &[f32], label: u8) -> f32 {
     thresholds.get(usize::from(label)).copied().unwrap_or(0.0)
 }
 
+#[allow(
+    clippy::indexing_slicing,
+    reason = "`i` is a pixel of the frame, and a confidence plane has the frame's pixels"
+)]
 fn vote(label: u8, conf: Option<&[f32]>, i: usize, thresholds: &[f32]) -> u8 {
     match conf {
         Some(c) if c[i] < threshold_of(thresholds, label) => IGNORE,
@@ -74,6 +81,10 @@ fn vote(label: u8, conf: Option<&[f32]>, i: usize, thresholds: &[f32]) -> u8 {
 
 /// Unanimity: `out[i] = c` where every source predicts `c != IGNORE` (with confidence at least
 /// `thresholds[c]` where a confidence map is given), else `IGNORE`.
+#[allow(
+    clippy::indexing_slicing,
+    reason = "every prediction and confidence plane has the frame's pixels, `out.len()` (post-processing resizes every source to the frame first), and there is at least one source"
+)]
 pub fn fuse_unanimous(
     preds: &[&[u8]],
     confs: &[Option<&[f32]>],
@@ -93,6 +104,10 @@ pub fn fuse_unanimous(
 
 /// Majority: `out[i] = c` where more than half of all sources vote `c != IGNORE`, else
 /// `IGNORE`. Low-confidence votes are abstentions but still count in the total.
+#[allow(
+    clippy::indexing_slicing,
+    reason = "every prediction and confidence plane has the frame's pixels, `out.len()` (post-processing resizes every source to the frame first); `counts` has an entry per `u8` label and `nt <= touched.len()`"
+)]
 pub fn fuse_majority(
     preds: &[&[u8]],
     confs: &[Option<&[f32]>],
@@ -132,6 +147,10 @@ pub fn fuse_majority(
 
 /// Weighted vote: see the crate docs. `weights[s][c]` is source `s`'s weight for class `c`
 /// (missing: 0).
+#[allow(
+    clippy::indexing_slicing,
+    reason = "every prediction and confidence plane has the frame's pixels, `out.len()` (post-processing resizes every source to the frame first)"
+)]
 pub fn fuse_weighted(
     preds: &[&[u8]],
     confs: &[Option<&[f32]>],
@@ -236,6 +255,10 @@ pub struct SoftSource<'a> {
 /// Soft fusion over `classes` target classes for `pixels` pixels; see the crate docs for the
 /// formula. Writes the fused distribution's maximum into `confidence` where given (0 where
 /// unlabelled). Returns the source weights used.
+#[allow(
+    clippy::indexing_slicing,
+    reason = "every source's `probs` is `[to_target.len(), pixels]`, `q` is `[classes, pixels]` and only targets below `classes` are written, and `confidence` has `pixels` entries"
+)]
 pub fn fuse_soft(
     sources: &[SoftSource<'_>],
     classes: usize,
@@ -311,6 +334,10 @@ pub fn fuse_soft(
 }
 
 /// Per pixel, how many sources predict the fused class (0 where `fused` is `IGNORE`).
+#[allow(
+    clippy::indexing_slicing,
+    reason = "every prediction plane has the pixels of `fused`"
+)]
 pub fn agreement(preds: &[&[u8]], fused: &[u8], out: &mut [u8]) {
     for (i, (o, &f)) in out.iter_mut().zip(fused).enumerate() {
         *o = if f == IGNORE {
@@ -325,6 +352,10 @@ pub fn agreement(preds: &[&[u8]], fused: &[u8], out: &mut [u8]) {
 /// softmax probability of the sources whose vote made it (prediction = fused class, confidence
 /// at least its threshold); 0 where `fused` is `IGNORE`. A source without a confidence map
 /// counts as 1.
+#[allow(
+    clippy::indexing_slicing,
+    reason = "every prediction and confidence plane has the frame's pixels, the pixels of `fused` (post-processing resizes every source to the frame first)"
+)]
 pub fn vote_confidence(
     preds: &[&[u8]],
     confs: &[Option<&[f32]>],

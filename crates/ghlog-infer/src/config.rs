@@ -450,7 +450,7 @@ fn check_onnx_file(name: &str, path: &Path) -> Result<(), ConfigError> {
         use std::io::Read;
         let mut n = 0;
         while n < head.len() {
-            match f.read(&mut head[n..])? {
+            match f.read(head.get_mut(n..).unwrap_or_default())? {
                 0 => break,
                 k => n += k,
             }

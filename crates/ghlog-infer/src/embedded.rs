@@ -49,6 +49,8 @@ pub fn embedded_config(model: &Path) -> Result<ModelsConfig, EmbeddedError> {
     let file = model
         .file_name()
         .ok_or_else(|| invalid("belongs to a path that is not a file".into()))?;
-    config.sources[0].model = file.into();
+    if let Some(source) = config.sources.first_mut() {
+        source.model = file.into();
+    }
     Ok(config)
 }

@@ -11,6 +11,9 @@
 //! assert_eq!(OTHER, 255);
 //! ```
 #![deny(missing_docs)]
+// Every index or slice that can panic is a checked `get` or carries a reasoned `#[allow]`
+// (docs/reliability.md); tests may index.
+#![cfg_attr(not(test), warn(clippy::indexing_slicing))]
 
 pub mod config;
 pub mod dataset;

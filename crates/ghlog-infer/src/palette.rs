@@ -37,14 +37,14 @@ pub fn colour(id: u8) -> Option<[u8; 3]> {
     if id == UNLABELLED {
         None
     } else {
-        Some(PALETTE[usize::from(id) % PALETTE.len()])
+        PALETTE.get(usize::from(id) % PALETTE.len()).copied()
     }
 }
 
 /// The colours of the first `classes` ids, as `dataset.json` lists them.
 pub fn colours(classes: usize) -> Vec<[u8; 3]> {
     (0..classes.min(usize::from(UNLABELLED)))
-        .map(|i| PALETTE[i % PALETTE.len()])
+        .filter_map(|i| PALETTE.get(i % PALETTE.len()).copied())
         .collect()
 }
 

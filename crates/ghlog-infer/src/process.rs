@@ -7,6 +7,10 @@ use crate::config::{ColorOrder, InputSpec};
 /// Bilinear resize of an RGB8 image with half-pixel centres (OpenCV `INTER_LINEAR`), then
 /// normalisation `(v / scale - mean) / std` into `out` (`3 * H * W` floats, CHW, in the input's
 /// colour order).
+#[allow(
+    clippy::indexing_slicing,
+    reason = "`rgb` holds `width * height` pixels and `out` `3 * H * W` floats (debug-asserted; the decoder sizes both from the frame and the spec), the coordinates are clamped below `width` and `height`, and `c < 3` indexes the three-entry mean and std"
+)]
 pub fn preprocess(rgb: &[u8], width: u32, height: u32, spec: &InputSpec, out: &mut [f32]) {
     let (sw, sh) = (width as usize, height as usize);
     let (dw, dh) = (spec.width as usize, spec.height as usize);
@@ -49,6 +53,10 @@ pub fn preprocess(rgb: &[u8], width: u32, height: u32, spec: &InputSpec, out: &m
 
 /// Per pixel of one image's logits `[C, h, w]`: the argmax class (first maximum wins) and, when
 /// `confidence` is given, the maximum softmax probability.
+#[allow(
+    clippy::indexing_slicing,
+    reason = "`logits` is `[classes, plane]` and `labels` (and `confidence`) hold `plane` values, as ONNX Runtime's output was checked to be; a block ends at `start + n <= plane` and `n <= BLOCK`"
+)]
 pub fn argmax(
     logits: &[f32],
     classes: usize,
@@ -94,6 +102,10 @@ pub fn argmax(
 }
 
 /// Softmax over classes for one image's logits `[C, h, w]`, into `probs` (same layout).
+#[allow(
+    clippy::indexing_slicing,
+    reason = "`logits` and `probs` are `[classes, plane]`; `c < classes`, `i < plane`"
+)]
 pub fn softmax(logits: &[f32], classes: usize, plane: usize, probs: &mut [f32]) {
     for i in 0..plane {
         let max = (0..classes)
@@ -119,6 +131,10 @@ pub fn nearest_index(src: usize, dst: usize) -> Vec<usize> {
 }
 
 /// Nearest resize of a per-pixel map.
+#[allow(
+    clippy::indexing_slicing,
+    reason = "`map` holds `sw * sh` values; `nearest_index` gives rows below `sh` and columns below `sw`"
+)]
 pub fn resize_nearest<T: Copy>(map: &[T], sw: usize, sh: usize, dw: usize, dh: usize) -> Vec<T> {
     let xs = nearest_index(sw, dw);
     let ys = nearest_index(sh, dh);

@@ -364,7 +364,11 @@ impl SourceModel {
         }
         let got_out = dims_of(output.dtype()).unwrap_or_default();
         // Spatial output size may be declared dynamic; the class count must match.
-        if got_out.len() != 4 || (got_out[1] >= 0 && got_out[1] != want_out[1]) {
+        let classes_ok = match got_out.as_slice() {
+            [_, c, _, _] => *c < 0 || *c == want_out[1],
+            _ => false,
+        };
+        if !classes_ok {
             return Err(shape_err(
                 &format!(
                     "output `{}` (logits, one channel per class in `classes`)",
@@ -450,8 +454,12 @@ impl SourceModel {
             });
         }
         let size = c * oh * ow;
+        // `data.len() == bn * c * oh * ow` (checked above): every image is there.
         let results = (0..n)
-            .map(|i| f(&data[i * size..(i + 1) * size], [bn, c, oh, ow]))
+            .map(|i| {
+                let image = data.get(i * size..(i + 1) * size).unwrap_or_default();
+                f(image, [bn, c, oh, ow])
+            })
             .collect();
         Ok((results, took))
     }

@@ -22,8 +22,7 @@
 //! ```
 #![deny(missing_docs)]
 // Every byte this crate reads comes from a log: no indexing that could panic (checked by
-// `clippy::indexing_slicing`, denied in CI); the other crates index buffers they sized
-// themselves and are not held to the lint (yet).
+// `clippy::indexing_slicing`, denied in CI, and no `#[allow]` of it here).
 #![cfg_attr(not(test), warn(clippy::indexing_slicing))]
 
 pub mod cdr;

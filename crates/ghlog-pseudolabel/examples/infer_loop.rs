@@ -3,29 +3,35 @@
 //! post-processing), with the same runtime set-up as `ghlog pseudolabel` (one global thread
 //! pool). Prints one JSON line.
 //!
-//! `cargo run --release -p ghlog-pseudolabel --example infer_loop -- MODELS.json [FRAMES] [BATCH] [THREADS]`
+//! `cargo run --release -p ghlog-pseudolabel --example infer_loop -- MODELS.json [FRAMES] [BATCH] [THREADS] [cpu|cuda]`
+//! (`cuda`: the sessions on ONNX Runtime's CUDA provider; build with `--features ghlog-infer/cuda`).
 
 use std::path::PathBuf;
 use std::time::Instant;
 
 use ghlog_infer::config::ModelsConfig;
 use ghlog_infer::process::preprocess;
-use ghlog_infer::runtime::{init_runtime, SourceModel};
+use ghlog_infer::runtime::{init_runtime, Device, SourceModel};
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let args: Vec<String> = std::env::args().skip(1).collect();
     let Some(models) = args.first().map(PathBuf::from) else {
-        return Err("usage: infer_loop MODELS.json [FRAMES] [BATCH] [THREADS]".into());
+        return Err("usage: infer_loop MODELS.json [FRAMES] [BATCH] [THREADS] [cpu|cuda]".into());
     };
     let frames: usize = args.get(1).map_or(Ok(100), |s| s.parse())?;
     let batch: usize = args.get(2).map_or(Ok(1), |s| s.parse())?;
     let threads: usize = args.get(3).map_or(Ok(0), |s| s.parse())?;
+    let device = match args.get(4).map(String::as_str) {
+        None | Some("cpu") => Device::Cpu,
+        Some("cuda") => Device::Cuda,
+        Some(other) => return Err(format!("device `{other}`: cpu or cuda").into()),
+    };
     let config = ModelsConfig::read(&models)?;
     let sources = config.validate(models.parent().unwrap_or(std::path::Path::new(".")))?;
     init_runtime(None, threads)?;
     let mut loaded = Vec::new();
     for s in sources {
-        loaded.push(SourceModel::load(s)?);
+        loaded.push(SourceModel::load_on(s, device)?);
     }
     // A 640x480 frame of deterministic noise, preprocessed once per source.
     let (fw, fh) = (640u32, 480u32);

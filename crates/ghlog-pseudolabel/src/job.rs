@@ -292,7 +292,7 @@ pub fn run_with_progress(
     let (inference, inferred) = result?;
     report.inferred_frames = inferred;
 
-    let labelled: u64 = report.pixel_counts[..n_targets].iter().sum();
+    let labelled: u64 = report.pixel_counts.iter().take(n_targets).sum();
     let total: u64 = report.pixel_counts.iter().sum();
     report.coverage = if total == 0 {
         0.0
@@ -389,6 +389,7 @@ pub fn run_with_progress(
     }
     report.inference_s = inference.as_secs_f64();
     report.elapsed_s = started.elapsed().as_secs_f64();
+    report.steady_frames_per_s = report.pace.rate();
     Ok(report)
 }
 

@@ -12,6 +12,9 @@
 //! output is the same bytes on every run whatever the threads' timing. `job` wires the threads;
 //! `resume` picks up what a killed run wrote; `export` writes the training dataset.
 #![deny(missing_docs)]
+// Every index or slice that can panic is a checked `get` or carries a reasoned `#[allow]`
+// (docs/reliability.md); tests may index.
+#![cfg_attr(not(test), warn(clippy::indexing_slicing))]
 
 mod error;
 mod export;

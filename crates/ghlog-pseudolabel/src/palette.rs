@@ -23,25 +23,30 @@ pub use ghlog_infer::palette::{colour, PALETTE};
 /// Blends labels over an RGB frame: `(camera + colour) / 2` where labelled.
 pub fn overlay(rgb: &[u8], labels: &[u8]) -> Vec<u8> {
     let mut out = rgb.to_vec();
-    for (px, &l) in out.chunks_exact_mut(3).zip(labels) {
+    for (px, &l) in out.as_chunks_mut::<3>().0.iter_mut().zip(labels) {
         if let Some(c) = colour(l) {
-            for k in 0..3 {
-                px[k] = ((u16::from(px[k]) + u16::from(c[k])) / 2) as u8;
-            }
+            blend(px, c);
         }
     }
     out
+}
+
+/// `(pixel + colour) / 2`, channel by channel.
+fn blend(px: &mut [u8; 3], c: [u8; 3]) {
+    for (v, c) in px.iter_mut().zip(c) {
+        *v = ((u16::from(*v) + u16::from(c)) / 2) as u8;
+    }
 }
 
 /// [`overlay`] of fused labels, with the pixels left unlabelled although some source gave them
 /// a target class (in `sources`, the sources' converted predictions) in grey at half brightness.
 pub fn fused_overlay(rgb: &[u8], fused: &[u8], sources: &[Vec<u8>]) -> Vec<u8> {
     let mut out = overlay(rgb, fused);
-    for (i, (px, &l)) in out.chunks_exact_mut(3).zip(fused).enumerate() {
+    for (i, (px, &l)) in out.as_chunks_mut::<3>().0.iter_mut().zip(fused).enumerate() {
         let doubtful = l == 255 && sources.iter().any(|s| s.get(i).is_some_and(|&v| v != 255));
         if doubtful {
-            let luma =
-                (299 * u32::from(px[0]) + 587 * u32::from(px[1]) + 114 * u32::from(px[2])) / 1000;
+            let [r, g, b] = px.map(u32::from);
+            let luma = (299 * r + 587 * g + 114 * b) / 1000;
             px.fill((luma / 2) as u8);
         }
     }
@@ -67,16 +72,13 @@ pub fn agreement_colour(k: u8, m: usize) -> [u8; 3] {
 /// agree, half the camera pixel where unlabelled.
 pub fn agreement_overlay(rgb: &[u8], agreement: &[u8], sources: usize) -> Vec<u8> {
     let mut out = rgb.to_vec();
-    for (px, &k) in out.chunks_exact_mut(3).zip(agreement) {
+    for (px, &k) in out.as_chunks_mut::<3>().0.iter_mut().zip(agreement) {
         if k == 0 {
             for v in px.iter_mut() {
                 *v /= 2;
             }
         } else {
-            let c = agreement_colour(k, sources);
-            for i in 0..3 {
-                px[i] = ((u16::from(px[i]) + u16::from(c[i])) / 2) as u8;
-            }
+            blend(px, agreement_colour(k, sources));
         }
     }
     out

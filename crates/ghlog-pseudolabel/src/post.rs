@@ -162,8 +162,8 @@ pub(crate) fn postprocess(
         confidences.push(out.confidence.map(|c| resize_nearest(&c, w, h, fw, fh)));
         if let Some(p) = out.probs {
             let mut full = Vec::with_capacity(classes * pixels);
-            for c in 0..classes {
-                full.extend(resize_nearest(&p[c * plane..(c + 1) * plane], w, h, fw, fh));
+            for class in p.chunks_exact(plane.max(1)).take(classes) {
+                full.extend(resize_nearest(class, w, h, fw, fh));
             }
             probs_full.push(full);
         }

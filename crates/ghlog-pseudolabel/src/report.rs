@@ -2,6 +2,7 @@
 
 use std::collections::BTreeMap;
 use std::path::PathBuf;
+use std::time::Instant;
 
 use serde::Serialize;
 
@@ -77,6 +78,15 @@ pub struct PseudolabelReport {
     pub inference_s: f64,
     /// Wall time.
     pub elapsed_s: f64,
+    /// Frames written per second once the pipeline runs: the frames run through the models
+    /// after the first, over the time from the first one's labels being written to the last
+    /// one's. Start-up (the runtime, the sessions, the first runs) and the end (the summary,
+    /// the export's sample list) are left out, so this is the rate a long log runs at; `null`
+    /// under two frames.
+    pub steady_frames_per_s: Option<f64>,
+    /// When this run's inferred frames were written, for `steady_frames_per_s`.
+    #[serde(skip)]
+    pub(crate) pace: Pace,
     /// Frames whose labels were taken from a killed run's partial output (`resume`): not run
     /// through the models again.
     pub resumed_frames: u64,
@@ -87,4 +97,49 @@ pub struct PseudolabelReport {
     /// never files an earlier run left there.
     #[serde(skip)]
     pub exported: Vec<ghlog_infer::dataset::SampleLine>,
+}
+
+/// When the first and the last of a run's inferred frames were written, and how many were.
+#[derive(Debug, Default)]
+pub(crate) struct Pace {
+    first: Option<Instant>,
+    last: Option<Instant>,
+    frames: u64,
+}
+
+impl Pace {
+    /// One more frame written, now.
+    pub(crate) fn frame(&mut self) {
+        let now = Instant::now();
+        self.first.get_or_insert(now);
+        self.last = Some(now);
+        self.frames += 1;
+    }
+
+    /// Frames per second after the first: `None` under two frames.
+    pub(crate) fn rate(&self) -> Option<f64> {
+        let (first, last) = (self.first?, self.last?);
+        let secs = last.duration_since(first).as_secs_f64();
+        (self.frames >= 2 && secs > 0.0).then(|| (self.frames - 1) as f64 / secs)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::Pace;
+
+    #[test]
+    fn pace_counts_the_frames_after_the_first_over_their_time() {
+        let mut pace = Pace::default();
+        assert_eq!(pace.rate(), None);
+        pace.frame();
+        assert_eq!(pace.rate(), None, "one frame has no rate");
+        std::thread::sleep(std::time::Duration::from_millis(20));
+        pace.frame();
+        std::thread::sleep(std::time::Duration::from_millis(20));
+        pace.frame();
+        let rate = pace.rate().expect("three frames have a rate");
+        // Two frames after the first in at least 40 ms: at most 50 frames/s.
+        assert!(rate > 0.0 && rate <= 50.0, "rate {rate}");
+    }
 }

@@ -92,11 +92,13 @@ impl Partial {
                 });
                 e.publish_time = header.publish_time;
                 // The first pass only needs to know a message is there.
-                e.messages[slot] = Some(if keep_data {
-                    data.into_owned()
-                } else {
-                    Vec::new()
-                });
+                if let Some(m) = e.messages.get_mut(slot) {
+                    *m = Some(if keep_data {
+                        data.into_owned()
+                    } else {
+                        Vec::new()
+                    });
+                }
             }
             _ => {}
         }

@@ -177,7 +177,9 @@ impl MinConfidence {
                         .iter()
                         .position(|c| c == name)
                         .ok_or_else(|| name.clone())?;
-                    out[i] = *t;
+                    if let Some(o) = out.get_mut(i) {
+                        *o = *t;
+                    }
                 }
                 Ok(out)
             }

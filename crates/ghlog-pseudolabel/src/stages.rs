@@ -218,15 +218,12 @@ fn run_batch(
         (0..n).map(|_| Vec::with_capacity(models.len())).collect();
     for (m, model) in models.iter_mut().enumerate() {
         // One frame: its tensor is the batch (borrowed); more: concatenated.
+        // Every pending frame holds one input per model (`inputs[m]`, made by the decoder).
+        let mut inputs = pending.iter().filter_map(|p| p.inputs.get(m));
         let input: std::borrow::Cow<'_, [f32]> = if n == 1 {
-            std::borrow::Cow::Borrowed(&pending[0].inputs[m])
+            std::borrow::Cow::Borrowed(inputs.next().map_or(&[][..], Vec::as_slice))
         } else {
-            std::borrow::Cow::Owned(
-                pending
-                    .iter()
-                    .flat_map(|p| p.inputs[m].iter().copied())
-                    .collect(),
-            )
+            std::borrow::Cow::Owned(inputs.flat_map(|x| x.iter().copied()).collect())
         };
         let (outputs, took) =
             model.run_map(&input, n, |logits, shape| reduce(logits, shape, needs))?;

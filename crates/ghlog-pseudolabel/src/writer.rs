@@ -172,32 +172,36 @@ impl<'a> LabelWriter<'a> {
             let line = export_frame(dir, f, &fl.fused)?;
             self.report.exported.push(line);
         }
+        self.report.pace.frame();
         Ok(())
     }
 
     /// The label channels of a camera topic (one per suffix), created at its first labelled
     /// frame.
     fn channels_for(&mut self, topic: &str, family: Family) -> Result<Vec<u16>, PseudolabelError> {
-        if !self.channels.contains_key(topic) {
-            let base = label_base(topic).to_string();
-            let mut ids = Vec::with_capacity(self.suffixes.len());
-            for sfx in &self.suffixes {
-                ids.push(self.out.add_image_channel(
-                    &format!("{base}{sfx}"),
-                    family,
-                    ImageKind::Raw,
-                )?);
-            }
-            self.channels.insert(topic.to_string(), ids);
+        if let Some(ids) = self.channels.get(topic) {
+            return Ok(ids.clone());
         }
-        Ok(self.channels[topic].clone())
+        let base = label_base(topic).to_string();
+        let mut ids = Vec::with_capacity(self.suffixes.len());
+        for sfx in &self.suffixes {
+            ids.push(self.out.add_image_channel(
+                &format!("{base}{sfx}"),
+                family,
+                ImageKind::Raw,
+            )?);
+        }
+        self.channels.insert(topic.to_string(), ids.clone());
+        Ok(ids)
     }
 
     /// Counts a frame's fused labels per target class (then unlabelled) and the frame.
     fn count_labels(&mut self, topic: &str, fused: &[u8]) {
         let n = self.report.pixel_counts.len() - 1;
         for &l in fused {
-            self.report.pixel_counts[usize::from(l).min(n)] += 1;
+            if let Some(count) = self.report.pixel_counts.get_mut(usize::from(l).min(n)) {
+                *count += 1;
+            }
         }
         *self.report.frames.entry(topic.to_string()).or_default() += 1;
         if let Some(p) = self.progress {
@@ -244,7 +248,7 @@ impl<'a> LabelWriter<'a> {
             .data
             .chunks(step.max(1))
             .take(raw.height as usize)
-            .flat_map(|row| row[..w.min(row.len())].iter().copied())
+            .flat_map(|row| row.iter().take(w).copied())
             .collect();
         self.count_labels(topic, &ids);
         self.report.resumed_frames += 1;

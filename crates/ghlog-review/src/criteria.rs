@@ -119,8 +119,11 @@ pub fn disagreement(sources: &[Vec<u8>]) -> Option<f64> {
     if first.is_empty() {
         return Some(0.0);
     }
-    let differ = (0..first.len())
-        .filter(|&i| sources[1..].iter().any(|s| s.get(i) != Some(&first[i])))
+    let rest = sources.get(1..).unwrap_or_default();
+    let differ = first
+        .iter()
+        .enumerate()
+        .filter(|&(i, v)| rest.iter().any(|s| s.get(i) != Some(v)))
         .count();
     Some(differ as f64 / first.len() as f64)
 }
@@ -138,6 +141,11 @@ pub fn low_confidence(confidence: &[u8]) -> f64 {
 pub const THUMB: (usize, usize) = (32, 24);
 
 /// A 32x24 grey thumbnail of an RGB8 frame (box average of each cell, luma 0.299/0.587/0.114).
+#[allow(
+    clippy::indexing_slicing,
+    reason = "`rgb` holds `width * height` pixels (checked first), `y < height`, `x < width`, \
+              `ty < th` and `tx < tw`"
+)]
 pub fn thumbnail(rgb: &[u8], width: usize, height: usize) -> Vec<u8> {
     let (tw, th) = THUMB;
     let mut out = vec![0u8; tw * th];

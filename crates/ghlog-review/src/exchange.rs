@@ -336,7 +336,12 @@ fn frame_names(dir: &Path) -> BTreeMap<String, u64> {
     };
     text.lines()
         .filter_map(|l| serde_json::from_str::<serde_json::Value>(l).ok())
-        .filter_map(|v| Some((v["name"].as_str()?.to_string(), v["log_time_ns"].as_u64()?)))
+        .filter_map(|v| {
+            Some((
+                v.get("name")?.as_str()?.to_string(),
+                v.get("log_time_ns")?.as_u64()?,
+            ))
+        })
         .collect()
 }
 

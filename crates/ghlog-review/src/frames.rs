@@ -55,7 +55,7 @@ pub fn log_labels(path: &Path, label: &str) -> Result<LogLabels, ReviewError> {
         .get("config")
         .and_then(|c| serde_json::from_str::<serde_json::Value>(c).ok())
         .and_then(|v| {
-            v["target_classes"].as_array().map(|a| {
+            v.get("target_classes")?.as_array().map(|a| {
                 a.iter()
                     .filter_map(|c| c.as_str().map(str::to_string))
                     .collect()
@@ -68,7 +68,7 @@ pub fn log_labels(path: &Path, label: &str) -> Result<LogLabels, ReviewError> {
         .and_then(|v| {
             classes
                 .iter()
-                .map(|c| v[c.as_str()].as_u64())
+                .map(|c| v.get(c.as_str())?.as_u64())
                 .collect::<Option<Vec<u64>>>()
         });
     Ok(LogLabels {

@@ -72,22 +72,23 @@ pub fn read_results(
 ) -> Result<Option<(u32, u32, Vec<u8>)>, String> {
     let mut out: Option<(u32, u32, Vec<u8>)> = None;
     for r in results {
-        if r["type"].as_str() != Some("brushlabels") {
+        let field = |pointer: &str| r.pointer(pointer).unwrap_or(&serde_json::Value::Null);
+        if field("/type").as_str() != Some("brushlabels") {
             continue;
         }
         let (w, h) = (
-            r["original_width"].as_u64().unwrap_or(0),
-            r["original_height"].as_u64().unwrap_or(0),
+            field("/original_width").as_u64().unwrap_or(0),
+            field("/original_height").as_u64().unwrap_or(0),
         );
-        if w == 0 || h == 0 || w * h > 1 << 28 {
+        if w == 0 || h == 0 || w.checked_mul(h).is_none_or(|n| n > 1 << 28) {
             return Err(format!("a brush result of size {w}x{h}"));
         }
         let (w, h) = (w as u32, h as u32);
-        let names = r["value"]["brushlabels"]
+        let names = field("/value/brushlabels")
             .as_array()
             .cloned()
             .unwrap_or_default();
-        let [name] = &names[..] else {
+        let [name] = names.as_slice() else {
             return Err(format!(
                 "a brush result with {} labels, not one",
                 names.len()
@@ -100,12 +101,12 @@ pub fn read_results(
                 classes.join(", ")
             )
         })?;
-        if r["value"]["format"].as_str() != Some("rle") {
+        if field("/value/format").as_str() != Some("rle") {
             return Err(format!(
                 "label `{name}`: a brush result not in `rle` format"
             ));
         }
-        let rle: Vec<u8> = r["value"]["rle"]
+        let rle: Vec<u8> = field("/value/rle")
             .as_array()
             .map(|a| {
                 a.iter()

@@ -8,6 +8,9 @@
 //! - [`pick`] chooses frames by score under the diversity rules.
 //! - [`select`] is `ghlog select`: both passes and the output directory.
 #![deny(missing_docs)]
+// Every index or slice that can panic is a checked `get` or carries a reasoned `#[allow]`
+// (docs/reliability.md); tests may index.
+#![cfg_attr(not(test), warn(clippy::indexing_slicing))]
 
 pub mod criteria;
 pub mod cvat;

@@ -17,6 +17,10 @@ pub struct Candidate {
 }
 
 /// Indices into `candidates` of up to `count` chosen frames, best first.
+#[allow(
+    clippy::indexing_slicing,
+    reason = "`order` and `chosen` hold only indices below `candidates.len()`"
+)]
 pub fn pick(candidates: &[Candidate], count: usize, min_gap_ns: u64) -> Vec<usize> {
     let mut order: Vec<usize> = (0..candidates.len()).collect();
     order.sort_by(|&a, &b| {

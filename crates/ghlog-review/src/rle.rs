@@ -44,6 +44,11 @@ impl Bits {
 }
 
 /// Encodes `values` (a mask's RGBA bytes).
+#[allow(
+    clippy::indexing_slicing,
+    reason = "ghlog's own values: `i < values.len()` is the loop's condition, a literal block \
+              ends at `i + n <= values.len()`, and `idx` is a position in `SIZES` or 3"
+)]
 pub fn encode(values: &[u8]) -> Vec<u8> {
     let mut b = Bits {
         out: Vec::with_capacity(values.len() / 16 + 8),
@@ -130,7 +135,8 @@ pub fn decode(data: &[u8], max: usize) -> Result<Vec<u8>, RleError> {
     while out.len() < num {
         let run = r.read(1, out.len())? == 1;
         let idx = r.read(2, out.len())? as usize;
-        let n = (r.read(sizes[idx], out.len())? as usize + 1).min(num - out.len());
+        let size = sizes.get(idx).copied().unwrap_or(SIZES[0]);
+        let n = (r.read(size, out.len())? as usize + 1).min(num - out.len());
         if run {
             let v = r.read(8, out.len())? as u8;
             out.resize(out.len() + n, v);
@@ -156,11 +162,12 @@ pub fn encode_mask(mask: &[bool]) -> Vec<u8> {
 
 /// The painted pixels of a brush mask of `pixels` pixels (alpha above 127), or why not.
 pub fn decode_mask(data: &[u8], pixels: usize) -> Result<Vec<bool>, RleError> {
-    let rgba = decode(data, pixels * 4)?;
-    if rgba.len() != pixels * 4 {
+    let values = pixels.saturating_mul(4);
+    let rgba = decode(data, values)?;
+    if rgba.len() != values {
         return Err(RleError::Short(rgba.len()));
     }
-    Ok(rgba.chunks_exact(4).map(|p| p[3] > 127).collect())
+    Ok(rgba.as_chunks::<4>().0.iter().map(|p| p[3] > 127).collect())
 }
 
 #[cfg(test)]

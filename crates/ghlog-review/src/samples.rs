@@ -52,14 +52,16 @@ pub fn read_samples(dir: &Path, classes: Option<&[String]>) -> Result<Samples, R
     {
         let v: serde_json::Value = serde_json::from_str(line)
             .map_err(|e| bad(&manifest, format!("line {}: {e}", n + 1)))?;
+        let text = |k: &str| v.get(k).and_then(serde_json::Value::as_str);
         let field = |k: &str| {
-            v[k].as_str()
+            text(k)
                 .map(str::to_string)
                 .ok_or_else(|| bad(&manifest, format!("line {}: no `{k}`", n + 1)))
         };
         let (image, label) = (field("image")?, field("label")?);
-        let log_time_ns = v["log_time_ns"]
-            .as_u64()
+        let log_time_ns = v
+            .get("log_time_ns")
+            .and_then(serde_json::Value::as_u64)
             .ok_or_else(|| bad(&manifest, format!("line {}: no `log_time_ns`", n + 1)))?;
         // Paths stay inside the directory.
         for p in [&image, &label] {
@@ -79,8 +81,8 @@ pub fn read_samples(dir: &Path, classes: Option<&[String]>) -> Result<Samples, R
             image: dir.join(image),
             label: dir.join(label),
             log_time_ns,
-            topic: v["topic"].as_str().map(str::to_string),
-            log: v["log"].as_str().map(str::to_string),
+            topic: text("topic").map(str::to_string),
+            log: text("log").map(str::to_string),
         });
     }
     let classes = match classes {
@@ -104,7 +106,7 @@ fn named_classes(dir: &Path) -> Result<Vec<String>, ReviewError> {
             continue;
         };
         let v: serde_json::Value = serde_json::from_str(&text).map_err(|e| bad(&p, e))?;
-        if let Some(a) = v["classes"].as_array() {
+        if let Some(a) = v.get("classes").and_then(serde_json::Value::as_array) {
             return Ok(a
                 .iter()
                 .filter_map(|c| c.as_str().map(str::to_string))

@@ -102,6 +102,12 @@ struct Previous {
 }
 
 /// Runs the job.
+#[allow(
+    clippy::indexing_slicing,
+    reason = "`pick` returns indices into `candidates` (and `scored`, one per candidate); a \
+              candidate's `log` is its input's position in `settings.inputs` (and `stems`, one \
+              per input)"
+)]
 pub fn run(settings: &SelectSettings, progress: &Progress) -> Result<SelectReport, ReviewError> {
     let started = Instant::now();
     check_output(settings)?;
@@ -114,7 +120,7 @@ pub fn run(settings: &SelectSettings, progress: &Progress) -> Result<SelectRepor
             classes = l.classes.clone();
         } else if l.classes != classes {
             return Err(ReviewError::Classes {
-                first: settings.inputs[0].clone(),
+                first: settings.inputs.first().cloned().unwrap_or_default(),
                 ours: classes.join(", "),
                 second: log.clone(),
                 theirs: l.classes.join(", "),

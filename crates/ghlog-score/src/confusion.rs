@@ -40,7 +40,8 @@ impl ConfusionMatrix {
 
     /// The count of true class `t` predicted as `p` (`p == n`: unlabelled).
     pub fn get(&self, t: usize, p: usize) -> u64 {
-        self.counts[t * (self.n + 1) + p]
+        let at = (p <= self.n).then(|| t * (self.n + 1) + p);
+        at.and_then(|i| self.counts.get(i)).copied().unwrap_or(0)
     }
 
     /// Adds one frame. `truth` and `pred` have the same length (the caller resizes first).
@@ -52,17 +53,21 @@ impl ConfusionMatrix {
         // class count; then fold it into the matrix.
         let mut table = vec![0u64; 256 * 256];
         for (&t, &p) in truth.iter().zip(pred) {
-            table[(usize::from(t) << 8) | usize::from(p)] += 1;
+            if let Some(c) = table.get_mut((usize::from(t) << 8) | usize::from(p)) {
+                *c += 1;
+            }
         }
         let ignore = usize::from(self.ignore);
-        for t in (0..n).filter(|&t| t != ignore) {
-            let row = &table[t << 8..(t + 1) << 8];
+        let rows = table.chunks_exact(256).take(n).enumerate();
+        for (t, row) in rows.filter(|&(t, _)| t != ignore) {
             for (p, &c) in row.iter().enumerate() {
                 if c == 0 {
                     continue;
                 }
                 let col = if p < n && p != ignore { p } else { n };
-                self.counts[t * stride + col] += c;
+                if let Some(cell) = self.counts.get_mut(t * stride + col) {
+                    *cell += c;
+                }
             }
         }
     }

@@ -270,7 +270,9 @@ fn list_files(
                         what: format!("{} line {}", src.describe(), i + 1),
                         source: Box::new(e),
                     })?;
-                let (Some(t), Some(file)) = (v["log_time_ns"].as_u64(), v["file"].as_str()) else {
+                let t = v.get("log_time_ns").and_then(serde_json::Value::as_u64);
+                let file = v.get("file").and_then(serde_json::Value::as_str);
+                let (Some(t), Some(file)) = (t, file) else {
                     return Err(ScoreError::Source {
                         what: format!("{} line {}", src.describe(), i + 1),
                         source: "a manifest line needs `log_time_ns` and `file`".into(),
@@ -354,6 +356,10 @@ pub fn label_files(src: &FrameSource) -> Result<BTreeMap<u64, PathBuf>, ScoreErr
 }
 
 /// Runs a scoring job.
+#[allow(
+    clippy::indexing_slicing,
+    reason = "`matched` holds only log times that are keys of `gt_files`"
+)]
 pub fn score(settings: &ScoreSettings) -> Result<ScoreReport, ScoreError> {
     let n = settings.classes.len();
     let mut ignored_files = Vec::new();

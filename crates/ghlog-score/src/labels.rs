@@ -3,8 +3,8 @@
 //! messages. Resizing by nearest neighbour.
 //!
 //! These bytes come from outside (hand labels, predictions, logs): no indexing that could
-//! panic (`clippy::indexing_slicing`, denied in CI), rows through [`bytes_at`].
-#![cfg_attr(not(test), warn(clippy::indexing_slicing))]
+//! panic (`clippy::indexing_slicing`, on for the crate and denied in CI), rows through
+//! `bytes_at`.
 
 use std::collections::BTreeMap;
 use std::io::Cursor;

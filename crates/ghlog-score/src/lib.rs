@@ -19,6 +19,9 @@
 //! assert_eq!(x.coverage, Some(0.75));
 //! ```
 #![deny(missing_docs)]
+// Every index or slice that can panic is a checked `get` or carries a reasoned `#[allow]`
+// (docs/reliability.md); tests may index.
+#![cfg_attr(not(test), warn(clippy::indexing_slicing))]
 
 pub mod confusion;
 pub mod job;

@@ -189,6 +189,7 @@ pub fn bar_chart(report: &ScoreReport) -> RgbImage {
 }
 
 /// Draws the figure: a title, the confusion matrix of each prediction, the bar chart.
+#[allow(clippy::indexing_slicing, reason = "`t < n = report.classes.len()`")]
 pub fn plot(report: &ScoreReport) -> RgbImage {
     let layout = Layout::new(report, true);
     let mut img = RgbImage::from_pixel(layout.size.0, layout.size.1, WHITE);
@@ -257,6 +258,10 @@ pub fn plot(report: &ScoreReport) -> RgbImage {
 }
 
 /// Bars (IoU per class and mIoU, 0..100 %) with their values, axes and legend.
+#[allow(
+    clippy::indexing_slicing,
+    reason = "a colour is picked `k % BAR_COLOURS.len()`"
+)]
 fn draw_bars(img: &mut RgbImage, report: &ScoreReport, layout: &Layout) {
     let n = report.classes.len();
     let (bx, base) = layout.origin;

@@ -20,6 +20,10 @@ fn best(values: &[Option<f64>]) -> Option<f64> {
 
 /// A table: rows are predictions, columns class IoUs (%), mIoU, pixel accuracy, coverage and
 /// frames; the best value of each column is marked with `*`.
+#[allow(
+    clippy::indexing_slicing,
+    reason = "every prediction has one IoU per class (`c < classes.len()`), and every column one value per prediction"
+)]
 pub fn table(report: &ScoreReport) -> String {
     let mut headers: Vec<String> = report.classes.clone();
     headers.extend(["mIoU", "pixel acc", "coverage", "labelled mIoU"].map(String::from));
@@ -121,6 +125,10 @@ pub fn csv(report: &ScoreReport) -> String {
 /// JSON: per prediction, per-class IoU keyed by class name (fractions, full precision), then
 /// `miou`, coverage, counts and the confusion matrix (rows: true class; columns: predicted
 /// class, then `unlabelled`).
+#[allow(
+    clippy::indexing_slicing,
+    reason = "`v` is the JSON object made just above; `[]` on a `serde_json::Value` object inserts, it does not panic"
+)]
 pub fn json(report: &ScoreReport) -> serde_json::Value {
     let preds: Vec<serde_json::Value> = report
         .predictions

@@ -7,6 +7,9 @@
 //! libtorch comes from the `torch` wheel (`scripts/setup.sh`); the binary `ghlog-torch-train`
 //! links it, so that `ghlog` itself starts without loading it.
 #![deny(missing_docs)]
+// Every index or slice that can panic is a checked `get` or carries a reasoned `#[allow]`
+// (docs/reliability.md); tests may index.
+#![cfg_attr(not(test), warn(clippy::indexing_slicing))]
 
 pub mod adam;
 pub mod loss;
@@ -150,8 +153,10 @@ fn read(path: &Path) -> Result<Tensors, TrainError> {
         }
         let values = v
             .data()
-            .chunks_exact(4)
-            .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
+            .as_chunks::<4>()
+            .0
+            .iter()
+            .map(|b| f32::from_le_bytes(*b))
             .collect();
         out.insert(k, (v.shape().to_vec(), values));
     }
@@ -201,7 +206,7 @@ impl Engine for TorchEngine {
                 let x = tensor(&x, &[n, 3, h, w], self.device);
                 let o = self.net.forward(&x, false);
                 let probs = host(&o.out.softmax(1, Kind::Float));
-                let dim = o.feat.size()[1] as usize;
+                let dim = o.feat.size().get(1).copied().unwrap_or(0) as usize;
                 let feat =
                     want_feat.then(|| host(&net::resize_bilinear(&o.feat, h as i64, w as i64)));
                 EvalOut { probs, feat, dim }

@@ -238,6 +238,10 @@ impl Net {
         self.prelu(&format!("{key}.module_act"), &(e + x))
     }
 
+    #[allow(
+        clippy::indexing_slicing,
+        reason = "the network's tensors are NCHW: `size()` has four entries"
+    )]
     fn down(
         &self,
         key: &str,
@@ -273,6 +277,10 @@ impl Net {
     }
 
     /// Efficient pyramid pooling: the output and the features before the last 1x1 conv.
+    #[allow(
+        clippy::indexing_slicing,
+        reason = "the network's tensors are NCHW: `size()` has four entries"
+    )]
     fn pyramid(
         &self,
         key: &str,
@@ -356,6 +364,10 @@ impl Net {
 
     /// Forward pass on `[N, 3, H, W]` (H and W multiples of 32), batch norm in training mode
     /// (batch statistics, running statistics updated) or eval mode.
+    #[allow(
+        clippy::indexing_slicing,
+        reason = "the network's tensors are NCHW: `size()` has four entries"
+    )]
     pub fn forward(&self, x: &Tensor, training: bool) -> Outputs {
         self.training.set(training);
         let [c1, c2, c3, c4] = self.widths;
@@ -424,6 +436,10 @@ fn avg_pool_3x3s2(x: &Tensor) -> Tensor {
 }
 
 /// Bilinear resize with `align_corners=True` (none when the size is already `h x w`).
+#[allow(
+    clippy::indexing_slicing,
+    reason = "the network's tensors are NCHW: `size()` has four entries"
+)]
 pub fn resize_bilinear(x: &Tensor, h: i64, w: i64) -> Tensor {
     let s = x.size();
     if s[2] == h && s[3] == w {

@@ -196,8 +196,12 @@ pub fn override_labels(ds: &mut Dataset, labels: &Path) -> Result<Vec<usize>, Da
     let files = ghlog_score::job::label_files(&src).map_err(|e| data_err(labels, e))?;
     let mut out = Vec::new();
     for (t, file) in files {
-        let at: Vec<usize> = (0..ds.samples.len())
-            .filter(|&i| ds.samples[i].log_time_ns == t)
+        let at: Vec<usize> = ds
+            .samples
+            .iter()
+            .enumerate()
+            .filter(|(_, s)| s.log_time_ns == t)
+            .map(|(i, _)| i)
             .collect();
         let i = match at[..] {
             [] => continue,
@@ -214,7 +218,9 @@ pub fn override_labels(ds: &mut Dataset, labels: &Path) -> Result<Vec<usize>, Da
             }
         };
         let grid = decode_png_label(&file)?;
-        let s = &mut ds.samples[i];
+        let Some(s) = ds.samples.get_mut(i) else {
+            continue;
+        };
         if (grid.width, grid.height) != (s.image.width, s.image.height) {
             return Err(DataError {
                 path: file,
@@ -305,7 +311,7 @@ fn load_mcap(path: &Path, selection: &FrameSelection) -> Result<Dataset, DataErr
         .and_then(|m| m.get("config").cloned())
         .and_then(|c| serde_json::from_str::<serde_json::Value>(&c).ok())
         .and_then(|v| {
-            v["target_classes"].as_array().map(|a| {
+            v.get("target_classes")?.as_array().map(|a| {
                 a.iter()
                     .filter_map(|c| c.as_str().map(str::to_string))
                     .collect::<Vec<String>>()
@@ -461,6 +467,10 @@ impl Default for Augment {
 /// (`[3, H, W]`) and its label resampled into `y` (`[H, W]`). The label may have another
 /// resolution than the frame (updated labels are kept at the input size); both are cropped at
 /// the same relative window.
+#[allow(
+    clippy::indexing_slicing,
+    reason = "the crop window lies in the image (`x0 + cw <= width`, `y0 + ch <= height`), `lx`, `ly` are clamped into the label grid, and `oy < h`, `ox < w` index the `w * h` output"
+)]
 pub fn augmented(
     image: &RgbFrame,
     label: &LabelGrid,

@@ -13,6 +13,10 @@ use crate::rng::stream;
 use crate::train::{EpochRecord, Progress};
 
 /// Builds a batch: the augmented crops of `chunk` for epoch `e`, labels from `labels`.
+#[allow(
+    clippy::indexing_slicing,
+    reason = "`chunk` holds positions in `ds.samples` (one label grid each in `labels`); `k < n` indexes the `n` crops of `x` and `y`"
+)]
 fn batch(
     ds: &Dataset,
     labels: &[LabelGrid],

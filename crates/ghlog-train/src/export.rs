@@ -114,6 +114,10 @@ impl OnnxBuilder {
     }
 
     /// A `Conv2d` (groups, dilation, stride, explicit symmetric padding, optional bias).
+    #[allow(
+        clippy::indexing_slicing,
+        reason = "a convolution's weight is 4-D (`[out, in / groups, kh, kw]`), `dilation` and `stride` have two entries"
+    )]
     pub fn conv(&mut self, x: &Value, conv: &Conv2d) -> Result<Value, ModelError> {
         let (wd, wv) = param(&conv.weight)?;
         let w = self.constant("w", wd.clone(), wv);
@@ -165,6 +169,10 @@ impl OnnxBuilder {
     }
 
     /// A `ConvTranspose2d` without padding (ESPNet's 2x2 stride-2 up-sampling).
+    #[allow(
+        clippy::indexing_slicing,
+        reason = "a transposed convolution's weight is 4-D (`[in, out / groups, kh, kw]`), `stride` has two entries"
+    )]
     pub fn conv_transpose(
         &mut self,
         x: &Value,
@@ -225,6 +233,10 @@ impl OnnxBuilder {
     }
 
     /// Per-channel `PRelu`.
+    #[allow(
+        clippy::indexing_slicing,
+        reason = "a PReLU's slopes are 1-D, one per channel"
+    )]
     pub fn prelu(&mut self, x: &Value, act: &PRelu) -> Result<Value, ModelError> {
         let (d, alpha) = param(&act.alpha)?;
         let slope = self.constant("slope", vec![d[0], 1, 1], alpha);
@@ -275,6 +287,10 @@ impl OnnxBuilder {
         Value { name, c: x.c, h, w }
     }
 
+    #[allow(
+        clippy::indexing_slicing,
+        reason = "`slot` is a position in `lengths`, and `offsets` has one entry per length"
+    )]
     fn adaptive_axis(&mut self, x: &Value, axis: usize, out: usize) -> Value {
         let n = if axis == 2 { x.h } else { x.w };
         let with_len = |v: Value, len: usize| {
@@ -391,8 +407,8 @@ impl OnnxBuilder {
         Value {
             name,
             c: xs.iter().map(|v| v.c).sum(),
-            h: xs[0].h,
-            w: xs[0].w,
+            h: xs.first().map_or(0, |v| v.h),
+            w: xs.first().map_or(0, |v| v.w),
         }
     }
 

@@ -17,6 +17,9 @@
 //! let onnx = model.to_onnx(64, 32).unwrap();
 //! assert!(onnx.len() > 10_000);
 //! ```
+// Every index or slice that can panic is a checked `get` or carries a reasoned `#[allow]`
+// (docs/reliability.md); tests may index.
+#![cfg_attr(not(test), warn(clippy::indexing_slicing))]
 #![deny(missing_docs)]
 
 use std::path::{Path, PathBuf};

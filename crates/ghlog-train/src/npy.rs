@@ -25,20 +25,18 @@ pub fn read_f32(path: &Path) -> Result<Array, ModelError> {
 
 /// Parses `.npy` bytes holding `<f4` values in C order.
 pub fn parse_f32(bytes: &[u8]) -> Result<Array, String> {
-    if bytes.len() < 10 || &bytes[..6] != b"\x93NUMPY" {
+    if bytes.get(..6) != Some(b"\x93NUMPY".as_slice()) {
         return Err("not an .npy file (magic)".into());
     }
-    let (header_len, start) = match bytes[6] {
-        1 => (u16::from_le_bytes([bytes[8], bytes[9]]) as usize, 10),
-        2 | 3 if bytes.len() >= 12 => (
-            u32::from_le_bytes([bytes[8], bytes[9], bytes[10], bytes[11]]) as usize,
-            12,
-        ),
-        v => return Err(format!("unsupported .npy version {v}")),
+    let (header_len, start) = match (bytes.get(6), bytes.get(8..10), bytes.get(8..12)) {
+        (Some(1), Some(&[a, b]), _) => (usize::from(u16::from_le_bytes([a, b])), 10usize),
+        (Some(2 | 3), _, Some(&[a, b, c, d])) => (u32::from_le_bytes([a, b, c, d]) as usize, 12),
+        (Some(1..=3), ..) => return Err("header runs past the end".into()),
+        (Some(v), ..) => return Err(format!("unsupported .npy version {v}")),
+        (None, ..) => return Err("not an .npy file (magic)".into()),
     };
-    let header = bytes
-        .get(start..start + header_len)
-        .ok_or("header runs past the end")?;
+    let end = start.saturating_add(header_len);
+    let header = bytes.get(start..end).ok_or("header runs past the end")?;
     let header = std::str::from_utf8(header).map_err(|_| "header is not text")?;
     if !header.contains("'descr': '<f4'") {
         return Err(format!("dtype is not little-endian float32: {header}"));
@@ -46,28 +44,42 @@ pub fn parse_f32(bytes: &[u8]) -> Result<Array, String> {
     if header.contains("'fortran_order': True") {
         return Err("Fortran order is not supported".into());
     }
-    let open = header.find("'shape': (").ok_or("no shape")? + "'shape': (".len();
-    let close = header[open..].find(')').ok_or("no shape")? + open;
-    let shape: Vec<usize> = header[open..close]
+    let shape = header
+        .split_once("'shape': (")
+        .and_then(|(_, rest)| rest.split_once(')'))
+        .ok_or("no shape")?
+        .0;
+    let shape: Vec<usize> = shape
         .split(',')
         .map(str::trim)
         .filter(|s| !s.is_empty())
         .map(|s| s.parse().map_err(|_| format!("bad shape entry `{s}`")))
         .collect::<Result<_, _>>()?;
-    let body = &bytes[start + header_len..];
-    let n: usize = shape.iter().product();
-    if body.len() != n * 4 {
+    let body = bytes.get(end..).unwrap_or_default();
+    let need = shape
+        .iter()
+        .try_fold(4usize, |n, &d| n.checked_mul(d))
+        .ok_or_else(|| format!("shape {shape:?} is too large"))?;
+    if body.len() != need {
         return Err(format!(
-            "shape {shape:?} needs {} bytes, the file has {}",
-            n * 4,
+            "shape {shape:?} needs {need} bytes, the file has {}",
             body.len()
         ));
     }
-    let data = body
-        .chunks_exact(4)
-        .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
-        .collect();
-    Ok(Array { shape, data })
+    Ok(Array {
+        shape,
+        data: f32s_le(body),
+    })
+}
+
+/// Little-endian `f32` values, one per whole 4 bytes (a trailing part is not a value).
+pub(crate) fn f32s_le(bytes: &[u8]) -> Vec<f32> {
+    bytes
+        .as_chunks::<4>()
+        .0
+        .iter()
+        .map(|b| f32::from_le_bytes(*b))
+        .collect()
 }
 
 #[cfg(test)]

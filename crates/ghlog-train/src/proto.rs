@@ -45,6 +45,10 @@ impl PrototypeSum {
     }
 
     /// Adds one image: features `[dim, P]` (channel planes) and labels `[P]`.
+    #[allow(
+        clippy::indexing_slicing,
+        reason = "`feat` is `[dim, P]` for the `P = labels.len()` labels (debug-asserted), and `c < classes` indexes the `classes` counts and `dim * classes` sums"
+    )]
     pub fn add(&mut self, feat: &[f32], labels: &[u8]) {
         let p = labels.len();
         debug_assert_eq!(feat.len(), self.dim * p);
@@ -61,6 +65,10 @@ impl PrototypeSum {
     }
 
     /// The means.
+    #[allow(
+        clippy::indexing_slicing,
+        reason = "`c < classes` and `d < dim` index the `classes` counts and `dim * classes` sums"
+    )]
     pub fn finish(&self) -> Prototypes {
         let centres = (0..self.classes)
             .map(|c| {
@@ -105,6 +113,10 @@ impl Default for UpdateRule {
 
 /// New labels for one image from its class probabilities `[C, P]` (softmax of the main
 /// branch) and features `[dim, P]`.
+#[allow(
+    clippy::indexing_slicing,
+    reason = "`probs` is `[C, P]` (debug-asserted) and `feat` `[dim, P]` for the `P = out.len()` pixels, the network's outputs, `q` has one entry per class and every centre `dim` entries"
+)]
 pub fn update_labels(
     probs: &[f32],
     feat: &[f32],

@@ -67,6 +67,10 @@ pub fn eval_batch(
 }
 
 /// The label update before round `round` (eq. 8-10 over the whole training set, eval mode).
+#[allow(
+    clippy::indexing_slicing,
+    reason = "`start + n <= ds.samples.len()` (one current label grid per sample), and the engine's `eval` gives the network's outputs at the input size: `n` images of `classes * plane` probabilities and `dim * plane` features"
+)]
 pub(crate) fn relabel(
     engine: &dyn Engine,
     ds: &Dataset,

@@ -256,6 +256,10 @@ pub fn train(
 }
 
 /// [`train`] on the engine `make` builds.
+#[allow(
+    clippy::indexing_slicing,
+    reason = "`hand` holds positions in `ds.samples`, and `relabel` gives one label grid per sample"
+)]
 pub fn train_with(
     job: &TrainJob,
     resume: bool,
@@ -273,7 +277,7 @@ pub fn train_with(
         let text = fs_err::read_to_string(&ck_path).map_err(|e| ck_err(&ck_path, e))?;
         let version = serde_json::from_str::<serde_json::Value>(&text)
             .ok()
-            .and_then(|v| v["version"].as_u64());
+            .and_then(|v| v.get("version")?.as_u64());
         if version != Some(CHECKPOINT_VERSION) {
             return Err(ck_err(
                 &ck_path,

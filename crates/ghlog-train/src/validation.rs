@@ -56,6 +56,10 @@ pub(crate) fn validation(job: &TrainJob, ds: &Dataset) -> Result<Option<Validati
     Ok(Some(Validation { gt, frames }))
 }
 
+#[allow(
+    clippy::indexing_slicing,
+    reason = "`k` counts the frames of `chunk`, and the engine's `eval` gives `chunk.len()` images of `c * plane` probabilities (the network's output at the input size)"
+)]
 pub(crate) fn validate(
     engine: &dyn Engine,
     v: &Validation,

@@ -33,7 +33,7 @@ enum FileKind {
 impl FileKind {
     fn of(bytes: &[u8]) -> Self {
         let starts = |m: &[u8]| bytes.starts_with(m);
-        if bytes.len() > 8 && bytes[8] == b'{' {
+        if bytes.get(8) == Some(&b'{') {
             FileKind::Safetensors
         } else if starts(b"PK\x03\x04")
             || bytes.first() == Some(&0x80)
@@ -52,7 +52,7 @@ impl FileKind {
         } else {
             FileKind::Other(format!(
                 "an unknown file (it starts with {:02x?})",
-                &bytes[..bytes.len().min(8)]
+                bytes.get(..8).unwrap_or(bytes)
             ))
         }
     }
@@ -134,21 +134,18 @@ impl Weights {
         let strip = !all.is_empty() && all.keys().all(|k| k.starts_with("module."));
         for (key, t) in all {
             let key = if strip {
-                key["module.".len()..].to_string()
+                key.strip_prefix("module.").unwrap_or(&key).to_string()
             } else {
                 key
             };
             let raw = t.read().map_err(|e| bad(e.to_string()))?;
             let values: Vec<f32> = match t.dtype() {
-                pytorch_reader::DType::F32 => raw
-                    .chunks_exact(4)
-                    .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
-                    .collect(),
+                pytorch_reader::DType::F32 => crate::npy::f32s_le(&raw),
                 pytorch_reader::DType::F64 => raw
-                    .chunks_exact(8)
-                    .map(|b| {
-                        f64::from_le_bytes([b[0], b[1], b[2], b[3], b[4], b[5], b[6], b[7]]) as f32
-                    })
+                    .as_chunks::<8>()
+                    .0
+                    .iter()
+                    .map(|b| f64::from_le_bytes(*b) as f32)
                     .collect(),
                 pytorch_reader::DType::I64 if key.ends_with("num_batches_tracked") => continue,
                 other => {
@@ -158,7 +155,7 @@ impl Weights {
                     )))
                 }
             };
-            if values.len() != t.shape().iter().product::<usize>() {
+            if Some(values.len()) != t.shape().iter().try_fold(1usize, |n, &d| n.checked_mul(d)) {
                 return Err(bad(format!(
                     "tensor `{key}`: its data does not fill its shape"
                 )));
@@ -183,17 +180,13 @@ impl Weights {
         let strip = !all.is_empty() && all.iter().all(|(k, _)| k.starts_with("module."));
         for (key, view) in all {
             let key = if strip {
-                key["module.".len()..].to_string()
+                key.strip_prefix("module.").unwrap_or(&key).to_string()
             } else {
                 key
             };
             match view.dtype() {
                 Dtype::F32 => {
-                    let values: Vec<f32> = view
-                        .data()
-                        .chunks_exact(4)
-                        .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
-                        .collect();
+                    let values = crate::npy::f32s_le(view.data());
                     tensors.insert(key, (view.shape().to_vec(), values));
                 }
                 Dtype::I64 if key.ends_with("num_batches_tracked") => {}

@@ -1,6 +1,9 @@
 //! The `ghlog` command line: parses arguments, resolves them into validated settings, runs a
 //! library job and maps its outcome to an exit code (0 ok, 1 error, 2 usage, 3 finished with
 //! warnings).
+// Every index or slice that can panic is a checked `get` or carries a reasoned `#[allow]`
+// (docs/reliability.md); tests may index.
+#![cfg_attr(not(test), warn(clippy::indexing_slicing))]
 
 #[macro_use]
 mod output;

@@ -418,6 +418,12 @@ fn other_fusions_and_confidence_run_and_majority_covers_at_least_unanimity() {
         let o = ghlog(&args);
         ok(&o);
         let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+        let steady = v["steady_frames_per_s"].as_f64();
+        assert!(
+            steady.is_some_and(|r| r.is_finite() && r > 0.0),
+            "a run of {} frames has a rate once running: {steady:?}",
+            v["inferred_frames"]
+        );
         v["coverage"].as_f64().unwrap()
     };
     let unanimity = coverage(&[]);

@@ -179,6 +179,11 @@ fn print_summary(report: &ghlog_pseudolabel::job::PseudolabelReport) {
         frames as f64 / report.elapsed_s.max(1e-9),
         report.inference_s,
     );
+    if let Some(rate) = report.steady_frames_per_s {
+        errln!(
+            "  {rate:.1} frames/s once running (start-up and the end left out: the rate on a long log)"
+        );
+    }
     if report.resumed_frames > 0 {
         errln!(
             "  {} of them resumed from a killed run's output (not run through the models again), {} inferred",

@@ -191,14 +191,20 @@ fn merge(args: &ScoreMergeArgs) -> Result<Outcome, Hinted> {
     }
     let merged = ghlog_score::partial::merge(&parts)?;
     let twice = ghlog_score::partial::overlaps(&parts);
+    // A partial by its position in the command line, as `overlaps` names them.
+    let partial = |k: usize| {
+        args.partials
+            .get(k)
+            .map_or("?".into(), |p| p.display().to_string())
+    };
     for o in twice.iter().take(20) {
         errln!(
             "warning: frame at log time {} of `{}` (prediction `{}`) is in partials `{}` and `{}`: it is counted twice",
             o.log_time_ns,
             o.source,
             o.name,
-            args.partials[o.partials.0].display(),
-            args.partials[o.partials.1].display()
+            partial(o.partials.0),
+            partial(o.partials.1)
         );
     }
     if twice.len() > 20 {
