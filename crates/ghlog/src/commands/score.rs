@@ -280,34 +280,30 @@ pub fn run(args: ScoreArgs) -> Result<Outcome, Hinted> {
                 }
             )
         };
+        // A count of frames and the first of them, under `kind` (note, warning).
+        let say = |kind: &str, what: &str, times: &[u64]| {
+            if !times.is_empty() {
+                errln!(
+                    "{kind}: `{}`: {} {what}: {}",
+                    p.name,
+                    times.len(),
+                    list(times)
+                );
+            }
+            !times.is_empty()
+        };
         // Sparse hand labels are the normal case: prediction frames without one are left out.
-        if !p.unmatched_pred.is_empty() {
-            errln!(
-                "note: `{}`: {} prediction frames have no label (scored on the {} labelled ones): {}",
-                p.name,
-                p.unmatched_pred.len(),
-                p.frames,
-                list(&p.unmatched_pred)
-            );
-        }
-        if !p.unmatched_gt.is_empty() {
-            errln!(
-                "warning: `{}`: {} labels have no prediction: {}",
-                p.name,
-                p.unmatched_gt.len(),
-                list(&p.unmatched_gt)
-            );
-            warned = true;
-        }
-        if !p.resized.is_empty() {
-            errln!(
-                "warning: `{}`: {} predictions differ in size from their label and were resized (nearest): {}",
-                p.name,
-                p.resized.len(),
-                list(&p.resized)
-            );
-            warned = true;
-        }
+        let unlabelled = format!(
+            "prediction frames have no label (scored on the {} labelled ones)",
+            p.frames
+        );
+        say("note", &unlabelled, &p.unmatched_pred);
+        warned |= say("warning", "labels have no prediction", &p.unmatched_gt);
+        warned |= say(
+            "warning",
+            "predictions differ in size from their label and were resized (nearest)",
+            &p.resized,
+        );
     }
     if !report.ignored_files.is_empty() {
         let shown: Vec<String> = report
