@@ -432,64 +432,47 @@ fn decode_foxglove_protobuf(
     kind: ImageKind,
     bytes: &[u8],
 ) -> Result<ImageMessage<'_>, DecodeError> {
+    use ImageKind::{Compressed, Raw};
     let mut stamp = Stamp::default();
-    let mut frame_id = "";
+    let (mut frame_id, mut encoding, mut format) = ("", "", "");
+    let (mut width, mut height, mut step) = (0, 0, 0);
+    let mut data: &[u8] = &[];
     let mut r = FieldReader::new(bytes, 0);
-    match kind {
-        ImageKind::Raw => {
-            let (mut width, mut height, mut step) = (0, 0, 0);
-            let mut encoding = "";
-            let mut data: &[u8] = &[];
-            while let Some(field) = r.next_field() {
-                let (number, value, at) = field?;
-                match number {
-                    1 => stamp = proto_timestamp(proto_bytes("timestamp", value, at)?, at)?,
-                    7 => frame_id = proto_str("frame_id", value, at)?,
-                    2 => width = proto_u32("width", value, at)?,
-                    3 => height = proto_u32("height", value, at)?,
-                    4 => encoding = proto_str("encoding", value, at)?,
-                    5 => step = proto_u32("step", value, at)?,
-                    6 => data = proto_bytes("data", value, at)?,
-                    _ => {}
-                }
-            }
-            Ok(ImageMessage {
-                stamp,
-                frame_id: Cow::Borrowed(frame_id),
-                payload: ImagePayload::Raw(RawImage {
-                    width,
-                    height,
-                    encoding: Cow::Borrowed(encoding),
-                    // foxglove.RawImage has no endianness field; 16-bit data is little endian.
-                    is_bigendian: false,
-                    step,
-                    data: Cow::Borrowed(data),
-                }),
-            })
-        }
-        ImageKind::Compressed => {
-            let mut format = "";
-            let mut data: &[u8] = &[];
-            while let Some(field) = r.next_field() {
-                let (number, value, at) = field?;
-                match number {
-                    1 => stamp = proto_timestamp(proto_bytes("timestamp", value, at)?, at)?,
-                    4 => frame_id = proto_str("frame_id", value, at)?,
-                    2 => data = proto_bytes("data", value, at)?,
-                    3 => format = proto_str("format", value, at)?,
-                    _ => {}
-                }
-            }
-            Ok(ImageMessage {
-                stamp,
-                frame_id: Cow::Borrowed(frame_id),
-                payload: ImagePayload::Compressed {
-                    format: Cow::Borrowed(format),
-                    data: Cow::Borrowed(data),
-                },
-            })
+    // The field numbers of foxglove.RawImage and foxglove.CompressedImage.
+    while let Some(field) = r.next_field() {
+        let (number, value, at) = field?;
+        match (kind, number) {
+            (_, 1) => stamp = proto_timestamp(proto_bytes("timestamp", value, at)?, at)?,
+            (Raw, 7) | (Compressed, 4) => frame_id = proto_str("frame_id", value, at)?,
+            (Raw, 6) | (Compressed, 2) => data = proto_bytes("data", value, at)?,
+            (Raw, 2) => width = proto_u32("width", value, at)?,
+            (Raw, 3) => height = proto_u32("height", value, at)?,
+            (Raw, 4) => encoding = proto_str("encoding", value, at)?,
+            (Raw, 5) => step = proto_u32("step", value, at)?,
+            (Compressed, 3) => format = proto_str("format", value, at)?,
+            _ => {}
         }
     }
+    let payload = match kind {
+        Raw => ImagePayload::Raw(RawImage {
+            width,
+            height,
+            encoding: Cow::Borrowed(encoding),
+            // foxglove.RawImage has no endianness field; 16-bit data is little endian.
+            is_bigendian: false,
+            step,
+            data: Cow::Borrowed(data),
+        }),
+        Compressed => ImagePayload::Compressed {
+            format: Cow::Borrowed(format),
+            data: Cow::Borrowed(data),
+        },
+    };
+    Ok(ImageMessage {
+        stamp,
+        frame_id: Cow::Borrowed(frame_id),
+        payload,
+    })
 }
 
 #[derive(Deserialize)]

@@ -711,26 +711,8 @@ pub struct ScoreMergeArgs {
     /// Partials written by `ghlog score --partial` (or by an earlier merge).
     #[arg(required = true)]
     pub partials: Vec<PathBuf>,
-    /// Also write the merged partial here (merging is associative and commutative).
-    #[arg(long, value_name = "FILE.json")]
-    pub partial: Option<PathBuf>,
-    /// Also write each prediction's per-class precision and IoU here: the reliability file
-    /// of `ghlog pseudolabel --fusion weighted --reliability` (name each source's prediction as
-    /// in the models config).
-    #[arg(long, value_name = "FILE.json")]
-    pub reliability_out: Option<PathBuf>,
-    /// Draw the confusion matrices and a per-class IoU bar chart into this PNG.
-    #[arg(long, value_name = "FILE.png")]
-    pub plot: Option<PathBuf>,
-    /// Print JSON instead of the table.
-    #[arg(long)]
-    pub json: bool,
-    /// Also write the table as CSV to this file.
-    #[arg(long, value_name = "FILE.csv")]
-    pub csv: Option<PathBuf>,
-    /// Replace existing `--csv`, `--plot` and `--partial` files.
-    #[arg(long)]
-    pub overwrite: bool,
+    #[command(flatten)]
+    pub out: ScoreOutputs,
 }
 
 #[derive(Subcommand)]
@@ -746,14 +728,6 @@ pub enum ScoreCommand {
 pub struct ScoreArgs {
     #[command(subcommand)]
     pub command: Option<ScoreCommand>,
-    /// Write the confusion matrices (a partial for `ghlog score merge`) to this file.
-    #[arg(long, value_name = "FILE.json")]
-    pub partial: Option<PathBuf>,
-    /// Also write each prediction's per-class precision and IoU here: the reliability file
-    /// of `ghlog pseudolabel --fusion weighted --reliability` (name each source's prediction as
-    /// in the models config).
-    #[arg(long, value_name = "FILE.json")]
-    pub reliability_out: Option<PathBuf>,
     /// Ground truth: a directory of `<log_time_ns>.png` class-id labels, or a manifest
     /// (`.jsonl` with `log_time_ns` and `file`).
     #[arg(long, required = true)]
@@ -780,6 +754,22 @@ pub struct ScoreArgs {
     /// Include per-frame figures in `--json`.
     #[arg(long)]
     pub per_frame: bool,
+    #[command(flatten)]
+    pub out: ScoreOutputs,
+}
+
+/// The report files of `score` and `score merge`.
+#[derive(Args)]
+pub struct ScoreOutputs {
+    /// Write the confusion matrices (a partial for `ghlog score merge`, which is associative
+    /// and commutative: a merge's partial merges again) to this file.
+    #[arg(long, value_name = "FILE.json")]
+    pub partial: Option<PathBuf>,
+    /// Also write each prediction's per-class precision and IoU here: the reliability file
+    /// of `ghlog pseudolabel --fusion weighted --reliability` (name each source's prediction as
+    /// in the models config).
+    #[arg(long, value_name = "FILE.json")]
+    pub reliability_out: Option<PathBuf>,
     /// Draw the confusion matrices and a per-class IoU bar chart into this PNG.
     #[arg(long, value_name = "FILE.png")]
     pub plot: Option<PathBuf>,

@@ -6,7 +6,7 @@ use ghlog_score::report;
 
 use std::path::{Path, PathBuf};
 
-use crate::cli::{ScoreArgs, ScoreCommand, ScoreMergeArgs};
+use crate::cli::{ScoreArgs, ScoreCommand, ScoreMergeArgs, ScoreOutputs};
 use crate::{Hinted, Outcome};
 
 /// The mono8 label topics of a log (those `ghlog pseudolabel` and `segment` write), for a
@@ -120,7 +120,17 @@ struct ReportFiles<'a> {
     overwrite: bool,
 }
 
-impl ReportFiles<'_> {
+impl<'a> ReportFiles<'a> {
+    fn of(out: &'a ScoreOutputs) -> Self {
+        Self {
+            csv: out.csv.as_deref(),
+            plot: out.plot.as_deref(),
+            partial: out.partial.as_deref(),
+            reliability: out.reliability_out.as_deref(),
+            overwrite: out.overwrite,
+        }
+    }
+
     fn check(&self, inputs: &[PathBuf]) -> Result<(), Hinted> {
         for p in [self.csv, self.plot, self.partial, self.reliability]
             .into_iter()
@@ -170,13 +180,7 @@ impl ReportFiles<'_> {
 
 /// `ghlog score merge`.
 fn merge(args: &ScoreMergeArgs) -> Result<Outcome, Hinted> {
-    let files = ReportFiles {
-        csv: args.csv.as_deref(),
-        plot: args.plot.as_deref(),
-        partial: args.partial.as_deref(),
-        reliability: args.reliability_out.as_deref(),
-        overwrite: args.overwrite,
-    };
+    let files = ReportFiles::of(&args.out);
     files.check(&args.partials)?;
     let mut parts = Vec::new();
     for p in &args.partials {
@@ -215,7 +219,7 @@ fn merge(args: &ScoreMergeArgs) -> Result<Outcome, Hinted> {
     }
     files.write_partial(&merged)?;
     let report = ghlog_score::partial::report(&merged);
-    files.outputs(&report, args.json)?;
+    files.outputs(&report, args.out.json)?;
     errln!(
         "merged {} partials: {} frames",
         parts.len(),
@@ -238,13 +242,7 @@ pub fn run(args: ScoreArgs) -> Result<Outcome, Hinted> {
         return merge(m);
     }
     let settings = settings(&args)?;
-    let files = ReportFiles {
-        csv: args.csv.as_deref(),
-        plot: args.plot.as_deref(),
-        partial: args.partial.as_deref(),
-        reliability: args.reliability_out.as_deref(),
-        overwrite: args.overwrite,
-    };
+    let files = ReportFiles::of(&args.out);
     let mut inputs: Vec<PathBuf> = args.gt.iter().cloned().collect();
     inputs.extend(args.preds.iter().map(|p| {
         let path = p.split_once('=').map_or(p.as_str(), |(_, v)| v);
@@ -264,7 +262,7 @@ pub fn run(args: ScoreArgs) -> Result<Outcome, Hinted> {
         ),
         other => other.into(),
     })?;
-    files.outputs(&report, args.json)?;
+    files.outputs(&report, args.out.json)?;
     files.write_partial(&ghlog_score::partial::of_report(&report, args.ignore))?;
     let mut warned = false;
     for p in &report.predictions {
