@@ -59,7 +59,7 @@ cuda_libs=$(ls -d "$PWD"/.torch/nvidia/*/lib 2>/dev/null | paste -sd: -)
 gpu_env="ORT_DYLIB_PATH=$PWD/$ORT_GPU_LIB LD_LIBRARY_PATH=${cuda_libs}${LD_LIBRARY_PATH:+:$LD_LIBRARY_PATH}"
 pl_log=$work/gpu/greenhouse_ros2_jpeg.mcap
 pl_plan=(
-  "[ -e $ORT_GPU_LIB ] || .venv/bin/pip install --quiet --no-deps --target .ort-gpu onnxruntime-gpu==$ORT_VERSION"
+  "[ -e $ORT_GPU_LIB ] || .venv/bin/uv pip install --quiet --python .venv/bin/python --no-deps --target .ort-gpu onnxruntime-gpu==$ORT_VERSION"
   "cargo build --release -p ghlog --features cuda"
   "cargo build --release -p ghlog-pseudolabel --example infer_loop --features ghlog-infer/cuda"
   "[ -e models/real/models.json ] || bash scripts/import-real-models.sh"

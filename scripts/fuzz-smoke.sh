@@ -20,22 +20,22 @@ flags="--cfg fuzzing -Cpasses=sancov-module -Cllvm-args=-sanitizer-coverage-leve
 host=$(rustc -vV | sed -n 's/^host: //p')
 RUSTFLAGS="$flags" CARGO_TARGET_DIR=target/fuzz \
   cargo build --release --quiet --manifest-path fuzz/Cargo.toml --bins --target "$host"
-# Seeds: small valid logs of every family and encoding, and label PNGs (grey, palette, RGB).
-seeds=target/fuzz/seeds
-if [ ! -d "$seeds/logs" ]; then
-  rm -rf "$seeds"
-  cargo run --release --quiet -p ghlog-fixtures -- --out "$seeds/gen" --all --frames 2 --width 16 --height 12 >/dev/null
-  mkdir -p "$seeds/logs" "$seeds/labels"
-  find "$seeds/gen" -name '*.mcap' -exec cp {} "$seeds/logs/" \;
-  find "$seeds/gen" -name '*.png' | head -20 | xargs -I{} cp {} "$seeds/labels/"
-fi
+# Seeds: small valid logs of every family and encoding, and label PNGs (grey, palette, RGB), made
+# anew each run, and an empty corpus for each target: the same inputs every run.
+work=$(mktemp -d)
+trap 'rm -rf "$work"' EXIT
+seeds=$work/seeds
+cargo run --release --quiet -p ghlog-fixtures -- --out "$seeds/gen" --all --frames 2 --width 16 --height 12 >/dev/null
+mkdir -p "$seeds/logs" "$seeds/labels"
+find "$seeds/gen" -name '*.mcap' -exec cp {} "$seeds/logs/" \;
+find "$seeds/gen" -name '*.png' | sort | head -20 | xargs -I{} cp {} "$seeds/labels/"
 for t in "${targets[@]}"; do
   case $t in
     label_png) seed=$seeds/labels ;;
     decode_image) seed=$seeds/labels ;;
     *) seed=$seeds/logs ;;
   esac
-  corpus=target/fuzz/corpus/$t
+  corpus=$work/corpus/$t
   mkdir -p "$corpus" "fuzz/artifacts/$t"
   n=$((runs[$t] * scale))
   echo "fuzz $t: $n inputs"

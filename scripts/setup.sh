@@ -5,30 +5,37 @@
 # (requirements-viewer.txt), the ONNX Runtime library
 # in `.ort/` (from the onnxruntime wheel), libtorch in `.torch/` (from the torch wheel, for the
 # training engine and the PyTorch reference benchmark), then builds the workspace.
-# Idempotent: a second run only checks.
+# Idempotent: a second run only checks. Packages are installed by uv (from PyPI, into `.venv`
+# first), which downloads in parallel and links from its cache (docs/ci.md: the label-studio venv
+# 23 s instead of about 80 s with pip, the torch wheel 52 s instead of 2 min 26 s; seconds from
+# uv's cache).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
 PY=${PYTHON:-python3}
+UV_VERSION=0.13.15
 if [ ! -x .venv/bin/python ]; then
   "$PY" -m venv .venv
 fi
+if ! .venv/bin/uv --version 2>/dev/null | grep -qx "uv $UV_VERSION"; then
+  .venv/bin/pip install --quiet --disable-pip-version-check "uv==$UV_VERSION"
+fi
+uv() { .venv/bin/uv --quiet "$@"; }
 if ! .venv/bin/python -c "import mcap, mcap_ros2, rosbags, foxglove, numpy, PIL" 2>/dev/null \
    || ! cmp -s requirements-dev.txt .venv/.installed-requirements; then
-  .venv/bin/pip install --quiet --disable-pip-version-check -r requirements-dev.txt
+  uv pip install --python .venv/bin/python -r requirements-dev.txt
   cp requirements-dev.txt .venv/.installed-requirements
 fi
 # The annotation tools export-labels / import-labels are tested against (CVAT's format through
 # datumaro; a real Label Studio server on loopback) and the viewer the outputs are checked
-# against (rerun-sdk): one environment each, their pins conflict (1m20s, 20s and 30s, 1.0, 0.6
-# and 0.8 GB on this project's machines).
+# against (rerun-sdk): one environment each, their pins conflict (1.0, 0.6 and 0.8 GB).
 for tool in label-studio datumaro rerun-sdk; do
   venv=.venv-${tool//-/}
   pin=$(grep -hx "$tool==.*" requirements-annotation.txt requirements-viewer.txt)
   if ! grep -qx "$pin" "$venv/.installed" 2>/dev/null; then
     rm -rf "$venv"
-    "$PY" -m venv "$venv"
-    "$venv/bin/pip" install --quiet --disable-pip-version-check "$pin"
+    uv venv --python "$PY" "$venv"
+    uv pip install --python "$venv/bin/python" "$pin"
     echo "$pin" > "$venv/.installed"
   fi
 done
@@ -37,15 +44,16 @@ done
 ORT_VERSION=1.32.0
 if [ ! -f .ort/onnxruntime/capi/libonnxruntime.so.$ORT_VERSION ]; then
   rm -rf .ort
-  .venv/bin/pip install --quiet --disable-pip-version-check --no-deps --target .ort "onnxruntime==$ORT_VERSION"
+  uv pip install --python .venv/bin/python --no-deps --target .ort "onnxruntime==$ORT_VERSION"
 fi
 # libtorch for `ghlog train` (crates/ghlog-torch links it; .cargo/config.toml points the build
 # at `.torch/torch`): the torch wheel with its CUDA libraries from PyPI, so that one build
-# trains on the CPU and on NVIDIA GPUs (6.7 GB installed; 1m45s on this project's machines).
+# trains on the CPU and on NVIDIA GPUs (6.7 GB installed: 50 s from PyPI on this project's
+# machines, 1 s from uv's cache).
 TORCH_VERSION=2.9.1
 if ! grep -qx "$TORCH_VERSION" .torch/.installed-torch 2>/dev/null; then
   rm -rf .torch
-  .venv/bin/pip install --quiet --disable-pip-version-check --target .torch "torch==$TORCH_VERSION"
+  uv pip install --python .venv/bin/python --target .torch "torch==$TORCH_VERSION"
   echo "$TORCH_VERSION" > .torch/.installed-torch
 fi
 cargo build --release --quiet --workspace

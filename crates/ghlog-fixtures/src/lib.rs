@@ -348,7 +348,7 @@ type StatusRecord = (&'static str, &'static str, Vec<u8>, &'static str, Vec<u8>)
 fn status_message(family: Family, text: &str) -> Option<StatusRecord> {
     match family {
         Family::Ros2 => {
-            let mut w = ghlog_mcap::cdr::CdrWriter::new();
+            let mut w = ghlog_mcap::ros_wire::RosWriter::cdr();
             w.string(text);
             Some((
                 "std_msgs/msg/String",
@@ -359,7 +359,7 @@ fn status_message(family: Family, text: &str) -> Option<StatusRecord> {
             ))
         }
         Family::Ros1 => {
-            let mut w = ghlog_mcap::ros1::Ros1Writer::new();
+            let mut w = ghlog_mcap::ros_wire::RosWriter::ros1();
             w.string(text);
             Some((
                 "std_msgs/String",

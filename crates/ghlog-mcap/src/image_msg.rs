@@ -6,9 +6,8 @@ use std::borrow::Cow;
 use base64::Engine as _;
 use serde::Deserialize;
 
-use crate::cdr::{CdrReader, CdrWriter};
 use crate::protobuf::{Field, FieldReader, ProtoWriter};
-use crate::ros1::{Ros1Reader, Ros1Writer};
+use crate::ros_wire::{RosReader, RosWriter};
 use crate::DecodeError;
 
 /// The serialization family of a channel, from its message and schema encodings.
@@ -216,67 +215,8 @@ impl RawImage<'_> {
     }
 }
 
-/// The field reads the ROS 1 and ROS 2 serializations share (their layouts of
-/// `sensor_msgs/Image` and `CompressedImage` after the header are the same).
-trait RosFields<'a> {
-    fn u8(&mut self, field: &'static str) -> Result<u8, DecodeError>;
-    fn u32(&mut self, field: &'static str) -> Result<u32, DecodeError>;
-    fn string(&mut self, field: &'static str) -> Result<&'a str, DecodeError>;
-    fn bytes(&mut self, field: &'static str) -> Result<&'a [u8], DecodeError>;
-}
-
-macro_rules! ros_fields {
-    ($reader:ident) => {
-        impl<'a> RosFields<'a> for $reader<'a> {
-            fn u8(&mut self, field: &'static str) -> Result<u8, DecodeError> {
-                $reader::u8(self, field)
-            }
-            fn u32(&mut self, field: &'static str) -> Result<u32, DecodeError> {
-                $reader::u32(self, field)
-            }
-            fn string(&mut self, field: &'static str) -> Result<&'a str, DecodeError> {
-                $reader::string(self, field)
-            }
-            fn bytes(&mut self, field: &'static str) -> Result<&'a [u8], DecodeError> {
-                $reader::bytes(self, field)
-            }
-        }
-    };
-}
-ros_fields!(CdrReader);
-ros_fields!(Ros1Reader);
-
-/// The field writes the ROS 1 and ROS 2 serializations share, as [`RosFields`] reads them.
-trait RosFieldWriter {
-    fn u8(&mut self, v: u8);
-    fn u32(&mut self, v: u32);
-    fn string(&mut self, s: &str);
-    fn bytes(&mut self, b: &[u8]);
-}
-
-macro_rules! ros_field_writer {
-    ($writer:ident) => {
-        impl RosFieldWriter for $writer {
-            fn u8(&mut self, v: u8) {
-                $writer::u8(self, v)
-            }
-            fn u32(&mut self, v: u32) {
-                $writer::u32(self, v)
-            }
-            fn string(&mut self, s: &str) {
-                $writer::string(self, s)
-            }
-            fn bytes(&mut self, b: &[u8]) {
-                $writer::bytes(self, b)
-            }
-        }
-    };
-}
-ros_field_writer!(CdrWriter);
-ros_field_writer!(Ros1Writer);
-
 /// The image after the header, as [`ros_image`] reads it.
-fn write_ros_payload(w: &mut impl RosFieldWriter, payload: &ImagePayload<'_>) {
+fn write_ros_payload(w: &mut RosWriter, payload: &ImagePayload<'_>) {
     match payload {
         ImagePayload::Raw(raw) => {
             w.u32(raw.height);
@@ -295,7 +235,7 @@ fn write_ros_payload(w: &mut impl RosFieldWriter, payload: &ImagePayload<'_>) {
 
 /// The image after the header (`height` .. `data`, or `format`, `data`), and the message.
 fn ros_image<'a>(
-    r: &mut impl RosFields<'a>,
+    r: &mut RosReader<'a>,
     kind: ImageKind,
     stamp: Stamp,
     frame_id: &'a str,
@@ -334,7 +274,7 @@ fn ros_image<'a>(
 }
 
 fn decode_ros2(kind: ImageKind, bytes: &[u8]) -> Result<ImageMessage<'_>, DecodeError> {
-    let mut r = CdrReader::new(bytes)?;
+    let mut r = RosReader::cdr(bytes)?;
     let sec = r.i32("header.stamp.sec")?;
     let nsec = r.u32("header.stamp.nanosec")?;
     let frame_id = r.string("header.frame_id")?;
@@ -346,7 +286,7 @@ fn decode_ros2(kind: ImageKind, bytes: &[u8]) -> Result<ImageMessage<'_>, Decode
 }
 
 fn decode_ros1(kind: ImageKind, bytes: &[u8]) -> Result<ImageMessage<'_>, DecodeError> {
-    let mut r = Ros1Reader::new(bytes);
+    let mut r = RosReader::ros1(bytes);
     let _seq = r.u32("header.seq")?;
     let sec = r.u32("header.stamp.secs")?;
     let nsec = r.u32("header.stamp.nsecs")?;
@@ -551,7 +491,7 @@ fn decode_foxglove_json(
 pub fn encode_image(family: Family, msg: &ImageMessage<'_>) -> Vec<u8> {
     match family {
         Family::Ros2 => {
-            let mut w = CdrWriter::new();
+            let mut w = RosWriter::cdr();
             w.i32(msg.stamp.sec as i32);
             w.u32(msg.stamp.nsec);
             w.string(&msg.frame_id);
@@ -559,7 +499,7 @@ pub fn encode_image(family: Family, msg: &ImageMessage<'_>) -> Vec<u8> {
             w.finish()
         }
         Family::Ros1 => {
-            let mut w = Ros1Writer::new();
+            let mut w = RosWriter::ros1();
             w.u32(0);
             w.u32(msg.stamp.sec as u32);
             w.u32(msg.stamp.nsec);

@@ -25,7 +25,6 @@
 // `clippy::indexing_slicing`, denied in CI, and no `#[allow]` of it here).
 #![cfg_attr(not(test), warn(clippy::indexing_slicing))]
 
-pub mod cdr;
 pub mod digest;
 pub mod frame;
 pub mod image_msg;
@@ -33,7 +32,7 @@ pub mod output;
 pub mod progress;
 pub mod protobuf;
 pub mod read;
-pub mod ros1;
+pub mod ros_wire;
 pub mod scan;
 pub mod schemas;
 pub mod select;

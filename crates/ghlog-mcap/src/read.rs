@@ -12,7 +12,6 @@ use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
 use mcap::records::op;
-use mcap::sans_io::linear_reader::{LinearReadEvent, LinearReader, LinearReaderOptions};
 use mcap::sans_io::summary_reader::{SummaryReadEvent, SummaryReader};
 use mcap::{Channel, McapError, Schema, Summary};
 
@@ -249,20 +248,26 @@ impl LogFile {
     }
 }
 
+/// The opcode and length of the record at `at`; `None` when the file ends before its 9 bytes.
+fn record_head(file: &mut std::fs::File, at: u64) -> std::io::Result<Option<(u8, u64)>> {
+    let mut head = [0u8; 9];
+    file.seek(SeekFrom::Start(at))?;
+    if read_up_to(file, &mut head)? < 9 {
+        return Ok(None);
+    }
+    let [opcode, len @ ..] = head;
+    Ok(Some((opcode, u64::from_le_bytes(len))))
+}
+
 /// The header record (the first after the magic) must be a header whose two strings fill it;
 /// returns its profile and library.
 fn check_header(file: &mut std::fs::File, size: u64) -> Result<(String, String), String> {
-    let mut head = [0u8; 9];
-    file.seek(SeekFrom::Start(8))
-        .and_then(|_| read_up_to(file, &mut head))
-        .map_err(|e| e.to_string())?;
-    let len = u64::from_le_bytes([
-        head[1], head[2], head[3], head[4], head[5], head[6], head[7], head[8],
-    ]);
-    if head[0] != op::HEADER || !(8..=(1 << 20)).contains(&len) || 17 + len > size {
+    let (opcode, len) = record_head(file, 8)
+        .map_err(|e| e.to_string())?
+        .unwrap_or((0, 0));
+    if opcode != op::HEADER || !(8..=(1 << 20)).contains(&len) || 17 + len > size {
         return Err(format!(
-            "the header record is damaged (opcode {:#04x}, length {len})",
-            head[0]
+            "the header record is damaged (opcode {opcode:#04x}, length {len})"
         ));
     }
     let mut body = vec![0u8; len as usize];
@@ -313,18 +318,11 @@ fn walk_data_section(file: &mut std::fs::File, size: u64) -> Result<(), (u64, St
     };
     let mut at = 8u64;
     loop {
-        let mut rec = [0u8; 9];
-        let read = file
-            .seek(SeekFrom::Start(at))
-            .and_then(|_| read_up_to(file, &mut rec));
-        if !read.is_ok_and(|n| n == 9) {
+        let Ok(Some((opcode, len))) = record_head(file, at) else {
             return Err((at, "a record header cannot be read".into()));
-        }
-        let len = u64::from_le_bytes([
-            rec[1], rec[2], rec[3], rec[4], rec[5], rec[6], rec[7], rec[8],
-        ]);
+        };
         let next = at.checked_add(9).and_then(|x| x.checked_add(len));
-        if rec[0] == op::DATA_END {
+        if opcode == op::DATA_END {
             if len != 4 || next != Some(end) {
                 return Err((
                     at,
@@ -339,8 +337,7 @@ fn walk_data_section(file: &mut std::fs::File, size: u64) -> Result<(), (u64, St
                 return Err((
                     at,
                     format!(
-                        "a record (opcode {:#04x}) of length {len} runs past the data section, which ends at byte {end}",
-                        rec[0]
+                        "a record (opcode {opcode:#04x}) of length {len} runs past the data section, which ends at byte {end}"
                     ),
                 ))
             }
@@ -363,15 +360,10 @@ fn check_chunk_indexes(
                 ci.chunk_start_offset, ci.chunk_length
             ));
         }
-        let mut head = [0u8; 9];
-        let ok = file
-            .seek(SeekFrom::Start(ci.chunk_start_offset))
-            .and_then(|_| read_up_to(file, &mut head))
-            .is_ok_and(|n| n == 9);
-        let len = u64::from_le_bytes([
-            head[1], head[2], head[3], head[4], head[5], head[6], head[7], head[8],
-        ]);
-        if !ok || head[0] != op::CHUNK || len.checked_add(9) != Some(ci.chunk_length) {
+        let head = record_head(file, ci.chunk_start_offset).ok().flatten();
+        if !head.is_some_and(|(opcode, len)| {
+            opcode == op::CHUNK && len.checked_add(9) == Some(ci.chunk_length)
+        }) {
             return Err(format!(
                 "chunk index {i} points to byte {}, where there is no chunk of {} bytes",
                 ci.chunk_start_offset, ci.chunk_length
@@ -837,14 +829,6 @@ impl<'a> FileStream<'a> {
         })
     }
 
-    fn mcap_error(&self, offset: u64, source: McapError) -> ReadError {
-        ReadError::Mcap {
-            path: self.log.path.clone(),
-            offset,
-            cause: source,
-        }
-    }
-
     fn next_event(&mut self) -> Result<Option<ReadEvent>, ReadError> {
         let event = match &mut self.mode {
             Mode::Indexed { .. } => self.next_indexed()?.map(ReadEvent::Message),
@@ -911,25 +895,15 @@ impl<'a> FileStream<'a> {
         chunk: &mcap::records::ChunkIndex,
         found: &mut Vec<LogMessage>,
     ) -> Result<(), ReadError> {
-        let offset = chunk.chunk_start_offset;
-        let limit = record_limit(self.log.size);
-        let len = usize::try_from(chunk.chunk_length)
-            .ok()
-            .filter(|&l| l <= limit)
-            .ok_or_else(|| self.mcap_error(offset, McapError::ChunkTooLarge(chunk.chunk_length)))?;
-        let io_err = |source| ReadError::Io {
-            path: self.log.path.clone(),
-            source,
-        };
-        self.file.seek(SeekFrom::Start(offset)).map_err(io_err)?;
-        let mut reader = LinearReader::new_with_options(
-            LinearReaderOptions::default()
-                .with_skip_start_magic(true)
-                .with_skip_end_magic(true)
-                .with_validate_chunk_crcs(true)
-                .with_record_length_limit(limit),
-        );
-        let mut remaining = len;
+        let at = chunk.chunk_start_offset;
+        let path = &self.log.path;
+        self.file
+            .seek(SeekFrom::Start(at))
+            .map_err(|source| ReadError::Io {
+                path: path.clone(),
+                source,
+            })?;
+        let mut scan = Scan::chunk(path, &mut self.file, self.log.size, at, chunk.chunk_length)?;
         let (index, filter) = (self.index, &self.filter);
         let Mode::Indexed {
             channels, wanted, ..
@@ -937,61 +911,39 @@ impl<'a> FileStream<'a> {
         else {
             return Ok(());
         };
-        while let Some(event) = reader.next_event() {
-            let event = event.map_err(|e| ReadError::Mcap {
-                path: self.log.path.clone(),
-                offset,
-                cause: e,
-            })?;
-            match event {
-                LinearReadEvent::ReadRequest(need) => {
-                    let n = need.min(remaining);
-                    let buf = reader.insert(n);
-                    let got = read_up_to(&mut self.file, buf).map_err(|source| ReadError::Io {
-                        path: self.log.path.clone(),
-                        source,
-                    })?;
-                    remaining -= got;
-                    reader.notify_read(got);
-                }
-                LinearReadEvent::Record {
-                    opcode: op::MESSAGE,
-                    data,
-                } => {
-                    let record =
-                        mcap::parse_record(op::MESSAGE, data).map_err(|e| ReadError::Mcap {
-                            path: self.log.path.clone(),
-                            offset,
-                            cause: e,
-                        })?;
-                    let mcap::records::Record::Message { header, data } = record else {
-                        continue;
-                    };
-                    if wanted
-                        .as_ref()
-                        .is_some_and(|w| !w.contains(&header.channel_id))
-                        || !filter.wants_time(header.log_time)
-                    {
-                        continue;
-                    }
-                    let channel = channels.get(&header.channel_id).cloned().ok_or_else(|| {
-                        ReadError::Mcap {
-                            path: self.log.path.clone(),
-                            offset,
-                            cause: McapError::UnknownChannel(header.sequence, header.channel_id),
-                        }
-                    })?;
-                    found.push(LogMessage {
-                        file: index,
-                        channel,
-                        sequence: header.sequence,
-                        log_time: header.log_time,
-                        publish_time: header.publish_time,
-                        data: data.into_owned(),
-                    });
-                }
-                LinearReadEvent::Record { .. } => {}
+        // Messages of channels the filter rejects are passed over without a copy.
+        let keep = |opcode: u8, data: &[u8]| {
+            opcode == op::MESSAGE
+                && data
+                    .get(..2)
+                    .and_then(|b| b.try_into().ok())
+                    .map(u16::from_le_bytes)
+                    .is_none_or(|id| wanted.as_ref().is_none_or(|w| w.contains(&id)))
+        };
+        while let Some(Scanned::Record(record)) = scan.next_record(keep)? {
+            let mcap::records::Record::Message { header, data } = record else {
+                continue;
+            };
+            if !filter.wants_time(header.log_time) {
+                continue;
             }
+            let channel =
+                channels
+                    .get(&header.channel_id)
+                    .cloned()
+                    .ok_or_else(|| ReadError::Mcap {
+                        path: path.clone(),
+                        offset: at,
+                        cause: McapError::UnknownChannel(header.sequence, header.channel_id),
+                    })?;
+            found.push(LogMessage {
+                file: index,
+                channel,
+                sequence: header.sequence,
+                log_time: header.log_time,
+                publish_time: header.publish_time,
+                data: data.into_owned(),
+            });
         }
         Ok(())
     }

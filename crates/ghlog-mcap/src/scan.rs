@@ -1,7 +1,7 @@
-//! The one linear read of a file's data section, shared by every reader that scans
-//! ([`crate::read::LogSet`] on files without a usable index, [`crate::write::RecordReader`] for
-//! the copy that `pseudolabel` and `segment` write), so every command gives the same verdict on
-//! the same bytes:
+//! The one read loop over MCAP records, shared by every reader: the linear scan of a file's data
+//! section ([`crate::read::LogSet`] on files without a usable index, [`crate::write::RecordReader`]
+//! for the copy that `pseudolabel` and `segment` write) and the read of each chunk that an indexed
+//! [`crate::read::LogSet`] seeks to, so every command gives the same verdict on the same bytes:
 //!
 //! - the file ends inside a record (a recording cut short): every complete record before the
 //!   cut, then [`Scanned::Truncated`], a warning;
@@ -9,7 +9,7 @@
 //!   than its chunk): an error naming the file and the byte offset, after every record before it.
 //!
 //! Memory is bounded by what the file can hold: a read never asks for more bytes than are left
-//! in the file, and no record may be longer than [`record_limit`] of the file.
+//! in the file (or the chunk), and no record may be longer than [`record_limit`] of the file.
 
 use std::io::Read;
 use std::path::{Path, PathBuf};
@@ -42,17 +42,74 @@ pub enum Scanned {
     Truncated(u64),
 }
 
-/// A linear scan of one file, up to its data end.
-pub struct Scan {
+/// What a scan reads: a whole file, or one chunk record of it.
+#[derive(Debug, Clone, Copy)]
+enum Span {
+    /// The data section of a whole file.
+    File {
+        /// The file ends with the MCAP magic: it was not cut, so a record running past its end
+        /// is a bad length field, not a recording cut short.
+        complete: bool,
+    },
+    /// One chunk record starting at this offset (an index said so, and the file holds it
+    /// whole): every fault inside is reported at the chunk's offset.
+    Chunk { at: u64 },
+}
+
+/// A linear scan of one file up to its data end, or of one chunk of it.
+///
+/// The `mcap` crate's reader (0.26) subtracts an uncompressed chunk's inner record's length
+/// from what is left of its chunk without a check, so a length running past the chunk would
+/// wrap around and read what follows the chunk as its records, past its CRC check. So the
+/// reader never sees bytes past a chunk: in a scan, chunks are read whole (at most
+/// [`record_limit`] bytes) and their records expanded from memory by a reader of their own, up
+/// to the first record of an uncompressed chunk that does not fit in it (then an error); a chunk
+/// span feeds its reader the chunk's bytes and no more, so such a record meets the end of its
+/// input (the same error, after the same records).
+pub struct Scan<R = std::io::BufReader<std::fs::File>> {
     path: PathBuf,
-    file: std::io::BufReader<std::fs::File>,
-    reader: LinearReader,
+    file: R,
+    /// The reader of the file's top-level records (chunks emitted whole, to be expanded by
+    /// `inner`), or of the one chunk of a chunk span (expanded by it, as it reads).
+    outer: LinearReader,
+    /// The chunk whose records are being yielded (scans only).
+    inner: Option<Expanding>,
+    limit: usize,
+    /// The offset in the file of the next byte to read.
     fed: u64,
-    size: u64,
-    /// The file ends with the MCAP magic: it was not cut, so a record running past its end is
-    /// a bad length field, not a recording cut short.
-    complete: bool,
+    /// The offset where the scan's bytes end.
+    end: u64,
+    span: Span,
     done: bool,
+}
+
+/// One chunk record in memory and the reader of its records.
+struct Expanding {
+    reader: LinearReader,
+    /// The chunk record: opcode, length, body.
+    bytes: Vec<u8>,
+    /// Bytes of it handed to the reader.
+    fed: usize,
+    /// Where its faults are reported.
+    at: u64,
+    /// What is wrong after the records it holds: an uncompressed chunk with a record that runs
+    /// past its end is cut before that record, so the records before it are read as a streaming
+    /// reader reads them, and this is the error after them.
+    overrun: Option<String>,
+}
+
+/// What went wrong below the scan, before it is named with the file.
+enum Fault {
+    Io(std::io::Error),
+    Mcap(McapError),
+    Corrupt(String),
+}
+
+/// One record, or a chunk to expand, or the data end.
+enum Raw {
+    Record(Record<'static>),
+    Chunk(Vec<u8>),
+    DataEnd,
 }
 
 /// Whether a file of `size` bytes ends with the MCAP magic.
@@ -80,22 +137,54 @@ impl Scan {
             path: path.to_path_buf(),
             source,
         })?;
+        let limit = record_limit(size);
         Ok(Self {
             path: path.to_path_buf(),
             file: std::io::BufReader::with_capacity(1 << 20, file),
-            reader: LinearReader::new_with_options(
+            outer: LinearReader::new_with_options(
                 LinearReaderOptions::default()
-                    .with_validate_chunk_crcs(true)
-                    .with_record_length_limit(record_limit(size)),
+                    .with_emit_chunks(true)
+                    .with_record_length_limit(limit),
             ),
+            inner: None,
+            limit,
             fed: 0,
-            size,
-            complete,
+            end: size,
+            span: Span::File { complete },
+            done: false,
+        })
+    }
+}
+
+impl<R: Read> Scan<R> {
+    /// Scans the chunk record of `len` bytes at offset `at` of the `size`-byte file at `path`,
+    /// read from `file`, which must stand at `at`: its CRC is checked and its records are
+    /// yielded decompressed.
+    pub fn chunk(path: &Path, file: R, size: u64, at: u64, len: u64) -> Result<Self, ReadError> {
+        let limit = record_limit(size);
+        if usize::try_from(len).map_or(true, |l| l > limit) {
+            return Err(ReadError::Mcap {
+                path: path.to_path_buf(),
+                offset: at,
+                cause: McapError::ChunkTooLarge(len),
+            });
+        }
+        Ok(Self {
+            path: path.to_path_buf(),
+            file,
+            // Its bytes end at the chunk's end: a record running past it finds the end of the
+            // input, not the records after the chunk.
+            outer: chunk_reader(limit),
+            inner: None,
+            limit,
+            fed: at,
+            end: at.saturating_add(len),
+            span: Span::Chunk { at },
             done: false,
         })
     }
 
-    /// Bytes of the file read so far.
+    /// The offset in the file of the next byte to read.
     pub fn offset(&self) -> u64 {
         self.fed
     }
@@ -110,45 +199,75 @@ impl Scan {
             if self.done {
                 return Ok(None);
             }
-            let Some(event) = self.reader.next_event() else {
-                self.done = true;
-                return Ok(None);
-            };
-            match event {
-                Ok(LinearReadEvent::ReadRequest(need)) => {
-                    // Never more than the file still holds: a huge length field asks for bytes
-                    // that are not there, and gets the end of the file instead.
-                    let left =
-                        usize::try_from(self.size.saturating_sub(self.fed)).unwrap_or(usize::MAX);
-                    let buf = self.reader.insert(need.min(left));
-                    let got = read_up_to(&mut self.file, buf).map_err(|source| ReadError::Io {
-                        path: self.path.clone(),
-                        source,
-                    })?;
-                    self.fed += got as u64;
-                    self.reader.notify_read(got);
-                }
-                Ok(LinearReadEvent::Record { opcode, data }) => {
-                    if opcode == op::DATA_END {
-                        // The summary section repeats what came before; what is wrong with it is
-                        // judged once, by `LogFile::open`.
+            if let Some(chunk) = &mut self.inner {
+                let (bytes, fed) = (&chunk.bytes, &mut chunk.fed);
+                let from_memory = |buf: &mut [u8]| {
+                    let rest = bytes.get(*fed..).unwrap_or_default();
+                    let n = buf.len().min(rest.len());
+                    if let (Some(to), Some(from)) = (buf.get_mut(..n), rest.get(..n)) {
+                        to.copy_from_slice(from);
+                    }
+                    *fed += n;
+                    Ok(n)
+                };
+                match next_raw(&mut chunk.reader, from_memory, &mut keep) {
+                    Ok(Some(Raw::Record(r))) => return Ok(Some(Scanned::Record(r))),
+                    // The chunk's records are done (a chunk holds no chunk and no data end).
+                    Ok(Some(Raw::Chunk(_) | Raw::DataEnd) | None) => {
+                        if let Some(reason) = chunk.overrun.take() {
+                            let at = chunk.at;
+                            self.done = true;
+                            return Err(self.error(at, Fault::Corrupt(reason)));
+                        }
+                        self.inner = None;
+                    }
+                    Err(fault) => {
+                        let at = chunk.at;
                         self.done = true;
-                        return Ok(None);
+                        return Err(self.error(at, fault));
                     }
-                    if !keep(opcode, data) {
-                        continue;
-                    }
-                    let record =
-                        mcap::parse_record(opcode, data).map_err(|cause| ReadError::Mcap {
-                            path: self.path.clone(),
-                            offset: self.fed,
-                            cause,
-                        })?;
-                    return Ok(Some(Scanned::Record(record.into_owned())));
+                }
+                continue;
+            }
+            let (file, fed, end) = (&mut self.file, &mut self.fed, self.end);
+            let from_file = |buf: &mut [u8]| {
+                // Never more than the file still holds: a huge length field asks for bytes
+                // that are not there, and gets the end of the file instead.
+                let left = usize::try_from(end.saturating_sub(*fed)).unwrap_or(usize::MAX);
+                let n = buf.len().min(left);
+                let got = read_up_to(file, buf.get_mut(..n).unwrap_or_default())?;
+                *fed += got as u64;
+                Ok(got)
+            };
+            let complete = matches!(self.span, Span::File { complete: true });
+            match next_raw(&mut self.outer, from_file, &mut keep) {
+                Ok(Some(Raw::Record(r))) => return Ok(Some(Scanned::Record(r))),
+                Ok(Some(Raw::Chunk(bytes))) => {
+                    let at = self.fed;
+                    self.inner = Some(expanding(bytes, at, self.limit));
+                }
+                // The summary section repeats what came before; what is wrong with it is
+                // judged once, by `LogFile::open`.
+                Ok(Some(Raw::DataEnd) | None) => {
+                    self.done = true;
+                    return Ok(None);
+                }
+                // A chunk span ends at its chunk's end, which a record ran past; or the file
+                // ended inside the chunk.
+                Err(Fault::Mcap(McapError::UnexpectedEof))
+                    if matches!(self.span, Span::Chunk { .. }) =>
+                {
+                    self.done = true;
+                    let fault = if self.fed >= self.end {
+                        Fault::Corrupt("a record in the chunk runs past the chunk's end".into())
+                    } else {
+                        Fault::Mcap(McapError::UnexpectedEof)
+                    };
+                    return Err(self.error(self.fed, fault));
                 }
                 // The file ended inside a record (every byte was read): a cut, not corruption,
                 // unless the file's end magic says nothing was cut.
-                Err(McapError::UnexpectedEof) if self.fed >= self.size && self.complete => {
+                Err(Fault::Mcap(McapError::UnexpectedEof)) if self.fed >= self.end && complete => {
                     self.done = true;
                     return Err(ReadError::Corrupt {
                         path: self.path.clone(),
@@ -158,11 +277,11 @@ impl Scan {
                             .into(),
                     });
                 }
-                Err(McapError::UnexpectedEof) if self.fed >= self.size => {
+                Err(Fault::Mcap(McapError::UnexpectedEof)) if self.fed >= self.end => {
                     self.done = true;
                     return Ok(Some(Scanned::Truncated(self.fed)));
                 }
-                Err(McapError::BadMagic) => {
+                Err(Fault::Mcap(McapError::BadMagic)) => {
                     self.done = true;
                     return Err(ReadError::NotMcap {
                         path: self.path.clone(),
@@ -171,16 +290,163 @@ impl Scan {
                 }
                 // Anything else, a record running past the end of its (complete) chunk
                 // included, is corruption.
-                Err(cause) => {
+                Err(fault) => {
                     self.done = true;
-                    return Err(ReadError::Mcap {
-                        path: self.path.clone(),
-                        offset: self.fed,
-                        cause,
-                    });
+                    return Err(self.error(self.fed, fault));
                 }
             }
         }
+    }
+
+    /// A fault at `offset` of the file, named with it (at the chunk for a chunk span).
+    fn error(&self, offset: u64, fault: Fault) -> ReadError {
+        let offset = match self.span {
+            Span::Chunk { at } => at,
+            Span::File { .. } => offset,
+        };
+        let path = self.path.clone();
+        match fault {
+            Fault::Io(source) => ReadError::Io { path, source },
+            Fault::Mcap(cause) => ReadError::Mcap {
+                path,
+                offset,
+                cause,
+            },
+            Fault::Corrupt(reason) => ReadError::Corrupt {
+                path,
+                offset,
+                reason,
+            },
+        }
+    }
+}
+
+/// Drives `reader` with bytes from `read` (which fills a buffer and says how many bytes it put
+/// there; 0 at the end) to its next record for which `keep` holds, a chunk record (copied) or
+/// the data end; `None` when its input ends between records.
+fn next_raw(
+    reader: &mut LinearReader,
+    mut read: impl FnMut(&mut [u8]) -> std::io::Result<usize>,
+    keep: &mut impl FnMut(u8, &[u8]) -> bool,
+) -> Result<Option<Raw>, Fault> {
+    loop {
+        let Some(event) = reader.next_event() else {
+            return Ok(None);
+        };
+        match event.map_err(Fault::Mcap)? {
+            LinearReadEvent::ReadRequest(need) => {
+                let got = read(reader.insert(need)).map_err(Fault::Io)?;
+                reader.notify_read(got);
+            }
+            LinearReadEvent::Record { opcode, data } => match opcode {
+                op::DATA_END => return Ok(Some(Raw::DataEnd)),
+                op::CHUNK => return Ok(Some(Raw::Chunk(chunk_record(data)))),
+                _ if !keep(opcode, data) => {}
+                _ => {
+                    let record = mcap::parse_record(opcode, data).map_err(Fault::Mcap)?;
+                    return Ok(Some(Raw::Record(record.into_owned())));
+                }
+            },
+        }
+    }
+}
+
+/// The records of a chunk body whose compression is none (`None` for a compressed chunk, or a
+/// header the `mcap` reader will refuse itself): read by hand, since the `mcap` crate's record
+/// parser reserves a string's declared length before reading it.
+fn uncompressed_records(body: &[u8]) -> Option<&[u8]> {
+    // Start and end time, uncompressed size (8 bytes each), CRC (4), compression (length, bytes),
+    // records length (8), records.
+    let u32_at = |at: usize| {
+        body.get(at..at + 4)?
+            .try_into()
+            .ok()
+            .map(u32::from_le_bytes)
+    };
+    let compression = usize::try_from(u32_at(28)?).ok()?;
+    if compression != 0 {
+        return None;
+    }
+    let records_len = body.get(32..40)?.try_into().ok().map(u64::from_le_bytes)?;
+    let records_len = usize::try_from(records_len).ok()?;
+    body.get(40..40usize.checked_add(records_len)?)
+}
+
+/// A chunk record (opcode, length, body) from its body.
+fn chunk_record(body: &[u8]) -> Vec<u8> {
+    let mut bytes = Vec::with_capacity(9 + body.len());
+    bytes.push(op::CHUNK);
+    bytes.extend_from_slice(&(body.len() as u64).to_le_bytes());
+    bytes.extend_from_slice(body);
+    bytes
+}
+
+/// The reader of a chunk record's records. Those of an uncompressed chunk are checked to fit
+/// in it first (every record's 9 bytes of opcode and length, then its body, must end inside the
+/// chunk's records); if one does not, the chunk is cut before it (without its CRC, which covers
+/// the bytes cut off) and the reader ends with that error.
+fn expanding(mut bytes: Vec<u8>, at: u64, limit: usize) -> Expanding {
+    let mut overrun = None;
+    if let Some(records) = uncompressed_records(bytes.get(9..).unwrap_or_default()) {
+        let total = records.len();
+        let mut fit = 0;
+        while let Some(rest) = records.get(fit..).filter(|r| !r.is_empty()) {
+            let len = rest
+                .get(1..9)
+                .and_then(|b| b.try_into().ok())
+                .map(u64::from_le_bytes)
+                .and_then(|l| usize::try_from(l).ok())
+                .and_then(|l| l.checked_add(9))
+                .filter(|&l| l <= rest.len());
+            let Some(len) = len else {
+                overrun = Some(format!(
+                    "a record in the chunk runs past the chunk's end ({} of its {total} bytes \
+                     of records left)",
+                    rest.len()
+                ));
+                break;
+            };
+            fit += len;
+        }
+        if overrun.is_some() {
+            cut_uncompressed_chunk(&mut bytes, fit);
+        }
+    }
+    Expanding {
+        reader: chunk_reader(limit),
+        bytes,
+        fed: 0,
+        at,
+        overrun,
+    }
+}
+
+/// A reader of a chunk record's records (no magic around it), CRC-checked.
+fn chunk_reader(limit: usize) -> LinearReader {
+    LinearReader::new_with_options(
+        LinearReaderOptions::default()
+            .with_skip_start_magic(true)
+            .with_skip_end_magic(true)
+            .with_validate_chunk_crcs(true)
+            .with_record_length_limit(limit),
+    )
+}
+
+/// Cuts an uncompressed chunk record (opcode, length, body) to the first `fit` bytes of its
+/// records: its length, uncompressed size and records length say so, and its CRC is 0 (none).
+fn cut_uncompressed_chunk(bytes: &mut Vec<u8>, fit: usize) {
+    // Opcode and length (9), start and end time (16), then the uncompressed size, CRC,
+    // compression "" (4) and records length; the records start at 9 + 40.
+    let fit64 = fit as u64;
+    bytes.truncate(49 + fit);
+    let body_len = (40 + fit) as u64;
+    for (range, value) in [(1..9, body_len), (25..33, fit64), (41..49, fit64)] {
+        if let Some(field) = bytes.get_mut(range) {
+            field.copy_from_slice(&value.to_le_bytes());
+        }
+    }
+    if let Some(crc) = bytes.get_mut(33..37) {
+        crc.copy_from_slice(&[0; 4]);
     }
 }
 

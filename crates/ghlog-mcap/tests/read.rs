@@ -136,6 +136,83 @@ fn a_corrupt_chunk_is_an_error_naming_the_file() {
     );
 }
 
+/// A log of uncompressed chunks whose first chunk's first record claims more bytes than the
+/// chunk holds (its CRC cleared, as a writer that computes none leaves it).
+fn log_with_a_record_past_its_chunk(dir: &Path, indexed: bool) -> PathBuf {
+    let path = dir.join(if indexed {
+        "indexed.mcap"
+    } else {
+        "scanned.mcap"
+    });
+    let mut s = spec(6);
+    s.compression = None;
+    write_log(&path, &s).unwrap();
+    let mut bytes = std::fs::read(&path).unwrap();
+    let summary = mcap::Summary::read(&bytes).unwrap().unwrap();
+    let at = summary.chunk_indexes[0].chunk_start_offset as usize;
+    // Chunk: opcode, length, start and end time, uncompressed size, CRC, compression "",
+    // records length, then the records.
+    let crc = at + 9 + 24;
+    bytes[crc..crc + 4].copy_from_slice(&[0; 4]);
+    let records_len = u64::from_le_bytes(bytes[at + 41..at + 49].try_into().unwrap());
+    let first = at + 49;
+    bytes[first + 1..first + 9].copy_from_slice(&(records_len + 100).to_le_bytes());
+    if !indexed {
+        // Cut the summary off: the file is scanned.
+        let data_end = summary.chunk_indexes.last().unwrap();
+        let end = (data_end.chunk_start_offset + data_end.chunk_length) as usize;
+        bytes.truncate(end);
+    }
+    std::fs::write(&path, &bytes).unwrap();
+    path
+}
+
+#[test]
+fn a_record_running_past_its_uncompressed_chunk_is_an_error_not_a_wrap() {
+    let dir = tempfile::tempdir().unwrap();
+    for indexed in [true, false] {
+        let path = log_with_a_record_past_its_chunk(dir.path(), indexed);
+        assert_eq!(
+            LogSet::open(std::slice::from_ref(&path)).unwrap().files()[0].is_indexed(),
+            indexed
+        );
+        // The error comes from the first read of the chunk (when the stream starts, or later).
+        let set = LogSet::open(std::slice::from_ref(&path)).unwrap();
+        let error = match set.read(&ReadFilter::default()) {
+            Err(e) => Some(e.to_string()),
+            Ok(stream) => {
+                let mut error = None;
+                for ev in stream {
+                    match ev {
+                        // The chunk's first record runs past it: nothing of it, or after it.
+                        Ok(ReadEvent::Message(m)) => panic!("indexed {indexed}: read {m:?}"),
+                        Ok(_) => {}
+                        Err(e) => error = Some(e.to_string()),
+                    }
+                }
+                error
+            }
+        };
+        let error = error.unwrap_or_else(|| panic!("indexed {indexed}: no error"));
+        assert!(
+            error.contains("runs past the chunk's end")
+                && error.contains(&path.display().to_string()),
+            "indexed {indexed}: {error}"
+        );
+        // The copy pseudolabel and segment make reads through the same scan.
+        let mut reader = ghlog_mcap::write::RecordReader::open(&path).unwrap();
+        let verdict = loop {
+            match reader.next_record() {
+                Ok(Some(_)) => continue,
+                Ok(None) => break None,
+                Err(e) => break Some(e.to_string()),
+            }
+        };
+        let verdict = verdict.unwrap_or_else(|| panic!("indexed {indexed}: the copy read on"));
+        assert!(verdict.contains("runs past the chunk's end"), "{verdict}");
+    }
+}
+
 #[test]
 fn several_files_merge_into_one_timeline() {
     let dir = tempfile::tempdir().unwrap();

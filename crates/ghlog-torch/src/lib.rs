@@ -19,7 +19,7 @@ pub mod worker;
 use std::path::Path;
 use std::time::Instant;
 
-use ghlog_train::engine::{Batch, Engine, Start, StepFigures};
+use ghlog_train::engine::{Batch, Engine, Images, Start, StepFigures};
 use ghlog_train::espnetv2::{self, EspNetV2};
 use ghlog_train::fresh::Tensors;
 use ghlog_train::relabel::EvalOut;
@@ -193,14 +193,8 @@ impl Engine for TorchEngine {
         })
     }
 
-    fn eval(
-        &self,
-        x: Vec<f32>,
-        n: usize,
-        h: usize,
-        w: usize,
-        want_feat: bool,
-    ) -> Result<EvalOut, TrainError> {
+    fn eval(&self, images: Images, want_feat: bool) -> Result<EvalOut, TrainError> {
+        let Images { x, n, h, w } = images;
         guard("evaluation", || {
             tch::no_grad(|| {
                 let x = tensor(&x, &[n, 3, h, w], self.device);

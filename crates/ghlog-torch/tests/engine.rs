@@ -9,7 +9,7 @@ use std::path::{Path, PathBuf};
 
 use ghlog_torch::net::{host, tensor, Net};
 use ghlog_torch::TorchEngine;
-use ghlog_train::engine::{Batch, Engine};
+use ghlog_train::engine::{Batch, Engine, Images};
 use ghlog_train::espnetv2::{Config, Variant};
 use ghlog_train::flex::FlexEngine;
 use ghlog_train::train::{initial_state, TrainOptions};
@@ -78,8 +78,8 @@ fn same_weights_give_the_same_outputs_loss_and_updates() {
     assert_eq!(torch.parameters() + running, flex.parameters());
     let (n, h, w) = (2, 64, 96);
     let b = batch(n, h, w);
-    let before_t = torch.eval(b.x.clone(), n, h, w, true).unwrap();
-    let before_f = flex.eval(b.x.clone(), n, h, w, true).unwrap();
+    let before_t = torch.eval(b.images(), true).unwrap();
+    let before_f = flex.eval(b.images(), true).unwrap();
     let e = max_rel(&before_t.probs, &before_f.probs);
     assert!(e < 1e-4, "eval probs differ by {e}");
     let e = max_rel(
@@ -101,8 +101,8 @@ fn same_weights_give_the_same_outputs_loss_and_updates() {
         );
     }
     // The trained networks (batch norm's running statistics included) still agree.
-    let after_t = torch.eval(b.x.clone(), n, h, w, false).unwrap();
-    let after_f = flex.eval(b.x.clone(), n, h, w, false).unwrap();
+    let after_t = torch.eval(b.images(), false).unwrap();
+    let after_f = flex.eval(b.images(), false).unwrap();
     assert!(
         max_rel(&after_t.probs, &before_t.probs) > 1e-3,
         "training changed nothing"
@@ -122,8 +122,14 @@ fn the_trained_network_goes_back_to_burn_modules_exactly() {
     torch.step(&b, true).unwrap();
     let burn = torch.network().unwrap();
     let x = noise(3 * 64 * 64, 11);
-    let ours = torch.eval(x.clone(), 1, 64, 64, false).unwrap();
-    let theirs = ghlog_train::relabel::eval_batch(&burn, x, 1, 64, 64, false).unwrap();
+    let images = |x: &[f32]| Images {
+        x: x.to_vec(),
+        n: 1,
+        h: 64,
+        w: 64,
+    };
+    let ours = torch.eval(images(&x), false).unwrap();
+    let theirs = ghlog_train::relabel::eval_batch(&burn, images(&x), false).unwrap();
     let e = max_rel(&ours.probs, &theirs.probs);
     assert!(e < 1e-4, "{e}");
 }
@@ -144,7 +150,17 @@ fn the_saved_state_dict_is_what_model_import_reads() {
     let model = ghlog_train::SegModel::load(arch, 3, &path).unwrap();
     let x = noise(3 * 64 * 64, 12);
     let theirs = model.infer(&x, 1, 64, 64).unwrap();
-    let ours = torch.eval(x, 1, 64, 64, false).unwrap();
+    let ours = torch
+        .eval(
+            Images {
+                x,
+                n: 1,
+                h: 64,
+                w: 64,
+            },
+            false,
+        )
+        .unwrap();
     let softmax = |logits: &[f32]| -> Vec<f32> {
         let plane = 64 * 64;
         let mut p = logits.to_vec();

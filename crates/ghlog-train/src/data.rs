@@ -522,11 +522,6 @@ pub fn augmented(
     }
 }
 
-/// The whole frame resized to the input (no augmentation), for validation and label updates.
-pub fn whole(image: &RgbFrame, spec: &InputSpec, x: &mut [f32]) {
-    preprocess(&image.data, image.width, image.height, spec, x);
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;

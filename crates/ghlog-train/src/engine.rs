@@ -30,6 +30,55 @@ pub struct Batch {
     pub w: usize,
 }
 
+impl Batch {
+    /// The batch's images, for [`Engine::eval`].
+    pub fn images(&self) -> Images {
+        Images {
+            x: self.x.clone(),
+            n: self.n,
+            h: self.h,
+            w: self.w,
+        }
+    }
+}
+
+/// Normalised images `[n, 3, h, w]`, row-major: what [`Engine::eval`] runs the network on.
+#[derive(Debug, Clone)]
+pub struct Images {
+    /// The pixels.
+    pub x: Vec<f32>,
+    /// Images.
+    pub n: usize,
+    /// Height.
+    pub h: usize,
+    /// Width.
+    pub w: usize,
+}
+
+impl Images {
+    /// Whole frames resized to the input of `spec` (no augmentation), for validation and label
+    /// updates.
+    #[allow(
+        clippy::indexing_slicing,
+        reason = "`x` holds `frames.len()` images of `3 * plane` values and `k` counts the frames"
+    )]
+    pub fn whole(frames: &[&crate::data::RgbFrame], spec: &ghlog_infer::config::InputSpec) -> Self {
+        let (w, h) = (spec.width as usize, spec.height as usize);
+        let size = 3 * w * h;
+        let mut x = vec![0.0f32; frames.len() * size];
+        for (k, frame) in frames.iter().enumerate() {
+            let out = &mut x[k * size..(k + 1) * size];
+            ghlog_infer::process::preprocess(&frame.data, frame.width, frame.height, spec, out);
+        }
+        Self {
+            x,
+            n: frames.len(),
+            h,
+            w,
+        }
+    }
+}
+
 /// What a training step measured.
 #[derive(Debug, Clone, Copy, Default)]
 pub struct StepFigures {
@@ -78,16 +127,8 @@ pub trait Engine {
     fn parameters(&self) -> usize;
     /// One step: forward (train mode), the loss of [`crate::loss`], backward, Adam.
     fn step(&mut self, batch: &Batch, weighting: bool) -> Result<StepFigures, TrainError>;
-    /// Eval-mode softmax (and decoder features at the input size when `want_feat`) of
-    /// normalised images `[n, 3, h, w]`.
-    fn eval(
-        &self,
-        x: Vec<f32>,
-        n: usize,
-        h: usize,
-        w: usize,
-        want_feat: bool,
-    ) -> Result<EvalOut, TrainError>;
+    /// Eval-mode softmax (and decoder features at the input size when `want_feat`).
+    fn eval(&self, images: Images, want_feat: bool) -> Result<EvalOut, TrainError>;
     /// The checkpoint files' extension (`bpk`, `safetensors`).
     fn file_extension(&self) -> &'static str;
     /// Writes the weights to `model` and the optimizer state to `optim` (each complete

@@ -9,7 +9,7 @@ use burn::optim::{AdamConfig, GradientsParams, ModuleOptimizer};
 use burn::prelude::*;
 
 use crate::checkpoint::{save_optim, save_record};
-use crate::engine::{Batch, Engine, Start, StepFigures};
+use crate::engine::{Batch, Engine, Images, Start, StepFigures};
 use crate::error::{ck_err, TrainError};
 use crate::espnetv2::EspNetV2;
 use crate::layers::Init;
@@ -68,15 +68,8 @@ impl Engine for FlexEngine {
         Ok(StepFigures::timed(value, [t0, t1, t2, t3, t4]))
     }
 
-    fn eval(
-        &self,
-        x: Vec<f32>,
-        n: usize,
-        h: usize,
-        w: usize,
-        want_feat: bool,
-    ) -> Result<EvalOut, TrainError> {
-        Ok(eval_batch(&self.model.valid(), x, n, h, w, want_feat)?)
+    fn eval(&self, images: Images, want_feat: bool) -> Result<EvalOut, TrainError> {
+        Ok(eval_batch(&self.model.valid(), images, want_feat)?)
     }
 
     fn file_extension(&self) -> &'static str {

@@ -3,8 +3,8 @@
 
 use burn::prelude::*;
 
-use crate::data::{self, Dataset, LabelGrid, IGNORE};
-use crate::engine::Engine;
+use crate::data::{Dataset, LabelGrid, IGNORE};
+use crate::engine::{Engine, Images};
 use crate::error::TrainError;
 use crate::espnetv2::EspNetV2;
 use crate::layers::resize_bilinear;
@@ -36,15 +36,13 @@ pub struct EvalOut {
     pub dim: usize,
 }
 
-/// Eval-mode outputs of burn modules on a batch `[n, 3, h, w]`.
+/// Eval-mode outputs of burn modules on a batch of images.
 pub fn eval_batch(
     model: &EspNetV2,
-    x: Vec<f32>,
-    n: usize,
-    h: usize,
-    w: usize,
+    images: Images,
     want_feat: bool,
 ) -> Result<EvalOut, ModelError> {
+    let Images { x, n, h, w } = images;
     let device = model
         .devices()
         .into_iter()
@@ -90,11 +88,11 @@ pub(crate) fn relabel(
     // recomputed rather than kept (a dataset's worth of features does not fit in memory).
     let mut sums: Option<PrototypeSum> = None;
     let run = |start: usize, n: usize| -> Result<(Vec<f32>, Vec<f32>, usize), TrainError> {
-        let mut x = vec![0.0f32; n * 3 * plane];
-        for (k, s) in ds.samples[start..start + n].iter().enumerate() {
-            data::whole(&s.image, &spec, &mut x[k * 3 * plane..(k + 1) * 3 * plane]);
-        }
-        let o = engine.eval(x, n, h, w, true)?;
+        let frames: Vec<_> = ds.samples[start..start + n]
+            .iter()
+            .map(|s| &s.image)
+            .collect();
+        let o = engine.eval(Images::whole(&frames, &spec), true)?;
         Ok((o.probs, o.feat.unwrap_or_default(), o.dim))
     };
     for start in (0..ds.samples.len()).step_by(batch) {

@@ -5,7 +5,7 @@ use std::path::Path;
 
 use crate::checkpoint::save_png_atomic;
 use crate::data::{self, Dataset, LabelGrid, IGNORE};
-use crate::engine::Engine;
+use crate::engine::{Engine, Images};
 use crate::error::ck_err;
 use crate::error::TrainError;
 use crate::options::{TrainJob, TrainOptions};
@@ -72,11 +72,8 @@ pub(crate) fn validate(
     let (w, h) = (opts.width as usize, opts.height as usize);
     let plane = w * h;
     for chunk in v.frames.chunks(opts.batch.max(1)) {
-        let mut x = vec![0.0f32; chunk.len() * 3 * plane];
-        for (k, (_, img)) in chunk.iter().enumerate() {
-            data::whole(img, &spec, &mut x[k * 3 * plane..(k + 1) * 3 * plane]);
-        }
-        let probs = engine.eval(x, chunk.len(), h, w, false)?.probs;
+        let frames: Vec<_> = chunk.iter().map(|(_, img)| img).collect();
+        let probs = engine.eval(Images::whole(&frames, &spec), false)?.probs;
         for (k, (t, img)) in chunk.iter().enumerate() {
             let c = classes.len();
             let mut ids = vec![0u8; plane];
