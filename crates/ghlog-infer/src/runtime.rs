@@ -75,7 +75,9 @@ type Loaded = (PathBuf, usize, ort::environment::Environment);
 static RUNTIME: OnceLock<Result<Loaded, RuntimeFailure>> = OnceLock::new();
 
 /// Candidate library paths, in order: the explicit one, `ORT_DYLIB_PATH`, the wheel under the
-/// current directory, the wheel under the workspace the executable was built in.
+/// current directory, the wheel under the workspace the executable was built in (where the build
+/// saw it, then above the executable: a `target/` folder that is a link, or a `CARGO_TARGET_DIR`
+/// elsewhere, puts the executable outside its workspace).
 pub fn library_candidates(explicit: Option<&Path>) -> Vec<PathBuf> {
     if let Some(p) = explicit {
         return vec![p.to_path_buf()];
@@ -85,6 +87,10 @@ pub fn library_candidates(explicit: Option<&Path>) -> Vec<PathBuf> {
         return vec![PathBuf::from(p)];
     }
     out.push(PathBuf::from(WHEEL_LIB));
+    // This crate is `<workspace>/crates/ghlog-infer`.
+    if let Some(workspace) = Path::new(env!("CARGO_MANIFEST_DIR")).ancestors().nth(2) {
+        out.push(workspace.join(WHEEL_LIB));
+    }
     if let Ok(exe) = std::env::current_exe() {
         // target/<profile>/ghlog (or target/<profile>/deps/<test>) -> the workspace root.
         for up in exe.ancestors().skip(2).take(3) {

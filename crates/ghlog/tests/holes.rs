@@ -1,5 +1,5 @@
-//! Regression tests of the correctness holes a code review found (the restructuring issue):
-//! each is named after the hole and failed before its fix.
+//! Regression tests of the correctness holes a code review found (the restructuring issue), and
+//! of one that CI's build cache found: each is named after the hole and failed before its fix.
 
 #![allow(clippy::unwrap_used)]
 
@@ -486,4 +486,36 @@ fn ghlog_reads_its_own_output_and_never_labels_a_topic_twice() {
     assert!(!again.exists());
     let o = ghlog(&["info", &s(&p)]);
     assert_eq!(code(&o), 0, "{}", stderr(&o));
+}
+
+#[test]
+fn an_executable_outside_its_workspace_still_finds_the_workspace_runtime() {
+    // A `target/` that is a link (CI's build cache) or a `CARGO_TARGET_DIR` elsewhere puts the
+    // executable outside the workspace whose `.ort/` the set-up filled; run from elsewhere too.
+    if !runtime_available() {
+        return;
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let bin = dir.path().join("bin");
+    std::fs::create_dir(&bin).unwrap();
+    let exe = bin.join("ghlog");
+    std::fs::copy(env!("CARGO_BIN_EXE_ghlog"), &exe).unwrap();
+    let models = write_test_models(&dir.path().join("models")).unwrap();
+    let input = log(dir.path(), "a.mcap", 2, 1);
+    let out = dir.path().join("a.pseudo.mcap");
+    let o = Command::new(&exe)
+        .args([
+            "pseudolabel",
+            &s(&input),
+            "--models",
+            &s(&models),
+            "-o",
+            &s(&out),
+        ])
+        .current_dir(dir.path())
+        .env_remove("ORT_DYLIB_PATH")
+        .output()
+        .unwrap();
+    assert_eq!(code(&o), 0, "{}", stderr(&o));
+    assert!(out.is_file());
 }
