@@ -51,10 +51,12 @@ pub struct FileInfo {
     pub chunks: Option<usize>,
     /// The chunks' compressions (`zstd`, `lz4`, `` for none), from the summary.
     pub compression: Vec<String>,
-    /// Metadata records (from the summary).
-    pub metadata: Option<usize>,
-    /// Attachments (from the summary).
-    pub attachments: Option<usize>,
+    /// Metadata records.
+    pub metadata: usize,
+    /// Attachments.
+    pub attachments: usize,
+    /// The attachments' names, in file order.
+    pub attachment_names: Vec<String>,
 }
 
 /// One topic.
@@ -280,34 +282,36 @@ pub fn inspect(inputs: &[PathBuf]) -> Result<LogInfo, ReadError> {
             }
         })
         .collect();
-    let files = set
-        .files()
-        .iter()
-        .map(|f| {
-            let s = f.summary();
-            let mut compression: Vec<String> = s
-                .map(|s| {
-                    s.chunk_indexes
-                        .iter()
-                        .map(|c| c.compression.clone())
-                        .collect()
-                })
-                .unwrap_or_default();
-            compression.sort();
-            compression.dedup();
-            FileInfo {
-                path: f.path().to_path_buf(),
-                size: f.size(),
-                indexed: f.is_indexed(),
-                profile: f.profile().to_string(),
-                library: f.library().to_string(),
-                chunks: s.map(|s| s.chunk_indexes.len()),
-                compression,
-                metadata: s.map(|s| s.metadata_indexes.len()),
-                attachments: s.map(|s| s.attachment_indexes.len()),
-            }
-        })
-        .collect();
+    let mut files = Vec::with_capacity(set.files().len());
+    for f in set.files() {
+        let s = f.summary();
+        let mut compression: Vec<String> = s
+            .map(|s| {
+                s.chunk_indexes
+                    .iter()
+                    .map(|c| c.compression.clone())
+                    .collect()
+            })
+            .unwrap_or_default();
+        compression.sort();
+        compression.dedup();
+        let ghlog_mcap::read::MetadataAndAttachments {
+            metadata,
+            attachments,
+        } = f.metadata_and_attachments()?;
+        files.push(FileInfo {
+            path: f.path().to_path_buf(),
+            size: f.size(),
+            indexed: f.is_indexed(),
+            profile: f.profile().to_string(),
+            library: f.library().to_string(),
+            chunks: s.map(|s| s.chunk_indexes.len()),
+            compression,
+            metadata: metadata.len(),
+            attachments: attachments.len(),
+            attachment_names: attachments.into_iter().map(|a| a.name).collect(),
+        });
+    }
     Ok(LogInfo {
         files,
         message_count: total,

@@ -19,6 +19,7 @@
 // (docs/reliability.md); tests may index.
 #![cfg_attr(not(test), warn(clippy::indexing_slicing))]
 
+pub mod layout;
 pub mod models;
 pub mod scene;
 

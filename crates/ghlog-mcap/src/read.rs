@@ -38,6 +38,40 @@ pub struct LogFile {
     profile: String,
     /// The header's library (the writer), empty when none or unreadable.
     library: String,
+    /// The metadata and attachment records of the data section, found by walking its record
+    /// chain (files with a summary; others are scanned when asked).
+    top_level: Option<TopLevel>,
+}
+
+/// Where the data section's metadata and attachment records are: (offset, length of the body).
+#[derive(Debug, Clone, Default)]
+struct TopLevel {
+    metadata: Vec<(u64, u64)>,
+    attachments: Vec<(u64, u64)>,
+}
+
+/// A log's metadata records and attachments, in file order.
+#[derive(Debug, Clone, Default)]
+pub struct MetadataAndAttachments {
+    /// Every metadata record: its name and key-value pairs.
+    pub metadata: Vec<(String, MetadataValues)>,
+    /// Every attachment, without its data.
+    pub attachments: Vec<AttachmentInfo>,
+}
+
+/// An attachment record of a log, without its data.
+#[derive(Debug, Clone, PartialEq, Eq, serde::Serialize)]
+pub struct AttachmentInfo {
+    /// Its name.
+    pub name: String,
+    /// Its media type.
+    pub media_type: String,
+    /// Its log time, nanoseconds.
+    pub log_time: u64,
+    /// Its creation time, nanoseconds.
+    pub create_time: u64,
+    /// Bytes of data.
+    pub data_size: u64,
 }
 
 impl std::fmt::Debug for LogFile {
@@ -101,10 +135,17 @@ impl LogFile {
             }
             match read_summary(file.file_mut(), size) {
                 Ok(Some(summary)) => match check_chunk_indexes(file.file_mut(), size, &summary) {
-                    Ok(()) => (Some(summary), None),
+                    // A summary that does not list every channel and schema its messages use
+                    // is valid (every part of it is optional) but cannot stand in for the data
+                    // section: the file is read by a scan, without a warning.
+                    Ok(()) if summary_is_complete(&summary) => (Some(summary), None),
+                    Ok(()) => (None, None),
                     Err(reason) => (None, Some(reason)),
                 },
                 Ok(None) => (None, None),
+                // The summary repeats a channel but not its schema (which is in the data
+                // section, as the spec allows): valid, read by a scan.
+                Err(McapError::UnknownSchema(..)) => (None, None),
                 Err(e) => (
                     None,
                     Some(format!(
@@ -116,9 +157,14 @@ impl LogFile {
         };
         // The data end record closes the data section; an indexed read never passes it, so it
         // is checked here, and a bad one is yielded after the messages (as a scan meets it).
-        let data_end = match &summary {
-            Some(_) => walk_data_section(file.file_mut(), size),
-            None => Ok(()),
+        // The same walk finds the metadata and attachment records, which the summary's indexes
+        // may leave out.
+        let (data_end, top_level) = match &summary {
+            Some(_) => match walk_data_section(file.file_mut(), size) {
+                Ok(top) => (None, Some(top)),
+                Err(e) => (Some(e), None),
+            },
+            None => (None, None),
         };
         Ok(Self {
             path: path.to_path_buf(),
@@ -126,9 +172,10 @@ impl LogFile {
             summary,
             complete,
             damage,
-            data_end: data_end.err(),
+            data_end,
             profile,
             library,
+            top_level,
         })
     }
 
@@ -157,55 +204,65 @@ impl LogFile {
         self.summary.as_ref()
     }
 
-    /// The metadata record `name` (its key-value pairs), read through the summary's metadata
-    /// index; `None` when the file has no summary or no such record.
-    pub fn metadata(
-        &self,
-        name: &str,
-    ) -> Result<Option<std::collections::BTreeMap<String, String>>, ReadError> {
-        let Some(index) = self
-            .summary
-            .as_ref()
-            .and_then(|s| s.metadata_indexes.iter().find(|m| m.name == name))
-        else {
+    /// The metadata record `name` (its key-value pairs): the first of that name, `None` when
+    /// the file has none.
+    pub fn metadata(&self, name: &str) -> Result<Option<MetadataValues>, ReadError> {
+        if let Some(top) = &self.top_level {
+            for &(offset, len) in &top.metadata {
+                let body = self.record_body(offset, len)?;
+                if metadata_name(&body).as_deref() == Some(name) {
+                    return self.parse_metadata(offset, &body).map(|(_, m)| Some(m));
+                }
+            }
             return Ok(None);
-        };
-        self.metadata_at(index).map(Some)
+        }
+        Ok(self
+            .metadata_records()?
+            .into_iter()
+            .find(|(n, _)| n == name)
+            .map(|(_, m)| m))
     }
 
-    /// The metadata record a summary index entry points at.
-    fn metadata_at(
-        &self,
-        index: &mcap::records::MetadataIndex,
-    ) -> Result<std::collections::BTreeMap<String, String>, ReadError> {
+    /// The body of the record at `offset` whose body is `len` bytes.
+    fn record_body(&self, offset: u64, len: u64) -> Result<Vec<u8>, ReadError> {
         let io_err = |source: std::io::Error| ReadError::Io {
             path: self.path.clone(),
             source,
         };
-        if index.length > record_limit(self.size) as u64
-            || index.offset.saturating_add(index.length) > self.size
+        if len > record_limit(self.size) as u64
+            || offset.saturating_add(9).saturating_add(len) > self.size
         {
-            return Err(ReadError::Mcap {
+            return Err(ReadError::Corrupt {
                 path: self.path.clone(),
-                offset: index.offset,
-                cause: McapError::BadIndex,
+                offset,
+                reason: format!("a record of {len} bytes does not fit in the file"),
             });
         }
         let mut file = fs_err::File::open(&self.path).map_err(io_err)?;
-        file.seek(SeekFrom::Start(index.offset)).map_err(io_err)?;
-        let mut buf = vec![0u8; index.length as usize];
-        file.read_exact(&mut buf).map_err(io_err)?;
-        let local = mcap::records::MetadataIndex {
-            offset: 0,
-            length: index.length,
-            name: index.name.clone(),
-        };
-        let m = mcap::read::metadata(&buf, &local).map_err(|source| ReadError::Mcap {
-            path: self.path.clone(),
-            offset: index.offset,
-            cause: source,
-        })?;
-        Ok(m.metadata)
+        file.seek(SeekFrom::Start(offset + 9)).map_err(io_err)?;
+        let mut body = vec![0u8; len as usize];
+        file.read_exact(&mut body).map_err(io_err)?;
+        Ok(body)
+    }
+
+    fn parse_metadata(
+        &self,
+        offset: u64,
+        body: &[u8],
+    ) -> Result<(String, MetadataValues), ReadError> {
+        match mcap::parse_record(op::METADATA, body) {
+            Ok(mcap::records::Record::Metadata(m)) => Ok((m.name, m.metadata)),
+            Ok(_) => Err(ReadError::Corrupt {
+                path: self.path.clone(),
+                offset,
+                reason: "a metadata record does not parse".into(),
+            }),
+            Err(cause) => Err(ReadError::Mcap {
+                path: self.path.clone(),
+                offset,
+                cause,
+            }),
+        }
     }
 
     /// The header's profile (`ros2`, `ros1`; empty when the log has none): what an output
@@ -219,25 +276,68 @@ impl LogFile {
         &self.library
     }
 
-    /// Every metadata record, in file order: through the summary's metadata index when the
-    /// file has one, else by a linear scan of its records (a file cut short: those before the
-    /// cut).
+    /// Every metadata record, in file order ([`LogFile::metadata_and_attachments`]).
     pub fn metadata_records(&self) -> Result<Vec<(String, MetadataValues)>, ReadError> {
-        if let Some(s) = &self.summary {
-            return s
-                .metadata_indexes
+        Ok(self.metadata_and_attachments()?.metadata)
+    }
+
+    /// Every metadata record and every attachment (without its data), in file order: those
+    /// the walk of the data section found (a file with a summary), else by one linear scan of
+    /// its records (a file cut short: those before the cut). The summary's metadata and
+    /// attachment indexes are not relied on: they are optional.
+    pub fn metadata_and_attachments(&self) -> Result<MetadataAndAttachments, ReadError> {
+        if let Some(top) = &self.top_level {
+            let metadata = top
+                .metadata
                 .iter()
-                .map(|i| Ok((i.name.clone(), self.metadata_at(i)?)))
-                .collect();
+                .map(|&(offset, len)| self.parse_metadata(offset, &self.record_body(offset, len)?))
+                .collect::<Result<Vec<_>, _>>()?;
+            let mut attachments = Vec::with_capacity(top.attachments.len());
+            for &(offset, len) in &top.attachments {
+                let head = self.attachment_head(offset, len)?;
+                attachments.push(attachment_info(&head, len).ok_or_else(|| {
+                    ReadError::Corrupt {
+                        path: self.path.clone(),
+                        offset,
+                        reason: "an attachment record's fields run past its end".into(),
+                    }
+                })?);
+            }
+            return Ok(MetadataAndAttachments {
+                metadata,
+                attachments,
+            });
         }
         let mut reader = crate::write::RecordReader::open(&self.path)?;
-        let mut out = Vec::new();
+        let (mut metadata, mut attachments) = (Vec::new(), Vec::new());
         while let Some(ev) = reader.next_record()? {
-            if let crate::write::RecordEvent::Record(mcap::records::Record::Metadata(m)) = ev {
-                out.push((m.name, m.metadata));
+            match ev {
+                crate::write::RecordEvent::Record(mcap::records::Record::Metadata(m)) => {
+                    metadata.push((m.name, m.metadata));
+                }
+                crate::write::RecordEvent::Record(mcap::records::Record::Attachment {
+                    header,
+                    data,
+                    ..
+                }) => attachments.push(AttachmentInfo {
+                    name: header.name,
+                    media_type: header.media_type,
+                    log_time: header.log_time,
+                    create_time: header.create_time,
+                    data_size: data.len() as u64,
+                }),
+                _ => {}
             }
         }
-        Ok(out)
+        Ok(MetadataAndAttachments {
+            metadata,
+            attachments,
+        })
+    }
+
+    /// The fields of an attachment record before its data (at most 64 KiB of names).
+    fn attachment_head(&self, offset: u64, len: u64) -> Result<Vec<u8>, ReadError> {
+        self.record_body(offset, len.min(16 + 8 + (64 << 10)))
     }
 
     /// Whether reads go through the chunk index (otherwise they are a linear scan).
@@ -259,8 +359,9 @@ fn record_head(file: &mut std::fs::File, at: u64) -> std::io::Result<Option<(u8,
     Ok(Some((opcode, u64::from_le_bytes(len))))
 }
 
-/// The header record (the first after the magic) must be a header whose two strings fill it;
-/// returns its profile and library.
+/// The header record (the first after the magic) must be a header whose two strings fit in it
+/// (bytes after them are fields of later versions of the format, skipped); returns its profile
+/// and library.
 fn check_header(file: &mut std::fs::File, size: u64) -> Result<(String, String), String> {
     let (opcode, len) = record_head(file, 8)
         .map_err(|e| e.to_string())?
@@ -279,10 +380,10 @@ fn check_header(file: &mut std::fs::File, size: u64) -> Result<(String, String),
     };
     let fits = str_len(0).and_then(|p| {
         let lib = 4 + p;
-        str_len(lib).map(|l| lib + 4 + l == body.len())
+        str_len(lib).map(|l| lib + 4 + l <= body.len())
     });
     if fits != Some(true) {
-        return Err("the header record's profile and library do not fill it".into());
+        return Err("the header record's profile and library run past its end".into());
     }
     let text = |at: usize| {
         let n = str_len(at).unwrap_or(0);
@@ -295,10 +396,11 @@ fn check_header(file: &mut std::fs::File, size: u64) -> Result<(String, String),
 
 /// Walks the data section's records by their length fields alone (one 9-byte read per record:
 /// chunks and message indexes of an indexed file), from the header to the data end record that
-/// must sit directly before the summary. An indexed read never passes the records between its
-/// chunks; a linear scan does and would fail there, so a broken chain is found here, and yielded
-/// after the messages of the chunks before it (as a scan meets it).
-fn walk_data_section(file: &mut std::fs::File, size: u64) -> Result<(), (u64, String)> {
+/// must sit directly before the summary, and notes where its metadata and attachment records
+/// are. An indexed read never passes the records between its chunks; a linear scan does and
+/// would fail there, so a broken chain is found here, and yielded after the messages of the
+/// chunks before it (as a scan meets it).
+fn walk_data_section(file: &mut std::fs::File, size: u64) -> Result<TopLevel, (u64, String)> {
     let mut footer = [0u8; 29];
     let footer_at = size.saturating_sub(8 + 29);
     let read = file
@@ -316,6 +418,7 @@ fn walk_data_section(file: &mut std::fs::File, size: u64) -> Result<(), (u64, St
     } else {
         summary_start
     };
+    let mut top = TopLevel::default();
     let mut at = 8u64;
     loop {
         let Ok(Some((opcode, len))) = record_head(file, at) else {
@@ -323,16 +426,25 @@ fn walk_data_section(file: &mut std::fs::File, size: u64) -> Result<(), (u64, St
         };
         let next = at.checked_add(9).and_then(|x| x.checked_add(len));
         if opcode == op::DATA_END {
-            if len != 4 || next != Some(end) {
+            // A data end holds its CRC (4 bytes), and may be followed by fields of later
+            // versions of the format.
+            if len < 4 || next != Some(end) {
                 return Err((
                     at,
-                    format!("the data end record is damaged (length {len}; a data end has length 4 and ends at byte {end})"),
+                    format!("the data end record is damaged (length {len}; a data end holds at least 4 bytes and ends at byte {end})"),
                 ));
             }
-            return Ok(());
+            return Ok(top);
         }
         match next {
-            Some(n) if n <= end => at = n,
+            Some(n) if n <= end => {
+                match opcode {
+                    op::METADATA => top.metadata.push((at, len)),
+                    op::ATTACHMENT => top.attachments.push((at, len)),
+                    _ => {}
+                }
+                at = n;
+            }
             _ => {
                 return Err((
                     at,
@@ -343,6 +455,75 @@ fn walk_data_section(file: &mut std::fs::File, size: u64) -> Result<(), (u64, St
             }
         }
     }
+}
+
+/// Whether a summary lists every channel (with its schema) that its statistics and chunk
+/// indexes name, so that it can stand in for the data section's channel records. Every part of
+/// a summary is optional: one that leaves channels out is valid, and the file is then read by a
+/// scan.
+fn summary_is_complete(summary: &Summary) -> bool {
+    let known = |id: &u16| summary.channels.contains_key(id);
+    let stats_ok = summary.stats.as_ref().is_none_or(|st| {
+        st.channel_message_counts.keys().all(known)
+            && usize::try_from(st.channel_count).is_ok_and(|n| n <= summary.channels.len())
+    });
+    let chunks_ok = summary
+        .chunk_indexes
+        .iter()
+        .all(|ci| ci.message_index_offsets.keys().all(known));
+    // Chunks without message indexes or statistics name no channel: the summary must list
+    // some, or the chunks are where they are.
+    let named = summary.stats.is_some()
+        || summary
+            .chunk_indexes
+            .iter()
+            .any(|ci| !ci.message_index_offsets.is_empty());
+    let listed = named || summary.chunk_indexes.is_empty() || !summary.channels.is_empty();
+    stats_ok && chunks_ok && listed
+}
+
+/// The name of a metadata record from its body (`None` when it does not parse).
+fn metadata_name(body: &[u8]) -> Option<String> {
+    let len = usize::try_from(u32::from_le_bytes(body.get(..4)?.try_into().ok()?)).ok()?;
+    let name = body.get(4..4usize.checked_add(len)?)?;
+    String::from_utf8(name.to_vec()).ok()
+}
+
+/// An attachment's fields before its data, from the start of its body (`data_size` is the
+/// record's: its data length field, or what the body holds when that runs past it).
+fn attachment_info(head: &[u8], body_len: u64) -> Option<AttachmentInfo> {
+    let u64_at = |at: usize| -> Option<u64> {
+        Some(u64::from_le_bytes(
+            head.get(at..at.checked_add(8)?)?.try_into().ok()?,
+        ))
+    };
+    let string_at = |at: usize| -> Option<(String, usize)> {
+        let len = usize::try_from(u32::from_le_bytes(
+            head.get(at..at.checked_add(4)?)?.try_into().ok()?,
+        ))
+        .ok()?;
+        let start = at.checked_add(4)?;
+        let end = start.checked_add(len)?;
+        Some((String::from_utf8(head.get(start..end)?.to_vec()).ok()?, end))
+    };
+    let log_time = u64_at(0)?;
+    let create_time = u64_at(8)?;
+    let (name, after_name) = string_at(16)?;
+    let (media_type, after_media) = string_at(after_name)?;
+    let data_size = u64_at(after_media)?;
+    // The data and its CRC must fit in the record (what follows them is padding).
+    let fits = (after_media as u64)
+        .checked_add(8)
+        .and_then(|x| x.checked_add(data_size))
+        .and_then(|x| x.checked_add(4))
+        .is_some_and(|x| x <= body_len);
+    fits.then_some(AttachmentInfo {
+        name,
+        media_type,
+        log_time,
+        create_time,
+        data_size,
+    })
 }
 
 /// Every chunk index entry must point at a chunk record of its length inside the file: an index
@@ -736,6 +917,8 @@ enum Mode {
     Indexed {
         /// Chunk indexes still to read, in message start time order.
         chunks: VecDeque<mcap::records::ChunkIndex>,
+        /// The summary's schemas and channels, and those the chunks define besides.
+        schemas: HashMap<u16, Arc<Schema<'static>>>,
         channels: HashMap<u16, Arc<Channel<'static>>>,
         wanted: Option<HashSet<u16>>,
         ready: VecDeque<LogMessage>,
@@ -803,6 +986,7 @@ impl<'a> FileStream<'a> {
                 chunks.sort_by_key(|c| (c.message_start_time, c.chunk_start_offset));
                 Mode::Indexed {
                     chunks: chunks.into(),
+                    schemas: summary.schemas.clone(),
                     channels: summary.channels.clone(),
                     wanted,
                     ready: VecDeque::new(),
@@ -906,46 +1090,93 @@ impl<'a> FileStream<'a> {
         let mut scan = Scan::chunk(path, &mut self.file, self.log.size, at, chunk.chunk_length)?;
         let (index, filter) = (self.index, &self.filter);
         let Mode::Indexed {
-            channels, wanted, ..
-        } = &self.mode
+            schemas,
+            channels,
+            wanted,
+            ..
+        } = &mut self.mode
         else {
             return Ok(());
         };
-        // Messages of channels the filter rejects are passed over without a copy.
-        let keep = |opcode: u8, data: &[u8]| {
-            opcode == op::MESSAGE
-                && data
-                    .get(..2)
-                    .and_then(|b| b.try_into().ok())
-                    .map(u16::from_le_bytes)
-                    .is_none_or(|id| wanted.as_ref().is_none_or(|w| w.contains(&id)))
-        };
-        while let Some(Scanned::Record(record)) = scan.next_record(keep)? {
-            let mcap::records::Record::Message { header, data } = record else {
-                continue;
+        // A chunk whose message index names a channel the summary does not list, or that has
+        // no message index, may define channels of its own: its schemas and channels are read
+        // too (a complete summary's chunks are not: that parse would cost every read).
+        let learn = chunk.message_index_offsets.is_empty()
+            || chunk
+                .message_index_offsets
+                .keys()
+                .any(|id| !channels.contains_key(id));
+        loop {
+            // Messages of channels the filter rejects are passed over without a copy.
+            let keep = |opcode: u8, data: &[u8]| {
+                (learn && (opcode == op::SCHEMA || opcode == op::CHANNEL))
+                    || (opcode == op::MESSAGE
+                        && data
+                            .get(..2)
+                            .and_then(|b| b.try_into().ok())
+                            .map(u16::from_le_bytes)
+                            .is_none_or(|id| wanted.as_ref().is_none_or(|w| w.contains(&id))))
             };
-            if !filter.wants_time(header.log_time) {
-                continue;
-            }
-            let channel =
-                channels
-                    .get(&header.channel_id)
-                    .cloned()
-                    .ok_or_else(|| ReadError::Mcap {
-                        path: path.clone(),
-                        offset: at,
-                        cause: McapError::UnknownChannel(header.sequence, header.channel_id),
+            let Some(Scanned::Record(record)) = scan.next_record(keep)? else {
+                return Ok(());
+            };
+            match record {
+                mcap::records::Record::Schema { header, data } => {
+                    schemas.entry(header.id).or_insert_with(|| {
+                        Arc::new(Schema {
+                            id: header.id,
+                            name: header.name,
+                            encoding: header.encoding,
+                            data,
+                        })
+                    });
+                }
+                mcap::records::Record::Channel(c) if !channels.contains_key(&c.id) => {
+                    let schema = match c.schema_id {
+                        0 => None,
+                        id => Some(schemas.get(&id).cloned().ok_or_else(|| ReadError::Mcap {
+                            path: path.clone(),
+                            offset: at,
+                            cause: McapError::UnknownSchema(c.topic.clone(), id),
+                        })?),
+                    };
+                    let channel = Channel {
+                        id: c.id,
+                        topic: c.topic,
+                        schema,
+                        message_encoding: c.message_encoding,
+                        metadata: c.metadata,
+                    };
+                    if let Some(w) = wanted.as_mut() {
+                        if filter.wants_channel(&channel) {
+                            w.insert(channel.id);
+                        }
+                    }
+                    channels.insert(channel.id, Arc::new(channel));
+                }
+                mcap::records::Record::Message { header, data } => {
+                    if !filter.wants_time(header.log_time) {
+                        continue;
+                    }
+                    let channel = channels.get(&header.channel_id).cloned().ok_or_else(|| {
+                        ReadError::Mcap {
+                            path: path.clone(),
+                            offset: at,
+                            cause: McapError::UnknownChannel(header.sequence, header.channel_id),
+                        }
                     })?;
-            found.push(LogMessage {
-                file: index,
-                channel,
-                sequence: header.sequence,
-                log_time: header.log_time,
-                publish_time: header.publish_time,
-                data: data.into_owned(),
-            });
+                    found.push(LogMessage {
+                        file: index,
+                        channel,
+                        sequence: header.sequence,
+                        log_time: header.log_time,
+                        publish_time: header.publish_time,
+                        data: data.into_owned(),
+                    });
+                }
+                _ => {}
+            }
         }
-        Ok(())
     }
 
     fn next_linear(&mut self) -> Result<Option<ReadEvent>, ReadError> {

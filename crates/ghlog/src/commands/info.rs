@@ -87,16 +87,20 @@ pub fn run(args: InfoArgs) -> Result<Outcome, Hinted> {
                 or_none(&f.profile),
                 or_none(&f.library)
             );
-            if let (Some(c), Some(m), Some(a)) = (f.chunks, f.metadata, f.attachments) {
-                let comp: Vec<String> = f.compression.iter().map(|c| or_none(c)).collect();
-                outln!(
-                    "         {c} chunks ({}), {m} metadata records, {a} attachments",
-                    if comp.is_empty() {
-                        "-".to_string()
-                    } else {
-                        comp.join(", ")
-                    }
-                );
+            let (m, a) = (f.metadata, f.attachments);
+            match f.chunks {
+                Some(c) => {
+                    let comp: Vec<String> = f.compression.iter().map(|c| or_none(c)).collect();
+                    outln!(
+                        "         {c} chunks ({}), {m} metadata records, {a} attachments",
+                        if comp.is_empty() {
+                            "-".to_string()
+                        } else {
+                            comp.join(", ")
+                        }
+                    );
+                }
+                None => outln!("         {m} metadata records, {a} attachments"),
             }
         }
         match (info.start_ns, info.end_ns) {
