@@ -913,6 +913,42 @@ impl Iterator for MergedStream<'_> {
     }
 }
 
+/// A schema record as the reader keeps it.
+fn owned_schema(
+    header: mcap::records::SchemaHeader,
+    data: std::borrow::Cow<'static, [u8]>,
+) -> Arc<Schema<'static>> {
+    Arc::new(Schema {
+        id: header.id,
+        name: header.name,
+        encoding: header.encoding,
+        data,
+    })
+}
+
+/// A channel record with its schema (one of `schemas`; none for schema id 0).
+fn resolved_channel(
+    c: mcap::records::Channel,
+    schemas: &HashMap<u16, Arc<Schema<'static>>>,
+) -> Result<Arc<Channel<'static>>, McapError> {
+    let schema = match c.schema_id {
+        0 => None,
+        id => Some(
+            schemas
+                .get(&id)
+                .cloned()
+                .ok_or_else(|| McapError::UnknownSchema(c.topic.clone(), id))?,
+        ),
+    };
+    Ok(Arc::new(Channel {
+        id: c.id,
+        topic: c.topic,
+        schema,
+        message_encoding: c.message_encoding,
+        metadata: c.metadata,
+    }))
+}
+
 enum Mode {
     Indexed {
         /// Chunk indexes still to read, in message start time order.
@@ -1122,37 +1158,23 @@ impl<'a> FileStream<'a> {
             };
             match record {
                 mcap::records::Record::Schema { header, data } => {
-                    schemas.entry(header.id).or_insert_with(|| {
-                        Arc::new(Schema {
-                            id: header.id,
-                            name: header.name,
-                            encoding: header.encoding,
-                            data,
-                        })
-                    });
+                    schemas
+                        .entry(header.id)
+                        .or_insert_with(|| owned_schema(header, data));
                 }
                 mcap::records::Record::Channel(c) if !channels.contains_key(&c.id) => {
-                    let schema = match c.schema_id {
-                        0 => None,
-                        id => Some(schemas.get(&id).cloned().ok_or_else(|| ReadError::Mcap {
+                    let channel =
+                        resolved_channel(c, schemas).map_err(|cause| ReadError::Mcap {
                             path: path.clone(),
                             offset: at,
-                            cause: McapError::UnknownSchema(c.topic.clone(), id),
-                        })?),
-                    };
-                    let channel = Channel {
-                        id: c.id,
-                        topic: c.topic,
-                        schema,
-                        message_encoding: c.message_encoding,
-                        metadata: c.metadata,
-                    };
+                            cause,
+                        })?;
                     if let Some(w) = wanted.as_mut() {
                         if filter.wants_channel(&channel) {
                             w.insert(channel.id);
                         }
                     }
-                    channels.insert(channel.id, Arc::new(channel));
+                    channels.insert(channel.id, channel);
                 }
                 mcap::records::Record::Message { header, data } => {
                     if !filter.wants_time(header.log_time) {
@@ -1248,33 +1270,12 @@ impl<'a> FileStream<'a> {
             };
             match record {
                 mcap::records::Record::Schema { header, data } => {
-                    schemas.insert(
-                        header.id,
-                        Arc::new(Schema {
-                            id: header.id,
-                            name: header.name,
-                            encoding: header.encoding,
-                            data,
-                        }),
-                    );
+                    schemas.insert(header.id, owned_schema(header, data));
                 }
                 mcap::records::Record::Channel(c) => {
-                    let schema =
-                        match c.schema_id {
-                            0 => None,
-                            id => Some(schemas.get(&id).cloned().ok_or_else(|| {
-                                err(McapError::UnknownSchema(c.topic.clone(), id))
-                            })?),
-                        };
-                    let channel = Arc::new(Channel {
-                        id: c.id,
-                        topic: c.topic,
-                        schema,
-                        message_encoding: c.message_encoding,
-                        metadata: c.metadata,
-                    });
-                    verdicts.insert(c.id, filter.wants_channel(&channel));
-                    channels.insert(c.id, channel);
+                    let channel = resolved_channel(c, schemas).map_err(err)?;
+                    verdicts.insert(channel.id, filter.wants_channel(&channel));
+                    channels.insert(channel.id, channel);
                 }
                 mcap::records::Record::Message { header, data } => {
                     let channel = channels.get(&header.channel_id).cloned().ok_or_else(|| {

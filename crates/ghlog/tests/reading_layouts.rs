@@ -139,33 +139,24 @@ fn every_layout_gives_every_frame_its_metadata_and_its_attachment() {
 /// (chunk indexes with a complete summary), with and without padding.
 fn reading_paths() -> Vec<Vec<Feature>> {
     use Feature::*;
+    let full = vec![
+        Chunks,
+        MessageIndexes,
+        ChunkIndexes,
+        Statistics,
+        RepeatSchemas,
+        RepeatChannels,
+        MetadataAttachmentIndexes,
+        SummaryOffsets,
+    ];
     vec![
         vec![],
         vec![Padding],
         vec![Chunks, ChunkIndexes],
         vec![Chunks, ChunkIndexes, MessageIndexes, RepeatChannels],
         vec![Statistics, SummaryOffsets, Padding],
-        vec![
-            Chunks,
-            MessageIndexes,
-            ChunkIndexes,
-            Statistics,
-            RepeatSchemas,
-            RepeatChannels,
-            MetadataAttachmentIndexes,
-            SummaryOffsets,
-        ],
-        vec![
-            Chunks,
-            MessageIndexes,
-            ChunkIndexes,
-            Statistics,
-            RepeatSchemas,
-            RepeatChannels,
-            MetadataAttachmentIndexes,
-            SummaryOffsets,
-            Padding,
-        ],
+        full.clone(),
+        [full, vec![Padding]].concat(),
     ]
 }
 
