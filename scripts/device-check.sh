@@ -62,7 +62,7 @@ pl_plan=(
   "[ -e $ORT_GPU_LIB ] || .venv/bin/uv pip install --quiet --python .venv/bin/python --no-deps --target .ort-gpu onnxruntime-gpu==$ORT_VERSION"
   "cargo build --release -p ghlog --features cuda"
   "cargo build --release -p ghlog-pseudolabel --example infer_loop --features ghlog-infer/cuda"
-  "[ -e models/real/models.json ] || bash scripts/import-real-models.sh"
+  "[ -e models/real/models.json ] || bash scripts/import-real-models.sh ${GHLOG_WEIGHTS:-WEIGHTS}"
   "$BIN/ghlog-fixtures --out $work/gpu --frames $PL_FRAMES --width 640 --height 480 --encoding jpeg"
   "$BIN/ghlog pseudolabel $pl_log --models models/real/models.json -o $work/cpu.mcap -q --json > $work/cpu.json"
   "env $gpu_env $BIN/ghlog pseudolabel $pl_log --models models/real/models.json -o $work/gpu.mcap --device cuda -q --json > $work/gpu.json"

@@ -12,7 +12,7 @@ cd "$(dirname "$0")/.."
 log=$1 out=$2
 shift 2
 rerun=.venv-rerunsdk/bin/rerun
-[ -x "$rerun" ] || { echo "no $rerun: run scripts/setup.sh" >&2; exit 1; }
+[ -x "$rerun" ] || { echo "no $rerun: run scripts/setup.sh --tools" >&2; exit 1; }
 work=$(mktemp -d)
 trap 'rm -rf "$work"' EXIT
 # The viewer's state (analytics settings, caches) stays in the scratch directory.

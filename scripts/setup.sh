@@ -1,8 +1,9 @@
 #!/usr/bin/env bash
-# Installs what ghlog's tests, demo and benchmarks need, into the checkout: a Python virtual
-# environment `.venv` with the interop packages (requirements-dev.txt), Label Studio and datumaro
-# in environments of their own (requirements-annotation.txt), rerun-sdk in one too
-# (requirements-viewer.txt), the ONNX Runtime library
+# Installs what ghlog's demo, tests and benchmarks need, into the checkout: a Python virtual
+# environment `.venv` with the interop packages (requirements-dev.txt), with `--tools` (the
+# tests: scripts/test.sh) Label Studio and datumaro in environments of their own
+# (requirements-annotation.txt) and rerun-sdk in one too (requirements-viewer.txt), the ONNX
+# Runtime library
 # in `.ort/` (from the onnxruntime wheel), libtorch in `.torch/` (from the torch wheel, for the
 # training engine and the PyTorch reference benchmark), then builds the workspace.
 # Idempotent: a second run only checks. Packages are installed by uv (from PyPI, into `.venv`
@@ -29,7 +30,9 @@ fi
 # The annotation tools export-labels / import-labels are tested against (CVAT's format through
 # datumaro; a real Label Studio server on loopback) and the viewer the outputs are checked
 # against (rerun-sdk): one environment each, their pins conflict (1.0, 0.6 and 0.8 GB).
-for tool in label-studio datumaro rerun-sdk; do
+tools=()
+[ "${1:-}" = --tools ] && tools=(label-studio datumaro rerun-sdk)
+for tool in "${tools[@]}"; do
   venv=.venv-${tool//-/}
   pin=$(grep -hx "$tool==.*" requirements-annotation.txt requirements-viewer.txt)
   if ! grep -qx "$pin" "$venv/.installed" 2>/dev/null; then

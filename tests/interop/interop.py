@@ -325,12 +325,23 @@ def cmd_check_pseudo(log, family):
             stamp = msg.header.stamp if family == "ros2" else msg.timestamp
             frame_id = msg.header.frame_id if family == "ros2" else msg.frame_id
             if channel.topic.endswith("/pseudolabel"):
-                a = np.frombuffer(bytes(msg.data), dtype=np.uint8).reshape(msg.height, msg.step)[:, : msg.width]
-                if msg.encoding != "mono8" or not set(np.unique(a)) <= {0, 1, 2, 255}:
-                    raise SystemExit(f"{channel.topic}: bad label image {msg.encoding} {np.unique(a)}")
+                # Class ids as a greyscale PNG (the default) or raw mono8.
+                if hasattr(msg, "format"):
+                    img = Image.open(io.BytesIO(bytes(msg.data)))
+                    a, encoding = np.array(img), f"{msg.format} {img.mode}"
+                    ok = msg.format == "png" and img.mode == "L"
+                else:
+                    a = np.frombuffer(bytes(msg.data), dtype=np.uint8).reshape(msg.height, msg.step)[:, : msg.width]
+                    encoding, ok = msg.encoding, msg.encoding == "mono8"
+                if not ok or not set(np.unique(a)) <= {0, 1, 2, 255}:
+                    raise SystemExit(f"{channel.topic}: bad label image {encoding} {np.unique(a)}")
                 labels[message.log_time] = (stamp, frame_id)
             elif channel.topic.endswith("/pseudolabel/color"):
-                if msg.encoding != "rgb8" or msg.step != msg.width * 3:
+                if hasattr(msg, "format"):
+                    ok = msg.format == "jpeg" and Image.open(io.BytesIO(bytes(msg.data))).mode == "RGB"
+                else:
+                    ok = msg.encoding == "rgb8" and msg.step == msg.width * 3
+                if not ok:
                     raise SystemExit(f"{channel.topic}: bad colour image")
                 colors[message.log_time] = True
             elif channel.topic.endswith("/compressed"):
@@ -395,6 +406,12 @@ def cmd_check_ros2_tools(log, labels, encoding):
             if conn.topic.endswith("/pseudolabel") and conn.msgtype == "sensor_msgs/msg/Image":
                 m = ar.deserialize(raw, conn.msgtype)
                 if m.encoding != "mono8" or m.height * m.step != len(m.data):
+                    raise SystemExit(f"{conn.topic} at {t}: bad label image")
+                decoded += 1
+            elif conn.topic.endswith("/pseudolabel") and conn.msgtype == "sensor_msgs/msg/CompressedImage":
+                m = ar.deserialize(raw, conn.msgtype)
+                ids = np.array(Image.open(io.BytesIO(bytes(m.data))))
+                if m.format != "png" or ids.ndim != 2 or not set(np.unique(ids)) <= {0, 1, 2, 255}:
                     raise SystemExit(f"{conn.topic} at {t}: bad label image")
                 decoded += 1
     if got != counts:

@@ -94,6 +94,9 @@ pub struct ImageTopicInfo {
     pub encoding: Option<String>,
     /// Why the first frame could not be read, if it could not.
     pub error: Option<String>,
+    /// What the first frame holds (colour, mono, depth): whether `pseudolabel` labels the
+    /// topic by default.
+    pub content: Option<ghlog_mcap::camera::Content>,
 }
 
 type Key = (String, String, String, String);
@@ -208,10 +211,12 @@ pub fn inspect(inputs: &[PathBuf]) -> Result<LogInfo, ReadError> {
                 height: None,
                 encoding: None,
                 error: None,
+                content: None,
             };
             match decode_image(schema, &m.data) {
                 Ok(msg) => {
                     info.encoding = Some(msg.source_encoding().to_string());
+                    info.content = Some(ghlog_mcap::camera::content(&msg));
                     match &msg.payload {
                         ImagePayload::Raw(raw) => {
                             info.width = Some(raw.width);
@@ -263,6 +268,7 @@ pub fn inspect(inputs: &[PathBuf]) -> Result<LogInfo, ReadError> {
                         height: None,
                         encoding: None,
                         error: None,
+                        content: None,
                     })
             });
             let span = match (start, end) {

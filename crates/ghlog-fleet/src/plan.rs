@@ -30,8 +30,16 @@ fn mcap_files(p: &Path, out: &mut Vec<PathBuf>) -> Result<(), FleetError> {
             .collect();
         children.sort();
         for c in children {
-            if c.is_dir() || c.extension().is_some_and(|e| e == "mcap") {
+            if c.is_dir() {
                 mcap_files(&c, out)?;
+            } else if c.extension().is_some_and(|e| e == "mcap") {
+                // ghlog's outputs found in a folder are never planned as inputs.
+                match ghlog_mcap::inputs::written_by_ghlog(&c) {
+                    Some(job) => {
+                        eprintln!("{}", ghlog_mcap::inputs::LeftOut { path: c, job }.note())
+                    }
+                    None => out.push(c),
+                }
             }
         }
     } else {

@@ -119,8 +119,24 @@ pub fn check_size(width: u32, height: u32) -> Result<(), DecodeError> {
     Ok(())
 }
 
+/// The image file of a compressed payload: the payload, or for `compressedDepth`
+/// (`16UC1; compressedDepth png`) the PNG after its 12-byte configuration header.
+fn image_file<'d>(data: &'d [u8], format: &str) -> &'d [u8] {
+    const DEPTH_HEADER: usize = 12;
+    match data.get(DEPTH_HEADER..) {
+        Some(png)
+            if format.to_ascii_lowercase().contains("compresseddepth")
+                && sniff_compressed(png) == Some(CompressedFormat::Png) =>
+        {
+            png
+        }
+        _ => data,
+    }
+}
+
 /// Width and height of a compressed payload, read from its header only.
 pub fn compressed_dimensions(data: &[u8], format: &str) -> Result<(u32, u32), DecodeError> {
+    let data = image_file(data, format);
     let kind = sniff_compressed(data).ok_or_else(|| unknown_compressed(data, format))?;
     image::ImageReader::with_format(std::io::Cursor::new(data), kind.image_format())
         .into_dimensions()
@@ -137,6 +153,7 @@ pub fn decode_payload(payload: &ImagePayload<'_>) -> Result<DynamicImage, Decode
 
 /// Decodes a compressed payload to pixels.
 pub fn decode_compressed(data: &[u8], format: &str) -> Result<DynamicImage, DecodeError> {
+    let data = image_file(data, format);
     let kind = sniff_compressed(data).ok_or_else(|| unknown_compressed(data, format))?;
     let (width, height) = compressed_dimensions(data, format)?;
     check_size(width, height)?;

@@ -25,9 +25,12 @@
 // `clippy::indexing_slicing`, denied in CI, and no `#[allow]` of it here).
 #![cfg_attr(not(test), warn(clippy::indexing_slicing))]
 
+pub mod bag;
+pub mod camera;
 pub mod digest;
 pub mod frame;
 pub mod image_msg;
+pub mod inputs;
 pub mod output;
 pub mod progress;
 pub mod protobuf;

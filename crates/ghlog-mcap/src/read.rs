@@ -704,31 +704,11 @@ pub struct LogSet {
 }
 
 impl LogSet {
-    /// Opens files and directories; a directory contributes its `*.mcap` files, sorted by name
-    /// (rosbag2 names its splits `<bag>_0.mcap`, `<bag>_1.mcap`, ...).
+    /// Opens files and directories as [`crate::inputs::expand`] finds them: a bag directory's
+    /// files in its `metadata.yaml`'s order, another directory's `*.mcap` files by name
+    /// (ghlog's outputs left out).
     pub fn open(inputs: &[PathBuf]) -> Result<Self, ReadError> {
-        let mut paths = Vec::new();
-        for input in inputs {
-            if input.is_dir() {
-                let mut found: Vec<PathBuf> = fs_err::read_dir(input)
-                    .map_err(|e| ReadError::Open {
-                        path: input.clone(),
-                        source: e,
-                    })?
-                    .filter_map(|entry| entry.ok().map(|e| e.path()))
-                    .filter(|p| p.extension().is_some_and(|e| e == "mcap") && p.is_file())
-                    .collect();
-                if found.is_empty() {
-                    return Err(ReadError::EmptyDirectory {
-                        path: input.clone(),
-                    });
-                }
-                found.sort_by_key(|p| natural_key(p));
-                paths.extend(found);
-            } else {
-                paths.push(input.clone());
-            }
-        }
+        let paths = crate::inputs::expand(inputs)?.files();
         let files = paths
             .iter()
             .map(|p| LogFile::open(p))
@@ -836,7 +816,7 @@ impl LogSet {
 }
 
 /// Sorts `bag_10.mcap` after `bag_9.mcap`.
-fn natural_key(p: &Path) -> Vec<(String, u64)> {
+pub(crate) fn natural_key(p: &Path) -> Vec<(String, u64)> {
     let name = p
         .file_name()
         .map(|n| n.to_string_lossy().into_owned())

@@ -67,6 +67,14 @@ pub enum PseudolabelError {
         /// The globs.
         selected: Vec<String>,
     },
+    /// Image topics, but none a colour camera (and no `--topic`).
+    #[error("no colour camera to label in `{}`: {skipped}", path.display())]
+    NoColourCamera {
+        /// The log.
+        path: PathBuf,
+        /// The image topics and why each is not labelled by default.
+        skipped: String,
+    },
     /// `--min-confidence` names a class the models config does not have.
     #[error(
         "`--min-confidence`: `{class}` is not a target class of the models config (it has {known})"
@@ -110,9 +118,9 @@ impl PseudolabelError {
             PseudolabelError::Read(r) => r.failure(),
             PseudolabelError::Write(w) => w.failure(),
             PseudolabelError::Export { .. } => Failure::Retry,
-            PseudolabelError::NoImageTopic { .. } | PseudolabelError::LabelTopicClash { .. } => {
-                Failure::BadInput
-            }
+            PseudolabelError::NoImageTopic { .. }
+            | PseudolabelError::NoColourCamera { .. }
+            | PseudolabelError::LabelTopicClash { .. } => Failure::BadInput,
             PseudolabelError::Infer(InferError::Run { .. }) => Failure::Retry,
             _ => Failure::Error,
         }

@@ -10,7 +10,7 @@ use std::time::{Duration, Instant};
 use ghlog_infer::config::ModelsConfig;
 use ghlog_infer::runtime::{init_runtime, SourceModel};
 use ghlog_mcap::digest::sha256_file;
-use ghlog_mcap::image_msg::{channel_schema, Family};
+use ghlog_mcap::image_msg::Family;
 use ghlog_mcap::progress::Progress;
 use ghlog_mcap::write::{LogWriter, RecordReader};
 use ghlog_mcap::ReadError;
@@ -18,7 +18,10 @@ use ghlog_mcap::ReadError;
 pub use crate::error::PseudolabelError;
 pub use crate::report::{ClassSurvival, PseudolabelReport, SkippedFrame};
 pub use crate::resume::job_digest;
-pub use crate::settings::{BadMinConfidence, MinConfidence, PseudolabelSettings};
+pub use crate::settings::{
+    BadMinConfidence, LabelFormat, MinConfidence, PseudolabelSettings, ViewFormat,
+    VIEW_JPEG_QUALITY,
+};
 pub use ghlog_mcap::write::label_base;
 
 use crate::export::write_export_manifest;
@@ -75,6 +78,17 @@ pub fn run_with_progress(
 ) -> Result<PseudolabelReport, PseudolabelError> {
     let started = Instant::now();
     // Everything that can be checked before a frame is read, is.
+    let globs: Vec<globset::GlobMatcher> = settings
+        .topics
+        .iter()
+        .map(|p| {
+            globset::Glob::new(p)
+                .map(|g| g.compile_matcher())
+                .map_err(|_| PseudolabelError::BadGlob(p.clone()))
+        })
+        .collect::<Result<_, _>>()?;
+    // The cameras first: decided from the log alone, before the models are looked at.
+    let cameras = crate::cameras::choose(&settings.input, &globs)?;
     let config = match &settings.config {
         Some(c) => c.clone(),
         None => ModelsConfig::read(&settings.models)?,
@@ -124,46 +138,23 @@ pub fn run_with_progress(
             return Err(PseudolabelError::OutputIsInput(dir.clone()));
         }
     }
-    let globs: Vec<globset::GlobMatcher> = settings
-        .topics
-        .iter()
-        .map(|p| {
-            globset::Glob::new(p)
-                .map(|g| g.compile_matcher())
-                .map_err(|_| PseudolabelError::BadGlob(p.clone()))
-        })
-        .collect::<Result<_, _>>()?;
-    // The selection must hold an image topic; with a summary this is known before reading.
-    // The frame selection's bounds resolve against the log's own times.
+    // The cameras, and the frame selection's bounds against the log's own times: decided
+    // before a model is loaded. With a summary, a log without a camera to label fails here.
     let selection = {
         let set = ghlog_mcap::read::LogSet::open(std::slice::from_ref(&settings.input))?;
         if set.all_summarized() {
-            let cameras: Vec<_> = set
+            let expected: u64 = set
                 .summary_channels()
                 .into_iter()
-                .filter(|(_, c)| {
-                    let image = channel_schema(c).is_some();
-                    let selected = if globs.is_empty() {
-                        !ghlog_mcap::write::is_label_topic(&c.topic)
-                    } else {
-                        globs.iter().any(|g| g.is_match(&c.topic))
-                    };
-                    image && selected
-                })
-                .collect();
-            let expected: u64 = cameras
-                .iter()
+                .filter(|(_, c)| cameras.labelled.contains(&c.topic))
                 .filter_map(|(i, c)| {
-                    let stats = set.files().get(*i)?.summary()?.stats.as_ref()?;
+                    let stats = set.files().get(i)?.summary()?.stats.as_ref()?;
                     stats.channel_message_counts.get(&c.id).copied()
                 })
                 .sum();
             progress.expect(expected);
-            if cameras.is_empty() {
-                return Err(PseudolabelError::NoImageTopic {
-                    path: settings.input.clone(),
-                    selected: settings.topics.clone(),
-                });
+            if cameras.labelled.is_empty() {
+                return Err(no_camera(settings, &cameras));
             }
         }
         let start = set.start_time()?.unwrap_or(0);
@@ -267,7 +258,8 @@ pub fn run_with_progress(
         });
         // Reading and writing on a thread of their own, so that it can yield to the models too.
         // The labels' receiver ends with the thread, so the stages end.
-        let (reader, writer, report, globs) = (&mut reader, &mut writer, &mut report, &globs);
+        let (reader, writer, report) = (&mut reader, &mut writer, &mut report);
+        let labelled = &cameras.labelled;
         let cache = &mut cache;
         let out = scope
             .spawn(move || {
@@ -277,7 +269,7 @@ pub fn run_with_progress(
                 labels.input_topics.extend(input_topics);
                 labels.progress = Some(progress);
                 labels.selector = Some(ghlog_mcap::select::Selector::new(selection));
-                copy_and_label(reader, dec_tx, globs, &mut labels)
+                copy_and_label(reader, dec_tx, labelled, &mut labels)
             })
             .join()
             .map_err(|_| PseudolabelError::Internal("writer thread panicked".into()))
@@ -291,6 +283,7 @@ pub fn run_with_progress(
     });
     let (inference, inferred) = result?;
     report.inferred_frames = inferred;
+    report.skipped_topics = cameras.skipped.clone();
 
     let labelled: u64 = report.pixel_counts.iter().take(n_targets).sum();
     let total: u64 = report.pixel_counts.iter().sum();
@@ -314,10 +307,7 @@ pub fn run_with_progress(
     // A log cut before its first frame is a cut log (a warning, like `extract`'s), not one
     // without cameras.
     if report.frames.is_empty() && report.skipped.is_empty() && report.truncated_at.is_none() {
-        return Err(PseudolabelError::NoImageTopic {
-            path: settings.input.clone(),
-            selected: settings.topics.clone(),
-        });
+        return Err(no_camera(settings, &cameras));
     }
     // Provenance in the log itself; nothing time-dependent, so reruns give the same bytes.
     let mut meta = BTreeMap::new();
@@ -389,8 +379,37 @@ pub fn run_with_progress(
     }
     report.inference_s = inference.as_secs_f64();
     report.elapsed_s = started.elapsed().as_secs_f64();
-    report.steady_frames_per_s = report.pace.rate();
+    // Never faster than the models allow: frames they ran over the time they took.
+    let model_bound = (report.inference_s > 0.0 && report.inferred_frames > 0)
+        .then(|| report.inferred_frames as f64 / report.inference_s);
+    report.steady_frames_per_s = match (report.pace.rate(), model_bound) {
+        (Some(r), Some(b)) => Some(r.min(b)),
+        (r, _) => r,
+    };
     Ok(report)
+}
+
+/// The error of a run with no camera to label: no image topic, or (without `--topic`) none
+/// in colour.
+fn no_camera(
+    settings: &PseudolabelSettings,
+    cameras: &crate::cameras::CameraChoice,
+) -> PseudolabelError {
+    if cameras.skipped.is_empty() {
+        return PseudolabelError::NoImageTopic {
+            path: settings.input.clone(),
+            selected: settings.topics.clone(),
+        };
+    }
+    PseudolabelError::NoColourCamera {
+        path: settings.input.clone(),
+        skipped: cameras
+            .skipped
+            .iter()
+            .map(|s| format!("`{}`: {}", s.topic, s.reason))
+            .collect::<Vec<_>>()
+            .join("; "),
+    }
 }
 
 /// The thresholds' toll per class from the counts the writer summed.

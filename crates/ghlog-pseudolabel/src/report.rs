@@ -49,6 +49,9 @@ pub struct PseudolabelReport {
     pub unselected_frames: u64,
     /// Frames that could not be decoded (camera message still copied, no label).
     pub skipped: Vec<SkippedFrame>,
+    /// Image topics not labelled (depth, infrared, the compressed twin of a raw camera), each
+    /// with its reason; copied unchanged.
+    pub skipped_topics: Vec<crate::cameras::SkippedTopic>,
     /// Fused label pixels per target class id, then unlabelled (last); serialized as
     /// [`Self::pixel_counts_by_class`].
     #[serde(skip)]

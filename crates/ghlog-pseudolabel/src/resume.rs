@@ -168,6 +168,9 @@ pub(crate) fn job_key(
         "batch": settings.batch,
         "device": format!("{:?}", settings.device),
         "label_name": settings.label_name,
+        "label_format": settings.label_format,
+        "view_format": settings.view_format,
+        "view_quality": settings.view_quality,
         "version": env!("CARGO_PKG_VERSION"),
     })
 }

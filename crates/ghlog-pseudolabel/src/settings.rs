@@ -62,7 +62,67 @@ pub struct PseudolabelSettings {
     /// Which camera frames to label (time range, rate cap, every N-th; `extract`'s options);
     /// the others are copied unchanged, without labels.
     pub selection: ghlog_mcap::select::FrameSelection,
+    /// How class ids and doubt maps are written into the log.
+    pub label_format: LabelFormat,
+    /// How the colour views are written into the log (or not at all).
+    pub view_format: ViewFormat,
+    /// The JPEG quality of the colour views (1-100).
+    pub view_quality: u8,
 }
+
+/// How the label images of a log (class ids, doubt maps, the sources' predictions) are
+/// written: as `CompressedImage` PNG (lossless; what Foxglove, rerun, rosbags and
+/// `cv_bridge` read) or as raw `mono8` images.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum LabelFormat {
+    /// Greyscale PNG, `format: "mono8; png compressed mono8"`.
+    #[default]
+    Png,
+    /// Raw `mono8`.
+    Raw,
+}
+
+/// How the colour views (`/color` overlays) are written.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum ViewFormat {
+    /// JPEG (a view for eyes: lossy is fine), at `view_quality`.
+    #[default]
+    Jpeg,
+    /// PNG.
+    Png,
+    /// Raw `rgb8`.
+    Raw,
+    /// No colour views.
+    None,
+}
+
+impl LabelFormat {
+    /// How a label image is written.
+    pub(crate) fn out(self) -> crate::stages::ImageOut {
+        match self {
+            LabelFormat::Png => crate::stages::ImageOut::Png,
+            LabelFormat::Raw => crate::stages::ImageOut::Raw,
+        }
+    }
+}
+
+impl ViewFormat {
+    /// How a colour view is written (`None`: none is).
+    pub(crate) fn out(self, quality: u8) -> Option<crate::stages::ImageOut> {
+        match self {
+            ViewFormat::Jpeg => Some(crate::stages::ImageOut::Jpeg(quality)),
+            ViewFormat::Png => Some(crate::stages::ImageOut::Png),
+            ViewFormat::Raw => Some(crate::stages::ImageOut::Raw),
+            ViewFormat::None => None,
+        }
+    }
+}
+
+/// The default JPEG quality of the colour views: a default run of a JPEG log stays within
+/// 1.5x the input's size (docs/benchmarks.md, "Output size").
+pub const VIEW_JPEG_QUALITY: u8 = 50;
 
 impl PseudolabelSettings {
     /// The settings of `ghlog pseudolabel INPUT --models MODELS -o OUTPUT` with every other
@@ -78,6 +138,9 @@ impl PseudolabelSettings {
             min_confidence: MinConfidence::Off,
             keep_sources: false,
             maps: false,
+            label_format: LabelFormat::default(),
+            view_format: ViewFormat::default(),
+            view_quality: VIEW_JPEG_QUALITY,
             reliability: None,
             reliability_metric: Default::default(),
             min_support: 0.5,

@@ -90,23 +90,63 @@ pub(crate) fn decode_frame(msg: &ToDecode) -> Result<Frame, String> {
     })
 }
 
-pub(crate) fn label_message(
+/// How one label image or colour view is written into the log.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(crate) enum ImageOut {
+    /// Raw pixels (`mono8` or `rgb8`).
+    Raw,
+    /// A PNG file in a `CompressedImage`.
+    Png,
+    /// A JPEG file in a `CompressedImage`, at this quality.
+    Jpeg(u8),
+}
+
+impl ImageOut {
+    /// The message kind of a topic written this way.
+    pub(crate) fn kind(self) -> ghlog_mcap::image_msg::ImageKind {
+        match self {
+            ImageOut::Raw => ghlog_mcap::image_msg::ImageKind::Raw,
+            ImageOut::Png | ImageOut::Jpeg(_) => ghlog_mcap::image_msg::ImageKind::Compressed,
+        }
+    }
+}
+
+/// A frame's label image (`channels` 1: class ids, a doubt map) or colour view (`channels`
+/// 3) as a message of the frame's stamp and frame id, written `how`.
+pub(crate) fn image_message(
     frame: &Frame,
-    encoding: &'static str,
+    channels: u8,
     data: &[u8],
-    step: u32,
+    how: ImageOut,
 ) -> ImageMessage<'static> {
+    let (w, h) = (frame.width, frame.height);
+    let compressed = |format: &'static str, bytes: Option<Vec<u8>>| ImagePayload::Compressed {
+        format: Cow::Borrowed(format),
+        // The pipeline made `data` of this frame's size: an encoder cannot refuse it.
+        data: Cow::Owned(bytes.unwrap_or_default()),
+    };
+    let payload = match how {
+        ImageOut::Raw => ImagePayload::Raw(RawImage {
+            width: w,
+            height: h,
+            encoding: Cow::Borrowed(if channels == 1 { "mono8" } else { "rgb8" }),
+            is_bigendian: false,
+            step: w * u32::from(channels),
+            data: Cow::Owned(data.to_vec()),
+        }),
+        ImageOut::Png => compressed(
+            "png",
+            ghlog_mcap::output::pixels_png_bytes(w, h, channels, data),
+        ),
+        ImageOut::Jpeg(quality) => compressed(
+            "jpeg",
+            ghlog_mcap::output::rgb_jpeg_bytes(w, h, data, quality),
+        ),
+    };
     ImageMessage {
         stamp: frame.stamp,
         frame_id: Cow::Owned(frame.frame_id.clone()),
-        payload: ImagePayload::Raw(RawImage {
-            width: frame.width,
-            height: frame.height,
-            encoding: Cow::Borrowed(encoding),
-            is_bigendian: false,
-            step,
-            data: Cow::Owned(data.to_vec()),
-        }),
+        payload,
     }
 }
 

@@ -8,7 +8,8 @@ use crate::settings::PseudolabelSettings;
 /// The topic suffixes of a frame's label messages (appended to the camera's label base):
 /// `/<name>`, `/<name>/color`; with maps `/<name>/agreement`, `/<name>/agreement/color`,
 /// `/<name>/confidence`; with `keep_sources` `/source/<source>` and its overlay
-/// `/source/<source>/color` for each source.
+/// `/source/<source>/color` for each source; the `/color` views only when the run writes
+/// them.
 pub(crate) fn frame_suffixes(settings: &PseudolabelSettings, sources: &[Source]) -> Vec<String> {
     let name = &settings.label_name;
     let mut out = vec![format!("/{name}"), format!("/{name}/color")];
@@ -22,6 +23,9 @@ pub(crate) fn frame_suffixes(settings: &PseudolabelSettings, sources: &[Source])
             out.push(format!("/source/{}", s.name));
             out.push(format!("/source/{}/color", s.name));
         }
+    }
+    if settings.view_format.out(settings.view_quality).is_none() {
+        out.retain(|t| !t.ends_with("/color"));
     }
     out
 }

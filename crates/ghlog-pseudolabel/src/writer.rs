@@ -9,10 +9,8 @@ use std::path::Path;
 use std::sync::mpsc::{Receiver, SyncSender};
 
 use ghlog_infer::config::Source;
-use ghlog_mcap::image_msg::{
-    classify, decode_image, encode_image, Family, ImageKind, ImagePayload, ImageSchema,
-};
-use ghlog_mcap::write::{is_label_topic, label_base, LogWriter, RecordEvent, RecordReader};
+use ghlog_mcap::image_msg::{classify, decode_image, encode_image, Family, ImageSchema};
+use ghlog_mcap::write::{label_base, LogWriter, RecordEvent, RecordReader};
 use mcap::records::{MessageHeader, Record};
 
 use crate::error::PseudolabelError;
@@ -21,7 +19,7 @@ use crate::post::Labels;
 use crate::report::{PseudolabelReport, SkippedFrame};
 use crate::resume::{CachedFrame, Partial};
 use crate::settings::PseudolabelSettings;
-use crate::stages::{label_message, ToDecode};
+use crate::stages::{image_message, ToDecode};
 
 /// Frames whose labels the writer waits for: more would buffer more decoded frames.
 pub(crate) const IN_FLIGHT: usize = 16;
@@ -127,27 +125,39 @@ impl<'a> LabelWriter<'a> {
         };
         let f = &fl.frame;
         let channels = self.channels_for(&f.topic, f.family)?;
-        // In the order of `frame_suffixes`: label, colour, maps, sources.
-        let mono = |data: &[u8]| encode_image(f.family, &label_message(f, "mono8", data, f.width));
-        let rgb =
-            |data: &[u8]| encode_image(f.family, &label_message(f, "rgb8", data, f.width * 3));
-        let mut messages = vec![
-            mono(&fl.fused),
-            rgb(&crate::palette::fused_overlay(
-                &f.rgb,
-                &fl.fused,
-                &fl.sources,
-            )),
-        ];
+        // In the order of `frame_suffixes`: label, colour, maps, sources (views only when
+        // the run writes them).
+        let label_out = self.settings.label_format.out();
+        let view_out = self.settings.view_format.out(self.settings.view_quality);
+        let mono = |data: &[u8]| encode_image(f.family, &image_message(f, 1, data, label_out));
+        let view = |rgb: Vec<u8>, messages: &mut Vec<Vec<u8>>| {
+            if let Some(how) = view_out {
+                messages.push(encode_image(f.family, &image_message(f, 3, &rgb, how)));
+            }
+        };
+        let mut messages = vec![mono(&fl.fused)];
+        if view_out.is_some() {
+            view(
+                crate::palette::fused_overlay(&f.rgb, &fl.fused, &fl.sources),
+                &mut messages,
+            );
+        }
         if let Some(maps) = &fl.maps {
-            let view =
-                crate::palette::agreement_overlay(&f.rgb, &maps.agreement, self.sources.len());
-            messages.extend([mono(&maps.agreement), rgb(&view), mono(&maps.confidence)]);
+            messages.push(mono(&maps.agreement));
+            if view_out.is_some() {
+                view(
+                    crate::palette::agreement_overlay(&f.rgb, &maps.agreement, self.sources.len()),
+                    &mut messages,
+                );
+            }
+            messages.push(mono(&maps.confidence));
         }
         if self.settings.keep_sources {
             for p in &fl.sources {
                 messages.push(mono(p));
-                messages.push(rgb(&crate::palette::overlay(&f.rgb, p)));
+                if view_out.is_some() {
+                    view(crate::palette::overlay(&f.rgb, p), &mut messages);
+                }
             }
         }
         for (&channel_id, data) in channels.iter().zip(&messages) {
@@ -184,12 +194,22 @@ impl<'a> LabelWriter<'a> {
         }
         let base = label_base(topic).to_string();
         let mut ids = Vec::with_capacity(self.suffixes.len());
+        let view_kind = self
+            .settings
+            .view_format
+            .out(self.settings.view_quality)
+            .map(|o| o.kind());
+        let label_kind = self.settings.label_format.out().kind();
         for sfx in &self.suffixes {
-            ids.push(self.out.add_image_channel(
-                &format!("{base}{sfx}"),
-                family,
-                ImageKind::Raw,
-            )?);
+            let kind = if sfx.ends_with("/color") {
+                view_kind.unwrap_or(label_kind)
+            } else {
+                label_kind
+            };
+            ids.push(
+                self.out
+                    .add_image_channel(&format!("{base}{sfx}"), family, kind)?,
+            );
         }
         self.channels.insert(topic.to_string(), ids.clone());
         Ok(ids)
@@ -234,34 +254,26 @@ impl<'a> LabelWriter<'a> {
         let label = c.messages.first().cloned().flatten().unwrap_or_default();
         let schema = ImageSchema {
             family,
-            kind: ImageKind::Raw,
+            kind: self.settings.label_format.out().kind(),
         };
-        let msg = decode_image(schema, &label)
+        let ids = decode_image(schema, &label)
+            .map_err(|e| e.to_string())
+            .and_then(|msg| {
+                ghlog_score::labels::decode_label_message(&msg, u8::MAX).map_err(|e| e.to_string())
+            })
             .map_err(|e| PseudolabelError::Internal(format!("resumed label message: {e}")))?;
-        let ImagePayload::Raw(raw) = &msg.payload else {
-            return Err(PseudolabelError::Internal(
-                "resumed label message is not a raw image".into(),
-            ));
-        };
-        let (w, step) = (raw.width as usize, raw.step as usize);
-        let ids: Vec<u8> = raw
-            .data
-            .chunks(step.max(1))
-            .take(raw.height as usize)
-            .flat_map(|row| row.iter().take(w).copied())
-            .collect();
-        self.count_labels(topic, &ids);
+        self.count_labels(topic, &ids.ids);
         self.report.resumed_frames += 1;
         Ok(())
     }
 }
 
-/// Copies every record of the input, sends camera messages of the selected topics to the
-/// decoder, and has `w` write their labels.
+/// Copies every record of the input, sends the messages of the `labelled` camera topics to
+/// the decoder, and has `w` write their labels.
 pub(crate) fn copy_and_label(
     reader: &mut RecordReader,
     dec_tx: SyncSender<ToDecode>,
-    globs: &[globset::GlobMatcher],
+    labelled: &std::collections::BTreeSet<String>,
     w: &mut LabelWriter<'_>,
 ) -> Result<(), PseudolabelError> {
     let mut schemas: HashMap<u16, (String, String)> = HashMap::new();
@@ -302,33 +314,14 @@ pub(crate) fn copy_and_label(
                     return Err(PseudolabelError::LabelsExist(c.topic.clone()));
                 }
                 w.input_topics.insert(c.topic.clone());
-                let selected = if globs.is_empty() {
-                    !is_label_topic(&c.topic)
-                } else {
-                    globs.iter().any(|g| g.is_match(&c.topic))
-                };
-                if let Some(s) = schema.filter(|_| selected) {
-                    {
-                        // Two cameras whose labels would go to one topic
-                        // (`/cam/image_raw` and `/cam/image_raw/compressed`) are refused: their
-                        // labels could not be told apart by score or train.
-                        if let Some((other, _)) = cameras
-                            .values()
-                            .find(|(t, _)| *t != c.topic && label_base(t) == label_base(&c.topic))
-                        {
-                            return Err(PseudolabelError::LabelTopicClash {
-                                first: other.clone(),
-                                second: c.topic.clone(),
-                                base: label_base(&c.topic).to_string(),
-                            });
-                        }
-                        let label = format!("{}/{}", label_base(&c.topic), w.settings.label_name);
-                        if w.input_topics.contains(&label) {
-                            return Err(PseudolabelError::LabelsExist(label));
-                        }
-                        w.camera_bases.insert(label_base(&c.topic).to_string());
-                        cameras.insert(c.id, (c.topic.clone(), s));
+                // The cameras were chosen before the run (`crate::cameras`).
+                if let Some(s) = schema.filter(|_| labelled.contains(&c.topic)) {
+                    let label = format!("{}/{}", label_base(&c.topic), w.settings.label_name);
+                    if w.input_topics.contains(&label) {
+                        return Err(PseudolabelError::LabelsExist(label));
                     }
+                    w.camera_bases.insert(label_base(&c.topic).to_string());
+                    cameras.insert(c.id, (c.topic.clone(), s));
                 }
             }
             _ => {}

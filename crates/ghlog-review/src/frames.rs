@@ -9,7 +9,7 @@ use std::collections::{BTreeMap, HashMap};
 use std::path::{Path, PathBuf};
 
 use ghlog_mcap::frame::decode_payload;
-use ghlog_mcap::image_msg::{decode_image, ImageSchema};
+use ghlog_mcap::image_msg::{decode_image, ImageKind, ImageSchema};
 use ghlog_mcap::read::{image_messages, LogFile, LogSet, ReadFilter};
 use ghlog_mcap::write::{is_label_topic, label_base};
 
@@ -129,6 +129,7 @@ pub fn read_frames(
             cameras.remove(&k);
         }
         let cam = cameras.remove(&(base.clone(), t));
+        let cam_topic = cam.as_ref().map(|(topic, _, _)| topic.clone());
         let image = match cam {
             Some((topic, schema, bytes)) if camera(&base, t) => {
                 let msg =
@@ -139,7 +140,10 @@ pub fn read_frames(
             }
             _ => None,
         };
-        let topic = camera_topic.get(&base).cloned().unwrap_or(base);
+        // The camera labelled (of a raw and a compressed twin, the one at this log time).
+        let topic = cam_topic
+            .or_else(|| camera_topic.get(&base).cloned())
+            .unwrap_or(base);
         each(LabelledFrame {
             topic,
             log_time_ns: t,
@@ -175,7 +179,14 @@ pub fn read_frames(
             camera_topic
                 .entry(base.clone())
                 .or_insert_with(|| topic.to_string());
-            cameras.insert((base, m.log_time), (topic.to_string(), schema, m.data));
+            // A raw and a compressed twin at one log time: the raw one, as pseudolabel labels.
+            let key = (base, m.log_time);
+            if cameras
+                .get(&key)
+                .is_none_or(|_| schema.kind == ImageKind::Raw)
+            {
+                cameras.insert(key, (topic.to_string(), schema, m.data));
+            }
             continue;
         };
         let msg =

@@ -105,6 +105,67 @@ fn data_err(path: &Path, reason: impl std::fmt::Display) -> DataError {
     }
 }
 
+/// Reads several datasets as one training set, in order: each as [`load`] reads it, and a
+/// folder of pseudo-label MCAPs (a bag directory `ghlog pseudolabel` wrote, or any folder of
+/// them) as its files, in the bag's order. Their classes must agree; two frames of one name
+/// (one topic at one log time) are an error naming both datasets.
+pub fn load_all(
+    paths: &[PathBuf],
+    classes: Option<&[String]>,
+    selection: &FrameSelection,
+) -> Result<Dataset, DataError> {
+    let mut parts = Vec::new();
+    for p in paths {
+        let export = p.join(ghlog_infer::dataset::SAMPLES_FILE).is_file();
+        if p.is_dir() && !export {
+            let found = ghlog_mcap::inputs::expand_all(std::slice::from_ref(p))
+                .map_err(|e| data_err(p, e))?;
+            parts.extend(found.files());
+        } else {
+            parts.push(p.clone());
+        }
+    }
+    let mut all: Option<Dataset> = None;
+    let mut names: std::collections::HashMap<String, PathBuf> = Default::default();
+    for p in &parts {
+        let ds = load(p, classes, selection)?;
+        for s in &ds.samples {
+            if let Some(other) = names.insert(s.name.clone(), p.clone()) {
+                return Err(DataError {
+                    path: p.clone(),
+                    at: Some(s.log_time_ns),
+                    reason: format!(
+                        "frame `{}` is also in `{}`: one topic at one log time in two datasets",
+                        s.name,
+                        other.display()
+                    ),
+                });
+            }
+        }
+        match &mut all {
+            None => all = Some(ds),
+            Some(a) => {
+                if a.classes != ds.classes {
+                    return Err(data_err(
+                        p,
+                        format!(
+                            "its classes are {}, those of `{}` {}",
+                            ds.classes.join(", "),
+                            a.source.display(),
+                            a.classes.join(", ")
+                        ),
+                    ));
+                }
+                a.samples.extend(ds.samples);
+                a.warnings.extend(ds.warnings);
+            }
+        }
+    }
+    let mut ds = all.ok_or_else(|| data_err(Path::new(""), "no training data given"))?;
+    ds.samples.sort_by(|a, b| a.name.cmp(&b.name));
+    Ok(ds)
+}
+
 /// Reads a dataset: a directory written by `ghlog pseudolabel --export`, or a pseudo-label
 /// MCAP (`ghlog pseudolabel`'s output log). `classes` overrides the class names the dataset
 /// records (needed for an MCAP without ghlog's metadata).
@@ -338,7 +399,6 @@ fn load_mcap(path: &Path, selection: &FrameSelection) -> Result<Dataset, DataErr
     // messages in flight, not the log.
     let mut cameras: BTreeMap<(String, u64), (String, ImageSchema, Vec<u8>)> = BTreeMap::new();
     let mut labels: BTreeMap<(String, u64), LabelGrid> = BTreeMap::new();
-    let mut camera_of_base: BTreeMap<String, String> = BTreeMap::new();
     let mut any_label = false;
     let mut samples = Vec::new();
     let events = set.read(&filter).map_err(|e| data_err(path, e))?;
@@ -378,21 +438,15 @@ fn load_mcap(path: &Path, selection: &FrameSelection) -> Result<Dataset, DataErr
             continue;
         } else {
             let base = label_base(&topic).to_string();
-            // Two cameras (`/cam/image_raw` and `/cam/image_raw/compressed`) would share one
-            // label topic: which frame a label belongs to could not be told.
-            match camera_of_base.get(&base) {
-                Some(other) if *other != topic => {
-                    return Err(bad(format!(
-                        "camera topics `{other}` and `{topic}` share the label topic `{base}/pseudolabel`; their labels cannot be told apart"
-                    )));
-                }
-                Some(_) => {}
-                None => {
-                    camera_of_base.insert(base.clone(), topic.clone());
-                }
-            }
+            // A camera published raw and compressed: a label belongs to the frame of its own
+            // log time; at one log time the raw one (as pseudolabel labels).
             let key = (base, m.log_time);
-            cameras.insert(key.clone(), (topic.clone(), schema, m.data));
+            if cameras
+                .get(&key)
+                .is_none_or(|_| schema.kind == ghlog_mcap::image_msg::ImageKind::Raw)
+            {
+                cameras.insert(key.clone(), (topic.clone(), schema, m.data));
+            }
             key
         };
         let (Some(label), Some((topic, schema, bytes))) = (labels.get(&key), cameras.get(&key))

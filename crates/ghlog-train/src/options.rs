@@ -155,8 +155,9 @@ impl TrainOptions {
 /// A training job.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct TrainJob {
-    /// The dataset (export directory or pseudo-label MCAP).
-    pub data: PathBuf,
+    /// The datasets, trained on as one (export directories, pseudo-label MCAPs, folders of
+    /// them).
+    pub data: Vec<PathBuf>,
     /// Class names overriding the dataset's.
     pub classes: Option<Vec<String>>,
     /// Validation hand labels (what `ghlog score --gt` reads).

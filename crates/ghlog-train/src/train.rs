@@ -297,7 +297,7 @@ pub fn train_with(
     } else {
         None
     };
-    let mut ds = data::load(&job.data, job.classes.as_deref(), &job.selection)?;
+    let mut ds = data::load_all(&job.data, job.classes.as_deref(), &job.selection)?;
     let hand = match &job.labels {
         Some(dir) => data::override_labels(&mut ds, dir)?,
         None => Vec::new(),

@@ -49,7 +49,11 @@ pub(crate) fn validation(job: &TrainJob, ds: &Dataset) -> Result<Option<Validati
     }
     if frames.is_empty() {
         return Err(TrainError::NoValidationFrames {
-            frames: job.val_frames.as_ref().unwrap_or(&job.data).clone(),
+            frames: job
+                .val_frames
+                .clone()
+                .or_else(|| job.data.first().cloned())
+                .unwrap_or_default(),
             labels: val.to_path_buf(),
         });
     }

@@ -17,8 +17,8 @@ pub struct Cli {
     /// No progress display (errors and warnings still print).
     #[arg(short, long, global = true)]
     pub quiet: bool,
-    /// Details on stderr: `pseudolabel` and `segment` show their settings before the run and
-    /// the pixels per class after; `train` every step, and each epoch's time by part.
+    /// More detail on stderr: the settings before a run, its counts and timings after
+    /// (docs/commands.md says what each command adds).
     #[arg(short, long, global = true, conflicts_with = "quiet")]
     pub verbose: bool,
 }
@@ -122,7 +122,7 @@ pub struct ExperimentMergeArgs {
     #[arg(required = true)]
     pub dirs: Vec<PathBuf>,
     /// Where the whole study's table and results go (new, empty, or a study's directory).
-    #[arg(short, long)]
+    #[arg(short, long = "output", visible_alias = "out")]
     pub out: PathBuf,
     /// The results as JSON on stdout.
     #[arg(long)]
@@ -154,7 +154,7 @@ pub struct ExperimentArgs {
     pub gt: Option<PathBuf>,
     /// The study's directory: its table, results and every cell's files (a rerun with the same
     /// directory skips finished cells and resumes a killed training).
-    #[arg(short, long, required = true)]
+    #[arg(short, long = "output", visible_alias = "out", required = true)]
     pub out: Option<PathBuf>,
     /// A short training (ESPNetv2 s=0.5, 256x128 input, 3 rounds of 2 epochs, label update
     /// after round 1, batch 4) so a study finishes in minutes on a laptop CPU; the table says so.
@@ -184,11 +184,11 @@ pub struct ExperimentArgs {
     #[arg(long)]
     pub allow_overlap: bool,
     /// This shard's cells: those `k` with `k % N == I` (default: `JOB_COMPLETION_INDEX`,
-    /// `SLURM_ARRAY_TASK_ID` or `AWS_BATCH_JOB_ARRAY_INDEX` when `--cell-count` is given).
-    #[arg(long, value_name = "I")]
+    /// `SLURM_ARRAY_TASK_ID` or `AWS_BATCH_JOB_ARRAY_INDEX` when `--shard-count` is given).
+    #[arg(long = "shard-index", visible_alias = "cells-shard", value_name = "I")]
     pub cells_shard: Option<usize>,
     /// Shards the cells are spread over.
-    #[arg(long, value_name = "N")]
+    #[arg(long = "shard-count", visible_alias = "cell-count", value_name = "N")]
     pub cell_count: Option<usize>,
     /// CPU threads of every command (0: one per core).
     #[arg(long, default_value_t = 0)]
@@ -206,7 +206,7 @@ pub struct LayoutArgs {
     /// The log (typically `ghlog pseudolabel` or `ghlog segment` output).
     pub log: PathBuf,
     /// The layout file to write.
-    #[arg(short, long)]
+    #[arg(short, long = "output", visible_alias = "out")]
     pub out: PathBuf,
     /// Target classes, for the colour map's range over the raw label ids.
     #[arg(long, default_value_t = 3)]
@@ -232,7 +232,7 @@ pub struct ExportLabelsArgs {
     #[arg(long, value_enum)]
     pub format: AnnotationFormat,
     /// Output directory (new or empty).
-    #[arg(short, long)]
+    #[arg(short, long = "output", visible_alias = "out")]
     pub out: PathBuf,
     /// Class names, ids 0, 1, 2, ... (default: those the directory records).
     #[arg(long, value_delimiter = ',')]
@@ -259,7 +259,7 @@ pub struct ImportLabelsArgs {
     #[arg(long, value_enum)]
     pub format: AnnotationFormat,
     /// Output directory of `<log_time_ns>.png` labels and a manifest (new or empty).
-    #[arg(short, long)]
+    #[arg(short, long = "output", visible_alias = "out")]
     pub out: PathBuf,
     /// Target class names, ids 0, 1, 2, ... in order.
     #[arg(
@@ -289,7 +289,7 @@ pub struct SelectArgs {
     #[arg(long, short = 'n', default_value_t = 20)]
     pub count: usize,
     /// Output directory (new or empty): `images/`, `labels/`, `manifest.jsonl`, `report.json`.
-    #[arg(short, long)]
+    #[arg(short, long = "output", visible_alias = "out")]
     pub out: PathBuf,
     /// No two chosen frames of one camera of one log closer than this many seconds.
     #[arg(long, value_name = "SECONDS", default_value_t = 1.0)]
@@ -326,7 +326,7 @@ pub struct PlanArgs {
     #[arg(required = true)]
     pub logs: Vec<PathBuf>,
     /// The manifest to write (JSON lines).
-    #[arg(short, long)]
+    #[arg(short, long, visible_alias = "out")]
     pub output: PathBuf,
     /// Where each log's outputs go (`DIR/<stem>-<sha256 prefix>/`; default `./ghlog-out`).
     #[arg(long, value_name = "DIR")]
@@ -367,10 +367,12 @@ pub enum UpdateArg {
 
 #[derive(Args)]
 pub struct TrainArgs {
-    /// Training data: a `ghlog pseudolabel --export` directory, or a pseudo-label MCAP.
-    pub data: PathBuf,
+    /// Training data, trained on as one set: `ghlog pseudolabel --export` directories,
+    /// pseudo-label MCAPs, or folders of them (a pseudo-labelled bag directory).
+    #[arg(required = true, value_name = "DATA")]
+    pub data: Vec<PathBuf>,
     /// Output directory (checkpoints, updated labels, validation, `target.onnx`).
-    #[arg(short, long)]
+    #[arg(short, long = "output", visible_alias = "out")]
     pub out: PathBuf,
     /// Validation hand labels, as `ghlog score --gt` reads them (directory of
     /// `<log_time_ns>.png` or a manifest); scored after every round.
@@ -399,7 +401,7 @@ pub struct TrainArgs {
     #[arg(long, value_name = "WxH", default_value = "480x256")]
     pub input: String,
     /// Input normalisation mean of `pixel / 255`, RGB (default ImageNet's, as the ESPNetv2
-    /// checkpoints of `../shared/models` were trained with).
+    /// checkpoints of EdgeNets and MS2PL were trained with).
     #[arg(long, value_name = "R,G,B", value_delimiter = ',')]
     pub mean: Option<Vec<f32>>,
     /// Input normalisation std, RGB (default ImageNet's).
@@ -485,19 +487,21 @@ pub enum EngineArg {
 
 #[derive(Args)]
 pub struct SegmentArgs {
-    /// The input log (never modified).
-    #[arg(required_unless_present = "manifest")]
-    pub log: Option<PathBuf>,
+    /// Input logs, never modified: MCAP files, bag directories, folders of logs.
+    #[arg(required_unless_present = "manifest", value_name = "LOG")]
+    pub logs: Vec<PathBuf>,
     #[command(flatten)]
     pub shard: ShardArgs,
     /// A model trained by `ghlog train` (`target.onnx`; its preprocessing and classes are in
     /// its metadata).
     #[arg(long)]
     pub model: PathBuf,
-    /// Output log (default: `<input stem>.segment.mcap` beside the input).
-    #[arg(short, long)]
+    /// Output: a file for one input file, else a directory (as `pseudolabel -o`). Default:
+    /// beside each input, `<stem>.segment.mcap` (a bag: `<bag>.segment/`).
+    #[arg(short, long = "output", visible_alias = "out")]
     pub out: Option<PathBuf>,
-    /// Camera topics, glob patterns (repeatable); default every image topic.
+    /// Camera topics, glob patterns (repeatable); default every colour camera (as
+    /// `pseudolabel`).
     #[arg(long = "topic", value_name = "GLOB")]
     pub topics: Vec<String>,
     /// Also write the frames and label PNGs to DIR (as `ghlog pseudolabel --export`).
@@ -556,8 +560,11 @@ pub struct ImportArgs {
     #[arg(long, default_value_t = 8)]
     pub q: usize,
     /// The ONNX file to write (atomically).
-    #[arg(short, long)]
+    #[arg(short, long, visible_alias = "out")]
     pub output: PathBuf,
+    /// Replace the output if it exists.
+    #[arg(long)]
+    pub overwrite: bool,
     /// The result as JSON on stdout (file, bytes, size, classes, outputs, multiply-adds).
     #[arg(long)]
     pub json: bool,
@@ -623,6 +630,28 @@ pub struct SelectionArgs {
     pub hz: Option<f64>,
 }
 
+/// `--label-format`.
+#[derive(Clone, Copy, ValueEnum)]
+pub enum LabelFormatArg {
+    /// Greyscale PNG in a `CompressedImage`.
+    Png,
+    /// Raw `mono8`.
+    Raw,
+}
+
+/// `--view-format`.
+#[derive(Clone, Copy, ValueEnum)]
+pub enum ViewFormatArg {
+    /// JPEG in a `CompressedImage`.
+    Jpeg,
+    /// PNG in a `CompressedImage`.
+    Png,
+    /// Raw `rgb8`.
+    Raw,
+    /// No colour views.
+    None,
+}
+
 /// The pipeline's options, shared by `pseudolabel` and `segment`.
 #[derive(Args)]
 pub struct PipelineArgs {
@@ -643,6 +672,17 @@ pub struct PipelineArgs {
     /// Execution provider.
     #[arg(long, value_enum, default_value_t = DeviceArg::Cpu)]
     pub device: DeviceArg,
+    /// How label images (class ids, doubt maps, sources) are written into the log: `png`
+    /// (lossless, a fraction of the size) or `raw` (`mono8`).
+    #[arg(long, value_enum, default_value_t = LabelFormatArg::Png)]
+    pub label_format: LabelFormatArg,
+    /// How the colour views (`/color` topics, for eyes) are written: `jpeg` (small), `png`,
+    /// `raw` (`rgb8`) or `none` (no views).
+    #[arg(long, value_enum, default_value_t = ViewFormatArg::Jpeg)]
+    pub view_format: ViewFormatArg,
+    /// JPEG quality of the colour views (1-100).
+    #[arg(long, value_name = "Q", default_value_t = ghlog_pseudolabel::job::VIEW_JPEG_QUALITY, value_parser = clap::value_parser!(u8).range(1..=100))]
+    pub view_quality: u8,
     /// Replace an existing output file.
     #[arg(long)]
     pub overwrite: bool,
@@ -657,18 +697,23 @@ pub struct PipelineArgs {
 
 #[derive(Args)]
 pub struct PseudolabelArgs {
-    /// The input log (never modified).
-    #[arg(required_unless_present = "manifest")]
-    pub log: Option<PathBuf>,
+    /// Input logs, never modified: MCAP files, bag directories (a split bag is one recording),
+    /// folders of logs.
+    #[arg(required_unless_present = "manifest", value_name = "LOG")]
+    pub logs: Vec<PathBuf>,
     #[command(flatten)]
     pub shard: ShardArgs,
     /// Models config (JSON; schema in schemas/models-config.schema.json).
     #[arg(long)]
     pub models: PathBuf,
-    /// Output log (default: `<input stem>.pseudo.mcap` beside the input).
-    #[arg(short, long)]
+    /// Output: a file for one input file, else a directory (one output per input file, a bag
+    /// directory for a bag). Default: beside each input, `<stem>.pseudo.mcap` (a bag:
+    /// `<bag>.pseudo/`; a file of a bag: beside the bag).
+    #[arg(short, long = "output", visible_alias = "out")]
     pub out: Option<PathBuf>,
-    /// Camera topics to label, glob patterns (repeatable); default every image topic.
+    /// Camera topics to label, glob patterns (repeatable); default every colour camera (depth,
+    /// infrared and greyscale topics are skipped, and a camera's compressed twin when its raw
+    /// topic is there).
     #[arg(long = "topic", value_name = "GLOB")]
     pub topics: Vec<String>,
     /// Fusion strategy.
@@ -816,7 +861,12 @@ pub struct ExtractArgs {
     #[command(flatten)]
     pub shard: ShardArgs,
     /// Output directory (must be empty unless `--overwrite`).
-    #[arg(short, long, required_unless_present = "manifest")]
+    #[arg(
+        short,
+        long = "output",
+        visible_alias = "out",
+        required_unless_present = "manifest"
+    )]
     pub out: Option<PathBuf>,
     /// Topics to extract, glob patterns (repeatable); default: every image topic.
     #[arg(long = "topic", value_name = "GLOB")]

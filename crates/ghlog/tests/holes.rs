@@ -193,27 +193,6 @@ fn two_cameras_never_write_one_label_topic() {
     assert_eq!(code(&o), 0, "{}", stderr(&o));
 }
 
-#[cfg(feature = "train")]
-#[test]
-fn train_refuses_a_pseudo_label_log_where_two_cameras_share_a_label_topic() {
-    let dir = tempfile::tempdir().unwrap();
-    let both = dir.path().join("both.mcap");
-    // An old ghlog's output: two cameras and one `<base>/pseudolabel` topic.
-    log_on_topics(
-        &both,
-        &[
-            "/cam/image_raw",
-            "/cam/image_raw/compressed",
-            "/cam/image_raw/pseudolabel",
-        ],
-        2,
-        8,
-        6,
-    );
-    let err = ghlog_train::data::load(&both, Some(&["a".into()]), &Default::default()).unwrap_err();
-    assert!(err.to_string().contains("share the label topic"), "{err}");
-}
-
 #[test]
 fn score_refuses_two_label_files_of_one_log_time_and_names_ignored_files() {
     let dir = tempfile::tempdir().unwrap();

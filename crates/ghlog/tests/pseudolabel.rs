@@ -327,7 +327,11 @@ fn foxglove_cameras_get_foxglove_labels_and_the_export_is_complete() {
         .iter()
         .find(|(_, c)| c.topic == "/camera/image_raw/pseudolabel")
         .unwrap();
-    assert_eq!(label.1.schema.as_ref().unwrap().name, "foxglove.RawImage");
+    // Class ids as PNG, in the camera's family.
+    assert_eq!(
+        label.1.schema.as_ref().unwrap().name,
+        "foxglove.CompressedImage"
+    );
     assert_eq!(label.1.message_encoding, "protobuf");
     let lines: Vec<serde_json::Value> = std::fs::read_to_string(export.join("manifest.jsonl"))
         .unwrap()
@@ -390,7 +394,7 @@ fn foxglove_cameras_get_foxglove_labels_and_the_export_is_complete() {
         .unwrap();
     assert_eq!(
         label.1.schema.as_ref().unwrap().name,
-        "sensor_msgs/msg/Image"
+        "sensor_msgs/msg/CompressedImage"
     );
 }
 

@@ -95,8 +95,8 @@ fn expect(rows: &BTreeMap<(String, String), u64>, what: &str, entity: &str, kind
 /// What rerun makes of an image message of each encoding: (camera, labels, colour images).
 fn kinds(encoding: &str) -> (&'static str, &'static str, &'static str) {
     match encoding {
-        "ros2" => ("EncodedImage", "DepthImage", "Image"),
-        "foxglove-protobuf" => ("EncodedImage", "Image", "Image"),
+        // Labels as PNG and colour views as JPEG (the defaults): encoded images.
+        "ros2" | "foxglove-protobuf" => ("EncodedImage", "EncodedImage", "EncodedImage"),
         _ => ("EncodedImage", "McapMessage", "McapMessage"),
     }
 }
@@ -204,6 +204,11 @@ fn rerun_shows_every_output_kind_frame_by_frame() {
         "--model",
         &s(&train.join("target.onnx")),
         "--maps",
+        // The raw forms: rerun shows ids and maps as depth images, views as images.
+        "--label-format",
+        "raw",
+        "--view-format",
+        "raw",
         "-o",
         &s(&out),
         "-q",

@@ -37,14 +37,27 @@ impl Steps for InProcess {
         let Command::Pseudolabel(a) = parse("pseudolabel", args)? else {
             return Err("not a pseudolabel command".into());
         };
-        let input = a.log.clone().unwrap_or_default();
-        let settings =
-            crate::commands::pseudolabel::settings(&a, input, a.out.clone()).map_err(failed)?;
-        let (_, report) =
-            crate::commands::pseudolabel::execute(&settings, false).map_err(failed)?;
-        Ok(Pass {
-            frames: report.frames,
+        let outputs = crate::commands::outputs::plan(
+            &a.logs,
+            a.out.as_deref(),
+            a.export.as_deref(),
+            "pseudo",
+        )
+        .map_err(failed)?;
+        let (_, reports) = crate::commands::pseudolabel::run_all(&outputs, false, |r| {
+            let mut s =
+                crate::commands::pseudolabel::settings(&a, r.input.clone(), r.output.clone())?;
+            s.export = r.export.clone();
+            Ok(s)
         })
+        .map_err(failed)?;
+        let mut frames = std::collections::BTreeMap::new();
+        for r in reports {
+            for (topic, n) in r.frames {
+                *frames.entry(topic).or_insert(0) += n;
+            }
+        }
+        Ok(Pass { frames })
     }
 
     fn segment(&mut self, args: &[String]) -> Result<Pass, String> {

@@ -62,6 +62,7 @@ pub fn run(args: ExtractArgs) -> Result<Outcome, Hinted> {
             })
         });
     }
+    crate::commands::note_left_out(&args.logs);
     let settings = settings(
         &args,
         args.logs.clone(),

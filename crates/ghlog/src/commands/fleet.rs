@@ -1,8 +1,6 @@
 //! The binary's side of the fleet contract (`ghlog-fleet`): `ghlog plan`, the shard options,
 //! and the per-log loop with records printed on stdout.
 
-use std::path::{Path, PathBuf};
-
 pub use ghlog_fleet::LogResult;
 use ghlog_fleet::{Entry, FleetError, LogFailure};
 
@@ -97,12 +95,4 @@ pub fn run_shard(
 /// The file stem of an entry's log.
 pub fn stem(e: &Entry) -> String {
     ghlog_fleet::plan::file_stem(&e.path)
-}
-
-/// `<input stem>.<suffix>.mcap` beside the input: the default output of a single-log run.
-pub fn beside(input: &Path, suffix: &str) -> PathBuf {
-    input.with_file_name(format!(
-        "{}.{suffix}.mcap",
-        ghlog_fleet::plan::file_stem(input)
-    ))
 }

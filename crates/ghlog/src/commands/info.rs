@@ -60,6 +60,7 @@ pub fn run(args: InfoArgs) -> Result<Outcome, Hinted> {
     if let Some(name) = &args.metadata {
         return print_metadata(&args, name);
     }
+    crate::commands::note_left_out(&args.logs);
     let info = inspect(&args.logs).map_err(read_error)?;
     if args.json {
         outln!("{}", serde_json::to_string_pretty(&info)?);
@@ -169,9 +170,15 @@ pub fn run(args: InfoArgs) -> Result<Outcome, Hinted> {
                 size,
                 i.encoding.as_deref().unwrap_or("?")
             );
-            match &i.error {
-                Some(e) => outln!("  (first frame unreadable: {e})"),
-                None => outln!(),
+            match (&i.error, i.content) {
+                (Some(e), _) => outln!("  (first frame unreadable: {e})"),
+                (None, Some(c)) if !c.labelled_by_default() => {
+                    outln!(
+                        "  ({}: not labelled unless named with `--topic`)",
+                        c.describe()
+                    )
+                }
+                _ => outln!(),
             }
         }
     }

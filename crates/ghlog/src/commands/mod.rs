@@ -9,12 +9,23 @@ pub mod labels;
 pub mod layout;
 #[cfg(feature = "train")]
 pub mod model;
+pub mod outputs;
 pub mod pseudolabel;
 pub mod score;
 pub mod segment;
 pub mod select;
 #[cfg(feature = "train")]
 pub mod train;
+
+/// Prints a note for each of ghlog's own outputs that the directories among `logs` hold and
+/// that the read leaves out (`ghlog_mcap::inputs`); a bad input is reported by the read itself.
+pub fn note_left_out(logs: &[std::path::PathBuf]) {
+    if let Ok(found) = ghlog_mcap::inputs::expand(logs) {
+        for l in &found.left_out {
+            errln!("{}", l.note());
+        }
+    }
+}
 
 /// Formats a log time as seconds with nanosecond digits.
 pub fn seconds(ns: u64) -> String {

@@ -35,6 +35,12 @@ pub fn import(args: ImportArgs) -> Result<Outcome, Hinted> {
             q: args.q,
         },
     };
+    if args.output.exists() && !args.overwrite {
+        return Err(Hinted::with_hint(
+            anyhow!("output `{}` exists", args.output.display()),
+            "pass `--overwrite` to replace it, or choose another `-o`",
+        ));
+    }
     let started = std::time::Instant::now();
     let imported = ghlog_train::import(
         &args.weights,

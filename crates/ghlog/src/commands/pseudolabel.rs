@@ -3,14 +3,17 @@
 use ghlog_fuse::Fusion;
 use ghlog_infer::runtime::Device;
 use ghlog_mcap::image_msg::Family;
-use ghlog_pseudolabel::job::{run_with_progress as run_job, PseudolabelError, PseudolabelSettings};
+use ghlog_pseudolabel::job::{
+    run_with_progress as run_job, LabelFormat, PseudolabelError, PseudolabelSettings, ViewFormat,
+};
 
 use std::path::PathBuf;
 
 use crate::cli::{
-    DeviceArg, EncodingArg, FusionArg, PipelineArgs, PseudolabelArgs, ReliabilityMetricArg,
+    DeviceArg, EncodingArg, FusionArg, LabelFormatArg, PipelineArgs, PseudolabelArgs,
+    ReliabilityMetricArg, ViewFormatArg,
 };
-use crate::commands::fleet::{beside, run_shard, shard, stem, LogResult};
+use crate::commands::fleet::{run_shard, shard, stem, LogResult};
 use crate::{Hinted, Outcome};
 
 pub fn device(arg: DeviceArg) -> Result<Device, Hinted> {
@@ -63,6 +66,17 @@ pub(crate) fn with_pipeline(
         overwrite: run.overwrite,
         resume: run.resume,
         selection: crate::commands::selection(&run.select)?,
+        label_format: match run.label_format {
+            LabelFormatArg::Png => LabelFormat::Png,
+            LabelFormatArg::Raw => LabelFormat::Raw,
+        },
+        view_format: match run.view_format {
+            ViewFormatArg::Jpeg => ViewFormat::Jpeg,
+            ViewFormatArg::Png => ViewFormat::Png,
+            ViewFormatArg::Raw => ViewFormat::Raw,
+            ViewFormatArg::None => ViewFormat::None,
+        },
+        view_quality: run.view_quality,
         ..settings
     })
 }
@@ -70,7 +84,7 @@ pub(crate) fn with_pipeline(
 pub(crate) fn settings(
     args: &PseudolabelArgs,
     input: PathBuf,
-    out: Option<PathBuf>,
+    output: PathBuf,
 ) -> Result<PseudolabelSettings, Hinted> {
     let weighted = matches!(args.fusion, FusionArg::Weighted);
     if weighted != args.reliability.is_some() {
@@ -84,10 +98,6 @@ pub(crate) fn settings(
             args.min_support
         )));
     }
-    let output = match out {
-        Some(o) => o,
-        None => beside(&input, "pseudo"),
-    };
     let settings = PseudolabelSettings {
         topics: args.topics.clone(),
         fusion: fusion(args.fusion),
@@ -108,7 +118,7 @@ pub(crate) fn settings(
 
 pub fn run(args: PseudolabelArgs) -> Result<Outcome, Hinted> {
     if let Some(entries) = shard(&args.shard)? {
-        if args.log.is_some() || args.out.is_some() || args.export.is_some() {
+        if !args.logs.is_empty() || args.out.is_some() || args.export.is_some() {
             return Err(Hinted::usage(anyhow::anyhow!(
                 "with `--manifest`, outputs go to each log's manifest directory: drop the log, `-o` and `--export`"
             )));
@@ -117,13 +127,13 @@ pub fn run(args: PseudolabelArgs) -> Result<Outcome, Hinted> {
         // before any log is touched (exit 1, not a per-log failure).
         let mut job = String::new();
         if let Some(first) = entries.first() {
-            let s = settings(&args, first.path.clone(), Some(first.output.join("check")))?;
+            let s = settings(&args, first.path.clone(), first.output.join("check"))?;
             ghlog_pseudolabel::job::check_models(&s).map_err(hint)?;
             job = ghlog_pseudolabel::job::job_digest(&s).map_err(hint)?;
         }
         return run_shard("pseudolabel", &job, &entries, |e| {
             let name = format!("{}.pseudo.mcap", stem(e));
-            let mut s = settings(&args, e.path.clone(), Some(e.output.join(&name)))?;
+            let mut s = settings(&args, e.path.clone(), e.output.join(&name))?;
             // A killed shard leaves no record: its log is redone, from the last complete frame.
             s.overwrite = true;
             s.resume = true;
@@ -135,9 +145,45 @@ pub fn run(args: PseudolabelArgs) -> Result<Outcome, Hinted> {
             })
         });
     }
-    let input = args.log.clone().unwrap_or_default();
-    let settings = settings(&args, input, args.out.clone())?;
-    run_settings(&settings, args.run.json)
+    let outputs = crate::commands::outputs::plan(
+        &args.logs,
+        args.out.as_deref(),
+        args.export.as_deref(),
+        "pseudo",
+    )?;
+    run_all(&outputs, args.run.json, |r| {
+        let mut s = settings(&args, r.input.clone(), r.output.clone())?;
+        s.export = r.export.clone();
+        Ok(s)
+    })
+    .map(|(o, _)| o)
+}
+
+/// Runs the job over every input of `outputs` (`settings` of each run), then writes the
+/// output bags' descriptions; `--json` prints one report, or an array of them for several.
+pub(crate) fn run_all(
+    outputs: &crate::commands::outputs::Outputs,
+    json: bool,
+    settings: impl Fn(&crate::commands::outputs::Run) -> Result<PseudolabelSettings, Hinted>,
+) -> Result<(Outcome, Vec<ghlog_pseudolabel::job::PseudolabelReport>), Hinted> {
+    crate::commands::outputs::create_dirs(outputs)?;
+    let mut outcome = Outcome::Ok;
+    let mut reports = Vec::with_capacity(outputs.runs.len());
+    for r in &outputs.runs {
+        let (o, report) = execute(&settings(r)?, false)?;
+        if matches!(o, Outcome::Warnings) {
+            outcome = Outcome::Warnings;
+        }
+        reports.push(report);
+    }
+    crate::commands::outputs::finish_bags(outputs)?;
+    if json {
+        match reports.as_slice() {
+            [one] => outln!("{}", serde_json::to_string_pretty(one)?),
+            many => outln!("{}", serde_json::to_string_pretty(many)?),
+        }
+    }
+    Ok((outcome, reports))
 }
 
 /// A job's error with the hint that helps with it.
@@ -162,11 +208,6 @@ pub fn hint(e: PseudolabelError) -> Hinted {
     hinted.failing(failure)
 }
 
-/// Runs a pseudolabel job (also `ghlog segment`'s) and prints its report.
-pub fn run_settings(settings: &PseudolabelSettings, json: bool) -> Result<Outcome, Hinted> {
-    execute(settings, json).map(|(o, _)| o)
-}
-
 /// What a run did, on stderr (also with `--quiet`, which silences only the progress): frames,
 /// time, the topics written per camera, what the coverage is a share of, frames resumed; with
 /// `--verbose` the pixel counts.
@@ -183,6 +224,15 @@ fn print_summary(report: &ghlog_pseudolabel::job::PseudolabelReport) {
         errln!(
             "  {rate:.1} frames/s once running (start-up and the end left out: the rate on a long log)"
         );
+    }
+    if !report.skipped.is_empty() {
+        errln!(
+            "  {} frames could not be decoded (copied without labels; each named below)",
+            report.skipped.len()
+        );
+    }
+    for t in &report.skipped_topics {
+        errln!("  {}: not labelled: {}", t.topic, t.reason);
     }
     if report.resumed_frames > 0 {
         errln!(
@@ -266,7 +316,8 @@ fn print_settings(settings: &PseudolabelSettings) {
     );
 }
 
-/// [`run_settings`], also giving the report.
+/// Runs a pseudolabel job (also `ghlog segment`'s), prints its summary and warnings, and gives its
+/// report.
 pub fn execute(
     settings: &PseudolabelSettings,
     json: bool,

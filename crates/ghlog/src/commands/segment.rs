@@ -8,8 +8,8 @@ use ghlog_pseudolabel::job::PseudolabelSettings;
 use crate::cli::SegmentArgs;
 use std::path::PathBuf;
 
-use crate::commands::fleet::{beside, run_shard, shard, stem, LogResult};
-use crate::commands::pseudolabel::{execute, hint, with_pipeline};
+use crate::commands::fleet::{run_shard, shard, stem, LogResult};
+use crate::commands::pseudolabel::{execute, hint, run_all, with_pipeline};
 use crate::{Hinted, Outcome};
 
 pub fn run(args: SegmentArgs) -> Result<Outcome, Hinted> {
@@ -21,7 +21,7 @@ pub fn execute_args(
     args: SegmentArgs,
 ) -> Result<(Outcome, Option<ghlog_pseudolabel::job::PseudolabelReport>), Hinted> {
     let entries = shard(&args.shard)?;
-    if entries.is_some() && (args.log.is_some() || args.out.is_some() || args.export.is_some()) {
+    if entries.is_some() && (!args.logs.is_empty() || args.out.is_some() || args.export.is_some()) {
         return Err(Hinted::usage(anyhow::anyhow!(
             "with `--manifest`, outputs go to each log's manifest directory: drop the log, `-o` and `--export`"
         )));
@@ -78,14 +78,24 @@ pub fn execute_args(
         })
         .map(|o| (o, None));
     }
-    let input = args.log.clone().unwrap_or_default();
-    let output = match &args.out {
-        Some(o) => o.clone(),
-        None => beside(&input, "segment"),
-    };
-    let (outcome, report) = execute(
-        &settings(input, output, args.run.overwrite, args.run.resume),
-        args.run.json,
+    let outputs = crate::commands::outputs::plan(
+        &args.logs,
+        args.out.as_deref(),
+        args.export.as_deref(),
+        "segment",
     )?;
-    Ok((outcome, Some(report)))
+    let (outcome, mut reports) = run_all(&outputs, args.run.json, |r| {
+        Ok(PseudolabelSettings {
+            export: r.export.clone(),
+            ..settings(
+                r.input.clone(),
+                r.output.clone(),
+                args.run.overwrite,
+                args.run.resume,
+            )
+        })
+    })?;
+    // One report for one input (what `experiment` reads back).
+    let report = (reports.len() == 1).then(|| reports.remove(0));
+    Ok((outcome, report))
 }

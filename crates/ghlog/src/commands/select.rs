@@ -21,7 +21,14 @@ pub fn run(args: SelectArgs) -> Result<Outcome, Hinted> {
             args.min_gap
         )));
     }
-    let mut inputs = args.logs.clone();
+    // Pseudo-label logs as the user has them: files, output bag directories, folders.
+    let found = ghlog_mcap::inputs::expand(&args.logs).map_err(anyhow::Error::from)?;
+    let mut inputs = found.files();
+    if args.models.is_none() {
+        for l in &found.left_out {
+            errln!("{}", l.note());
+        }
+    }
     let mut overwrite = args.overwrite;
     if let Some(models) = &args.models {
         inputs = pseudolabel_first(&args, models)?;
@@ -116,7 +123,12 @@ fn pseudolabel_first(
     let dir = args.out.join("pseudolabel");
     let mut stems = std::collections::HashSet::new();
     let mut out = Vec::new();
-    for log in &args.logs {
+    // Logs as the user has them: bag directories and folders give their files.
+    let inputs = ghlog_mcap::inputs::expand(&args.logs).map_err(anyhow::Error::from)?;
+    for l in &inputs.left_out {
+        errln!("{}", l.note());
+    }
+    for log in &inputs.files() {
         let stem = log
             .file_stem()
             .map(|s| s.to_string_lossy().into_owned())

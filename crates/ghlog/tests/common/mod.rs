@@ -151,8 +151,8 @@ pub fn kill_once_written(child: &mut std::process::Child, dir: &Path, name: &str
 pub type RawTopics =
     std::collections::BTreeMap<String, std::collections::BTreeMap<u64, (u32, u32, Vec<u8>)>>;
 
-/// The raw image topics of a log: per topic, per log time, the image's size and its pixels
-/// (rows without padding).
+/// The raw image topics of a log and the label topics ghlog writes (compressed ones decoded):
+/// per topic, per log time, the image's size and its pixels (rows without padding).
 pub fn raw_topics(path: &Path) -> RawTopics {
     let set = ghlog_mcap::read::LogSet::open(&[path.to_path_buf()]).unwrap();
     let mut out: RawTopics = std::collections::BTreeMap::new();
@@ -172,6 +172,21 @@ pub fn raw_topics(path: &Path) -> RawTopics {
         let Ok(msg) = ghlog_mcap::image_msg::decode_image(schema, &m.data) else {
             continue;
         };
+        // Label images and views ghlog writes compressed (PNG ids, JPEG views): their pixels.
+        if let ghlog_mcap::image_msg::ImagePayload::Compressed { .. } = &msg.payload {
+            if ghlog_mcap::write::is_label_topic(&m.channel.topic) {
+                let img = ghlog_mcap::frame::decode_payload(&msg.payload).unwrap();
+                let (w, h) = (img.width(), img.height());
+                let px = match img.color() {
+                    image::ColorType::L8 => img.into_luma8().into_raw(),
+                    _ => img.into_rgb8().into_raw(),
+                };
+                out.entry(m.channel.topic.clone())
+                    .or_default()
+                    .insert(m.log_time, (w, h, px));
+            }
+            continue;
+        }
         if let ghlog_mcap::image_msg::ImagePayload::Raw(raw) = msg.payload {
             let bpp = if raw.encoding == "rgb8" { 3 } else { 1 };
             let mut px = Vec::new();
@@ -189,7 +204,8 @@ pub fn raw_topics(path: &Path) -> RawTopics {
 }
 
 /// `DIR/<name>.mcap` (`frames` frames of 96x72 raw RGB, 10 a second) pseudo-labelled by the
-/// test models into `DIR/<name>.pseudo.mcap` (majority fusion, sources and maps kept).
+/// test models into `DIR/<name>.pseudo.mcap` (majority fusion, sources and maps kept, PNG
+/// views).
 pub fn labelled(dir: &Path, name: &str, frames: u32, seed: u64) -> PathBuf {
     let models = ghlog_fixtures::models::write_test_models(&dir.join("models")).unwrap();
     let log = dir.join(format!("{name}.mcap"));
@@ -213,6 +229,9 @@ pub fn labelled(dir: &Path, name: &str, frames: u32, seed: u64) -> PathBuf {
         "majority",
         "--keep-sources",
         "--maps",
+        // Lossless views: tests compare their pixels.
+        "--view-format",
+        "png",
     ]);
     assert_eq!(code(&o), 0, "{}", stderr(&o));
     out
