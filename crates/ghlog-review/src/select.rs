@@ -47,7 +47,7 @@ pub struct SelectSettings {
 /// A chosen frame, as its manifest line.
 #[derive(Debug, Clone, Serialize)]
 pub struct ChosenFrame {
-    /// Its rank (0: the most doubtful chosen).
+    /// Its rank, from 1 (the most doubtful chosen), as the console shows it.
     pub rank: usize,
     /// The log it is from.
     pub log: PathBuf,
@@ -220,7 +220,7 @@ pub fn run(settings: &SelectSettings, progress: &Progress) -> Result<SelectRepor
             c.log_time_ns
         );
         out.push(ChosenFrame {
-            rank: out.len(),
+            rank: out.len() + 1,
             log: settings.inputs[c.log].clone(),
             topic: c.topic.clone(),
             log_time_ns: c.log_time_ns,
@@ -235,7 +235,7 @@ pub fn run(settings: &SelectSettings, progress: &Progress) -> Result<SelectRepor
         let wanted: HashMap<(String, u64), usize> = out
             .iter()
             .enumerate()
-            .filter(|(_, c)| candidates[chosen[c.rank]].log == li)
+            .filter(|(k, _)| candidates[chosen[*k]].log == li)
             .map(|(k, c)| ((label_base(&c.topic).to_string(), c.log_time_ns), k))
             .collect();
         if wanted.is_empty() {

@@ -830,3 +830,105 @@ fn every_subcommand_shows_examples_that_use_its_own_options() {
         );
     }
 }
+
+#[test]
+fn every_command_that_writes_takes_dash_o_as_output_and_the_old_spelling_too() {
+    let mut commands = vec![
+        vec!["extract"],
+        vec!["pseudolabel"],
+        vec!["segment"],
+        vec!["select"],
+        vec!["plan"],
+        vec!["export-labels"],
+        vec!["import-labels"],
+        vec!["layout"],
+    ];
+    if cfg!(feature = "train") {
+        commands.extend([vec!["train"], vec!["model", "import"], vec!["experiment"]]);
+    }
+    for c in commands {
+        let mut args = c.clone();
+        args.push("--help");
+        let o = ghlog(&args);
+        let help = String::from_utf8_lossy(&o.stdout).into_owned();
+        assert_eq!(code(&o), 0, "{c:?}");
+        assert!(help.contains("-o, --output"), "{c:?}: {help}");
+        assert!(help.contains("[alias: --out]"), "{c:?}: {help}");
+    }
+    if cfg!(feature = "train") {
+        // `model import` never replaces a file unless told to.
+        let dir = tempfile::tempdir().unwrap();
+        let out = dir.path().join("m.onnx");
+        std::fs::write(&out, b"kept").unwrap();
+        let o = ghlog(&[
+            "model",
+            "import",
+            "w.pth",
+            "--arch",
+            "espnetv2",
+            "--classes",
+            "3",
+            "--input",
+            "64x64",
+            "-o",
+            out.to_str().unwrap(),
+        ]);
+        assert_eq!(code(&o), 1, "{}", stderr(&o));
+        assert!(stderr(&o).contains("--overwrite"), "{}", stderr(&o));
+        assert_eq!(std::fs::read(&out).unwrap(), b"kept");
+        // One shard flag pair: `experiment` takes `--shard-index` / `--shard-count`.
+        let o = ghlog(&["experiment", "--help"]);
+        let help = String::from_utf8_lossy(&o.stdout).into_owned();
+        assert!(
+            help.contains("--shard-index <I>") && help.contains("--shard-count <N>"),
+            "{help}"
+        );
+    }
+}
+
+#[test]
+fn the_readme_is_short_and_says_where_each_source_models_weights_come_from() {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../..");
+    let readme = std::fs::read_to_string(root.join("README.md")).unwrap();
+    assert!(
+        readme.lines().count() <= 160,
+        "README has {} lines",
+        readme.lines().count()
+    );
+    assert!(
+        !readme.contains("../shared"),
+        "the README names the test data folder"
+    );
+    for (repo, file) in [
+        ("sacmehta/EdgeNets", "espnetv2_s_2.0_city_512x256.pth"),
+        ("sacmehta/ESPNet", "espnet_p_2_q_8_camvid.pth"),
+        (
+            "ShigemichiMatsuzaki/MS2PL",
+            "espnetv2_camvid_cityscapes_forest_best_iou_no_norm.pth",
+        ),
+    ] {
+        let row = readme
+            .lines()
+            .find(|l| l.starts_with('|') && l.contains(repo) && l.contains(file))
+            .unwrap_or_else(|| panic!("no README row names {repo} and {file}"));
+        let sha = row
+            .split('`')
+            .any(|c| c.len() == 64 && c.chars().all(|h| h.is_ascii_hexdigit()));
+        assert!(sha, "no SHA-256 in: {row}");
+        assert!(
+            readme.contains(&format!("ghlog model import {file}")),
+            "no import line for {file}"
+        );
+    }
+    // The import script wants the folder of downloaded weights, and says so.
+    let o = Command::new("bash")
+        .arg(root.join("scripts/import-real-models.sh"))
+        .output()
+        .unwrap();
+    assert_eq!(code(&o), 2, "{}", stderr(&o));
+    assert!(
+        stderr(&o).contains("usage: scripts/import-real-models.sh DIR"),
+        "{}",
+        stderr(&o)
+    );
+}

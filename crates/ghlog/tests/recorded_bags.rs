@@ -222,6 +222,14 @@ print(sorted(ids))
         ]);
         assert_eq!(code(&o), 0, "{}", stderr(&o));
         assert!(dir.path().join("train/target.onnx").is_file());
+        // `segment` takes the bag directory as `pseudolabel` does.
+        let model = dir.path().join("train/target.onnx");
+        let o = ghlog(&["segment", &s(&bag), "--model", &s(&model)]);
+        assert_eq!(code(&o), 0, "{}", stderr(&o));
+        let seg = dir.path().join("robot_bag.segment");
+        for f in ["metadata.yaml", "robot_bag_0.mcap", "robot_bag_1.mcap"] {
+            assert!(seg.join(f).is_file(), "{f}");
+        }
     }
 
     // A file of the bag: its output beside the bag, not in it.

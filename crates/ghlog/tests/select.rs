@@ -115,6 +115,9 @@ fn the_most_doubtful_frames_are_chosen_and_written_as_the_log_holds_them() {
         .map(|l| l["log_time_ns"].as_u64().unwrap())
         .collect();
     assert_eq!(got, want);
+    // Ranked from 1, as the console prints them.
+    let ranks: Vec<u64> = lines.iter().map(|l| l["rank"].as_u64().unwrap()).collect();
+    assert_eq!(ranks, [1, 2, 3, 4, 5]);
     for (l, (_, d)) in lines.iter().zip(&ranked) {
         assert!((l["score"].as_f64().unwrap() - d).abs() < 1e-9, "{l}");
         // The label PNG is the log's pseudo-label, the image its camera frame.

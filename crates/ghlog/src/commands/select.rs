@@ -77,7 +77,7 @@ pub fn run(args: SelectArgs) -> Result<Outcome, Hinted> {
     for c in report.chosen.iter().take(10) {
         errln!(
             "  {:>2}. {} {} at {}: score {:.3}",
-            c.rank + 1,
+            c.rank,
             c.log.display(),
             c.topic,
             crate::commands::seconds(c.log_time_ns),
