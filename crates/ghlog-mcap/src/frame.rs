@@ -123,10 +123,13 @@ pub fn check_size(width: u32, height: u32) -> Result<(), DecodeError> {
 /// (`16UC1; compressedDepth png`) the PNG after its 12-byte configuration header.
 fn image_file<'d>(data: &'d [u8], format: &str) -> &'d [u8] {
     const DEPTH_HEADER: usize = 12;
+    if sniff_compressed(data).is_some() {
+        return data;
+    }
     match data.get(DEPTH_HEADER..) {
         Some(png)
-            if format.to_ascii_lowercase().contains("compresseddepth")
-                && sniff_compressed(png) == Some(CompressedFormat::Png) =>
+            if sniff_compressed(png) == Some(CompressedFormat::Png)
+                && format.to_ascii_lowercase().contains("compresseddepth") =>
         {
             png
         }

@@ -10,7 +10,6 @@
 //! - two other topics that would write one label topic are an error.
 
 use std::collections::{BTreeMap, BTreeSet};
-use std::path::Path;
 
 use ghlog_mcap::camera::{content, Content};
 use ghlog_mcap::image_msg::{channel_schema, decode_image, ImageKind};
@@ -44,13 +43,12 @@ struct Candidate {
     what: String,
 }
 
-/// Chooses the cameras of `input` (see the module's rules). A log without image topics (or
-/// none selected) gives an empty choice; the caller says so.
+/// Chooses the cameras of the log `set` (see the module's rules). A log without image topics
+/// (or none selected) gives an empty choice; the caller says so.
 pub fn choose(
-    input: &Path,
+    set: &LogSet,
     globs: &[globset::GlobMatcher],
 ) -> Result<CameraChoice, PseudolabelError> {
-    let set = LogSet::open(&[input.to_path_buf()])?;
     let selected = |topic: &str| {
         if globs.is_empty() {
             !is_label_topic(topic)

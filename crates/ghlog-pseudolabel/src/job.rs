@@ -88,7 +88,8 @@ pub fn run_with_progress(
         })
         .collect::<Result<_, _>>()?;
     // The cameras first: decided from the log alone, before the models are looked at.
-    let cameras = crate::cameras::choose(&settings.input, &globs)?;
+    let set = ghlog_mcap::read::LogSet::open(std::slice::from_ref(&settings.input))?;
+    let cameras = crate::cameras::choose(&set, &globs)?;
     let config = match &settings.config {
         Some(c) => c.clone(),
         None => ModelsConfig::read(&settings.models)?,
@@ -141,7 +142,6 @@ pub fn run_with_progress(
     // The cameras, and the frame selection's bounds against the log's own times: decided
     // before a model is loaded. With a summary, a log without a camera to label fails here.
     let selection = {
-        let set = ghlog_mcap::read::LogSet::open(std::slice::from_ref(&settings.input))?;
         if set.all_summarized() {
             let expected: u64 = set
                 .summary_channels()

@@ -130,34 +130,32 @@ impl<'a> LabelWriter<'a> {
         let label_out = self.settings.label_format.out();
         let view_out = self.settings.view_format.out(self.settings.view_quality);
         let mono = |data: &[u8]| encode_image(f.family, &image_message(f, 1, data, label_out));
-        let view = |rgb: Vec<u8>, messages: &mut Vec<Vec<u8>>| {
+        // A view's overlay is drawn only when the run writes views.
+        let view = |overlay: &dyn Fn() -> Vec<u8>, messages: &mut Vec<Vec<u8>>| {
             if let Some(how) = view_out {
-                messages.push(encode_image(f.family, &image_message(f, 3, &rgb, how)));
+                messages.push(encode_image(
+                    f.family,
+                    &image_message(f, 3, &overlay(), how),
+                ));
             }
         };
         let mut messages = vec![mono(&fl.fused)];
-        if view_out.is_some() {
-            view(
-                crate::palette::fused_overlay(&f.rgb, &fl.fused, &fl.sources),
-                &mut messages,
-            );
-        }
+        view(
+            &|| crate::palette::fused_overlay(&f.rgb, &fl.fused, &fl.sources),
+            &mut messages,
+        );
         if let Some(maps) = &fl.maps {
             messages.push(mono(&maps.agreement));
-            if view_out.is_some() {
-                view(
-                    crate::palette::agreement_overlay(&f.rgb, &maps.agreement, self.sources.len()),
-                    &mut messages,
-                );
-            }
+            view(
+                &|| crate::palette::agreement_overlay(&f.rgb, &maps.agreement, self.sources.len()),
+                &mut messages,
+            );
             messages.push(mono(&maps.confidence));
         }
         if self.settings.keep_sources {
             for p in &fl.sources {
                 messages.push(mono(p));
-                if view_out.is_some() {
-                    view(crate::palette::overlay(&f.rgb, p), &mut messages);
-                }
+                view(&|| crate::palette::overlay(&f.rgb, p), &mut messages);
             }
         }
         for (&channel_id, data) in channels.iter().zip(&messages) {

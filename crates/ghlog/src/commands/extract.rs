@@ -62,10 +62,9 @@ pub fn run(args: ExtractArgs) -> Result<Outcome, Hinted> {
             })
         });
     }
-    crate::commands::note_left_out(&args.logs);
     let settings = settings(
         &args,
-        args.logs.clone(),
+        crate::commands::log_files(&args.logs),
         args.out.clone().unwrap_or_default(),
     )?;
     execute(&settings, args.json).map(|(o, _)| o)

@@ -60,8 +60,7 @@ pub fn run(args: InfoArgs) -> Result<Outcome, Hinted> {
     if let Some(name) = &args.metadata {
         return print_metadata(&args, name);
     }
-    crate::commands::note_left_out(&args.logs);
-    let info = inspect(&args.logs).map_err(read_error)?;
+    let info = inspect(&crate::commands::log_files(&args.logs)).map_err(read_error)?;
     if args.json {
         outln!("{}", serde_json::to_string_pretty(&info)?);
     } else {

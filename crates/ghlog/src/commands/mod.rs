@@ -17,13 +17,19 @@ pub mod select;
 #[cfg(feature = "train")]
 pub mod train;
 
-/// Prints a note for each of ghlog's own outputs that the directories among `logs` hold and
-/// that the read leaves out (`ghlog_mcap::inputs`); a bad input is reported by the read itself.
-pub fn note_left_out(logs: &[std::path::PathBuf]) {
-    if let Ok(found) = ghlog_mcap::inputs::expand(logs) {
-        for l in &found.left_out {
-            errln!("{}", l.note());
+/// The files of `logs` as `ghlog_mcap::inputs` expands them (bag directories in their
+/// `metadata.yaml`'s order), printing a note for each of ghlog's own outputs a folder held and
+/// that is left out. An input that cannot be expanded is passed on as given, for the read to
+/// report.
+pub fn log_files(logs: &[std::path::PathBuf]) -> Vec<std::path::PathBuf> {
+    match ghlog_mcap::inputs::expand(logs) {
+        Ok(found) => {
+            for l in &found.left_out {
+                errln!("{}", l.note());
+            }
+            found.files()
         }
+        Err(_) => logs.to_vec(),
     }
 }
 

@@ -21,17 +21,11 @@ pub fn run(args: SelectArgs) -> Result<Outcome, Hinted> {
             args.min_gap
         )));
     }
-    // Pseudo-label logs as the user has them: files, output bag directories, folders.
-    let found = ghlog_mcap::inputs::expand(&args.logs).map_err(anyhow::Error::from)?;
-    let mut inputs = found.files();
-    if args.models.is_none() {
-        for l in &found.left_out {
-            errln!("{}", l.note());
-        }
-    }
+    // Logs as the user has them: files, bag directories, folders.
+    let mut inputs = crate::commands::log_files(&args.logs);
     let mut overwrite = args.overwrite;
     if let Some(models) = &args.models {
-        inputs = pseudolabel_first(&args, models)?;
+        inputs = pseudolabel_first(&args, &inputs, models)?;
         // The directory was new or empty; what is in it now is this run's.
         overwrite = true;
     }
@@ -111,6 +105,7 @@ pub fn run(args: SelectArgs) -> Result<Outcome, Hinted> {
 /// the same check of OUT that select makes; returns the pseudo-label logs.
 fn pseudolabel_first(
     args: &SelectArgs,
+    logs: &[std::path::PathBuf],
     models: &std::path::Path,
 ) -> Result<Vec<std::path::PathBuf>, Hinted> {
     let holds_files = std::fs::read_dir(&args.out).is_ok_and(|mut rd| rd.next().is_some());
@@ -123,12 +118,7 @@ fn pseudolabel_first(
     let dir = args.out.join("pseudolabel");
     let mut stems = std::collections::HashSet::new();
     let mut out = Vec::new();
-    // Logs as the user has them: bag directories and folders give their files.
-    let inputs = ghlog_mcap::inputs::expand(&args.logs).map_err(anyhow::Error::from)?;
-    for l in &inputs.left_out {
-        errln!("{}", l.note());
-    }
-    for log in &inputs.files() {
+    for log in logs {
         let stem = log
             .file_stem()
             .map(|s| s.to_string_lossy().into_owned())
