@@ -4,7 +4,7 @@ in one run, on generated 640x480 logs (1000 JPEG frames, and raw rgb8 frames). R
 MB/s of log read, CPU time and peak RSS of each run, and the ratio.
 
 usage: python bench/extract_bench.py [--frames 1000] [--raw-frames 1000] [--repeat 3] [--work DIR]
-Run it through scripts/bench-extract.sh, which builds the release binaries first.
+Run it through scripts/bench.sh extract, which builds the release binaries first.
 """
 import argparse
 import json

@@ -22,7 +22,7 @@ first over the time from the first one written to the last) leaves out its start
 both ratios are printed.
 
 usage: python bench/pseudolabel_bench.py [--frames 300] [--long 3] [--repeat 4] [--work DIR]
-Run it through scripts/bench-pseudolabel.sh, which builds the release binaries first.
+Run it through scripts/bench.sh pseudolabel, which builds the release binaries first.
 """
 import argparse
 import json

@@ -17,6 +17,11 @@ over ghlog's (>= 1 is faster than PyTorch).
 
 usage: train_bench.py [--frames 32] [--epochs 3] [--repeat 3] [--threads 2]
                       [--edgenets DIR] [--engines libtorch,burn] [--device cpu]
+                      [--bin DIR] [--python EXE]
+
+`--bin` is where ghlog's executables are (default target/release); `--python` the Python with
+PyTorch for the reference (default the checkout's .venv with .torch on its path; on a GPU node
+from `scripts/device-check.sh --bundle`, the node's own `python3`).
 """
 import argparse
 import json
@@ -27,13 +32,13 @@ import tempfile
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
-BIN = ROOT / "target" / "release"
+VENV_PYTHON = ROOT / ".venv" / "bin" / "python"
 
 
 def ghlog_train(ds: Path, work: Path, engine: str, a) -> dict:
     out = work / f"train-{engine}"
     subprocess.run(["rm", "-rf", str(out)], check=True)
-    cmd = [str(BIN / "ghlog"), "train", str(ds), "-o", str(out), "--rounds", "1", "--epochs",
+    cmd = [str(a.bin / "ghlog"), "train", str(ds), "-o", str(out), "--rounds", "1", "--epochs",
            str(a.epochs), "--batch", "8", "--input", "480x256", "--scale", "2.0",
            "--threads", str(a.threads), "--engine", engine, "--device",
            a.device if engine == "libtorch" else "cpu"]
@@ -62,10 +67,12 @@ def ghlog_train(ds: Path, work: Path, engine: str, a) -> dict:
 
 
 def pytorch(a) -> dict:
-    cmd = [str(ROOT / ".venv" / "bin" / "python"), str(ROOT / "bench" / "torch_train_reference.py"),
+    cmd = [a.python, str(ROOT / "bench" / "torch_train_reference.py"),
            "--edgenets", a.edgenets, "--steps", "6", "--warmup", "4", "--threads", str(a.threads),
            "--device", a.device, "--json"]
-    env = dict(os.environ, PYTHONPATH=str(ROOT / ".torch"))
+    env = dict(os.environ)
+    if a.python == str(VENV_PYTHON):
+        env["PYTHONPATH"] = str(ROOT / ".torch")
     p = subprocess.run(cmd, capture_output=True, text=True, env=env)
     if p.returncode != 0:
         raise SystemExit(f"{' '.join(cmd)}:\n{p.stderr}")
@@ -82,14 +89,16 @@ def main() -> None:
     ap.add_argument("--edgenets", help="a checkout of ShigemichiMatsuzaki/EdgeNets (the PyTorch reference)")
     ap.add_argument("--engines", default="libtorch,burn")
     ap.add_argument("--device", default="cpu")
+    ap.add_argument("--bin", type=Path, default=ROOT / "target" / "release")
+    ap.add_argument("--python", default=str(VENV_PYTHON))
     a = ap.parse_args()
     work = Path(tempfile.mkdtemp(prefix="ghlog-train-bench-"))
-    subprocess.run([str(BIN / "ghlog-fixtures"), "--out", str(work / "logs"), "--frames",
+    subprocess.run([str(a.bin / "ghlog-fixtures"), "--out", str(work / "logs"), "--frames",
                     str(a.frames), "--width", "640", "--height", "480", "--encoding", "jpeg"],
                    check=True, capture_output=True)
     log = work / "logs" / "greenhouse_ros2_jpeg.mcap"
     ds = work / "ds"
-    subprocess.run([str(BIN / "ghlog"), "pseudolabel", str(log), "--models",
+    subprocess.run([str(a.bin / "ghlog"), "pseudolabel", str(log), "--models",
                     str(work / "logs" / "models" / "models.json"), "-o",
                     str(work / "p.mcap"), "--export", str(ds)], check=True, capture_output=True)
     settings = (["pytorch"] if a.edgenets else []) + a.engines.split(",")

@@ -21,8 +21,16 @@ P=demo/run.pseudo.mcap
   --pred "cityscapes=$P:/camera/image_raw/source/cityscapes" \
   --pred "forest=$P:/camera/image_raw/source/forest" --plot demo/score.png
 # Train a small target model on the pseudo-labels (a short CPU run; the paper's schedule is
-# `ghlog train demo/dataset -o DIR` with its defaults), run it over the log and score it.
-"$BIN/ghlog" train demo/dataset -o demo/train --val demo/logs/labels --scale 0.5 --input 128x96 \
+# `ghlog train demo/dataset -o DIR` with its defaults), run it over the log and score it. The
+# paper starts the target from a pretrained model: with GHLOG_INIT set to the Cityscapes
+# ESPNetv2 weights (README.md, "Source models") the demo does too, at their scale s=2.0;
+# without, it trains from random weights and `ghlog train` says so.
+if [ -n "${GHLOG_INIT:-}" ]; then
+  init=(--init "$GHLOG_INIT" --scale 2.0)
+else
+  init=(--scale 0.5)
+fi
+"$BIN/ghlog" train demo/dataset -o demo/train --val demo/logs/labels "${init[@]}" --input 128x96 \
   --rounds 2 --epochs 2 --lr 2e-3 --batch 4
 "$BIN/ghlog" segment "$LOG" --model demo/train/target.onnx -o demo/run.segment.mcap
 "$BIN/ghlog" score --gt demo/logs/labels \

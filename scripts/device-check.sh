@@ -1,7 +1,22 @@
 #!/usr/bin/env bash
-# The GPU check (docs/benchmarks.md, "Training on an NVIDIA GPU" and "Pseudolabel on an NVIDIA
-# GPU"): on a machine with an NVIDIA GPU and the checkout set up (scripts/setup.sh: libtorch
-# with its CUDA libraries in .torch/), it
+# The GPU check (docs/benchmarks.md, "GPU").
+#
+#   bash scripts/device-check.sh --bundle DIR   # here (set up): the offline bundle for a GPU node
+#   bash DIR/run.sh                             # on the GPU node (scripts/device-node.sh)
+#   bash scripts/device-check.sh --dry-run      # here, in CI: the bundle builds and fits, and its
+#                                               # script passes on the CPU
+#   bash scripts/device-check.sh                # on a set-up machine with a GPU and network
+#
+# The bundle (at most 60 MiB) is what a bare GPU node needs, one with no network, no Rust
+# toolchain, only the site's Python with PyTorch: ghlog's executables built here (x86-64,
+# stripped), the trainer linked at run time to the node's own libtorch and CUDA libraries (it is
+# built against the libtorch that scripts/setup.sh installs, so the node's torch must be that
+# version: run.sh checks), a generated log and its pseudo-label dataset, the source models as
+# ONNX when models/real (or GHLOG_MODELS) has them, the benchmark scripts, and the authors' model code for the
+# PyTorch reference step when EDGENETS names a checkout of ShigemichiMatsuzaki/EdgeNets (MIT).
+#
+# On a set-up machine with a GPU (scripts/setup.sh: libtorch with its CUDA libraries in .torch/)
+# the plain run
 # 1. prints the GPU, trains briefly on `--device cuda` (a generated log's pseudo-labels, two
 #    epochs, checked end to end: the ONNX model exists and its report has a finite loss), then
 #    runs the training benchmark on the GPU: ghlog's libtorch engine against the PyTorch
@@ -13,16 +28,19 @@
 #    the pure GPU inference loop, and the share of label pixels the GPU run gives as the CPU
 #    run does (bench/label_agreement.py; it fails below 99.9%).
 #
-#   bash scripts/device-check.sh            # on the GPU machine
-#   bash scripts/device-check.sh --dry-run  # anywhere: checks the pieces exist, prints the plan
-#
 # Environment: EDGENETS (the PyTorch reference's model code), FRAMES (default 32), REPEAT
 # (default 3), DEVICE (default cuda), PL_FRAMES (the pseudolabel log, default 1000), PARTS
 # (default "train pseudolabel").
 set -euo pipefail
 cd "$(dirname "$0")/.."
 DRY=0
-[ "${1:-}" = "--dry-run" ] && DRY=1
+BUNDLE=
+case "${1:-}" in
+  --dry-run) DRY=1 ;;
+  --bundle) BUNDLE=${2:?usage: scripts/device-check.sh --bundle DIR} ;;
+  "") ;;
+  *) echo "usage: scripts/device-check.sh [--bundle DIR | --dry-run]" >&2; exit 2 ;;
+esac
 DEVICE=${DEVICE:-cuda}
 FRAMES=${FRAMES:-32}
 REPEAT=${REPEAT:-3}
@@ -31,6 +49,7 @@ PARTS=${PARTS:-train pseudolabel}
 BIN=target/release
 ORT_VERSION=1.32.0
 ORT_GPU_LIB=.ort-gpu/onnxruntime/capi/libonnxruntime.so.$ORT_VERSION
+BUNDLE_MAX_MIB=60
 
 need() {
   if [ ! -e "$1" ]; then
@@ -45,6 +64,46 @@ need "$BIN/ghlog-fixtures" "run scripts/setup.sh: the build"
 
 work=$(mktemp -d)
 trap 'rm -rf "$work"' EXIT
+
+# The offline bundle: everything `run.sh` needs on a bare GPU node, checked to fit.
+make_bundle() {
+  local dir=$1
+  if [ -e "$dir" ] && [ -n "$(ls -A "$dir" 2>/dev/null)" ]; then
+    echo "device-check: $dir exists and is not empty" >&2
+    exit 1
+  fi
+  mkdir -p "$dir/bin" "$dir/bench" "$dir/data"
+  for exe in ghlog ghlog-torch-train ghlog-fixtures; do
+    strip -o "$dir/bin/$exe" "$BIN/$exe"
+  done
+  sed -n "s/^__version__ = '\(.*\)'/\1/p" .torch/torch/version.py > "$dir/torch-version"
+  cp bench/train_bench.py bench/torch_train_reference.py bench/pure_ort_loop.py "$dir/bench/"
+  cp scripts/device-node.sh "$dir/run.sh"
+  if [ -n "${EDGENETS:-}" ]; then
+    mkdir -p "$dir/edgenets"
+    (cd "$EDGENETS" && tar cf - --exclude=.git --exclude='*.pth' --exclude='*.pt' .) | tar xf - -C "$dir/edgenets"
+  fi
+  local models=${GHLOG_MODELS:-models/real}
+  if [ -f "$models/models.json" ]; then
+    mkdir -p "$dir/models"
+    cp "$models/models.json" "$models"/*.onnx "$dir/models/"
+  fi
+  "$BIN/ghlog-fixtures" --out "$dir/data/logs" --frames 16 --width 320 --height 240 --encoding jpeg >/dev/null
+  "$BIN/ghlog" pseudolabel "$dir/data/logs/greenhouse_ros2_jpeg.mcap" --models "$dir/data/logs/models/models.json" \
+    -o "$work/bundle-pseudo.mcap" --export "$dir/data/ds" -q
+  local bytes
+  bytes=$(du -sb "$dir" | cut -f1)
+  echo "device-check: bundle $dir: $((bytes / 1024 / 1024)) MiB ($bytes bytes; at most $BUNDLE_MAX_MIB MiB), torch $(cat "$dir/torch-version")$([ -d "$dir/edgenets" ] || echo ', without the authors'"'"' model code (EDGENETS)')$([ -d "$dir/models" ] || echo ", without the real models ($models)")"
+  if [ "$bytes" -gt $((BUNDLE_MAX_MIB * 1024 * 1024)) ]; then
+    echo "device-check: the bundle is over $BUNDLE_MAX_MIB MiB" >&2
+    exit 1
+  fi
+}
+if [ -n "$BUNDLE" ]; then
+  make_bundle "$BUNDLE"
+  echo "device-check: on the GPU node: bash $BUNDLE/run.sh"
+  exit 0
+fi
 need bench/label_agreement.py "the checkout"
 need scripts/import-real-models.sh "the checkout"
 plan=(
@@ -70,7 +129,12 @@ pl_plan=(
   ".venv/bin/python bench/label_agreement.py $work/cpu.mcap $work/gpu.mcap --min 0.999 > $work/agreement.json"
 )
 if [ "$DRY" = 1 ]; then
-  echo "device-check (dry run): the pieces are there; on a GPU machine it runs:"
+  # The bundle builds and fits, and its script passes here on the CPU, with this checkout's
+  # Python and torch standing in for the node's.
+  make_bundle "$work/bundle"
+  GHLOG_NODE_PYTHON=$PWD/.venv/bin/python PYTHONPATH=$PWD/.torch:$PWD/.ort FRAMES=${FRAMES_DRY:-4} REPEAT=1 \
+    PL_FRAMES=${PL_FRAMES_DRY:-8} bash "$work/bundle/run.sh" --device cpu
+  echo "device-check (dry run): on a set-up GPU machine it runs:"
   printf '  %s\n' "${plan[@]}" "${pl_plan[@]}"
   # A build without the CUDA provider says so for `pseudolabel --device cuda`, never a silent
   # CPU run (the log: any generated one; the models are not opened before the device check).

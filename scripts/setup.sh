@@ -50,10 +50,11 @@ if [ ! -f .ort/onnxruntime/capi/libonnxruntime.so.$ORT_VERSION ]; then
   uv pip install --python .venv/bin/python --no-deps --target .ort "onnxruntime==$ORT_VERSION"
 fi
 # libtorch for `ghlog train` (crates/ghlog-torch links it; .cargo/config.toml points the build
-# at `.torch/torch`): the torch wheel with its CUDA libraries from PyPI, so that one build
-# trains on the CPU and on NVIDIA GPUs (6.7 GB installed: 50 s from PyPI on this project's
-# machines, 1 s from uv's cache).
-TORCH_VERSION=2.9.1
+# at `.torch/torch`): the torch wheel with its CUDA 13 libraries from PyPI, so that one build
+# trains on the CPU and on NVIDIA GPUs (4.5 GB installed: 24 s from PyPI on this project's
+# machines). 2.11.0 is the PyTorch that GPU nodes of this project's kind carry, so the trainer
+# of the GPU bundle (scripts/device-check.sh --bundle) runs there on the node's own libtorch.
+TORCH_VERSION=2.11.0
 if ! grep -qx "$TORCH_VERSION" .torch/.installed-torch 2>/dev/null; then
   rm -rf .torch
   uv pip install --python .venv/bin/python --target .torch "torch==$TORCH_VERSION"

@@ -140,6 +140,12 @@ pub struct Inputs {
     /// Camera topic globs (empty: every image topic).
     #[serde(default)]
     pub topics: Vec<String>,
+    /// The pretrained weights the trained cells start from (`--init`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub init: Option<InputFile>,
+    /// The training logs' hand labels of the supervised row (`--train-gt`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub train_gt: Option<InputFile>,
 }
 
 /// A planned cell: its row and key, so a merge knows the whole table.
@@ -188,7 +194,8 @@ pub struct Results {
     /// Cells skipped in this run because an earlier one finished them.
     #[serde(default)]
     pub cached: Vec<String>,
-    /// Seconds of the shared inference pass (the sources' predictions on every log).
+    /// Seconds of the shared inference pass (the sources' predictions on every log), as
+    /// recorded when each log's pass ran (also when this run reused it).
     #[serde(default)]
     pub sources_pass_s: f64,
     /// Seconds of the whole run.

@@ -36,6 +36,9 @@ pub const MARKER: &str = ".ghlog-experiment";
 pub struct Pass {
     /// Frames labelled per camera topic.
     pub frames: BTreeMap<String, u64>,
+    /// Seconds it took (recorded with the pass, so a rerun that reuses it still reports it).
+    #[serde(default)]
+    pub seconds: f64,
 }
 
 /// What a training run gave.
@@ -87,6 +90,10 @@ pub struct Request {
     pub quick: bool,
     /// `ghlog train` options of every cell (`--train-opt`).
     pub train_opts: Options,
+    /// Pretrained weights every trained cell starts from (`--init`).
+    pub init: Option<PathBuf>,
+    /// Hand labels of the training logs (`--train-gt`): adds the supervised reference row.
+    pub train_gt: Option<PathBuf>,
     /// Arguments of every pseudolabel and segment run that do not change labels
     /// (`--threads`, `--ort-lib`).
     pub infer_args: Vec<String>,
@@ -162,6 +169,10 @@ struct Study<'a> {
     config_dir: PathBuf,
     gt_digest: String,
     gt_times: BTreeSet<u64>,
+    /// SHA-256 of `--init`'s weights.
+    init_digest: Option<String>,
+    /// Digest of `--train-gt`'s hand labels.
+    train_gt_digest: Option<String>,
     train: Vec<SourcePass>,
     test: Vec<SourcePass>,
     /// The camera topic of each test log.
@@ -197,12 +208,25 @@ pub fn run(req: &Request, steps: &mut dyn Steps) -> Result<Results, ExperimentEr
         .map_err(|e| ExperimentError::read(&req.models, e))?;
     let names: Vec<String> = sources.iter().map(|s| s.name.clone()).collect();
     let mut base = if req.quick {
-        quick_train()
+        quick_train(req.init.is_some())
     } else {
         Options::new()
     };
     base.extend(req.train_opts.clone());
-    let cells = expand(&req.spec, &req.origin, &names, &base)?;
+    if let Some(init) = &req.init {
+        base.insert("init".into(), serde_json::json!(display(init)));
+    }
+    let mut cells = expand(&req.spec, &req.origin, &names, &base)?;
+    if req.train_gt.is_some() {
+        cells.push(Cell {
+            name: SUPERVISED_ROW.into(),
+            kind: CellKind::Supervised,
+            sources: names.clone(),
+            pseudolabel: Options::new(),
+            train: crate::spec::merged(&base, &req.spec.train),
+            marks: vec![false; req.spec.columns.len()],
+        });
+    }
 
     // Digests of everything the cells depend on.
     steps.note("hashing the inputs");
@@ -228,6 +252,22 @@ pub fn run(req: &Request, steps: &mut dyn Steps) -> Result<Results, ExperimentEr
                 .collect()
         };
     let (gt_digest, gt_times) = labels_digest(&req.gt)?;
+    let init = match &req.init {
+        Some(p) => Some(InputFile {
+            path: display(p),
+            sha256: file_digest(p)?,
+            selection: Vec::new(),
+        }),
+        None => None,
+    };
+    let train_gt = match &req.train_gt {
+        Some(p) => Some(InputFile {
+            path: display(p),
+            sha256: labels_digest(p)?.0,
+            selection: Vec::new(),
+        }),
+        None => None,
+    };
     let inputs = Inputs {
         train: log_inputs(&req.train, &req.train_selection)?,
         test: log_inputs(&req.test, &req.test_selection)?,
@@ -239,6 +279,8 @@ pub fn run(req: &Request, steps: &mut dyn Steps) -> Result<Results, ExperimentEr
         models: models_file,
         model_sha256,
         topics: req.topics.clone(),
+        init,
+        train_gt,
     };
 
     let mut study = Study {
@@ -249,14 +291,20 @@ pub fn run(req: &Request, steps: &mut dyn Steps) -> Result<Results, ExperimentEr
         config_dir,
         gt_digest,
         gt_times,
+        init_digest: inputs.init.as_ref().map(|f| f.sha256.clone()),
+        train_gt_digest: inputs.train_gt.as_ref().map(|f| f.sha256.clone()),
         train: Vec::new(),
         test: Vec::new(),
         test_cameras: Vec::new(),
         test_frames: PathBuf::new(),
     };
-    let pass_started = Instant::now();
     study.source_passes(&inputs)?;
-    let sources_pass_s = pass_started.elapsed().as_secs_f64();
+    let sources_pass_s = study
+        .train
+        .iter()
+        .chain(&study.test)
+        .map(|p| p.pass.seconds)
+        .sum();
     let overlap_frames = study.check_overlap(&inputs)?;
 
     let keys: Vec<String> = cells.iter().map(|c| study.cell_key(c)).collect();
@@ -276,7 +324,7 @@ pub fn run(req: &Request, steps: &mut dyn Steps) -> Result<Results, ExperimentEr
         columns: req.spec.columns.clone(),
         classes: study.classes.clone(),
         study_digest: digest_of(&(&plan, &study.classes, req.allow_overlap)),
-        quick: req.quick.then(quick_train),
+        quick: req.quick.then(|| quick_train(req.init.is_some())),
         allow_overlap: req.allow_overlap,
         overlap_frames,
         inputs,
@@ -327,6 +375,9 @@ pub fn run(req: &Request, steps: &mut dyn Steps) -> Result<Results, ExperimentEr
     write_outputs(&req.out, &results)?;
     Ok(results)
 }
+
+/// The name of the reference row `--train-gt` adds.
+pub const SUPERVISED_ROW: &str = "hand labels (supervised)";
 
 /// `-o DIR`: new, empty, or a study's.
 fn prepare_dir(dir: &Path) -> Result<(), ExperimentError> {
@@ -422,10 +473,12 @@ impl Study<'_> {
                         args.extend(self.topic_args());
                         args.extend(sel.iter().cloned());
                         args.extend(req.infer_args.iter().cloned());
-                        let p = self
+                        let started = Instant::now();
+                        let mut p = self
                             .steps
                             .pseudolabel(&args)
                             .map_err(|e| Self::step_err("sources", "pseudolabel", &args, e))?;
+                        p.seconds = started.elapsed().as_secs_f64();
                         write_json(&done, &p)?;
                         p
                     }
@@ -526,6 +579,12 @@ impl Study<'_> {
     /// A cell's key: its kind, sources, settings and the keys of the passes and labels it uses.
     fn cell_key(&self, c: &Cell) -> String {
         let tests: Vec<&str> = self.test.iter().map(|p| p.key.as_str()).collect();
+        // The weights' digest, for a cell that starts from them.
+        let init = c
+            .train
+            .get("init")
+            .filter(|v| !matches!(v, serde_json::Value::Bool(false) | serde_json::Value::Null))
+            .and(self.init_digest.as_ref());
         match c.kind {
             CellKind::NoAdapt => digest_of(&("no_adapt", &c.sources, &tests, &self.gt_digest)),
             CellKind::Trained => digest_of(&(
@@ -534,6 +593,16 @@ impl Study<'_> {
                 argv(&c.train),
                 &tests,
                 &self.gt_digest,
+                init,
+            )),
+            CellKind::Supervised => digest_of(&(
+                "supervised",
+                self.label_key(c),
+                argv(&c.train),
+                &tests,
+                &self.gt_digest,
+                init,
+                &self.train_gt_digest,
             )),
         }
     }
@@ -580,7 +649,7 @@ impl Study<'_> {
                 timings.score_s = t.elapsed().as_secs_f64();
                 (score, None, Vec::new(), String::new())
             }
-            CellKind::Trained => {
+            CellKind::Trained | CellKind::Supervised => {
                 let labels = self.labels(cell)?;
                 timings.labels_s = labels.seconds;
                 commands.extend(labels.commands.clone());
@@ -597,6 +666,13 @@ impl Study<'_> {
                     "--val-frames".into(),
                     display(&self.test_frames),
                 ];
+                let supervised = match (&self.req.train_gt, cell.kind) {
+                    (Some(gt), CellKind::Supervised) => Some(gt),
+                    _ => None,
+                };
+                if let Some(gt) = supervised {
+                    args.extend(["--labels".into(), display(gt)]);
+                }
                 args.extend(argv(&cell.train));
                 args.extend(self.req.train_args.iter().cloned());
                 let t = Instant::now();
@@ -637,7 +713,18 @@ impl Study<'_> {
                 let t = Instant::now();
                 let score = self.score(&cell.name, &preds)?;
                 timings.score_s = t.elapsed().as_secs_f64();
-                (score, Some(labels.score), trained.validation, labels.from)
+                match supervised {
+                    Some(gt) => (
+                        score,
+                        None,
+                        trained.validation,
+                        format!(
+                            "the hand labels `{}` (`--train-gt`) in place of the pseudo-labels",
+                            display(gt)
+                        ),
+                    ),
+                    None => (score, Some(labels.score), trained.validation, labels.from),
+                }
             }
         };
         Ok(CellResult {

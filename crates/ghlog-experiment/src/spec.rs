@@ -121,6 +121,9 @@ pub enum CellKind {
     NoAdapt,
     /// Pseudo-label, train, segment, score.
     Trained,
+    /// The reference row: trained on the training logs' hand labels (`--train-gt`) in place
+    /// of pseudo-labels, segment, score.
+    Supervised,
 }
 
 /// A cell to run, expanded and merged.
@@ -304,6 +307,10 @@ pub fn expand(
     Ok(cells)
 }
 
+/// Why a study refuses a training option it does not set itself.
+const KEEP_REFUSED: &str = "a study validates on its test logs, so a round chosen by that \
+     score would not be held out: every cell keeps the last round";
+
 fn check_options(what: &str, opts: &Options, own: &[&str]) -> Result<(), String> {
     for (k, v) in opts {
         let key = k.trim_start_matches('-');
@@ -311,6 +318,9 @@ fn check_options(what: &str, opts: &Options, own: &[&str]) -> Result<(), String>
             return Err(format!(
                 "`{what}` option `{k}` is set by `ghlog experiment` itself"
             ));
+        }
+        if what == "train" && key == "keep" {
+            return Err(format!("`train` option `{k}`: {KEEP_REFUSED}"));
         }
         let ok = match v {
             serde_json::Value::Bool(_)
@@ -395,14 +405,21 @@ pub fn parse_opt(s: &str) -> Result<(String, serde_json::Value), String> {
     if OWN_TRAIN.contains(&k) {
         return Err(format!("`{k}` is set by `ghlog experiment` itself"));
     }
+    if k == "keep" {
+        return Err(KEEP_REFUSED.to_string());
+    }
     Ok((k.to_string(), v))
 }
 
 /// The training options `--quick` starts every cell from: the network at half width, a small
-/// input and a short schedule (one label update after the first round).
-pub fn quick_train() -> Options {
+/// input and a short schedule (one label update after the first round). Starting from
+/// pretrained weights (`pretrained`), the network keeps `ghlog train`'s scale (2.0, the
+/// published ESPNetv2 weights'), since the weights fix it.
+pub fn quick_train(pretrained: bool) -> Options {
     let mut o = Options::new();
-    o.insert("scale".into(), serde_json::json!(0.5));
+    if !pretrained {
+        o.insert("scale".into(), serde_json::json!(0.5));
+    }
     o.insert("input".into(), serde_json::json!("256x128"));
     o.insert("rounds".into(), serde_json::json!(3));
     o.insert("epochs".into(), serde_json::json!(2));
@@ -468,7 +485,7 @@ mod tests {
             "x",
         )
         .expect("parses");
-        let base = quick_train();
+        let base = quick_train(false);
         let cells = expand(&spec, "x", &names(&["a"]), &base).expect("expands");
         let args = argv(&cells[0].train);
         let pair = |k: &str| {
@@ -492,6 +509,10 @@ mod tests {
             (r#"{"study":"x","columns":["c"],"cells":[{}]}"#, "marks"),
             (r#"{"study":"x","cells":[{},{}]}"#, "two cells"),
             (r#"{"study":"x","cells":[{"colour":1}]}"#, "colour"),
+            (
+                r#"{"study":"x","cells":[{"train":{"keep":"best"}}]}"#,
+                "held out",
+            ),
         ] {
             let err = parse(text, "x")
                 .and_then(|s| expand(&s, "x", &src, &Options::new()))

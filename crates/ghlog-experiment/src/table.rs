@@ -125,13 +125,47 @@ fn notes(r: &Results) -> String {
         r.inputs.train.len()
     ));
     match &r.quick {
-        Some(q) => out.push_str(&format!(
-            "`--quick`: every cell trained with `{}` (a short run, not the paper's schedule).\n\n",
-            argv(q).join(" ")
+        Some(q) => {
+            let mut extra = shared_train_options(r);
+            extra.retain(|k, v| q.get(k) != Some(v));
+            let and = if extra.is_empty() {
+                String::new()
+            } else {
+                format!(" and `{}`", argv(&extra).join(" "))
+            };
+            out.push_str(&format!(
+                "`--quick`: every cell trained with `{}`{and} (a short run, not the paper's schedule).\n\n",
+                argv(q).join(" ")
+            ));
+        }
+        None => {
+            let shared = shared_train_options(r);
+            if shared.is_empty() {
+                out.push_str("Trained with `ghlog train`'s defaults, the paper's schedule (unless a cell sets its own).\n\n");
+            } else {
+                out.push_str(&format!(
+                    "Trained with `ghlog train`'s defaults and `{}` in every trained cell (a cell's own settings in results.json).\n\n",
+                    argv(&shared).join(" ")
+                ));
+            }
+        }
+    }
+    match &r.inputs.init {
+        Some(f) => out.push_str(&format!(
+            "The trained cells start from the pretrained weights `{}` (SHA-256 {}), the classifiers fresh (`--init`).\n\n",
+            f.path,
+            &f.sha256[..f.sha256.len().min(16)]
         )),
         None => out.push_str(
-            "Full training schedule (`ghlog train` defaults unless a cell sets them).\n\n",
+            "The trained cells start from random weights (no `--init`; the paper starts from a pretrained model).\n\n",
         ),
+    }
+    if let Some(f) = &r.inputs.train_gt {
+        out.push_str(&format!(
+            "`{}`: the target trained on the training logs' hand labels `{}` in place of pseudo-labels, the same schedule: the supervised upper bound.\n\n",
+            crate::run::SUPERVISED_ROW,
+            f.path
+        ));
     }
     if r.allow_overlap {
         out.push_str(&format!(
@@ -146,7 +180,55 @@ fn notes(r: &Results) -> String {
             "Shard {i} of {n}: this table holds this shard's cells only; `ghlog experiment merge` assembles the study.\n\n"
         ));
     }
-    out.push_str(&format!("Wall time {:.0} s.\n", r.wall_s));
+    out.push_str(&format!("Wall time {:.0} s.\n\n", r.wall_s));
+    out.push_str(&timings(r));
+    out
+}
+
+/// The training options every trained cell has (`--train-opt`, `--init`, the spec's).
+fn shared_train_options(r: &Results) -> crate::spec::Options {
+    let mut trained = r.cells.iter().filter(|c| c.kind != CellKind::NoAdapt);
+    let Some(first) = trained.next() else {
+        return crate::spec::Options::new();
+    };
+    let mut shared = first.train.clone();
+    for c in trained {
+        shared.retain(|k, v| c.train.get(k) == Some(v));
+    }
+    shared
+}
+
+/// Seconds by stage, a row per cell, under the shared inference pass.
+fn timings(r: &Results) -> String {
+    let secs = |v: f64| {
+        if v > 0.0 {
+            format!("{v:.1}")
+        } else {
+            "-".to_string()
+        }
+    };
+    let mut out = format!(
+        "Seconds by stage. The sources' inference pass over every training and test log: {:.1} s, shared by all cells.\n\n",
+        r.sources_pass_s
+    );
+    out.push_str("| Cell | pseudo-labels | training | segmentation | scoring | total |\n");
+    out.push_str("|:--|--:|--:|--:|--:|--:|\n");
+    for c in &r.cells {
+        let t = &c.timings;
+        let total = t.labels_s + t.train_s + t.segment_s + t.score_s;
+        out.push_str(&format!(
+            "| {} | {} | {} | {} | {} | {} |\n",
+            c.name,
+            secs(t.labels_s),
+            secs(t.train_s),
+            secs(t.segment_s),
+            secs(t.score_s),
+            secs(total)
+        ));
+    }
+    out.push_str(
+        "\nPseudo-labels: fused from the kept predictions, or a pseudolabel run (results.json, `labels_from`); `-`: none, or made by an earlier cell.\n",
+    );
     out
 }
 
@@ -181,6 +263,7 @@ pub fn csv(r: &Results) -> String {
             match c.kind {
                 CellKind::NoAdapt => "no_adapt".into(),
                 CellKind::Trained => "trained".into(),
+                CellKind::Supervised => "supervised".into(),
             },
         ];
         row.extend(c.marks.iter().map(|m| m.to_string()));

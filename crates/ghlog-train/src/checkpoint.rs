@@ -29,6 +29,21 @@ pub(crate) struct Checkpoint {
     pub(crate) labels_round: Option<usize>,
     pub(crate) history: Vec<EpochRecord>,
     pub(crate) rounds: Vec<RoundRecord>,
+    /// With `keep: best`, the best round so far and its saved weights.
+    #[serde(default)]
+    pub(crate) best: Option<BestRound>,
+}
+
+/// The best round so far of a `keep: best` run.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub(crate) struct BestRound {
+    /// The round (1-based).
+    pub(crate) round: usize,
+    /// Its validation mIoU.
+    pub(crate) miou: f64,
+    /// Its weights and optimizer state (relative to the output directory).
+    pub(crate) model: String,
+    pub(crate) optim: String,
 }
 
 /// The folder of round `round`'s (0-based) updated labels or validation predictions:

@@ -74,6 +74,9 @@ pub enum TrainError {
     /// Rounds, epochs or batch of 0.
     #[error("rounds, epochs and batch size must be at least 1")]
     EmptySchedule,
+    /// `keep: best` without a validation set to pick by.
+    #[error("keeping the best round needs a validation set (`--val`): the rounds are compared by its mIoU")]
+    KeepBestWithoutVal,
     /// The output directory holds a run and `--resume` was not given.
     #[error("`{}` holds a training run; pass `--resume` to continue it or choose another output directory", .0.display())]
     RunExists(PathBuf),

@@ -23,6 +23,18 @@ pub enum UpdateStrategy {
     EveryRound,
 }
 
+/// Which round's weights become the trained model.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Keep {
+    /// The last round's (the paper's Algorithm 1).
+    #[default]
+    Last,
+    /// The round with the best validation mIoU (needs a validation set); the last round's on
+    /// a tie.
+    Best,
+}
+
 /// Where training runs. The GPU backend is a cargo feature of this crate (`wgpu`); the default
 /// build trains on the CPU (burn's `flex` backend).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
@@ -84,6 +96,9 @@ pub struct TrainOptions {
     pub mean: [f32; 3],
     /// Input normalisation std.
     pub std: [f32; 3],
+    /// Which round's weights are exported.
+    #[serde(default)]
+    pub keep: Keep,
 }
 
 impl Default for TrainOptions {
@@ -105,6 +120,7 @@ impl Default for TrainOptions {
             augment: Augment::default(),
             mean: [0.485, 0.456, 0.406],
             std: [0.229, 0.224, 0.225],
+            keep: Keep::Last,
         }
     }
 }

@@ -37,9 +37,11 @@ use crate::weights::{LoadReport, Weights};
 use crate::write_atomic;
 
 pub use crate::error::TrainError;
-pub use crate::options::{TrainDevice, TrainJob, TrainOptions, UpdateStrategy};
+pub use crate::options::{Keep, TrainDevice, TrainJob, TrainOptions, UpdateStrategy};
 
-use crate::checkpoint::{load_labels, round_dir, save_png_atomic, write_json_atomic, Checkpoint};
+use crate::checkpoint::{
+    load_labels, round_dir, save_png_atomic, write_json_atomic, BestRound, Checkpoint,
+};
 use crate::epoch::run_epoch;
 use crate::error::ck_err;
 use crate::relabel::{coverage, relabel};
@@ -163,6 +165,57 @@ pub struct TrainReport {
     /// What was wrong with the training data but did not stop the run (a log cut short, a
     /// damaged summary).
     pub warnings: Vec<String>,
+    /// Which round's weights the model is, and why.
+    #[serde(default)]
+    pub kept: Option<KeptRound>,
+}
+
+/// The round a run exported, and why.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct KeptRound {
+    /// The round (1-based).
+    pub round: usize,
+    /// Its validation mIoU, when there was a validation set.
+    pub val_miou: Option<f64>,
+    /// Why this round: `last round` (the paper's), or the comparison that picked it.
+    pub reason: String,
+}
+
+/// Which round to export: the last, or with `keep: best` the best one (`best`), saying why.
+fn kept_round(keep: Keep, rounds: &[RoundRecord], best: Option<&BestRound>) -> KeptRound {
+    let last = rounds.last();
+    let last_round = last.map_or(0, |r| r.round);
+    let last_miou = last.and_then(|r| r.val_miou);
+    match (keep, best) {
+        (Keep::Best, Some(b)) if b.round != last_round => KeptRound {
+            round: b.round,
+            val_miou: Some(b.miou),
+            reason: format!(
+                "best validation mIoU ({:.1}% in round {}; the last round, {last_round}, scored {})",
+                100.0 * b.miou,
+                b.round,
+                last_miou.map_or_else(|| "nothing".into(), |m| format!("{:.1}%", 100.0 * m))
+            ),
+        },
+        (Keep::Best, Some(b)) => KeptRound {
+            round: b.round,
+            val_miou: Some(b.miou),
+            reason: format!(
+                "best validation mIoU ({:.1}%), which the last round scored",
+                100.0 * b.miou
+            ),
+        },
+        (Keep::Best, None) => KeptRound {
+            round: last_round,
+            val_miou: last_miou,
+            reason: "last round: no round had a validation mIoU to compare".into(),
+        },
+        (Keep::Last, _) => KeptRound {
+            round: last_round,
+            val_miou: last_miou,
+            reason: "last round (`--keep last`, the paper's)".into(),
+        },
+    }
 }
 
 pub use ghlog_infer::embedded::MODELS_CONFIG_KEY;
@@ -268,6 +321,9 @@ pub fn train_with(
 ) -> Result<TrainReport, TrainError> {
     let opts = &job.options;
     opts.validate()?;
+    if opts.keep == Keep::Best && job.val.is_none() {
+        return Err(TrainError::KeepBestWithoutVal);
+    }
     let out = &job.out;
     let ck_path = out.join("checkpoint.json");
     let previous: Option<Checkpoint> = if ck_path.exists() {
@@ -329,6 +385,7 @@ pub fn train_with(
         labels_round: None,
         history: Vec::new(),
         rounds: Vec::new(),
+        best: None,
     };
     progress(&Progress::Built {
         init: init_report,
@@ -422,11 +479,29 @@ pub fn train_with(
         ck.model = Some(m_rel);
         ck.optim = Some(o_rel);
         ck.epochs_done = e + 1;
+        // `keep: best`: a round at least as good as the best so far saves its weights apart
+        // (the epoch checkpoints are replaced), the later round winning a tie.
+        let mut replaced_best = None;
+        if let Some(miou) = round_record.as_ref().and_then(|r| r.val_miou) {
+            let better = ck.best.as_ref().is_none_or(|b| miou >= b.miou);
+            if opts.keep == Keep::Best && better {
+                let stem = format!("checkpoints/best-round-{:02}", round + 1);
+                let best = BestRound {
+                    round: round + 1,
+                    miou,
+                    model: format!("{stem}.model.{ext}"),
+                    optim: format!("{stem}.optim.{ext}"),
+                };
+                engine.save(&out.join(&best.model), &out.join(&best.optim))?;
+                replaced_best = ck.best.replace(best);
+            }
+        }
         record.checkpoint_seconds = trained.elapsed().as_secs_f64();
         record.seconds = started.elapsed().as_secs_f64();
         ck.history.push(record.clone());
         write_json_atomic(&ck_path, &ck)?;
-        for f in [old.0, old.1].into_iter().flatten() {
+        let replaced = replaced_best.map(|b| (b.model, b.optim)).unzip();
+        for f in [old.0, old.1, replaced.0, replaced.1].into_iter().flatten() {
             let _ = fs_err::remove_file(out.join(f));
         }
         progress(&Progress::Epoch(record));
@@ -434,7 +509,15 @@ pub fn train_with(
             progress(&Progress::Round(r));
         }
     }
-    // Export: the trained network (eval mode) with its models config in the metadata.
+    let kept = kept_round(opts.keep, &ck.rounds, ck.best.as_ref());
+    if let Some(b) = ck
+        .best
+        .as_ref()
+        .filter(|b| Some(b.round) != ck.rounds.last().map(|r| r.round))
+    {
+        engine.load(&out.join(&b.model), &out.join(&b.optim))?;
+    }
+    // Export: the kept network (eval mode) with its models config in the metadata.
     let onnx_path = out.join("target.onnx");
     let cfg = models_config(&classes, "target.onnx", spec.clone());
     let cfg_text = serde_json::to_string_pretty(&cfg).map_err(|e| ck_err(&onnx_path, e))?;
@@ -464,6 +547,7 @@ pub fn train_with(
         rounds: ck.rounds.clone(),
         classes,
         warnings: ds.warnings.clone(),
+        kept: Some(kept),
     };
     write_json_atomic(&out.join("train.json"), &report)?;
     Ok(report)
@@ -473,6 +557,35 @@ pub fn train_with(
 #[allow(clippy::unwrap_used)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn keep_best_picks_the_best_round_and_says_why() {
+        let round = |round, m: f64| RoundRecord {
+            round,
+            label_coverage: 1.0,
+            val_miou: Some(m),
+            val_iou: BTreeMap::new(),
+        };
+        let rounds = [round(1, 0.5), round(2, 0.7), round(3, 0.6)];
+        let best = BestRound {
+            round: 2,
+            miou: 0.7,
+            model: String::new(),
+            optim: String::new(),
+        };
+        let k = kept_round(Keep::Best, &rounds, Some(&best));
+        assert_eq!((k.round, k.val_miou), (2, Some(0.7)));
+        assert!(
+            k.reason.contains("70.0% in round 2") && k.reason.contains("60.0%"),
+            "{}",
+            k.reason
+        );
+        let k = kept_round(Keep::Last, &rounds, None);
+        assert_eq!((k.round, k.val_miou), (3, Some(0.6)));
+        assert!(k.reason.starts_with("last round"), "{}", k.reason);
+        let k = kept_round(Keep::Best, &rounds, None);
+        assert_eq!(k.round, 3);
+    }
 
     #[test]
     fn update_strategies_follow_the_paper() {

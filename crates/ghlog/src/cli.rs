@@ -158,8 +158,18 @@ pub struct ExperimentArgs {
     pub out: Option<PathBuf>,
     /// A short training (ESPNetv2 s=0.5, 256x128 input, 3 rounds of 2 epochs, label update
     /// after round 1, batch 4) so a study finishes in minutes on a laptop CPU; the table says so.
+    /// With `--init` the network keeps the weights' scale (`ghlog train`'s 2.0 unless
+    /// `--train-opt scale=S`).
     #[arg(long)]
     pub quick: bool,
+    /// Pretrained weights every trained cell starts from (as `ghlog train --init`: an ESPNetv2
+    /// safetensors, the classifiers fresh); their digest keys the cells and the table names them.
+    #[arg(long, value_name = "WEIGHTS")]
+    pub init: Option<PathBuf>,
+    /// Hand labels of the training logs (`<log_time_ns>.png`, as `--gt`): adds the reference row
+    /// of the target trained on them in place of pseudo-labels (the supervised upper bound).
+    #[arg(long, value_name = "LABELS")]
+    pub train_gt: Option<PathBuf>,
     /// A `ghlog train` option for every cell, `KEY=VALUE` or `KEY` for a flag (e.g.
     /// `epochs=1`, `engine=burn`); a cell's own settings win. Repeatable.
     #[arg(long = "train-opt", value_name = "KEY[=VALUE]")]
@@ -365,6 +375,15 @@ pub enum UpdateArg {
     EveryRound,
 }
 
+/// `ghlog train --keep`.
+#[derive(Clone, Copy, ValueEnum, PartialEq, Eq)]
+pub enum KeepArg {
+    /// The last round's weights.
+    Last,
+    /// The round with the best validation mIoU (the last of equals).
+    Best,
+}
+
 #[derive(Args)]
 pub struct TrainArgs {
     /// Training data, trained on as one set: `ghlog pseudolabel --export` directories,
@@ -453,6 +472,10 @@ pub struct TrainArgs {
     /// Largest zoom of the random scale crop (1: no cropping).
     #[arg(long, default_value_t = 1.5)]
     pub zoom_max: f32,
+    /// Which round becomes the model: `last` (the paper's), or `best` by the validation mIoU
+    /// (needs `--val`; the report says which round and why).
+    #[arg(long, value_enum, default_value_t = KeepArg::Last)]
+    pub keep: KeepArg,
     /// Continue the run in `--out` after its last complete epoch.
     #[arg(long)]
     pub resume: bool,

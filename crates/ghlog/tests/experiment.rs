@@ -588,3 +588,177 @@ fn the_ray_driver_spreads_a_studys_cells_and_merges_them() {
         assert_eq!(m["key"], u["key"]);
     }
 }
+
+/// Fresh ESPNetv2 weights (s=0.5, 3 classes) as `ghlog train --init` reads them.
+fn weights(path: &Path, seed: u64) {
+    let opts = ghlog_train::train::TrainOptions {
+        scale: 0.5,
+        seed,
+        ..Default::default()
+    };
+    let (start, _) = ghlog_train::train::initial_state(&opts, 3).unwrap();
+    std::fs::write(
+        path,
+        ghlog_train::weights::safetensors_bytes(&start.weights).unwrap(),
+    )
+    .unwrap();
+}
+
+#[test]
+fn init_weights_and_the_supervised_row_are_keyed_tabled_and_timed() {
+    if !runtime_available() {
+        return;
+    }
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path();
+    let d = data(dir);
+    // The training log's hand labels, for the supervised row.
+    let train_labels = write_log(
+        &dir.join("train-again.mcap"),
+        &LogSpec::new(Family::Ros2, FrameEncoding::Raw("rgb8"))
+            .frames(8)
+            .size(96, 64)
+            .seed(1),
+    )
+    .unwrap();
+    let train_gt = dir.join("train-gt");
+    write_labels(&train_gt, &train_labels).unwrap();
+    let init = dir.join("init.safetensors");
+    weights(&init, 7);
+    let spec = dir.join("spec.json");
+    std::fs::write(
+        &spec,
+        r#"{"study": "i", "cells": [{"name": "all"}, {"name": "random", "train": {"init": false}}]}"#,
+    )
+    .unwrap();
+    let out = dir.join("study");
+    let mut args = spec_argv(&d, &spec, &d.train, &out);
+    args.extend(
+        [
+            "--quick",
+            "--init",
+            &s(&init),
+            "--train-gt",
+            &s(&train_gt),
+            "--train-opt",
+            "scale=0.5",
+        ]
+        .map(String::from),
+    );
+    args.extend(TINY.iter().map(|x| x.to_string()));
+    let console = run_ok(&args);
+    assert!(!console.contains("starts from random weights"), "{console}");
+    let r = results(&out);
+    assert_eq!(
+        r["inputs"]["init"]["sha256"].as_str().unwrap(),
+        ghlog_mcap::digest::sha256_file(&init).unwrap()
+    );
+    let cells = r["cells"].as_array().unwrap();
+    let names: Vec<&str> = cells.iter().map(|c| c["name"].as_str().unwrap()).collect();
+    assert_eq!(names, ["all", "random", "hand labels (supervised)"]);
+    let commands = |i: usize| cells[i]["commands"].to_string();
+    assert!(
+        commands(0).contains(&format!("--init {}", s(&init))),
+        "{}",
+        commands(0)
+    );
+    assert!(!commands(1).contains("--init"), "{}", commands(1));
+    assert_eq!(cells[2]["kind"], "supervised");
+    assert!(
+        commands(2).contains(&format!("--labels {}", s(&train_gt))),
+        "{}",
+        commands(2)
+    );
+    // The supervised row's labels are the hand labels: every training frame replaced.
+    assert!(console.contains("8 of them with hand labels"), "{console}");
+    assert!(cells[2]["pseudo_labels"].is_null());
+    for c in cells {
+        assert!(c["timings"]["train_s"].as_f64().unwrap() > 0.0, "{c}");
+        assert!(c["timings"]["segment_s"].as_f64().unwrap() > 0.0, "{c}");
+    }
+    let table = std::fs::read_to_string(out.join("table.md")).unwrap();
+    assert!(
+        table.contains(&format!("start from the pretrained weights `{}`", s(&init))),
+        "{table}"
+    );
+    assert!(table.contains("the supervised upper bound"), "{table}");
+    assert!(table.contains("Seconds by stage"), "{table}");
+    for name in names {
+        assert_eq!(
+            table.matches(&format!("| {name} |")).count(),
+            2,
+            "`{name}` in the score table and the seconds table:\n{table}"
+        );
+    }
+    // New weights under the same name retrain the cells that start from them, and only those.
+    weights(&init, 8);
+    let console = run_ok(&args);
+    let cached =
+        |console: &str, name: &str| console.contains(&format!("`{name}`: done in an earlier run"));
+    assert!(
+        !cached(&console, "all") && !cached(&console, "hand labels (supervised)"),
+        "{console}"
+    );
+    assert!(cached(&console, "random"), "{console}");
+    let console = run_ok(&args);
+    for name in ["all", "random", "hand labels (supervised)"] {
+        assert!(cached(&console, name), "{name}: {console}");
+    }
+
+    // A study validates on its test logs: keeping the best round by it is refused.
+    let mut keep = spec_argv(&d, &no_adapt_spec(dir), &d.train, &dir.join("keep"));
+    keep.extend(["--train-opt", "keep=best"].map(String::from));
+    let refs: Vec<&str> = keep.iter().map(String::as_str).collect();
+    let o = ghlog(&refs);
+    assert_eq!(code(&o), 2, "{}", stderr(&o));
+    assert!(stderr(&o).contains("held out"), "{}", stderr(&o));
+    // Without --init the study says, once, that its cells start from random weights.
+    let plain = spec_argv(&d, &no_adapt_spec(dir), &d.train, &dir.join("plain"));
+    let console = run_ok(&plain);
+    assert_eq!(
+        console
+            .matches("warning: every trained cell starts from random weights")
+            .count(),
+        1,
+        "{console}"
+    );
+}
+
+/// `bench/camvid_split.sh --quick` on the CamVid split of the test data (skipped, saying so,
+/// without it): the table is written and the target from the pretrained Cityscapes weights
+/// beats the one from random weights (the script checks both and fails otherwise).
+#[test]
+fn the_camvid_split_benchmark_quick_variant_runs_and_init_beats_random_weights() {
+    let shared = workspace().join("../shared");
+    let data = shared.join("data/camvid-split");
+    if !data.join("test_Seq05VD.mcap").exists() || !runtime_available() {
+        eprintln!("SKIPPED: no CamVid split in {}", data.display());
+        return;
+    }
+    let tmp = tempfile::tempdir().unwrap();
+    let o = Command::new("bash")
+        .arg(workspace().join("bench/camvid_split.sh"))
+        .arg("--quick")
+        .arg(&data)
+        .arg(shared.join("models"))
+        .arg(tmp.path())
+        .env("GHLOG", env!("CARGO_BIN_EXE_ghlog"))
+        .current_dir(workspace())
+        .output()
+        .unwrap();
+    let out = String::from_utf8_lossy(&o.stdout);
+    assert!(
+        o.status.success(),
+        "{out}\n{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    assert!(
+        out.contains("camvid-split --quick: all three from --init"),
+        "{out}"
+    );
+    let table = std::fs::read_to_string(tmp.path().join("study/table.md")).unwrap();
+    assert!(
+        table.contains("start from the pretrained weights"),
+        "{table}"
+    );
+}

@@ -665,3 +665,138 @@ fn hand_labels_replace_pseudo_labels_and_survive_the_label_updates() {
         "{err}"
     );
 }
+
+/// Hand labels with every class shifted by one (`c -> c + 1 mod 3`): the better a model learns
+/// the training labels, the worse it scores against these, so a run's last round scores worst.
+fn contradicting_labels(gt: &Path, out: &Path) {
+    std::fs::create_dir_all(out).unwrap();
+    for e in std::fs::read_dir(gt).unwrap() {
+        let f = e.unwrap().path();
+        let mut img = common::label_png(&f);
+        for p in img.pixels_mut() {
+            if p.0[0] != 255 {
+                p.0[0] = (p.0[0] + 1) % 3;
+            }
+        }
+        img.save(out.join(f.file_name().unwrap())).unwrap();
+    }
+}
+
+#[test]
+fn keep_best_exports_the_best_validated_round_and_says_so() {
+    if !runtime_available() {
+        return;
+    }
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path();
+    let (log, gt, ds) = dataset(dir, 16);
+    let val = dir.join("contradicting");
+    contradicting_labels(&gt, &val);
+    let out = dir.join("train");
+    let mut args = vec![
+        "train".to_string(),
+        s(&ds),
+        "-o".into(),
+        s(&out),
+        "--val".into(),
+        s(&val),
+        "--rounds".into(),
+        "3".into(),
+        "--epochs".into(),
+        "2".into(),
+        "--keep".into(),
+        "best".into(),
+        "--json".into(),
+    ];
+    args.extend(SMALL.iter().map(|a| a.to_string()));
+    let argv: Vec<&str> = args.iter().map(String::as_str).collect();
+    let trained = ghlog(&argv);
+    let console = String::from_utf8_lossy(&trained.stderr);
+    // No --init: said once, as a warning, and the run still succeeds.
+    assert_eq!(
+        console
+            .matches("warning: training from random weights")
+            .count(),
+        1,
+        "{console}"
+    );
+    let report: serde_json::Value = serde_json::from_slice(&trained.stdout).unwrap();
+    let vals: Vec<f64> = report["rounds"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|r| r["val_miou"].as_f64().unwrap())
+        .collect();
+    let best = vals.iter().cloned().fold(f64::MIN, f64::max);
+    let best_round = vals.iter().rposition(|v| *v == best).unwrap() + 1;
+    eprintln!("validation by round: {vals:?}\n{console}");
+    // The case this test is for: the last round is worse than an earlier one.
+    assert!(*vals.last().unwrap() < best, "{vals:?}");
+    let kept = &report["kept"];
+    assert_eq!(kept["round"].as_u64(), Some(best_round as u64), "{kept}");
+    let reason = kept["reason"].as_str().unwrap();
+    assert!(reason.contains("best validation mIoU"), "{reason}");
+    assert!(
+        console.contains(&format!(
+            "kept round {best_round} of 3: best validation mIoU"
+        )),
+        "{console}"
+    );
+    let written: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(out.join("train.json")).unwrap()).unwrap();
+    assert_eq!(written["kept"], *kept);
+    // The exported model is that round's: segmented and scored, it gives its validation mIoU.
+    let seg = dir.join("seg.mcap");
+    ghlog(&[
+        "segment",
+        &s(&log),
+        "--model",
+        &s(&out.join("target.onnx")),
+        "-o",
+        &s(&seg),
+    ]);
+    let scored = ghlog(&[
+        "score",
+        "--gt",
+        &s(&val),
+        "--pred",
+        &format!("segment={}:/camera/image_raw/segmentation", s(&seg)),
+        "--json",
+    ]);
+    let seg_miou = miou(&scored.stdout, "segment");
+    assert!(
+        (seg_miou - 100.0 * best).abs() < 0.5,
+        "segment {seg_miou:.2} vs round {best_round}'s validation {:.2}",
+        100.0 * best
+    );
+    // Only the best round's weights are kept beside the last epoch's.
+    let saved: Vec<String> = std::fs::read_dir(out.join("checkpoints"))
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .filter(|n| n.starts_with("best-"))
+        .collect();
+    assert_eq!(saved.len(), 2, "{saved:?}");
+    assert!(
+        saved
+            .iter()
+            .all(|n| n.starts_with(&format!("best-round-{best_round:02}."))),
+        "{saved:?}"
+    );
+
+    // `--keep best` without `--val` is a usage error, before anything is read.
+    let o = Command::new(env!("CARGO_BIN_EXE_ghlog"))
+        .args([
+            "train",
+            &s(&ds),
+            "-o",
+            &s(&dir.join("t2")),
+            "--keep",
+            "best",
+        ])
+        .current_dir(workspace())
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("--val"));
+    assert!(!dir.join("t2").exists());
+}

@@ -57,7 +57,10 @@ impl Steps for InProcess {
                 *frames.entry(topic).or_insert(0) += n;
             }
         }
-        Ok(Pass { frames })
+        Ok(Pass {
+            frames,
+            seconds: 0.0,
+        })
     }
 
     fn segment(&mut self, args: &[String]) -> Result<Pass, String> {
@@ -67,6 +70,7 @@ impl Steps for InProcess {
         let (_, report) = crate::commands::segment::execute_args(a).map_err(failed)?;
         Ok(Pass {
             frames: report.map(|r| r.frames).unwrap_or_default(),
+            seconds: 0.0,
         })
     }
 
@@ -184,6 +188,13 @@ pub fn run(args: ExperimentArgs) -> Result<Outcome, Hinted> {
             ))
         })?),
     };
+    if args.init.is_none() && !train_opts.contains_key("init") {
+        errln!(
+            "warning: every trained cell starts from random weights: the paper starts the target \
+             model from a pretrained segmentation model; `--init WEIGHTS.safetensors` (an \
+             ESPNetv2, e.g. the Cityscapes s=2.0 of README.md's source models) starts every cell from it"
+        );
+    }
     let mut infer_args = vec!["--threads".to_string(), args.threads.to_string()];
     if let Some(lib) = &args.ort_lib {
         infer_args.extend(["--ort-lib".to_string(), lib.display().to_string()]);
@@ -201,6 +212,8 @@ pub fn run(args: ExperimentArgs) -> Result<Outcome, Hinted> {
         test_selection: selection(&args.test_start, &args.test_end),
         quick: args.quick,
         train_opts,
+        init: args.init.clone(),
+        train_gt: args.train_gt.clone(),
         infer_args,
         train_args: vec!["--threads".to_string(), args.threads.to_string()],
         allow_overlap: args.allow_overlap,

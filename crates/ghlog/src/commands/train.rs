@@ -9,10 +9,11 @@ use ghlog_train::data::Augment;
 use ghlog_train::proto::UpdateRule;
 use ghlog_train::remote::{ErrorKind, Message, Request, TRAINER_EXE};
 use ghlog_train::train::{
-    train, Progress, TrainDevice, TrainError, TrainJob, TrainOptions, TrainReport, UpdateStrategy,
+    train, Keep, Progress, TrainDevice, TrainError, TrainJob, TrainOptions, TrainReport,
+    UpdateStrategy,
 };
 
-use crate::cli::{EngineArg, TrainArgs, UpdateArg};
+use crate::cli::{EngineArg, KeepArg, TrainArgs, UpdateArg};
 use crate::commands::model::parse_size;
 use crate::{Hinted, Outcome};
 
@@ -49,6 +50,11 @@ fn options(args: &TrainArgs) -> Result<TrainOptions, Hinted> {
             ))),
         }
     };
+    if args.keep == KeepArg::Best && args.val.is_none() {
+        return Err(Hinted::usage(anyhow!(
+            "`--keep best` compares the rounds by their validation mIoU: give the hand labels with `--val`"
+        )));
+    }
     let defaults = TrainOptions::default();
     let mean = three("mean", &args.mean, defaults.mean)?;
     let std = three("std", &args.std, defaults.std)?;
@@ -90,8 +96,18 @@ fn options(args: &TrainArgs) -> Result<TrainOptions, Hinted> {
         },
         mean,
         std,
+        keep: match args.keep {
+            KeepArg::Last => Keep::Last,
+            KeepArg::Best => Keep::Best,
+        },
     })
 }
+
+/// What `ghlog train` says when it starts from random weights.
+pub const RANDOM_INIT_WARNING: &str = "training from random weights: the paper starts the target \
+     model from a pretrained segmentation model, and from random weights a short run stays far \
+     below its pseudo-labels; pass `--init WEIGHTS.safetensors`, an ESPNetv2 of the same `--scale` \
+     (for instance the Cityscapes ESPNetv2 s=2.0 of README.md's source models), to start from it";
 
 /// A fraction as a percentage with one decimal (`-` when there is none).
 fn pct(v: Option<f64>) -> String {
@@ -217,6 +233,9 @@ fn train_in_trainer(
 const RESUME_HINT: &str = "`ghlog train ... --resume` continues after the last complete epoch";
 
 pub fn run(args: TrainArgs) -> Result<Outcome, Hinted> {
+    if args.init.is_none() && !args.resume {
+        errln!("warning: {RANDOM_INIT_WARNING}");
+    }
     execute(args).map(|(o, _)| o)
 }
 
@@ -363,6 +382,14 @@ pub fn execute(args: TrainArgs) -> Result<(Outcome, TrainReport), Hinted> {
             })?
         }
     };
+    if let Some(k) = &report.kept {
+        errln!(
+            "kept round {} of {}: {}",
+            k.round,
+            job.options.rounds,
+            k.reason
+        );
+    }
     if args.json {
         outln!("{}", serde_json::to_string_pretty(&report)?);
     }
