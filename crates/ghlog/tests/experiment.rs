@@ -612,27 +612,27 @@ fn init_weights_and_the_supervised_row_are_keyed_tabled_and_timed() {
     let tmp = tempfile::tempdir().unwrap();
     let dir = tmp.path();
     let d = data(dir);
-    // The training log's hand labels, for the supervised row.
-    let train_labels = write_log(
-        &dir.join("train-again.mcap"),
-        &LogSpec::new(Family::Ros2, FrameEncoding::Raw("rgb8"))
-            .frames(8)
-            .size(96, 64)
-            .seed(1),
-    )
-    .unwrap();
+    // A training log an hour after the test log (hand labels are matched to frames by log
+    // time), and its hand labels for the supervised row.
+    let mut spec = LogSpec::new(Family::Ros2, FrameEncoding::Raw("rgb8"))
+        .frames(8)
+        .size(96, 64)
+        .seed(1);
+    spec.start_ns = ghlog_fixtures::START_NS + 3_600_000_000_000;
+    let train = dir.join("train-later.mcap");
+    let train_labels = write_log(&train, &spec).unwrap();
     let train_gt = dir.join("train-gt");
     write_labels(&train_gt, &train_labels).unwrap();
     let init = dir.join("init.safetensors");
     weights(&init, 7);
-    let spec = dir.join("spec.json");
+    let spec_file = dir.join("spec.json");
     std::fs::write(
-        &spec,
+        &spec_file,
         r#"{"study": "i", "cells": [{"name": "all"}, {"name": "random", "train": {"init": false}}]}"#,
     )
     .unwrap();
     let out = dir.join("study");
-    let mut args = spec_argv(&d, &spec, &d.train, &out);
+    let mut args = spec_argv(&d, &spec_file, &train, &out);
     args.extend(
         [
             "--quick",
