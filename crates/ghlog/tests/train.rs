@@ -106,6 +106,29 @@ fn miou(score_json: &[u8], name: &str) -> f64 {
     p["miou"].as_f64().unwrap() * 100.0
 }
 
+/// The mIoU (in %) of `model` run over `log` by `ghlog segment`, scored against `gt`.
+fn segment_miou(log: &Path, model: &Path, gt: &Path, dir: &Path) -> f64 {
+    let seg = dir.join("seg.mcap");
+    ghlog(&[
+        "segment",
+        &s(log),
+        "--model",
+        &s(model),
+        "-o",
+        &s(&seg),
+        "--overwrite",
+    ]);
+    let scored = ghlog(&[
+        "score",
+        "--gt",
+        &s(gt),
+        "--pred",
+        &format!("segment={}:/camera/image_raw/segmentation", s(&seg)),
+        "--json",
+    ]);
+    miou(&scored.stdout, "segment")
+}
+
 const SMALL: [&str; 8] = [
     "--scale", "0.5", "--input", "96x64", "--lr", "2e-3", "--batch", "4",
 ];
@@ -203,24 +226,7 @@ fn training_on_noisy_pseudo_labels_beats_them_and_segment_runs_the_model() {
 
     // The exported model, run by ONNX Runtime through `ghlog segment`, scores what the
     // trainer's own (burn) validation of the last round scored.
-    let seg = dir.join("seg.mcap");
-    ghlog(&[
-        "segment",
-        &s(&log),
-        "--model",
-        &s(&out.join("target.onnx")),
-        "-o",
-        &s(&seg),
-    ]);
-    let scored = ghlog(&[
-        "score",
-        "--gt",
-        &s(&gt),
-        "--pred",
-        &format!("segment={}:/camera/image_raw/segmentation", s(&seg)),
-        "--json",
-    ]);
-    let seg_miou = miou(&scored.stdout, "segment");
+    let seg_miou = segment_miou(&log, &out.join("target.onnx"), &gt, dir);
     assert!(
         (seg_miou - final_miou).abs() < 0.5,
         "segment {seg_miou:.2} vs training validation {final_miou:.2}"
@@ -746,24 +752,7 @@ fn keep_best_exports_the_best_validated_round_and_says_so() {
         serde_json::from_slice(&std::fs::read(out.join("train.json")).unwrap()).unwrap();
     assert_eq!(written["kept"], *kept);
     // The exported model is that round's: segmented and scored, it gives its validation mIoU.
-    let seg = dir.join("seg.mcap");
-    ghlog(&[
-        "segment",
-        &s(&log),
-        "--model",
-        &s(&out.join("target.onnx")),
-        "-o",
-        &s(&seg),
-    ]);
-    let scored = ghlog(&[
-        "score",
-        "--gt",
-        &s(&val),
-        "--pred",
-        &format!("segment={}:/camera/image_raw/segmentation", s(&seg)),
-        "--json",
-    ]);
-    let seg_miou = miou(&scored.stdout, "segment");
+    let seg_miou = segment_miou(&log, &out.join("target.onnx"), &val, dir);
     assert!(
         (seg_miou - 100.0 * best).abs() < 0.5,
         "segment {seg_miou:.2} vs round {best_round}'s validation {:.2}",

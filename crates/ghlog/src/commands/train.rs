@@ -104,7 +104,7 @@ fn options(args: &TrainArgs) -> Result<TrainOptions, Hinted> {
 }
 
 /// What `ghlog train` says when it starts from random weights.
-pub const RANDOM_INIT_WARNING: &str = "training from random weights: the paper starts the target \
+const RANDOM_INIT_WARNING: &str = "training from random weights: the paper starts the target \
      model from a pretrained segmentation model, and from random weights a short run stays far \
      below its pseudo-labels; pass `--init WEIGHTS.safetensors`, an ESPNetv2 of the same `--scale` \
      (for instance the Cityscapes ESPNetv2 s=2.0 of README.md's source models), to start from it";
