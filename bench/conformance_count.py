@@ -8,7 +8,7 @@ count, time range, per-topic counts, metadata and attachment counts) and `ghlog 
 
 SUITE_DIR holds the suite's `<Name>/<Name>-<variant>.mcap` files with their `.json` specs.
 Prints, per binary, the files that agree and the first reason of each that does not, by kind.
-The in-tree test (`crates/ghlog/tests/mcap_conformance.rs`) checks more (every message's bytes
+The in-tree test (`crates/ghlog/tests/e2e/mcap_conformance.rs`) checks more (every message's bytes
 and the record copy); this is the user's view, and runs against any binary.
 """
 import argparse

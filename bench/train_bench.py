@@ -6,8 +6,7 @@ MS2PL's layout with the auxiliary decoder, 3 classes, the paper's L_rect loss, A
 
 - PyTorch: `bench/torch_train_reference.py` (the authors' own model code, imported from a
   checkout of ShigemichiMatsuzaki/EdgeNets given with `--edgenets`; median step time).
-- ghlog: `ghlog train --engine libtorch` (the default) and `--engine burn` (pure Rust), on
-  frames and pseudo-labels the project generates (the three test models on a synthetic
+- ghlog: `ghlog train` (libtorch, in its trainer process), on frames and pseudo-labels the project generates (the three test models on a synthetic
   greenhouse log), `--rounds 1 --epochs E`; the figure is the last epoch's (the first ones warm
   up) training time per image, data waiting included, checkpoint excluded; with where the
   time goes and the batch loader's own images/s (it runs on a thread beside the step).
@@ -16,7 +15,7 @@ Each setting's figure is the median over `--repeat` rounds; the ratio is PyTorch
 over ghlog's (>= 1 is faster than PyTorch).
 
 usage: train_bench.py [--frames 32] [--epochs 3] [--repeat 3] [--threads 2]
-                      [--edgenets DIR] [--engines libtorch,burn] [--device cpu]
+                      [--edgenets DIR] [--device cpu]
                       [--bin DIR] [--python EXE]
 
 `--bin` is where ghlog's executables are (default target/release); `--python` the Python with
@@ -35,13 +34,12 @@ ROOT = Path(__file__).resolve().parent.parent
 VENV_PYTHON = ROOT / ".venv" / "bin" / "python"
 
 
-def ghlog_train(ds: Path, work: Path, engine: str, a) -> dict:
-    out = work / f"train-{engine}"
+def ghlog_train(ds: Path, work: Path, a) -> dict:
+    out = work / "train"
     subprocess.run(["rm", "-rf", str(out)], check=True)
     cmd = [str(a.bin / "ghlog"), "train", str(ds), "-o", str(out), "--rounds", "1", "--epochs",
            str(a.epochs), "--batch", "8", "--input", "480x256", "--scale", "2.0",
-           "--threads", str(a.threads), "--engine", engine, "--device",
-           a.device if engine == "libtorch" else "cpu"]
+           "--threads", str(a.threads), "--device", a.device]
     p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
     _, _, usage = os.wait4(p.pid, 0)
     err = p.stderr.read().decode()
@@ -60,8 +58,8 @@ def ghlog_train(ds: Path, work: Path, engine: str, a) -> dict:
         "adam": e["step_seconds"] / t,
         "wait": e["data_seconds"] / t,
         "loader": e["images"] / max(e.get("loader_seconds", 0.0), 1e-9),
-        # The parent's peak; the libtorch engine's trainer process is its child (ru_maxrss of
-        # RUSAGE_CHILDREN covers the largest of them).
+        # The parent's peak; the trainer process is its child (ru_maxrss of RUSAGE_CHILDREN
+        # covers the largest of them).
         "rss": usage.ru_maxrss / 1024.0,
     }
 
@@ -87,7 +85,6 @@ def main() -> None:
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--threads", type=int, default=os.cpu_count())
     ap.add_argument("--edgenets", help="a checkout of ShigemichiMatsuzaki/EdgeNets (the PyTorch reference)")
-    ap.add_argument("--engines", default="libtorch,burn")
     ap.add_argument("--device", default="cpu")
     ap.add_argument("--bin", type=Path, default=ROOT / "target" / "release")
     ap.add_argument("--python", default=str(VENV_PYTHON))
@@ -101,11 +98,11 @@ def main() -> None:
     subprocess.run([str(a.bin / "ghlog"), "pseudolabel", str(log), "--models",
                     str(work / "logs" / "models" / "models.json"), "-o",
                     str(work / "p.mcap"), "--export", str(ds)], check=True, capture_output=True)
-    settings = (["pytorch"] if a.edgenets else []) + a.engines.split(",")
+    settings = (["pytorch"] if a.edgenets else []) + ["ghlog"]
     runs = {s: [] for s in settings}
     for r in range(a.repeat):
         for s in settings:
-            runs[s].append(pytorch(a) if s == "pytorch" else ghlog_train(ds, work, s, a))
+            runs[s].append(pytorch(a) if s == "pytorch" else ghlog_train(ds, work, a))
             print(f"round {r + 1} {s}: {runs[s][-1]['ms']:.0f} ms/image", flush=True)
     med = {s: statistics.median(x["ms"] for x in runs[s]) for s in settings}
     print(f"\n{a.frames} frames 640x480, input 480x256, batch 8, ESPNetv2 s=2.0 + aux, L_rect, "
@@ -123,7 +120,7 @@ def main() -> None:
             continue
         x = min(runs[s], key=lambda v: abs(v["ms"] - ms))
         pct = lambda k: f"{100 * x[k]:.1f}%"  # noqa: E731
-        print(f"| ghlog train --engine {s} | {ms:.0f} ({rounds}) | {1e3 / ms:.2f} | {ratio} "
+        print(f"| ghlog train | {ms:.0f} ({rounds}) | {1e3 / ms:.2f} | {ratio} "
               f"| {pct('forward')} | {pct('backward')} | {pct('loss')} | {pct('adam')} "
               f"| {pct('wait')} | {x['loader']:.1f} images/s | {x['rss']:.0f} MiB |")
 

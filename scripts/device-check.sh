@@ -110,7 +110,7 @@ plan=(
   "$BIN/ghlog-fixtures --out $work/logs --frames 16 --width 640 --height 480 --encoding jpeg"
   "$BIN/ghlog pseudolabel $work/logs/greenhouse_ros2_jpeg.mcap --models $work/logs/models/models.json -o $work/p.mcap --export $work/ds"
   "$BIN/ghlog train $work/ds -o $work/train --device $DEVICE --rounds 1 --epochs 2 --batch 8"
-  ".venv/bin/python bench/train_bench.py --device $DEVICE --frames $FRAMES --repeat $REPEAT --engines libtorch ${EDGENETS:+--edgenets $EDGENETS}"
+  ".venv/bin/python bench/train_bench.py --device $DEVICE --frames $FRAMES --repeat $REPEAT ${EDGENETS:+--edgenets $EDGENETS}"
 )
 # The CUDA libraries ONNX Runtime's provider loads (cuDNN, cuBLAS, cuFFT, ...): those of the
 # torch wheel in .torch/ (CUDA 12), unless LD_LIBRARY_PATH already has them.

@@ -75,7 +75,7 @@ fi
 
 # 2. The training benchmark on the device: ghlog's step against the node's PyTorch.
 step "training benchmark on $DEVICE"
-bench=(--bin bin --python "$PY" --device "$DEVICE" --frames "$FRAMES" --repeat "$REPEAT" --engines libtorch)
+bench=(--bin bin --python "$PY" --device "$DEVICE" --frames "$FRAMES" --repeat "$REPEAT")
 if [ -d edgenets ]; then bench+=(--edgenets edgenets); else echo "(no authors' model code in the bundle: ghlog alone)"; fi
 "$PY" bench/train_bench.py "${bench[@]}"
 if [ -d edgenets ] && [ "$DEVICE" != cpu ]; then

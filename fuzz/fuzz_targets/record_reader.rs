@@ -2,7 +2,7 @@
 //! copy) on arbitrary file contents: it ends with records, an error or the end, never a panic.
 #![no_main]
 
-use ghlog_mcap::write::RecordReader;
+use ghlog_mcap::read::RecordReader;
 use libfuzzer_sys::fuzz_target;
 
 fuzz_target!(|data: &[u8]| {

@@ -1,4 +1,4 @@
-"""The real annotation tools against ghlog's exports, for crates/ghlog/tests/annotation_tools.rs.
+"""The real annotation tools against ghlog's exports, for crates/ghlog/tests/e2e/annotation_tools.rs.
 
     python annotation_tools.py check-cvat CVAT_DIR LABELS_DIR
         (in .venv-datumaro) datumaro reads CVAT_DIR as `voc_segmentation`; every item's class

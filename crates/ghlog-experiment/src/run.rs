@@ -26,7 +26,7 @@ use crate::results::{
     CellResult, InputFile, Inputs, PlannedCell, Results, RoundValidation, Score, Timings,
     RESULTS_FILE,
 };
-use crate::spec::{argv, expand, quick_train, Cell, CellKind, Options, Spec};
+use crate::spec::{argv, expand, quick_train, Cell, CellKind, Options, Spec, SUPERVISED_ROW};
 
 /// The file that marks a directory as a study's.
 pub const MARKER: &str = ".ghlog-experiment";
@@ -375,9 +375,6 @@ pub fn run(req: &Request, steps: &mut dyn Steps) -> Result<Results, ExperimentEr
     write_outputs(&req.out, &results)?;
     Ok(results)
 }
-
-/// The name of the reference row `--train-gt` adds.
-pub const SUPERVISED_ROW: &str = "hand labels (supervised)";
 
 /// `-o DIR`: new, empty, or a study's.
 fn prepare_dir(dir: &Path) -> Result<(), ExperimentError> {

@@ -113,6 +113,9 @@ fn is_default(s: &Sources) -> bool {
     *s == Sources::Default
 }
 
+/// The name of the reference row `--train-gt` adds.
+pub const SUPERVISED_ROW: &str = "hand labels (supervised)";
+
 /// What a cell does.
 #[derive(Debug, Clone, Copy, Serialize, Deserialize, PartialEq, Eq)]
 #[serde(rename_all = "snake_case")]

@@ -163,7 +163,7 @@ fn notes(r: &Results) -> String {
     if let Some(f) = &r.inputs.train_gt {
         out.push_str(&format!(
             "`{}`: the target trained on the training logs' hand labels `{}` in place of pseudo-labels, the same schedule: the supervised upper bound.\n\n",
-            crate::run::SUPERVISED_ROW,
+            crate::spec::SUPERVISED_ROW,
             f.path
         ));
     }

@@ -12,7 +12,8 @@ use std::path::Path;
 
 use ghlog_mcap::image_msg::classify;
 use ghlog_mcap::read::LogSet;
-use ghlog_mcap::write::{is_label_topic, label_base, RecordEvent, RecordReader};
+use ghlog_mcap::read::{RecordEvent, RecordReader};
+use ghlog_mcap::write::{is_label_topic, label_base};
 use mcap::records::Record;
 
 /// Why no layout could be made.

@@ -3,24 +3,13 @@
 
 use image::{DynamicImage, ImageBuffer, Luma, Rgb, Rgba};
 
-use crate::image_msg::{ImagePayload, RawImage};
+use crate::image_msg::{bytes_per_pixel, ImagePayload, RawImage};
 use crate::DecodeError;
 
 /// The raw encodings ghlog converts, for error messages and `info`.
 pub const SUPPORTED_RAW_ENCODINGS: &[&str] = &[
     "rgb8", "bgr8", "rgba8", "bgra8", "mono8", "8UC1", "8UC3", "8UC4", "mono16", "16UC1",
 ];
-
-/// Bytes per pixel of a raw encoding, `None` for one ghlog does not convert.
-pub fn bytes_per_pixel(encoding: &str) -> Option<usize> {
-    Some(match encoding {
-        "mono8" | "8UC1" => 1,
-        "mono16" | "16UC1" => 2,
-        "rgb8" | "bgr8" | "8UC3" => 3,
-        "rgba8" | "bgra8" | "8UC4" => 4,
-        _ => return None,
-    })
-}
 
 /// A compressed payload's file type, from its magic bytes (the `format` string of messages is
 /// free text and often wrong, e.g. `rgb8; jpeg compressed bgr8`).

@@ -200,7 +200,7 @@ impl RawImage<'_> {
                 actual: self.data.len() as u64,
             });
         }
-        if let Some(bpp) = crate::frame::bytes_per_pixel(&self.encoding) {
+        if let Some(bpp) = bytes_per_pixel(&self.encoding) {
             let row = u64::from(self.width) * bpp as u64;
             if u64::from(self.step) < row {
                 return Err(DecodeError::StepTooSmall {
@@ -551,6 +551,17 @@ pub fn encode_image(family: Family, msg: &ImageMessage<'_>) -> Vec<u8> {
             value.to_string().into_bytes()
         }
     }
+}
+
+/// Bytes per pixel of a raw encoding, `None` for one ghlog does not convert.
+pub fn bytes_per_pixel(encoding: &str) -> Option<usize> {
+    Some(match encoding {
+        "mono8" | "8UC1" => 1,
+        "mono16" | "16UC1" => 2,
+        "rgb8" | "bgr8" | "8UC3" => 3,
+        "rgba8" | "bgra8" | "8UC4" => 4,
+        _ => return None,
+    })
 }
 
 #[cfg(test)]

@@ -7,7 +7,7 @@
 
 use std::path::{Path, PathBuf};
 
-use crate::read::LogFile;
+use crate::read::{LogFile, LogSet};
 use crate::ReadError;
 
 /// One recording: a file, or a bag directory's files.
@@ -157,4 +157,18 @@ fn expand_with(inputs: &[PathBuf], leave_out_outputs: bool) -> Result<Inputs, Re
         }
     }
     Ok(out)
+}
+
+impl LogSet {
+    /// Opens files and directories as [`expand`] finds them: a bag directory's
+    /// files in its `metadata.yaml`'s order, another directory's `*.mcap` files by name
+    /// (ghlog's outputs left out).
+    pub fn open(inputs: &[PathBuf]) -> Result<Self, ReadError> {
+        let paths = expand(inputs)?.files();
+        let files = paths
+            .iter()
+            .map(|p| LogFile::open(p))
+            .collect::<Result<Vec<_>, _>>()?;
+        Ok(Self { files })
+    }
 }

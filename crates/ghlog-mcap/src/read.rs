@@ -11,7 +11,7 @@ use std::io::{Read, Seek, SeekFrom};
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
-use mcap::records::op;
+use mcap::records::{op, Record};
 use mcap::sans_io::summary_reader::{SummaryReadEvent, SummaryReader};
 use mcap::{Channel, McapError, Schema, Summary};
 
@@ -308,24 +308,22 @@ impl LogFile {
                 attachments,
             });
         }
-        let mut reader = crate::write::RecordReader::open(&self.path)?;
+        let mut reader = RecordReader::open(&self.path)?;
         let (mut metadata, mut attachments) = (Vec::new(), Vec::new());
         while let Some(ev) = reader.next_record()? {
             match ev {
-                crate::write::RecordEvent::Record(mcap::records::Record::Metadata(m)) => {
+                RecordEvent::Record(mcap::records::Record::Metadata(m)) => {
                     metadata.push((m.name, m.metadata));
                 }
-                crate::write::RecordEvent::Record(mcap::records::Record::Attachment {
-                    header,
-                    data,
-                    ..
-                }) => attachments.push(AttachmentInfo {
-                    name: header.name,
-                    media_type: header.media_type,
-                    log_time: header.log_time,
-                    create_time: header.create_time,
-                    data_size: data.len() as u64,
-                }),
+                RecordEvent::Record(mcap::records::Record::Attachment { header, data, .. }) => {
+                    attachments.push(AttachmentInfo {
+                        name: header.name,
+                        media_type: header.media_type,
+                        log_time: header.log_time,
+                        create_time: header.create_time,
+                        data_size: data.len() as u64,
+                    })
+                }
                 _ => {}
             }
         }
@@ -700,22 +698,10 @@ impl ReadEvent {
 /// Several MCAP files (a split bag, or logs given together) read as one timeline.
 #[derive(Debug)]
 pub struct LogSet {
-    files: Vec<LogFile>,
+    pub(crate) files: Vec<LogFile>,
 }
 
 impl LogSet {
-    /// Opens files and directories as [`crate::inputs::expand`] finds them: a bag directory's
-    /// files in its `metadata.yaml`'s order, another directory's `*.mcap` files by name
-    /// (ghlog's outputs left out).
-    pub fn open(inputs: &[PathBuf]) -> Result<Self, ReadError> {
-        let paths = crate::inputs::expand(inputs)?.files();
-        let files = paths
-            .iter()
-            .map(|p| LogFile::open(p))
-            .collect::<Result<Vec<_>, _>>()?;
-        Ok(Self { files })
-    }
-
     /// The files, in the order given (directories expanded).
     pub fn files(&self) -> &[LogFile] {
         &self.files
@@ -1277,6 +1263,65 @@ impl<'a> FileStream<'a> {
                     })));
                 }
                 _ => {}
+            }
+        }
+    }
+}
+
+/// Every record of a file in order (records inside chunks included, the summary section left
+/// out), read in a stream through the same scan as [`LogSet`]'s, so the verdict on
+/// a damaged file is the same: a cut is [`RecordEvent::Truncated`], a damaged summary or index
+/// [`RecordEvent::Damaged`] (warnings), anything else an error after every record before it.
+pub struct RecordReader {
+    scan: Scan,
+    size: u64,
+    complete: bool,
+    damage: Option<String>,
+    ended: bool,
+}
+
+/// What [`RecordReader`] yields.
+#[derive(Debug)]
+pub enum RecordEvent {
+    /// A record.
+    Record(Record<'static>),
+    /// The file ends inside a record, or before its footer, after this many bytes.
+    Truncated(u64),
+    /// The file's summary or chunk index is damaged (what is wrong); its records are read all
+    /// the same.
+    Damaged(String),
+}
+
+impl RecordReader {
+    /// Opens a file (its magic, footer and summary are checked as [`LogFile::open`] does).
+    pub fn open(path: &Path) -> Result<Self, ReadError> {
+        let log = LogFile::open(path)?;
+        Ok(Self {
+            scan: Scan::open(path)?,
+            size: log.size(),
+            complete: log.is_complete(),
+            damage: log.damage().map(String::from),
+            ended: false,
+        })
+    }
+
+    /// The next record.
+    pub fn next_record(&mut self) -> Result<Option<RecordEvent>, ReadError> {
+        if let Some(reason) = self.damage.take() {
+            return Ok(Some(RecordEvent::Damaged(reason)));
+        }
+        if self.ended {
+            return Ok(None);
+        }
+        match self.scan.next_record(|_, _| true)? {
+            Some(Scanned::Record(r)) => Ok(Some(RecordEvent::Record(r))),
+            Some(Scanned::Truncated(at)) => {
+                self.ended = true;
+                Ok(Some(RecordEvent::Truncated(at)))
+            }
+            None => {
+                self.ended = true;
+                Ok((!self.complete).then_some(RecordEvent::Truncated(self.size)))
             }
         }
     }

@@ -1,5 +1,5 @@
 //! The one read loop over MCAP records, shared by every reader: the linear scan of a file's data
-//! section ([`crate::read::LogSet`] on files without a usable index, [`crate::write::RecordReader`]
+//! section ([`crate::read::LogSet`] on files without a usable index, [`crate::read::RecordReader`]
 //! for the copy that `pseudolabel` and `segment` write) and the read of each chunk that an indexed
 //! [`crate::read::LogSet`] seeks to, so every command gives the same verdict on the same bytes:
 //!

@@ -9,10 +9,7 @@ use std::path::{Path, PathBuf};
 use mcap::records::{MessageHeader, Record};
 
 use crate::image_msg::{Family, ImageKind};
-use crate::read::LogFile;
-use crate::scan::{Scan, Scanned};
 use crate::schemas::image_schema;
-use crate::ReadError;
 
 /// Why writing failed.
 #[derive(Debug, thiserror::Error)]
@@ -366,65 +363,6 @@ impl LogWriter {
             crate::output::OutputError::Io { path, source } => WriteError::Io { path, source },
             crate::output::OutputError::IsInput(p) => WriteError::Exists(p),
         })
-    }
-}
-
-/// Every record of a file in order (records inside chunks included, the summary section left
-/// out), read in a stream through the same scan as [`crate::read::LogSet`]'s, so the verdict on
-/// a damaged file is the same: a cut is [`RecordEvent::Truncated`], a damaged summary or index
-/// [`RecordEvent::Damaged`] (warnings), anything else an error after every record before it.
-pub struct RecordReader {
-    scan: Scan,
-    size: u64,
-    complete: bool,
-    damage: Option<String>,
-    ended: bool,
-}
-
-/// What [`RecordReader`] yields.
-#[derive(Debug)]
-pub enum RecordEvent {
-    /// A record.
-    Record(Record<'static>),
-    /// The file ends inside a record, or before its footer, after this many bytes.
-    Truncated(u64),
-    /// The file's summary or chunk index is damaged (what is wrong); its records are read all
-    /// the same.
-    Damaged(String),
-}
-
-impl RecordReader {
-    /// Opens a file (its magic, footer and summary are checked as [`LogFile::open`] does).
-    pub fn open(path: &Path) -> Result<Self, ReadError> {
-        let log = LogFile::open(path)?;
-        Ok(Self {
-            scan: Scan::open(path)?,
-            size: log.size(),
-            complete: log.is_complete(),
-            damage: log.damage().map(String::from),
-            ended: false,
-        })
-    }
-
-    /// The next record.
-    pub fn next_record(&mut self) -> Result<Option<RecordEvent>, ReadError> {
-        if let Some(reason) = self.damage.take() {
-            return Ok(Some(RecordEvent::Damaged(reason)));
-        }
-        if self.ended {
-            return Ok(None);
-        }
-        match self.scan.next_record(|_, _| true)? {
-            Some(Scanned::Record(r)) => Ok(Some(RecordEvent::Record(r))),
-            Some(Scanned::Truncated(at)) => {
-                self.ended = true;
-                Ok(Some(RecordEvent::Truncated(at)))
-            }
-            None => {
-                self.ended = true;
-                Ok((!self.complete).then_some(RecordEvent::Truncated(self.size)))
-            }
-        }
     }
 }
 

@@ -7,9 +7,9 @@ use ghlog_fuse::IGNORE;
 use ghlog_infer::dataset::{DatasetInfo, SampleLine, INFO_FILE, SAMPLES_FILE};
 
 use crate::error::PseudolabelError;
+use crate::messages::Frame;
 use crate::report::PseudolabelReport;
 use crate::settings::PseudolabelSettings;
-use crate::stages::Frame;
 
 /// The export's sample line of a frame: `images/<slug>_<log time>.png` and
 /// `labels/<slug>_<log time>.png`.

@@ -12,7 +12,8 @@ use ghlog_infer::runtime::{init_runtime, SourceModel};
 use ghlog_mcap::digest::sha256_file;
 use ghlog_mcap::image_msg::Family;
 use ghlog_mcap::progress::Progress;
-use ghlog_mcap::write::{LogWriter, RecordReader};
+use ghlog_mcap::read::RecordReader;
+use ghlog_mcap::write::LogWriter;
 use ghlog_mcap::ReadError;
 
 pub use crate::error::PseudolabelError;
@@ -25,9 +26,10 @@ pub use crate::settings::{
 pub use ghlog_mcap::write::label_base;
 
 use crate::export::write_export_manifest;
+use crate::messages::{Inferred, Prepared, ToDecode};
 use crate::post::{postprocess, FuseSettings, Labels};
 use crate::resume::{job_tag, load_partial, Partial};
-use crate::stages::{decode_stage, infer_stage, yield_to_models, Inferred, Prepared, ToDecode};
+use crate::stages::{decode_stage, infer_stage, yield_to_models};
 use crate::writer::{copy_and_label, LabelWriter, IN_FLIGHT};
 
 /// The channel ids and topics the input's summary names, if it has one.

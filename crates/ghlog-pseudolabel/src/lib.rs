@@ -20,6 +20,7 @@ pub mod cameras;
 mod error;
 mod export;
 pub mod job;
+mod messages;
 pub mod palette;
 mod post;
 mod report;

@@ -9,22 +9,7 @@ use ghlog_fuse::{
 use ghlog_infer::config::Source;
 use ghlog_infer::process::{argmax, resize_nearest, softmax, to_target};
 
-use crate::stages::{Frame, Inferred};
-
-/// What post-processing needs of one source's logits, reduced on the inference thread straight
-/// from ONNX Runtime's output buffer (the logits themselves are never copied).
-pub(crate) struct SourceOutput {
-    /// Output height and width.
-    pub(crate) h: usize,
-    pub(crate) w: usize,
-    /// Argmax class per pixel.
-    pub(crate) labels: Vec<u8>,
-    /// Max softmax probability per pixel (with `--min-confidence`, or `--maps` for unanimity
-    /// and majority).
-    pub(crate) confidence: Option<Vec<f32>>,
-    /// Softmax `[C, h, w]` (soft fusion only).
-    pub(crate) probs: Option<Vec<f32>>,
-}
+use crate::messages::{Frame, Inferred, SourceOutput};
 
 /// Which reductions of the logits the fusion needs.
 #[derive(Clone, Copy)]

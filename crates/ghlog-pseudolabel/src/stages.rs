@@ -9,49 +9,11 @@ use ghlog_infer::config::Source;
 use ghlog_infer::process::preprocess;
 use ghlog_infer::runtime::{InferError, SourceModel};
 use ghlog_mcap::frame::decode_payload;
-use ghlog_mcap::image_msg::{
-    decode_image, Family, ImageMessage, ImagePayload, ImageSchema, RawImage, Stamp,
-};
+use ghlog_mcap::image_msg::{decode_image, ImageMessage, ImagePayload, RawImage};
 
 use crate::error::PseudolabelError;
-use crate::post::{reduce, BadOutput, Needs, SourceOutput};
-
-#[derive(Clone)]
-pub(crate) struct Frame {
-    pub(crate) seq: u64,
-    pub(crate) topic: String,
-    pub(crate) family: Family,
-    pub(crate) log_time: u64,
-    pub(crate) publish_time: u64,
-    pub(crate) stamp: Stamp,
-    pub(crate) frame_id: String,
-    pub(crate) width: u32,
-    pub(crate) height: u32,
-    pub(crate) rgb: Vec<u8>,
-}
-
-pub(crate) struct Prepared {
-    pub(crate) frame: Frame,
-    pub(crate) inputs: Vec<Vec<f32>>,
-}
-
-pub(crate) struct Inferred {
-    pub(crate) frame: Frame,
-    /// Per source, at the model's output size.
-    pub(crate) outputs: Vec<SourceOutput>,
-}
-
-pub(crate) enum ToDecode {
-    Message {
-        seq: u64,
-        topic: String,
-        family: Family,
-        schema: ImageSchema,
-        log_time: u64,
-        publish_time: u64,
-        data: Vec<u8>,
-    },
-}
+use crate::messages::{Frame, Inferred, Prepared, SourceOutput, ToDecode};
+use crate::post::{reduce, BadOutput, Needs};
 
 fn rgb8(img: image::DynamicImage) -> Vec<u8> {
     match img {

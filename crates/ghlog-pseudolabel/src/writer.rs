@@ -10,16 +10,18 @@ use std::sync::mpsc::{Receiver, SyncSender};
 
 use ghlog_infer::config::Source;
 use ghlog_mcap::image_msg::{classify, decode_image, encode_image, Family, ImageSchema};
-use ghlog_mcap::write::{label_base, LogWriter, RecordEvent, RecordReader};
+use ghlog_mcap::read::{RecordEvent, RecordReader};
+use ghlog_mcap::write::{label_base, LogWriter};
 use mcap::records::{MessageHeader, Record};
 
 use crate::error::PseudolabelError;
 use crate::export::export_frame;
+use crate::messages::ToDecode;
 use crate::post::Labels;
 use crate::report::{PseudolabelReport, SkippedFrame};
 use crate::resume::{CachedFrame, Partial};
 use crate::settings::PseudolabelSettings;
-use crate::stages::{image_message, ToDecode};
+use crate::stages::image_message;
 
 /// Frames whose labels the writer waits for: more would buffer more decoded frames.
 pub(crate) const IN_FLIGHT: usize = 16;

@@ -1,8 +1,8 @@
-//! ghlog's fast training engine: MS2PL's ESPNetv2 ([`net`]) with the paper's loss ([`loss`])
-//! and Adam ([`adam`]) on libtorch's kernels and autograd, on the CPU or an NVIDIA GPU, behind
-//! `ghlog_train`'s [`Engine`] interface. The training loop (data, label update, validation,
-//! checkpoints, ONNX export) is `ghlog_train`'s; the trained weights go back to its burn
-//! modules for the ONNX writer, under EdgeNets' key names.
+//! ghlog's training engine: MS2PL's ESPNetv2 as `ghlog_nets` defines it, computed on libtorch's
+//! kernels and differentiated by its autograd ([`net`]), with the paper's loss ([`loss`]) and
+//! Adam ([`adam`]), on the CPU or an NVIDIA GPU, behind `ghlog_train`'s [`Engine`] interface.
+//! The training loop (data, label update, validation, checkpoints, ONNX export) is
+//! `ghlog_train`'s; the trained `state_dict` goes back to it under EdgeNets' key names.
 //!
 //! libtorch comes from the `torch` wheel (`scripts/setup.sh`); the binary `ghlog-torch-train`
 //! links it, so that `ghlog` itself starts without loading it.
@@ -19,12 +19,11 @@ pub mod worker;
 use std::path::Path;
 use std::time::Instant;
 
-use ghlog_train::engine::{Batch, Engine, Images, Start, StepFigures};
-use ghlog_train::espnetv2::{self, EspNetV2};
-use ghlog_train::fresh::Tensors;
-use ghlog_train::relabel::EvalOut;
+use ghlog_nets::fresh::Tensors;
+use ghlog_nets::weights::safetensors_bytes;
+use ghlog_nets::Arch;
+use ghlog_train::engine::{Batch, Engine, EvalOut, Images, Start, StepFigures};
 use ghlog_train::train::TrainError;
-use ghlog_train::weights::safetensors_bytes;
 use safetensors::SafeTensors;
 use tch::{Device, Kind, Tensor};
 
@@ -78,7 +77,6 @@ fn guard<T>(what: &str, f: impl FnOnce() -> T) -> Result<T, TrainError> {
 
 /// The libtorch engine.
 pub struct TorchEngine {
-    config: espnetv2::Config,
     device: Device,
     net: Net,
     adam: Adam,
@@ -87,12 +85,19 @@ pub struct TorchEngine {
 impl TorchEngine {
     /// The network of `start` on `device`.
     pub fn new(start: Start, device: Device) -> Result<Self, TrainError> {
+        if start.config.variant != ghlog_nets::espnetv2::Variant::Ms2pl {
+            return Err(TrainError::Torch(
+                "the libtorch engine trains MS2PL's ESPNetv2 (with the auxiliary decoder)".into(),
+            ));
+        }
+        let arch = Arch::EspNetV2 {
+            scale: start.config.scale,
+            aux: true,
+        };
         let net = guard("building the network", || {
-            Net::new(start.config, &start.weights, device)
-        })?
-        .map_err(|e| TrainError::Torch(e.to_string()))?;
+            Net::new(arch, start.config.classes, &start.weights, device)
+        })??;
         Ok(Self {
-            config: start.config,
             device,
             net,
             adam: Adam::new(start.lr),
@@ -173,14 +178,17 @@ impl Engine for TorchEngine {
     }
 
     fn step(&mut self, b: &Batch, weighting: bool) -> Result<StepFigures, TrainError> {
-        guard("training step", || {
+        guard("training step", || -> Result<StepFigures, TrainError> {
             let t0 = Instant::now();
             let x = tensor(&b.x, &[b.n, 3, b.h, b.w], self.device);
             let targets = Targets::new(&b.labels, b.n, b.h, b.w, self.device);
-            let o = self.net.forward(&x, true);
+            let o = self.net.forward(&x, true)?;
+            let aux = o.aux.ok_or(TrainError::Torch(
+                "the network has no auxiliary output".into(),
+            ))?;
             self.sync();
             let t1 = Instant::now();
-            let loss = rect_loss(&o.out, &o.aux, &targets, weighting);
+            let loss = rect_loss(&o.out, &aux, &targets, weighting);
             let value = loss.double_value(&[]) as f32;
             let t2 = Instant::now();
             loss.backward();
@@ -189,27 +197,26 @@ impl Engine for TorchEngine {
             self.adam.step(self.net.parameters());
             self.sync();
             let t4 = Instant::now();
-            StepFigures::timed(value, [t0, t1, t2, t3, t4])
-        })
+            Ok(StepFigures::timed(value, [t0, t1, t2, t3, t4]))
+        })?
     }
 
     fn eval(&self, images: Images, want_feat: bool) -> Result<EvalOut, TrainError> {
         let Images { x, n, h, w } = images;
         guard("evaluation", || {
-            tch::no_grad(|| {
+            tch::no_grad(|| -> Result<EvalOut, TrainError> {
                 let x = tensor(&x, &[n, 3, h, w], self.device);
-                let o = self.net.forward(&x, false);
+                let o = self.net.forward(&x, false)?;
                 let probs = host(&o.out.softmax(1, Kind::Float));
-                let dim = o.feat.size().get(1).copied().unwrap_or(0) as usize;
+                let feat = o.feat.ok_or(TrainError::Torch(
+                    "the network has no decoder features".into(),
+                ))?;
+                let dim = feat.size().get(1).copied().unwrap_or(0) as usize;
                 let feat =
-                    want_feat.then(|| host(&net::resize_bilinear(&o.feat, h as i64, w as i64)));
-                EvalOut { probs, feat, dim }
+                    want_feat.then(|| host(&net::resize_bilinear(&feat, h as i64, w as i64)));
+                Ok(EvalOut { probs, feat, dim })
             })
-        })
-    }
-
-    fn file_extension(&self) -> &'static str {
-        "safetensors"
+        })?
     }
 
     fn save(&self, model: &Path, optim: &Path) -> Result<(), TrainError> {
@@ -253,16 +260,7 @@ impl Engine for TorchEngine {
         })?
     }
 
-    fn state_dict(&self) -> Result<Option<Tensors>, TrainError> {
-        guard("reading the weights", || Some(self.tensors()))
-    }
-
-    fn network(&self) -> Result<EspNetV2, TrainError> {
-        let tensors = guard("reading the weights", || self.tensors())?;
-        Ok(EspNetV2::from_state_dict(
-            self.config,
-            tensors,
-            "trained weights",
-        )?)
+    fn state_dict(&self) -> Result<Tensors, TrainError> {
+        guard("reading the weights", || self.tensors())
     }
 }

@@ -1,9 +1,29 @@
-//! The paper's loss (eq. 6-7) in libtorch operations, the computation of
-//! `ghlog_train::loss::rect_loss`: per pixel `exp(-D_kl) * CE + D_kl` over the labelled pixels,
-//! their mean; without weighting the two branches' cross entropies.
+//! The training loss with uncertainty-based weighting (paper eq. 6-7, Zheng and Yang 2021) in
+//! libtorch operations: per pixel `exp(-D_kl) * CE + D_kl`, where
+//! `D_kl = sum_c F_c log(F_c / F_aux,c)` is the KL divergence of the main branch's class
+//! distribution from the auxiliary branch's and `CE` the main branch's cross entropy with the
+//! pseudo-label. Pixels labelled [`IGNORE`] take no part (neither term); the loss is the mean
+//! over the labelled pixels of the batch (0 when there are none). Gradients flow through both
+//! terms into both branches, as in the equation. Without weighting the loss is the cross
+//! entropy of the main branch plus that of the auxiliary branch (so the auxiliary output stays
+//! a segmentation), each averaged the same way.
 
-use ghlog_train::loss::target_arrays;
+use ghlog_train::data::IGNORE;
 use tch::{Device, Kind, Tensor};
+
+/// Class ids with ignored pixels at 0, the labelled mask, and the labelled count.
+fn target_arrays(labels: &[u8]) -> (Vec<i64>, Vec<f32>, usize) {
+    let index = labels
+        .iter()
+        .map(|&c| if c == IGNORE { 0 } else { i64::from(c) })
+        .collect();
+    let mask = labels
+        .iter()
+        .map(|&c| if c == IGNORE { 0.0 } else { 1.0 })
+        .collect();
+    let count = labels.iter().filter(|&&c| c != IGNORE).count();
+    (index, mask, count)
+}
 
 /// Pseudo-labels of a batch on the device: class ids (ignored pixels 0) `[N, 1, H, W]`, the
 /// labelled mask, and the labelled count.
@@ -30,16 +50,95 @@ impl Targets {
     }
 }
 
+/// `D_kl` per pixel `[N, 1, H, W]` from the two branches' log-probabilities.
+fn kl_map(lp: &Tensor, lq: &Tensor) -> Tensor {
+    (lp.exp() * (lp - lq)).sum_dim_intlist(1, true, Kind::Float)
+}
+
 /// The loss of a batch (a scalar tensor).
 pub fn rect_loss(out: &Tensor, aux: &Tensor, t: &Targets, weighting: bool) -> Tensor {
     let lp = out.log_softmax(1, Kind::Float);
     let ce = -lp.gather(1, &t.index, false);
     let lq = aux.log_softmax(1, Kind::Float);
     let per_pixel = if weighting {
-        let kl = (lp.exp() * (&lp - &lq)).sum_dim_intlist(1, true, Kind::Float);
+        let kl = kl_map(&lp, &lq);
         (-&kl).exp() * ce + kl
     } else {
         ce - lq.gather(1, &t.index, false)
     };
     (per_pixel * &t.mask).sum(Kind::Float) / (t.count.max(1) as f64)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn close(a: f32, b: f32) {
+        assert!((a - b).abs() < 1e-5, "{a} != {b}");
+    }
+
+    // One image, 2 classes, 1x3 pixels. Logits per pixel (class 0, class 1):
+    //   main: (0, 0), (ln 3, 0), (0, ln 3)      -> p = (1/2, 1/2), (3/4, 1/4), (1/4, 3/4)
+    //   aux:  (0, 0), (0, 0),    (ln 3, 0)      -> q = (1/2, 1/2), (1/2, 1/2), (3/4, 1/4)
+    // Labels 0, 0, ignored.
+    const L3: f32 = 1.098_612_3;
+    const SHAPE: [i64; 4] = [1, 2, 1, 3];
+    const MAIN: [f32; 6] = [0.0, L3, 0.0, 0.0, 0.0, L3];
+    const AUX: [f32; 6] = [0.0, 0.0, L3, 0.0, 0.0, 0.0];
+    const LABELS: [u8; 3] = [0, 0, IGNORE];
+
+    fn t(v: &[f32]) -> Tensor {
+        Tensor::from_slice(v).reshape(SHAPE)
+    }
+
+    fn loss(out: &[f32], aux: &[f32], labels: &[u8], weighting: bool) -> f32 {
+        let targets = Targets::new(labels, 1, 1, 3, Device::Cpu);
+        rect_loss(&t(out), &t(aux), &targets, weighting).double_value(&[]) as f32
+    }
+
+    fn kl(out: &[f32], aux: &[f32]) -> Vec<f32> {
+        let k = kl_map(
+            &t(out).log_softmax(1, Kind::Float),
+            &t(aux).log_softmax(1, Kind::Float),
+        );
+        crate::net::host(&k)
+    }
+
+    #[test]
+    fn kl_by_hand() {
+        let k = kl(&MAIN, &AUX);
+        // Pixel 0: equal distributions. Pixel 1: 3/4 ln(3/2) + 1/4 ln(1/2).
+        // Pixel 2: 1/4 ln(1/3) + 3/4 ln(3).
+        close(k[0], 0.0);
+        close(k[1], 0.75 * 1.5f32.ln() + 0.25 * 0.5f32.ln());
+        close(k[2], 0.25 * (1.0f32 / 3.0).ln() + 0.75 * 3.0f32.ln());
+        assert!(k.iter().all(|&v| v >= 0.0));
+        // main == aux gives 0 everywhere.
+        assert!(kl(&MAIN, &MAIN).iter().all(|v| v.abs() < 1e-6));
+    }
+
+    #[test]
+    fn weighted_loss_by_hand_ignores_unlabelled_pixels() {
+        let ce0 = 2.0f32.ln(); // -ln 1/2
+        let ce1 = -(0.75f32.ln());
+        let kl1 = 0.75 * 1.5f32.ln() + 0.25 * 0.5f32.ln();
+        // Pixel 0: KL 0, weight 1. Pixel 1: exp(-kl1) * ce1 + kl1. Pixel 2 ignored.
+        let want = (ce0 + (-kl1).exp() * ce1 + kl1) / 2.0;
+        close(loss(&MAIN, &AUX, &LABELS, true), want);
+        // Whatever pixel 2's logits, the loss does not change.
+        let mut other = MAIN;
+        other[5] = 9.0;
+        close(loss(&other, &AUX, &LABELS, true), want);
+        // main == aux: plain cross entropy.
+        close(loss(&MAIN, &MAIN, &LABELS, true), (ce0 + ce1) / 2.0);
+    }
+
+    #[test]
+    fn unweighted_loss_is_both_branches_cross_entropy() {
+        let ce_main = (2.0f32.ln() - 0.75f32.ln()) / 2.0;
+        let ce_aux = (2.0f32.ln() + 2.0f32.ln()) / 2.0;
+        close(loss(&MAIN, &AUX, &LABELS, false), ce_main + ce_aux);
+        // No labelled pixel: zero, not NaN.
+        close(loss(&MAIN, &AUX, &[IGNORE; 3], true), 0.0);
+    }
 }

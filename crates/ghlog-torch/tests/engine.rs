@@ -1,18 +1,24 @@
-//! The libtorch engine against burn's: the same `state_dict` gives the same outputs, the same
-//! loss and the same updates (within float tolerance), and on the golden inputs the libtorch
-//! network computes what MS2PL's PyTorch model computed (when the test data is there).
+//! The libtorch engine: its computation of `ghlog_nets`' one network definition equals the
+//! ONNX export of the same definition run by ONNX Runtime (fresh networks of both
+//! architectures, the auxiliary output, non-integer adaptive pooling bins, and a trained
+//! network through `ghlog model import`'s loader), and on the golden inputs it computes what
+//! the original PyTorch models computed (when the test data is there); training mode uses the
+//! batch's statistics and gradients reach the input; checkpoints restore a step bit for bit.
 
 // Test helpers outside #[test] fns: a failed unwrap is a failed test.
 #![allow(clippy::unwrap_used)]
 
 use std::path::{Path, PathBuf};
 
+use ghlog_infer::config::{ColorOrder, InputSpec, ResizeMode, Source};
+use ghlog_infer::runtime::{init_runtime, SourceModel};
+use ghlog_nets::npy::read_f32;
+use ghlog_nets::{Arch, Network};
 use ghlog_torch::net::{host, tensor, Net};
 use ghlog_torch::TorchEngine;
 use ghlog_train::engine::{Batch, Engine, Images};
-use ghlog_train::espnetv2::{Config, Variant};
-use ghlog_train::flex::FlexEngine;
 use ghlog_train::train::{initial_state, TrainOptions};
+use tch::Device;
 
 fn noise(n: usize, seed: u32) -> Vec<f32> {
     let mut s = seed;
@@ -33,123 +39,201 @@ fn max_rel(got: &[f32], want: &[f32]) -> f32 {
         / scale
 }
 
-fn engines(scale: f32, seed: u64) -> (TorchEngine, FlexEngine) {
+fn engine(scale: f32, seed: u64) -> TorchEngine {
     let opts = TrainOptions {
         scale,
         seed,
         ..TrainOptions::default()
     };
     let (start, _) = initial_state(&opts, 3).unwrap();
-    let torch = TorchEngine::new(start.clone(), tch::Device::Cpu).unwrap();
-    let flex = FlexEngine::new(start, burn::prelude::Device::flex().autodiff()).unwrap();
-    (torch, flex)
+    TorchEngine::new(start, Device::Cpu).unwrap()
 }
 
-fn batch(n: usize, h: usize, w: usize) -> Batch {
-    let labels = noise(n * h * w, 9)
-        .iter()
-        .map(|v| match (v * 10.0) as i32 % 4 {
-            0 => 0,
-            1 | -1 => 1,
-            2 | -2 => 2,
-            _ => 255,
-        })
-        .collect();
-    Batch {
-        x: noise(n * 3 * h * w, 5),
-        labels,
-        n,
-        h,
-        w,
+/// `output` of the ONNX model `net` exports at `w x h`, run by ONNX Runtime on `n` images.
+fn ort_run(net: &Network, output: &str, w: usize, h: usize, x: &[f32], n: usize) -> Vec<f32> {
+    let tmp = tempfile::tempdir().unwrap();
+    let onnx = tmp.path().join("m.onnx");
+    std::fs::write(&onnx, net.to_onnx(w, h).unwrap()).unwrap();
+    init_runtime(None, 0).unwrap();
+    let classes = net.classes();
+    let mut s = SourceModel::load(Source {
+        name: "net".into(),
+        model: onnx,
+        input: InputSpec {
+            width: w as u32,
+            height: h as u32,
+            color: ColorOrder::Rgb,
+            scale: 255.0,
+            mean: [0.0; 3],
+            std: [1.0; 3],
+            resize: ResizeMode::Bilinear,
+        },
+        classes: (0..classes).map(|i| i.to_string()).collect(),
+        to_target: vec![0; classes],
+        output: Some(output.into()),
+        aux_output: None,
+    })
+    .unwrap();
+    let (logits, shape) = s.run(x, n).unwrap();
+    assert_eq!(shape, [n, classes, h, w]);
+    logits
+}
+
+/// The network's outputs (main, and aux where it has one) on libtorch in eval mode.
+fn torch_eval(net: &Network, x: &[f32], n: usize, h: usize, w: usize) -> Vec<Vec<f32>> {
+    let t = Net::new(net.arch(), net.classes(), net.tensors(), Device::Cpu).unwrap();
+    let o = tch::no_grad(|| t.forward(&tensor(x, &[n, 3, h, w], Device::Cpu), false)).unwrap();
+    std::iter::once(o.out)
+        .chain(o.aux)
+        .map(|t| host(&t))
+        .collect()
+}
+
+fn close(name: &str, got: &[f32], want: &[f32]) {
+    let err = max_rel(got, want);
+    eprintln!("{name}: max |libtorch - onnx| / max |onnx| = {err:.3e}");
+    assert!(err <= 1e-4, "{name}: {err}");
+    // Not a constant map: the outputs vary over pixels.
+    let first = want[0];
+    assert!(
+        want.iter().any(|v| (v - first).abs() > 1e-3),
+        "{name}: constant output"
+    );
+}
+
+#[test]
+fn fresh_networks_compute_on_libtorch_what_their_onnx_export_computes() {
+    // ESPNetv2 at 96x64: pyramid levels 2x3, so adaptive bins of unequal lengths; batch 2
+    // (the dynamic batch). ESPNet v1 at 48x40: its transposed convolutions.
+    let cases = [
+        (
+            Arch::EspNetV2 {
+                scale: 0.5,
+                aux: true,
+            },
+            4,
+            96,
+            64,
+            2,
+        ),
+        (
+            Arch::EspNetV2 {
+                scale: 1.0,
+                aux: false,
+            },
+            6,
+            64,
+            64,
+            1,
+        ),
+        (Arch::EspNet { p: 1, q: 2 }, 5, 48, 40, 1),
+    ];
+    for (arch, classes, w, h, n) in cases {
+        let net = Network::fresh(arch, classes, 3).unwrap();
+        let x = noise(n * 3 * w * h, 7);
+        let ours = torch_eval(&net, &x, n, h, w);
+        let outputs = if ours.len() == 2 {
+            vec!["logits", "aux"]
+        } else {
+            vec!["logits"]
+        };
+        assert_eq!(ours.len(), outputs.len(), "{arch:?}");
+        for (got, output) in ours.iter().zip(outputs) {
+            close(
+                &format!("{arch:?} {output}"),
+                got,
+                &ort_run(&net, output, w, h, &x, n),
+            );
+        }
     }
 }
 
 #[test]
-fn same_weights_give_the_same_outputs_loss_and_updates() {
-    let (mut torch, mut flex) = engines(0.5, 3);
-    // PyTorch's count (798,870 at s=2.0, as MS2PL's model has); burn's also counts batch
-    // norm's running statistics.
-    let running: usize = torch
-        .tensors()
-        .iter()
-        .filter(|(k, _)| ghlog_torch::net::is_buffer(k))
-        .map(|(_, (_, v))| v.len())
-        .sum();
-    assert_eq!(torch.parameters() + running, flex.parameters());
-    let (n, h, w) = (2, 64, 96);
-    let b = batch(n, h, w);
-    let before_t = torch.eval(b.images(), true).unwrap();
-    let before_f = flex.eval(b.images(), true).unwrap();
-    let e = max_rel(&before_t.probs, &before_f.probs);
-    assert!(e < 1e-4, "eval probs differ by {e}");
-    let e = max_rel(
-        before_t.feat.as_ref().unwrap(),
-        before_f.feat.as_ref().unwrap(),
-    );
-    assert!(e < 1e-4, "eval features differ by {e}");
-    // Three steps on the same batch: the losses (before each update) agree, the first (no
-    // update yet) to float rounding; then Adam's first updates, about `lr` per weight whatever
-    // the gradient's size, turn the engines' rounding differences in near-zero gradients into
-    // small differences of the weights.
-    for (k, tol) in [1e-5f32, 1e-2, 1e-2].into_iter().enumerate() {
-        let lt = torch.step(&b, true).unwrap().loss;
-        let lf = flex.step(&b, true).unwrap().loss;
-        eprintln!("step {k}: loss {lt} (libtorch) vs {lf} (burn)");
-        assert!(
-            (lt - lf).abs() <= tol * lf.abs(),
-            "step {k}: loss {lt} (libtorch) vs {lf} (burn)"
-        );
+fn training_mode_uses_batch_statistics_and_gradients_reach_the_input() {
+    let cases = [
+        (
+            Arch::EspNetV2 {
+                scale: 0.5,
+                aux: true,
+            },
+            3,
+        ),
+        (Arch::EspNet { p: 1, q: 1 }, 5),
+    ];
+    for (arch, classes) in cases {
+        let (w, h) = (64, 64);
+        let net = Network::fresh(arch, classes, 2).unwrap();
+        let t = Net::new(arch, classes, net.tensors(), Device::Cpu).unwrap();
+        let data = noise(2 * 3 * w * h, 3);
+        let x = tensor(&data, &[2, 3, h, w], Device::Cpu).set_requires_grad(true);
+        let o = t.forward(&x, true).unwrap();
+        let out = match &o.aux {
+            Some(a) => &o.out + a,
+            None => o.out.shallow_clone(),
+        };
+        out.square().mean(tch::Kind::Float).backward();
+        let gx = host(&x.grad());
+        assert!(gx.iter().all(|v| v.is_finite()), "{arch:?}");
+        assert!(gx.iter().any(|v| *v != 0.0), "{arch:?}: zero gradient");
+        // Training mode normalises with the batch's statistics, so it differs from the eval
+        // forward pass (running statistics) on the same input.
+        let eval: Vec<f32> = torch_eval(&net, &data, 2, h, w)
+            .into_iter()
+            .reduce(|a, b| a.iter().zip(&b).map(|(x, y)| x + y).collect())
+            .unwrap();
+        let diff = host(&out)
+            .iter()
+            .zip(&eval)
+            .map(|(a, b)| (a - b).abs())
+            .fold(0.0, f32::max);
+        assert!(diff > 1e-3, "{arch:?}: train and eval agree ({diff})");
     }
-    // The trained networks (batch norm's running statistics included) still agree.
-    let after_t = torch.eval(b.images(), false).unwrap();
-    let after_f = flex.eval(b.images(), false).unwrap();
+}
+
+#[test]
+fn the_engine_has_pytorchs_parameter_count_and_its_steps_learn() {
+    // 798,870 at s=2.0, as MS2PL's PyTorch model counts them.
+    assert_eq!(engine(2.0, 0).parameters(), 798_870);
+    let mut e = engine(0.5, 3);
+    let b = batch(2, 64, 96);
+    let before = e.eval(b.images(), true).unwrap();
+    assert_eq!(before.dim, 16);
+    assert_eq!(before.feat.as_ref().unwrap().len(), 2 * 16 * 64 * 96);
+    let losses: Vec<f32> = (0..6).map(|_| e.step(&b, true).unwrap().loss).collect();
+    eprintln!("losses on one batch: {losses:?}");
+    assert!(losses.iter().all(|l| l.is_finite()));
+    // Measured: 1.93 to 1.59 in six steps at the default learning rate.
+    assert!(losses.windows(2).all(|w| w[1] < w[0]), "{losses:?}");
+    assert!(losses[5] < 0.9 * losses[0], "{losses:?}");
+    let after = e.eval(b.images(), false).unwrap();
     assert!(
-        max_rel(&after_t.probs, &before_t.probs) > 1e-3,
+        max_rel(&after.probs, &before.probs) > 1e-3,
         "training changed nothing"
     );
-    let e = max_rel(&after_t.probs, &after_f.probs);
-    assert!(e < 2e-2, "after 3 steps eval probs differ by {e}");
-    // The unweighted loss (two cross entropies) agrees too.
-    let lt = torch.step(&b, false).unwrap().loss;
-    let lf = flex.step(&b, false).unwrap().loss;
-    assert!((lt - lf).abs() <= 1e-2 * lf.abs(), "{lt} vs {lf}");
+    // The unweighted loss (two cross entropies) is finite too.
+    assert!(e.step(&b, false).unwrap().loss.is_finite());
 }
 
 #[test]
-fn the_trained_network_goes_back_to_burn_modules_exactly() {
-    let (mut torch, _) = engines(0.5, 4);
-    let b = batch(2, 64, 64);
-    torch.step(&b, true).unwrap();
-    let burn = torch.network().unwrap();
-    let x = noise(3 * 64 * 64, 11);
-    let images = |x: &[f32]| Images {
-        x: x.to_vec(),
-        n: 1,
-        h: 64,
-        w: 64,
-    };
-    let ours = torch.eval(images(&x), false).unwrap();
-    let theirs = ghlog_train::relabel::eval_batch(&burn, images(&x), false).unwrap();
-    let e = max_rel(&ours.probs, &theirs.probs);
-    assert!(e < 1e-4, "{e}");
-}
-
-#[test]
-fn the_saved_state_dict_is_what_model_import_reads() {
-    let (mut torch, _) = engines(0.5, 8);
+fn the_trained_state_dict_is_what_model_import_reads() {
+    let mut torch = engine(0.5, 8);
     torch.step(&batch(2, 64, 64), true).unwrap();
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("target.safetensors");
-    let sd = torch.state_dict().unwrap().unwrap();
-    std::fs::write(&path, ghlog_train::weights::safetensors_bytes(&sd).unwrap()).unwrap();
-    // `ghlog model import`'s loader: strict, EdgeNets' key names.
-    let arch = ghlog_train::Arch::EspNetV2 {
-        scale: 0.5,
-        aux: true,
-    };
-    let model = ghlog_train::SegModel::load(arch, 3, &path).unwrap();
+    let sd = torch.state_dict().unwrap();
+    std::fs::write(&path, ghlog_nets::weights::safetensors_bytes(&sd).unwrap()).unwrap();
+    // `ghlog model import`'s loader: strict, EdgeNets' key names; its ONNX in ONNX Runtime.
+    let net = Network::load(
+        Arch::EspNetV2 {
+            scale: 0.5,
+            aux: true,
+        },
+        3,
+        &path,
+    )
+    .unwrap();
     let x = noise(3 * 64 * 64, 12);
-    let theirs = model.infer(&x, 1, 64, 64).unwrap();
+    let theirs = ort_run(&net, "logits", 64, 64, &x, 1);
     let ours = torch
         .eval(
             Images {
@@ -175,8 +259,27 @@ fn the_saved_state_dict_is_what_model_import_reads() {
         }
         p
     };
-    let e = max_rel(&softmax(&theirs.out), &ours.probs);
+    let e = max_rel(&softmax(&theirs), &ours.probs);
     assert!(e < 1e-4, "{e}");
+}
+
+fn batch(n: usize, h: usize, w: usize) -> Batch {
+    let labels = noise(n * h * w, 9)
+        .iter()
+        .map(|v| match (v * 10.0) as i32 % 4 {
+            0 => 0,
+            1 | -1 => 1,
+            2 | -2 => 2,
+            _ => 255,
+        })
+        .collect();
+    Batch {
+        x: noise(n * 3 * h * w, 5),
+        labels,
+        n,
+        h,
+        w,
+    }
 }
 
 #[test]
@@ -187,10 +290,10 @@ fn checkpoints_restore_weights_and_adam_state() {
         dir.path().join("o.safetensors"),
     );
     let b = batch(2, 64, 64);
-    let (mut a, _) = engines(0.5, 6);
+    let mut a = engine(0.5, 6);
     a.step(&b, true).unwrap();
     a.save(&m, &o).unwrap();
-    let (mut resumed, _) = engines(0.5, 6);
+    let mut resumed = engine(0.5, 6);
     resumed.load(&m, &o).unwrap();
     // The next step is the same step, bit for bit.
     let la = a.step(&b, true).unwrap().loss;
@@ -198,7 +301,7 @@ fn checkpoints_restore_weights_and_adam_state() {
     assert_eq!(la.to_bits(), lr.to_bits(), "{la} vs {lr}");
     assert_eq!(a.tensors(), resumed.tensors());
     // A file of another network is refused, naming the file.
-    let (other, _) = engines(1.0, 6);
+    let other = engine(1.0, 6);
     other.save(&m, &o).unwrap();
     let err = resumed.load(&m, &o).unwrap_err().to_string();
     assert!(err.contains("m.safetensors"), "{err}");
@@ -230,30 +333,57 @@ fn shared() -> Option<PathBuf> {
 }
 
 #[test]
-fn the_libtorch_network_matches_ms2pl_on_the_golden_input() {
+fn the_libtorch_networks_match_the_original_models_on_the_golden_input() {
     let Some(shared) = shared() else { return };
-    let name = "ms2pl_espnetv2_s2.0_greenhouse3_no_norm";
-    let weights =
-        ghlog_train::weights::Weights::open(&shared.join(format!("models/{name}.safetensors")))
-            .unwrap();
-    let config = Config {
-        scale: 2.0,
-        classes: 3,
-        variant: Variant::Ms2pl,
-    };
-    let net = Net::new(config, weights.tensors(), tch::Device::Cpu).unwrap();
-    let dir = shared.join("golden").join(name);
-    let input = ghlog_train::npy::read_f32(&dir.join("input.npy")).unwrap();
-    let o =
-        tch::no_grad(|| net.forward(&tensor(&input.data, &input.shape, tch::Device::Cpu), false));
-    for (got, file) in [(&o.out, "logits.npy"), (&o.aux, "aux_logits.npy")] {
-        let want = ghlog_train::npy::read_f32(&dir.join(file)).unwrap();
-        let got = host(got);
-        let err = got
-            .iter()
-            .zip(&want.data)
-            .fold(0.0f32, |m, (a, b)| m.max((a - b).abs()));
-        eprintln!("{name} libtorch vs {file}: max |err| {err:.3e}");
-        assert!(err <= 1e-3, "{file}: max |err| {err}");
+    let models = [
+        (
+            "espnetv2_s2.0_city_512x256",
+            Arch::EspNetV2 {
+                scale: 2.0,
+                aux: false,
+            },
+            20,
+        ),
+        (
+            "espnetv2_s2.0_pascal_256x256",
+            Arch::EspNetV2 {
+                scale: 2.0,
+                aux: false,
+            },
+            21,
+        ),
+        (
+            "ms2pl_espnetv2_s2.0_greenhouse3_no_norm",
+            Arch::EspNetV2 {
+                scale: 2.0,
+                aux: true,
+            },
+            3,
+        ),
+        ("espnet_p2_q8_camvid", Arch::EspNet { p: 2, q: 8 }, 12),
+    ];
+    for (name, arch, classes) in models {
+        let net = Network::load(
+            arch,
+            classes,
+            &shared.join(format!("models/{name}.safetensors")),
+        )
+        .unwrap();
+        let dir = shared.join("golden").join(name);
+        let input = read_f32(&dir.join("input.npy")).unwrap();
+        let [n, _, h, w] = input.shape[..] else {
+            panic!("{:?}", input.shape)
+        };
+        let ours = torch_eval(&net, &input.data, n, h, w);
+        for (got, file) in ours.iter().zip(["logits.npy", "aux_logits.npy"]) {
+            let want = read_f32(&dir.join(file)).unwrap();
+            assert_eq!(got.len(), want.data.len(), "{name} {file}");
+            let err = got
+                .iter()
+                .zip(&want.data)
+                .fold(0.0f32, |m, (a, b)| m.max((a - b).abs()));
+            eprintln!("{name} libtorch vs {file}: max |err| {err:.3e}");
+            assert!(err <= 1e-3, "{name} {file}: max |err| {err}");
+        }
     }
 }

@@ -4,14 +4,12 @@
 
 use std::path::{Path, PathBuf};
 
-use burn::module::Module;
 use serde::{Deserialize, Serialize};
 
 use crate::data::{Dataset, LabelGrid, IGNORE};
 use crate::error::{ck_err, TrainError};
-use crate::espnetv2::EspNetV2;
 use crate::options::{TrainJob, TrainOptions};
-use crate::train::{EpochRecord, RoundRecord};
+use crate::report::{EpochRecord, RoundRecord};
 use crate::write_atomic;
 
 /// What `checkpoint.json` holds.
@@ -19,7 +17,8 @@ use crate::write_atomic;
 pub(crate) struct Checkpoint {
     pub(crate) version: u32,
     pub(crate) job: TrainJob,
-    /// The engine that wrote the weights (`burn` when absent: runs from before engines).
+    /// The engine that wrote the weights (absent: a run of the pure-Rust `burn` engine, from
+    /// before engines were named, which this ghlog no longer has).
     #[serde(default)]
     pub(crate) engine: Option<String>,
     pub(crate) epochs_done: usize,
@@ -68,39 +67,6 @@ pub(crate) fn write_json_atomic<T: Serialize>(path: &Path, v: &T) -> Result<(), 
 
 pub(crate) fn rel(out: &Path, p: &Path) -> String {
     p.strip_prefix(out).unwrap_or(p).display().to_string()
-}
-
-/// Writes `path` through ghlog's temporary-file guard (`ghlog_mcap::output::TempFile`) for a
-/// writer that takes a path (burn's recorders): `write` fills the temporary name, which is
-/// then published; a failure leaves nothing.
-fn save_through_temp(
-    path: &Path,
-    write: impl FnOnce(&Path) -> Result<(), String>,
-) -> Result<(), TrainError> {
-    let tmp = ghlog_mcap::output::TempFile::create(path, "").map_err(|e| ck_err(path, e))?;
-    write(tmp.path()).map_err(|e| ck_err(path, e))?;
-    tmp.publish(true).map_err(|e| ck_err(path, e))?;
-    Ok(())
-}
-
-pub(crate) fn save_record(model: &EspNetV2, path: &Path) -> Result<(), TrainError> {
-    // Batch norm's running statistics hold their latest update pending per thread; `valid()`
-    // folds it in (as the next training step would), so the record has the current values.
-    let _ = model.valid();
-    save_through_temp(path, |tmp| {
-        model
-            .clone()
-            .into_record()
-            .save(tmp)
-            .map_err(|e| format!("{e:?}"))
-    })
-}
-
-pub(crate) fn save_optim(
-    optim: &burn::optim::ModuleOptimizer,
-    path: &Path,
-) -> Result<(), TrainError> {
-    save_through_temp(path, |tmp| optim.save(tmp).map_err(|e| format!("{e:?}")))
 }
 
 pub(crate) fn load_labels(

@@ -14,7 +14,7 @@ use ghlog_mcap::read::{image_messages, LogFile, LogSet, ReadFilter};
 use ghlog_mcap::select::{FrameSelection, Selector, Verdict};
 use ghlog_mcap::write::{label_base, topic_slug};
 
-use crate::rng::Rng;
+use ghlog_nets::rng::Rng;
 
 /// The label of pixels that are not trained on (the project's one ignore id).
 pub const IGNORE: u8 = ghlog_infer::config::OTHER;

@@ -1,18 +1,16 @@
 //! What the training loop of [`crate::train`] asks of the code that runs the network: a
 //! training step on a batch, eval-mode outputs for the label update and validation, the
-//! checkpoint of weights and optimizer state, and the trained network as burn modules for the
-//! ONNX writer. Two engines implement it: burn's pure-Rust `flex` ([`crate::flex`]) and
-//! libtorch (the `ghlog-torch` crate). Both start from the same `state_dict`
-//! ([`Start::weights`]), so the same seed gives the same run on either, within float
-//! tolerance.
+//! checkpoint of weights and optimizer state, and the trained `state_dict` for the ONNX
+//! writer. libtorch implements it (the `ghlog-torch` crate), starting from the `state_dict`
+//! of [`Start::weights`].
 
 use std::path::Path;
 use std::time::{Duration, Instant};
 
+use ghlog_nets::espnetv2;
+use ghlog_nets::fresh::Tensors;
+
 use crate::error::TrainError;
-use crate::espnetv2::{self, EspNetV2};
-use crate::fresh::Tensors;
-use crate::relabel::EvalOut;
 
 /// A batch of training inputs: normalised images `[n, 3, h, w]` and pseudo-labels `[n, h, w]`
 /// ([`crate::data::IGNORE`] where unlabelled).
@@ -79,6 +77,17 @@ impl Images {
     }
 }
 
+/// Eval-mode outputs of a batch.
+pub struct EvalOut {
+    /// Main-branch softmax `[n, C, H, W]`.
+    pub probs: Vec<f32>,
+    /// Decoder features at the input size `[n, D, H, W]` (bilinear, as the logits are
+    /// upsampled), when asked for.
+    pub feat: Option<Vec<f32>>,
+    /// `D`.
+    pub dim: usize,
+}
+
 /// What a training step measured.
 #[derive(Debug, Clone, Copy, Default)]
 pub struct StepFigures {
@@ -125,25 +134,19 @@ pub trait Engine {
     fn name(&self) -> &'static str;
     /// Trainable parameters.
     fn parameters(&self) -> usize;
-    /// One step: forward (train mode), the loss of [`crate::loss`], backward, Adam.
+    /// One step: forward (train mode), the paper's loss (eq. 6-7), backward, Adam.
     fn step(&mut self, batch: &Batch, weighting: bool) -> Result<StepFigures, TrainError>;
     /// Eval-mode softmax (and decoder features at the input size when `want_feat`).
     fn eval(&self, images: Images, want_feat: bool) -> Result<EvalOut, TrainError>;
-    /// The checkpoint files' extension (`bpk`, `safetensors`).
-    fn file_extension(&self) -> &'static str;
     /// Writes the weights to `model` and the optimizer state to `optim` (each complete
     /// before it has its name).
     fn save(&self, model: &Path, optim: &Path) -> Result<(), TrainError>;
     /// Reads what [`Engine::save`] wrote.
     fn load(&mut self, model: &Path, optim: &Path) -> Result<(), TrainError>;
-    /// The network as it is now, as burn modules on the CPU (for the ONNX writer).
-    fn network(&self) -> Result<EspNetV2, TrainError>;
-    /// The network's `state_dict` under EdgeNets' key names, where the engine keeps one (the
-    /// run then also writes `target.safetensors`, which PyTorch and `ghlog model import`
+    /// The network's `state_dict` as it is now, under EdgeNets' key names (the run exports
+    /// it as `target.onnx` and `target.safetensors`, which PyTorch and `ghlog model import`
     /// read).
-    fn state_dict(&self) -> Result<Option<Tensors>, TrainError> {
-        Ok(None)
-    }
+    fn state_dict(&self) -> Result<Tensors, TrainError>;
 }
 
 /// Builds an engine from a [`Start`].

@@ -9,8 +9,8 @@ use crate::data::{self, Dataset, LabelGrid, IGNORE};
 use crate::engine::{Batch, Engine};
 use crate::error::TrainError;
 use crate::options::TrainOptions;
-use crate::rng::stream;
-use crate::train::{EpochRecord, Progress};
+use crate::report::{EpochRecord, Progress};
+use ghlog_nets::rng::stream;
 
 /// Builds a batch: the augmented crops of `chunk` for epoch `e`, labels from `labels`.
 #[allow(

@@ -2,7 +2,9 @@
 
 use std::path::{Path, PathBuf};
 
-use crate::{data, ModelError};
+use ghlog_nets::ModelError;
+
+use crate::data;
 
 /// Why training stopped.
 #[derive(Debug, thiserror::Error)]
@@ -24,9 +26,9 @@ pub enum TrainError {
         /// Why.
         reason: String,
     },
-    /// `--device wgpu` in a build without burn's wgpu backend.
-    #[error("`--device wgpu`: this ghlog was built without burn's wgpu backend (rebuild with `cargo build --release -p ghlog --features train-wgpu`)")]
-    NoWgpu,
+    /// An output could not be written.
+    #[error(transparent)]
+    Output(#[from] ghlog_mcap::output::OutputError),
     /// `--init` weights that do not fit the encoder at this scale.
     #[error("{}: the checkpoint does not fit an ESPNetv2 encoder at scale {scale} ({loaded} tensors loaded, {missing} encoder tensors missing or of another shape, first: {first})", path.display())]
     InitMismatch {
@@ -88,13 +90,11 @@ pub enum TrainError {
         /// This one's.
         now: String,
     },
-    /// `--resume` on another engine than the run's.
-    #[error("`--resume`: the run was trained on the {was} engine, this is the {now} engine; resume it on the same engine")]
-    EngineMismatch {
+    /// `--resume` of a run another engine wrote (the pure-Rust `burn` engine, retired).
+    #[error("`--resume`: the run was trained on the `{was}` engine, which this ghlog no longer has (it trains on libtorch); train into a new directory")]
+    OtherEngine {
         /// The run's engine.
         was: String,
-        /// This run's.
-        now: String,
     },
     /// The batch loader thread stopped (it panicked).
     #[error("the batch loader stopped")]

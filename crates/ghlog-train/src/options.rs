@@ -3,7 +3,6 @@
 
 use std::path::PathBuf;
 
-use burn::prelude::*;
 use ghlog_infer::config::{ColorOrder, InputSpec, ResizeMode};
 use serde::{Deserialize, Serialize};
 
@@ -33,32 +32,6 @@ pub enum Keep {
     /// The round with the best validation mIoU (needs a validation set); the last round's on
     /// a tie.
     Best,
-}
-
-/// Where training runs. The GPU backend is a cargo feature of this crate (`wgpu`); the default
-/// build trains on the CPU (burn's `flex` backend).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
-pub enum TrainDevice {
-    /// The CPU.
-    #[default]
-    Cpu,
-    /// The default wgpu adapter (feature `wgpu`).
-    Wgpu,
-}
-
-impl TrainDevice {
-    /// The burn device (with autodiff), or why this build cannot use it.
-    pub fn device(self) -> Result<Device, TrainError> {
-        match self {
-            TrainDevice::Cpu => Ok(Device::flex().autodiff()),
-            #[cfg(feature = "wgpu")]
-            TrainDevice::Wgpu => {
-                Ok(Device::wgpu(burn::tensor::DeviceKind::DefaultDevice).autodiff())
-            }
-            #[cfg(not(feature = "wgpu"))]
-            TrainDevice::Wgpu => Err(TrainError::NoWgpu),
-        }
-    }
 }
 
 /// Everything that determines the result of a training run (compared on `--resume`).

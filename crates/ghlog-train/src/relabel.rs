@@ -1,16 +1,11 @@
 //! The label update between rounds (eq. 8-10): the model's eval-mode probabilities and decoder
 //! features over the training set, the class prototypes, and the rectified labels.
 
-use burn::prelude::*;
-
 use crate::data::{Dataset, LabelGrid, IGNORE};
 use crate::engine::{Engine, Images};
 use crate::error::TrainError;
-use crate::espnetv2::EspNetV2;
-use crate::layers::resize_bilinear;
 use crate::options::TrainOptions;
 use crate::proto::{update_labels, PrototypeSum};
-use crate::ModelError;
 
 pub(crate) fn coverage(labels: &[LabelGrid]) -> f64 {
     let total: usize = labels.iter().map(|l| l.ids.len()).sum();
@@ -25,46 +20,6 @@ pub(crate) fn coverage(labels: &[LabelGrid]) -> f64 {
     }
 }
 
-/// Eval-mode outputs of a batch.
-pub struct EvalOut {
-    /// Main-branch softmax `[n, C, H, W]`.
-    pub probs: Vec<f32>,
-    /// Decoder features at the input size `[n, D, H, W]` (bilinear, as the logits are
-    /// upsampled), when asked for.
-    pub feat: Option<Vec<f32>>,
-    /// `D`.
-    pub dim: usize,
-}
-
-/// Eval-mode outputs of burn modules on a batch of images.
-pub fn eval_batch(
-    model: &EspNetV2,
-    images: Images,
-    want_feat: bool,
-) -> Result<EvalOut, ModelError> {
-    let Images { x, n, h, w } = images;
-    let device = model
-        .devices()
-        .into_iter()
-        .next()
-        .unwrap_or_else(Device::flex);
-    let x = Tensor::<4>::from_data(TensorData::new(x, [n, 3, h, w]), &device);
-    let o = model.forward(x);
-    let probs = burn::tensor::activation::softmax(o.out, 1);
-    let dim = o.feat.dims()[1];
-    let feat = if want_feat {
-        Some(crate::export::host(resize_bilinear(o.feat, h, w))?)
-    } else {
-        None
-    };
-    Ok(EvalOut {
-        probs: crate::export::host(probs)?,
-        feat,
-        dim,
-    })
-}
-
-/// The label update before round `round` (eq. 8-10 over the whole training set, eval mode).
 #[allow(
     clippy::indexing_slicing,
     reason = "`start + n <= ds.samples.len()` (one current label grid per sample), and the engine's `eval` gives the network's outputs at the input size: `n` images of `classes * plane` probabilities and `dim * plane` features"

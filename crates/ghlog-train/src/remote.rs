@@ -7,8 +7,9 @@
 
 use serde::{Deserialize, Serialize};
 
+use crate::error::TrainError;
 use crate::options::TrainJob;
-use crate::train::{Progress, TrainError, TrainReport};
+use crate::report::{Progress, TrainReport};
 
 /// The name of the trainer executable, beside `ghlog`'s.
 pub const TRAINER_EXE: &str = "ghlog-torch-train";

@@ -1,5 +1,5 @@
 //! Target-model training (paper stage 3, Algorithm 1): ESPNetv2 with the auxiliary branch,
-//! trained on frames and pseudo-labels for rounds of epochs with [`crate::loss::rect_loss`],
+//! trained on frames and pseudo-labels for rounds of epochs with the paper's loss (the engine's),
 //! the pseudo-labels updated by [`crate::proto`] between rounds, a checkpoint after every
 //! epoch, validation IoU per round through `ghlog-score`, and an ONNX export at the end.
 //!
@@ -8,36 +8,30 @@
 //! - `checkpoint.json`: the job, the epochs done, the current label set and the history; the
 //!   file a resumed run starts from. It is replaced (temp file and rename) only after the
 //!   files it names are complete, so a run killed at any moment resumes from the last epoch.
-//! - `checkpoints/epoch-NNNN.{model,optim}.{safetensors,bpk}`: weights and Adam state (libtorch:
-//!   safetensors under EdgeNets' key names; burn: burnpack).
+//! - `checkpoints/epoch-NNNN.{model,optim}.safetensors`: weights (under EdgeNets' key names)
+//!   and Adam state.
 //! - `labels/round-RR/<sample>.png`: updated pseudo-labels (at the input size).
 //! - `val/round-RR/<log_time_ns>.png`: validation predictions, scored by `ghlog-score`.
-//! - `target.onnx` (with ghlog's models config in its metadata), `target.models.json` and
-//!   `train.json` (the report) when training ends; on the libtorch engine also
-//!   `target.safetensors`, the `state_dict` under EdgeNets' key names (PyTorch's
-//!   `load_state_dict` and `ghlog model import` read it).
+//! - `target.onnx` (with ghlog's models config in its metadata), `target.models.json`,
+//!   `target.safetensors` (the `state_dict` under EdgeNets' key names, which PyTorch's
+//!   `load_state_dict` and `ghlog model import` read) and `train.json` (the report) when
+//!   training ends.
 
-use std::collections::BTreeMap;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-use std::cell::RefCell;
-
-use burn::prelude::*;
 use ghlog_infer::config::{InputSpec, ModelsConfig, SourceConfig};
-use serde::{Deserialize, Serialize};
+use ghlog_nets::espnetv2;
+use ghlog_nets::weights::{safetensors_bytes, LoadReport, Weights};
+use ghlog_nets::{Arch, Network};
 
 use crate::data::{self, LabelGrid};
 use crate::engine::{MakeEngine, Start};
-use crate::espnetv2::{self, EspNetV2};
-use crate::flex::FlexEngine;
-use crate::fresh::Tensors;
-use crate::layers::Init;
-use crate::weights::{LoadReport, Weights};
 use crate::write_atomic;
 
 pub use crate::error::TrainError;
-pub use crate::options::{Keep, TrainDevice, TrainJob, TrainOptions, UpdateStrategy};
+pub use crate::options::{Keep, TrainJob, TrainOptions, UpdateStrategy};
+pub use crate::report::{EpochRecord, KeptRound, Progress, RoundRecord, TrainReport};
 
 use crate::checkpoint::{
     load_labels, round_dir, save_png_atomic, write_json_atomic, BestRound, Checkpoint,
@@ -47,139 +41,9 @@ use crate::error::ck_err;
 use crate::relabel::{coverage, relabel};
 use crate::validation::{validate, validation};
 
-/// One epoch's figures.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct EpochRecord {
-    /// Round (1-based, as the console and `labels/round-RR` number it).
-    pub round: usize,
-    /// Epoch within the round (1-based).
-    pub epoch: usize,
-    /// Mean loss over the epoch's steps.
-    pub loss: f64,
-    /// Images trained on.
-    pub images: usize,
-    /// Wall time of the epoch.
-    pub seconds: f64,
-    /// Of which in the network's forward pass.
-    pub forward_seconds: f64,
-    /// Of which computing the loss (softmax, KL, cross entropy; forward).
-    pub loss_seconds: f64,
-    /// Of which in the backward pass (loss and network).
-    pub backward_seconds: f64,
-    /// Of which in the optimizer step (Adam).
-    pub step_seconds: f64,
-    /// Of which waiting for the next batch (the loader thread fell behind the step).
-    pub data_seconds: f64,
-    /// Time the loader thread spent making the epoch's batches (crop, resize, normalise,
-    /// flip), beside the step: its images/s is `images / loader_seconds`.
-    #[serde(default)]
-    pub loader_seconds: f64,
-    /// Of which writing the checkpoint (and validating, at a round's end).
-    pub checkpoint_seconds: f64,
-}
-
 /// The `checkpoint.json` layout this version writes and resumes (2: rounds and epochs numbered
 /// from 1, validation IoU as fractions by class name).
 const CHECKPOINT_VERSION: u64 = 2;
-
-/// One round's validation.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct RoundRecord {
-    /// Round (1-based, as the console and `val/round-RR` number it).
-    pub round: usize,
-    /// Labelled share of the training labels the round trained on (a fraction).
-    pub label_coverage: f64,
-    /// Validation mIoU (a fraction, as `ghlog score --json` gives it), when there is a
-    /// validation set.
-    pub val_miou: Option<f64>,
-    /// Validation IoU by class name (fractions; empty without a validation set).
-    pub val_iou: BTreeMap<String, Option<f64>>,
-}
-
-/// Progress, as it happens.
-#[derive(Debug, Clone, Serialize, Deserialize)]
-pub enum Progress {
-    /// The network was built.
-    Built {
-        /// What the pretrained weights gave (when `init` is set).
-        init: Option<LoadReport>,
-        /// Trainable parameters.
-        parameters: usize,
-        /// Training samples whose labels are hand labels (`labels`).
-        hand_labelled: usize,
-        /// Training samples.
-        samples: usize,
-        /// The engine (`libtorch`, `burn`).
-        engine: String,
-    },
-    /// Continuing from a checkpoint.
-    Resumed {
-        /// Epochs already done.
-        epochs_done: usize,
-    },
-    /// The labels were updated before a round.
-    LabelsUpdated {
-        /// The round (1-based).
-        round: usize,
-        /// Labelled share after the update.
-        coverage: f64,
-        /// Labelled share before.
-        before: f64,
-    },
-    /// A training step ended.
-    Step {
-        /// Round (1-based).
-        round: usize,
-        /// Epoch within the round (1-based).
-        epoch: usize,
-        /// Steps done in this epoch.
-        step: usize,
-        /// Steps in the epoch.
-        steps: usize,
-        /// Images trained on in this epoch so far.
-        images: usize,
-        /// Seconds since the epoch began.
-        seconds: f64,
-        /// Mean loss of the epoch so far.
-        loss: f64,
-    },
-    /// An epoch ended (and was checkpointed).
-    Epoch(EpochRecord),
-    /// A round ended.
-    Round(RoundRecord),
-}
-
-/// What a finished run wrote.
-#[derive(Debug, Clone, Serialize, Deserialize)]
-pub struct TrainReport {
-    /// The ONNX model.
-    pub onnx: PathBuf,
-    /// Its models config (for `ghlog pseudolabel --models` and `ghlog segment`).
-    pub models_config: PathBuf,
-    /// Epochs.
-    pub history: Vec<EpochRecord>,
-    /// Rounds.
-    pub rounds: Vec<RoundRecord>,
-    /// Classes.
-    pub classes: Vec<String>,
-    /// What was wrong with the training data but did not stop the run (a log cut short, a
-    /// damaged summary).
-    pub warnings: Vec<String>,
-    /// Which round's weights the model is, and why.
-    #[serde(default)]
-    pub kept: Option<KeptRound>,
-}
-
-/// The round a run exported, and why.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct KeptRound {
-    /// The round (1-based).
-    pub round: usize,
-    /// Its validation mIoU, when there was a validation set.
-    pub val_miou: Option<f64>,
-    /// Why this round: `last round` (the paper's), or the comparison that picked it.
-    pub reason: String,
-}
 
 /// Which round to export: the last, or with `keep: best` the best one (`best`), saying why.
 fn kept_round(keep: Keep, rounds: &[RoundRecord], best: Option<&BestRound>) -> KeptRound {
@@ -230,23 +94,22 @@ pub fn initial_state(
     opts: &TrainOptions,
     classes: usize,
 ) -> Result<(Start, Option<LoadReport>), TrainError> {
-    let weights = match &opts.init {
-        Some(p) => Some(Weights::open(p)?.partial(&CLASSIFIER_PREFIXES)),
-        None => None,
-    };
-    let config = espnetv2::Config {
+    let arch = Arch::EspNetV2 {
         scale: opts.scale,
-        classes,
-        variant: espnetv2::Variant::Ms2pl,
+        aux: true,
     };
-    let init = Init {
-        device: Device::flex(),
-        weights: weights.as_ref(),
-        seed: Some(opts.seed),
-        record: Some(RefCell::new(Tensors::new())),
+    let params = arch.params(classes)?;
+    let (weights, report) = match &opts.init {
+        Some(p) => {
+            let (t, r) = Weights::open(p)?.partial(&params, &CLASSIFIER_PREFIXES, opts.seed);
+            (t, Some(r))
+        }
+        None => (
+            Network::fresh(arch, classes, opts.seed)?.tensors().clone(),
+            None,
+        ),
     };
-    EspNetV2::new(&init, config)?;
-    let report = weights.as_ref().map(|w| w.report());
+
     if let (Some(r), Some(p)) = (&report, &opts.init) {
         let encoder_fresh = r
             .fresh
@@ -267,8 +130,8 @@ pub fn initial_state(
         }
     }
     let start = Start {
-        config,
-        weights: init.record.map(RefCell::into_inner).unwrap_or_default(),
+        config: espnetv2::Config::new(opts.scale, true, classes),
+        weights,
         lr: opts.lr,
     };
     Ok((start, report))
@@ -291,24 +154,8 @@ pub fn models_config(classes: &[String], model_file: &str, input: InputSpec) -> 
     }
 }
 
-/// Runs (or, with `resume`, continues) a training job on burn's engine (`flex` on the CPU, or
-/// wgpu), reporting progress to `progress`.
-pub fn train(
-    job: &TrainJob,
-    resume: bool,
-    on: TrainDevice,
-    progress: &mut dyn FnMut(&Progress),
-) -> Result<TrainReport, TrainError> {
-    let device = on.device()?;
-    train_with(
-        job,
-        resume,
-        &mut |start| Ok(Box::new(FlexEngine::new(start, device.clone())?)),
-        progress,
-    )
-}
-
-/// [`train`] on the engine `make` builds.
+/// Runs (or, with `resume`, continues) a training job on the engine `make` builds, reporting
+/// progress to `progress`.
 #[allow(
     clippy::indexing_slicing,
     reason = "`hand` holds positions in `ds.samples`, and `relabel` gives one label grid per sample"
@@ -398,9 +245,8 @@ pub fn train_with(
     if let Some(prev) = previous {
         let was = prev.engine.as_deref().unwrap_or("burn");
         if was != engine.name() {
-            return Err(TrainError::EngineMismatch {
+            return Err(TrainError::OtherEngine {
                 was: was.to_string(),
-                now: engine.name().to_string(),
             });
         }
         if let (Some(m), Some(o)) = (&prev.model, &prev.optim) {
@@ -472,7 +318,7 @@ pub fn train_with(
         };
         // The checkpoint: weights and optimizer state under new names, then the pointer.
         let stem = format!("checkpoints/epoch-{:04}", e + 1);
-        let ext = engine.file_extension();
+        let ext = "safetensors";
         let (m_rel, o_rel) = (format!("{stem}.model.{ext}"), format!("{stem}.optim.{ext}"));
         engine.save(&out.join(&m_rel), &out.join(&o_rel))?;
         let old = (ck.model.take(), ck.optim.take());
@@ -521,23 +367,26 @@ pub fn train_with(
     let onnx_path = out.join("target.onnx");
     let cfg = models_config(&classes, "target.onnx", spec.clone());
     let cfg_text = serde_json::to_string_pretty(&cfg).map_err(|e| ck_err(&onnx_path, e))?;
-    let (mut b, x) = crate::export::OnnxBuilder::new("espnetv2", h, w);
-    engine.network()?.onnx(&mut b, &x)?;
-    b.metadata(MODELS_CONFIG_KEY, &cfg_text);
     // The job without its output directory: the same training gives the same bytes anywhere.
     let mut provenance = job.clone();
     provenance.out = PathBuf::new();
-    b.metadata(
-        "ghlog.train",
-        &serde_json::to_string(&provenance).unwrap_or_default(),
-    );
-    write_atomic(&onnx_path, &b.finish("ghlog-train"))?;
-    if let Some(sd) = engine.state_dict()? {
-        write_atomic(
-            &out.join("target.safetensors"),
-            &crate::weights::safetensors_bytes(&sd)?,
-        )?;
-    }
+    let provenance = serde_json::to_string(&provenance).map_err(|e| ck_err(&onnx_path, e))?;
+    let sd = engine.state_dict()?;
+    let arch = Arch::EspNetV2 {
+        scale: opts.scale,
+        aux: true,
+    };
+    let weights = Weights::from_tensors(Path::new("the trained weights"), sd);
+    let net = Network::from_weights(arch, classes.len(), weights)?;
+    let metadata = [
+        (MODELS_CONFIG_KEY, cfg_text.as_str()),
+        ("ghlog.train", provenance.as_str()),
+    ];
+    write_atomic(&onnx_path, &net.onnx(w, h, &metadata)?.0)?;
+    write_atomic(
+        &out.join("target.safetensors"),
+        &safetensors_bytes(net.tensors())?,
+    )?;
     let cfg_path = out.join("target.models.json");
     write_atomic(&cfg_path, (cfg_text + "\n").as_bytes())?;
     let report = TrainReport {
@@ -556,6 +405,8 @@ pub fn train_with(
 #[cfg(test)]
 #[allow(clippy::unwrap_used)]
 mod tests {
+    use std::collections::BTreeMap;
+
     use super::*;
 
     #[test]

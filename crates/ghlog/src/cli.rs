@@ -52,12 +52,10 @@ pub enum Command {
     )]
     Pseudolabel(PseudolabelArgs),
     /// Source and target networks: import pretrained PyTorch weights to ONNX.
-    #[cfg(feature = "train")]
     #[command(subcommand)]
     Model(ModelCommand),
     /// Train the target model (ESPNetv2 with the auxiliary branch) on pseudo-labels: rounds of
     /// epochs, uncertainty-weighted loss, prototype-based label updates, checkpoints, ONNX.
-    #[cfg(feature = "train")]
     #[command(
         after_help = "Examples:\n  ghlog train dataset/ -o run/ --val labels/\n  ghlog train run.pseudo.mcap -o run/ --labels hand-labels/ --rounds 2 --epochs 5"
     )]
@@ -96,7 +94,6 @@ pub enum Command {
     /// Run one of the paper's studies (or a spec of your own) on your logs: every cell
     /// pseudo-labels the training logs, trains, segments the held-out test logs and scores them
     /// against their hand labels; the table, CSV, results and a chart go to `-o`.
-    #[cfg(feature = "train")]
     #[command(
         after_help = "Studies (the paper's tables): sources (2), fusion (5), update (6), ablation (7), alpha (8).\n\nExamples:\n  ghlog experiment sources --models models.json --train run1.mcap run2.mcap --test run3.mcap --gt labels/ -o study-sources/ --quick\n  ghlog experiment fusion --models models.json --train run.mcap --train-end 40s --test run.mcap --test-start 40s --gt labels/ -o study-fusion/\n  ghlog experiment --spec my-grid.json --models models.json --train a.mcap --test b.mcap --gt labels/ -o study/ --cells-shard 0 --cell-count 4\n  ghlog experiment merge study-0/ study-1/ study-2/ study-3/ -o study/"
     )]
@@ -171,7 +168,7 @@ pub struct ExperimentArgs {
     #[arg(long, value_name = "LABELS")]
     pub train_gt: Option<PathBuf>,
     /// A `ghlog train` option for every cell, `KEY=VALUE` or `KEY` for a flag (e.g.
-    /// `epochs=1`, `engine=burn`); a cell's own settings win. Repeatable.
+    /// `epochs=1`, `device=cuda`); a cell's own settings win. Repeatable.
     #[arg(long = "train-opt", value_name = "KEY[=VALUE]")]
     pub train_opts: Vec<String>,
     /// Camera topics, glob patterns (repeatable); default every image topic.
@@ -485,27 +482,25 @@ pub struct TrainArgs {
     /// CPU threads (0: one per core).
     #[arg(long, default_value_t = 0)]
     pub threads: usize,
-    /// Where to train: `cpu`, or `cuda` / `cuda:N` (an NVIDIA GPU) on the libtorch engine;
-    /// `cpu` or `wgpu` (a GPU through Vulkan / Metal, in a build with `--features
-    /// train-wgpu`) on the burn engine.
-    #[arg(long, default_value = "cpu")]
+    /// Where to train: `cpu`, or `cuda` / `cuda:N` (an NVIDIA GPU), on libtorch in the
+    /// `ghlog-torch-train` process beside `ghlog`.
+    #[arg(long, default_value = "cpu", value_parser = parse_train_device)]
     pub device: String,
-    /// The training engine: `libtorch` (libtorch's kernels and autograd, PyTorch's speed; the
-    /// `ghlog-torch-train` executable beside `ghlog`), or `burn` (pure Rust, in-process).
-    #[arg(long, value_enum, default_value_t = EngineArg::Libtorch)]
-    pub engine: EngineArg,
     /// Print the report as JSON on stdout.
     #[arg(long)]
     pub json: bool,
 }
 
-/// `ghlog train --engine`.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
-pub enum EngineArg {
-    /// libtorch, in the `ghlog-torch-train` process.
-    Libtorch,
-    /// burn (`flex` on the CPU, or wgpu), in-process.
-    Burn,
+/// `--device` of `ghlog train`: `cpu`, `cuda` or `cuda:N`.
+fn parse_train_device(s: &str) -> Result<String, String> {
+    let cuda = s == "cuda"
+        || s.strip_prefix("cuda:")
+            .is_some_and(|i| i.parse::<usize>().is_ok());
+    if s == "cpu" || cuda {
+        Ok(s.to_string())
+    } else {
+        Err("expected `cpu`, `cuda` or `cuda:N`".into())
+    }
 }
 
 #[derive(Args)]

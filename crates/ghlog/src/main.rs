@@ -107,16 +107,13 @@ fn main() -> ExitCode {
         cli::Command::Score(a) => commands::score::run(a),
         cli::Command::Plan(a) => commands::fleet::plan(a),
         cli::Command::Pseudolabel(a) => commands::pseudolabel::run(a),
-        #[cfg(feature = "train")]
         cli::Command::Model(cli::ModelCommand::Import(a)) => commands::model::import(a),
-        #[cfg(feature = "train")]
         cli::Command::Train(a) => commands::train::run(a),
         cli::Command::Segment(a) => commands::segment::run(a),
         cli::Command::Select(a) => commands::select::run(a),
         cli::Command::ExportLabels(a) => commands::labels::export(a),
         cli::Command::ImportLabels(a) => commands::labels::import(a),
         cli::Command::Layout(a) => commands::layout::run(a),
-        #[cfg(feature = "train")]
         cli::Command::Experiment(a) => commands::experiment::run(a),
     };
     match result {

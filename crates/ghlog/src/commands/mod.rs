@@ -1,20 +1,17 @@
 //! One module per subcommand, each with one `run(args)`.
 
-#[cfg(feature = "train")]
 pub mod experiment;
 pub mod extract;
 pub mod fleet;
 pub mod info;
 pub mod labels;
 pub mod layout;
-#[cfg(feature = "train")]
 pub mod model;
 pub mod outputs;
 pub mod pseudolabel;
 pub mod score;
 pub mod segment;
 pub mod select;
-#[cfg(feature = "train")]
 pub mod train;
 
 /// The files of `logs` as `ghlog_mcap::inputs` expands them (bag directories in their

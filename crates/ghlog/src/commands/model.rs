@@ -26,11 +26,11 @@ pub fn import(args: ImportArgs) -> Result<Outcome, Hinted> {
         )));
     }
     let arch = match args.arch {
-        ArchArg::Espnetv2 => ghlog_train::Arch::EspNetV2 {
+        ArchArg::Espnetv2 => ghlog_nets::Arch::EspNetV2 {
             scale: args.scale,
             aux: args.aux,
         },
-        ArchArg::Espnet => ghlog_train::Arch::EspNet {
+        ArchArg::Espnet => ghlog_nets::Arch::EspNet {
             p: args.p,
             q: args.q,
         },
@@ -42,7 +42,7 @@ pub fn import(args: ImportArgs) -> Result<Outcome, Hinted> {
         ));
     }
     let started = std::time::Instant::now();
-    let imported = ghlog_train::import(
+    let imported = ghlog_nets::import(
         &args.weights,
         arch,
         args.classes,

@@ -8,12 +8,9 @@ use anyhow::anyhow;
 use ghlog_train::data::Augment;
 use ghlog_train::proto::UpdateRule;
 use ghlog_train::remote::{ErrorKind, Message, Request, TRAINER_EXE};
-use ghlog_train::train::{
-    train, Keep, Progress, TrainDevice, TrainError, TrainJob, TrainOptions, TrainReport,
-    UpdateStrategy,
-};
+use ghlog_train::train::{Keep, Progress, TrainJob, TrainOptions, TrainReport, UpdateStrategy};
 
-use crate::cli::{EngineArg, KeepArg, TrainArgs, UpdateArg};
+use crate::cli::{KeepArg, TrainArgs, UpdateArg};
 use crate::commands::model::parse_size;
 use crate::{Hinted, Outcome};
 
@@ -114,37 +111,6 @@ fn pct(v: Option<f64>) -> String {
     v.map_or_else(|| "-".into(), |x| format!("{:.1}%", 100.0 * x))
 }
 
-fn burn_device(s: &str) -> Result<TrainDevice, Hinted> {
-    match s {
-        "cpu" => Ok(TrainDevice::Cpu),
-        "wgpu" => Ok(TrainDevice::Wgpu),
-        other if other.starts_with("cuda") => Err(Hinted::usage(anyhow!(
-            "`--device {other}` is the libtorch engine's; drop `--engine burn`"
-        ))),
-        other => Err(Hinted::usage(anyhow!(
-            "`--device {other}`: expected `cpu` or `wgpu` on the burn engine"
-        ))),
-    }
-}
-
-fn torch_device(s: &str) -> Result<String, Hinted> {
-    let ok = s == "cpu"
-        || s == "cuda"
-        || s.strip_prefix("cuda:")
-            .is_some_and(|i| i.parse::<usize>().is_ok());
-    if ok {
-        return Ok(s.to_string());
-    }
-    if s == "wgpu" {
-        return Err(Hinted::usage(anyhow!(
-            "`--device wgpu` is the burn engine's: add `--engine burn`"
-        )));
-    }
-    Err(Hinted::usage(anyhow!(
-        "`--device {s}`: expected `cpu`, `cuda` or `cuda:N`"
-    )))
-}
-
 fn duration(secs: f64) -> String {
     let s = secs.max(0.0).round() as u64;
     if s >= 3600 {
@@ -172,8 +138,7 @@ fn train_in_trainer(
                 "the libtorch trainer `{}` is not installed beside ghlog",
                 exe.display()
             ),
-            "`bash scripts/setup.sh` installs libtorch and builds it; or train on the \
-             pure-Rust engine with `--engine burn`",
+            "`bash scripts/setup.sh` installs libtorch and builds it",
         ));
     }
     let request = Request {
@@ -361,27 +326,7 @@ pub fn execute(args: TrainArgs) -> Result<(Outcome, TrainReport), Hinted> {
             }
         }
     };
-    let report = match args.engine {
-        EngineArg::Libtorch => {
-            let device = torch_device(&args.device)?;
-            train_in_trainer(&job, &args, device, &mut on_progress)?
-        }
-        EngineArg::Burn => {
-            let on = burn_device(&args.device)?;
-            if args.threads > 0 {
-                rayon::ThreadPoolBuilder::new()
-                    .num_threads(args.threads)
-                    .build_global()
-                    .map_err(|e| anyhow!("--threads {}: {e}", args.threads))?;
-            }
-            train(&job, args.resume, on, &mut on_progress).map_err(|e| match e {
-                TrainError::RunExists(_) | TrainError::ResumeMismatch { .. } => {
-                    Hinted::with_hint(e, RESUME_HINT)
-                }
-                other => other.into(),
-            })?
-        }
-    };
+    let report = train_in_trainer(&job, &args, args.device.clone(), &mut on_progress)?;
     if let Some(k) = &report.kept {
         errln!(
             "kept round {} of {}: {}",
