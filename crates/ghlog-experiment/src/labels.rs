@@ -7,8 +7,9 @@
 use std::collections::BTreeSet;
 use std::path::{Path, PathBuf};
 
-use ghlog_fuse::{fuse_majority, fuse_unanimous, Fusion, IGNORE};
+use ghlog_fuse::{fuse_majority, fuse_unanimous, Fusion};
 use ghlog_infer::dataset::{DatasetInfo, SampleLine, INFO_FILE, SAMPLES_FILE};
+use ghlog_labels::IGNORE;
 use ghlog_mcap::write::topic_slug;
 
 use crate::error::ExperimentError;
@@ -104,8 +105,7 @@ fn fused_frames(
 }
 
 fn save_png(path: &Path, width: u32, height: u32, ids: Vec<u8>) -> Result<(), ExperimentError> {
-    let palette = ghlog_infer::palette::png_palette();
-    ghlog_mcap::output::write_label_png(path, (width, height), &ids, &palette, true)
+    ghlog_mcap::output::write_label_png(path, (width, height), &ids, true)
         .map_err(|e| ExperimentError::write(path, e))
 }
 
@@ -184,7 +184,7 @@ pub fn write_dataset(
             .join(", "),
         pseudolabel_log: String::new(),
         classes: classes.to_vec(),
-        colors: ghlog_infer::palette::colours(classes.len()),
+        colors: ghlog_labels::palette::colours(classes.len()),
         ignore_id: IGNORE,
         frames: Default::default(),
         pixel_counts: ghlog_infer::dataset::pixel_counts_by_class(classes, &pixel_counts),

@@ -744,14 +744,14 @@ impl Study<'_> {
     /// Scores predictions of every test log against the hand labels, as `ghlog score` does,
     /// summing the confusion matrices.
     fn score(&self, cell: &str, preds: &[FrameSource]) -> Result<Score, ExperimentError> {
-        let mut total = ConfusionMatrix::new(self.classes.len(), ghlog_fuse::IGNORE);
+        let mut total = ConfusionMatrix::new(self.classes.len(), ghlog_labels::IGNORE);
         let mut frames = 0;
         for p in preds {
             let settings = ScoreSettings {
                 gt: FrameSource::parse(&display(&self.req.gt)),
                 preds: vec![(cell.to_string(), p.clone())],
                 classes: self.classes.clone(),
-                ignore: ghlog_fuse::IGNORE,
+                ignore: ghlog_labels::IGNORE,
                 gt_colors: None,
                 strict: false,
                 per_frame: false,

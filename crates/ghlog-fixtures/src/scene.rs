@@ -11,7 +11,7 @@ pub const ARTIFICIAL: u8 = 1;
 /// Target class id of ground.
 pub const GROUND: u8 = 2;
 /// Label id of pixels outside the target classes (not scored, not trained on).
-pub const OTHER: u8 = ghlog_infer::config::OTHER;
+pub const OTHER: u8 = ghlog_labels::IGNORE;
 
 /// SplitMix64: a tiny, well-mixed hash so that the scene needs no RNG crate and is identical on
 /// every platform.

@@ -32,7 +32,8 @@
 //!   below the threshold of that class.
 //!
 //! ```
-//! use ghlog_fuse::{fuse_unanimous, IGNORE};
+//! use ghlog_fuse::fuse_unanimous;
+//! use ghlog_labels::IGNORE;
 //! let a = [0, 1, 2, IGNORE];
 //! let b = [0, 2, 2, IGNORE];
 //! let mut out = [0; 4];
@@ -44,10 +45,8 @@
 // (docs/reliability.md); tests may index.
 #![cfg_attr(not(test), warn(clippy::indexing_slicing))]
 
+use ghlog_labels::IGNORE;
 use serde::{Deserialize, Serialize};
-
-/// Unlabelled / other.
-pub const IGNORE: u8 = 255;
 
 /// How sources are fused.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]

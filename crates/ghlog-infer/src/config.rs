@@ -4,11 +4,8 @@
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
+use ghlog_labels::IGNORE;
 use serde::{Deserialize, Serialize};
-
-/// The label id of pixels outside the target classes (unlabelled, not trained on): the one
-/// ignore id of the project, `ghlog_fuse::IGNORE`, which fusion, scoring and training use.
-pub const OTHER: u8 = ghlog_fuse::IGNORE;
 
 /// Channel order of a model's input.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -184,7 +181,7 @@ pub fn preset(name: &str) -> Option<&'static Preset> {
     PRESETS.iter().find(|p| p.name == name)
 }
 
-/// A source ready to run: every class maps to a target id or [`OTHER`].
+/// A source ready to run: every class maps to a target id or [`IGNORE`].
 #[derive(Debug, Clone)]
 pub struct Source {
     /// Name.
@@ -195,7 +192,7 @@ pub struct Source {
     pub input: InputSpec,
     /// Source classes.
     pub classes: Vec<String>,
-    /// Target id per source class (`OTHER` for other).
+    /// Target id per source class (`IGNORE` for other).
     pub to_target: Vec<u8>,
     /// Logits output name, if given.
     pub output: Option<String>,
@@ -403,7 +400,7 @@ impl ModelsConfig {
                     class: c.clone(),
                 })?;
                 let id = if t == "other" {
-                    OTHER
+                    IGNORE
                 } else {
                     self.target_classes
                         .iter()
@@ -531,11 +528,11 @@ mod tests {
         assert_eq!(target_of(&s[0], "vegetation"), 0);
         assert_eq!(target_of(&s[0], "terrain"), 2);
         assert_eq!(target_of(&s[0], "traffic sign"), 1);
-        assert_eq!(target_of(&s[0], "rider"), OTHER);
+        assert_eq!(target_of(&s[0], "rider"), IGNORE);
         assert_eq!(target_of(&s[1], "Tree"), 0);
         assert_eq!(target_of(&s[1], "Pavement"), 2);
         assert_eq!(target_of(&s[1], "Car"), 1);
-        assert_eq!(target_of(&s[1], "Bicyclist"), OTHER);
+        assert_eq!(target_of(&s[1], "Bicyclist"), IGNORE);
         assert_eq!(target_of(&s[2], "grass"), 0);
         assert_eq!(target_of(&s[2], "obstacle"), 1);
         assert_eq!(s[1].input.color, ColorOrder::Bgr);

@@ -55,7 +55,7 @@ pub struct DatasetInfo {
     pub pseudolabel_log: String,
     /// Target class names, ids 0, 1, 2, ... in order.
     pub classes: Vec<String>,
-    /// The colour of each class in the label PNGs' palette ([`crate::palette`]), in `classes`'
+    /// The colour of each class in the label PNGs' palette (`ghlog_labels::palette`), in `classes`'
     /// order (empty in exports from before palette PNGs).
     #[serde(default)]
     pub colors: Vec<[u8; 3]>,

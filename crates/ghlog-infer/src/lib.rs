@@ -4,11 +4,10 @@
 //! class ids, and an ONNX writer for models built in code.
 //!
 //! ```
-//! use ghlog_infer::config::{preset, OTHER};
+//! use ghlog_infer::config::preset;
 //! let city = preset("cityscapes").unwrap();
 //! let i = city.classes.iter().position(|c| *c == "vegetation").unwrap();
 //! assert_eq!(city.targets[i], "plant");
-//! assert_eq!(OTHER, 255);
 //! ```
 #![deny(missing_docs)]
 // Every index or slice that can panic is a checked `get` or carries a reasoned `#[allow]`
@@ -19,6 +18,5 @@ pub mod config;
 pub mod dataset;
 pub mod embedded;
 pub mod onnx;
-pub mod palette;
 pub mod process;
 pub mod runtime;

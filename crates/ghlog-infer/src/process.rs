@@ -152,7 +152,7 @@ pub fn to_target(labels: &mut [u8], table: &[u8]) {
         *l = table
             .get(usize::from(*l))
             .copied()
-            .unwrap_or(crate::config::OTHER);
+            .unwrap_or(ghlog_labels::IGNORE);
     }
 }
 

@@ -252,34 +252,15 @@ pub fn rgb_jpeg_bytes(width: u32, height: u32, rgb: &[u8], quality: u8) -> Optio
     Some(bytes)
 }
 
-/// Class ids as an 8-bit palette PNG: the pixel value is the class id (what `ghlog score`,
-/// `ghlog train` and VOC/CVAT-style tools read), `palette` (RGB triples, at most 256) only
-/// shows it. `None` when `ids` does not hold `width * height` values.
-pub fn label_png_bytes(width: u32, height: u32, ids: &[u8], palette: &[u8]) -> Option<Vec<u8>> {
-    if ids.len() as u64 != u64::from(width) * u64::from(height) {
-        return None;
-    }
-    let mut bytes = Vec::new();
-    let mut enc = png::Encoder::new(&mut bytes, width, height);
-    enc.set_color(png::ColorType::Indexed);
-    enc.set_depth(png::BitDepth::Eight);
-    enc.set_palette(palette.get(..palette.len().min(768) / 3 * 3)?.to_vec());
-    let mut w = enc.write_header().ok()?;
-    w.write_image_data(ids).ok()?;
-    w.finish().ok()?;
-    Some(bytes)
-}
-
-/// Writes class ids as a palette PNG ([`label_png_bytes`]) atomically, as [`write_png`] does:
-/// the one way ghlog writes label images.
+/// Writes class ids as a label PNG (`ghlog_labels::png::encode`) atomically, as [`write_png`]
+/// does: the one way ghlog writes label image files.
 pub fn write_label_png(
     dest: &Path,
     (width, height): (u32, u32),
     ids: &[u8],
-    palette: &[u8],
     overwrite: bool,
 ) -> Result<(), OutputError> {
-    let bytes = label_png_bytes(width, height, ids, palette).ok_or_else(|| {
+    let bytes = ghlog_labels::png::encode(width, height, ids).ok_or_else(|| {
         OutputError::io(
             dest,
             std::io::Error::other(format!(

@@ -3,8 +3,8 @@
 
 use std::path::Path;
 
-use ghlog_fuse::IGNORE;
 use ghlog_infer::dataset::{DatasetInfo, SampleLine, INFO_FILE, SAMPLES_FILE};
+use ghlog_labels::IGNORE;
 
 use crate::error::PseudolabelError;
 use crate::messages::Frame;
@@ -43,16 +43,11 @@ pub(crate) fn export_frame(
         .ok_or_else(|| PseudolabelError::Internal("frame size".into()))?;
     save_atomic(&dir.join(&line.image), image::DynamicImage::ImageRgb8(rgb))?;
     let path = dir.join(&line.label);
-    ghlog_mcap::output::write_label_png(
-        &path,
-        (f.width, f.height),
-        fused,
-        &ghlog_infer::palette::png_palette(),
-        true,
-    )
-    .map_err(|e| PseudolabelError::Export {
-        path: path.clone(),
-        source: std::io::Error::other(e),
+    ghlog_mcap::output::write_label_png(&path, (f.width, f.height), fused, true).map_err(|e| {
+        PseudolabelError::Export {
+            path: path.clone(),
+            source: std::io::Error::other(e),
+        }
     })?;
     Ok(line)
 }
@@ -82,7 +77,7 @@ pub(crate) fn write_export_manifest(
         source_log: settings.input.display().to_string(),
         pseudolabel_log: report.output.display().to_string(),
         classes: classes.to_vec(),
-        colors: ghlog_infer::palette::colours(classes.len()),
+        colors: ghlog_labels::palette::colours(classes.len()),
         ignore_id: IGNORE,
         frames: report.frames.clone(),
         pixel_counts: report.pixel_counts_by_class.clone(),

@@ -21,7 +21,6 @@ mod error;
 mod export;
 pub mod job;
 mod messages;
-pub mod palette;
 mod post;
 mod report;
 mod resume;

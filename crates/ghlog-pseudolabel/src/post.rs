@@ -4,10 +4,11 @@
 
 use ghlog_fuse::{
     agreement, fuse_majority, fuse_soft, fuse_unanimous, fuse_weighted, vote_confidence, Fusion,
-    SoftSource, IGNORE,
+    SoftSource,
 };
 use ghlog_infer::config::Source;
 use ghlog_infer::process::{argmax, resize_nearest, softmax, to_target};
+use ghlog_labels::IGNORE;
 
 use crate::messages::{Frame, Inferred, SourceOutput};
 

@@ -143,13 +143,19 @@ impl<'a> LabelWriter<'a> {
         };
         let mut messages = vec![mono(&fl.fused)];
         view(
-            &|| crate::palette::fused_overlay(&f.rgb, &fl.fused, &fl.sources),
+            &|| ghlog_labels::overlay::fused_overlay(&f.rgb, &fl.fused, &fl.sources),
             &mut messages,
         );
         if let Some(maps) = &fl.maps {
             messages.push(mono(&maps.agreement));
             view(
-                &|| crate::palette::agreement_overlay(&f.rgb, &maps.agreement, self.sources.len()),
+                &|| {
+                    ghlog_labels::overlay::agreement_overlay(
+                        &f.rgb,
+                        &maps.agreement,
+                        self.sources.len(),
+                    )
+                },
                 &mut messages,
             );
             messages.push(mono(&maps.confidence));
@@ -157,7 +163,7 @@ impl<'a> LabelWriter<'a> {
         if self.settings.keep_sources {
             for p in &fl.sources {
                 messages.push(mono(p));
-                view(&|| crate::palette::overlay(&f.rgb, p), &mut messages);
+                view(&|| ghlog_labels::overlay::overlay(&f.rgb, p), &mut messages);
             }
         }
         for (&channel_id, data) in channels.iter().zip(&messages) {

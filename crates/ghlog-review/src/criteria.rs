@@ -15,9 +15,6 @@
 
 use serde::Serialize;
 
-/// Unlabelled.
-pub const IGNORE: u8 = 255;
-
 /// The criteria of one frame (`None`: the log lacks what it needs).
 #[derive(Debug, Clone, Copy, Default, PartialEq, Serialize)]
 pub struct Criteria {
@@ -238,6 +235,8 @@ pub fn rarity(labels: &[u8], weights: &[f64]) -> f64 {
 
 #[cfg(test)]
 mod tests {
+    use ghlog_labels::IGNORE;
+
     use super::*;
 
     #[test]

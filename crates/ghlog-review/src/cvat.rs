@@ -9,7 +9,7 @@
 //! ```
 //!
 //! Unlabelled pixels (255) are `background`, never an undeclared id; a class's colour is
-//! ghlog's palette colour (`ghlog_infer::palette`).
+//! ghlog's palette colour (`ghlog_labels::palette`).
 
 use std::collections::HashMap;
 use std::path::Path;
@@ -31,7 +31,7 @@ pub fn labelmap(classes: &[String]) -> String {
 
 /// The colour of class `i` (ghlog's palette).
 pub fn class_colour(i: usize) -> [u8; 3] {
-    ghlog_infer::palette::colour(i.min(254) as u8).unwrap_or([0, 0, 0])
+    ghlog_labels::palette::colour(i.min(254) as u8).unwrap_or([0, 0, 0])
 }
 
 /// A class-id label as its RGB class mask.

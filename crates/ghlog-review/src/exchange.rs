@@ -295,7 +295,6 @@ pub fn import_labels(
             &path,
             (f.width, f.height),
             &f.ids,
-            &ghlog_infer::palette::png_palette(),
             settings.overwrite,
         )?;
         manifest.push_str(

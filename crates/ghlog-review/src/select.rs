@@ -264,7 +264,6 @@ pub fn run(settings: &SelectSettings, progress: &Progress) -> Result<SelectRepor
                 &settings.output.join(&c.label),
                 (f.width, f.height),
                 &f.fused,
-                &ghlog_infer::palette::png_palette(),
                 settings.overwrite,
             )?)
         };

@@ -8,7 +8,7 @@
 //! entropy of the main branch plus that of the auxiliary branch (so the auxiliary output stays
 //! a segmentation), each averaged the same way.
 
-use ghlog_train::data::IGNORE;
+use ghlog_labels::IGNORE;
 use tch::{Device, Kind, Tensor};
 
 /// Class ids with ignored pixels at 0, the labelled mask, and the labelled count.

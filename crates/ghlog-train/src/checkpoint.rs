@@ -6,7 +6,9 @@ use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
 
-use crate::data::{Dataset, LabelGrid, IGNORE};
+use ghlog_labels::IGNORE;
+
+use crate::data::{Dataset, LabelGrid};
 use crate::error::{ck_err, TrainError};
 use crate::options::{TrainJob, TrainOptions};
 use crate::report::{EpochRecord, RoundRecord};
@@ -52,8 +54,7 @@ pub(crate) fn round_dir(out: &Path, kind: &str, round: usize) -> PathBuf {
 }
 
 pub(crate) fn save_png_atomic(path: &Path, l: &LabelGrid) -> Result<(), TrainError> {
-    let palette = ghlog_infer::palette::png_palette();
-    let bytes = ghlog_mcap::output::label_png_bytes(l.width, l.height, &l.ids, &palette)
+    let bytes = ghlog_labels::png::encode(l.width, l.height, &l.ids)
         .ok_or_else(|| ck_err(path, "label size"))?;
     write_atomic(path, &bytes)?;
     Ok(())

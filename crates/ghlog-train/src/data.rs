@@ -14,10 +14,8 @@ use ghlog_mcap::read::{image_messages, LogFile, LogSet, ReadFilter};
 use ghlog_mcap::select::{FrameSelection, Selector, Verdict};
 use ghlog_mcap::write::{label_base, topic_slug};
 
+use ghlog_labels::IGNORE;
 use ghlog_nets::rng::Rng;
-
-/// The label of pixels that are not trained on (the project's one ignore id).
-pub const IGNORE: u8 = ghlog_infer::config::OTHER;
 
 /// An RGB frame, 3 bytes per pixel, row-major.
 #[derive(Debug, Clone, PartialEq, Eq)]

@@ -13,7 +13,7 @@ use ghlog_nets::fresh::Tensors;
 use crate::error::TrainError;
 
 /// A batch of training inputs: normalised images `[n, 3, h, w]` and pseudo-labels `[n, h, w]`
-/// ([`crate::data::IGNORE`] where unlabelled).
+/// (`ghlog_labels::IGNORE` where unlabelled).
 #[derive(Debug, Clone)]
 pub struct Batch {
     /// Images, row-major.

@@ -5,7 +5,9 @@
 use std::sync::mpsc;
 use std::time::{Duration, Instant};
 
-use crate::data::{self, Dataset, LabelGrid, IGNORE};
+use ghlog_labels::IGNORE;
+
+use crate::data::{self, Dataset, LabelGrid};
 use crate::engine::{Batch, Engine};
 use crate::error::TrainError;
 use crate::options::TrainOptions;

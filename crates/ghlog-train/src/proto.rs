@@ -11,7 +11,7 @@
 //! and `alpha` is not applied; the confidence threshold, when on, additionally keeps a label
 //! only where the model's own `max_c p_c` is above it.
 
-use crate::data::IGNORE;
+use ghlog_labels::IGNORE;
 
 /// Running sums for the prototypes of `classes` classes in a `dim`-dimensional feature space.
 #[derive(Debug, Clone, PartialEq)]

@@ -1,7 +1,9 @@
 //! The label update between rounds (eq. 8-10): the model's eval-mode probabilities and decoder
 //! features over the training set, the class prototypes, and the rectified labels.
 
-use crate::data::{Dataset, LabelGrid, IGNORE};
+use ghlog_labels::IGNORE;
+
+use crate::data::{Dataset, LabelGrid};
 use crate::engine::{Engine, Images};
 use crate::error::TrainError;
 use crate::options::TrainOptions;

@@ -3,8 +3,10 @@
 
 use std::path::Path;
 
+use ghlog_labels::IGNORE;
+
 use crate::checkpoint::save_png_atomic;
-use crate::data::{self, Dataset, LabelGrid, IGNORE};
+use crate::data::{self, Dataset, LabelGrid};
 use crate::engine::{Engine, Images};
 use crate::error::ck_err;
 use crate::error::TrainError;

@@ -342,7 +342,7 @@ fn foxglove_cameras_get_foxglove_labels_and_the_export_is_complete() {
         assert_eq!(reader.info().color_type, png::ColorType::Indexed);
         assert_eq!(
             reader.info().palette.as_deref(),
-            Some(&ghlog_infer::palette::png_palette()[..])
+            Some(&ghlog_labels::palette::png_palette()[..])
         );
         assert_eq!(
             png.as_raw(),

@@ -29,12 +29,9 @@ pub const PALETTE: [[u8; 3]; 7] = [
     [213, 94, 0],
 ];
 
-/// The id of unlabelled pixels, which has no colour.
-const UNLABELLED: u8 = 255;
-
 /// The colour of a class id (`None` for unlabelled, 255).
 pub fn colour(id: u8) -> Option<[u8; 3]> {
-    if id == UNLABELLED {
+    if id == crate::IGNORE {
         None
     } else {
         PALETTE.get(usize::from(id) % PALETTE.len()).copied()
@@ -43,7 +40,7 @@ pub fn colour(id: u8) -> Option<[u8; 3]> {
 
 /// The colours of the first `classes` ids, as `dataset.json` lists them.
 pub fn colours(classes: usize) -> Vec<[u8; 3]> {
-    (0..classes.min(usize::from(UNLABELLED)))
+    (0..classes.min(usize::from(crate::IGNORE)))
         .filter_map(|i| PALETTE.get(i % PALETTE.len()).copied())
         .collect()
 }

@@ -1,6 +1,6 @@
 //! The colours of the colourised labels, and the overlay drawn for Foxglove.
 //!
-//! The class colours are `ghlog_infer::palette`'s (colour-blind safe, the same in the label
+//! The class colours are [`crate::palette`]'s (colour-blind safe, the same in the label
 //! PNGs and `dataset.json`); id 255 is drawn two ways:
 //!
 //! | id | meaning | drawn as |
@@ -18,7 +18,8 @@
 //! green (`k = m`, every source); an unlabelled pixel (`k = 0`) is the camera pixel at half
 //! brightness, so doubt stands out as red and dark.
 
-pub use ghlog_infer::palette::{colour, PALETTE};
+use crate::palette::colour;
+use crate::IGNORE;
 
 /// Blends labels over an RGB frame: `(camera + colour) / 2` where labelled.
 pub fn overlay(rgb: &[u8], labels: &[u8]) -> Vec<u8> {
@@ -43,7 +44,10 @@ fn blend(px: &mut [u8; 3], c: [u8; 3]) {
 pub fn fused_overlay(rgb: &[u8], fused: &[u8], sources: &[Vec<u8>]) -> Vec<u8> {
     let mut out = overlay(rgb, fused);
     for (i, (px, &l)) in out.as_chunks_mut::<3>().0.iter_mut().zip(fused).enumerate() {
-        let doubtful = l == 255 && sources.iter().any(|s| s.get(i).is_some_and(|&v| v != 255));
+        let doubtful = l == IGNORE
+            && sources
+                .iter()
+                .any(|s| s.get(i).is_some_and(|&v| v != IGNORE));
         if doubtful {
             let [r, g, b] = px.map(u32::from);
             let luma = (299 * r + 587 * g + 114 * b) / 1000;
