@@ -414,8 +414,8 @@ pub struct TrainArgs {
     #[arg(long, default_value_t = 2.0)]
     pub scale: f32,
     /// Training input size `WxH` (multiples of 32).
-    #[arg(long, value_name = "WxH", default_value = "480x256")]
-    pub input: String,
+    #[arg(long, value_name = "WxH", default_value = "480x256", value_parser = parse_size)]
+    pub input: Size,
     /// Input normalisation mean of `pixel / 255`, RGB (default ImageNet's, as the ESPNetv2
     /// checkpoints of EdgeNets and MS2PL were trained with).
     #[arg(long, value_name = "R,G,B", value_delimiter = ',')]
@@ -491,6 +491,26 @@ pub struct TrainArgs {
     pub json: bool,
 }
 
+/// A network input size, `WxH` (`--input` of `train` and `model import`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Size {
+    /// Width.
+    pub width: u32,
+    /// Height.
+    pub height: u32,
+}
+
+/// `WxH` as a [`Size`].
+fn parse_size(s: &str) -> Result<Size, String> {
+    let parsed = s
+        .split_once(['x', 'X'])
+        .and_then(|(w, h)| Some((w.trim().parse().ok()?, h.trim().parse().ok()?)));
+    match parsed {
+        Some((width, height)) => Ok(Size { width, height }),
+        None => Err("expected a size `WxH`, such as `480x256`".into()),
+    }
+}
+
 /// `--device` of `ghlog train`: `cpu`, `cuda` or `cuda:N`.
 fn parse_train_device(s: &str) -> Result<String, String> {
     let cuda = s == "cuda"
@@ -562,8 +582,8 @@ pub struct ImportArgs {
     #[arg(long)]
     pub classes: usize,
     /// Input size `WxH` baked into the graph (ESPNetv2: multiples of 32; ESPNet: of 8).
-    #[arg(long, value_name = "WxH")]
-    pub input: String,
+    #[arg(long, value_name = "WxH", value_parser = parse_size)]
+    pub input: Size,
     /// ESPNetv2: MS2PL's layout with the auxiliary decoder; the model gets a second output
     /// `aux`.
     #[arg(long)]

@@ -6,20 +6,9 @@ use anyhow::anyhow;
 use crate::cli::{ArchArg, ImportArgs};
 use crate::{Hinted, Outcome};
 
-/// Parses `WxH`.
-pub fn parse_size(s: &str) -> Option<(usize, usize)> {
-    let (w, h) = s.split_once(['x', 'X'])?;
-    Some((w.trim().parse().ok()?, h.trim().parse().ok()?))
-}
-
 /// Runs `ghlog model import`.
 pub fn import(args: ImportArgs) -> Result<Outcome, Hinted> {
-    let (width, height) = parse_size(&args.input).ok_or_else(|| {
-        Hinted::usage(anyhow!(
-            "`--input {}` is not a size `WxH` (e.g. `512x256`)",
-            args.input
-        ))
-    })?;
+    let (width, height) = (args.input.width as usize, args.input.height as usize);
     if args.arch == ArchArg::Espnet && args.aux {
         return Err(Hinted::usage(anyhow!(
             "`--aux` is an ESPNetv2 (MS2PL) option; ESPNet has no auxiliary decoder"

@@ -11,16 +11,10 @@ use ghlog_train::remote::{ErrorKind, Message, Request, TRAINER_EXE};
 use ghlog_train::train::{Keep, Progress, TrainJob, TrainOptions, TrainReport, UpdateStrategy};
 
 use crate::cli::{KeepArg, TrainArgs, UpdateArg};
-use crate::commands::model::parse_size;
 use crate::{Hinted, Outcome};
 
 fn options(args: &TrainArgs) -> Result<TrainOptions, Hinted> {
-    let (width, height) = parse_size(&args.input).ok_or_else(|| {
-        Hinted::usage(anyhow!(
-            "`--input {}` is not a size `WxH` (e.g. `480x256`)",
-            args.input
-        ))
-    })?;
+    let (width, height) = (args.input.width, args.input.height);
     for (name, v) in [("--confidence", args.confidence), ("--alpha", args.alpha)] {
         if !(0.0..1.0).contains(&v) {
             return Err(Hinted::usage(anyhow!("`{name} {v}` must be within 0..1")));
@@ -66,8 +60,8 @@ fn options(args: &TrainArgs) -> Result<TrainOptions, Hinted> {
     }
     Ok(TrainOptions {
         scale: args.scale,
-        width: width as u32,
-        height: height as u32,
+        width,
+        height,
         init: args.init.clone(),
         rounds: args.rounds,
         epochs: args.epochs,

@@ -521,6 +521,56 @@ fn bad_input_fails_with_its_own_clear_error() {
 }
 
 #[test]
+fn bad_sizes_and_devices_are_usage_errors_from_the_parser() {
+    // Exit 2 before anything is read (the dataset and weights named here do not exist), the
+    // message naming the option and what it takes.
+    let cases: [(&[&str], &str); 4] = [
+        (
+            &["train", "no-such-ds", "-o", "out", "--input", "480by256"],
+            "--input <WxH>",
+        ),
+        (
+            &["train", "no-such-ds", "-o", "out", "--device", "gpu"],
+            "--device <DEVICE>",
+        ),
+        (
+            &["train", "no-such-ds", "-o", "out", "--device", "cuda:x"],
+            "--device <DEVICE>",
+        ),
+        (
+            &[
+                "model",
+                "import",
+                "w.pth",
+                "--arch",
+                "espnetv2",
+                "--classes",
+                "3",
+                "--input",
+                "512",
+                "-o",
+                "m.onnx",
+            ],
+            "--input <WxH>",
+        ),
+    ];
+    for (args, option) in cases {
+        let o = ghlog(args);
+        assert_eq!(code(&o), 2, "{args:?}: {}", stderr(&o));
+        let err = stderr(&o);
+        assert!(
+            err.contains("invalid value") && err.contains(option),
+            "{args:?}: {err}"
+        );
+        assert!(
+            err.contains("expected a size `WxH`")
+                || err.contains("expected `cpu`, `cuda` or `cuda:N`"),
+            "{args:?}: {err}"
+        );
+    }
+}
+
+#[test]
 fn a_split_bag_directory_reads_as_one_timeline() {
     let dir = tempfile::tempdir().unwrap();
     let bag = dir.path().join("bag");
