@@ -5,7 +5,7 @@
 //! [`Ops`], under EdgeNets' key names.
 
 use crate::ops::{br, cbr, ConvSpec, Keys, Ops};
-use crate::ModelError;
+use crate::{ModelError, Outputs};
 
 const EPS: f64 = 1e-5;
 /// Pyramid scales of `EfficientPyrPool`, in channel-concatenation order.
@@ -327,19 +327,9 @@ fn merge<O: Ops>(o: &mut O, key: &str, x: &O::T, nout: usize) -> Result<O::T, Mo
     Ok(o.mul(&y, &wt))
 }
 
-/// The outputs of a forward pass.
-#[derive(Debug)]
-pub struct Outputs<T> {
-    /// Main logits `[N, classes, H, W]`.
-    pub out: T,
-    /// Auxiliary logits (MS2PL), `[N, classes, H, W]`.
-    pub aux: Option<T>,
-    /// The main decoder's last features (before its classifier), `[N, proj, H/2, W/2]`: the
-    /// feature space of MS2PL's prototypes.
-    pub feat: T,
-}
-
-/// The forward pass on `x` `[N, 3, H, W]` (H and W multiples of 32).
+/// The forward pass on `x` `[N, 3, H, W]` (H and W multiples of 32): the logits, MS2PL's
+/// auxiliary logits, and the main decoder's last features (before its classifier,
+/// `[N, proj, H/2, W/2]`: the feature space of MS2PL's prototypes).
 pub fn forward<O: Ops>(o: &mut O, config: &Config, x: &O::T) -> Result<Outputs<O::T>, ModelError> {
     let [c1, c2, c3, c4] = config.widths()?;
     let classes = config.classes;
@@ -401,7 +391,7 @@ pub fn forward<O: Ops>(o: &mut O, config: &Config, x: &O::T) -> Result<Outputs<O
     Ok(Outputs {
         out: o.resize_bilinear(&out, h, w),
         aux,
-        feat,
+        feat: Some(feat),
     })
 }
 

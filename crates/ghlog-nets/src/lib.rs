@@ -174,9 +174,10 @@ pub enum Arch {
 pub struct Outputs<T> {
     /// Main logits `[N, classes, H, W]`.
     pub out: T,
-    /// Auxiliary logits (MS2PL's ESPNetv2).
+    /// Auxiliary logits (MS2PL's ESPNetv2), `[N, classes, H, W]`.
     pub aux: Option<T>,
-    /// The main decoder's last features (ESPNetv2).
+    /// The main decoder's last features (ESPNetv2), before its classifier: the feature space
+    /// of MS2PL's prototypes.
     pub feat: Option<T>,
 }
 
@@ -206,13 +207,7 @@ impl Arch {
     ) -> Result<Outputs<O::T>, ModelError> {
         match *self {
             Arch::EspNetV2 { scale, aux } => {
-                let config = espnetv2::Config::new(scale, aux, classes);
-                let out = espnetv2::forward(o, &config, x)?;
-                Ok(Outputs {
-                    out: out.out,
-                    aux: out.aux,
-                    feat: Some(out.feat),
-                })
+                espnetv2::forward(o, &espnetv2::Config::new(scale, aux, classes), x)
             }
             Arch::EspNet { p, q } => {
                 let out = espnet::forward(o, &espnet::Config { classes, p, q }, x)?;
@@ -308,6 +303,11 @@ impl Network {
     /// The `state_dict`.
     pub fn tensors(&self) -> &Tensors {
         &self.tensors
+    }
+
+    /// The `state_dict`, taken.
+    pub fn into_tensors(self) -> Tensors {
+        self.tensors
     }
 
     /// The ONNX graph at a fixed input size (dynamic batch): input `input` `[N, 3, H, W]`,

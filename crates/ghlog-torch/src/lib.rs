@@ -23,7 +23,7 @@ use ghlog_nets::fresh::Tensors;
 use ghlog_nets::weights::safetensors_bytes;
 use ghlog_nets::Arch;
 use ghlog_train::engine::{Batch, Engine, EvalOut, Images, Start, StepFigures};
-use ghlog_train::train::TrainError;
+use ghlog_train::train::{TrainDevice, TrainError};
 use safetensors::SafeTensors;
 use tch::{Device, Kind, Tensor};
 
@@ -31,34 +31,25 @@ use crate::adam::Adam;
 use crate::loss::{rect_loss, Targets};
 use crate::net::{host, tensor, Net};
 
-/// Where the engine runs, from `cpu` or `cuda[:N]`.
-pub fn device(name: &str) -> Result<Device, TrainError> {
-    let cuda = |i: usize| {
-        let available = tch::Cuda::device_count().max(0) as usize;
-        if available == 0 {
-            return Err(TrainError::Torch(format!(
-                "`--device {name}`: no CUDA device is usable here (libtorch finds no NVIDIA \
-                 GPU, or no driver for one); train on `--device cpu`, or on a machine with a GPU"
-            )));
-        }
-        if i >= available {
-            return Err(TrainError::Torch(format!(
-                "`--device {name}`: there are {available} CUDA devices (0..{})",
-                available - 1
-            )));
-        }
-        Ok(Device::Cuda(i))
+/// The libtorch device of `device`, or why this machine has none such.
+pub fn device(device: TrainDevice) -> Result<Device, TrainError> {
+    let TrainDevice::Cuda(i) = device else {
+        return Ok(Device::Cpu);
     };
-    match name {
-        "cpu" => Ok(Device::Cpu),
-        "cuda" => cuda(0),
-        other => match other.strip_prefix("cuda:").map(str::parse::<usize>) {
-            Some(Ok(i)) => cuda(i),
-            _ => Err(TrainError::Torch(format!(
-                "`--device {other}`: expected `cpu`, `cuda` or `cuda:N`"
-            ))),
-        },
+    let available = tch::Cuda::device_count().max(0) as usize;
+    if available == 0 {
+        return Err(TrainError::Torch(format!(
+            "`--device {device}`: no CUDA device is usable here (libtorch finds no NVIDIA GPU, \
+             or no driver for one); train on `--device cpu`, or on a machine with a GPU"
+        )));
     }
+    if i >= available {
+        return Err(TrainError::Torch(format!(
+            "`--device {device}`: there are {available} CUDA devices (0..{})",
+            available - 1
+        )));
+    }
+    Ok(Device::Cuda(i))
 }
 
 /// Runs `f`, turning a libtorch exception (which tch raises as a panic) into an error.
@@ -183,9 +174,9 @@ impl Engine for TorchEngine {
             let x = tensor(&b.x, &[b.n, 3, b.h, b.w], self.device);
             let targets = Targets::new(&b.labels, b.n, b.h, b.w, self.device);
             let o = self.net.forward(&x, true)?;
-            let aux = o.aux.ok_or(TrainError::Torch(
-                "the network has no auxiliary output".into(),
-            ))?;
+            let aux = o
+                .aux
+                .ok_or_else(|| TrainError::Torch("the network has no auxiliary output".into()))?;
             self.sync();
             let t1 = Instant::now();
             let loss = rect_loss(&o.out, &aux, &targets, weighting);
@@ -208,9 +199,9 @@ impl Engine for TorchEngine {
                 let x = tensor(&x, &[n, 3, h, w], self.device);
                 let o = self.net.forward(&x, false)?;
                 let probs = host(&o.out.softmax(1, Kind::Float));
-                let feat = o.feat.ok_or(TrainError::Torch(
-                    "the network has no decoder features".into(),
-                ))?;
+                let feat = o.feat.ok_or_else(|| {
+                    TrainError::Torch("the network has no decoder features".into())
+                })?;
                 let dim = feat.size().get(1).copied().unwrap_or(0) as usize;
                 let feat =
                     want_feat.then(|| host(&net::resize_bilinear(&feat, h as i64, w as i64)));

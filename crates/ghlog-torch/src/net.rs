@@ -2,6 +2,7 @@
 //! tensors, so libtorch's autograd differentiates the one definition that `ghlog_nets` also
 //! exports to ONNX. [`Net`] holds a `state_dict` under the networks' key names on a device.
 
+use std::cell::RefCell;
 use std::collections::BTreeMap;
 
 use ghlog_nets::fresh::Tensors;
@@ -18,6 +19,9 @@ pub struct Net {
     arch: Arch,
     classes: usize,
     tensors: BTreeMap<String, Tensor>,
+    /// The channel orders of the gathers (the pyramids' shuffle), as index tensors on the
+    /// device: made once, not on every forward pass.
+    orders: RefCell<BTreeMap<Vec<usize>, Tensor>>,
 }
 
 /// Whether a key is a batch-norm running statistic (a buffer, not trained).
@@ -55,6 +59,7 @@ impl Net {
             arch,
             classes,
             tensors,
+            orders: RefCell::default(),
         })
     }
 
@@ -73,6 +78,7 @@ impl Net {
     pub fn forward(&self, x: &Tensor, training: bool) -> Result<Outputs<Tensor>, ModelError> {
         let mut ops = Torch {
             tensors: &self.tensors,
+            orders: &self.orders,
             training,
         };
         self.arch.forward(self.classes, &mut ops, x)
@@ -83,6 +89,8 @@ impl Net {
 pub struct Torch<'a> {
     /// The tensors by key.
     pub tensors: &'a BTreeMap<String, Tensor>,
+    /// Index tensors of channel orders, made on first use.
+    pub orders: &'a RefCell<BTreeMap<Vec<usize>, Tensor>>,
     /// Batch norm normalises by the batch and updates its running statistics.
     pub training: bool,
 }
@@ -192,8 +200,12 @@ impl Ops for Torch<'_> {
     }
 
     fn gather_channels(&mut self, x: &Tensor, order: &[usize]) -> Tensor {
-        let order: Vec<i64> = order.iter().map(|&i| i as i64).collect();
-        x.index_select(1, &Tensor::from_slice(&order).to_device(x.device()))
+        let mut orders = self.orders.borrow_mut();
+        let index = orders.entry(order.to_vec()).or_insert_with(|| {
+            let order: Vec<i64> = order.iter().map(|&i| i as i64).collect();
+            Tensor::from_slice(&order).to_device(x.device())
+        });
+        x.index_select(1, index)
     }
 }
 

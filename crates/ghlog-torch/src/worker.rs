@@ -55,7 +55,7 @@ pub fn serve(input: Box<dyn BufRead + Send>, output: &mut dyn Write, watch: bool
     if request.threads > 0 {
         tch::set_num_threads(request.threads as i32);
     }
-    let result = device(&request.device).and_then(|d| {
+    let result = device(request.device).and_then(|d| {
         train_with(
             &request.job,
             request.resume,

@@ -17,7 +17,7 @@ use ghlog_nets::{Arch, Network};
 use ghlog_torch::net::{host, tensor, Net};
 use ghlog_torch::TorchEngine;
 use ghlog_train::engine::{Batch, Engine, Images};
-use ghlog_train::train::{initial_state, TrainOptions};
+use ghlog_train::train::{initial_state, TrainDevice, TrainOptions};
 use tch::Device;
 
 fn noise(n: usize, seed: u32) -> Vec<f32> {
@@ -313,11 +313,14 @@ fn an_absent_cuda_device_is_a_clear_error() {
         eprintln!("a CUDA device is present: nothing to check");
         return;
     }
-    let err = ghlog_torch::device("cuda").unwrap_err().to_string();
+    let err = ghlog_torch::device(TrainDevice::Cuda(0))
+        .unwrap_err()
+        .to_string();
     assert!(err.contains("no CUDA device"), "{err}");
-    let err = ghlog_torch::device("cuda:x").unwrap_err().to_string();
-    assert!(err.contains("expected `cpu`, `cuda` or `cuda:N`"), "{err}");
-    assert_eq!(ghlog_torch::device("cpu").unwrap(), tch::Device::Cpu);
+    assert_eq!(
+        ghlog_torch::device(TrainDevice::Cpu).unwrap(),
+        tch::Device::Cpu
+    );
 }
 
 fn shared() -> Option<PathBuf> {

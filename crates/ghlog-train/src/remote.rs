@@ -8,7 +8,7 @@
 use serde::{Deserialize, Serialize};
 
 use crate::error::TrainError;
-use crate::options::TrainJob;
+use crate::options::{TrainDevice, TrainJob};
 use crate::report::{Progress, TrainReport};
 
 /// The name of the trainer executable, beside `ghlog`'s.
@@ -21,8 +21,8 @@ pub struct Request {
     pub job: TrainJob,
     /// Continue an interrupted run.
     pub resume: bool,
-    /// `cpu`, `cuda` or `cuda:N`.
-    pub device: String,
+    /// Where to train.
+    pub device: TrainDevice,
     /// libtorch's intra-op threads (0: its default, one per core).
     pub threads: usize,
 }

@@ -30,7 +30,7 @@ use crate::engine::{MakeEngine, Start};
 use crate::write_atomic;
 
 pub use crate::error::TrainError;
-pub use crate::options::{Keep, TrainJob, TrainOptions, UpdateStrategy};
+pub use crate::options::{Keep, TrainDevice, TrainJob, TrainOptions, UpdateStrategy};
 pub use crate::report::{EpochRecord, KeptRound, Progress, RoundRecord, TrainReport};
 
 use crate::checkpoint::{
@@ -105,7 +105,7 @@ pub fn initial_state(
             (t, Some(r))
         }
         None => (
-            Network::fresh(arch, classes, opts.seed)?.tensors().clone(),
+            Network::fresh(arch, classes, opts.seed)?.into_tensors(),
             None,
         ),
     };

@@ -484,8 +484,8 @@ pub struct TrainArgs {
     pub threads: usize,
     /// Where to train: `cpu`, or `cuda` / `cuda:N` (an NVIDIA GPU), on libtorch in the
     /// `ghlog-torch-train` process beside `ghlog`.
-    #[arg(long, default_value = "cpu", value_parser = parse_train_device)]
-    pub device: String,
+    #[arg(long, default_value = "cpu")]
+    pub device: ghlog_train::train::TrainDevice,
     /// Print the report as JSON on stdout.
     #[arg(long)]
     pub json: bool,
@@ -508,18 +508,6 @@ fn parse_size(s: &str) -> Result<Size, String> {
     match parsed {
         Some((width, height)) => Ok(Size { width, height }),
         None => Err("expected a size `WxH`, such as `480x256`".into()),
-    }
-}
-
-/// `--device` of `ghlog train`: `cpu`, `cuda` or `cuda:N`.
-fn parse_train_device(s: &str) -> Result<String, String> {
-    let cuda = s == "cuda"
-        || s.strip_prefix("cuda:")
-            .is_some_and(|i| i.parse::<usize>().is_ok());
-    if s == "cpu" || cuda {
-        Ok(s.to_string())
-    } else {
-        Err("expected `cpu`, `cuda` or `cuda:N`".into())
     }
 }
 

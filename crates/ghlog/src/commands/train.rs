@@ -120,7 +120,6 @@ fn duration(secs: f64) -> String {
 fn train_in_trainer(
     job: &TrainJob,
     args: &TrainArgs,
-    device: String,
     on_progress: &mut dyn FnMut(&Progress),
 ) -> Result<TrainReport, Hinted> {
     let exe = std::env::current_exe()
@@ -138,7 +137,7 @@ fn train_in_trainer(
     let request = Request {
         job: job.clone(),
         resume: args.resume,
-        device,
+        device: args.device,
         threads: args.threads,
     };
     let mut child = Command::new(&exe)
@@ -320,7 +319,7 @@ pub fn execute(args: TrainArgs) -> Result<(Outcome, TrainReport), Hinted> {
             }
         }
     };
-    let report = train_in_trainer(&job, &args, args.device.clone(), &mut on_progress)?;
+    let report = train_in_trainer(&job, &args, &mut on_progress)?;
     if let Some(k) = &report.kept {
         errln!(
             "kept round {} of {}: {}",
