@@ -2,6 +2,9 @@
 
 use std::path::PathBuf;
 
+/// Why a command a study runs failed: the command's own error, with its causes.
+pub type StepError = Box<dyn std::error::Error + Send + Sync>;
+
 /// A study's error.
 #[derive(Debug, thiserror::Error)]
 pub enum ExperimentError {
@@ -17,14 +20,15 @@ pub enum ExperimentError {
     #[error("{0}")]
     Overlap(String),
     /// A command a cell runs failed.
-    #[error("cell `{cell}`: `ghlog {command}` failed: {reason}")]
+    #[error("cell `{cell}`: `ghlog {command}` failed")]
     Step {
         /// The cell (or `sources` for the shared inference pass).
         cell: String,
         /// The command line after `ghlog`.
         command: String,
         /// Its error.
-        reason: String,
+        #[source]
+        source: StepError,
     },
     /// Scoring failed.
     #[error("cell `{cell}`: scoring: {source}")]

@@ -8,9 +8,9 @@ use std::collections::BTreeSet;
 use std::path::{Path, PathBuf};
 
 use ghlog_fuse::{fuse_majority, fuse_unanimous, Fusion};
-use ghlog_infer::dataset::{DatasetInfo, SampleLine, INFO_FILE, SAMPLES_FILE};
+use ghlog_labels::dataset::{DatasetInfo, SampleLine, INFO_FILE, SAMPLES_FILE};
 use ghlog_labels::IGNORE;
-use ghlog_mcap::write::topic_slug;
+use ghlog_output::name::topic_slug;
 
 use crate::error::ExperimentError;
 
@@ -105,7 +105,7 @@ fn fused_frames(
 }
 
 fn save_png(path: &Path, width: u32, height: u32, ids: Vec<u8>) -> Result<(), ExperimentError> {
-    ghlog_mcap::output::write_label_png(path, (width, height), &ids, true)
+    ghlog_labels::png::write(path, (width, height), &ids, true)
         .map_err(|e| ExperimentError::write(path, e))
 }
 
@@ -127,7 +127,7 @@ pub fn write_samples(dir: &Path, lines: &[SampleLine]) -> Result<(), ExperimentE
         text.push('\n');
     }
     let manifest = dir.join(SAMPLES_FILE);
-    ghlog_mcap::output::write_file(&manifest, text.as_bytes(), true)
+    ghlog_output::write_file(&manifest, text.as_bytes(), true)
         .map_err(|e| ExperimentError::write(&manifest, e))
 }
 
@@ -187,11 +187,11 @@ pub fn write_dataset(
         colors: ghlog_labels::palette::colours(classes.len()),
         ignore_id: IGNORE,
         frames: Default::default(),
-        pixel_counts: ghlog_infer::dataset::pixel_counts_by_class(classes, &pixel_counts),
+        pixel_counts: ghlog_labels::dataset::pixel_counts_by_class(classes, &pixel_counts),
     };
     let path = dir.join(INFO_FILE);
     let json = serde_json::to_string_pretty(&info).map_err(|e| ExperimentError::write(&path, e))?;
-    ghlog_mcap::output::write_file(&path, (json + "\n").as_bytes(), true)
+    ghlog_output::write_file(&path, (json + "\n").as_bytes(), true)
         .map_err(|e| ExperimentError::write(&path, e))?;
     Ok(lines.len() as u64)
 }

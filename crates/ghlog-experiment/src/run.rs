@@ -12,13 +12,13 @@ use std::time::Instant;
 
 use ghlog_fuse::Fusion;
 use ghlog_infer::config::ModelsConfig;
-use ghlog_mcap::digest::{sha256_file, sha256_hex};
-use ghlog_mcap::write::label_base;
+use ghlog_labels::topic::label_base;
+use ghlog_output::digest::{sha256_file, sha256_hex};
 use ghlog_score::confusion::ConfusionMatrix;
 use ghlog_score::job::{FrameSource, ScoreSettings};
 use serde::{Deserialize, Serialize};
 
-use crate::error::ExperimentError;
+use crate::error::{ExperimentError, StepError};
 use crate::labels::{
     read_samples, reusable, write_dataset, write_samples, write_scored, TrainPass,
 };
@@ -54,11 +54,11 @@ pub struct Trained {
 /// on the command line.
 pub trait Steps {
     /// `ghlog pseudolabel ARGS`.
-    fn pseudolabel(&mut self, args: &[String]) -> Result<Pass, String>;
+    fn pseudolabel(&mut self, args: &[String]) -> Result<Pass, StepError>;
     /// `ghlog segment ARGS`.
-    fn segment(&mut self, args: &[String]) -> Result<Pass, String>;
+    fn segment(&mut self, args: &[String]) -> Result<Pass, StepError>;
     /// `ghlog train ARGS`.
-    fn train(&mut self, args: &[String]) -> Result<Trained, String>;
+    fn train(&mut self, args: &[String]) -> Result<Trained, StepError>;
     /// A line of progress.
     fn note(&mut self, line: &str);
 }
@@ -137,7 +137,7 @@ fn labels_digest(gt: &Path) -> Result<(String, BTreeSet<u64>), ExperimentError> 
 
 fn write_json(path: &Path, value: &impl Serialize) -> Result<(), ExperimentError> {
     let text = serde_json::to_string_pretty(value).map_err(|e| ExperimentError::write(path, e))?;
-    ghlog_mcap::output::write_file(path, (text + "\n").as_bytes(), true)
+    ghlog_output::write_file(path, (text + "\n").as_bytes(), true)
         .map_err(|e| ExperimentError::write(path, e))
 }
 
@@ -390,7 +390,7 @@ fn prepare_dir(dir: &Path) -> Result<(), ExperimentError> {
     }
     fs_err::create_dir_all(dir).map_err(|e| ExperimentError::write(dir, e))?;
     if !marker.exists() {
-        ghlog_mcap::output::write_file(&marker, b"a ghlog experiment's directory\n", true)
+        ghlog_output::write_file(&marker, b"a ghlog experiment's directory\n", true)
             .map_err(|e| ExperimentError::write(&marker, e))?;
     }
     Ok(())
@@ -404,20 +404,20 @@ pub fn write_outputs(dir: &Path, results: &Results) -> Result<(), ExperimentErro
         ("table.csv", crate::table::csv(results)),
     ] {
         let path = dir.join(name);
-        ghlog_mcap::output::write_file(&path, text.as_bytes(), true)
+        ghlog_output::write_file(&path, text.as_bytes(), true)
             .map_err(|e| ExperimentError::write(&path, e))?;
     }
     let path = dir.join("chart.png");
     let chart = image::DynamicImage::ImageRgb8(crate::table::chart(results));
-    ghlog_mcap::output::write_png(&path, &chart, true).map_err(|e| ExperimentError::write(&path, e))
+    ghlog_output::write_png(&path, &chart, true).map_err(|e| ExperimentError::write(&path, e))
 }
 
 impl Study<'_> {
-    fn step_err(cell: &str, command: &str, args: &[String], reason: String) -> ExperimentError {
+    fn step_err(cell: &str, command: &str, args: &[String], source: StepError) -> ExperimentError {
         ExperimentError::Step {
             cell: cell.to_string(),
             command: format!("{command} {}", args.join(" ")),
-            reason,
+            source,
         }
     }
 
@@ -524,10 +524,10 @@ impl Study<'_> {
         }
         write_samples(&dir, &lines)?;
         if let Some(t) = self.test.first() {
-            let info = t.export.join(ghlog_infer::dataset::INFO_FILE);
+            let info = t.export.join(ghlog_labels::dataset::INFO_FILE);
             let bytes = fs_err::read(&info).map_err(|e| ExperimentError::read(&info, e))?;
-            let dest = dir.join(ghlog_infer::dataset::INFO_FILE);
-            ghlog_mcap::output::write_file(&dest, &bytes, true)
+            let dest = dir.join(ghlog_labels::dataset::INFO_FILE);
+            ghlog_output::write_file(&dest, &bytes, true)
                 .map_err(|e| ExperimentError::write(&dest, e))?;
         }
         self.test_frames = dir;
@@ -919,8 +919,8 @@ impl Study<'_> {
                 lines.push(s);
             }
             if i == 0 {
-                let info = export.join(ghlog_infer::dataset::INFO_FILE);
-                let dest = dir.join("data").join(ghlog_infer::dataset::INFO_FILE);
+                let info = export.join(ghlog_labels::dataset::INFO_FILE);
+                let dest = dir.join("data").join(ghlog_labels::dataset::INFO_FILE);
                 fs_err::copy(&info, &dest).map_err(|e| ExperimentError::write(&dest, e))?;
             }
         }

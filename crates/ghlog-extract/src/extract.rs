@@ -196,7 +196,7 @@ impl ExtractError {
 }
 
 fn write_atomic(path: &Path, bytes: &[u8], overwrite: bool) -> Result<(), ExtractError> {
-    ghlog_mcap::output::write_file(path, bytes, overwrite).map_err(|e| ExtractError::Write {
+    ghlog_output::write_file(path, bytes, overwrite).map_err(|e| ExtractError::Write {
         path: path.to_path_buf(),
         source: std::io::Error::other(e),
     })
@@ -433,11 +433,9 @@ pub fn extract(
 
     let manifest_path = settings.out.join("manifest.jsonl");
     let mut manifest_guard =
-        ghlog_mcap::output::TempFile::create(&manifest_path, "").map_err(|e| {
-            ExtractError::Write {
-                path: manifest_path.clone(),
-                source: std::io::Error::other(e),
-            }
+        ghlog_output::TempFile::create(&manifest_path, "").map_err(|e| ExtractError::Write {
+            path: manifest_path.clone(),
+            source: std::io::Error::other(e),
         })?;
     let manifest_tmp = manifest_guard.path().to_path_buf();
     let manifest_file =
@@ -707,7 +705,7 @@ fn holds_files(dir: &Path) -> std::io::Result<bool> {
 fn prepare_out_dir(out: &Path, overwrite: bool) -> Result<(), ExtractError> {
     if out.exists() {
         // What killed runs left half-written is not output: removed first.
-        ghlog_mcap::output::remove_stale_in(out);
+        ghlog_output::remove_stale_in(out);
         let holds_files = holds_files(out).map_err(|source| ExtractError::Write {
             path: out.to_path_buf(),
             source,

@@ -10,10 +10,10 @@
 use std::collections::BTreeSet;
 use std::path::Path;
 
+use ghlog_labels::topic::{is_label_topic, label_base};
 use ghlog_mcap::image_msg::classify;
 use ghlog_mcap::read::LogSet;
 use ghlog_mcap::read::{RecordEvent, RecordReader};
-use ghlog_mcap::write::{is_label_topic, label_base};
 use mcap::records::Record;
 
 /// Why no layout could be made.

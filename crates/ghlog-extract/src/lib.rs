@@ -43,7 +43,7 @@ impl std::fmt::Display for Warning {
     }
 }
 
-pub use ghlog_mcap::write::topic_slug;
+pub use ghlog_output::name::topic_slug;
 
 #[cfg(test)]
 mod tests {

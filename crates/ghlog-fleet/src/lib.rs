@@ -55,7 +55,7 @@ pub enum FleetError {
     },
     /// The manifest cannot be written (it exists, or is an input).
     #[error(transparent)]
-    Output(#[from] ghlog_mcap::output::OutputError),
+    Output(#[from] ghlog_output::OutputError),
     /// A log cannot be read as a file.
     #[error(transparent)]
     Read(#[from] ghlog_mcap::ReadError),

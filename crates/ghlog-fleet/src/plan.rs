@@ -82,7 +82,7 @@ pub fn plan(logs: &[PathBuf], out_dir: &Path) -> Result<Vec<Entry>, FleetError> 
         .par_iter()
         .map(|f| -> Result<(u64, String), FleetError> {
             let size = fs_err::metadata(f).map_err(|e| FleetError::io(f, e))?.len();
-            let sha = ghlog_mcap::digest::sha256_file(f).map_err(|e| FleetError::io(f, e))?;
+            let sha = ghlog_output::digest::sha256_file(f).map_err(|e| FleetError::io(f, e))?;
             Ok((size, sha))
         })
         .collect::<Result<_, _>>()?;
@@ -123,7 +123,7 @@ fn mcap_magic() -> [u8; 8] {
 /// glob can make a log the `-o`), never over an existing file without `overwrite`.
 pub fn write_manifest(path: &Path, entries: &[Entry], overwrite: bool) -> Result<(), FleetError> {
     let logs: Vec<PathBuf> = entries.iter().map(|e| e.path.clone()).collect();
-    ghlog_mcap::output::check_dest(path, &logs, overwrite)?;
+    ghlog_output::check_dest(path, &logs, overwrite)?;
     if is_mcap(path) {
         return Err(FleetError::OverLog(path.to_path_buf()));
     }
@@ -132,8 +132,8 @@ pub fn write_manifest(path: &Path, entries: &[Entry], overwrite: bool) -> Result
         lines.push_str(&serde_json::to_string(e).map_err(|e| FleetError::io(path, e.into()))?);
         lines.push('\n');
     }
-    ghlog_mcap::output::remove_stale(path);
-    ghlog_mcap::output::write_file(path, lines.as_bytes(), overwrite)?;
+    ghlog_output::remove_stale(path);
+    ghlog_output::write_file(path, lines.as_bytes(), overwrite)?;
     Ok(())
 }
 

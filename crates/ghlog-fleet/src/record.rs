@@ -67,7 +67,9 @@ pub struct Summary {
 
 /// A digest of a job's settings (their `Debug` form and the ghlog version), for records.
 pub fn settings_digest(settings: &impl std::fmt::Debug) -> String {
-    ghlog_mcap::digest::sha256_hex(format!("{settings:?} {}", env!("CARGO_PKG_VERSION")).as_bytes())
+    ghlog_output::digest::sha256_hex(
+        format!("{settings:?} {}", env!("CARGO_PKG_VERSION")).as_bytes(),
+    )
 }
 
 /// Runs `one` on each entry that is not done yet (a record of the same log digest and `job`
@@ -162,7 +164,7 @@ pub fn run_shard(
         let text = serde_json::to_string_pretty(&record)
             .map_err(|err| FleetError::io(&record_path, err.into()))?
             + "\n";
-        ghlog_mcap::output::write_file(&record_path, text.as_bytes(), true)?;
+        ghlog_output::write_file(&record_path, text.as_bytes(), true)?;
         emit(
             &serde_json::to_string(&record)
                 .map_err(|err| FleetError::io(&record_path, err.into()))?,

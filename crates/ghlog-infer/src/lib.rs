@@ -15,7 +15,6 @@
 #![cfg_attr(not(test), warn(clippy::indexing_slicing))]
 
 pub mod config;
-pub mod dataset;
 pub mod embedded;
 pub mod onnx;
 pub mod process;

@@ -123,29 +123,6 @@ pub fn softmax(logits: &[f32], classes: usize, plane: usize, probs: &mut [f32]) 
     }
 }
 
-/// The source pixel each destination pixel takes in a nearest-neighbour resize (pixel centres).
-pub fn nearest_index(src: usize, dst: usize) -> Vec<usize> {
-    (0..dst)
-        .map(|i| ((2 * i + 1) * src / (2 * dst)).min(src - 1))
-        .collect()
-}
-
-/// Nearest resize of a per-pixel map.
-#[allow(
-    clippy::indexing_slicing,
-    reason = "`map` holds `sw * sh` values; `nearest_index` gives rows below `sh` and columns below `sw`"
-)]
-pub fn resize_nearest<T: Copy>(map: &[T], sw: usize, sh: usize, dw: usize, dh: usize) -> Vec<T> {
-    let xs = nearest_index(sw, dw);
-    let ys = nearest_index(sh, dh);
-    let mut out = Vec::with_capacity(dw * dh);
-    for &y in &ys {
-        let row = &map[y * sw..(y + 1) * sw];
-        out.extend(xs.iter().map(|&x| row[x]));
-    }
-    out
-}
-
 /// Maps source class ids to target ids through the source's table (ids beyond it: other).
 pub fn to_target(labels: &mut [u8], table: &[u8]) {
     for l in labels {
@@ -258,11 +235,7 @@ mod tests {
     }
 
     #[test]
-    fn nearest_upsampling_repeats_and_conversion_maps() {
-        assert_eq!(
-            resize_nearest(&[1, 2, 3, 4], 2, 2, 4, 2),
-            vec![1, 1, 2, 2, 3, 3, 4, 4]
-        );
+    fn conversion_maps_through_the_table_and_unknown_ids_are_other() {
         let mut l = [0, 1, 2, 7];
         to_target(&mut l, &[2, 255, 0]);
         assert_eq!(l, [2, 255, 0, 255]);

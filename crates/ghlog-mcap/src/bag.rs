@@ -62,15 +62,18 @@ pub enum BagError {
     /// An output file could not be read back.
     #[error(transparent)]
     Read(#[from] ReadError),
-    /// The description could not be written.
+    /// The description could not be serialised.
     #[error("cannot write `{path}`")]
-    Write {
+    Yaml {
         /// The file.
         path: PathBuf,
         /// The cause.
         #[source]
-        source: std::io::Error,
+        source: serde_yaml::Error,
     },
+    /// The description could not be written.
+    #[error(transparent)]
+    Write(#[from] ghlog_output::OutputError),
 }
 
 /// `v[k1][k2]...`, without indexing (a missing key is `None`).
@@ -248,12 +251,9 @@ pub fn write_metadata(input_bag: &Path, out_dir: &Path, files: &[PathBuf]) -> Re
         .collect();
     set(info, "files", Value::Sequence(entries));
     let path = out_dir.join(METADATA_YAML);
-    let text = serde_yaml::to_string(&doc).map_err(|e| BagError::Write {
-        path: path.clone(),
-        source: std::io::Error::other(e),
-    })?;
-    crate::write::write_atomic(&path, text.as_bytes()).map_err(|source| BagError::Write {
+    let text = serde_yaml::to_string(&doc).map_err(|source| BagError::Yaml {
         path: path.clone(),
         source,
-    })
+    })?;
+    Ok(ghlog_output::write_file(&path, text.as_bytes(), true)?)
 }

@@ -27,11 +27,10 @@
 
 pub mod bag;
 pub mod camera;
-pub mod digest;
 pub mod frame;
 pub mod image_msg;
 pub mod inputs;
-pub mod output;
+pub mod label_msg;
 pub mod progress;
 pub mod protobuf;
 pub mod read;

@@ -47,98 +47,6 @@ impl WriteError {
     }
 }
 
-/// Label-channel topic base for a camera topic: `/camera/image_raw/compressed` ->
-/// `/camera/image_raw` (the labels go to `<base>/pseudolabel`, `<base>/segmentation`, ...).
-pub fn label_base(topic: &str) -> &str {
-    topic.strip_suffix("/compressed").unwrap_or(topic)
-}
-
-/// Whether a topic is one ghlog writes labels on (`<base>/pseudolabel`, `<base>/segmentation`,
-/// their `/color` overlays, their doubt maps `/agreement`, `/agreement/color`, `/confidence`,
-/// `<base>/source/<name>` and its `/color` overlay): such an image topic is not a camera.
-pub fn is_label_topic(topic: &str) -> bool {
-    let t = topic.strip_suffix("/color").unwrap_or(topic);
-    let t = t
-        .strip_suffix("/agreement")
-        .or_else(|| topic.strip_suffix("/confidence"))
-        .unwrap_or(t);
-    t.ends_with("/pseudolabel")
-        || t.ends_with("/segmentation")
-        || t.rsplit_once("/source/")
-            .is_some_and(|(_, n)| !n.contains('/'))
-}
-
-/// A topic as a flat, safe file-name part, the one spelling of every output named for a
-/// topic: extract's directories, the training samples (`<slug>_<log_time_ns>`):
-/// `/camera/image_raw/compressed` becomes `camera_image_raw_compressed`; anything but ASCII
-/// letters, digits, `-`, `_` and `.` becomes `_`, leading dots go (no `..`, no hidden
-/// names), and an empty result is `root`.
-pub fn topic_slug(topic: &str) -> String {
-    let slug: String = topic
-        .trim_matches('/')
-        .chars()
-        .map(|c| {
-            if c.is_ascii_alphanumeric() || c == '-' || c == '_' || c == '.' {
-                c
-            } else {
-                '_'
-            }
-        })
-        .collect();
-    let slug = slug.trim_start_matches('.').to_string();
-    if slug.is_empty() {
-        "root".into()
-    } else {
-        slug
-    }
-}
-
-/// Writes a file whole or not at all, replacing what is there (see [`crate::output`] for the
-/// no-clobber form).
-pub fn write_atomic(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
-    crate::output::write_file(path, bytes, true).map_err(std::io::Error::other)
-}
-
-/// Temporary files that runs of the job `tag` left for `dest` (killed before their rename),
-/// largest first: those whose writer is gone (their lock is free), never a file another run is
-/// still writing.
-pub fn partials_of(dest: &Path, tag: &str) -> Vec<PathBuf> {
-    partials_tagged(dest, &format!("{tag}."))
-}
-
-/// [`partials_of`] for every job whose tag starts with `tag_prefix` (the same job with other
-/// options, when a tag is made of parts).
-pub fn partials_tagged(dest: &Path, tag_prefix: &str) -> Vec<PathBuf> {
-    let name = dest
-        .file_name()
-        .map(|n| n.to_string_lossy().into_owned())
-        .unwrap_or_default();
-    let prefix = format!(".{name}.{tag_prefix}");
-    let dir = match dest.parent() {
-        Some(d) if !d.as_os_str().is_empty() => d.to_path_buf(),
-        _ => PathBuf::from("."),
-    };
-    let mut found: Vec<(u64, PathBuf)> = std::fs::read_dir(&dir)
-        .map(|rd| {
-            rd.filter_map(|e| e.ok())
-                .filter_map(|e| {
-                    let n = e.file_name().to_string_lossy().into_owned();
-                    let rest = n.strip_prefix(&prefix)?.strip_suffix(".tmp")?;
-                    let pid = rest.rsplit('.').next()?.to_string();
-                    if pid.parse::<u32>().ok()? == std::process::id() {
-                        return None;
-                    }
-                    let f = std::fs::File::open(e.path()).ok()?;
-                    f.try_lock().ok()?;
-                    Some((e.metadata().map(|m| m.len()).unwrap_or(0), e.path()))
-                })
-                .collect()
-        })
-        .unwrap_or_default();
-    found.sort_by(|a, b| b.0.cmp(&a.0).then(a.1.cmp(&b.1)));
-    found.into_iter().map(|(_, p)| p).collect()
-}
-
 /// The metadata record rosbag2 writes into its MCAP files.
 pub const ROSBAG2_METADATA: &str = "rosbag2";
 
@@ -146,7 +54,7 @@ pub const ROSBAG2_METADATA: &str = "rosbag2";
 pub struct LogWriter {
     writer: Option<mcap::Writer<BufWriter<std::fs::File>>>,
     /// The temporary file; removed when the writer is dropped unfinished.
-    tmp: Option<crate::output::TempFile>,
+    tmp: Option<ghlog_output::TempFile>,
     tmp_path: PathBuf,
     overwrite: bool,
     /// Ids of new channels count down from here, away from the low ids recorders use.
@@ -166,7 +74,7 @@ impl LogWriter {
     }
 
     /// [`LogWriter::create`] through `.<dest>.<tag>.<pid>.tmp` (a tag naming the job, so a
-    /// later run of the same job can find what a killed one wrote: [`partials_of`]); `overwrite`
+    /// later run of the same job can find what a killed one wrote: [`ghlog_output::partials_of`]); `overwrite`
     /// lets [`LogWriter::finish`] replace an existing `dest`; `profile` is the input's header
     /// profile (`ros2`, ...), which the copy keeps so that ROS tools read it as they read the
     /// input.
@@ -178,8 +86,8 @@ impl LogWriter {
     ) -> Result<Self, WriteError> {
         // The process id in the name: two runs of the same job (a duplicated shard) never write
         // into one temporary file; without `overwrite` the second to finish fails.
-        let mut tmp = crate::output::TempFile::create(dest, tag).map_err(|e| match e {
-            crate::output::OutputError::Io { path, source } => WriteError::Io { path, source },
+        let mut tmp = ghlog_output::TempFile::create(dest, tag).map_err(|e| match e {
+            ghlog_output::OutputError::Io { path, source } => WriteError::Io { path, source },
             other => WriteError::Io {
                 path: dest.to_path_buf(),
                 source: std::io::Error::other(other.to_string()),
@@ -352,46 +260,16 @@ impl LogWriter {
             .unwrap_or_else(|| unreachable!("finish called twice"));
         // A long run's output reaches the disk before it gets its name.
         tmp.sync().map_err(|e| match e {
-            crate::output::OutputError::Io { path, source } => WriteError::Io { path, source },
+            ghlog_output::OutputError::Io { path, source } => WriteError::Io { path, source },
             other => WriteError::Io {
                 path: self.tmp_path.clone(),
                 source: std::io::Error::other(other.to_string()),
             },
         })?;
         tmp.publish(overwrite).map_err(|e| match e {
-            crate::output::OutputError::Exists(p) => WriteError::Exists(p),
-            crate::output::OutputError::Io { path, source } => WriteError::Io { path, source },
-            crate::output::OutputError::IsInput(p) => WriteError::Exists(p),
+            ghlog_output::OutputError::Exists(p) => WriteError::Exists(p),
+            ghlog_output::OutputError::Io { path, source } => WriteError::Io { path, source },
+            ghlog_output::OutputError::IsInput(p) => WriteError::Exists(p),
         })
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn label_topics_are_every_topic_ghlog_writes_and_no_camera() {
-        for t in [
-            "/cam/pseudolabel",
-            "/cam/pseudolabel/color",
-            "/cam/pseudolabel/agreement",
-            "/cam/pseudolabel/agreement/color",
-            "/cam/pseudolabel/confidence",
-            "/cam/segmentation/confidence",
-            "/cam/source/camvid",
-            "/cam/source/camvid/color",
-        ] {
-            assert!(is_label_topic(t), "{t}");
-        }
-        for t in [
-            "/cam/image_raw",
-            "/cam/color",
-            "/cam/confidence",
-            "/cam/agreement/color",
-            "/cam/source/a/b",
-        ] {
-            assert!(!is_label_topic(t), "{t}");
-        }
     }
 }

@@ -53,7 +53,7 @@ pub enum ModelError {
     },
     /// An output could not be written.
     #[error(transparent)]
-    Output(#[from] ghlog_mcap::output::OutputError),
+    Output(#[from] ghlog_output::OutputError),
     /// The weights file is malformed.
     #[error("{}: not a usable weights file: {reason}", path.display())]
     Weights {
@@ -359,7 +359,7 @@ pub fn import(
 ) -> Result<Imported, ModelError> {
     let net = Network::load(arch, classes, weights)?;
     let (bytes, multiply_adds) = net.onnx(width, height, &[])?;
-    ghlog_mcap::output::write_file(out, &bytes, true)?;
+    ghlog_output::write_file(out, &bytes, true)?;
     Ok(Imported {
         bytes: bytes.len(),
         multiply_adds,

@@ -11,10 +11,10 @@
 
 use std::collections::{BTreeMap, BTreeSet};
 
+use ghlog_labels::topic::{is_label_topic, label_base};
 use ghlog_mcap::camera::{content, Content};
 use ghlog_mcap::image_msg::{channel_schema, decode_image, ImageKind};
 use ghlog_mcap::read::{LogSet, ReadEvent, ReadFilter};
-use ghlog_mcap::write::{is_label_topic, label_base};
 use serde::Serialize;
 
 use crate::error::PseudolabelError;

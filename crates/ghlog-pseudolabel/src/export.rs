@@ -3,7 +3,7 @@
 
 use std::path::Path;
 
-use ghlog_infer::dataset::{DatasetInfo, SampleLine, INFO_FILE, SAMPLES_FILE};
+use ghlog_labels::dataset::{DatasetInfo, SampleLine, INFO_FILE, SAMPLES_FILE};
 use ghlog_labels::IGNORE;
 
 use crate::error::PseudolabelError;
@@ -14,11 +14,11 @@ use crate::settings::PseudolabelSettings;
 /// The export's sample line of a frame: `images/<slug>_<log time>.png` and
 /// `labels/<slug>_<log time>.png`.
 pub(crate) fn sample_line(f: &Frame) -> SampleLine {
-    SampleLine::new(&ghlog_mcap::write::topic_slug(&f.topic), f.log_time)
+    SampleLine::new(&ghlog_output::name::topic_slug(&f.topic), f.log_time)
 }
 
 fn save_atomic(path: &Path, img: image::DynamicImage) -> Result<(), PseudolabelError> {
-    ghlog_mcap::output::write_png(path, &img, true).map_err(|e| PseudolabelError::Export {
+    ghlog_output::write_png(path, &img, true).map_err(|e| PseudolabelError::Export {
         path: path.to_path_buf(),
         source: std::io::Error::other(e),
     })
@@ -26,7 +26,7 @@ fn save_atomic(path: &Path, img: image::DynamicImage) -> Result<(), PseudolabelE
 
 /// One file of the export, atomically (the directory was checked empty, or `--overwrite`).
 fn write_export_file(path: &Path, bytes: &[u8]) -> Result<(), PseudolabelError> {
-    ghlog_mcap::output::write_file(path, bytes, true).map_err(|e| PseudolabelError::Export {
+    ghlog_output::write_file(path, bytes, true).map_err(|e| PseudolabelError::Export {
         path: path.to_path_buf(),
         source: std::io::Error::other(e),
     })
@@ -43,7 +43,7 @@ pub(crate) fn export_frame(
         .ok_or_else(|| PseudolabelError::Internal("frame size".into()))?;
     save_atomic(&dir.join(&line.image), image::DynamicImage::ImageRgb8(rgb))?;
     let path = dir.join(&line.label);
-    ghlog_mcap::output::write_label_png(&path, (f.width, f.height), fused, true).map_err(|e| {
+    ghlog_labels::png::write(&path, (f.width, f.height), fused, true).map_err(|e| {
         PseudolabelError::Export {
             path: path.clone(),
             source: std::io::Error::other(e),

@@ -9,12 +9,12 @@ use std::time::{Duration, Instant};
 
 use ghlog_infer::config::ModelsConfig;
 use ghlog_infer::runtime::{init_runtime, SourceModel};
-use ghlog_mcap::digest::sha256_file;
 use ghlog_mcap::image_msg::Family;
 use ghlog_mcap::progress::Progress;
 use ghlog_mcap::read::RecordReader;
 use ghlog_mcap::write::LogWriter;
 use ghlog_mcap::ReadError;
+use ghlog_output::digest::sha256_file;
 
 pub use crate::error::PseudolabelError;
 pub use crate::report::{ClassSurvival, PseudolabelReport, SkippedFrame};
@@ -23,7 +23,7 @@ pub use crate::settings::{
     BadMinConfidence, LabelFormat, MinConfidence, PseudolabelSettings, ViewFormat,
     VIEW_JPEG_QUALITY,
 };
-pub use ghlog_mcap::write::label_base;
+pub use ghlog_labels::topic::label_base;
 
 use crate::export::write_export_manifest;
 use crate::messages::{Inferred, Prepared, ToDecode};
@@ -123,7 +123,7 @@ pub fn run_with_progress(
     if std::fs::canonicalize(&settings.output).is_ok_and(|o| o == in_abs) {
         return Err(PseudolabelError::OutputIsInput(settings.output.clone()));
     }
-    if ghlog_mcap::output::same_file(&settings.output, &settings.input) {
+    if ghlog_output::same_file(&settings.output, &settings.input) {
         return Err(PseudolabelError::OutputIsInput(settings.output.clone()));
     }
     if settings.output.exists() && !settings.overwrite {
@@ -137,7 +137,7 @@ pub fn run_with_progress(
         if holds_files && !settings.overwrite {
             return Err(PseudolabelError::ExportNotEmpty(dir.clone()));
         }
-        if ghlog_mcap::output::same_file(dir, &settings.input) {
+        if ghlog_output::same_file(dir, &settings.input) {
             return Err(PseudolabelError::OutputIsInput(dir.clone()));
         }
     }
@@ -197,7 +197,7 @@ pub fn run_with_progress(
         load_partial(settings, &tag, &sources)
     } else {
         // Not resuming: what killed runs left is of no use.
-        ghlog_mcap::output::remove_stale(&settings.output);
+        ghlog_output::remove_stale(&settings.output);
         (Partial::none(), Vec::new())
     };
     let (input_ids, input_topics, profile) = input_channels(&settings.input);
@@ -305,7 +305,7 @@ pub fn run_with_progress(
         })
         .collect();
     report.pixel_counts_by_class =
-        ghlog_infer::dataset::pixel_counts_by_class(&config.target_classes, &report.pixel_counts);
+        ghlog_labels::dataset::pixel_counts_by_class(&config.target_classes, &report.pixel_counts);
     // A log cut before its first frame is a cut log (a warning, like `extract`'s), not one
     // without cameras.
     if report.frames.is_empty() && report.skipped.is_empty() && report.truncated_at.is_none() {
@@ -375,7 +375,7 @@ pub fn run_with_progress(
     for p in partials {
         let _ = std::fs::remove_file(p);
     }
-    ghlog_mcap::output::remove_stale(&settings.output);
+    ghlog_output::remove_stale(&settings.output);
     if let Some(dir) = &settings.export {
         write_export_manifest(dir, &report, settings, &config.target_classes)?;
     }

@@ -7,7 +7,8 @@ use ghlog_fuse::{
     SoftSource,
 };
 use ghlog_infer::config::Source;
-use ghlog_infer::process::{argmax, resize_nearest, softmax, to_target};
+use ghlog_infer::process::{argmax, softmax, to_target};
+use ghlog_labels::map::resize_nearest;
 use ghlog_labels::IGNORE;
 
 use crate::messages::{Frame, Inferred, SourceOutput};

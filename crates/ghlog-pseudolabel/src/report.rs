@@ -99,7 +99,7 @@ pub struct PseudolabelReport {
     /// Samples written to the export directory by this run: its sample list names these,
     /// never files an earlier run left there.
     #[serde(skip)]
-    pub exported: Vec<ghlog_infer::dataset::SampleLine>,
+    pub exported: Vec<ghlog_labels::dataset::SampleLine>,
 }
 
 /// When the first and the last of a run's inferred frames were written, and how many were.

@@ -6,11 +6,11 @@ use std::collections::{BTreeMap, HashMap};
 use std::path::{Path, PathBuf};
 
 use ghlog_infer::config::{ModelsConfig, Source};
-use ghlog_mcap::digest::sha256_file;
 use ghlog_mcap::image_msg::Family;
 use ghlog_mcap::read::{RecordEvent, RecordReader};
 use ghlog_mcap::select::ResolvedSelection;
 use ghlog_mcap::ReadError;
+use ghlog_output::digest::sha256_file;
 use mcap::records::Record;
 use sha2::Digest as _;
 
@@ -225,7 +225,7 @@ impl JobTag {
         // One listing (a partial of a run finishing meanwhile must not be seen by one look
         // and missed by another): of this job, any of this selection?
         let mine = format!(".{}.", self.full());
-        let any = ghlog_mcap::write::partials_tagged(output, &format!("{}-", self.job));
+        let any = ghlog_output::partials_tagged(output, &format!("{}-", self.job));
         let same = any.iter().any(|p| {
             p.file_name()
                 .is_some_and(|n| n.to_string_lossy().contains(&mine))
@@ -244,7 +244,7 @@ pub(crate) fn load_partial(
     tag: &str,
     sources: &[Source],
 ) -> (Partial, Vec<PathBuf>) {
-    let partials = ghlog_mcap::write::partials_of(&settings.output, tag);
+    let partials = ghlog_output::partials_of(&settings.output, tag);
     let suffixes = crate::topics::frame_suffixes(settings, sources);
     let open = |p: &Path| -> Option<Partial> {
         Some(Partial {

@@ -96,14 +96,10 @@ pub(crate) fn image_message(
             step: w * u32::from(channels),
             data: Cow::Owned(data.to_vec()),
         }),
-        ImageOut::Png => compressed(
-            "png",
-            ghlog_mcap::output::pixels_png_bytes(w, h, channels, data),
-        ),
-        ImageOut::Jpeg(quality) => compressed(
-            "jpeg",
-            ghlog_mcap::output::rgb_jpeg_bytes(w, h, data, quality),
-        ),
+        ImageOut::Png => compressed("png", ghlog_output::pixels_png_bytes(w, h, channels, data)),
+        ImageOut::Jpeg(quality) => {
+            compressed("jpeg", ghlog_output::rgb_jpeg_bytes(w, h, data, quality))
+        }
     };
     ImageMessage {
         stamp: frame.stamp,

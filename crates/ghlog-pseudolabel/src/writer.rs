@@ -9,9 +9,10 @@ use std::path::Path;
 use std::sync::mpsc::{Receiver, SyncSender};
 
 use ghlog_infer::config::Source;
+use ghlog_labels::topic::label_base;
 use ghlog_mcap::image_msg::{classify, decode_image, encode_image, Family, ImageSchema};
 use ghlog_mcap::read::{RecordEvent, RecordReader};
-use ghlog_mcap::write::{label_base, LogWriter};
+use ghlog_mcap::write::LogWriter;
 use mcap::records::{MessageHeader, Record};
 
 use crate::error::PseudolabelError;
@@ -265,7 +266,8 @@ impl<'a> LabelWriter<'a> {
         let ids = decode_image(schema, &label)
             .map_err(|e| e.to_string())
             .and_then(|msg| {
-                ghlog_score::labels::decode_label_message(&msg, u8::MAX).map_err(|e| e.to_string())
+                ghlog_mcap::label_msg::decode_label_message(&msg, u8::MAX)
+                    .map_err(|e| e.to_string())
             })
             .map_err(|e| PseudolabelError::Internal(format!("resumed label message: {e}")))?;
         self.count_labels(topic, &ids.ids);

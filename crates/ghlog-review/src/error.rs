@@ -42,7 +42,7 @@ pub enum ReviewError {
     },
     /// The output cannot be written.
     #[error(transparent)]
-    Output(#[from] ghlog_mcap::output::OutputError),
+    Output(#[from] ghlog_output::OutputError),
     /// The output directory holds files.
     #[error("output directory `{}` is not empty (pass `--overwrite` to write into it)", .0.display())]
     NotEmpty(PathBuf),

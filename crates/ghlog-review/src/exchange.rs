@@ -66,7 +66,7 @@ fn annotation(path: &Path, reason: impl std::fmt::Display) -> ReviewError {
 }
 
 fn check_output(output: &Path, inputs: &[PathBuf], overwrite: bool) -> Result<(), ReviewError> {
-    ghlog_mcap::output::refuse_input(output, inputs)?;
+    ghlog_output::refuse_input(output, inputs)?;
     let holds_files = std::fs::read_dir(output).is_ok_and(|mut rd| rd.next().is_some());
     if holds_files && !overwrite {
         return Err(ReviewError::NotEmpty(output.to_path_buf()));
@@ -76,18 +76,18 @@ fn check_output(output: &Path, inputs: &[PathBuf], overwrite: bool) -> Result<()
 
 fn write(path: &Path, bytes: &[u8], overwrite: bool) -> Result<(), ReviewError> {
     if let Some(dir) = path.parent() {
-        std::fs::create_dir_all(dir).map_err(|source| ghlog_mcap::output::OutputError::Io {
+        std::fs::create_dir_all(dir).map_err(|source| ghlog_output::OutputError::Io {
             path: dir.to_path_buf(),
             source,
         })?;
     }
-    Ok(ghlog_mcap::output::write_file(path, bytes, overwrite)?)
+    Ok(ghlog_output::write_file(path, bytes, overwrite)?)
 }
 
 /// A sample's label ids and size, checked against its image's size.
 fn sample_label(s: &Sample, classes: usize) -> Result<(u32, u32, Vec<u8>, Vec<u8>), ReviewError> {
     let bytes = std::fs::read(&s.label).map_err(|e| annotation(&s.label, e))?;
-    let label = ghlog_score::labels::decode_label_png(&bytes, None, 255)
+    let label = ghlog_labels::png::decode_ids(&bytes, ghlog_mcap::frame::max_pixels())
         .map_err(|e| annotation(&s.label, e))?;
     let image = std::fs::read(&s.image).map_err(|e| annotation(&s.image, e))?;
     let (iw, ih) = image::ImageReader::new(std::io::Cursor::new(&image))
@@ -167,7 +167,7 @@ pub fn export_labels(
                 let mask = image::RgbImage::from_raw(w, h, cvat::class_mask(&ids, n))
                     .ok_or_else(|| annotation(&s.label, "mask size"))?;
                 let path = out.join(format!("SegmentationClass/{}.png", s.name));
-                ghlog_mcap::output::write_png(&path, &image::DynamicImage::ImageRgb8(mask), ow)?;
+                ghlog_output::write_png(&path, &image::DynamicImage::ImageRgb8(mask), ow)?;
                 names.push_str(&s.name);
                 names.push('\n');
             }
@@ -291,12 +291,7 @@ pub fn import_labels(
         }
         let file = format!("{}.png", f.log_time_ns);
         let path = settings.output.join(&file);
-        ghlog_mcap::output::write_label_png(
-            &path,
-            (f.width, f.height),
-            &f.ids,
-            settings.overwrite,
-        )?;
+        ghlog_labels::png::write(&path, (f.width, f.height), &f.ids, settings.overwrite)?;
         manifest.push_str(
             &serde_json::json!({"log_time_ns": f.log_time_ns, "file": file, "name": f.name})
                 .to_string(),

@@ -8,10 +8,10 @@
 use std::collections::{BTreeMap, HashMap};
 use std::path::{Path, PathBuf};
 
+use ghlog_labels::topic::{is_label_topic, label_base};
 use ghlog_mcap::frame::decode_payload;
 use ghlog_mcap::image_msg::{decode_image, ImageKind, ImageSchema};
 use ghlog_mcap::read::{image_messages, LogFile, LogSet, ReadFilter};
-use ghlog_mcap::write::{is_label_topic, label_base};
 
 use crate::error::ReviewError;
 
@@ -191,7 +191,7 @@ pub fn read_frames(
         };
         let msg =
             decode_image(schema, &m.data).map_err(|e| bad(topic, m.log_time, e.to_string()))?;
-        let map = ghlog_score::labels::decode_label_message(&msg, 255)
+        let map = ghlog_mcap::label_msg::decode_label_message(&msg, 255)
             .map_err(|e| bad(topic, m.log_time, e.to_string()))?;
         let t = m.log_time;
         if let Some(prev) = open.insert(base.to_string(), t).filter(|&p| p != t) {

@@ -8,8 +8,9 @@ use std::collections::{HashMap, HashSet};
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
+use ghlog_labels::topic::label_base;
 use ghlog_mcap::progress::Progress;
-use ghlog_mcap::write::{label_base, topic_slug};
+use ghlog_output::name::topic_slug;
 use serde::Serialize;
 
 use crate::criteria::{self, Criteria, Weights};
@@ -260,7 +261,7 @@ pub fn run(settings: &SelectSettings, progress: &Progress) -> Result<SelectRepor
                 image::DynamicImage::ImageRgb8(img),
                 settings.overwrite,
             )?;
-            Ok(ghlog_mcap::output::write_label_png(
+            Ok(ghlog_labels::png::write(
                 &settings.output.join(&c.label),
                 (f.width, f.height),
                 &f.fused,
@@ -274,7 +275,7 @@ pub fn run(settings: &SelectSettings, progress: &Progress) -> Result<SelectRepor
         manifest.push_str(&serde_json::to_string(c).unwrap_or_default());
         manifest.push('\n');
     }
-    ghlog_mcap::output::write_file(
+    ghlog_output::write_file(
         &settings.output.join(MANIFEST),
         manifest.as_bytes(),
         settings.overwrite,
@@ -294,7 +295,7 @@ pub fn run(settings: &SelectSettings, progress: &Progress) -> Result<SelectRepor
         output: settings.output.clone(),
         elapsed_s: started.elapsed().as_secs_f64(),
     };
-    ghlog_mcap::output::write_file(
+    ghlog_output::write_file(
         &settings.output.join(REPORT),
         (serde_json::to_string_pretty(&report).unwrap_or_default() + "\n").as_bytes(),
         settings.overwrite,
@@ -321,7 +322,7 @@ fn random_score(seed: u64, log: usize, topic: &str, t: u64) -> f64 {
 
 /// The output directory is new or empty (or `overwrite`), and no input.
 fn check_output(settings: &SelectSettings) -> Result<(), ReviewError> {
-    ghlog_mcap::output::refuse_input(&settings.output, &settings.inputs)?;
+    ghlog_output::refuse_input(&settings.output, &settings.inputs)?;
     let holds_files = std::fs::read_dir(&settings.output).is_ok_and(|mut rd| rd.next().is_some());
     if holds_files && !settings.overwrite {
         return Err(ReviewError::NotEmpty(settings.output.clone()));
@@ -352,5 +353,5 @@ fn log_stems(inputs: &[PathBuf]) -> Vec<String> {
 }
 
 fn save_png(path: &Path, img: image::DynamicImage, overwrite: bool) -> Result<(), ReviewError> {
-    Ok(ghlog_mcap::output::write_png(path, &img, overwrite)?)
+    Ok(ghlog_output::write_png(path, &img, overwrite)?)
 }

@@ -11,7 +11,9 @@ use rayon::prelude::*;
 use serde::Serialize;
 
 use crate::confusion::{ConfusionMatrix, Metrics};
-use crate::labels::{decode_label_message, decode_label_png, ColorTable, LabelMap};
+use ghlog_labels::colors::ColorTable;
+use ghlog_labels::png::Decoded;
+use ghlog_mcap::label_msg::decode_label_message;
 
 /// Where label frames come from.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -292,13 +294,15 @@ fn read_png(
     path: &Path,
     colors: Option<&ColorTable>,
     ignore: u8,
-) -> Result<LabelMap, ScoreError> {
+) -> Result<Decoded, ScoreError> {
     let bytes = fs_err::read(path).map_err(|e| source_err(src, e))?;
-    decode_label_png(&bytes, colors, ignore).map_err(|e| ScoreError::Frame {
-        what: format!("`{}`", path.display()),
-        log_time: t,
-        reason: e.to_string(),
-    })
+    ghlog_labels::png::decode(&bytes, colors, ignore, ghlog_mcap::frame::max_pixels()).map_err(
+        |e| ScoreError::Frame {
+            what: format!("`{}`", path.display()),
+            log_time: t,
+            reason: e.to_string(),
+        },
+    )
 }
 
 /// Frames of a prediction, loaded in batches by log time.
@@ -400,8 +404,9 @@ pub fn score(settings: &ScoreSettings) -> Result<ScoreReport, ScoreError> {
                     settings.gt_colors.as_ref(),
                     settings.ignore,
                 )?;
+                let (gt, unknown_colors) = (gt.map, gt.unknown_colors);
                 let p = match &pred {
-                    PredFrames::Files(f) => read_png(src, t, &f[&t], None, settings.ignore)?,
+                    PredFrames::Files(f) => read_png(src, t, &f[&t], None, settings.ignore)?.map,
                     PredFrames::Mcap(f, schema) => {
                         let bad = |reason: String| ScoreError::Frame {
                             what: src.describe(),
@@ -432,7 +437,7 @@ pub fn score(settings: &ScoreSettings) -> Result<ScoreReport, ScoreError> {
                 };
                 let mut m = ConfusionMatrix::new(n, settings.ignore);
                 m.add_frame(&gt.ids, &p.ids);
-                Ok((t, m, resized, gt.unknown_colors))
+                Ok((t, m, resized, unknown_colors))
             })
             .collect();
         let mut total = ConfusionMatrix::new(n, settings.ignore);

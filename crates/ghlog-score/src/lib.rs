@@ -25,7 +25,6 @@
 
 pub mod confusion;
 pub mod job;
-pub mod labels;
 pub mod partial;
 pub mod plot;
 pub mod reliability;

@@ -38,22 +38,16 @@ pub fn device(device: TrainDevice) -> Result<Device, TrainError> {
     };
     let available = tch::Cuda::device_count().max(0) as usize;
     if available == 0 {
-        return Err(TrainError::Torch(format!(
-            "`--device {device}`: no CUDA device is usable here (libtorch finds no NVIDIA GPU, \
-             or no driver for one); train on `--device cpu`, or on a machine with a GPU"
-        )));
+        return Err(TrainError::NoCuda(device));
     }
     if i >= available {
-        return Err(TrainError::Torch(format!(
-            "`--device {device}`: there are {available} CUDA devices (0..{})",
-            available - 1
-        )));
+        return Err(TrainError::CudaIndex { device, available });
     }
     Ok(Device::Cuda(i))
 }
 
 /// Runs `f`, turning a libtorch exception (which tch raises as a panic) into an error.
-fn guard<T>(what: &str, f: impl FnOnce() -> T) -> Result<T, TrainError> {
+fn guard<T>(during: &'static str, f: impl FnOnce() -> T) -> Result<T, TrainError> {
     std::panic::catch_unwind(std::panic::AssertUnwindSafe(f)).map_err(|p| {
         let msg = p
             .downcast_ref::<String>()
@@ -62,7 +56,10 @@ fn guard<T>(what: &str, f: impl FnOnce() -> T) -> Result<T, TrainError> {
             .unwrap_or_else(|| "unknown failure".into());
         // libtorch's messages carry a C++ backtrace after the first lines.
         let short: Vec<&str> = msg.lines().take(3).collect();
-        TrainError::Torch(format!("{what}: {}", short.join(" ")))
+        TrainError::Torch {
+            during,
+            message: short.join(" "),
+        }
     })
 }
 
@@ -77,8 +74,8 @@ impl TorchEngine {
     /// The network of `start` on `device`.
     pub fn new(start: Start, device: Device) -> Result<Self, TrainError> {
         if start.config.variant != ghlog_nets::espnetv2::Variant::Ms2pl {
-            return Err(TrainError::Torch(
-                "the libtorch engine trains MS2PL's ESPNetv2 (with the auxiliary decoder)".into(),
+            return Err(TrainError::Unsupported(
+                "the EdgeNets layout (no auxiliary decoder)",
             ));
         }
         let arch = Arch::EspNetV2 {
@@ -174,9 +171,7 @@ impl Engine for TorchEngine {
             let x = tensor(&b.x, &[b.n, 3, b.h, b.w], self.device);
             let targets = Targets::new(&b.labels, b.n, b.h, b.w, self.device);
             let o = self.net.forward(&x, true)?;
-            let aux = o
-                .aux
-                .ok_or_else(|| TrainError::Torch("the network has no auxiliary output".into()))?;
+            let aux = o.aux.ok_or(TrainError::NoOutput("auxiliary output"))?;
             self.sync();
             let t1 = Instant::now();
             let loss = rect_loss(&o.out, &aux, &targets, weighting);
@@ -199,9 +194,7 @@ impl Engine for TorchEngine {
                 let x = tensor(&x, &[n, 3, h, w], self.device);
                 let o = self.net.forward(&x, false)?;
                 let probs = host(&o.out.softmax(1, Kind::Float));
-                let feat = o.feat.ok_or_else(|| {
-                    TrainError::Torch("the network has no decoder features".into())
-                })?;
+                let feat = o.feat.ok_or(TrainError::NoOutput("decoder features"))?;
                 let dim = feat.size().get(1).copied().unwrap_or(0) as usize;
                 let feat =
                     want_feat.then(|| host(&net::resize_bilinear(&feat, h as i64, w as i64)));

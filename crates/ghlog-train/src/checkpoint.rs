@@ -6,13 +6,12 @@ use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
 
-use ghlog_labels::IGNORE;
-
-use crate::data::{Dataset, LabelGrid};
+use crate::data::Dataset;
 use crate::error::{ck_err, TrainError};
 use crate::options::{TrainJob, TrainOptions};
 use crate::report::{EpochRecord, RoundRecord};
 use crate::write_atomic;
+use ghlog_labels::LabelMap;
 
 /// What `checkpoint.json` holds.
 #[derive(Debug, Clone, Serialize, Deserialize)]
@@ -53,7 +52,7 @@ pub(crate) fn round_dir(out: &Path, kind: &str, round: usize) -> PathBuf {
     out.join(kind).join(format!("round-{:02}", round + 1))
 }
 
-pub(crate) fn save_png_atomic(path: &Path, l: &LabelGrid) -> Result<(), TrainError> {
+pub(crate) fn save_png_atomic(path: &Path, l: &LabelMap) -> Result<(), TrainError> {
     let bytes = ghlog_labels::png::encode(l.width, l.height, &l.ids)
         .ok_or_else(|| ck_err(path, "label size"))?;
     write_atomic(path, &bytes)?;
@@ -75,19 +74,19 @@ pub(crate) fn load_labels(
     round: usize,
     ds: &Dataset,
     opts: &TrainOptions,
-) -> Result<Vec<LabelGrid>, TrainError> {
+) -> Result<Vec<LabelMap>, TrainError> {
     let dir = round_dir(out, "labels", round);
     ds.samples
         .iter()
         .map(|s| {
             let p = dir.join(format!("{}.png", s.name));
             let bytes = fs_err::read(&p).map_err(|e| ck_err(&p, e))?;
-            let g = ghlog_score::labels::decode_label_png(&bytes, None, IGNORE)
+            let g = ghlog_labels::png::decode_ids(&bytes, ghlog_mcap::frame::max_pixels())
                 .map_err(|e| ck_err(&p, e))?;
             if (g.width, g.height) != (opts.width, opts.height) {
                 return Err(ck_err(&p, "updated label of another size than the input"));
             }
-            Ok(LabelGrid {
+            Ok(LabelMap {
                 width: g.width,
                 height: g.height,
                 ids: g.ids,

@@ -8,13 +8,14 @@ use std::path::{Path, PathBuf};
 
 use ghlog_infer::config::InputSpec;
 use ghlog_infer::process::preprocess;
+use ghlog_labels::topic::label_base;
 use ghlog_mcap::frame::{decode_compressed, decode_payload};
 use ghlog_mcap::image_msg::{decode_image, ImageSchema};
 use ghlog_mcap::read::{image_messages, LogFile, LogSet, ReadFilter};
 use ghlog_mcap::select::{FrameSelection, Selector, Verdict};
-use ghlog_mcap::write::{label_base, topic_slug};
+use ghlog_output::name::topic_slug;
 
-use ghlog_labels::IGNORE;
+use ghlog_labels::{LabelMap, IGNORE};
 use ghlog_nets::rng::Rng;
 
 /// An RGB frame, 3 bytes per pixel, row-major.
@@ -28,34 +29,6 @@ pub struct RgbFrame {
     pub data: Vec<u8>,
 }
 
-/// A label map, one class id (or [`IGNORE`]) per pixel.
-#[derive(Debug, Clone, PartialEq, Eq)]
-pub struct LabelGrid {
-    /// Columns.
-    pub width: u32,
-    /// Rows.
-    pub height: u32,
-    /// Class ids.
-    pub ids: Vec<u8>,
-}
-
-impl LabelGrid {
-    /// Nearest-neighbour resize (half-pixel centres, as the inference post-processing).
-    pub fn resize_nearest(&self, width: u32, height: u32) -> LabelGrid {
-        LabelGrid {
-            width,
-            height,
-            ids: ghlog_infer::process::resize_nearest(
-                &self.ids,
-                self.width as usize,
-                self.height as usize,
-                width as usize,
-                height as usize,
-            ),
-        }
-    }
-}
-
 /// One training frame.
 #[derive(Debug, Clone)]
 pub struct Sample {
@@ -66,7 +39,7 @@ pub struct Sample {
     /// The frame.
     pub image: RgbFrame,
     /// Its pseudo-label.
-    pub label: LabelGrid,
+    pub label: LabelMap,
 }
 
 /// Frames, labels and the class names (ids are positions).
@@ -114,7 +87,7 @@ pub fn load_all(
 ) -> Result<Dataset, DataError> {
     let mut parts = Vec::new();
     for p in paths {
-        let export = p.join(ghlog_infer::dataset::SAMPLES_FILE).is_file();
+        let export = p.join(ghlog_labels::dataset::SAMPLES_FILE).is_file();
         if p.is_dir() && !export {
             let found = ghlog_mcap::inputs::expand_all(std::slice::from_ref(p))
                 .map_err(|e| data_err(p, e))?;
@@ -235,15 +208,10 @@ fn decode_png_rgb(path: &Path) -> Result<RgbFrame, DataError> {
     })
 }
 
-fn decode_png_label(path: &Path) -> Result<LabelGrid, DataError> {
+fn decode_png_label(path: &Path) -> Result<LabelMap, DataError> {
     let bytes = fs_err::read(path).map_err(|e| data_err(path, e))?;
-    let g = ghlog_score::labels::decode_label_png(&bytes, None, IGNORE)
-        .map_err(|e| data_err(path, e))?;
-    Ok(LabelGrid {
-        width: g.width,
-        height: g.height,
-        ids: g.ids,
-    })
+    ghlog_labels::png::decode_ids(&bytes, ghlog_mcap::frame::max_pixels())
+        .map_err(|e| data_err(path, e))
 }
 
 /// Replaces the labels of the samples that `labels` (hand labels: a directory of
@@ -296,26 +264,8 @@ pub fn override_labels(ds: &mut Dataset, labels: &Path) -> Result<Vec<usize>, Da
     Ok(out)
 }
 
-/// `label` resized (nearest) to the size of `like`.
-pub fn resized(label: &LabelGrid, like: &LabelGrid) -> LabelGrid {
-    if (label.width, label.height) == (like.width, like.height) {
-        return label.clone();
-    }
-    LabelGrid {
-        width: like.width,
-        height: like.height,
-        ids: ghlog_infer::process::resize_nearest(
-            &label.ids,
-            label.width as usize,
-            label.height as usize,
-            like.width as usize,
-            like.height as usize,
-        ),
-    }
-}
-
 fn load_export(dir: &Path) -> Result<Dataset, DataError> {
-    use ghlog_infer::dataset::{DatasetInfo, SampleLine, INFO_FILE, SAMPLES_FILE};
+    use ghlog_labels::dataset::{DatasetInfo, SampleLine, INFO_FILE, SAMPLES_FILE};
     let info_path = dir.join(INFO_FILE);
     let classes = match fs_err::read_to_string(&info_path) {
         Ok(text) => {
@@ -396,7 +346,7 @@ fn load_mcap(path: &Path, selection: &FrameSelection) -> Result<Dataset, DataErr
     // newest label are dropped (frames the pseudolabel run skipped): memory holds the
     // messages in flight, not the log.
     let mut cameras: BTreeMap<(String, u64), (String, ImageSchema, Vec<u8>)> = BTreeMap::new();
-    let mut labels: BTreeMap<(String, u64), LabelGrid> = BTreeMap::new();
+    let mut labels: BTreeMap<(String, u64), LabelMap> = BTreeMap::new();
     let mut any_label = false;
     let mut samples = Vec::new();
     let events = set.read(&filter).map_err(|e| data_err(path, e))?;
@@ -410,7 +360,7 @@ fn load_mcap(path: &Path, selection: &FrameSelection) -> Result<Dataset, DataErr
         };
         let key = if let Some(base) = topic.strip_suffix("/pseudolabel") {
             let msg = decode_image(schema, &m.data).map_err(|e| bad(e.to_string()))?;
-            let l = ghlog_score::labels::decode_label_message(&msg, IGNORE)
+            let l = ghlog_mcap::label_msg::decode_label_message(&msg, IGNORE)
                 .map_err(|e| bad(e.to_string()))?;
             any_label = true;
             let key = (base.to_string(), m.log_time);
@@ -424,14 +374,14 @@ fn load_mcap(path: &Path, selection: &FrameSelection) -> Result<Dataset, DataErr
             }
             labels.insert(
                 key.clone(),
-                LabelGrid {
+                LabelMap {
                     width: l.width,
                     height: l.height,
                     ids: l.ids,
                 },
             );
             key
-        } else if ghlog_mcap::write::is_label_topic(&topic) {
+        } else if ghlog_labels::topic::is_label_topic(&topic) {
             // Overlays, doubt maps, per-source predictions, segmentations: not cameras.
             continue;
         } else {
@@ -525,7 +475,7 @@ impl Default for Augment {
 )]
 pub fn augmented(
     image: &RgbFrame,
-    label: &LabelGrid,
+    label: &LabelMap,
     spec: &InputSpec,
     aug: &Augment,
     rng: &mut Rng,
@@ -599,7 +549,7 @@ mod tests {
             height: 2,
             data: (0..8).flat_map(|i| [(i % 4) as u8, 0, 0]).collect(),
         };
-        let label = LabelGrid {
+        let label = LabelMap {
             width: 4,
             height: 2,
             ids: (0..8).map(|i| (i % 4) as u8).collect(),
@@ -622,7 +572,7 @@ mod tests {
         assert_eq!(y, label.ids);
         assert!((x[3] - 3.0 / 255.0).abs() < 1e-6);
         // A label at half the resolution lands on the same relative places.
-        let half = LabelGrid {
+        let half = LabelMap {
             width: 2,
             height: 1,
             ids: vec![0, 1],
@@ -649,7 +599,7 @@ mod tests {
                 .flat_map(|i| [(i % w) as u8 * 10, 0, 0])
                 .collect(),
         };
-        let label = LabelGrid {
+        let label = LabelMap {
             width: w,
             height: h,
             ids: (0..w * h).map(|i| (i % w) as u8).collect(),

@@ -7,11 +7,12 @@ use std::time::{Duration, Instant};
 
 use ghlog_labels::IGNORE;
 
-use crate::data::{self, Dataset, LabelGrid};
+use crate::data::{self, Dataset};
 use crate::engine::{Batch, Engine};
 use crate::error::TrainError;
 use crate::options::TrainOptions;
 use crate::report::{EpochRecord, Progress};
+use ghlog_labels::LabelMap;
 use ghlog_nets::rng::stream;
 
 /// Builds a batch: the augmented crops of `chunk` for epoch `e`, labels from `labels`.
@@ -21,7 +22,7 @@ use ghlog_nets::rng::stream;
 )]
 fn batch(
     ds: &Dataset,
-    labels: &[LabelGrid],
+    labels: &[LabelMap],
     opts: &TrainOptions,
     e: usize,
     chunk: &[usize],
@@ -62,7 +63,7 @@ const BATCHES_AHEAD: usize = 2;
 pub(crate) fn run_epoch(
     engine: &mut dyn Engine,
     ds: &Dataset,
-    labels: &[LabelGrid],
+    labels: &[LabelMap],
     opts: &TrainOptions,
     e: usize,
     progress: &mut dyn FnMut(&Progress),

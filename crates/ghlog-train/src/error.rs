@@ -28,7 +28,7 @@ pub enum TrainError {
     },
     /// An output could not be written.
     #[error(transparent)]
-    Output(#[from] ghlog_mcap::output::OutputError),
+    Output(#[from] ghlog_output::OutputError),
     /// `--init` weights that do not fit the encoder at this scale.
     #[error("{}: the checkpoint does not fit an ESPNetv2 encoder at scale {scale} ({loaded} tensors loaded, {missing} encoder tensors missing or of another shape, first: {first})", path.display())]
     InitMismatch {
@@ -99,9 +99,32 @@ pub enum TrainError {
     /// The batch loader thread stopped (it panicked).
     #[error("the batch loader stopped")]
     Loader,
-    /// The libtorch engine failed (a CUDA runtime missing, a device out of memory).
-    #[error("libtorch: {0}")]
-    Torch(String),
+    /// `--device cuda[:N]` on a machine where libtorch finds no GPU.
+    #[error("`--device {0}`: no CUDA device is usable here (libtorch finds no NVIDIA GPU, or no driver for one); train on `--device cpu`, or on a machine with a GPU")]
+    NoCuda(crate::device::TrainDevice),
+    /// `--device cuda:N` past the GPUs there are.
+    #[error("`--device {device}`: there are {available} CUDA devices (0..{})", .available.saturating_sub(1))]
+    CudaIndex {
+        /// The device asked for.
+        device: crate::device::TrainDevice,
+        /// How many there are.
+        available: usize,
+    },
+    /// A network the engine does not train.
+    #[error("the libtorch engine trains MS2PL's ESPNetv2 (with the auxiliary decoder), not {0}")]
+    Unsupported(&'static str),
+    /// The network lacks an output the loss needs.
+    #[error("the network has no {0}")]
+    NoOutput(&'static str),
+    /// libtorch raised an exception (a CUDA runtime missing, a device out of memory): its
+    /// message, without the C++ backtrace.
+    #[error("libtorch: {during}: {message}")]
+    Torch {
+        /// What the engine was doing.
+        during: &'static str,
+        /// libtorch's message.
+        message: String,
+    },
     /// The loss is NaN or infinite.
     #[error("the loss became {value} in round {round} epoch {epoch}; try a lower `--lr`")]
     Diverged {

@@ -15,6 +15,7 @@ use std::path::Path;
 
 mod checkpoint;
 pub mod data;
+mod device;
 pub mod engine;
 mod epoch;
 mod error;
@@ -28,8 +29,8 @@ mod validation;
 
 pub use error::TrainError;
 
-/// Writes a file through a temporary sibling and a rename (`ghlog_mcap::output::write_file`).
+/// Writes a file through a temporary sibling and a rename (`ghlog_output::write_file`).
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), TrainError> {
-    ghlog_mcap::output::write_file(path, bytes, true)?;
+    ghlog_output::write_file(path, bytes, true)?;
     Ok(())
 }

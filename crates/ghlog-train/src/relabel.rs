@@ -3,13 +3,14 @@
 
 use ghlog_labels::IGNORE;
 
-use crate::data::{Dataset, LabelGrid};
+use crate::data::Dataset;
 use crate::engine::{Engine, Images};
 use crate::error::TrainError;
 use crate::options::TrainOptions;
 use crate::proto::{update_labels, PrototypeSum};
+use ghlog_labels::LabelMap;
 
-pub(crate) fn coverage(labels: &[LabelGrid]) -> f64 {
+pub(crate) fn coverage(labels: &[LabelMap]) -> f64 {
     let total: usize = labels.iter().map(|l| l.ids.len()).sum();
     let labelled: usize = labels
         .iter()
@@ -29,9 +30,9 @@ pub(crate) fn coverage(labels: &[LabelGrid]) -> f64 {
 pub(crate) fn relabel(
     engine: &dyn Engine,
     ds: &Dataset,
-    labels: &[LabelGrid],
+    labels: &[LabelMap],
     opts: &TrainOptions,
-) -> Result<Vec<LabelGrid>, TrainError> {
+) -> Result<Vec<LabelMap>, TrainError> {
     let spec = opts.input();
     let (w, h) = (opts.width as usize, opts.height as usize);
     let plane = w * h;
@@ -77,7 +78,7 @@ pub(crate) fn relabel(
                 &opts.rule,
                 &mut ids,
             );
-            out.push(LabelGrid {
+            out.push(LabelMap {
                 width: opts.width,
                 height: opts.height,
                 ids,

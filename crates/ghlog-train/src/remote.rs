@@ -7,8 +7,9 @@
 
 use serde::{Deserialize, Serialize};
 
+use crate::device::TrainDevice;
 use crate::error::TrainError;
-use crate::options::{TrainDevice, TrainJob};
+use crate::options::TrainJob;
 use crate::report::{Progress, TrainReport};
 
 /// The name of the trainer executable, beside `ghlog`'s.

@@ -25,12 +25,14 @@ use ghlog_nets::espnetv2;
 use ghlog_nets::weights::{safetensors_bytes, LoadReport, Weights};
 use ghlog_nets::{Arch, Network};
 
-use crate::data::{self, LabelGrid};
+use crate::data;
 use crate::engine::{MakeEngine, Start};
 use crate::write_atomic;
+use ghlog_labels::LabelMap;
 
+pub use crate::device::TrainDevice;
 pub use crate::error::TrainError;
-pub use crate::options::{Keep, TrainDevice, TrainJob, TrainOptions, UpdateStrategy};
+pub use crate::options::{Keep, TrainJob, TrainOptions, UpdateStrategy};
 pub use crate::report::{EpochRecord, KeptRound, Progress, RoundRecord, TrainReport};
 
 use crate::checkpoint::{
@@ -241,7 +243,7 @@ pub fn train_with(
         samples: ds.samples.len(),
         engine: engine.name().to_string(),
     });
-    let mut labels: Vec<LabelGrid> = ds.samples.iter().map(|s| s.label.clone()).collect();
+    let mut labels: Vec<LabelMap> = ds.samples.iter().map(|s| s.label.clone()).collect();
     if let Some(prev) = previous {
         let was = prev.engine.as_deref().unwrap_or("burn");
         if was != engine.name() {
@@ -272,7 +274,9 @@ pub fn train_with(
             let mut updated = relabel(engine.as_ref(), &ds, &labels, opts)?;
             // Hand labels are not the model's to change.
             for &i in &hand {
-                updated[i] = data::resized(&ds.samples[i].label, &updated[i]);
+                updated[i] = ds.samples[i]
+                    .label
+                    .resize_nearest(updated[i].width, updated[i].height);
             }
             let dir = round_dir(out, "labels", round);
             fs_err::create_dir_all(&dir).map_err(|e| ck_err(&dir, e))?;

@@ -6,11 +6,12 @@ use std::path::Path;
 use ghlog_labels::IGNORE;
 
 use crate::checkpoint::save_png_atomic;
-use crate::data::{self, Dataset, LabelGrid};
+use crate::data::{self, Dataset};
 use crate::engine::{Engine, Images};
 use crate::error::ck_err;
 use crate::error::TrainError;
 use crate::options::{TrainJob, TrainOptions};
+use ghlog_labels::LabelMap;
 
 pub(crate) struct Validation {
     gt: ghlog_score::job::FrameSource,
@@ -90,7 +91,7 @@ pub(crate) fn validate(
                 &mut ids,
                 None,
             );
-            let pred = LabelGrid {
+            let pred = LabelMap {
                 width: opts.width,
                 height: opts.height,
                 ids,

@@ -3,6 +3,7 @@
 use std::path::PathBuf;
 
 use clap::{Args, Parser, Subcommand, ValueEnum};
+use ghlog_mcap::time::TimeBound;
 
 /// Turn recorded robot logs (MCAP) into segmentation training data without hand labelling.
 #[derive(Parser)]
@@ -175,16 +176,16 @@ pub struct ExperimentArgs {
     #[arg(long = "topic", value_name = "GLOB")]
     pub topics: Vec<String>,
     /// First frame of the training logs (as `--start` of `extract`).
-    #[arg(long, allow_hyphen_values = true, value_name = "T")]
+    #[arg(long, allow_hyphen_values = true, value_name = "T", value_parser = parse_time_text)]
     pub train_start: Option<String>,
     /// Last frame of the training logs (inclusive).
-    #[arg(long, allow_hyphen_values = true, value_name = "T")]
+    #[arg(long, allow_hyphen_values = true, value_name = "T", value_parser = parse_time_text)]
     pub train_end: Option<String>,
     /// First frame of the test logs.
-    #[arg(long, allow_hyphen_values = true, value_name = "T")]
+    #[arg(long, allow_hyphen_values = true, value_name = "T", value_parser = parse_time_text)]
     pub test_start: Option<String>,
     /// Last frame of the test logs (inclusive).
-    #[arg(long, allow_hyphen_values = true, value_name = "T")]
+    #[arg(long, allow_hyphen_values = true, value_name = "T", value_parser = parse_time_text)]
     pub test_end: Option<String>,
     /// Run even when hand-labelled test frames are training frames too (the table says how
     /// many; the figures are then not held-out).
@@ -197,8 +198,8 @@ pub struct ExperimentArgs {
     /// Shards the cells are spread over.
     #[arg(long = "shard-count", visible_alias = "cell-count", value_name = "N")]
     pub cell_count: Option<usize>,
-    /// CPU threads of every command (0: one per core).
-    #[arg(long, default_value_t = 0)]
+    /// CPU threads of every command (0: one per core; `GHLOG_THREADS` sets the default, as on a shared machine).
+    #[arg(long, default_value_t = 0, env = "GHLOG_THREADS")]
     pub threads: usize,
     /// The ONNX Runtime library (default: `ORT_DYLIB_PATH`, else the wheel in `.ort/`).
     #[arg(long, value_name = "PATH")]
@@ -479,8 +480,8 @@ pub struct TrainArgs {
     /// Which labelled frames of a pseudo-label MCAP to train on.
     #[command(flatten)]
     pub select: SelectionArgs,
-    /// CPU threads (0: one per core).
-    #[arg(long, default_value_t = 0)]
+    /// CPU threads (0: one per core; `GHLOG_THREADS` sets the default, as on a shared machine).
+    #[arg(long, default_value_t = 0, env = "GHLOG_THREADS")]
     pub threads: usize,
     /// Where to train: `cpu`, or `cuda` / `cuda:N` (an NVIDIA GPU), on libtorch in the
     /// `ghlog-torch-train` process beside `ghlog`.
@@ -498,6 +499,20 @@ pub struct Size {
     pub width: u32,
     /// Height.
     pub height: u32,
+}
+
+/// A time option a study passes on to its cells' commands as typed, checked here (a bad time
+/// is a usage error before anything runs).
+fn parse_time_text(s: &str) -> Result<String, String> {
+    TimeBound::parse(s).map(|_| s.to_string())
+}
+
+/// A positive, finite rate in hertz.
+fn parse_rate(s: &str) -> Result<f64, String> {
+    match s.trim().parse::<f64>() {
+        Ok(hz) if hz.is_finite() && hz > 0.0 => Ok(hz),
+        _ => Err("expected a positive rate in frames per second, such as `2` or `0.5`".into()),
+    }
 }
 
 /// `WxH` as a [`Size`].
@@ -643,16 +658,16 @@ pub struct SelectionArgs {
     /// First frame time: seconds from the log start (`12.5`, `1500ms`, `2min`), back from its
     /// end (`-1s`), epoch seconds (`1700000001.5`), nanoseconds (`1700000000000000000`) or
     /// RFC 3339 (`2023-11-14T22:13:21Z`).
-    #[arg(long, allow_hyphen_values = true)]
-    pub start: Option<String>,
+    #[arg(long, allow_hyphen_values = true, value_parser = TimeBound::parse)]
+    pub start: Option<TimeBound>,
     /// Last frame time (inclusive), same forms as `--start`.
-    #[arg(long, allow_hyphen_values = true)]
-    pub end: Option<String>,
+    #[arg(long, allow_hyphen_values = true, value_parser = TimeBound::parse)]
+    pub end: Option<TimeBound>,
     /// Take every N-th frame of each topic (after `--hz`).
     #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u32).range(1..))]
     pub every: u32,
     /// Take at most F frames per second of each topic.
-    #[arg(long)]
+    #[arg(long, value_parser = parse_rate)]
     pub hz: Option<f64>,
 }
 
@@ -689,8 +704,8 @@ pub struct PipelineArgs {
     /// Frames per inference batch.
     #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u32).range(1..=256))]
     pub batch: u32,
-    /// ONNX Runtime threads (0: one per core).
-    #[arg(long, default_value_t = 0)]
+    /// ONNX Runtime threads (0: one per core; `GHLOG_THREADS` sets the default, as on a shared machine).
+    #[arg(long, default_value_t = 0, env = "GHLOG_THREADS")]
     pub threads: usize,
     /// The ONNX Runtime library (default: `ORT_DYLIB_PATH`, else the wheel in `.ort/`).
     #[arg(long, value_name = "PATH")]

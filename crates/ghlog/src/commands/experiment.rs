@@ -7,6 +7,7 @@ use std::path::PathBuf;
 
 use anyhow::anyhow;
 use clap::Parser;
+use ghlog_experiment::error::StepError;
 use ghlog_experiment::results::{Results, RoundValidation};
 use ghlog_experiment::run::{Pass, Request, Steps, Trained};
 use ghlog_experiment::spec::{self, Options};
@@ -18,22 +19,26 @@ use crate::{Hinted, Outcome};
 /// The commands, in this process.
 struct InProcess;
 
-fn parse(command: &str, args: &[String]) -> Result<Command, String> {
+/// `ghlog COMMAND ARGS` parsed by the command line's own parser (clap's message, without its
+/// trailing blank lines, when a cell's arguments are refused).
+fn parse(command: &str, args: &[String]) -> Result<Command, StepError> {
     let argv = ["ghlog", command]
         .into_iter()
         .map(String::from)
         .chain(args.iter().cloned());
     Cli::try_parse_from(argv)
         .map(|c| c.command)
-        .map_err(|e| e.to_string().trim_end().to_string())
+        .map_err(|e| e.to_string().trim_end().into())
 }
 
-fn failed(e: Hinted) -> String {
-    e.one_line()
+/// The command's error with its causes (its hint is for a user typing the command, not for a
+/// study's cell).
+fn failed(e: Hinted) -> StepError {
+    e.error.into()
 }
 
 impl Steps for InProcess {
-    fn pseudolabel(&mut self, args: &[String]) -> Result<Pass, String> {
+    fn pseudolabel(&mut self, args: &[String]) -> Result<Pass, StepError> {
         let Command::Pseudolabel(a) = parse("pseudolabel", args)? else {
             return Err("not a pseudolabel command".into());
         };
@@ -63,7 +68,7 @@ impl Steps for InProcess {
         })
     }
 
-    fn segment(&mut self, args: &[String]) -> Result<Pass, String> {
+    fn segment(&mut self, args: &[String]) -> Result<Pass, StepError> {
         let Command::Segment(a) = parse("segment", args)? else {
             return Err("not a segment command".into());
         };
@@ -74,7 +79,7 @@ impl Steps for InProcess {
         })
     }
 
-    fn train(&mut self, args: &[String]) -> Result<Trained, String> {
+    fn train(&mut self, args: &[String]) -> Result<Trained, StepError> {
         let Command::Train(a) = parse("train", args)? else {
             return Err("not a train command".into());
         };

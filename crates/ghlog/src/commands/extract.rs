@@ -13,7 +13,7 @@ fn settings(
     inputs: Vec<std::path::PathBuf>,
     out: std::path::PathBuf,
 ) -> Result<ExtractSettings, Hinted> {
-    let sel = crate::commands::selection(&args.select)?;
+    let sel = crate::commands::selection(&args.select);
     Ok(ExtractSettings {
         inputs,
         out,

@@ -14,7 +14,7 @@ fn fleet_err(e: FleetError) -> Hinted {
             e,
             "write manifests with `ghlog plan LOGS... -o manifest.jsonl`",
         ),
-        FleetError::Output(ghlog_mcap::output::OutputError::Exists(_)) => Hinted::with_hint(
+        FleetError::Output(ghlog_output::OutputError::Exists(_)) => Hinted::with_hint(
             e,
             "pass `--overwrite` to replace it, or choose another `-o`",
         ),

@@ -35,28 +35,12 @@ pub fn seconds(ns: u64) -> String {
     format!("{}.{:09}", ns / 1_000_000_000, ns % 1_000_000_000)
 }
 
-/// The frame selection of `--start`, `--end`, `--every` and `--hz`, checked.
-pub fn selection(
-    a: &crate::cli::SelectionArgs,
-) -> Result<ghlog_mcap::select::FrameSelection, crate::Hinted> {
-    use ghlog_mcap::time::TimeBound;
-    let bound = |name: &str, v: &Option<String>| -> Result<Option<TimeBound>, crate::Hinted> {
-        v.as_deref()
-            .map(TimeBound::parse)
-            .transpose()
-            .map_err(|e| crate::Hinted::usage(anyhow::anyhow!("invalid `--{name}`: {e}")))
-    };
-    if let Some(hz) = a.hz {
-        if !(hz.is_finite() && hz > 0.0) {
-            return Err(crate::Hinted::usage(anyhow::anyhow!(
-                "invalid `--hz {hz}`: must be a positive rate"
-            )));
-        }
-    }
-    Ok(ghlog_mcap::select::FrameSelection {
-        start: bound("start", &a.start)?,
-        end: bound("end", &a.end)?,
+/// The frame selection of `--start`, `--end`, `--every` and `--hz` (checked by their parsers).
+pub fn selection(a: &crate::cli::SelectionArgs) -> ghlog_mcap::select::FrameSelection {
+    ghlog_mcap::select::FrameSelection {
+        start: a.start,
+        end: a.end,
         every: a.every,
         hz: a.hz,
-    })
+    }
 }

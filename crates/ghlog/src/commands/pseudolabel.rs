@@ -65,7 +65,7 @@ pub(crate) fn with_pipeline(
         device: device(run.device)?,
         overwrite: run.overwrite,
         resume: run.resume,
-        selection: crate::commands::selection(&run.select)?,
+        selection: crate::commands::selection(&run.select),
         label_format: match run.label_format {
             LabelFormatArg::Png => LabelFormat::Png,
             LabelFormatArg::Raw => LabelFormat::Raw,

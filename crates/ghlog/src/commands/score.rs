@@ -1,7 +1,7 @@
 //! `ghlog score`.
 
+use ghlog_labels::colors::parse_color_table;
 use ghlog_score::job::{score, FrameSource, ScoreSettings};
-use ghlog_score::labels::parse_color_table;
 use ghlog_score::report;
 
 use std::path::{Path, PathBuf};
@@ -136,15 +136,15 @@ impl<'a> ReportFiles<'a> {
             .into_iter()
             .flatten()
         {
-            ghlog_mcap::output::check_dest(p, inputs, self.overwrite)?;
+            ghlog_output::check_dest(p, inputs, self.overwrite)?;
         }
         Ok(())
     }
 
     fn write(&self, path: &Path, bytes: &[u8]) -> Result<(), Hinted> {
         // What a killed run left for this file goes first.
-        ghlog_mcap::output::remove_stale(path);
-        ghlog_mcap::output::write_file(path, bytes, self.overwrite)?;
+        ghlog_output::remove_stale(path);
+        ghlog_output::write_file(path, bytes, self.overwrite)?;
         Ok(())
     }
 
@@ -170,7 +170,7 @@ impl<'a> ReportFiles<'a> {
         }
         if let Some(path) = self.plot {
             let plot = image::DynamicImage::ImageRgb8(ghlog_score::plot::plot(report));
-            let png = ghlog_mcap::output::png_bytes(&plot)
+            let png = ghlog_output::png_bytes(&plot)
                 .map_err(|e| anyhow::anyhow!("cannot encode plot `{}`: {e}", path.display()))?;
             self.write(path, &png)?;
         }

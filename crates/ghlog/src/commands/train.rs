@@ -208,7 +208,7 @@ pub fn execute(args: TrainArgs) -> Result<(Outcome, TrainReport), Hinted> {
         labels: args.labels.clone(),
         out: args.out.clone(),
         options,
-        selection: crate::commands::selection(&args.select)?,
+        selection: crate::commands::selection(&args.select),
     };
     let total = job.options.rounds * job.options.epochs;
     const STEP_EVERY: Duration = Duration::from_secs(10);

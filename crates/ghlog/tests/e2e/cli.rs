@@ -521,10 +521,41 @@ fn bad_input_fails_with_its_own_clear_error() {
 }
 
 #[test]
-fn bad_sizes_and_devices_are_usage_errors_from_the_parser() {
-    // Exit 2 before anything is read (the dataset and weights named here do not exist), the
-    // message naming the option and what it takes.
-    let cases: [(&[&str], &str); 4] = [
+fn bad_sizes_devices_times_and_rates_are_usage_errors_from_the_parser() {
+    // Exit 2 before anything is read (the logs, dataset and weights named here do not exist),
+    // the message naming the option and what it takes.
+    let cases: [(&[&str], &str); 8] = [
+        (
+            &["extract", "no-such.mcap", "-o", "out", "--start", "12q"],
+            "--start <START>",
+        ),
+        (
+            &["pseudolabel", "no-such.mcap", "--end", "tomorrow"],
+            "--end <END>",
+        ),
+        (
+            &["extract", "no-such.mcap", "-o", "out", "--hz", "0"],
+            "--hz <HZ>",
+        ),
+        (
+            &[
+                "experiment",
+                "update",
+                "--models",
+                "m.json",
+                "--train",
+                "a.mcap",
+                "--test",
+                "b.mcap",
+                "--gt",
+                "gt",
+                "-o",
+                "out",
+                "--train-end",
+                "zz",
+            ],
+            "--train-end <T>",
+        ),
         (
             &["train", "no-such-ds", "-o", "out", "--input", "480by256"],
             "--input <WxH>",
@@ -564,7 +595,9 @@ fn bad_sizes_and_devices_are_usage_errors_from_the_parser() {
         );
         assert!(
             err.contains("expected a size `WxH`")
-                || err.contains("expected `cpu`, `cuda` or `cuda:N`"),
+                || err.contains("expected `cpu`, `cuda` or `cuda:N`")
+                || err.contains("is not a time: seconds from the log start")
+                || err.contains("expected a positive rate"),
             "{args:?}: {err}"
         );
     }

@@ -55,7 +55,7 @@ pub fn tool_python(venv: &str, module: &str) -> Option<PathBuf> {
 /// grey image.
 pub fn label_png(path: &Path) -> image::GrayImage {
     let bytes = std::fs::read(path).unwrap();
-    let m = ghlog_score::labels::decode_label_png(&bytes, None, 255).unwrap();
+    let m = ghlog_labels::png::decode_ids(&bytes, u64::MAX).unwrap();
     image::GrayImage::from_raw(m.width, m.height, m.ids).unwrap()
 }
 
@@ -183,7 +183,7 @@ pub fn raw_topics(path: &Path) -> RawTopics {
         };
         // Label images and views ghlog writes compressed (PNG ids, JPEG views): their pixels.
         if let ghlog_mcap::image_msg::ImagePayload::Compressed { .. } = &msg.payload {
-            if ghlog_mcap::write::is_label_topic(&m.channel.topic) {
+            if ghlog_labels::topic::is_label_topic(&m.channel.topic) {
                 let img = ghlog_mcap::frame::decode_payload(&msg.payload).unwrap();
                 let (w, h) = (img.width(), img.height());
                 let px = match img.color() {

@@ -646,7 +646,7 @@ fn init_weights_and_the_supervised_row_are_keyed_tabled_and_timed() {
     let r = results(&out);
     assert_eq!(
         r["inputs"]["init"]["sha256"].as_str().unwrap(),
-        ghlog_mcap::digest::sha256_file(&init).unwrap()
+        ghlog_output::digest::sha256_file(&init).unwrap()
     );
     let cells = r["cells"].as_array().unwrap();
     let names: Vec<&str> = cells.iter().map(|c| c["name"].as_str().unwrap()).collect();

@@ -116,7 +116,7 @@ fn fused_labels_equal_an_independent_fusion_of_the_sources() {
         let small: Vec<u8> = (0..mw * mh)
             .map(|i| table[m.classify([x[i], x[mw * mh + i], x[2 * mw * mh + i]])])
             .collect();
-        let want = ghlog_infer::process::resize_nearest(&small, mw, mh, 120, 90);
+        let want = ghlog_labels::map::resize_nearest(&small, mw, mh, 120, 90);
         let got = &src[&t2].2;
         let agree = want.iter().zip(got).filter(|(a, b)| a == b).count();
         assert!(

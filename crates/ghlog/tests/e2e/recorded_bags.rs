@@ -37,7 +37,7 @@ fn digest(dir: &Path) -> Vec<(PathBuf, String)> {
     files
         .into_iter()
         .map(|f| {
-            let d = ghlog_mcap::digest::sha256_file(&f).unwrap();
+            let d = ghlog_output::digest::sha256_file(&f).unwrap();
             (f, d)
         })
         .collect()

@@ -607,7 +607,7 @@ fn hand_labels_replace_pseudo_labels_and_survive_the_label_updates() {
         let updated = crate::common::label_png(&f.path());
         if let Some(h) = times[..2].iter().find(|h| h.trim_end_matches(".png") == t) {
             let h = image::open(hand.join(h)).unwrap().to_luma8();
-            let want = ghlog_infer::process::resize_nearest(
+            let want = ghlog_labels::map::resize_nearest(
                 h.as_raw(),
                 h.width() as usize,
                 h.height() as usize,
