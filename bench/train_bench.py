@@ -15,7 +15,7 @@ Each setting's figure is the median over `--repeat` rounds; the ratio is PyTorch
 over ghlog's (>= 1 is faster than PyTorch).
 
 usage: train_bench.py [--frames 32] [--epochs 3] [--repeat 3] [--threads 2]
-                      [--edgenets DIR] [--device cpu]
+                      [--edgenets DIR] [--device cpu] [--ref-steps 6] [--ref-warmup 4]
                       [--bin DIR] [--python EXE]
 
 `--bin` is where ghlog's executables are (default target/release); `--python` the Python with
@@ -66,7 +66,8 @@ def ghlog_train(ds: Path, work: Path, a) -> dict:
 
 def pytorch(a) -> dict:
     cmd = [a.python, str(ROOT / "bench" / "torch_train_reference.py"),
-           "--edgenets", a.edgenets, "--steps", "6", "--warmup", "4", "--threads", str(a.threads),
+           "--edgenets", a.edgenets, "--steps", str(a.ref_steps), "--warmup", str(a.ref_warmup),
+           "--threads", str(a.threads),
            "--device", a.device, "--json"]
     env = dict(os.environ)
     if a.python == str(VENV_PYTHON):
@@ -86,6 +87,8 @@ def main() -> None:
     ap.add_argument("--threads", type=int, default=os.cpu_count())
     ap.add_argument("--edgenets", help="a checkout of ShigemichiMatsuzaki/EdgeNets (the PyTorch reference)")
     ap.add_argument("--device", default="cpu")
+    ap.add_argument("--ref-steps", type=int, default=6, help="timed PyTorch steps (median)")
+    ap.add_argument("--ref-warmup", type=int, default=4, help="untimed PyTorch steps first")
     ap.add_argument("--bin", type=Path, default=ROOT / "target" / "release")
     ap.add_argument("--python", default=str(VENV_PYTHON))
     a = ap.parse_args()

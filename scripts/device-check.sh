@@ -132,7 +132,9 @@ if [ "$DRY" = 1 ]; then
   # The bundle builds and fits, and its script passes here on the CPU, with this checkout's
   # Python and torch standing in for the node's.
   make_bundle "$work/bundle"
+  # The rehearsal checks that every step runs, not its figures: one timed PyTorch step.
   GHLOG_NODE_PYTHON=$PWD/.venv/bin/python PYTHONPATH=$PWD/.torch:$PWD/.ort FRAMES=${FRAMES_DRY:-4} REPEAT=1 \
+    REF_STEPS=1 REF_WARMUP=1 \
     PL_FRAMES=${PL_FRAMES_DRY:-8} bash "$work/bundle/run.sh" --device cpu
   echo "device-check (dry run): on a set-up GPU machine it runs:"
   printf '  %s\n' "${plan[@]}" "${pl_plan[@]}"

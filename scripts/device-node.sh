@@ -11,7 +11,8 @@
 # labels a generated log with the bundled models on the node's CPU cores through the node's
 # onnxruntime library, against the pure inference loop on the same cores.
 # Environment: GHLOG_NODE_PYTHON (default python3), FRAMES (training benchmark frames, 32),
-# REPEAT (3), PL_FRAMES (pseudolabel frames, 1000), LOSS_TOLERANCE (relative, 0.02).
+# REPEAT (3), REF_STEPS and REF_WARMUP (the PyTorch reference's timed and untimed steps, 6 and
+# 4), PL_FRAMES (pseudolabel frames, 1000), LOSS_TOLERANCE (relative, 0.02).
 set -euo pipefail
 cd "$(dirname "$0")"
 DEVICE=cuda
@@ -19,6 +20,8 @@ if [ "${1:-}" = --device ]; then DEVICE=$2; fi
 PY=${GHLOG_NODE_PYTHON:-python3}
 FRAMES=${FRAMES:-32}
 REPEAT=${REPEAT:-3}
+REF_STEPS=${REF_STEPS:-6}
+REF_WARMUP=${REF_WARMUP:-4}
 PL_FRAMES=${PL_FRAMES:-1000}
 LOSS_TOLERANCE=${LOSS_TOLERANCE:-0.02}
 work=$(mktemp -d)
@@ -75,7 +78,8 @@ fi
 
 # 2. The training benchmark on the device: ghlog's step against the node's PyTorch.
 step "training benchmark on $DEVICE"
-bench=(--bin bin --python "$PY" --device "$DEVICE" --frames "$FRAMES" --repeat "$REPEAT")
+bench=(--bin bin --python "$PY" --device "$DEVICE" --frames "$FRAMES" --repeat "$REPEAT"
+  --ref-steps "$REF_STEPS" --ref-warmup "$REF_WARMUP")
 if [ -d edgenets ]; then bench+=(--edgenets edgenets); else echo "(no authors' model code in the bundle: ghlog alone)"; fi
 "$PY" bench/train_bench.py "${bench[@]}"
 if [ -d edgenets ] && [ "$DEVICE" != cpu ]; then

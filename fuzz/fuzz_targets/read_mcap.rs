@@ -18,4 +18,7 @@ fuzz_target!(|data: &[u8]| {
             }
         }
     }
+    // Nothing left in the temporary folder when the run ends (a crash's input is in
+    // fuzz/artifacts/).
+    let _ = std::fs::remove_file(&path);
 });
