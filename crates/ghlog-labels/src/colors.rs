@@ -12,7 +12,7 @@ pub type ColorTable = BTreeMap<[u8; 3], u8>;
 pub enum ColorTableError {
     /// Not a JSON object of colours to class ids (0-255).
     #[error("not a JSON object of colours to class ids: {0}")]
-    Json(#[from] serde_json::Error),
+    Json(serde_json::Error),
     /// A key that is not a colour.
     #[error("`{0}` is not a colour (`#rrggbb` or `r,g,b`)")]
     NotAColour(String),
@@ -32,7 +32,7 @@ pub enum ColorTableError {
 
 /// Parses a colour table: a JSON object from `#rrggbb` (or `r,g,b`) to a class id.
 pub fn parse_color_table(text: &str) -> Result<ColorTable, ColorTableError> {
-    let value: Pairs = serde_json::from_str(text)?;
+    let value: Pairs = serde_json::from_str(text).map_err(ColorTableError::Json)?;
     let mut table = ColorTable::new();
     for (key, id) in value.0 {
         let rgb = if let Some(hex) = key.strip_prefix('#') {

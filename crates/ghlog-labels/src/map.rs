@@ -20,10 +20,10 @@ impl LabelMap {
     /// every pixel of the result is [`IGNORE`].
     pub fn resize_nearest(&self, width: u32, height: u32) -> LabelMap {
         let (sw, sh) = (self.width as usize, self.height as usize);
-        let ids = if (sw, sh) == (width as usize, height as usize) {
-            self.ids.clone()
-        } else if sw == 0 || sh == 0 || self.ids.len() as u64 != sw as u64 * sh as u64 {
+        let ids = if sw == 0 || sh == 0 || self.ids.len() as u64 != sw as u64 * sh as u64 {
             vec![IGNORE; width as usize * height as usize]
+        } else if (sw, sh) == (width as usize, height as usize) {
+            self.ids.clone()
         } else {
             resize_nearest(&self.ids, sw, sh, width as usize, height as usize)
         };
@@ -91,6 +91,7 @@ mod tests {
             ids: vec![1, 2],
         };
         assert_eq!(bad.resize_nearest(2, 2).ids, vec![IGNORE; 4]);
+        assert_eq!(bad.resize_nearest(3, 2).ids, vec![IGNORE; 6]);
         let empty = LabelMap {
             width: 0,
             height: 0,

@@ -19,7 +19,7 @@ use crate::LabelMap;
 pub enum LabelError {
     /// Not a decodable PNG.
     #[error("not a readable PNG: {0}")]
-    Png(#[source] png::DecodingError),
+    Png(png::DecodingError),
     /// A row shorter than the image's width (the decoder sized it wrong).
     #[error("not a readable PNG: a row of the image is shorter than its width")]
     ShortRow,

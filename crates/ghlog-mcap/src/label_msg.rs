@@ -21,10 +21,7 @@ pub enum MessageLabelError {
 
 /// A label map from an image message of a log (raw mono8 / 8UC1, or a PNG payload whose colour
 /// pixels, having no colour table, are refused).
-pub fn decode_label_message(
-    msg: &ImageMessage<'_>,
-    ignore: u8,
-) -> Result<LabelMap, MessageLabelError> {
+pub fn decode_label_message(msg: &ImageMessage<'_>) -> Result<LabelMap, MessageLabelError> {
     match &msg.payload {
         ImagePayload::Raw(raw) => {
             if raw.encoding != "mono8" && raw.encoding != "8UC1" {
@@ -43,9 +40,10 @@ pub fn decode_label_message(
                 ids,
             })
         }
-        ImagePayload::Compressed { data, .. } => {
-            Ok(ghlog_labels::png::decode(data, None, ignore, crate::frame::max_pixels())?.map)
-        }
+        ImagePayload::Compressed { data, .. } => Ok(ghlog_labels::png::decode_ids(
+            data,
+            crate::frame::max_pixels(),
+        )?),
     }
 }
 
@@ -77,12 +75,12 @@ mod tests {
 
     #[test]
     fn raw_mono8_rows_skip_their_padding_and_other_encodings_are_named() {
-        let m = decode_label_message(&raw("mono8", 2, 3, &[1, 2, 9, 3, 4, 9]), 255).unwrap();
+        let m = decode_label_message(&raw("mono8", 2, 3, &[1, 2, 9, 3, 4, 9])).unwrap();
         assert_eq!((m.width, m.height, m.ids), (2, 2, vec![1, 2, 3, 4]));
-        let err = decode_label_message(&raw("rgb8", 2, 6, &[0; 12]), 255).unwrap_err();
+        let err = decode_label_message(&raw("rgb8", 2, 6, &[0; 12])).unwrap_err();
         assert!(err.to_string().contains("`rgb8`"), "{err}");
         assert!(matches!(
-            decode_label_message(&raw("8UC1", 2, 2, &[1, 2]), 255),
+            decode_label_message(&raw("8UC1", 2, 2, &[1, 2])),
             Err(MessageLabelError::Raw(_))
         ));
     }

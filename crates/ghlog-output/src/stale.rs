@@ -70,16 +70,8 @@ pub fn partials_of(dest: &Path, tag: &str) -> Vec<PathBuf> {
 /// [`partials_of`] for every job whose tag starts with `tag_prefix` (the same job with other
 /// options, when a tag is made of parts).
 pub fn partials_tagged(dest: &Path, tag_prefix: &str) -> Vec<PathBuf> {
-    let name = dest
-        .file_name()
-        .map(|n| n.to_string_lossy().into_owned())
-        .unwrap_or_default();
-    let prefix = format!(".{name}.{tag_prefix}");
-    let dir = match dest.parent() {
-        Some(d) if !d.as_os_str().is_empty() => d.to_path_buf(),
-        _ => PathBuf::from("."),
-    };
-    let mut found: Vec<(u64, PathBuf)> = std::fs::read_dir(&dir)
+    let prefix = format!(".{}.{tag_prefix}", file_name(dest));
+    let mut found: Vec<(u64, PathBuf)> = std::fs::read_dir(parent_dir(dest))
         .map(|rd| {
             rd.filter_map(|e| e.ok())
                 .filter_map(|e| {
@@ -89,8 +81,9 @@ pub fn partials_tagged(dest: &Path, tag_prefix: &str) -> Vec<PathBuf> {
                     if pid.parse::<u32>().ok()? == std::process::id() {
                         return None;
                     }
-                    let f = std::fs::File::open(e.path()).ok()?;
-                    f.try_lock().ok()?;
+                    if !is_stale(&e.path()) {
+                        return None;
+                    }
                     Some((e.metadata().map(|m| m.len()).unwrap_or(0), e.path()))
                 })
                 .collect()

@@ -266,8 +266,7 @@ impl<'a> LabelWriter<'a> {
         let ids = decode_image(schema, &label)
             .map_err(|e| e.to_string())
             .and_then(|msg| {
-                ghlog_mcap::label_msg::decode_label_message(&msg, u8::MAX)
-                    .map_err(|e| e.to_string())
+                ghlog_mcap::label_msg::decode_label_message(&msg).map_err(|e| e.to_string())
             })
             .map_err(|e| PseudolabelError::Internal(format!("resumed label message: {e}")))?;
         self.count_labels(topic, &ids.ids);

@@ -191,7 +191,7 @@ pub fn read_frames(
         };
         let msg =
             decode_image(schema, &m.data).map_err(|e| bad(topic, m.log_time, e.to_string()))?;
-        let map = ghlog_mcap::label_msg::decode_label_message(&msg, 255)
+        let map = ghlog_mcap::label_msg::decode_label_message(&msg)
             .map_err(|e| bad(topic, m.log_time, e.to_string()))?;
         let t = m.log_time;
         if let Some(prev) = open.insert(base.to_string(), t).filter(|&p| p != t) {

@@ -414,8 +414,7 @@ pub fn score(settings: &ScoreSettings) -> Result<ScoreReport, ScoreError> {
                             reason,
                         };
                         let msg = decode_image(*schema, &f[&t]).map_err(|e| bad(e.to_string()))?;
-                        decode_label_message(&msg, settings.ignore)
-                            .map_err(|e| bad(e.to_string()))?
+                        decode_label_message(&msg).map_err(|e| bad(e.to_string()))?
                     }
                 };
                 let mut resized = false;

@@ -360,7 +360,7 @@ fn load_mcap(path: &Path, selection: &FrameSelection) -> Result<Dataset, DataErr
         };
         let key = if let Some(base) = topic.strip_suffix("/pseudolabel") {
             let msg = decode_image(schema, &m.data).map_err(|e| bad(e.to_string()))?;
-            let l = ghlog_mcap::label_msg::decode_label_message(&msg, IGNORE)
+            let l = ghlog_mcap::label_msg::decode_label_message(&msg)
                 .map_err(|e| bad(e.to_string()))?;
             any_label = true;
             let key = (base.to_string(), m.log_time);
