@@ -1,7 +1,8 @@
 //! Every image decoder on arbitrary bytes: the first byte picks the family and kind.
 #![no_main]
 
-use ghlog_mcap::frame::{decode_compressed, decode_raw};
+use ghlog_frames::compressed::decode_compressed;
+use ghlog_frames::raw::decode_raw;
 use ghlog_mcap::image_msg::{decode_image, Family, ImageKind, ImagePayload, ImageSchema};
 use libfuzzer_sys::fuzz_target;
 

@@ -7,8 +7,10 @@ use std::path::{Path, PathBuf};
 use std::sync::{mpsc, Arc};
 use std::time::{Duration, Instant};
 
-use ghlog_mcap::frame::{decode_compressed, decode_raw, sniff_compressed, CompressedFormat};
-use ghlog_mcap::image_msg::{channel_schema, decode_image, ImagePayload, ImageSchema};
+use ghlog_frames::compressed::{decode_compressed, sniff_compressed, CompressedFormat};
+use ghlog_frames::raw::decode_raw;
+use ghlog_frames::stream::{FrameEvent, FrameStream};
+use ghlog_mcap::image_msg::{channel_schema, decode_image, ImageKind, ImagePayload, ImageSchema};
 use ghlog_mcap::read::{LogMessage, LogSet, ReadEvent, ReadFilter};
 use ghlog_mcap::{DecodeError, ReadError};
 use image::DynamicImage;
@@ -55,6 +57,8 @@ pub struct ExtractSettings {
     pub jpeg_quality: u8,
     /// Write into a non-empty output directory.
     pub overwrite: bool,
+    /// Threads of each video decoder (0: FFmpeg chooses).
+    pub video_threads: usize,
 }
 
 /// Why extraction stopped.
@@ -153,6 +157,8 @@ pub struct ExtractReport {
     pub unreadable_topics: Vec<String>,
     /// Everything skipped or cut short, in log order.
     pub warnings: Vec<Warning>,
+    /// What is worth knowing and not a fault (a video recording that starts between keyframes).
+    pub notes: Vec<Warning>,
     /// Wall time.
     #[serde(skip)]
     pub elapsed: Duration,
@@ -170,8 +176,21 @@ pub use ghlog_mcap::progress::Progress;
 struct Job {
     message: LogMessage,
     schema: ImageSchema,
+    /// The frame of a video message, decoded in log order by its topic's decoder.
+    pixels: Option<DynamicImage>,
     file_name: String,
     slug: String,
+}
+
+/// Whether a message of an image channel is a video access unit (its topic then goes through
+/// its decoder, every message in log order).
+fn is_video(schema: ImageSchema, data: &[u8]) -> bool {
+    match schema.kind {
+        ImageKind::Raw => false,
+        ImageKind::Video => true,
+        ImageKind::Compressed => decode_image(schema, data)
+            .is_ok_and(|m| ghlog_frames::video_codec(&m.payload).is_some()),
+    }
 }
 
 /// Per-topic state: the file names taken.
@@ -245,8 +264,23 @@ struct Converted<'a> {
 
 fn convert(job: &Job, format: OutputFormat, quality: u8) -> Result<Converted<'_>, DecodeError> {
     let msg = decode_image(job.schema, &job.message.data)?;
-    let (bytes, ext, width, height) = match &msg.payload {
-        ImagePayload::Raw(raw) => {
+    let (bytes, ext, width, height) = match (&msg.payload, &job.pixels) {
+        // A video frame is no image file of its own: `keep` writes it as PNG, losslessly.
+        (_, Some(img)) => match format {
+            OutputFormat::Jpeg => (
+                jpeg_bytes(img, quality)?.into(),
+                "jpg",
+                img.width(),
+                img.height(),
+            ),
+            _ => (png_bytes(img)?.into(), "png", img.width(), img.height()),
+        },
+        (ImagePayload::Video { format, .. }, None) => {
+            return Err(DecodeError::Video(format!(
+                "a `{format}` access unit reached the converter without its decoder"
+            )))
+        }
+        (ImagePayload::Raw(raw), None) => {
             let img = decode_raw(raw)?;
             match format {
                 OutputFormat::Jpeg => (
@@ -258,12 +292,12 @@ fn convert(job: &Job, format: OutputFormat, quality: u8) -> Result<Converted<'_>
                 _ => (png_bytes(&img)?.into(), "png", raw.width, raw.height),
             }
         }
-        ImagePayload::Compressed { format: fmt, data } => {
+        (ImagePayload::Compressed { format: fmt, data }, None) => {
             let kind = sniff_compressed(data);
             match (format, kind) {
                 (OutputFormat::Keep, Some(k))
                 | (OutputFormat::Jpeg, Some(k @ CompressedFormat::Jpeg)) => {
-                    let (w, h) = ghlog_mcap::frame::compressed_dimensions(data, fmt)?;
+                    let (w, h) = ghlog_frames::compressed::compressed_dimensions(data, fmt)?;
                     (data.clone(), k.extension(), w, h)
                 }
                 (OutputFormat::Jpeg, _) => {
@@ -420,6 +454,12 @@ pub fn extract(
     }
     .resolve(start_ns, end_ns)?;
     let mut selector = Selector::new(selection);
+    let reads_video = selection.start_ns.is_some()
+        && (!set.all_summarized()
+            || known.iter().any(|(_, c)| {
+                channel_schema(c).is_some_and(|s| s.kind == ImageKind::Video)
+                    && (globs.is_empty() || globs.iter().any(|(_, m)| m.is_match(&c.topic)))
+            }));
     let filter = ReadFilter {
         channels: {
             let globs = globs.clone();
@@ -427,9 +467,17 @@ pub fn extract(
                 globs.is_empty() || globs.iter().any(|(_, m)| m.is_match(&c.topic))
             }))
         },
-        start_ns: selection.start_ns,
+        // A video topic is decoded from a keyframe before the range: read from the logs'
+        // start then, and let the selector leave out what is before the range.
+        start_ns: if reads_video {
+            None
+        } else {
+            selection.start_ns
+        },
         end_ns: selection.end_ns,
     };
+    let mut frames: FrameStream<LogMessage> =
+        FrameStream::new(settings.video_threads, ghlog_mcap::limits::max_pixels());
 
     let manifest_path = settings.out.join("manifest.jsonl");
     let mut manifest_guard =
@@ -476,13 +524,75 @@ pub fn extract(
         let mut states: HashMap<String, TopicState> = HashMap::new();
         let mut batch: Vec<Job> = Vec::with_capacity(BATCH);
         let mut done = false;
-        while !done {
+        // Frames ready for the selector: an image message's own, or what a video decoder gave.
+        let mut ready: std::collections::VecDeque<(LogMessage, ImageSchema, Option<DynamicImage>)> =
+            Default::default();
+        let mut before_keyframe: BTreeMap<String, (PathBuf, u64, u64)> = BTreeMap::new();
+        let mut finished = false;
+        while !done || !ready.is_empty() {
             // Fill a batch from the reader.
             let mut batch_bytes = 0usize;
             while batch.len() < BATCH && batch_bytes < BATCH_BYTES {
+                if let Some((message, schema, pixels)) = ready.pop_front() {
+                    let topic = message.channel.topic.clone();
+                    let state = states.entry(topic.clone()).or_default();
+                    match selector.judge(&topic, message.log_time) {
+                        Verdict::Keep => {}
+                        Verdict::Subsampled => {
+                            report.subsampled += 1;
+                            continue;
+                        }
+                        Verdict::OutOfRange => continue,
+                    }
+                    let slug = match topic_dirs.get(&topic) {
+                        Some(s) => s.clone(),
+                        None => {
+                            let mut slug = topic_slug(&topic);
+                            let taken: HashSet<&String> = topic_dirs.values().collect();
+                            let base = slug.clone();
+                            let mut n = 2;
+                            while taken.contains(&slug) {
+                                slug = format!("{base}-{n}");
+                                n += 1;
+                            }
+                            let dir = settings.out.join(&slug);
+                            fs_err::create_dir_all(&dir).map_err(|source| ExtractError::Write {
+                                path: dir.clone(),
+                                source,
+                            })?;
+                            topic_dirs.insert(topic.clone(), slug.clone());
+                            slug
+                        }
+                    };
+                    // Two frames of a topic at the same log time (split bags overlap) get a suffix.
+                    let mut file_name = message.log_time.to_string();
+                    let mut n = 1;
+                    while !state.names.insert(file_name.clone()) {
+                        file_name = format!("{}-{n}", message.log_time);
+                        n += 1;
+                    }
+                    batch_bytes += message.data.len();
+                    batch.push(Job {
+                        message,
+                        schema,
+                        pixels,
+                        file_name,
+                        slug,
+                    });
+                    continue;
+                }
+                if done {
+                    if finished {
+                        break;
+                    }
+                    finished = true;
+                    let events = frames.finish();
+                    video_events(events, &set, &mut ready, &mut report, &mut before_keyframe);
+                    continue;
+                }
                 let Ok(ev) = rx.recv() else {
                     done = true;
-                    break;
+                    continue;
                 };
                 let message = match ev {
                     Ok(ReadEvent::Message(m)) => m,
@@ -528,46 +638,21 @@ pub fn extract(
                 };
                 any_image_channel = true;
                 report.bytes_read += message.data.len() as u64;
-                let topic = message.channel.topic.clone();
-                let state = states.entry(topic.clone()).or_default();
-                if selector.judge(&topic, message.log_time) != Verdict::Keep {
-                    report.subsampled += 1;
+                if !is_video(schema, &message.data) {
+                    ready.push_back((message, schema, None));
                     continue;
                 }
-                let slug = match topic_dirs.get(&topic) {
-                    Some(s) => s.clone(),
-                    None => {
-                        let mut slug = topic_slug(&topic);
-                        let taken: HashSet<&String> = topic_dirs.values().collect();
-                        let base = slug.clone();
-                        let mut n = 2;
-                        while taken.contains(&slug) {
-                            slug = format!("{base}-{n}");
-                            n += 1;
-                        }
-                        let dir = settings.out.join(&slug);
-                        fs_err::create_dir_all(&dir).map_err(|source| ExtractError::Write {
-                            path: dir.clone(),
-                            source,
-                        })?;
-                        topic_dirs.insert(topic.clone(), slug.clone());
-                        slug
-                    }
+                // Every message of a video topic goes to its decoder, in log order.
+                let data = message.data.clone();
+                let topic = message.channel.topic.clone();
+                let events = match decode_image(schema, &data) {
+                    Ok(m) => frames.push(&topic, message, &m.payload),
+                    Err(reason) => vec![FrameEvent::Skipped {
+                        tag: message,
+                        reason,
+                    }],
                 };
-                // Two frames of a topic at the same log time (split bags overlap) get a suffix.
-                let mut file_name = message.log_time.to_string();
-                let mut n = 1;
-                while !state.names.insert(file_name.clone()) {
-                    file_name = format!("{}-{n}", message.log_time);
-                    n += 1;
-                }
-                batch_bytes += message.data.len();
-                batch.push(Job {
-                    message,
-                    schema,
-                    file_name,
-                    slug,
-                });
+                video_events(events, &set, &mut ready, &mut report, &mut before_keyframe);
             }
             if batch.is_empty() {
                 continue;
@@ -634,6 +719,16 @@ pub fn extract(
             }
             batch.clear();
         }
+        for (topic, (file, count, first)) in before_keyframe {
+            report.notes.push(Warning {
+                file,
+                topic: Some(topic),
+                log_time_ns: Some(first),
+                message: format!(
+                    "the recording starts between keyframes: its first {count} video frames (up to the first keyframe) are skipped"
+                ),
+            });
+        }
         Ok(())
     })?;
 
@@ -680,6 +775,48 @@ pub fn extract(
         return Err(e.into());
     }
     Ok(report)
+}
+
+/// Puts what a video decoder gave into `ready` (frames) or the report (frames it could not
+/// give: before the first keyframe, counted for one note a topic; damaged, a warning each).
+#[allow(
+    clippy::indexing_slicing,
+    reason = "a message's `file` is its position in `set.files()`, given by the set's own reader"
+)]
+fn video_events(
+    events: Vec<FrameEvent<LogMessage>>,
+    set: &LogSet,
+    ready: &mut std::collections::VecDeque<(LogMessage, ImageSchema, Option<DynamicImage>)>,
+    report: &mut ExtractReport,
+    before_keyframe: &mut BTreeMap<String, (PathBuf, u64, u64)>,
+) {
+    for event in events {
+        match event {
+            FrameEvent::Frame { tag, image } => {
+                if let Some(schema) = channel_schema(&tag.channel) {
+                    ready.push_back((tag, schema, Some(image)));
+                }
+            }
+            FrameEvent::BeforeKeyframe { tag } => {
+                let entry = before_keyframe
+                    .entry(tag.channel.topic.clone())
+                    .or_insert_with(|| {
+                        (set.files()[tag.file].path().to_path_buf(), 0, tag.log_time)
+                    });
+                entry.1 += 1;
+            }
+            FrameEvent::Skipped { tag, reason } => {
+                let topic = tag.channel.topic.clone();
+                *report.skipped.entry(topic.clone()).or_default() += 1;
+                report.warnings.push(Warning {
+                    file: set.files()[tag.file].path().to_path_buf(),
+                    topic: Some(topic),
+                    log_time_ns: Some(tag.log_time),
+                    message: format!("frame skipped: {reason}"),
+                });
+            }
+        }
+    }
 }
 
 /// What a converter did with one frame.

@@ -4,7 +4,8 @@ use std::collections::{BTreeMap, HashMap};
 use std::path::PathBuf;
 use std::sync::Arc;
 
-use ghlog_mcap::frame::compressed_dimensions;
+use ghlog_frames::compressed::compressed_dimensions;
+use ghlog_frames::video::{VideoCodec, VideoDecoder, VideoEvent};
 use ghlog_mcap::image_msg::{channel_schema, decode_image, Family, ImageKind, ImagePayload};
 use ghlog_mcap::read::{LogSet, ReadEvent, ReadFilter};
 use ghlog_mcap::time::rfc3339;
@@ -96,7 +97,86 @@ pub struct ImageTopicInfo {
     pub error: Option<String>,
     /// What the first frame holds (colour, mono, depth): whether `pseudolabel` labels the
     /// topic by default.
-    pub content: Option<ghlog_mcap::camera::Content>,
+    pub content: Option<ghlog_frames::content::Content>,
+    /// For a video topic: its codec, profile and keyframe interval.
+    pub video: Option<VideoInfo>,
+}
+
+/// A video topic, from its messages up to its second keyframe.
+#[derive(Debug, Serialize)]
+pub struct VideoInfo {
+    /// The codec.
+    pub codec: VideoCodec,
+    /// The profile (`High`, `ConstrainedBaseline`, `Main`), once a keyframe was decoded.
+    pub profile: Option<String>,
+    /// Messages from one keyframe to the next, when two were found in the first
+    /// [`VIDEO_PROBE`] messages.
+    pub keyframe_interval: Option<u64>,
+    /// Messages before the first keyframe (a recording that starts between keyframes).
+    pub before_first_keyframe: u64,
+}
+
+/// Messages of a video topic that `info` reads at most to find its keyframe interval.
+pub const VIDEO_PROBE: u64 = 1000;
+
+/// What `info` learns of a video topic, message by message.
+struct VideoProbe {
+    decoder: Option<VideoDecoder>,
+    seen: u64,
+    keyframes: Vec<u64>,
+    done: bool,
+}
+
+impl VideoProbe {
+    fn new(codec: VideoCodec) -> Self {
+        VideoProbe {
+            decoder: VideoDecoder::new(codec, 1, ghlog_mcap::limits::max_pixels()).ok(),
+            seen: 0,
+            keyframes: Vec::new(),
+            done: false,
+        }
+    }
+
+    /// Feeds the next message; decodes the first keyframe for the size and profile.
+    fn push(&mut self, codec: VideoCodec, unit: &[u8], info: &mut ImageTopicInfo) {
+        if codec.is_keyframe(unit) {
+            self.keyframes.push(self.seen);
+        }
+        if info.width.is_none() {
+            if let Some(d) = self.decoder.as_mut() {
+                let mut events = d.push(self.seen as i64, unit);
+                if !events.iter().any(|e| matches!(e, VideoEvent::Frame { .. }))
+                    && !self.keyframes.is_empty()
+                {
+                    events.extend(d.finish());
+                }
+                for e in events {
+                    match e {
+                        VideoEvent::Frame { image, .. } => {
+                            info.width = Some(image.width());
+                            info.height = Some(image.height());
+                        }
+                        VideoEvent::Damaged { reason, .. } if info.error.is_none() => {
+                            info.error = Some(reason);
+                        }
+                        _ => {}
+                    }
+                }
+            }
+        }
+        self.seen += 1;
+        self.done = self.keyframes.len() >= 2 || self.seen >= VIDEO_PROBE;
+        let video = VideoInfo {
+            codec,
+            profile: self.decoder.as_ref().and_then(|d| d.profile()),
+            keyframe_interval: match self.keyframes[..] {
+                [a, b, ..] => Some(b - a),
+                _ => None,
+            },
+            before_first_keyframe: self.keyframes.first().copied().unwrap_or(self.seen),
+        };
+        info.video = Some(video);
+    }
 }
 
 type Key = (String, String, String, String);
@@ -182,6 +262,7 @@ pub fn inspect(inputs: &[PathBuf]) -> Result<LogInfo, ReadError> {
         .map(|(k, _)| k.0.clone())
         .collect();
     let mut firsts: HashMap<Key, ImageTopicInfo> = HashMap::new();
+    let mut probes: HashMap<Key, VideoProbe> = HashMap::new();
     if !image_topics.is_empty() {
         let wanted = image_topics.clone();
         let filter = ReadFilter {
@@ -198,6 +279,28 @@ pub fn inspect(inputs: &[PathBuf]) -> Result<LogInfo, ReadError> {
         for ev in stream.by_ref() {
             let ReadEvent::Message(m) = ev? else { continue };
             let k = key_of(&m.channel);
+            if let Some(probe) = probes.get_mut(&k) {
+                if !probe.done {
+                    let info = firsts.get_mut(&k);
+                    let schema = channel_schema(&m.channel);
+                    if let (Some(info), Some(schema)) = (info, schema) {
+                        if let Ok(msg) = decode_image(schema, &m.data) {
+                            if let (
+                                Some(Some(codec)),
+                                ImagePayload::Video { data, .. }
+                                | ImagePayload::Compressed { data, .. },
+                            ) = (ghlog_frames::video_codec(&msg.payload), &msg.payload)
+                            {
+                                probe.push(codec, data, info);
+                            }
+                        }
+                    }
+                }
+                if firsts.len() == image_keys && probes.values().all(|p| p.done) {
+                    break;
+                }
+                continue;
+            }
             if firsts.contains_key(&k) {
                 continue;
             }
@@ -212,17 +315,35 @@ pub fn inspect(inputs: &[PathBuf]) -> Result<LogInfo, ReadError> {
                 encoding: None,
                 error: None,
                 content: None,
+                video: None,
             };
             match decode_image(schema, &m.data) {
                 Ok(msg) => {
                     info.encoding = Some(msg.source_encoding().to_string());
-                    info.content = Some(ghlog_mcap::camera::content(&msg));
-                    match &msg.payload {
-                        ImagePayload::Raw(raw) => {
+                    info.content = Some(ghlog_frames::content::content(&msg));
+                    let video = ghlog_frames::video_codec(&msg.payload);
+                    match (&msg.payload, video) {
+                        (_, Some(None)) => {
+                            info.error = Some(format!(
+                                "video format `{}` is none of h264, h265, av1, vp9",
+                                msg.source_encoding()
+                            ))
+                        }
+                        (
+                            ImagePayload::Video { data, .. }
+                            | ImagePayload::Compressed { data, .. },
+                            Some(Some(codec)),
+                        ) => {
+                            let mut probe = VideoProbe::new(codec);
+                            probe.push(codec, data, &mut info);
+                            probes.insert(k.clone(), probe);
+                        }
+                        (ImagePayload::Video { .. }, None) => {}
+                        (ImagePayload::Raw(raw), _) => {
                             info.width = Some(raw.width);
                             info.height = Some(raw.height);
                         }
-                        ImagePayload::Compressed { data, format } => {
+                        (ImagePayload::Compressed { data, format }, None) => {
                             match compressed_dimensions(data, format) {
                                 Ok((w, h)) => {
                                     info.width = Some(w);
@@ -248,7 +369,7 @@ pub fn inspect(inputs: &[PathBuf]) -> Result<LogInfo, ReadError> {
                 });
             }
             firsts.insert(k, info);
-            if firsts.len() == image_keys {
+            if firsts.len() == image_keys && probes.values().all(|p| p.done) {
                 break;
             }
         }
@@ -269,6 +390,7 @@ pub fn inspect(inputs: &[PathBuf]) -> Result<LogInfo, ReadError> {
                         encoding: None,
                         error: None,
                         content: None,
+                        video: None,
                     })
             });
             let span = match (start, end) {

@@ -126,6 +126,7 @@ impl LogSpec {
         let topic = match encoding.kind() {
             ImageKind::Raw => "/camera/image_raw",
             ImageKind::Compressed => "/camera/image_raw/compressed",
+            ImageKind::Video => "/camera/video",
         };
         Self {
             family,

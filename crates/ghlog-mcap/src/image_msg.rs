@@ -44,6 +44,9 @@ pub enum ImageKind {
     Raw,
     /// `sensor_msgs/CompressedImage`, `foxglove.CompressedImage`.
     Compressed,
+    /// `foxglove.CompressedVideo` (`foxglove_msgs/CompressedVideo` in ROS): one access unit of
+    /// a video stream a message.
+    Video,
 }
 
 /// What a channel carries, when it carries images that ghlog reads.
@@ -87,6 +90,11 @@ pub fn classify(
         (Family::FoxgloveProtobuf | Family::FoxgloveJson, "foxglove.CompressedImage") => {
             ImageKind::Compressed
         }
+        (Family::Ros2, "foxglove_msgs/msg/CompressedVideo" | "foxglove_msgs/CompressedVideo")
+        | (Family::Ros1, "foxglove_msgs/CompressedVideo")
+        | (Family::FoxgloveProtobuf | Family::FoxgloveJson, "foxglove.CompressedVideo") => {
+            ImageKind::Video
+        }
         _ => return None,
     };
     Some(ImageSchema { family, kind })
@@ -123,11 +131,19 @@ impl Stamp {
 pub enum ImagePayload<'a> {
     /// Uncompressed pixels.
     Raw(RawImage<'a>),
-    /// An encoded image file (JPEG, PNG, WebP) and the message's format string.
+    /// An encoded image file (JPEG, PNG, WebP) and the message's format string (a
+    /// `CompressedImage` may also carry a video access unit, with format `h264` or `h265`).
     Compressed {
         /// The message's `format` field (`jpeg`, `png`, `rgb8; jpeg compressed bgr8`, ...).
         format: Cow<'a, str>,
         /// The file bytes.
+        data: Cow<'a, [u8]>,
+    },
+    /// One access unit of a video stream (`foxglove.CompressedVideo`).
+    Video {
+        /// The codec as the message names it (`h264`, `h265`, `av1`, `vp9`).
+        format: Cow<'a, str>,
+        /// The access unit (Annex B for H.264 and H.265).
         data: Cow<'a, [u8]>,
     },
 }
@@ -166,7 +182,7 @@ impl ImageMessage<'_> {
     pub fn source_encoding(&self) -> &str {
         match &self.payload {
             ImagePayload::Raw(raw) => &raw.encoding,
-            ImagePayload::Compressed { format, .. } => format,
+            ImagePayload::Compressed { format, .. } | ImagePayload::Video { format, .. } => format,
         }
     }
 }
@@ -187,8 +203,8 @@ pub fn decode_image(schema: ImageSchema, bytes: &[u8]) -> Result<ImageMessage<'_
 }
 
 impl RawImage<'_> {
-    /// Checks that the data holds `height` rows of `step` bytes, and that a row holds `width`
-    /// pixels of the encoding (when the encoding is known).
+    /// Checks that the data holds `height` rows of `step` bytes (what a row of the encoding
+    /// needs, and any plane after the rows, is the frame layer's to check: `ghlog-frames`).
     pub fn check_layout(&self) -> Result<(), DecodeError> {
         let needed = u64::from(self.step) * u64::from(self.height);
         if needed > self.data.len() as u64 {
@@ -199,17 +215,6 @@ impl RawImage<'_> {
                 expected: needed,
                 actual: self.data.len() as u64,
             });
-        }
-        if let Some(bpp) = bytes_per_pixel(&self.encoding) {
-            let row = u64::from(self.width) * bpp as u64;
-            if u64::from(self.step) < row {
-                return Err(DecodeError::StepTooSmall {
-                    step: self.step,
-                    width: self.width,
-                    encoding: self.encoding.to_string(),
-                    row,
-                });
-            }
         }
         Ok(())
     }
@@ -229,6 +234,10 @@ fn write_ros_payload(w: &mut RosWriter, payload: &ImagePayload<'_>) {
         ImagePayload::Compressed { format, data } => {
             w.string(format);
             w.bytes(data);
+        }
+        ImagePayload::Video { format, data } => {
+            w.bytes(data);
+            w.string(format);
         }
     }
 }
@@ -265,6 +274,14 @@ fn ros_image<'a>(
                 data: Cow::Borrowed(data),
             }
         }
+        ImageKind::Video => {
+            let data = r.bytes("data")?;
+            let format = r.string("format")?;
+            ImagePayload::Video {
+                format: Cow::Borrowed(format),
+                data: Cow::Borrowed(data),
+            }
+        }
     };
     Ok(ImageMessage {
         stamp,
@@ -287,7 +304,10 @@ fn decode_ros2(kind: ImageKind, bytes: &[u8]) -> Result<ImageMessage<'_>, Decode
 
 fn decode_ros1(kind: ImageKind, bytes: &[u8]) -> Result<ImageMessage<'_>, DecodeError> {
     let mut r = RosReader::ros1(bytes);
-    let _seq = r.u32("header.seq")?;
+    // `foxglove_msgs/CompressedVideo` starts with its `time timestamp`, not a `Header`.
+    if kind != ImageKind::Video {
+        let _seq = r.u32("header.seq")?;
+    }
     let sec = r.u32("header.stamp.secs")?;
     let nsec = r.u32("header.stamp.nsecs")?;
     let frame_id = r.string("header.frame_id")?;
@@ -372,19 +392,21 @@ fn decode_foxglove_protobuf(
     kind: ImageKind,
     bytes: &[u8],
 ) -> Result<ImageMessage<'_>, DecodeError> {
-    use ImageKind::{Compressed, Raw};
+    use ImageKind::{Compressed, Raw, Video};
     let mut stamp = Stamp::default();
     let (mut frame_id, mut encoding, mut format) = ("", "", "");
     let (mut width, mut height, mut step) = (0, 0, 0);
     let mut data: &[u8] = &[];
     let mut r = FieldReader::new(bytes, 0);
-    // The field numbers of foxglove.RawImage and foxglove.CompressedImage.
+    // The field numbers of foxglove.RawImage, foxglove.CompressedImage and
+    // foxglove.CompressedVideo.
     while let Some(field) = r.next_field() {
         let (number, value, at) = field?;
         match (kind, number) {
             (_, 1) => stamp = proto_timestamp(proto_bytes("timestamp", value, at)?, at)?,
-            (Raw, 7) | (Compressed, 4) => frame_id = proto_str("frame_id", value, at)?,
-            (Raw, 6) | (Compressed, 2) => data = proto_bytes("data", value, at)?,
+            (Raw, 7) | (Compressed, 4) | (Video, 2) => frame_id = proto_str("frame_id", value, at)?,
+            (Raw, 6) | (Compressed, 2) | (Video, 3) => data = proto_bytes("data", value, at)?,
+            (Video, 4) => format = proto_str("format", value, at)?,
             (Raw, 2) => width = proto_u32("width", value, at)?,
             (Raw, 3) => height = proto_u32("height", value, at)?,
             (Raw, 4) => encoding = proto_str("encoding", value, at)?,
@@ -404,6 +426,10 @@ fn decode_foxglove_protobuf(
             data: Cow::Borrowed(data),
         }),
         Compressed => ImagePayload::Compressed {
+            format: Cow::Borrowed(format),
+            data: Cow::Borrowed(data),
+        },
+        Video => ImagePayload::Video {
             format: Cow::Borrowed(format),
             data: Cow::Borrowed(data),
         },
@@ -478,6 +504,10 @@ fn decode_foxglove_json(
             format: Cow::Owned(msg.format),
             data: Cow::Owned(data),
         },
+        ImageKind::Video => ImagePayload::Video {
+            format: Cow::Owned(msg.format),
+            data: Cow::Owned(data),
+        },
     };
     Ok(ImageMessage {
         stamp,
@@ -500,7 +530,9 @@ pub fn encode_image(family: Family, msg: &ImageMessage<'_>) -> Vec<u8> {
         }
         Family::Ros1 => {
             let mut w = RosWriter::ros1();
-            w.u32(0);
+            if !matches!(msg.payload, ImagePayload::Video { .. }) {
+                w.u32(0);
+            }
             w.u32(msg.stamp.sec as u32);
             w.u32(msg.stamp.nsec);
             w.string(&msg.frame_id);
@@ -531,6 +563,11 @@ pub fn encode_image(family: Family, msg: &ImageMessage<'_>) -> Vec<u8> {
                     w.bytes(3, format.as_bytes());
                     w.bytes(4, msg.frame_id.as_bytes());
                 }
+                ImagePayload::Video { format, data } => {
+                    w.bytes(2, msg.frame_id.as_bytes());
+                    w.bytes(3, data);
+                    w.bytes(4, format.as_bytes());
+                }
             }
             w.finish()
         }
@@ -543,25 +580,17 @@ pub fn encode_image(family: Family, msg: &ImageMessage<'_>) -> Vec<u8> {
                     "height": raw.height, "encoding": raw.encoding, "step": raw.step,
                     "data": b64(&raw.data),
                 }),
-                ImagePayload::Compressed { format, data } => serde_json::json!({
-                    "timestamp": ts, "frame_id": msg.frame_id, "format": format,
-                    "data": b64(data),
-                }),
+                ImagePayload::Compressed { format, data }
+                | ImagePayload::Video { format, data } => {
+                    serde_json::json!({
+                        "timestamp": ts, "frame_id": msg.frame_id, "format": format,
+                        "data": b64(data),
+                    })
+                }
             };
             value.to_string().into_bytes()
         }
     }
-}
-
-/// Bytes per pixel of a raw encoding, `None` for one ghlog does not convert.
-pub fn bytes_per_pixel(encoding: &str) -> Option<usize> {
-    Some(match encoding {
-        "mono8" | "8UC1" => 1,
-        "mono16" | "16UC1" => 2,
-        "rgb8" | "bgr8" | "8UC3" => 3,
-        "rgba8" | "bgra8" | "8UC4" => 4,
-        _ => return None,
-    })
 }
 
 #[cfg(test)]
@@ -679,34 +708,6 @@ mod tests {
                 expected: 921_600,
                 actual: 14
             }
-        );
-    }
-
-    #[test]
-    fn step_smaller_than_a_row_is_reported() {
-        let mut msg = sample_raw();
-        if let ImagePayload::Raw(raw) = &mut msg.payload {
-            raw.step = 5; // 2 bgr8 pixels need 6
-        }
-        let bytes = encode_image(Family::Ros1, &msg);
-        let err = decode_image(
-            ImageSchema {
-                family: Family::Ros1,
-                kind: ImageKind::Raw,
-            },
-            &bytes,
-        )
-        .unwrap_err();
-        assert!(
-            matches!(
-                err,
-                DecodeError::StepTooSmall {
-                    step: 5,
-                    row: 6,
-                    ..
-                }
-            ),
-            "{err:?}"
         );
     }
 

@@ -27,7 +27,7 @@ pub fn decode_label_message(msg: &ImageMessage<'_>) -> Result<LabelMap, MessageL
             if raw.encoding != "mono8" && raw.encoding != "8UC1" {
                 return Err(MessageLabelError::Encoding(raw.encoding.to_string()));
             }
-            crate::frame::check_size(raw.width, raw.height)?;
+            crate::limits::check_size(raw.width, raw.height)?;
             raw.check_layout()?;
             let (w, h, step) = (raw.width as usize, raw.height as usize, raw.step as usize);
             let mut ids = Vec::with_capacity(w * h);
@@ -40,9 +40,10 @@ pub fn decode_label_message(msg: &ImageMessage<'_>) -> Result<LabelMap, MessageL
                 ids,
             })
         }
+        ImagePayload::Video { format, .. } => Err(MessageLabelError::Encoding(format.to_string())),
         ImagePayload::Compressed { data, .. } => Ok(ghlog_labels::png::decode_ids(
             data,
-            crate::frame::max_pixels(),
+            crate::limits::max_pixels(),
         )?),
     }
 }

@@ -26,11 +26,10 @@
 #![cfg_attr(not(test), warn(clippy::indexing_slicing))]
 
 pub mod bag;
-pub mod camera;
-pub mod frame;
 pub mod image_msg;
 pub mod inputs;
 pub mod label_msg;
+pub mod limits;
 pub mod progress;
 pub mod protobuf;
 pub mod read;
@@ -115,11 +114,19 @@ pub enum DecodeError {
         row: u64,
     },
     /// A raw encoding ghlog does not convert.
-    #[error("raw encoding `{encoding}` is not supported (supported: rgb8, bgr8, rgba8, bgra8, mono8, 8UC1, 8UC3, 8UC4, mono16, 16UC1)")]
+    #[error(
+        "raw encoding `{encoding}` is not one ghlog converts to pixels (it converts {supported})"
+    )]
     UnsupportedEncoding {
         /// The encoding.
         encoding: String,
+        /// The encodings that are converted.
+        supported: &'static str,
     },
+    /// A video access unit that gave no frame: before the topic's first keyframe, damaged (or
+    /// after damage, before the next keyframe), or of a codec this build cannot decode.
+    #[error("video frame not decoded: {0}")]
+    Video(String),
     /// A compressed payload that is not JPEG, PNG or WebP.
     #[error(
         "compressed payload (format `{format}`) is not JPEG, PNG or WebP: it starts with `{magic}`"

@@ -60,6 +60,21 @@ pub fn image_schema(family: Family, kind: ImageKind) -> SchemaRecord {
             .into_bytes(),
             message_encoding: "ros1",
         },
+        (Family::Ros2, ImageKind::Video) => SchemaRecord {
+            name: "foxglove_msgs/msg/CompressedVideo",
+            encoding: "ros2msg",
+            data: format!(
+                "builtin_interfaces/Time timestamp\nstring frame_id\nuint8[] data\nstring format\n{SEP}MSG: builtin_interfaces/Time\nint32 sec\nuint32 nanosec\n"
+            )
+            .into_bytes(),
+            message_encoding: "cdr",
+        },
+        (Family::Ros1, ImageKind::Video) => SchemaRecord {
+            name: "foxglove_msgs/CompressedVideo",
+            encoding: "ros1msg",
+            data: b"time timestamp\nstring frame_id\nuint8[] data\nstring format\n".to_vec(),
+            message_encoding: "ros1",
+        },
         (Family::FoxgloveProtobuf, kind) => SchemaRecord {
             name: foxglove_name(kind),
             encoding: "protobuf",
@@ -79,6 +94,7 @@ fn foxglove_name(kind: ImageKind) -> &'static str {
     match kind {
         ImageKind::Raw => "foxglove.RawImage",
         ImageKind::Compressed => "foxglove.CompressedImage",
+        ImageKind::Video => "foxglove.CompressedVideo",
     }
 }
 
@@ -161,6 +177,18 @@ fn foxglove_descriptor_set(kind: ImageKind) -> Vec<u8> {
                 field("format", 3, TYPE_STRING, None),
             ],
         ),
+        ImageKind::Video => file(
+            "foxglove/CompressedVideo.proto",
+            "foxglove",
+            &["google/protobuf/timestamp.proto"],
+            "CompressedVideo",
+            &[
+                field("timestamp", 1, TYPE_MESSAGE, Some(ts)),
+                field("frame_id", 2, TYPE_STRING, None),
+                field("data", 3, TYPE_BYTES, None),
+                field("format", 4, TYPE_STRING, None),
+            ],
+        ),
     };
     let mut set = ProtoWriter::new();
     set.bytes(1, &timestamp);
@@ -186,8 +214,8 @@ fn foxglove_json_schema(kind: ImageKind) -> String {
                 "step": { "type": "integer", "minimum": 0 }, "data": data
             }
         }),
-        ImageKind::Compressed => serde_json::json!({
-            "title": "foxglove.CompressedImage", "type": "object",
+        ImageKind::Compressed | ImageKind::Video => serde_json::json!({
+            "title": foxglove_name(kind), "type": "object",
             "properties": {
                 "timestamp": time, "frame_id": { "type": "string" },
                 "data": data, "format": { "type": "string" }

@@ -1,7 +1,7 @@
 //! Which camera topics a run labels, decided before any model is loaded, from the log's
 //! channels and the first frame of each image topic:
 //!
-//! - without `--topic`, the colour cameras ([`ghlog_mcap::camera::Content`]); depth, infrared
+//! - without `--topic`, the colour cameras ([`ghlog_frames::content::Content`]); depth, infrared
 //!   and other single-channel topics are skipped, each with its reason;
 //! - with `--topic`, every image topic a pattern matches (the models take greyscale as three
 //!   equal channels);
@@ -11,8 +11,8 @@
 
 use std::collections::{BTreeMap, BTreeSet};
 
+use ghlog_frames::content::{content, Content};
 use ghlog_labels::topic::{is_label_topic, label_base};
-use ghlog_mcap::camera::{content, Content};
 use ghlog_mcap::image_msg::{channel_schema, decode_image, ImageKind};
 use ghlog_mcap::read::{LogSet, ReadEvent, ReadFilter};
 use serde::Serialize;

@@ -5,10 +5,10 @@ use std::borrow::Cow;
 use std::sync::mpsc::{Receiver, SyncSender};
 use std::time::Duration;
 
+use ghlog_frames::decode_payload;
 use ghlog_infer::config::Source;
 use ghlog_infer::process::preprocess;
 use ghlog_infer::runtime::{InferError, SourceModel};
-use ghlog_mcap::frame::decode_payload;
 use ghlog_mcap::image_msg::{decode_image, ImageMessage, ImagePayload, RawImage};
 
 use crate::error::PseudolabelError;

@@ -87,7 +87,7 @@ fn write(path: &Path, bytes: &[u8], overwrite: bool) -> Result<(), ReviewError> 
 /// A sample's label ids and size, checked against its image's size.
 fn sample_label(s: &Sample, classes: usize) -> Result<(u32, u32, Vec<u8>, Vec<u8>), ReviewError> {
     let bytes = std::fs::read(&s.label).map_err(|e| annotation(&s.label, e))?;
-    let label = ghlog_labels::png::decode_ids(&bytes, ghlog_mcap::frame::max_pixels())
+    let label = ghlog_labels::png::decode_ids(&bytes, ghlog_mcap::limits::max_pixels())
         .map_err(|e| annotation(&s.label, e))?;
     let image = std::fs::read(&s.image).map_err(|e| annotation(&s.image, e))?;
     let (iw, ih) = image::ImageReader::new(std::io::Cursor::new(&image))

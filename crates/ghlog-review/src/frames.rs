@@ -8,8 +8,8 @@
 use std::collections::{BTreeMap, HashMap};
 use std::path::{Path, PathBuf};
 
+use ghlog_frames::decode_payload;
 use ghlog_labels::topic::{is_label_topic, label_base};
-use ghlog_mcap::frame::decode_payload;
 use ghlog_mcap::image_msg::{decode_image, ImageKind, ImageSchema};
 use ghlog_mcap::read::{image_messages, LogFile, LogSet, ReadFilter};
 

@@ -296,7 +296,7 @@ fn read_png(
     ignore: u8,
 ) -> Result<Decoded, ScoreError> {
     let bytes = fs_err::read(path).map_err(|e| source_err(src, e))?;
-    ghlog_labels::png::decode(&bytes, colors, ignore, ghlog_mcap::frame::max_pixels()).map_err(
+    ghlog_labels::png::decode(&bytes, colors, ignore, ghlog_mcap::limits::max_pixels()).map_err(
         |e| ScoreError::Frame {
             what: format!("`{}`", path.display()),
             log_time: t,

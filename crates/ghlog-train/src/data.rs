@@ -6,10 +6,11 @@
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
+use ghlog_frames::compressed::decode_compressed;
+use ghlog_frames::decode_payload;
 use ghlog_infer::config::InputSpec;
 use ghlog_infer::process::preprocess;
 use ghlog_labels::topic::label_base;
-use ghlog_mcap::frame::{decode_compressed, decode_payload};
 use ghlog_mcap::image_msg::{decode_image, ImageSchema};
 use ghlog_mcap::read::{image_messages, LogFile, LogSet, ReadFilter};
 use ghlog_mcap::select::{FrameSelection, Selector, Verdict};
@@ -210,7 +211,7 @@ fn decode_png_rgb(path: &Path) -> Result<RgbFrame, DataError> {
 
 fn decode_png_label(path: &Path) -> Result<LabelMap, DataError> {
     let bytes = fs_err::read(path).map_err(|e| data_err(path, e))?;
-    ghlog_labels::png::decode_ids(&bytes, ghlog_mcap::frame::max_pixels())
+    ghlog_labels::png::decode_ids(&bytes, ghlog_mcap::limits::max_pixels())
         .map_err(|e| data_err(path, e))
 }
 

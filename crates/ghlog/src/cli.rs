@@ -13,7 +13,7 @@ pub struct Cli {
     pub command: Command,
     /// Largest frame or label image to decode, in pixels (checked from its header before
     /// decoding; a larger frame is skipped with a warning). Default 64 million.
-    #[arg(long, global = true, value_name = "N", default_value_t = ghlog_mcap::frame::DEFAULT_MAX_PIXELS)]
+    #[arg(long, global = true, value_name = "N", default_value_t = ghlog_mcap::limits::DEFAULT_MAX_PIXELS)]
     pub max_pixels: u64,
     /// No progress display (errors and warnings still print).
     #[arg(short, long, global = true)]

@@ -91,7 +91,7 @@ impl Hinted {
 
 fn main() -> ExitCode {
     let args = cli::Cli::parse();
-    ghlog_mcap::frame::set_max_pixels(args.max_pixels);
+    ghlog_mcap::limits::set_max_pixels(args.max_pixels);
     progress::set_quiet(args.quiet);
     progress::set_verbose(args.verbose);
     let result = match args.command {

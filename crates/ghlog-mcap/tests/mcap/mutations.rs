@@ -4,7 +4,8 @@
 //! fuzzers are in `fuzz/` (docs/fuzzing.md).
 
 use ghlog_fixtures::{frame, scene::splitmix, write_log, FrameEncoding, LogSpec};
-use ghlog_mcap::frame::{decode_compressed, decode_raw};
+use ghlog_frames::compressed::decode_compressed;
+use ghlog_frames::raw::decode_raw;
 use ghlog_mcap::image_msg::{decode_image, Family, ImagePayload, ImageSchema};
 use ghlog_mcap::read::{LogSet, ReadFilter};
 

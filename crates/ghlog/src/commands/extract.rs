@@ -29,6 +29,8 @@ fn settings(
         },
         jpeg_quality: args.jpeg_quality,
         overwrite: args.overwrite,
+        // FFmpeg's own choice (frame threads, one per core): decoding is the extraction's work.
+        video_threads: 0,
     })
 }
 
@@ -111,6 +113,9 @@ fn execute(settings: &ExtractSettings, json: bool) -> Result<(Outcome, serde_jso
     }
     for t in &report.unreadable_topics {
         errln!("notice: selected topic {t} is not an image topic ghlog reads; skipped");
+    }
+    for n in &report.notes {
+        errln!("note: {n}");
     }
     const SHOWN: usize = 20;
     for w in report.warnings.iter().take(SHOWN) {

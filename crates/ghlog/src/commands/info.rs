@@ -160,6 +160,7 @@ pub fn run(args: InfoArgs) -> Result<Outcome, Hinted> {
             let kind = match i.kind {
                 ghlog_mcap::image_msg::ImageKind::Raw => "raw",
                 ghlog_mcap::image_msg::ImageKind::Compressed => "compressed",
+                ghlog_mcap::image_msg::ImageKind::Video => "video",
             };
             out!(
                 "  {:width$}  {} {}  {}  {}",
@@ -169,6 +170,22 @@ pub fn run(args: InfoArgs) -> Result<Outcome, Hinted> {
                 size,
                 i.encoding.as_deref().unwrap_or("?")
             );
+            if let Some(v) = &i.video {
+                out!(
+                    " {}{}",
+                    v.profile.as_deref().unwrap_or("(profile unknown)"),
+                    match v.keyframe_interval {
+                        Some(n) => format!(", a keyframe every {n} frames"),
+                        None => ", one keyframe or none in its first frames".to_string(),
+                    }
+                );
+                if v.before_first_keyframe > 0 {
+                    out!(
+                        ", starts {} frames before its first keyframe",
+                        v.before_first_keyframe
+                    );
+                }
+            }
             match (&i.error, i.content) {
                 (Some(e), _) => outln!("  (first frame unreadable: {e})"),
                 (None, Some(c)) if !c.labelled_by_default() => {

@@ -184,7 +184,7 @@ pub fn raw_topics(path: &Path) -> RawTopics {
         // Label images and views ghlog writes compressed (PNG ids, JPEG views): their pixels.
         if let ghlog_mcap::image_msg::ImagePayload::Compressed { .. } = &msg.payload {
             if ghlog_labels::topic::is_label_topic(&m.channel.topic) {
-                let img = ghlog_mcap::frame::decode_payload(&msg.payload).unwrap();
+                let img = ghlog_frames::decode_payload(&msg.payload).unwrap();
                 let (w, h) = (img.width(), img.height());
                 let px = match img.color() {
                     image::ColorType::L8 => img.into_luma8().into_raw(),

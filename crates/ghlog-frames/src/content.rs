@@ -7,7 +7,10 @@
 //! else from the compressed file's own colour type. A frame that cannot be read counts as
 //! colour: its topic is labelled and the frame's own error is reported where it is decoded.
 
-use crate::image_msg::{ImageMessage, ImagePayload};
+use ghlog_mcap::image_msg::{ImageMessage, ImagePayload};
+
+use crate::compressed::{sniff_compressed, CompressedFormat};
+use crate::encoding::Encoding;
 
 /// What a camera topic's frames hold.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
@@ -41,25 +44,20 @@ impl Content {
     }
 }
 
-/// What a raw encoding holds (ROS `sensor_msgs/image_encodings`, case as ROS writes it or not).
+/// What a raw encoding holds ([`Encoding`]'s table; an encoding it does not know is
+/// [`Content::Other`]).
 pub fn encoding_content(encoding: &str) -> Content {
-    let e = encoding.trim().to_ascii_lowercase();
-    match e.as_str() {
-        "rgb8" | "bgr8" | "rgba8" | "bgra8" | "rgb16" | "bgr16" | "rgba16" | "bgra16" | "8uc3"
-        | "8uc4" | "yuv422" | "yuv422_yuy2" | "uyvy" | "yuyv" | "nv12" | "nv21" | "nv24" => {
-            Content::Colour
-        }
-        "mono8" | "mono16" | "8uc1" => Content::Mono,
-        "16uc1" | "16sc1" | "32fc1" | "32sc1" | "64fc1" => Content::Depth,
-        _ if e.starts_with("bayer_") => Content::Colour,
-        _ => Content::Other,
-    }
+    Encoding::parse(encoding).map_or(Content::Other, |e| e.content)
 }
 
 /// What an image message holds (see the module's rules).
 pub fn content(msg: &ImageMessage<'_>) -> Content {
+    if crate::video_codec(&msg.payload).is_some() {
+        return Content::Colour;
+    }
     match &msg.payload {
         ImagePayload::Raw(raw) => encoding_content(&raw.encoding),
+        ImagePayload::Video { .. } => Content::Colour,
         ImagePayload::Compressed { format, data } => {
             if format.to_ascii_lowercase().contains("compresseddepth") {
                 return Content::Depth;
@@ -79,10 +77,10 @@ pub fn content(msg: &ImageMessage<'_>) -> Content {
 /// A compressed file's content from its header (colour when the header cannot be read).
 fn compressed_content(data: &[u8]) -> Content {
     use image::ImageDecoder as _;
-    let format = match crate::frame::sniff_compressed(data) {
-        Some(crate::frame::CompressedFormat::Jpeg) => image::ImageFormat::Jpeg,
-        Some(crate::frame::CompressedFormat::Png) => image::ImageFormat::Png,
-        Some(crate::frame::CompressedFormat::Webp) => image::ImageFormat::WebP,
+    let format = match sniff_compressed(data) {
+        Some(CompressedFormat::Jpeg) => image::ImageFormat::Jpeg,
+        Some(CompressedFormat::Png) => image::ImageFormat::Png,
+        Some(CompressedFormat::Webp) => image::ImageFormat::WebP,
         None => return Content::Colour,
     };
     let reader = image::ImageReader::with_format(std::io::Cursor::new(data), format);
@@ -96,7 +94,7 @@ fn compressed_content(data: &[u8]) -> Content {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::image_msg::{RawImage, Stamp};
+    use ghlog_mcap::image_msg::{RawImage, Stamp};
     use std::borrow::Cow;
 
     fn compressed(format: &str, data: Vec<u8>) -> ImageMessage<'static> {
