@@ -41,6 +41,39 @@ struct Candidate {
     kind: ImageKind,
     content: Content,
     what: String,
+    /// Why its frames cannot be turned into pixels at all (an encoding or codec ghlog does not
+    /// decode): decided here, for the topic, not frame by frame.
+    undecodable: Option<String>,
+}
+
+/// Why no frame of a topic whose first message is `payload` can be decoded, if none can.
+fn undecodable(payload: &ghlog_mcap::image_msg::ImagePayload<'_>) -> Option<String> {
+    use ghlog_mcap::image_msg::ImagePayload;
+    match (payload, ghlog_frames::video_codec(payload)) {
+        (_, Some(None)) => Some(format!(
+            "video format `{}` is none of h264, h265, av1, vp9",
+            match payload {
+                ImagePayload::Video { format, .. } | ImagePayload::Compressed { format, .. } => {
+                    format.as_ref()
+                }
+                ImagePayload::Raw(raw) => raw.encoding.as_ref(),
+            }
+        )),
+        (_, Some(Some(codec))) => ghlog_frames::video::VideoDecoder::new(codec, 1, 1)
+            .err()
+            .map(|e| e.to_string()),
+        (ImagePayload::Raw(raw), None) => {
+            let known = ghlog_frames::encoding::Encoding::parse(&raw.encoding);
+            (!known.is_some_and(|e| e.decodable())).then(|| {
+                format!(
+                    "raw encoding `{}` is not one ghlog converts to pixels (it converts {})",
+                    raw.encoding,
+                    ghlog_frames::encoding::DECODABLE
+                )
+            })
+        }
+        (_, None) => None,
+    }
 }
 
 /// Chooses the cameras of the log `set` (see the module's rules). A log without image topics
@@ -89,10 +122,14 @@ pub fn choose(
             let Some(schema) = channel_schema(&m.channel) else {
                 continue;
             };
-            let (c, what) = match decode_image(schema, &m.data) {
-                Ok(msg) => (content(&msg), msg.source_encoding().to_string()),
+            let (c, what, undecodable) = match decode_image(schema, &m.data) {
+                Ok(msg) => (
+                    content(&msg),
+                    msg.source_encoding().to_string(),
+                    undecodable(&msg.payload),
+                ),
                 // A broken frame: the run reports it where it decodes it.
-                Err(_) => (Content::Colour, String::new()),
+                Err(_) => (Content::Colour, String::new(), None),
             };
             found.insert(
                 topic.clone(),
@@ -100,6 +137,7 @@ pub fn choose(
                     kind: schema.kind,
                     content: c,
                     what,
+                    undecodable,
                 },
             );
             if let Some(w) = waiting.as_mut() {
@@ -113,6 +151,13 @@ pub fn choose(
     let mut choice = CameraChoice::default();
     let mut by_base: BTreeMap<String, Vec<String>> = BTreeMap::new();
     for (topic, c) in &found {
+        if let Some(reason) = &c.undecodable {
+            choice.skipped.push(SkippedTopic {
+                topic: topic.clone(),
+                reason: reason.clone(),
+            });
+            continue;
+        }
         if globs.is_empty() && !c.content.labelled_by_default() {
             let what = if c.what.is_empty() {
                 String::new()

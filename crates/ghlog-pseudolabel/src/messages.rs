@@ -29,6 +29,7 @@ pub(crate) struct Inferred {
 }
 
 pub(crate) enum ToDecode {
+    /// An image message, decoded on the decoding thread.
     Message {
         seq: u64,
         topic: String,
@@ -38,6 +39,8 @@ pub(crate) enum ToDecode {
         publish_time: u64,
         data: Vec<u8>,
     },
+    /// A video frame, decoded in log order by its topic's decoder on the writing thread.
+    Decoded(Frame),
 }
 
 /// What post-processing needs of one source's logits, reduced on the inference thread straight

@@ -49,6 +49,9 @@ pub struct PseudolabelReport {
     pub unselected_frames: u64,
     /// Frames that could not be decoded (camera message still copied, no label).
     pub skipped: Vec<SkippedFrame>,
+    /// Per video topic whose recording starts between keyframes: the messages before its first
+    /// keyframe (copied, no labels: there is no picture to label).
+    pub before_first_keyframe: BTreeMap<String, u64>,
     /// Image topics not labelled (depth, infrared, the compressed twin of a raw camera), each
     /// with its reason; copied unchanged.
     pub skipped_topics: Vec<crate::cameras::SkippedTopic>,

@@ -41,6 +41,9 @@ pub struct PseudolabelSettings {
     pub batch: usize,
     /// ONNX Runtime intra-op threads (0: one per core).
     pub threads: usize,
+    /// Threads of each video decoder (0: FFmpeg chooses). One by default: a frame decodes in
+    /// about a millisecond and the models need the cores.
+    pub video_threads: usize,
     /// The runtime library (`--ort-lib`).
     pub ort_lib: Option<PathBuf>,
     /// Execution provider.
@@ -148,6 +151,7 @@ impl PseudolabelSettings {
             encoding: None,
             batch: 1,
             threads: 0,
+            video_threads: 1,
             ort_lib: None,
             device: Default::default(),
             overwrite: false,

@@ -15,35 +15,38 @@ use crate::error::PseudolabelError;
 use crate::messages::{Frame, Inferred, Prepared, SourceOutput, ToDecode};
 use crate::post::{reduce, BadOutput, Needs};
 
-fn rgb8(img: image::DynamicImage) -> Vec<u8> {
+pub(crate) fn rgb8(img: image::DynamicImage) -> Vec<u8> {
     match img {
         image::DynamicImage::ImageRgb8(b) => b.into_raw(),
         other => other.to_rgb8().into_raw(),
     }
 }
 
-pub(crate) fn decode_frame(msg: &ToDecode) -> Result<Frame, String> {
-    let ToDecode::Message {
-        seq,
-        topic,
-        family,
-        schema,
-        log_time,
-        publish_time,
-        data,
-    } = msg;
-    let m = decode_image(*schema, data).map_err(|e| e.to_string())?;
+pub(crate) fn decode_frame(msg: ToDecode) -> Result<Frame, String> {
+    let (seq, topic, family, schema, log_time, publish_time, data) = match msg {
+        ToDecode::Decoded(frame) => return Ok(frame),
+        ToDecode::Message {
+            seq,
+            topic,
+            family,
+            schema,
+            log_time,
+            publish_time,
+            data,
+        } => (seq, topic, family, schema, log_time, publish_time, data),
+    };
+    let m = decode_image(schema, &data).map_err(|e| e.to_string())?;
     let img = decode_payload(&m.payload).map_err(|e| e.to_string())?;
     let (width, height) = (img.width(), img.height());
     if width == 0 || height == 0 {
         return Err("the image is empty".into());
     }
     Ok(Frame {
-        seq: *seq,
-        topic: topic.clone(),
-        family: *family,
-        log_time: *log_time,
-        publish_time: *publish_time,
+        seq,
+        topic,
+        family,
+        log_time,
+        publish_time,
         stamp: m.stamp,
         frame_id: m.frame_id.into_owned(),
         width,
@@ -135,9 +138,11 @@ pub(crate) fn decode_stage(
 ) {
     yield_to_models();
     for msg in rx {
-        let ToDecode::Message { seq, .. } = &msg;
-        let seq = *seq;
-        let item = decode_frame(&msg).map(|frame| {
+        let seq = match &msg {
+            ToDecode::Message { seq, .. } => *seq,
+            ToDecode::Decoded(frame) => frame.seq,
+        };
+        let item = decode_frame(msg).map(|frame| {
             let inputs = sources
                 .iter()
                 .map(|s| {

@@ -10,14 +10,17 @@ use std::sync::mpsc::{Receiver, SyncSender};
 
 use ghlog_infer::config::Source;
 use ghlog_labels::topic::label_base;
-use ghlog_mcap::image_msg::{classify, decode_image, encode_image, Family, ImageSchema};
+use ghlog_mcap::image_msg::{
+    classify, decode_image, encode_image, Family, ImageMessage, ImageSchema,
+};
 use ghlog_mcap::read::{RecordEvent, RecordReader};
 use ghlog_mcap::write::LogWriter;
 use mcap::records::{MessageHeader, Record};
 
 use crate::error::PseudolabelError;
 use crate::export::export_frame;
-use crate::messages::ToDecode;
+use crate::messages::{Frame, ToDecode};
+use ghlog_frames::stream::{FrameEvent, FrameStream};
 use crate::post::Labels;
 use crate::report::{PseudolabelReport, SkippedFrame};
 use crate::resume::{CachedFrame, Partial};
@@ -287,6 +290,8 @@ pub(crate) fn copy_and_label(
     let mut cameras: HashMap<u16, (String, ImageSchema)> = HashMap::new();
     let mut seq = 0u64;
     let mut dec_tx = Some(dec_tx);
+    let mut frames: FrameStream<VideoTag> =
+        FrameStream::new(w.settings.video_threads, ghlog_mcap::limits::max_pixels());
     loop {
         // Keep the pipeline full, but write labels as soon as the oldest frame's are ready.
         while w.waiting.len() >= IN_FLIGHT {
@@ -336,6 +341,23 @@ pub(crate) fn copy_and_label(
         w.out.copy(&record)?;
         if let Record::Message { header, data } = record {
             if let Some((topic, schema)) = cameras.get(&header.channel_id) {
+                // A video topic: every message to its decoder, in log order; its frames are
+                // selected and labelled as they come out.
+                if let Some(m) = video_message(*schema, &data) {
+                    let tag = VideoTag {
+                        topic: topic.clone(),
+                        family: w.settings.encoding.unwrap_or(schema.family),
+                        log_time: header.log_time,
+                        publish_time: header.publish_time,
+                        stamp: m.stamp,
+                        frame_id: m.frame_id.to_string(),
+                    };
+                    let events = frames.push(topic, tag, &m.payload);
+                    if !video_frames(events, w, &dec_tx, &mut seq)? {
+                        break;
+                    }
+                    continue;
+                }
                 let taken = w.selector.as_mut().is_none_or(|s| {
                     s.judge(topic, header.log_time) == ghlog_mcap::select::Verdict::Keep
                 });
@@ -379,9 +401,100 @@ pub(crate) fn copy_and_label(
             }
         }
     }
+    let events = frames.finish();
+    video_frames(events, w, &dec_tx, &mut seq)?;
     dec_tx.take();
     while !w.waiting.is_empty() {
         w.write_oldest()?;
     }
     Ok(())
+}
+
+/// A camera message's frame when it is a video access unit.
+fn video_message(schema: ImageSchema, data: &[u8]) -> Option<ImageMessage<'_>> {
+    if schema.kind == ghlog_mcap::image_msg::ImageKind::Raw {
+        return None;
+    }
+    decode_image(schema, data)
+        .ok()
+        .filter(|m| ghlog_frames::video_codec(&m.payload).is_some())
+}
+
+/// What the writer keeps of a video message until its topic's decoder gives its frame.
+pub(crate) struct VideoTag {
+    topic: String,
+    family: Family,
+    log_time: u64,
+    publish_time: u64,
+    stamp: ghlog_mcap::image_msg::Stamp,
+    frame_id: String,
+}
+
+/// Sends the frames a video decoder gave through the pipeline (those the selection takes),
+/// and reports those it could not give. `false` when the pipeline has stopped.
+fn video_frames(
+    events: Vec<FrameEvent<VideoTag>>,
+    w: &mut LabelWriter<'_>,
+    dec_tx: &Option<SyncSender<ToDecode>>,
+    seq: &mut u64,
+) -> Result<bool, PseudolabelError> {
+    for event in events {
+        let (tag, image) = match event {
+            FrameEvent::Frame { tag, image } => (tag, image),
+            FrameEvent::BeforeKeyframe { tag } => {
+                *w.report.before_first_keyframe.entry(tag.topic).or_default() += 1;
+                continue;
+            }
+            FrameEvent::Skipped { tag, reason } => {
+                w.report.skipped.push(SkippedFrame {
+                    topic: tag.topic,
+                    log_time_ns: tag.log_time,
+                    reason: reason.to_string(),
+                });
+                continue;
+            }
+        };
+        let taken = w.selector.as_mut().is_none_or(|s| {
+            s.judge(&tag.topic, tag.log_time) == ghlog_mcap::select::Verdict::Keep
+        });
+        if !taken {
+            w.report.unselected_frames += 1;
+            continue;
+        }
+        let key = (label_base(&tag.topic).to_string(), tag.log_time, *seq as u32);
+        if w.cache.keys.contains(&key) {
+            let c = CachedFrame {
+                family: Some(tag.family),
+                ..CachedFrame::default()
+            };
+            w.waiting
+                .push_back((*seq, tag.topic, tag.log_time, Some(c)));
+            *seq += 1;
+            continue;
+        }
+        let (width, height) = (image.width(), image.height());
+        let frame = Frame {
+            seq: *seq,
+            topic: tag.topic.clone(),
+            family: tag.family,
+            log_time: tag.log_time,
+            publish_time: tag.publish_time,
+            stamp: tag.stamp,
+            frame_id: tag.frame_id,
+            width,
+            height,
+            rgb: crate::stages::rgb8(image),
+        };
+        while w.waiting.len() >= IN_FLIGHT {
+            w.write_oldest()?;
+        }
+        if let Some(tx) = dec_tx {
+            if tx.send(ToDecode::Decoded(frame)).is_err() {
+                return Ok(false);
+            }
+        }
+        w.waiting.push_back((*seq, tag.topic, tag.log_time, None));
+        *seq += 1;
+    }
+    Ok(true)
 }

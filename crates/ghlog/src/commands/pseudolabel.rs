@@ -234,6 +234,11 @@ fn print_summary(report: &ghlog_pseudolabel::job::PseudolabelReport) {
     for t in &report.skipped_topics {
         errln!("  {}: not labelled: {}", t.topic, t.reason);
     }
+    for (topic, n) in &report.before_first_keyframe {
+        errln!(
+            "note: {topic}: the recording starts between keyframes; its first {n} video frames (up to the first keyframe) have no picture to label"
+        );
+    }
     if report.resumed_frames > 0 {
         errln!(
             "  {} of them resumed from a killed run's output (not run through the models again), {} inferred",
