@@ -73,9 +73,14 @@ make_bundle() {
     exit 1
   fi
   mkdir -p "$dir/bin" "$dir/bench" "$dir/data"
-  for exe in ghlog ghlog-torch-train ghlog-fixtures; do
+  for exe in ghlog-torch-train ghlog-fixtures; do
     strip -o "$dir/bin/$exe" "$BIN/$exe"
   done
+  # A bare node has no FFmpeg libraries: the bundle's ghlog is built without video decoding
+  # (the cargo feature `video`), then the checkout's own build is put back (from cargo's cache).
+  cargo build --release --quiet -p ghlog --no-default-features
+  strip -o "$dir/bin/ghlog" "$BIN/ghlog"
+  cargo build --release --quiet --workspace
   sed -n "s/^__version__ = '\(.*\)'/\1/p" .torch/torch/version.py > "$dir/torch-version"
   cp bench/train_bench.py bench/torch_train_reference.py bench/pure_ort_loop.py "$dir/bench/"
   cp scripts/device-node.sh "$dir/run.sh"

@@ -60,4 +60,18 @@ if ! grep -qx "$TORCH_VERSION" .torch/.installed-torch 2>/dev/null; then
   uv pip install --python .venv/bin/python --target .torch "torch==$TORCH_VERSION"
   echo "$TORCH_VERSION" > .torch/.installed-torch
 fi
+# FFmpeg's libraries for video (crates/ghlog-frames links libavcodec and libswscale through
+# ffmpeg-next, whose bindings are generated with libclang at build time): Debian's packages.
+ffmpeg_libs="libavcodec libavformat libavutil libswscale"
+if ! pkg-config --exists $ffmpeg_libs 2>/dev/null || ! ldconfig -p 2>/dev/null | grep -q 'libclang[-.0-9]*\.so'; then
+  packages="pkg-config libavcodec-dev libavformat-dev libavutil-dev libswscale-dev libclang-dev"
+  if [ "$(id -u)" = 0 ] && command -v apt-get >/dev/null; then
+    apt-get update -qq
+    DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends $packages >/dev/null
+  else
+    echo "error: ghlog decodes video with FFmpeg's libraries; install them first:" >&2
+    echo "  sudo apt-get install $packages     (Debian, Ubuntu)" >&2
+    exit 1
+  fi
+fi
 cargo build --release --quiet --workspace

@@ -10,10 +10,12 @@
 //! [`VideoEvent::BeforeKeyframe`]); a packet the decoder refuses, or a frame it marks corrupt,
 //! is reported with the frames after it up to the next keyframe ([`VideoEvent::Damaged`]).
 
-use std::collections::VecDeque;
-
-use ffmpeg_next as ffmpeg;
 use image::RgbImage;
+
+#[cfg(feature = "video")]
+pub use self::ffmpeg_decoder::VideoDecoder;
+#[cfg(not(feature = "video"))]
+pub use self::without_video::VideoDecoder;
 
 /// A video codec of `foxglove.CompressedVideo`'s `format`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, serde::Serialize)]
@@ -51,7 +53,9 @@ impl VideoCodec {
         }
     }
 
-    fn id(self) -> ffmpeg::codec::Id {
+    #[cfg(feature = "video")]
+    fn id(self) -> ffmpeg_next::codec::Id {
+        use ffmpeg_next as ffmpeg;
         match self {
             VideoCodec::H264 => ffmpeg::codec::Id::H264,
             VideoCodec::H265 => ffmpeg::codec::Id::HEVC,
@@ -119,14 +123,18 @@ pub enum VideoError {
     #[error("this build of FFmpeg has no {} decoder", .0.as_str())]
     NoDecoder(VideoCodec),
     /// FFmpeg refused to open the decoder.
+    #[cfg(feature = "video")]
     #[error("cannot open FFmpeg's {} decoder: {source}", .codec.as_str())]
     Open {
         /// The codec.
         codec: VideoCodec,
         /// FFmpeg's error.
         #[source]
-        source: ffmpeg::Error,
+        source: ffmpeg_next::Error,
     },
+    /// This ghlog was built without FFmpeg (the `video` feature).
+    #[error("this ghlog was built without video decoding (cargo feature `video`); {} is not decoded", .0.as_str())]
+    NotBuilt(VideoCodec),
 }
 
 /// What the decoder made of the messages fed to it.
@@ -153,216 +161,267 @@ pub enum VideoEvent {
     },
 }
 
-/// The decoder of one video topic.
-pub struct VideoDecoder {
-    codec: VideoCodec,
-    decoder: ffmpeg::decoder::Video,
-    scaler: Option<(
-        ffmpeg::format::Pixel,
-        u32,
-        u32,
-        ffmpeg::software::scaling::Context,
-    )>,
-    /// A keyframe was fed since the start or since the last damage.
-    synced: bool,
-    /// Ids sent and not yet given back, in the order sent.
-    in_flight: VecDeque<i64>,
-    /// Why decoding stopped at the last damage, for the messages until the next keyframe.
-    damage: Option<String>,
-    max_pixels: u64,
-}
+#[cfg(feature = "video")]
+mod ffmpeg_decoder {
+    use std::collections::VecDeque;
 
-impl std::fmt::Debug for VideoDecoder {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("VideoDecoder")
-            .field("codec", &self.codec)
-            .field("synced", &self.synced)
-            .finish_non_exhaustive()
+    use ffmpeg_next as ffmpeg;
+    use image::RgbImage;
+
+    use super::{VideoCodec, VideoError, VideoEvent};
+
+    /// The decoder of one video topic.
+    pub struct VideoDecoder {
+        codec: VideoCodec,
+        decoder: ffmpeg::decoder::Video,
+        scaler: Option<(
+            ffmpeg::format::Pixel,
+            u32,
+            u32,
+            ffmpeg::software::scaling::Context,
+        )>,
+        /// A keyframe was fed since the start or since the last damage.
+        synced: bool,
+        /// Ids sent and not yet given back, in the order sent.
+        in_flight: VecDeque<i64>,
+        /// Why decoding stopped at the last damage, for the messages until the next keyframe.
+        damage: Option<String>,
+        max_pixels: u64,
     }
-}
 
-impl VideoDecoder {
-    /// A decoder for `codec`, using up to `threads` threads (0: FFmpeg chooses), refusing
-    /// frames of more than `max_pixels`.
-    pub fn new(codec: VideoCodec, threads: usize, max_pixels: u64) -> Result<Self, VideoError> {
-        static INIT: std::sync::Once = std::sync::Once::new();
-        INIT.call_once(|| {
-            let _ = ffmpeg::init();
-            // Damage is reported by ghlog with the file, topic and log time, not on stderr.
-            ffmpeg::util::log::set_level(ffmpeg::util::log::Level::Fatal);
-        });
-        // FFmpeg's own AV1 decoder needs a hardware decoder: dav1d's is the software one.
-        let found = match codec {
-            VideoCodec::Av1 => ffmpeg::decoder::find_by_name("libdav1d"),
-            _ => None,
+    impl std::fmt::Debug for VideoDecoder {
+        fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+            f.debug_struct("VideoDecoder")
+                .field("codec", &self.codec)
+                .field("synced", &self.synced)
+                .finish_non_exhaustive()
         }
-        .or_else(|| ffmpeg::decoder::find(codec.id()))
-        .ok_or(VideoError::NoDecoder(codec))?;
-        let mut context = ffmpeg::codec::Context::new_with_codec(found);
-        context.set_threading(ffmpeg::threading::Config {
-            kind: ffmpeg::threading::Type::Frame,
-            count: threads,
-            ..Default::default()
-        });
-        let mut decoder = context.decoder();
-        // Damage is an error, not a concealed frame: the frames up to the next keyframe are
-        // then skipped, never labelled as if they were right.
-        decoder.check(ffmpeg::codec::decoder::Check::EXPLODE);
-        let decoder = decoder
-            .open_as(found)
-            .and_then(|d| d.video())
-            .map_err(|source| VideoError::Open { codec, source })?;
-        Ok(VideoDecoder {
-            codec,
-            decoder,
-            scaler: None,
-            synced: false,
-            in_flight: VecDeque::new(),
-            damage: None,
-            max_pixels,
-        })
     }
 
-    /// The codec.
-    pub fn codec(&self) -> VideoCodec {
-        self.codec
-    }
+    impl VideoDecoder {
+        /// A decoder for `codec`, using up to `threads` threads (0: FFmpeg chooses), refusing
+        /// frames of more than `max_pixels`.
+        pub fn new(codec: VideoCodec, threads: usize, max_pixels: u64) -> Result<Self, VideoError> {
+            static INIT: std::sync::Once = std::sync::Once::new();
+            INIT.call_once(|| {
+                let _ = ffmpeg::init();
+                // Damage is reported by ghlog with the file, topic and log time, not on stderr.
+                ffmpeg::util::log::set_level(ffmpeg::util::log::Level::Fatal);
+            });
+            // FFmpeg's own AV1 decoder needs a hardware decoder: dav1d's is the software one.
+            let found = match codec {
+                VideoCodec::Av1 => ffmpeg::decoder::find_by_name("libdav1d"),
+                _ => None,
+            }
+            .or_else(|| ffmpeg::decoder::find(codec.id()))
+            .ok_or(VideoError::NoDecoder(codec))?;
+            let mut context = ffmpeg::codec::Context::new_with_codec(found);
+            context.set_threading(ffmpeg::threading::Config {
+                kind: ffmpeg::threading::Type::Frame,
+                count: threads,
+                ..Default::default()
+            });
+            let mut decoder = context.decoder();
+            // Damage is an error, not a concealed frame: the frames up to the next keyframe are
+            // then skipped, never labelled as if they were right.
+            decoder.check(ffmpeg::codec::decoder::Check::EXPLODE);
+            let decoder = decoder
+                .open_as(found)
+                .and_then(|d| d.video())
+                .map_err(|source| VideoError::Open { codec, source })?;
+            Ok(VideoDecoder {
+                codec,
+                decoder,
+                scaler: None,
+                synced: false,
+                in_flight: VecDeque::new(),
+                damage: None,
+                max_pixels,
+            })
+        }
 
-    /// The stream's profile as FFmpeg names it (`High`, `ConstrainedBaseline`, `Main`), once
-    /// a keyframe was decoded.
-    pub fn profile(&self) -> Option<String> {
-        use ffmpeg::codec::Profile;
-        let name = match self.decoder.profile() {
-            Profile::Unknown | Profile::Reserved => return None,
-            Profile::H264(p) => format!("{p:?}"),
-            Profile::HEVC(p) => format!("{p:?}"),
-            Profile::VP9(p) => format!("{p:?}"),
-            other => format!("{other:?}"),
-        };
-        Some(name)
-    }
+        /// The codec.
+        pub fn codec(&self) -> VideoCodec {
+            self.codec
+        }
 
-    /// Feeds the next access unit of the topic; returns what became of it and of earlier ones.
-    pub fn push(&mut self, id: i64, unit: &[u8]) -> Vec<VideoEvent> {
-        let mut events = Vec::new();
-        if !self.synced {
-            if !self.codec.is_keyframe(unit) {
-                events.push(match &self.damage {
-                    Some(reason) => VideoEvent::Damaged {
-                        id,
-                        reason: reason.clone(),
-                    },
-                    None => VideoEvent::BeforeKeyframe { id },
-                });
+        /// The stream's profile as FFmpeg names it (`High`, `ConstrainedBaseline`, `Main`), once
+        /// a keyframe was decoded.
+        pub fn profile(&self) -> Option<String> {
+            use ffmpeg::codec::Profile;
+            let name = match self.decoder.profile() {
+                Profile::Unknown | Profile::Reserved => return None,
+                Profile::H264(p) => format!("{p:?}"),
+                Profile::HEVC(p) => format!("{p:?}"),
+                Profile::VP9(p) => format!("{p:?}"),
+                other => format!("{other:?}"),
+            };
+            Some(name)
+        }
+
+        /// Feeds the next access unit of the topic; returns what became of it and of earlier ones.
+        pub fn push(&mut self, id: i64, unit: &[u8]) -> Vec<VideoEvent> {
+            let mut events = Vec::new();
+            if !self.synced {
+                if !self.codec.is_keyframe(unit) {
+                    events.push(match &self.damage {
+                        Some(reason) => VideoEvent::Damaged {
+                            id,
+                            reason: reason.clone(),
+                        },
+                        None => VideoEvent::BeforeKeyframe { id },
+                    });
+                    return events;
+                }
+                self.synced = true;
+                self.damage = None;
+            }
+            let mut packet = ffmpeg::Packet::copy(unit);
+            packet.set_pts(Some(id));
+            packet.set_dts(None);
+            self.in_flight.push_back(id);
+            if let Err(e) = self.decoder.send_packet(&packet) {
+                self.lose_sync(format!("the decoder refused the packet: {e}"), &mut events);
                 return events;
             }
-            self.synced = true;
-            self.damage = None;
-        }
-        let mut packet = ffmpeg::Packet::copy(unit);
-        packet.set_pts(Some(id));
-        packet.set_dts(None);
-        self.in_flight.push_back(id);
-        if let Err(e) = self.decoder.send_packet(&packet) {
-            self.lose_sync(format!("the decoder refused the packet: {e}"), &mut events);
-            return events;
-        }
-        self.receive(&mut events);
-        events
-    }
-
-    /// Drains the frames the decoder still holds, at the end of the topic.
-    pub fn finish(&mut self) -> Vec<VideoEvent> {
-        let mut events = Vec::new();
-        if self.decoder.send_eof().is_ok() {
             self.receive(&mut events);
+            events
         }
-        for id in self.in_flight.drain(..) {
-            events.push(VideoEvent::Damaged {
-                id,
-                reason: "the decoder gave no frame for it".into(),
-            });
-        }
-        events
-    }
 
-    fn receive(&mut self, events: &mut Vec<VideoEvent>) {
-        let mut frame = ffmpeg::frame::Video::empty();
-        while self.decoder.receive_frame(&mut frame).is_ok() {
-            let Some(id) = frame.pts() else { continue };
-            // Frames come in presentation order (B-frames), each with its own packet's id.
-            let Some(at) = self.in_flight.iter().position(|&i| i == id) else {
-                continue;
-            };
-            self.in_flight.remove(at);
-            if frame.is_corrupt() {
+        /// Drains the frames the decoder still holds, at the end of the topic.
+        pub fn finish(&mut self) -> Vec<VideoEvent> {
+            let mut events = Vec::new();
+            if self.decoder.send_eof().is_ok() {
+                self.receive(&mut events);
+            }
+            for id in self.in_flight.drain(..) {
                 events.push(VideoEvent::Damaged {
                     id,
-                    reason: "the decoder marked the frame corrupt".into(),
+                    reason: "the decoder gave no frame for it".into(),
                 });
-                self.lose_sync("a frame before it was corrupt".into(), events);
-                return;
             }
-            match self.to_rgb(&frame) {
-                Ok(image) => events.push(VideoEvent::Frame { id, image }),
-                Err(reason) => events.push(VideoEvent::Damaged { id, reason }),
+            events
+        }
+
+        fn receive(&mut self, events: &mut Vec<VideoEvent>) {
+            let mut frame = ffmpeg::frame::Video::empty();
+            while self.decoder.receive_frame(&mut frame).is_ok() {
+                let Some(id) = frame.pts() else { continue };
+                // Frames come in presentation order (B-frames), each with its own packet's id.
+                let Some(at) = self.in_flight.iter().position(|&i| i == id) else {
+                    continue;
+                };
+                self.in_flight.remove(at);
+                if frame.is_corrupt() {
+                    events.push(VideoEvent::Damaged {
+                        id,
+                        reason: "the decoder marked the frame corrupt".into(),
+                    });
+                    self.lose_sync("a frame before it was corrupt".into(), events);
+                    return;
+                }
+                match self.to_rgb(&frame) {
+                    Ok(image) => events.push(VideoEvent::Frame { id, image }),
+                    Err(reason) => events.push(VideoEvent::Damaged { id, reason }),
+                }
             }
+        }
+
+        /// Resets the decoder after damage: what is in flight is lost, and so is every message
+        /// until the next keyframe.
+        fn lose_sync(&mut self, reason: String, events: &mut Vec<VideoEvent>) {
+            self.decoder.flush();
+            for id in self.in_flight.drain(..) {
+                events.push(VideoEvent::Damaged {
+                    id,
+                    reason: reason.clone(),
+                });
+            }
+            self.synced = false;
+            self.damage = Some(format!("{reason}; skipped until the next keyframe"));
+        }
+
+        fn to_rgb(&mut self, frame: &ffmpeg::frame::Video) -> Result<RgbImage, String> {
+            let (w, h, format) = (frame.width(), frame.height(), frame.format());
+            ghlog_mcap::limits::check_size(w, h).map_err(|e| e.to_string())?;
+            if u64::from(w) * u64::from(h) > self.max_pixels {
+                return Err(format!("{w}x{h} is more than {} pixels", self.max_pixels));
+            }
+            let stale = !matches!(&self.scaler, Some((f, sw, sh, _)) if *f == format && *sw == w && *sh == h);
+            if stale {
+                let scaler = ffmpeg::software::scaling::Context::get(
+                    format,
+                    w,
+                    h,
+                    ffmpeg::format::Pixel::RGB24,
+                    w,
+                    h,
+                    ffmpeg::software::scaling::Flags::BILINEAR,
+                )
+                .map_err(|e| format!("no conversion from {format:?} to RGB: {e}"))?;
+                self.scaler = Some((format, w, h, scaler));
+            }
+            let Some((_, _, _, scaler)) = self.scaler.as_mut() else {
+                return Err("no colour conversion".into());
+            };
+            let mut rgb = ffmpeg::frame::Video::empty();
+            scaler
+                .run(frame, &mut rgb)
+                .map_err(|e| format!("colour conversion failed: {e}"))?;
+            let stride = rgb.stride(0);
+            let row = w as usize * 3;
+            let data = rgb.data(0);
+            let mut pixels = Vec::with_capacity(row * h as usize);
+            for y in 0..h as usize {
+                let line = data
+                    .get(y * stride..y * stride + row)
+                    .ok_or("the converted frame is shorter than its size")?;
+                pixels.extend_from_slice(line);
+            }
+            RgbImage::from_raw(w, h, pixels).ok_or_else(|| "frame size overflow".into())
         }
     }
+}
 
-    /// Resets the decoder after damage: what is in flight is lost, and so is every message
-    /// until the next keyframe.
-    fn lose_sync(&mut self, reason: String, events: &mut Vec<VideoEvent>) {
-        self.decoder.flush();
-        for id in self.in_flight.drain(..) {
-            events.push(VideoEvent::Damaged {
-                id,
-                reason: reason.clone(),
-            });
-        }
-        self.synced = false;
-        self.damage = Some(format!("{reason}; skipped until the next keyframe"));
+#[cfg(not(feature = "video"))]
+mod without_video {
+    use super::{VideoCodec, VideoError, VideoEvent};
+
+    /// The decoder of one video topic: in a build without FFmpeg, none can be made.
+    #[derive(Debug)]
+    pub struct VideoDecoder {
+        codec: VideoCodec,
     }
 
-    fn to_rgb(&mut self, frame: &ffmpeg::frame::Video) -> Result<RgbImage, String> {
-        let (w, h, format) = (frame.width(), frame.height(), frame.format());
-        ghlog_mcap::limits::check_size(w, h).map_err(|e| e.to_string())?;
-        if u64::from(w) * u64::from(h) > self.max_pixels {
-            return Err(format!("{w}x{h} is more than {} pixels", self.max_pixels));
+    impl VideoDecoder {
+        /// Always [`VideoError::NotBuilt`].
+        pub fn new(
+            codec: VideoCodec,
+            _threads: usize,
+            _max_pixels: u64,
+        ) -> Result<Self, VideoError> {
+            Err(VideoError::NotBuilt(codec))
         }
-        let stale =
-            !matches!(&self.scaler, Some((f, sw, sh, _)) if *f == format && *sw == w && *sh == h);
-        if stale {
-            let scaler = ffmpeg::software::scaling::Context::get(
-                format,
-                w,
-                h,
-                ffmpeg::format::Pixel::RGB24,
-                w,
-                h,
-                ffmpeg::software::scaling::Flags::BILINEAR,
-            )
-            .map_err(|e| format!("no conversion from {format:?} to RGB: {e}"))?;
-            self.scaler = Some((format, w, h, scaler));
+
+        /// The codec.
+        pub fn codec(&self) -> VideoCodec {
+            self.codec
         }
-        let Some((_, _, _, scaler)) = self.scaler.as_mut() else {
-            return Err("no colour conversion".into());
-        };
-        let mut rgb = ffmpeg::frame::Video::empty();
-        scaler
-            .run(frame, &mut rgb)
-            .map_err(|e| format!("colour conversion failed: {e}"))?;
-        let stride = rgb.stride(0);
-        let row = w as usize * 3;
-        let data = rgb.data(0);
-        let mut pixels = Vec::with_capacity(row * h as usize);
-        for y in 0..h as usize {
-            let line = data
-                .get(y * stride..y * stride + row)
-                .ok_or("the converted frame is shorter than its size")?;
-            pixels.extend_from_slice(line);
+
+        /// No profile without a decoder.
+        pub fn profile(&self) -> Option<String> {
+            None
         }
-        RgbImage::from_raw(w, h, pixels).ok_or_else(|| "frame size overflow".into())
+
+        /// Nothing is decoded.
+        pub fn push(&mut self, _id: i64, _unit: &[u8]) -> Vec<VideoEvent> {
+            Vec::new()
+        }
+
+        /// Nothing is held.
+        pub fn finish(&mut self) -> Vec<VideoEvent> {
+            Vec::new()
+        }
     }
 }
 
@@ -393,6 +452,7 @@ mod tests {
         assert_eq!(VideoCodec::from_format("jpeg"), None);
     }
 
+    #[cfg(feature = "video")]
     #[test]
     fn garbage_is_damage_not_a_panic() {
         let mut d = VideoDecoder::new(VideoCodec::H264, 1, 1 << 26).unwrap();

@@ -20,12 +20,12 @@ use mcap::records::{MessageHeader, Record};
 use crate::error::PseudolabelError;
 use crate::export::export_frame;
 use crate::messages::{Frame, ToDecode};
-use ghlog_frames::stream::{FrameEvent, FrameStream};
 use crate::post::Labels;
 use crate::report::{PseudolabelReport, SkippedFrame};
 use crate::resume::{CachedFrame, Partial};
 use crate::settings::PseudolabelSettings;
 use crate::stages::image_message;
+use ghlog_frames::stream::{FrameEvent, FrameStream};
 
 /// Frames whose labels the writer waits for: more would buffer more decoded frames.
 pub(crate) const IN_FLIGHT: usize = 16;
@@ -454,14 +454,19 @@ fn video_frames(
                 continue;
             }
         };
-        let taken = w.selector.as_mut().is_none_or(|s| {
-            s.judge(&tag.topic, tag.log_time) == ghlog_mcap::select::Verdict::Keep
-        });
+        let taken = w
+            .selector
+            .as_mut()
+            .is_none_or(|s| s.judge(&tag.topic, tag.log_time) == ghlog_mcap::select::Verdict::Keep);
         if !taken {
             w.report.unselected_frames += 1;
             continue;
         }
-        let key = (label_base(&tag.topic).to_string(), tag.log_time, *seq as u32);
+        let key = (
+            label_base(&tag.topic).to_string(),
+            tag.log_time,
+            *seq as u32,
+        );
         if w.cache.keys.contains(&key) {
             let c = CachedFrame {
                 family: Some(tag.family),

@@ -7,6 +7,7 @@
 
 mod adversarial;
 mod annotation_tools;
+mod cameras;
 mod cli;
 mod common;
 mod doubt_maps;

@@ -126,6 +126,39 @@ fn real_models_pseudolabel_the_camvid_log_and_fusion_beats_each_source() {
             get(s, "miou")
         );
     }
+
+    // The same 60 frames as H.264 (FFmpeg's x264, `foxglove.CompressedVideo`) at the same log
+    // times: labelled frame by frame at each message's time, so `score` pairs all 60 with the
+    // hand labels, within a point of the JPEG frames' labels.
+    let video = shared.join("data/video/camvid_seq05vd_h264.mcap");
+    if video.exists() {
+        let vrun = o("video.mcap");
+        ghlog(&[
+            "pseudolabel",
+            video.to_str().unwrap(),
+            "--models",
+            &o("models.json"),
+            "-o",
+            &vrun,
+        ]);
+        let pred = format!("video={vrun}:/camera/front/video/pseudolabel");
+        let o = ghlog(&[
+            "score",
+            "--gt",
+            labels.to_str().unwrap(),
+            "--pred",
+            &pred,
+            "--json",
+        ]);
+        let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+        let x = &v["predictions"][0];
+        assert_eq!(x["counts"]["frames"], 60, "{x}");
+        let (video_miou, jpeg_miou) = (x["miou"].as_f64().unwrap(), get("fused", "miou"));
+        assert!(
+            (video_miou - jpeg_miou).abs() < 0.015,
+            "video {video_miou} against JPEG {jpeg_miou}"
+        );
+    }
 }
 
 /// What `docs/benchmarks.md` claims of `ghlog select` on this log: with majority fusion, the

@@ -1,0 +1,216 @@
+//! Cameras as robots record them, made by third-party tools (`tests/interop/cameras.py`):
+//! raw driver encodings written by rosbags decode as OpenCV's `cvtColor` (with `cv_bridge`'s
+//! codes) decodes them, and video made by FFmpeg's encoders (x264, x265, SVT-AV1, libvpx)
+//! in `foxglove.CompressedVideo` (foxglove-sdk) and ROS 2 `foxglove_msgs` (rosbags) decodes
+//! as FFmpeg decodes it, frame by frame at each message's log time; a recording that starts
+//! between keyframes, a damaged packet, B-frames, 1080p and a start inside a group of
+//! pictures, in `extract`, `info` and `pseudolabel`.
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+use crate::common::{
+    code, ghlog, ghlog_ok, raw_topics, runtime_available, s, stderr, tool_python, workspace,
+};
+
+const START: u64 = 1_700_000_000_000_000_000;
+const STEP: u64 = 100_000_000;
+
+fn script() -> PathBuf {
+    workspace().join("tests/interop/cameras.py")
+}
+
+fn run_python(py: &Path, args: &[&str]) -> String {
+    let o = Command::new(py).arg(script()).args(args).output().unwrap();
+    let text = String::from_utf8_lossy(&o.stdout).to_string();
+    assert!(
+        o.status.success(),
+        "cameras.py {args:?}: {text}{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    text
+}
+
+/// The logs `cameras.py write` makes, and what ghlog must report for each.
+fn cases(dir: &Path) -> serde_json::Map<String, serde_json::Value> {
+    let text = std::fs::read_to_string(dir.join("cases.json")).unwrap();
+    serde_json::from_str::<serde_json::Value>(&text)
+        .unwrap()
+        .as_object()
+        .unwrap()
+        .clone()
+}
+
+#[test]
+fn raw_encodings_and_video_extract_as_opencv_and_ffmpeg_decode_them() {
+    let Some(py) = tool_python(".venv", "av, cv2, rosbags, foxglove") else {
+        return;
+    };
+    let tmp = tempfile::tempdir().unwrap();
+    let (logs, out) = (tmp.path().join("logs"), tmp.path().join("out"));
+    run_python(&py, &["write", &s(&logs)]);
+    let cases = cases(&logs);
+    assert_eq!(cases.len(), 21, "{:?}", cases.keys());
+    for (name, case) in &cases {
+        let path = logs.join(case["path"].as_str().unwrap());
+        let o = ghlog(&[
+            "extract",
+            &s(&path),
+            "-o",
+            &s(&out.join(name)),
+            "--format",
+            "png",
+        ]);
+        let err = stderr(&o);
+        let skipped = case["skipped"].as_u64().unwrap();
+        // A damaged packet is a warning for it and each frame after it up to the next
+        // keyframe (exit 3); a recording that starts mid-GOP is one note (exit 0).
+        assert_eq!(code(&o), if skipped > 0 { 3 } else { 0 }, "{name}: {err}");
+        assert_eq!(
+            err.matches("frame skipped").count() as u64,
+            skipped,
+            "{name}: {err}"
+        );
+        assert_eq!(
+            err.matches("note: ").count() as u64,
+            case["notes"].as_u64().unwrap(),
+            "{name}: {err}"
+        );
+        let frames = case["frames"].as_u64().unwrap();
+        assert!(
+            err.contains(&format!("extracted {frames} frames")),
+            "{name}: {err}"
+        );
+
+        // `info`: every one of them is a colour camera; video with its codec.
+        let info = String::from_utf8(ghlog_ok(&["info", &s(&path)]).stdout).unwrap();
+        let line = info
+            .lines()
+            .skip_while(|l| !l.starts_with("image topics"))
+            .nth(1)
+            .unwrap_or_default()
+            .to_string();
+        assert!(!line.contains("not labelled"), "{name}: {line}");
+        if case["kind"] == "video" {
+            let codec = match &name[..] {
+                n if n.starts_with("h265") => "h265 Main",
+                n if n.starts_with("av1") => "av1",
+                n if n.starts_with("vp9") => "vp9",
+                n if n.starts_with("h264_baseline") => "h264 ConstrainedBaseline",
+                n if n.starts_with("h264_1080p") => "1920x1080  h264 High",
+                _ => "h264 High",
+            };
+            assert!(
+                line.contains(" video ") && line.contains(codec),
+                "{name}: {line}"
+            );
+            if name == "h264_high" {
+                assert!(line.contains("a keyframe every 10 frames"), "{line}");
+            }
+            if name == "h264_midgop" {
+                assert!(
+                    line.contains("starts 3 frames before its first keyframe"),
+                    "{line}"
+                );
+            }
+        }
+    }
+    // The pixels, against OpenCV (raw) and FFmpeg's own decode (video).
+    let report = run_python(&py, &["check", &s(&logs), &s(&out)]);
+    eprintln!("{report}");
+    assert_eq!(report.lines().count(), cases.len(), "{report}");
+
+    // `--start` inside a group of pictures (keyframes at 0, 10, 20): the frames from 1.3 s on,
+    // decoded from the keyframe at 1.0 s, the same pixels as the full extraction's.
+    let part = tmp.path().join("part");
+    let o = ghlog_ok(&[
+        "extract",
+        &s(&logs.join("h264_high.mcap")),
+        "-o",
+        &s(&part),
+        "--format",
+        "png",
+        "--start",
+        &(START + 13 * STEP).to_string(),
+    ]);
+    assert!(stderr(&o).contains("extracted 12 frames"), "{}", stderr(&o));
+    for k in 13..25u64 {
+        let t = START + k * STEP;
+        let file = |d: &Path| d.join("camera_video").join(format!("{t}.png"));
+        let full = std::fs::read(file(&out.join("h264_high"))).unwrap();
+        assert_eq!(std::fs::read(file(&part)).unwrap(), full, "frame {k}");
+    }
+}
+
+#[test]
+fn video_frames_are_labelled_at_their_own_messages_log_times() {
+    if !runtime_available() {
+        return;
+    }
+    let Some(py) = tool_python(".venv", "av, cv2, rosbags, foxglove") else {
+        return;
+    };
+    let tmp = tempfile::tempdir().unwrap();
+    let logs = tmp.path().join("logs");
+    run_python(&py, &["write", &s(&logs)]);
+    let models = ghlog_fixtures::models::write_test_models(&tmp.path().join("models")).unwrap();
+    let label = |name: &str, extra: &[&str]| {
+        let out = tmp.path().join(format!("{name}.pseudo.mcap"));
+        let log = logs.join(format!("{name}.mcap"));
+        let mut args = vec![
+            "pseudolabel".to_string(),
+            s(&log),
+            "--models".into(),
+            s(&models),
+            "-o".into(),
+            s(&out),
+        ];
+        args.extend(extra.iter().map(|a| a.to_string()));
+        let refs: Vec<&str> = args.iter().map(String::as_str).collect();
+        let o = ghlog(&refs);
+        let times: Vec<u64> = raw_topics(&out)
+            .get("/camera/video/pseudolabel")
+            .map(|t| t.keys().copied().collect())
+            .unwrap_or_default();
+        (o, times)
+    };
+    let at =
+        |frames: std::ops::Range<u64>| -> Vec<u64> { frames.map(|k| START + k * STEP).collect() };
+
+    // Every frame, at its message's log time; with B-frames too (pictures come out of the
+    // decoder in another order than their messages).
+    for name in ["h264_high", "h264_bframes"] {
+        let (o, times) = label(name, &[]);
+        assert_eq!(code(&o), 0, "{name}: {}", stderr(&o));
+        let n = if name == "h264_high" { 25 } else { 20 };
+        assert_eq!(times, at(0..n), "{name}");
+    }
+    // A recording that starts between keyframes: one note, labels from the first keyframe.
+    let (o, times) = label("h264_midgop", &[]);
+    assert_eq!(code(&o), 0, "{}", stderr(&o));
+    assert!(
+        stderr(&o).contains("its first 3 video frames"),
+        "{}",
+        stderr(&o)
+    );
+    assert_eq!(times, at(3..18));
+    // A damaged packet: it and the frames after it up to the next keyframe have no labels,
+    // each named; exit 3.
+    let (o, times) = label("h264_damaged", &[]);
+    assert_eq!(code(&o), 3, "{}", stderr(&o));
+    assert!(
+        stderr(&o).contains("7 frames could not be decoded"),
+        "{}",
+        stderr(&o)
+    );
+    let mut want = at(0..13);
+    want.extend(at(20..25));
+    assert_eq!(times, want);
+    // `--start` inside a group of pictures: decoded from the keyframe before it.
+    let (o, times) = label(
+        "h264_high",
+        &["--start", &(START + 13 * STEP).to_string(), "--overwrite"],
+    );
+    assert_eq!(code(&o), 0, "{}", stderr(&o));
+    assert_eq!(times, at(13..25));
+}
