@@ -1,15 +1,15 @@
 #!/usr/bin/env bash
 # One benchmark of docs/benchmarks.md, after the set-up (and, for those that need it, the pure
 # inference loop's build):
-#   scripts/bench.sh NAME [ARGS...]    NAME: extract, score, pseudolabel, models, train, fleet
+#   scripts/bench.sh NAME [ARGS...]    NAME: extract, score, pseudolabel, models, train, fleet, video
 # runs `.venv/bin/python bench/NAME_bench.py ARGS...`; each script's --help gives its options.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 name=${1:-}
 case "$name" in
-  extract | score | pseudolabel | models | train | fleet) shift ;;
+  extract | score | pseudolabel | models | train | fleet | video) shift ;;
   *)
-    echo "usage: scripts/bench.sh NAME [ARGS...]   (NAME: extract, score, pseudolabel, models, train, fleet)" >&2
+    echo "usage: scripts/bench.sh NAME [ARGS...]   (NAME: extract, score, pseudolabel, models, train, fleet, video)" >&2
     exit 2
     ;;
 esac

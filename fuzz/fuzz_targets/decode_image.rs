@@ -3,13 +3,18 @@
 
 use ghlog_frames::compressed::decode_compressed;
 use ghlog_frames::raw::decode_raw;
+use ghlog_frames::video::{VideoCodec, VideoDecoder};
 use ghlog_mcap::image_msg::{decode_image, Family, ImageKind, ImagePayload, ImageSchema};
 use libfuzzer_sys::fuzz_target;
 
 fuzz_target!(|data: &[u8]| {
     let Some((&pick, bytes)) = data.split_first() else { return };
     let family = [Family::Ros2, Family::Ros1, Family::FoxgloveProtobuf, Family::FoxgloveJson][(pick & 3) as usize];
-    let kind = if pick & 4 == 0 { ImageKind::Raw } else { ImageKind::Compressed };
+    let kind = match (pick >> 2) & 3 {
+        0 => ImageKind::Raw,
+        1 => ImageKind::Compressed,
+        _ => ImageKind::Video,
+    };
     if let Ok(msg) = decode_image(ImageSchema { family, kind }, bytes) {
         match &msg.payload {
             ImagePayload::Raw(raw) => {
@@ -17,6 +22,14 @@ fuzz_target!(|data: &[u8]| {
             }
             ImagePayload::Compressed { data, format } => {
                 let _ = decode_compressed(data, format);
+            }
+            // A video access unit through the real decoder (FFmpeg's H.264, as the first
+            // byte picks it): errors, never a crash.
+            ImagePayload::Video { data, .. } => {
+                if let Ok(mut d) = VideoDecoder::new(VideoCodec::H264, 1, 1 << 22) {
+                    let _ = d.push(0, data);
+                    let _ = d.finish();
+                }
             }
         }
     }

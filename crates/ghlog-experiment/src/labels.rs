@@ -47,15 +47,19 @@ fn fused_frames(
     each: &mut dyn FnMut(Fused<'_>) -> Result<(), ExperimentError>,
 ) -> Result<(), ExperimentError> {
     let mut failure: Option<ExperimentError> = None;
-    let read = ghlog_review::frames::read_frames(mcap, "pseudolabel", &|_, _| false, &mut |f| {
-        let preds: Vec<&[u8]> = match sources
-            .iter()
-            .map(|s| f.sources.get(s).map(Vec::as_slice))
-            .collect::<Option<Vec<_>>>()
-        {
-            Some(p) => p,
-            None => {
-                failure = Some(ExperimentError::read(
+    let read = ghlog_review::frames::read_frames::<ghlog_review::error::ReviewError>(
+        mcap,
+        "pseudolabel",
+        &mut |_, _| false,
+        &mut |f| {
+            let preds: Vec<&[u8]> = match sources
+                .iter()
+                .map(|s| f.sources.get(s).map(Vec::as_slice))
+                .collect::<Option<Vec<_>>>()
+            {
+                Some(p) => p,
+                None => {
+                    failure = Some(ExperimentError::read(
                     mcap,
                     format!(
                         "topic `{}` at log time {}: the frame lacks a kept prediction of {} (it has {})",
@@ -65,38 +69,39 @@ fn fused_frames(
                         f.sources.keys().cloned().collect::<Vec<_>>().join(", ")
                     ),
                 ));
-                return Ok(());
-            }
-        };
-        let mut out = vec![IGNORE; f.fused.len()];
-        if preds.iter().any(|p| p.len() != out.len()) {
-            failure = Some(ExperimentError::read(
-                mcap,
-                format!(
+                    return Ok(());
+                }
+            };
+            let mut out = vec![IGNORE; f.fused.len()];
+            if preds.iter().any(|p| p.len() != out.len()) {
+                failure = Some(ExperimentError::read(
+                    mcap,
+                    format!(
                     "topic `{}` at log time {}: a kept prediction's size differs from the label's",
                     f.topic, f.log_time_ns
                 ),
-            ));
-            return Ok(());
-        }
-        match fusion {
-            Fusion::Majority => fuse_majority(&preds, &[], &[], &mut out),
-            _ => fuse_unanimous(&preds, &[], &[], &mut out),
-        }
-        if failure.is_none() {
-            let fused = Fused {
-                topic: &f.topic,
-                log_time_ns: f.log_time_ns,
-                width: f.width,
-                height: f.height,
-                ids: out,
-            };
-            if let Err(e) = each(fused) {
-                failure = Some(e);
+                ));
+                return Ok(());
             }
-        }
-        Ok(())
-    });
+            match fusion {
+                Fusion::Majority => fuse_majority(&preds, &[], &[], &mut out),
+                _ => fuse_unanimous(&preds, &[], &[], &mut out),
+            }
+            if failure.is_none() {
+                let fused = Fused {
+                    topic: &f.topic,
+                    log_time_ns: f.log_time_ns,
+                    width: f.width,
+                    height: f.height,
+                    ids: out,
+                };
+                if let Err(e) = each(fused) {
+                    failure = Some(e);
+                }
+            }
+            Ok(())
+        },
+    );
     read.map_err(|e| ExperimentError::read(mcap, e))?;
     match failure {
         Some(e) => Err(e),

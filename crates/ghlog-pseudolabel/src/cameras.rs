@@ -151,14 +151,17 @@ pub fn choose(
     let mut choice = CameraChoice::default();
     let mut by_base: BTreeMap<String, Vec<String>> = BTreeMap::new();
     for (topic, c) in &found {
-        if let Some(reason) = &c.undecodable {
+        // Named with `--topic` (or a colour camera) but not decodable at all: said once,
+        // here, not frame by frame.
+        let by_default = globs.is_empty() && !c.content.labelled_by_default();
+        if let Some(reason) = c.undecodable.as_ref().filter(|_| !by_default) {
             choice.skipped.push(SkippedTopic {
                 topic: topic.clone(),
                 reason: reason.clone(),
             });
             continue;
         }
-        if globs.is_empty() && !c.content.labelled_by_default() {
+        if by_default {
             let what = if c.what.is_empty() {
                 String::new()
             } else {

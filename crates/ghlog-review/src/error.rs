@@ -55,3 +55,24 @@ pub enum ReviewError {
         reason: String,
     },
 }
+
+impl From<ghlog_frames::labelled::LabelledError> for ReviewError {
+    fn from(e: ghlog_frames::labelled::LabelledError) -> Self {
+        use ghlog_frames::labelled::LabelledError;
+        match e {
+            LabelledError::Read(e) => ReviewError::Read(e),
+            LabelledError::Frame {
+                path,
+                topic,
+                log_time_ns,
+                reason,
+            } => ReviewError::Frame {
+                path,
+                topic,
+                log_time_ns,
+                reason,
+            },
+            LabelledError::NoLabels { path, label } => ReviewError::NoLabels { path, label },
+        }
+    }
+}

@@ -203,7 +203,7 @@ pub fn run(settings: &SelectSettings, progress: &Progress) -> Result<SelectRepor
             progress.tick();
             Ok(())
         };
-        let w = read_frames(log, &settings.label, &|_, _| flicker, &mut each)?;
+        let w = read_frames(log, &settings.label, &mut |_, _| flicker, &mut each)?;
         warnings.extend(w.into_iter().map(|w| format!("`{}`: {w}", log.display())));
     }
     let min_gap_ns = (settings.min_gap_s.max(0.0) * 1e9).round() as u64;
@@ -242,7 +242,7 @@ pub fn run(settings: &SelectSettings, progress: &Progress) -> Result<SelectRepor
         if wanted.is_empty() {
             continue;
         }
-        let camera = |base: &str, t: u64| wanted.contains_key(&(base.to_string(), t));
+        let mut camera = |base: &str, t: u64| wanted.contains_key(&(base.to_string(), t));
         let mut each = |f: LabelledFrame| -> Result<(), ReviewError> {
             let Some(&k) = wanted.get(&(label_base(&f.topic).to_string(), f.log_time_ns)) else {
                 return Ok(());
@@ -268,7 +268,7 @@ pub fn run(settings: &SelectSettings, progress: &Progress) -> Result<SelectRepor
                 settings.overwrite,
             )?)
         };
-        read_frames(log, &settings.label, &camera, &mut each)?;
+        read_frames(log, &settings.label, &mut camera, &mut each)?;
     }
     let mut manifest = String::new();
     for c in &out {

@@ -3,16 +3,13 @@
 //! `labels/`) or straight from a pseudo-label MCAP (the camera topics and their
 //! `<camera>/pseudolabel` channels), and the augmentation of a training sample.
 
-use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
 use ghlog_frames::compressed::decode_compressed;
-use ghlog_frames::decode_payload;
+use ghlog_frames::labelled::{read_frames, LabelledError, LabelledFrame};
 use ghlog_infer::config::InputSpec;
 use ghlog_infer::process::preprocess;
-use ghlog_labels::topic::label_base;
-use ghlog_mcap::image_msg::{decode_image, ImageSchema};
-use ghlog_mcap::read::{image_messages, LogFile, LogSet, ReadFilter};
+use ghlog_mcap::read::{LogFile, LogSet};
 use ghlog_mcap::select::{FrameSelection, Selector, Verdict};
 use ghlog_output::name::topic_slug;
 
@@ -337,107 +334,50 @@ fn load_mcap(path: &Path, selection: &FrameSelection) -> Result<Dataset, DataErr
         .resolve(start, || set.end_time().map(|e| e.unwrap_or(start)))
         .map_err(|e| data_err(path, e))?;
     // Judged per camera on the labelled frames, in log order: what `extract` with the same
-    // options takes from the label topic.
+    // options takes from the label topic. The frames and their labels come from the frame
+    // layer's one reader of the pair (`ghlog_frames::labelled`), video cameras included.
     let mut selector = Selector::new(resolved);
-    let mut warnings = Vec::new();
-    let filter = ReadFilter::images();
-    // Camera messages by (label base, log time); label messages by (their base, log time).
-    // A pair is decoded as soon as both halves are read (a label is written right after its
-    // frame's camera message, at the same log time), and camera messages older than a base's
-    // newest label are dropped (frames the pseudolabel run skipped): memory holds the
-    // messages in flight, not the log.
-    let mut cameras: BTreeMap<(String, u64), (String, ImageSchema, Vec<u8>)> = BTreeMap::new();
-    let mut labels: BTreeMap<(String, u64), LabelMap> = BTreeMap::new();
-    let mut any_label = false;
     let mut samples = Vec::new();
-    let events = set.read(&filter).map_err(|e| data_err(path, e))?;
-    for item in image_messages(events, &mut warnings) {
-        let (m, schema) = item.map_err(|e| data_err(path, e))?;
-        let topic = m.channel.topic.clone();
-        let bad = |reason: String| DataError {
-            path: path.to_path_buf(),
-            at: Some(m.log_time),
-            reason: format!("topic `{topic}`: {reason}"),
+    let mut camera = |base: &str, t: u64| selector.judge(base, t) == Verdict::Keep;
+    let mut each = |f: LabelledFrame| -> Result<(), LabelledError> {
+        // Frames whose camera message is not in the log, or that the selection leaves out.
+        let Some(img) = f.camera else {
+            return Ok(());
         };
-        let key = if let Some(base) = topic.strip_suffix("/pseudolabel") {
-            let msg = decode_image(schema, &m.data).map_err(|e| bad(e.to_string()))?;
-            let l = ghlog_mcap::label_msg::decode_label_message(&msg)
-                .map_err(|e| bad(e.to_string()))?;
-            any_label = true;
-            let key = (base.to_string(), m.log_time);
-            // Frames of this camera before this label will get none.
-            let stale: Vec<_> = cameras
-                .range((base.to_string(), 0)..(base.to_string(), m.log_time))
-                .map(|(k, _)| k.clone())
-                .collect();
-            for k in stale {
-                cameras.remove(&k);
-            }
-            labels.insert(
-                key.clone(),
-                LabelMap {
-                    width: l.width,
-                    height: l.height,
-                    ids: l.ids,
-                },
-            );
-            key
-        } else if ghlog_labels::topic::is_label_topic(&topic) {
-            // Overlays, doubt maps, per-source predictions, segmentations: not cameras.
-            continue;
-        } else {
-            let base = label_base(&topic).to_string();
-            // A camera published raw and compressed: a label belongs to the frame of its own
-            // log time; at one log time the raw one (as pseudolabel labels).
-            let key = (base, m.log_time);
-            if cameras
-                .get(&key)
-                .is_none_or(|_| schema.kind == ghlog_mcap::image_msg::ImageKind::Raw)
-            {
-                cameras.insert(key.clone(), (topic.clone(), schema, m.data));
-            }
-            key
-        };
-        let (Some(label), Some((topic, schema, bytes))) = (labels.get(&key), cameras.get(&key))
-        else {
-            continue;
-        };
-        let t = key.1;
-        if selector.judge(&key.0, t) != Verdict::Keep {
-            cameras.remove(&key);
-            labels.remove(&key);
-            continue;
-        }
-        let bad = |reason: String| DataError {
-            path: path.to_path_buf(),
-            at: Some(t),
-            reason: format!("topic `{topic}`: {reason}"),
-        };
-        let msg = decode_image(*schema, bytes).map_err(|e| bad(e.to_string()))?;
-        let img = decode_payload(&msg.payload)
-            .map_err(|e| bad(e.to_string()))?
-            .to_rgb8();
-        let name = format!("{}_{t}", topic_slug(topic));
-        let label = label.clone();
         samples.push(Sample {
-            name,
-            log_time_ns: t,
+            name: format!("{}_{}", topic_slug(&f.topic), f.log_time_ns),
+            log_time_ns: f.log_time_ns,
             image: RgbFrame {
                 width: img.width(),
                 height: img.height(),
                 data: img.into_raw(),
             },
-            label,
+            label: LabelMap {
+                width: f.width,
+                height: f.height,
+                ids: f.fused,
+            },
         });
-        cameras.remove(&key);
-        labels.remove(&key);
-    }
-    if !any_label {
-        return Err(data_err(
-            path,
-            "no `<camera>/pseudolabel` topic: is this the output of `ghlog pseudolabel`?",
-        ));
-    }
+        Ok(())
+    };
+    let warnings =
+        read_frames(path, "pseudolabel", &mut camera, &mut each).map_err(|e| match e {
+            LabelledError::Frame {
+                path,
+                topic,
+                log_time_ns,
+                reason,
+            } => DataError {
+                path,
+                at: Some(log_time_ns),
+                reason: format!("topic `{topic}`: {reason}"),
+            },
+            LabelledError::NoLabels { .. } => data_err(
+                path,
+                "no `<camera>/pseudolabel` topic: is this the output of `ghlog pseudolabel`?",
+            ),
+            LabelledError::Read(e) => data_err(path, e),
+        })?;
     samples.sort_by(|a, b| a.name.cmp(&b.name));
     Ok(Dataset {
         classes,

@@ -80,7 +80,8 @@ fn mutated_image_messages_never_panic() {
                         ImagePayload::Raw(raw) => {
                             let _ = decode_raw(raw);
                         }
-                        ImagePayload::Compressed { data, format } => {
+                        ImagePayload::Compressed { data, format }
+                        | ImagePayload::Video { data, format } => {
                             let _ = decode_compressed(data, format);
                         }
                     }

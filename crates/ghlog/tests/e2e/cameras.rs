@@ -50,7 +50,7 @@ fn raw_encodings_and_video_extract_as_opencv_and_ffmpeg_decode_them() {
     let (logs, out) = (tmp.path().join("logs"), tmp.path().join("out"));
     run_python(&py, &["write", &s(&logs)]);
     let cases = cases(&logs);
-    assert_eq!(cases.len(), 21, "{:?}", cases.keys());
+    assert_eq!(cases.len(), 22, "{:?}", cases.keys());
     for (name, case) in &cases {
         let path = logs.join(case["path"].as_str().unwrap());
         let o = ghlog(&[
@@ -97,6 +97,7 @@ fn raw_encodings_and_video_extract_as_opencv_and_ffmpeg_decode_them() {
                 n if n.starts_with("av1") => "av1",
                 n if n.starts_with("vp9") => "vp9",
                 n if n.starts_with("h264_baseline") => "h264 ConstrainedBaseline",
+                n if n.starts_with("h264_main") => "h264 Main",
                 n if n.starts_with("h264_1080p") => "1920x1080  h264 High",
                 _ => "h264 High",
             };

@@ -1,0 +1,142 @@
+#!/usr/bin/env python3
+"""Video benchmarks, side by side in one run (docs/benchmarks.md, "Video"):
+
+1. `extract`: a 1920x1080 H.264 log (x264 High through PyAV, keyframe every 30 frames, no
+   B-frames, `foxglove.CompressedVideo` written by foxglove-sdk) through `ghlog extract` against
+   PyAV's own decode-and-convert of the same messages (the Python `mcap` reader, FFmpeg's H.264
+   decoder with its default threads, `to_ndarray("rgb24")`: the fastest pure loop at hand, and
+   it writes no files). Runs alternate; the ratio of frames/s is given per pair and as a median.
+2. `pseudolabel`: the same frames as JPEG (`foxglove.CompressedImage`) and as H.264, labelled
+   with the same models (`--models`), alternating; the ratio of frames/s once running.
+
+usage: python bench/video_bench.py [--frames 150] [--repeat 3] [--models models/real/models.json]
+       [--pl-frames 60] [--work DIR]
+Run it through scripts/bench.sh video, which builds the release binaries first.
+"""
+import argparse
+import json
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parent.parent
+BIN = ROOT / "target" / "release"
+sys.path.insert(0, str(ROOT / "tests" / "interop"))
+import cameras  # noqa: E402  (the test's scene and encoder, so the bench and the test agree)
+
+
+def write_h264(path, frames, size, keyint):
+    w, h = size
+    packets = cameras.encode("libx264", [cameras.scene(i, w, h) for i in range(frames)],
+                             {"x264-params": f"keyint={keyint}:min-keyint={keyint}:scenecut=0:bframes=0",
+                              "preset": "veryfast", "profile": "high"})
+    cameras.write_video_log(path, "foxglove", "h264", packets)
+
+
+def write_jpeg(path, frames, size):
+    import io
+
+    import foxglove
+    from foxglove.channels import CompressedImageChannel
+    from foxglove.messages import CompressedImage, Timestamp
+    from PIL import Image
+
+    w, h = size
+    mcap = foxglove.open_mcap(str(path), allow_overwrite=True)
+    ch = CompressedImageChannel("/camera/video")
+    for k in range(frames):
+        t = cameras.START + k * cameras.STEP
+        buf = io.BytesIO()
+        Image.fromarray(cameras.scene(k, w, h)).save(buf, format="JPEG", quality=90)
+        ch.log(CompressedImage(timestamp=Timestamp(sec=t // 10**9, nsec=t % 10**9), frame_id="cam",
+                               data=buf.getvalue(), format="jpeg"), log_time=t)
+    mcap.close()
+
+
+def pyav_decode(path):
+    """Frames/s of PyAV's decode-and-convert of every message of the log."""
+    import av
+    from mcap.reader import make_reader
+    from mcap_protobuf.decoder import DecoderFactory
+
+    start = time.perf_counter()
+    dec = av.CodecContext.create("h264", "r")
+    n = 0
+    with open(path, "rb") as f:
+        for _, _, _, msg in make_reader(f, decoder_factories=[DecoderFactory()]).iter_decoded_messages():
+            for fr in dec.decode(av.Packet(msg.data)):
+                fr.to_ndarray(format="rgb24")
+                n += 1
+    for fr in dec.decode(None):
+        fr.to_ndarray(format="rgb24")
+        n += 1
+    return n / (time.perf_counter() - start), n
+
+
+def ghlog_extract(path, out, fmt):
+    start = time.perf_counter()
+    subprocess.run([BIN / "ghlog", "extract", path, "-o", out, "--format", fmt, "--overwrite", "-q"], check=True,
+                   stderr=subprocess.DEVNULL)
+    wall = time.perf_counter() - start
+    n = sum(1 for line in (Path(out) / "manifest.jsonl").read_text().splitlines() if line)
+    return n / wall, n
+
+
+def ghlog_pseudolabel(path, models, out):
+    r = subprocess.run([BIN / "ghlog", "pseudolabel", path, "--models", models, "-o", out, "--overwrite", "--json",
+                        "-q"], check=True, capture_output=True, text=True)
+    report = json.loads(r.stdout)
+    return report["steady_frames_per_s"], sum(report["frames"].values())
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--frames", type=int, default=150)
+    ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--models", default=str(ROOT / "models" / "real" / "models.json"))
+    ap.add_argument("--pl-frames", type=int, default=60)
+    ap.add_argument("--work")
+    a = ap.parse_args()
+    work = Path(a.work or tempfile.mkdtemp(prefix="ghlog-video-bench-"))
+    work.mkdir(parents=True, exist_ok=True)
+    log = work / "h264_1080p.mcap"
+    if not log.exists():
+        write_h264(log, a.frames, (1920, 1080), 30)
+    results = {"extract": [], "pseudolabel": []}
+    for r in range(a.repeat):
+        ref, n_ref = pyav_decode(log)
+        ours, n = ghlog_extract(log, work / "out", "png")
+        ours_jpeg, _ = ghlog_extract(log, work / "out-jpeg", "jpeg")
+        assert n == n_ref == a.frames, (n, n_ref)
+        row = {"pyav_fps": round(ref, 1), "ghlog_png_fps": round(ours, 1), "ghlog_jpeg_fps": round(ours_jpeg, 1),
+               "ratio_png": round(ours / ref, 3), "ratio_jpeg": round(ours_jpeg / ref, 3)}
+        results["extract"].append(row)
+        print("extract", json.dumps(row), flush=True)
+    if Path(a.models).exists():
+        size = (480, 360)
+        video, jpeg = work / "pl_h264.mcap", work / "pl_jpeg.mcap"
+        if not video.exists():
+            write_h264(video, a.pl_frames, size, 10)
+            write_jpeg(jpeg, a.pl_frames, size)
+        for r in range(a.repeat):
+            fj, nj = ghlog_pseudolabel(jpeg, a.models, work / "pl_jpeg.pseudo.mcap")
+            fv, nv = ghlog_pseudolabel(video, a.models, work / "pl_h264.pseudo.mcap")
+            assert nj == nv == a.pl_frames, (nj, nv)
+            row = {"jpeg_fps": round(fj, 2), "h264_fps": round(fv, 2), "ratio": round(fv / fj, 3)}
+            results["pseudolabel"].append(row)
+            print("pseudolabel", json.dumps(row), flush=True)
+    else:
+        print(f"pseudolabel: skipped, no models config at {a.models} (scripts/import-real-models.sh)")
+    summary = {k: statistics.median(r[k] for r in results["extract"]) for k in ("ratio_png", "ratio_jpeg")}
+    if results["pseudolabel"]:
+        summary["pseudolabel_ratio"] = statistics.median(r["ratio"] for r in results["pseudolabel"])
+    print("median", json.dumps(summary))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,269 @@
+//! The frames of a labelled log (the output of `ghlog pseudolabel` or `segment`) read with
+//! their labels, once for every command that needs the pair (`select`, `export-labels`,
+//! training from a log, the studies): per camera frame its fused labels, the sources'
+//! predictions (`T/source/*`, with `--keep-sources`), its confidence map (`--maps`) and, where
+//! asked, the camera image. A frame's label messages are written together, so a frame is
+//! complete when the next frame's label messages of its camera begin (or at the end); camera
+//! messages wait for their labels (at most the frames in flight) and those of frames without
+//! labels are dropped: memory holds a few frames, not the log. A video camera's messages all
+//! go through its decoder in log order ([`crate::stream::FrameStream`]), so its frames pair
+//! with their labels as an image camera's do.
+
+use std::collections::{BTreeMap, HashMap};
+use std::path::{Path, PathBuf};
+
+use ghlog_labels::topic::{is_label_topic, label_base};
+use ghlog_mcap::image_msg::{decode_image, ImageKind, ImageSchema};
+use ghlog_mcap::read::{image_messages, LogSet, ReadFilter};
+
+use crate::decode_payload;
+use crate::stream::{FrameEvent, FrameStream};
+
+/// One labelled camera frame.
+#[derive(Debug, Clone)]
+pub struct LabelledFrame {
+    /// The camera topic (its label base when the camera's messages are not in the log).
+    pub topic: String,
+    /// Log time of the frame.
+    pub log_time_ns: u64,
+    /// Label width.
+    pub width: u32,
+    /// Label height.
+    pub height: u32,
+    /// Fused class ids (255 unlabelled).
+    pub fused: Vec<u8>,
+    /// The sources' converted predictions, by source name.
+    pub sources: BTreeMap<String, Vec<u8>>,
+    /// The confidence map (0-255), with `--maps`.
+    pub confidence: Option<Vec<u8>>,
+    /// The camera frame, where asked and present.
+    pub camera: Option<image::RgbImage>,
+}
+
+/// Why a labelled log cannot be read.
+#[derive(Debug, thiserror::Error)]
+pub enum LabelledError {
+    /// The log cannot be read.
+    #[error(transparent)]
+    Read(#[from] ghlog_mcap::ReadError),
+    /// A message of the log cannot be decoded.
+    #[error("`{}`: topic `{topic}` at log time {log_time_ns}: {reason}", path.display())]
+    Frame {
+        /// The log.
+        path: PathBuf,
+        /// The topic.
+        topic: String,
+        /// The message's log time.
+        log_time_ns: u64,
+        /// Why.
+        reason: String,
+    },
+    /// The log holds no labels of the kind asked for.
+    #[error("`{}` has no `<camera>/{label}` topic: is it the output of `ghlog {label}`?", path.display())]
+    NoLabels {
+        /// The log.
+        path: PathBuf,
+        /// The label name (`pseudolabel`).
+        label: String,
+    },
+}
+
+/// A camera message waiting for its labels: still encoded, or a video frame already decoded
+/// (or why its decoder gave none).
+enum Camera {
+    Message(ImageSchema, Vec<u8>),
+    Decoded(Result<image::RgbImage, String>),
+}
+
+#[derive(Default)]
+struct Parts {
+    label: Option<(u32, u32, Vec<u8>)>,
+    sources: BTreeMap<String, Vec<u8>>,
+    confidence: Option<Vec<u8>>,
+}
+
+/// Reads the labelled frames of `path` in order, calling `each` on every one; `camera(base,
+/// log time)` says which frames need their camera image (it is asked once a frame, in order).
+/// Returns the warnings (a cut or damaged file).
+pub fn read_frames<E: From<LabelledError>>(
+    path: &Path,
+    label: &str,
+    camera: &mut dyn FnMut(&str, u64) -> bool,
+    each: &mut dyn FnMut(LabelledFrame) -> Result<(), E>,
+) -> Result<Vec<String>, E> {
+    let set = LogSet::open(&[path.to_path_buf()]).map_err(LabelledError::from)?;
+    let filter = ReadFilter::images();
+    let mut video: FrameStream<(String, String, u64)> =
+        FrameStream::new(1, ghlog_mcap::limits::max_pixels());
+    let label_sfx = format!("/{label}");
+    let conf_sfx = format!("/{label}/confidence");
+    let mut warnings = Vec::new();
+    let mut groups: BTreeMap<(String, u64), Parts> = BTreeMap::new();
+    // The time of each base's frame whose label messages are being read.
+    let mut open: HashMap<String, u64> = HashMap::new();
+    let mut cameras: BTreeMap<(String, u64), (String, Camera)> = BTreeMap::new();
+    let mut camera_topic: HashMap<String, String> = HashMap::new();
+    let mut any = false;
+    let bad = |topic: &str, t: u64, reason: String| LabelledError::Frame {
+        path: path.to_path_buf(),
+        topic: topic.to_string(),
+        log_time_ns: t,
+        reason,
+    };
+    let mut finish = |key: (String, u64),
+                      parts: Parts,
+                      cameras: &mut BTreeMap<(String, u64), (String, Camera)>,
+                      camera_topic: &HashMap<String, String>,
+                      each: &mut dyn FnMut(LabelledFrame) -> Result<(), E>|
+     -> Result<(), E> {
+        let Some((width, height, fused)) = parts.label else {
+            return Ok(());
+        };
+        let (base, t) = key;
+        // Camera frames of this base before this one got no labels.
+        let older: Vec<_> = cameras
+            .range((base.clone(), 0)..(base.clone(), t))
+            .map(|(k, _)| k.clone())
+            .collect();
+        for k in older {
+            cameras.remove(&k);
+        }
+        let cam = cameras.remove(&(base.clone(), t));
+        let cam_topic = cam.as_ref().map(|(topic, _)| topic.clone());
+        let image = match cam {
+            Some((topic, cam)) if camera(&base, t) => Some(match cam {
+                Camera::Message(schema, bytes) => {
+                    let msg =
+                        decode_image(schema, &bytes).map_err(|e| bad(&topic, t, e.to_string()))?;
+                    decode_payload(&msg.payload)
+                        .map_err(|e| bad(&topic, t, e.to_string()))?
+                        .to_rgb8()
+                }
+                Camera::Decoded(frame) => frame.map_err(|reason| bad(&topic, t, reason))?,
+            }),
+            _ => None,
+        };
+        // The camera labelled (of a raw and a compressed twin, the one at this log time).
+        let topic = cam_topic
+            .or_else(|| camera_topic.get(&base).cloned())
+            .unwrap_or(base);
+        each(LabelledFrame {
+            topic,
+            log_time_ns: t,
+            width,
+            height,
+            fused,
+            sources: parts.sources,
+            confidence: parts.confidence,
+            camera: image,
+        })
+    };
+    let events = set.read(&filter).map_err(LabelledError::from)?;
+    for item in image_messages(events, &mut warnings) {
+        let (m, schema) = item.map_err(LabelledError::from)?;
+        let topic = m.channel.topic.as_str();
+        enum Part {
+            Label,
+            Confidence,
+            Source(String),
+        }
+        let (base, part) = if let Some(b) = topic.strip_suffix(&label_sfx) {
+            (b, Part::Label)
+        } else if let Some(b) = topic.strip_suffix(&conf_sfx) {
+            (b, Part::Confidence)
+        } else if let Some((b, name)) = topic
+            .rsplit_once("/source/")
+            .filter(|(_, n)| !n.contains('/'))
+        {
+            (b, Part::Source(name.to_string()))
+        } else if is_label_topic(topic) {
+            continue;
+        } else {
+            let base = label_base(topic).to_string();
+            camera_topic
+                .entry(base.clone())
+                .or_insert_with(|| topic.to_string());
+            // A video camera: every message to its decoder, in log order.
+            if schema.kind != ImageKind::Raw {
+                if let Ok(msg) = decode_image(schema, &m.data) {
+                    if crate::video_codec(&msg.payload).is_some() {
+                        let tag = (topic.to_string(), base, m.log_time);
+                        let events = video.push(topic, tag, &msg.payload);
+                        video_frames(events, &mut cameras);
+                        continue;
+                    }
+                }
+            }
+            // A raw and a compressed twin at one log time: the raw one, as pseudolabel labels.
+            let key = (base, m.log_time);
+            if cameras
+                .get(&key)
+                .is_none_or(|_| schema.kind == ImageKind::Raw)
+            {
+                cameras.insert(key, (topic.to_string(), Camera::Message(schema, m.data)));
+            }
+            continue;
+        };
+        let msg =
+            decode_image(schema, &m.data).map_err(|e| bad(topic, m.log_time, e.to_string()))?;
+        let map = ghlog_mcap::label_msg::decode_label_message(&msg)
+            .map_err(|e| bad(topic, m.log_time, e.to_string()))?;
+        let t = m.log_time;
+        if let Some(prev) = open.insert(base.to_string(), t).filter(|&p| p != t) {
+            let key = (base.to_string(), prev);
+            if let Some(parts) = groups.remove(&key) {
+                finish(key, parts, &mut cameras, &camera_topic, each)?;
+            }
+        }
+        let parts = groups.entry((base.to_string(), t)).or_default();
+        let size = (map.width, map.height);
+        if let Some((w, h, _)) = &parts.label {
+            if (*w, *h) != size {
+                return Err(bad(
+                    topic,
+                    t,
+                    format!("{}x{} but the frame's labels are {w}x{h}", size.0, size.1),
+                )
+                .into());
+            }
+        }
+        match part {
+            Part::Label => {
+                any = true;
+                parts.label = Some((map.width, map.height, map.ids));
+            }
+            Part::Confidence => parts.confidence = Some(map.ids),
+            Part::Source(name) => {
+                parts.sources.insert(name, map.ids);
+            }
+        }
+    }
+    video_frames(video.finish(), &mut cameras);
+    for (key, parts) in std::mem::take(&mut groups) {
+        finish(key, parts, &mut cameras, &camera_topic, each)?;
+    }
+    if !any {
+        return Err(LabelledError::NoLabels {
+            path: PathBuf::from(path),
+            label: label.to_string(),
+        }
+        .into());
+    }
+    Ok(warnings)
+}
+
+/// Keeps what a video decoder gave for the frames' labels to find.
+fn video_frames(
+    events: Vec<FrameEvent<(String, String, u64)>>,
+    cameras: &mut BTreeMap<(String, u64), (String, Camera)>,
+) {
+    for event in events {
+        let ((topic, base, t), frame) = match event {
+            FrameEvent::Frame { tag, image } => (tag, Ok(image.to_rgb8())),
+            FrameEvent::Skipped { tag, reason } => (tag, Err(reason.to_string())),
+            // No picture: its labels, if any, pair with no camera image.
+            FrameEvent::BeforeKeyframe { .. } => continue,
+        };
+        cameras.insert((base, t), (topic, Camera::Decoded(frame)));
+    }
+}
