@@ -6,6 +6,9 @@
    PyAV's own decode-and-convert of the same messages (the Python `mcap` reader, FFmpeg's H.264
    decoder with its default threads, `to_ndarray("rgb24")`: the fastest pure loop at hand, and
    it writes no files). Runs alternate; the ratio of frames/s is given per pair and as a median.
+   The frame layer alone (`ghlog-frames`'s `decode_video` example: the same decode and
+   conversion, no files written) is measured beside them, so the cost of writing the frames
+   (PNG or JPEG encoding) is seen apart from the decoder's.
 2. `pseudolabel`: the same frames as JPEG (`foxglove.CompressedImage`) and as H.264, labelled
    with the same models (`--models`), alternating; the ratio of frames/s once running.
 
@@ -48,7 +51,7 @@ def write_jpeg(path, frames, size):
 
     w, h = size
     mcap = foxglove.open_mcap(str(path), allow_overwrite=True)
-    ch = CompressedImageChannel("/camera/video")
+    ch = CompressedImageChannel("/camera/image")
     for k in range(frames):
         t = cameras.START + k * cameras.STEP
         buf = io.BytesIO()
@@ -87,6 +90,12 @@ def ghlog_extract(path, out, fmt):
     return n / wall, n
 
 
+def ghlog_decode_only(path):
+    r = subprocess.run([BIN / "examples" / "decode_video", path], check=True, capture_output=True, text=True)
+    v = json.loads(r.stdout)
+    return v["frames_per_s"], v["frames"]
+
+
 def ghlog_pseudolabel(path, models, out):
     r = subprocess.run([BIN / "ghlog", "pseudolabel", path, "--models", models, "-o", out, "--overwrite", "--json",
                         "-q"], check=True, capture_output=True, text=True)
@@ -110,10 +119,12 @@ def main():
     results = {"extract": [], "pseudolabel": []}
     for r in range(a.repeat):
         ref, n_ref = pyav_decode(log)
+        layer, n_layer = ghlog_decode_only(log)
         ours, n = ghlog_extract(log, work / "out", "png")
         ours_jpeg, _ = ghlog_extract(log, work / "out-jpeg", "jpeg")
-        assert n == n_ref == a.frames, (n, n_ref)
-        row = {"pyav_fps": round(ref, 1), "ghlog_png_fps": round(ours, 1), "ghlog_jpeg_fps": round(ours_jpeg, 1),
+        assert n == n_ref == n_layer == a.frames, (n, n_ref, n_layer)
+        row = {"pyav_fps": round(ref, 1), "ghlog_decode_fps": round(layer, 1), "ghlog_png_fps": round(ours, 1),
+               "ghlog_jpeg_fps": round(ours_jpeg, 1), "ratio_decode": round(layer / ref, 3),
                "ratio_png": round(ours / ref, 3), "ratio_jpeg": round(ours_jpeg / ref, 3)}
         results["extract"].append(row)
         print("extract", json.dumps(row), flush=True)
@@ -132,7 +143,8 @@ def main():
             print("pseudolabel", json.dumps(row), flush=True)
     else:
         print(f"pseudolabel: skipped, no models config at {a.models} (scripts/import-real-models.sh)")
-    summary = {k: statistics.median(r[k] for r in results["extract"]) for k in ("ratio_png", "ratio_jpeg")}
+    summary = {k: statistics.median(r[k] for r in results["extract"])
+               for k in ("ratio_decode", "ratio_png", "ratio_jpeg")}
     if results["pseudolabel"]:
         summary["pseudolabel_ratio"] = statistics.median(r["ratio"] for r in results["pseudolabel"])
     print("median", json.dumps(summary))

@@ -16,6 +16,7 @@ esac
 bash scripts/setup.sh >/dev/null
 case "$name" in
   pseudolabel | models) cargo build --release --quiet -p ghlog-pseudolabel --example infer_loop ;;
+  video) cargo build --release --quiet -p ghlog-frames --example decode_video ;;
 esac
 script=bench/${name/models/model}_bench.py
 exec .venv/bin/python "$script" "$@"

@@ -179,6 +179,8 @@ def reference_decode(codec, packets):
             out[fr.pts] = fr.to_ndarray(format="rgb24")
 
     for k, data in enumerate(packets):
+        if data is None:
+            continue
         p = av.Packet(data)
         p.pts = k
         p.dts = k
@@ -219,6 +221,8 @@ def write_video_log(path, writer, fmt, packets):
         mcap = foxglove.open_mcap(str(path), allow_overwrite=True)
         ch = CompressedVideoChannel("/camera/video")
         for k, data in enumerate(packets):
+            if data is None:
+                continue
             t = START + k * STEP
             ch.log(CompressedVideo(timestamp=Timestamp(sec=t // 10**9, nsec=t % 10**9), frame_id="cam",
                                    data=data, format=fmt), log_time=t)
@@ -234,6 +238,8 @@ def write_video_log(path, writer, fmt, packets):
         with Writer(path, version=9, storage_plugin=StoragePlugin.MCAP) as wr:
             conn = wr.add_connection("/camera/video", Video.__msgtype__, typestore=ts)
             for k, data in enumerate(packets):
+                if data is None:
+                    continue
                 t = START + k * STEP
                 msg = Video(timestamp=Time(sec=t // 10**9, nanosec=t % 10**9), frame_id="cam",
                             data=np.frombuffer(data, dtype=np.uint8), format=fmt)
@@ -253,17 +259,25 @@ def write_video(out, expected, cases):
             bad = damaged[13]
             damaged[13] = bad[: len(bad) // 2] + bytes(len(bad) - len(bad) // 2)
             variants["h264_damaged"] = damaged
+            # A lost P-frame (message 13 never recorded): FFmpeg conceals it; ghlog must not.
+            variants["h264_missing"] = [p if k != 13 else None for k, p in enumerate(packets)]
         for vname, pk in variants.items():
             path = out / (vname if writer == "ros2" else f"{vname}.mcap")
             write_video_log(path, writer, fmt_of[dec], pk)
             ref = reference_decode(dec, pk)
-            case = {"kind": "video", "path": path.name, "frames": len(pk), "skipped": 0, "notes": 0}
+            case = {"kind": "video", "path": path.name, "frames": sum(p is not None for p in pk), "skipped": 0,
+                    "notes": 0}
             if vname == "h264_midgop":
                 # Messages before the first keyframe give no frame, with one note.
                 first_key = 3
                 for k in range(first_key):
                     ref.pop(k, None)
                 case.update(frames=len(pk) - first_key, notes=1)
+            if vname == "h264_missing":
+                # The frames after the gap up to the next keyframe (14..19) are skipped.
+                for k in range(14, 20):
+                    ref.pop(k, None)
+                case.update(frames=len(pk) - 1 - 6, skipped=6)
             if vname == "h264_damaged":
                 # The damaged packet and every frame after it up to the next keyframe (20)
                 # are skipped, each with a warning; the rest are FFmpeg's.

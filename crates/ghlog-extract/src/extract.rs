@@ -476,8 +476,6 @@ pub fn extract(
         },
         end_ns: selection.end_ns,
     };
-    let mut frames: FrameStream<LogMessage> =
-        FrameStream::new(settings.video_threads, ghlog_mcap::limits::max_pixels());
 
     let manifest_path = settings.out.join("manifest.jsonl");
     let mut manifest_guard =
@@ -502,23 +500,50 @@ pub fn extract(
     let mut seen_channels: BTreeMap<String, String> = BTreeMap::new();
 
     std::thread::scope(|scope| -> Result<(), ExtractError> {
-        let (tx, rx) = mpsc::sync_channel::<Result<ReadEvent, ReadError>>(QUEUE);
+        let (tx, rx) = mpsc::sync_channel::<Fed>(QUEUE);
         let set_ref = &set;
         let filter_ref = &filter;
+        // The reader thread also decodes the video topics (every message, in log order), so
+        // decoding runs beside the conversion of the frames before.
+        let video_threads = settings.video_threads;
         scope.spawn(move || {
+            let mut frames: FrameStream<LogMessage> =
+                FrameStream::new(video_threads, ghlog_mcap::limits::max_pixels());
             let stream = match set_ref.read(filter_ref) {
                 Ok(s) => s,
                 Err(e) => {
-                    let _ = tx.send(Err(e));
+                    let _ = tx.send(Fed::Read(Err(e)));
                     return;
                 }
             };
             for ev in stream {
                 let stop = ev.is_err();
-                if tx.send(ev).is_err() || stop {
+                let fed = match ev {
+                    Ok(ReadEvent::Message(m)) => match channel_schema(&m.channel) {
+                        Some(schema) if is_video(schema, &m.data) => {
+                            let bytes = m.data.len() as u64;
+                            let data = m.data.clone();
+                            let topic = m.channel.topic.clone();
+                            let channel = m.channel.clone();
+                            let events = match decode_image(schema, &data) {
+                                Ok(msg) => frames.push(&topic, m, &msg.payload),
+                                Err(reason) => vec![FrameEvent::Skipped { tag: m, reason }],
+                            };
+                            Fed::Video {
+                                channel,
+                                bytes,
+                                events,
+                            }
+                        }
+                        _ => Fed::Read(Ok(ReadEvent::Message(m))),
+                    },
+                    other => Fed::Read(other),
+                };
+                if tx.send(fed).is_err() || stop {
                     return;
                 }
             }
+            let _ = tx.send(Fed::End(frames.finish()));
         });
 
         let mut states: HashMap<String, TopicState> = HashMap::new();
@@ -528,7 +553,6 @@ pub fn extract(
         let mut ready: std::collections::VecDeque<(LogMessage, ImageSchema, Option<DynamicImage>)> =
             Default::default();
         let mut before_keyframe: BTreeMap<String, (PathBuf, u64, u64)> = BTreeMap::new();
-        let mut finished = false;
         while !done || !ready.is_empty() {
             // Fill a batch from the reader.
             let mut batch_bytes = 0usize;
@@ -582,17 +606,32 @@ pub fn extract(
                     continue;
                 }
                 if done {
-                    if finished {
-                        break;
-                    }
-                    finished = true;
-                    let events = frames.finish();
-                    video_events(events, &set, &mut ready, &mut report, &mut before_keyframe);
-                    continue;
+                    break;
                 }
-                let Ok(ev) = rx.recv() else {
-                    done = true;
-                    continue;
+                let ev = match rx.recv() {
+                    Ok(Fed::Read(ev)) => ev,
+                    Ok(Fed::Video {
+                        channel,
+                        bytes,
+                        events,
+                    }) => {
+                        seen_channels
+                            .entry(channel.topic.clone())
+                            .or_insert_with(|| describe(&channel));
+                        any_image_channel = true;
+                        report.bytes_read += bytes;
+                        video_events(events, &set, &mut ready, &mut report, &mut before_keyframe);
+                        continue;
+                    }
+                    Ok(Fed::End(events)) => {
+                        video_events(events, &set, &mut ready, &mut report, &mut before_keyframe);
+                        done = true;
+                        continue;
+                    }
+                    Err(_) => {
+                        done = true;
+                        continue;
+                    }
                 };
                 let message = match ev {
                     Ok(ReadEvent::Message(m)) => m,
@@ -638,21 +677,7 @@ pub fn extract(
                 };
                 any_image_channel = true;
                 report.bytes_read += message.data.len() as u64;
-                if !is_video(schema, &message.data) {
-                    ready.push_back((message, schema, None));
-                    continue;
-                }
-                // Every message of a video topic goes to its decoder, in log order.
-                let data = message.data.clone();
-                let topic = message.channel.topic.clone();
-                let events = match decode_image(schema, &data) {
-                    Ok(m) => frames.push(&topic, message, &m.payload),
-                    Err(reason) => vec![FrameEvent::Skipped {
-                        tag: message,
-                        reason,
-                    }],
-                };
-                video_events(events, &set, &mut ready, &mut report, &mut before_keyframe);
+                ready.push_back((message, schema, None));
             }
             if batch.is_empty() {
                 continue;
@@ -817,6 +842,18 @@ fn video_events(
             }
         }
     }
+}
+
+/// What the reader thread hands on: a read event, or what a video decoder made of a message
+/// (and, at the end, of what it still held).
+enum Fed {
+    Read(Result<ReadEvent, ReadError>),
+    Video {
+        channel: Arc<mcap::Channel<'static>>,
+        bytes: u64,
+        events: Vec<FrameEvent<LogMessage>>,
+    },
+    End(Vec<FrameEvent<LogMessage>>),
 }
 
 /// What a converter did with one frame.

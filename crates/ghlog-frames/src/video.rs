@@ -180,8 +180,14 @@ mod ffmpeg_decoder {
             u32,
             ffmpeg::software::scaling::Context,
         )>,
+        /// The converted frame, kept: its buffer is reused from frame to frame.
+        rgb: ffmpeg::frame::Video,
         /// A keyframe was fed since the start or since the last damage.
         synced: bool,
+        /// H.264's `frame_num`, to notice a lost reference picture.
+        frame_num: crate::h264::FrameNumTracker,
+        /// Inside `lose_sync`'s drain (a corrupt frame there does not drain again).
+        draining: bool,
         /// Ids sent and not yet given back, in the order sent.
         in_flight: VecDeque<i64>,
         /// Why decoding stopped at the last damage, for the messages until the next keyframe.
@@ -233,7 +239,10 @@ mod ffmpeg_decoder {
                 codec,
                 decoder,
                 scaler: None,
+                rgb: ffmpeg::frame::Video::empty(),
                 synced: false,
+                frame_num: Default::default(),
+                draining: false,
                 in_flight: VecDeque::new(),
                 damage: None,
                 max_pixels,
@@ -276,12 +285,27 @@ mod ffmpeg_decoder {
                 self.synced = true;
                 self.damage = None;
             }
+            // A lost reference picture, which FFmpeg would conceal without a word.
+            if self.codec == VideoCodec::H264 {
+                if let Err((expected, found)) = self.frame_num.check(unit) {
+                    let reason = format!(
+                        "a reference picture before it is missing (its frame_num is {found}, the next would be {expected})"
+                    );
+                    self.lose_sync(reason.clone(), true, &mut events);
+                    events.push(VideoEvent::Damaged { id, reason });
+                    return events;
+                }
+            }
             let mut packet = ffmpeg::Packet::copy(unit);
             packet.set_pts(Some(id));
             packet.set_dts(None);
             self.in_flight.push_back(id);
             if let Err(e) = self.decoder.send_packet(&packet) {
-                self.lose_sync(format!("the decoder refused the packet: {e}"), &mut events);
+                self.lose_sync(
+                    format!("the decoder refused the packet: {e}"),
+                    false,
+                    &mut events,
+                );
                 return events;
             }
             self.receive(&mut events);
@@ -317,7 +341,7 @@ mod ffmpeg_decoder {
                         id,
                         reason: "the decoder marked the frame corrupt".into(),
                     });
-                    self.lose_sync("a frame before it was corrupt".into(), events);
+                    self.lose_sync("a frame before it was corrupt".into(), false, events);
                     return;
                 }
                 match self.to_rgb(&frame) {
@@ -329,8 +353,18 @@ mod ffmpeg_decoder {
 
         /// Resets the decoder after damage: what is in flight is lost, and so is every message
         /// until the next keyframe.
-        fn lose_sync(&mut self, reason: String, events: &mut Vec<VideoEvent>) {
+        /// `drain`: the damage is known to come after every packet sent (a gap seen before
+        /// sending), so the frames the decoder still holds are whole and are drained first. A
+        /// decoder error may surface a few packets after the damaged one (frame threads): then
+        /// every frame in flight is lost with it.
+        fn lose_sync(&mut self, reason: String, drain: bool, events: &mut Vec<VideoEvent>) {
+            if drain && !self.draining && self.decoder.send_eof().is_ok() {
+                self.draining = true;
+                self.receive(events);
+                self.draining = false;
+            }
             self.decoder.flush();
+            self.frame_num.reset();
             for id in self.in_flight.drain(..) {
                 events.push(VideoEvent::Damaged {
                     id,
@@ -364,9 +398,12 @@ mod ffmpeg_decoder {
             let Some((_, _, _, scaler)) = self.scaler.as_mut() else {
                 return Err("no colour conversion".into());
             };
-            let mut rgb = ffmpeg::frame::Video::empty();
+            if stale {
+                self.rgb = ffmpeg::frame::Video::empty();
+            }
+            let rgb = &mut self.rgb;
             scaler
-                .run(frame, &mut rgb)
+                .run(frame, rgb)
                 .map_err(|e| format!("colour conversion failed: {e}"))?;
             let stride = rgb.stride(0);
             let row = w as usize * 3;
