@@ -12,37 +12,7 @@ use ghlog_mcap::image_msg::{ImageMessage, ImagePayload};
 use crate::compressed::{sniff_compressed, CompressedFormat};
 use crate::encoding::Encoding;
 
-/// What a camera topic's frames hold.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
-#[serde(rename_all = "kebab-case")]
-pub enum Content {
-    /// Colour frames (RGB, BGR, RGBA, BGRA, YUV, Bayer; colour JPEG, PNG, WebP).
-    Colour,
-    /// One channel of brightness: an infrared or greyscale camera (`mono8`, `mono16`, a grey
-    /// JPEG).
-    Mono,
-    /// Distances (`16UC1`, `32FC1`, `compressedDepth`).
-    Depth,
-    /// An encoding that is none of those (`32FC3`, ...).
-    Other,
-}
-
-impl Content {
-    /// Whether a topic of this content is labelled without `--topic` naming it.
-    pub fn labelled_by_default(self) -> bool {
-        self == Content::Colour
-    }
-
-    /// The word for it in a summary.
-    pub fn describe(self) -> &'static str {
-        match self {
-            Content::Colour => "a colour camera",
-            Content::Mono => "a single-channel camera (infrared or greyscale)",
-            Content::Depth => "a depth image",
-            Content::Other => "not a colour image",
-        }
-    }
-}
+pub use crate::encoding::Content;
 
 /// What a raw encoding holds ([`Encoding`]'s table; an encoding it does not know is
 /// [`Content::Other`]).

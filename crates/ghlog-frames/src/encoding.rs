@@ -2,7 +2,38 @@
 //! `foxglove.RawImage` encodings ghlog knows, with each one's memory layout and what its pixels
 //! hold. Every other place (the camera choice, `info`, the decoder, error messages) asks here.
 
-use crate::content::Content;
+/// What a camera topic's frames hold (for an encoding, from this table; for a compressed frame
+/// or a video, `crate::content` decides).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Content {
+    /// Colour frames (RGB, BGR, RGBA, BGRA, YUV, Bayer; colour JPEG, PNG, WebP).
+    Colour,
+    /// One channel of brightness: an infrared or greyscale camera (`mono8`, `mono16`, a grey
+    /// JPEG).
+    Mono,
+    /// Distances (`16UC1`, `32FC1`, `compressedDepth`).
+    Depth,
+    /// An encoding that is none of those (`32FC3`, ...).
+    Other,
+}
+
+impl Content {
+    /// Whether a topic of this content is labelled without `--topic` naming it.
+    pub fn labelled_by_default(self) -> bool {
+        self == Content::Colour
+    }
+
+    /// The word for it in a summary.
+    pub fn describe(self) -> &'static str {
+        match self {
+            Content::Colour => "a colour camera",
+            Content::Mono => "a single-channel camera (infrared or greyscale)",
+            Content::Depth => "a depth image",
+            Content::Other => "not a colour image",
+        }
+    }
+}
 
 /// Bytes of one sample (one channel of one pixel).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]

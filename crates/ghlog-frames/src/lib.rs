@@ -20,6 +20,7 @@
 pub mod compressed;
 pub mod content;
 pub mod encoding;
+#[cfg(feature = "video")]
 mod h264;
 pub mod labelled;
 pub mod raw;

@@ -344,7 +344,7 @@ mod ffmpeg_decoder {
                     self.lose_sync("a frame before it was corrupt".into(), false, events);
                     return;
                 }
-                match self.to_rgb(&frame) {
+                match self.convert_to_rgb(&frame) {
                     Ok(image) => events.push(VideoEvent::Frame { id, image }),
                     Err(reason) => events.push(VideoEvent::Damaged { id, reason }),
                 }
@@ -375,7 +375,7 @@ mod ffmpeg_decoder {
             self.damage = Some(format!("{reason}; skipped until the next keyframe"));
         }
 
-        fn to_rgb(&mut self, frame: &ffmpeg::frame::Video) -> Result<RgbImage, String> {
+        fn convert_to_rgb(&mut self, frame: &ffmpeg::frame::Video) -> Result<RgbImage, String> {
             let (w, h, format) = (frame.width(), frame.height(), frame.format());
             ghlog_mcap::limits::check_size(w, h).map_err(|e| e.to_string())?;
             if u64::from(w) * u64::from(h) > self.max_pixels {
