@@ -460,20 +460,23 @@ pub fn extract(
                 channel_schema(c).is_some_and(|s| s.kind == ImageKind::Video)
                     && (globs.is_empty() || globs.iter().any(|(_, m)| m.is_match(&c.topic)))
             }));
+    let channels: ghlog_mcap::read::ChannelPredicate = {
+        let globs = globs.clone();
+        Arc::new(move |c: &mcap::Channel<'_>| {
+            globs.is_empty() || globs.iter().any(|(_, m)| m.is_match(&c.topic))
+        })
+    };
+    // A video topic is decoded from the keyframe before the range (found through the index):
+    // the read starts there, and the selector leaves out what is before the range.
+    let read_from = match selection.start_ns {
+        Some(start) if reads_video => {
+            Some(ghlog_frames::seek::decode_from(&set, &channels, start)?)
+        }
+        other => other,
+    };
     let filter = ReadFilter {
-        channels: {
-            let globs = globs.clone();
-            Some(Arc::new(move |c: &mcap::Channel<'_>| {
-                globs.is_empty() || globs.iter().any(|(_, m)| m.is_match(&c.topic))
-            }))
-        },
-        // A video topic is decoded from a keyframe before the range: read from the logs'
-        // start then, and let the selector leave out what is before the range.
-        start_ns: if reads_video {
-            None
-        } else {
-            selection.start_ns
-        },
+        channels: Some(channels),
+        start_ns: read_from,
         end_ns: selection.end_ns,
     };
 

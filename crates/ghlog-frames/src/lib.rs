@@ -24,6 +24,7 @@ pub mod encoding;
 mod h264;
 pub mod labelled;
 pub mod raw;
+pub mod seek;
 pub mod stream;
 pub mod video;
 

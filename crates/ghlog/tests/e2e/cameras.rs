@@ -122,19 +122,29 @@ fn raw_encodings_and_video_extract_as_opencv_and_ffmpeg_decode_them() {
     assert_eq!(report.lines().count(), cases.len(), "{report}");
 
     // `--start` inside a group of pictures (keyframes at 0, 10, 20): the frames from 1.3 s on,
-    // decoded from the keyframe at 1.0 s, the same pixels as the full extraction's.
+    // decoded from the keyframe at 1.0 s (found through the index: the messages before it are
+    // not read), the same pixels as the full extraction's.
+    let extract_json = |out: &Path, extra: &[&str]| -> serde_json::Value {
+        let log = s(&logs.join("h264_high.mcap"));
+        let out = s(out);
+        let mut args = vec!["extract", &log, "-o", &out, "--format", "png", "--json"];
+        args.extend_from_slice(extra);
+        serde_json::from_slice(&ghlog_ok(&args).stdout).unwrap()
+    };
     let part = tmp.path().join("part");
-    let o = ghlog_ok(&[
-        "extract",
-        &s(&logs.join("h264_high.mcap")),
-        "-o",
-        &s(&part),
-        "--format",
-        "png",
-        "--start",
-        &(START + 13 * STEP).to_string(),
-    ]);
-    assert!(stderr(&o).contains("extracted 12 frames"), "{}", stderr(&o));
+    let whole = extract_json(&tmp.path().join("whole"), &[]);
+    let start = (START + 13 * STEP).to_string();
+    let report = extract_json(&part, &["--start", &start]);
+    assert_eq!(report["written"]["/camera/video"], 12, "{report}");
+    let (read, all) = (
+        report["bytes_read"].as_u64().unwrap(),
+        whole["bytes_read"].as_u64().unwrap(),
+    );
+    // Messages 10..24 of 25 (the keyframe at 10 is the largest of them).
+    assert!(
+        read < all * 7 / 10 && read > all / 3,
+        "{read} of {all} bytes read"
+    );
     for k in 13..25u64 {
         let t = START + k * STEP;
         let file = |d: &Path| d.join("camera_video").join(format!("{t}.png"));
@@ -207,6 +217,38 @@ fn video_frames_are_labelled_at_their_own_messages_log_times() {
     let mut want = at(0..13);
     want.extend(at(20..25));
     assert_eq!(times, want);
+    // `select` on the labelled video log: the chosen frames' images are the video's frames at
+    // their log times (the frame layer's reader of a frame with its labels decodes the topic).
+    let labelled = tmp.path().join("h264_high.pseudo.mcap");
+    let frames = tmp.path().join("frames");
+    ghlog_ok(&[
+        "extract",
+        &s(&logs.join("h264_high.mcap")),
+        "-o",
+        &s(&frames),
+        "--format",
+        "png",
+    ]);
+    let chosen = tmp.path().join("chosen");
+    ghlog_ok(&[
+        "select",
+        &s(&labelled),
+        "-n",
+        "4",
+        "--min-gap",
+        "0",
+        "-o",
+        &s(&chosen),
+    ]);
+    let manifest = std::fs::read_to_string(chosen.join("manifest.jsonl")).unwrap();
+    assert_eq!(manifest.lines().count(), 4, "{manifest}");
+    for line in manifest.lines() {
+        let l: serde_json::Value = serde_json::from_str(line).unwrap();
+        let t = l["log_time_ns"].as_u64().unwrap();
+        let img = image::open(chosen.join(l["image"].as_str().unwrap())).unwrap();
+        let want = image::open(frames.join(format!("camera_video/{t}.png"))).unwrap();
+        assert_eq!(img.to_rgb8(), want.to_rgb8(), "frame at {t}");
+    }
     // `--start` inside a group of pictures: decoded from the keyframe before it.
     let (o, times) = label(
         "h264_high",
