@@ -227,6 +227,61 @@ def write_video_log(path, writer, fmt, packets):
             ch.log(CompressedVideo(timestamp=Timestamp(sec=t // 10**9, nsec=t % 10**9), frame_id="cam",
                                    data=data, format=fmt), log_time=t)
         mcap.close()
+    elif writer == "json":
+        # foxglove.CompressedVideo in JSON (base64 data), with the plain mcap writer.
+        import base64
+
+        from mcap.writer import Writer
+
+        schema = {"title": "foxglove.CompressedVideo", "type": "object"}
+        with open(path, "wb") as f:
+            w = Writer(f)
+            w.start()
+            sid = w.register_schema("foxglove.CompressedVideo", "jsonschema", json.dumps(schema).encode())
+            ch = w.register_channel("/camera/video", "json", sid)
+            for k, data in enumerate(packets):
+                t = START + k * STEP
+                msg = {"timestamp": {"sec": t // 10**9, "nsec": t % 10**9}, "frame_id": "cam",
+                       "data": base64.b64encode(data).decode(), "format": fmt}
+                w.add_message(ch, t, json.dumps(msg).encode(), t)
+            w.finish()
+    elif writer == "ros1":
+        # ROS 1 foxglove_msgs/CompressedVideo, serialized by rosbags, with the plain mcap writer.
+        from mcap.writer import Writer
+        from rosbags.typesys import Stores, get_types_from_msg, get_typestore
+
+        ts = get_typestore(Stores.ROS1_NOETIC)
+        ts.register(get_types_from_msg(FOXGLOVE_VIDEO_MSG, "foxglove_msgs/msg/CompressedVideo"))
+        Video = ts.types["foxglove_msgs/msg/CompressedVideo"]
+        Time = ts.types["builtin_interfaces/msg/Time"]
+        with open(path, "wb") as f:
+            w = Writer(f)
+            w.start()
+            sid = w.register_schema("foxglove_msgs/CompressedVideo", "ros1msg",
+                                    b"time timestamp\nstring frame_id\nuint8[] data\nstring format\n")
+            ch = w.register_channel("/camera/video", "ros1", sid)
+            for k, data in enumerate(packets):
+                t = START + k * STEP
+                m = Video(timestamp=Time(sec=t // 10**9, nanosec=t % 10**9), frame_id="cam",
+                          data=np.frombuffer(data, dtype=np.uint8), format=fmt)
+                w.add_message(ch, t, ts.serialize_ros1(m, Video.__msgtype__), t)
+            w.finish()
+    elif writer == "compressed_image":
+        # H.264 in a ROS 2 sensor_msgs/msg/CompressedImage (format "h264"), by rosbags.
+        from rosbags.rosbag2 import StoragePlugin, Writer
+        from rosbags.typesys import Stores, get_typestore
+
+        ts = get_typestore(Stores.ROS2_HUMBLE)
+        Comp = ts.types["sensor_msgs/msg/CompressedImage"]
+        Hdr = ts.types["std_msgs/msg/Header"]
+        Time = ts.types["builtin_interfaces/msg/Time"]
+        with Writer(path, version=9, storage_plugin=StoragePlugin.MCAP) as wr:
+            conn = wr.add_connection("/camera/video", Comp.__msgtype__, typestore=ts)
+            for k, data in enumerate(packets):
+                t = START + k * STEP
+                hdr = Hdr(stamp=Time(sec=t // 10**9, nanosec=t % 10**9), frame_id="cam")
+                msg = Comp(header=hdr, format=fmt, data=np.frombuffer(data, dtype=np.uint8))
+                wr.write(conn, t, ts.serialize_cdr(msg, Comp.__msgtype__))
     else:
         from rosbags.rosbag2 import StoragePlugin, Writer
         from rosbags.typesys import Stores, get_types_from_msg, get_typestore
@@ -261,9 +316,15 @@ def write_video(out, expected, cases):
             variants["h264_damaged"] = damaged
             # A lost P-frame (message 13 never recorded): FFmpeg conceals it; ghlog must not.
             variants["h264_missing"] = [p if k != 13 else None for k, p in enumerate(packets)]
+        if name == "h264_main":
+            # The same stream in the other encodings Foxglove defines it, and as a
+            # CompressedImage whose format says h264.
+            for other in ("json", "ros1", "compressed_image"):
+                variants[f"h264_main_{other}"] = packets
         for vname, pk in variants.items():
-            path = out / (vname if writer == "ros2" else f"{vname}.mcap")
-            write_video_log(path, writer, fmt_of[dec], pk)
+            kind = next((o for o in ("json", "ros1", "compressed_image") if vname.endswith(o)), writer)
+            path = out / (vname if kind in ("ros2", "compressed_image") else f"{vname}.mcap")
+            write_video_log(path, kind, fmt_of[dec], pk)
             ref = reference_decode(dec, pk)
             case = {"kind": "video", "path": path.name, "frames": sum(p is not None for p in pk), "skipped": 0,
                     "notes": 0}

@@ -146,6 +146,23 @@ pub fn run(args: InfoArgs) -> Result<Outcome, Hinted> {
                 c.schema_encoding
             );
         }
+        // ghlog's own outputs name their classes in their metadata.
+        let classes: Vec<String> = info
+            .files
+            .iter()
+            .find_map(|f| {
+                ["pseudolabel", "segmentation"].iter().find_map(|label| {
+                    ghlog_review::frames::log_labels(&f.path, label)
+                        .ok()
+                        .map(|l| l.classes)
+                        .filter(|c| !c.is_empty())
+                })
+            })
+            .unwrap_or_default()
+            .iter()
+            .enumerate()
+            .map(|(i, c)| format!("{i} {c}"))
+            .collect();
         let images: Vec<_> = info
             .channels
             .iter()
@@ -175,6 +192,7 @@ pub fn run(args: InfoArgs) -> Result<Outcome, Hinted> {
                     " {}{}",
                     v.profile.as_deref().unwrap_or("(profile unknown)"),
                     match v.keyframe_interval {
+                        Some(1) => ", every frame a keyframe".to_string(),
                         Some(n) => format!(", a keyframe every {n} frames"),
                         None => ", one keyframe or none in its first frames".to_string(),
                     }
@@ -185,6 +203,13 @@ pub fn run(args: InfoArgs) -> Result<Outcome, Hinted> {
                         v.before_first_keyframe
                     );
                 }
+            }
+            if let Some(what) = ghlog_labels::topic::describe_label_topic(&c.topic) {
+                let classes = (what.contains("class ids") && !classes.is_empty())
+                    .then(|| format!(": {}", classes.join(", ")))
+                    .unwrap_or_default();
+                outln!("  ({what}{classes}; not a camera)");
+                continue;
             }
             match (&i.error, i.content) {
                 (Some(e), _) => outln!("  (first frame unreadable: {e})"),

@@ -50,7 +50,7 @@ fn raw_encodings_and_video_extract_as_opencv_and_ffmpeg_decode_them() {
     let (logs, out) = (tmp.path().join("logs"), tmp.path().join("out"));
     run_python(&py, &["write", &s(&logs)]);
     let cases = cases(&logs);
-    assert_eq!(cases.len(), 23, "{:?}", cases.keys());
+    assert_eq!(cases.len(), 26, "{:?}", cases.keys());
     for (name, case) in &cases {
         let path = logs.join(case["path"].as_str().unwrap());
         let o = ghlog(&[
@@ -101,8 +101,14 @@ fn raw_encodings_and_video_extract_as_opencv_and_ffmpeg_decode_them() {
                 n if n.starts_with("h264_1080p") => "1920x1080  h264 High",
                 _ => "h264 High",
             };
+            // An H.264 `CompressedImage` is a compressed topic holding video.
+            let kind = if name.ends_with("compressed_image") {
+                " compressed "
+            } else {
+                " video "
+            };
             assert!(
-                line.contains(" video ") && line.contains(codec),
+                line.contains(kind) && line.contains(codec),
                 "{name}: {line}"
             );
             if name == "h264_high" {
@@ -217,9 +223,28 @@ fn video_frames_are_labelled_at_their_own_messages_log_times() {
     let mut want = at(0..13);
     want.extend(at(20..25));
     assert_eq!(times, want);
+    // `info` on the output: ghlog's own topics described as what they hold, not as cameras.
+    let labelled = tmp.path().join("h264_high.pseudo.mcap");
+    let info = String::from_utf8(ghlog_ok(&["info", &s(&labelled)]).stdout).unwrap();
+    let line = |topic: &str| {
+        info.lines()
+            .find(|l| {
+                l.trim_start().starts_with(&format!("{topic} ")) && l.contains("not a camera")
+            })
+            .unwrap_or_else(|| panic!("{topic}: {info}"))
+            .to_string()
+    };
+    assert!(
+        line("/camera/video/pseudolabel")
+            .contains("ghlog's labels (target class ids, 255 unlabelled): 0 "),
+        "{info}"
+    );
+    assert!(
+        line("/camera/video/pseudolabel/color").contains("colour view"),
+        "{info}"
+    );
     // `select` on the labelled video log: the chosen frames' images are the video's frames at
     // their log times (the frame layer's reader of a frame with its labels decodes the topic).
-    let labelled = tmp.path().join("h264_high.pseudo.mcap");
     let frames = tmp.path().join("frames");
     ghlog_ok(&[
         "extract",
