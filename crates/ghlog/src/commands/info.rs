@@ -205,9 +205,11 @@ pub fn run(args: InfoArgs) -> Result<Outcome, Hinted> {
                 }
             }
             if let Some(what) = ghlog_labels::topic::describe_label_topic(&c.topic) {
-                let classes = (what.contains("class ids") && !classes.is_empty())
-                    .then(|| format!(": {}", classes.join(", ")))
-                    .unwrap_or_default();
+                let classes = if what.contains("class ids") && !classes.is_empty() {
+                    format!(": {}", classes.join(", "))
+                } else {
+                    String::new()
+                };
                 outln!("  ({what}{classes}; not a camera)");
                 continue;
             }
