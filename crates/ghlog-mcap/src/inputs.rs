@@ -1,9 +1,12 @@
 //! Logs as a user names them: MCAP files, rosbag2 bag directories (one recording split into
-//! files, in the order of its `metadata.yaml`) and folders of logs (each `.mcap` file in it,
-//! by name). Files that ghlog wrote (known by their `ghlog.<job>` metadata record, not by
-//! their name) are left out of a directory that holds other logs, so a run's output is never
-//! read as its input; a file named on its own, and a folder of ghlog's outputs alone (an
-//! output bag), are read.
+//! files, in the order of its `metadata.yaml`) and folders of logs, searched recursively: each
+//! `.mcap` file of a folder by name, then each of its sub-folders by name (a bag directory as
+//! one recording, any other folder searched in turn; folders whose name starts with `.` are
+//! not). Files that ghlog wrote (known by their `ghlog.<job>` metadata record, not by their
+//! name) are left out of a folder that holds other logs, so a run's output is never read as its
+//! input; a file named on its own, and a folder of ghlog's outputs alone (an output bag), are
+//! read. Logs in a folder that ghlog cannot read (a ROS 2 `.db3` bag, a ROS 1 `.bag`) are left
+//! out with a note saying how to convert them.
 
 use std::path::{Path, PathBuf};
 
@@ -26,22 +29,39 @@ pub struct Recording {
 pub struct LeftOut {
     /// The file.
     pub path: PathBuf,
-    /// The ghlog job that wrote it (`pseudolabel`, `segmentation`).
+    /// The ghlog job that wrote it (`pseudolabel`, `segmentation`), or for a log ghlog does
+    /// not read, what it is (`ros2-sqlite3`, `ros1`).
     pub job: String,
+}
+
+/// What a log file that is not MCAP is, from its name: a ROS 2 sqlite3 bag's `.db3`, a ROS 1
+/// `.bag`.
+fn other_log_kind(path: &Path) -> Option<&'static str> {
+    match path.extension()?.to_str()? {
+        "db3" => Some("ros2-sqlite3"),
+        "bag" => Some("ros1"),
+        _ => None,
+    }
 }
 
 impl LeftOut {
     /// The note a command prints for it.
     pub fn note(&self) -> String {
-        format!(
-            "note: `{}` left out: it is an output of `ghlog {}` (name it on its own to read it)",
-            self.path.display(),
-            if self.job == "segmentation" {
-                "segment"
-            } else {
-                &self.job
-            }
-        )
+        let path = self.path.display();
+        match self.job.as_str() {
+            "ros2-sqlite3" => format!(
+                "note: `{path}` left out: a ROS 2 bag in sqlite3 storage; ghlog reads MCAP (convert the bag directory `{}` with `ros2 bag convert`, output `storage_id: mcap`, or with rosbags' `rosbags-convert`)",
+                self.path.parent().unwrap_or(Path::new(".")).display()
+            ),
+            "ros1" => format!(
+                "note: `{path}` left out: a ROS 1 bag; ghlog reads MCAP (convert it: `mcap convert {path} {}.mcap`, or with rosbags' `rosbags-convert`)",
+                self.path.with_extension("").display()
+            ),
+            job => format!(
+                "note: `{path}` left out: it is an output of `ghlog {}` (name it on its own to read it)",
+                if job == "segmentation" { "segment" } else { job }
+            ),
+        }
     }
 }
 
@@ -103,60 +123,101 @@ fn expand_with(inputs: &[PathBuf], leave_out_outputs: bool) -> Result<Inputs, Re
             });
             continue;
         }
-        let mut found: Vec<PathBuf> = fs_err::read_dir(input)
-            .map_err(|e| ReadError::Open {
-                path: input.clone(),
-                source: e,
-            })?
-            .filter_map(|entry| entry.ok().map(|e| e.path()))
-            .filter(|p| p.extension().is_some_and(|e| e == "mcap") && p.is_file())
-            .collect();
-        found.sort_by_key(|p| crate::read::natural_key(p));
-        let mut files = Vec::with_capacity(found.len());
-        for f in found {
-            let output = if leave_out_outputs {
-                written_by_ghlog(&f)
-            } else {
-                None
-            };
-            match output {
-                Some(job) => out.left_out.push(LeftOut { path: f, job }),
-                None => files.push(f),
-            }
-        }
-        if files.is_empty() {
-            // A folder of ghlog's outputs alone (an output bag): those are what was named.
-            let (here, elsewhere): (Vec<LeftOut>, Vec<LeftOut>) = std::mem::take(&mut out.left_out)
-                .into_iter()
-                .partition(|l| l.path.parent() == Some(input.as_path()));
-            out.left_out = elsewhere;
-            files = here.into_iter().map(|l| l.path).collect();
-        }
-        if files.is_empty() {
+        let (before, notes) = (out.recordings.len(), out.left_out.len());
+        expand_dir(input, true, leave_out_outputs, &mut out)?;
+        if out.recordings.len() == before {
+            let other = out
+                .left_out
+                .get(notes..)
+                .unwrap_or_default()
+                .iter()
+                .find_map(|l| {
+                    other_log_kind(&l.path).map(|_| {
+                        l.note()
+                            .trim_start_matches("note: ")
+                            .replacen(" left out: ", " is ", 1)
+                    })
+                });
             return Err(ReadError::EmptyDirectory {
                 path: input.clone(),
+                other,
             });
-        }
-        if crate::bag::is_bag(input) {
-            let listed = crate::bag::listed_files(input);
-            let mut ordered: Vec<PathBuf> =
-                listed.into_iter().filter(|f| files.contains(f)).collect();
-            let rest: Vec<PathBuf> = files.into_iter().filter(|f| !ordered.contains(f)).collect();
-            ordered.extend(rest);
-            out.recordings.push(Recording {
-                path: input.clone(),
-                files: ordered,
-                bag: true,
-            });
-        } else {
-            out.recordings.extend(files.into_iter().map(|f| Recording {
-                path: f.clone(),
-                files: vec![f],
-                bag: false,
-            }));
         }
     }
     Ok(out)
+}
+
+/// The recordings of a directory (see the module's rules); `top`: the directory the user named.
+fn expand_dir(
+    dir: &Path,
+    top: bool,
+    leave_out_outputs: bool,
+    out: &mut Inputs,
+) -> Result<(), ReadError> {
+    let mut entries: Vec<PathBuf> = fs_err::read_dir(dir)
+        .map_err(|e| ReadError::Open {
+            path: dir.to_path_buf(),
+            source: e,
+        })?
+        .filter_map(|entry| entry.ok().map(|e| e.path()))
+        .collect();
+    entries.sort_by_key(|p| crate::read::natural_key(p));
+    let mut files = Vec::new();
+    let mut outputs = Vec::new();
+    let mut subdirs = Vec::new();
+    for p in entries {
+        if p.is_dir() {
+            let hidden = p
+                .file_name()
+                .and_then(|n| n.to_str())
+                .is_some_and(|n| n.starts_with('.'));
+            if !hidden {
+                subdirs.push(p);
+            }
+        } else if p.extension().is_some_and(|e| e == "mcap") && p.is_file() {
+            match leave_out_outputs.then(|| written_by_ghlog(&p)).flatten() {
+                Some(job) => outputs.push(LeftOut { path: p, job }),
+                None => files.push(p),
+            }
+        } else if let Some(kind) = other_log_kind(&p).filter(|_| p.is_file()) {
+            out.left_out.push(LeftOut {
+                path: p,
+                job: kind.to_string(),
+            });
+        }
+    }
+    if files.is_empty() && top && (crate::bag::is_bag(dir) || subdirs.is_empty()) {
+        // A folder of ghlog's outputs alone (an output bag): those are what was named.
+        files = std::mem::take(&mut outputs)
+            .into_iter()
+            .map(|l| l.path)
+            .collect();
+    }
+    out.left_out.extend(outputs);
+    if crate::bag::is_bag(dir) {
+        if files.is_empty() {
+            return Ok(());
+        }
+        let listed = crate::bag::listed_files(dir);
+        let mut ordered: Vec<PathBuf> = listed.into_iter().filter(|f| files.contains(f)).collect();
+        let rest: Vec<PathBuf> = files.into_iter().filter(|f| !ordered.contains(f)).collect();
+        ordered.extend(rest);
+        out.recordings.push(Recording {
+            path: dir.to_path_buf(),
+            files: ordered,
+            bag: true,
+        });
+        return Ok(());
+    }
+    out.recordings.extend(files.into_iter().map(|f| Recording {
+        path: f.clone(),
+        files: vec![f],
+        bag: false,
+    }));
+    for sub in subdirs {
+        expand_dir(&sub, false, leave_out_outputs, out)?;
+    }
+    Ok(())
 }
 
 impl LogSet {

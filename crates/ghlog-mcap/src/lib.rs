@@ -172,11 +172,14 @@ pub enum ReadError {
         #[source]
         source: std::io::Error,
     },
-    /// A directory given as input holds no `.mcap` file.
-    #[error("directory `{path}` holds no `.mcap` file")]
+    /// A directory given as input holds no `.mcap` file (in it or in its sub-folders).
+    #[error("directory `{path}` holds no `.mcap` file, nor do its sub-folders{}", .other.as_ref().map(|o| format!("; {o}")).unwrap_or_default())]
     EmptyDirectory {
         /// The directory.
         path: PathBuf,
+        /// What it holds instead that ghlog does not read (a `.db3` or ROS 1 bag), with how to
+        /// convert it.
+        other: Option<String>,
     },
     /// The file is not MCAP.
     #[error("`{path}` is not an MCAP file: {reason}")]

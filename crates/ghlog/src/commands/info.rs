@@ -56,6 +56,11 @@ fn print_metadata(args: &InfoArgs, name: &str) -> Result<Outcome, Hinted> {
     Ok(Outcome::Ok)
 }
 
+/// `1 chunk`, `2 chunks`.
+fn count(n: u64, what: &str) -> String {
+    format!("{n} {what}{}", if n == 1 { "" } else { "s" })
+}
+
 pub fn run(args: InfoArgs) -> Result<Outcome, Hinted> {
     if let Some(name) = &args.metadata {
         return print_metadata(&args, name);
@@ -88,19 +93,29 @@ pub fn run(args: InfoArgs) -> Result<Outcome, Hinted> {
                 or_none(&f.library)
             );
             let (m, a) = (f.metadata, f.attachments);
+            let records = format!(
+                "{}, {}",
+                count(m as u64, "metadata record"),
+                count(a as u64, "attachment")
+            );
             match f.chunks {
                 Some(c) => {
-                    let comp: Vec<String> = f.compression.iter().map(|c| or_none(c)).collect();
+                    let comp: Vec<&str> = f
+                        .compression
+                        .iter()
+                        .map(|c| if c.is_empty() { "uncompressed" } else { c })
+                        .collect();
                     outln!(
-                        "         {c} chunks ({}), {m} metadata records, {a} attachments",
+                        "         {}{}, {records}",
+                        count(c as u64, "chunk"),
                         if comp.is_empty() {
-                            "-".to_string()
+                            String::new()
                         } else {
-                            comp.join(", ")
+                            format!(" ({})", comp.join(", "))
                         }
                     );
                 }
-                None => outln!("         {m} metadata records, {a} attachments"),
+                None => outln!("         {records}"),
             }
         }
         match (info.start_ns, info.end_ns) {
