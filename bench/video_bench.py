@@ -5,7 +5,9 @@
    B-frames, `foxglove.CompressedVideo` written by foxglove-sdk) through `ghlog extract` against
    PyAV's own decode-and-convert of the same messages (the Python `mcap` reader, FFmpeg's H.264
    decoder with its default threads, `to_ndarray("rgb24")`: the fastest pure loop at hand, and
-   it writes no files). Runs alternate; the ratio of frames/s is given per pair and as a median.
+   it writes no files), and against the same job in Python (that loop writing each frame as PNG
+   with OpenCV on two threads). Runs alternate; the ratios of frames/s are given per run and as
+   medians.
    The frame layer alone (`ghlog-frames`'s `decode_video` example: the same decode and
    conversion, no files written) is measured beside them, so the cost of writing the frames
    (PNG or JPEG encoding) is seen apart from the decoder's.
@@ -81,6 +83,42 @@ def pyav_decode(path):
     return n / (time.perf_counter() - start), n
 
 
+def pyav_extract(path, out):
+    """Frames/s of the same job in Python: PyAV's decode-and-convert, each frame written as PNG
+    by OpenCV (libpng at zlib level 1), the writes on a pool of two threads (they release the
+    GIL), as fast a pure loop as this machine allows."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    import av
+    import cv2
+    from mcap.reader import make_reader
+    from mcap_protobuf.decoder import DecoderFactory
+
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    start = time.perf_counter()
+    dec = av.CodecContext.create("h264", "r")
+    n = 0
+    params = [cv2.IMWRITE_PNG_COMPRESSION, 1]
+    with ThreadPoolExecutor(2) as pool, open(path, "rb") as f:
+        jobs = []
+
+        def frames(packet):
+            for fr in dec.decode(packet):
+                yield fr.to_ndarray(format="bgr24")
+
+        messages = make_reader(f, decoder_factories=[DecoderFactory()]).iter_decoded_messages()
+        for packet in [av.Packet(m.data) for _, _, _, m in messages] + [None]:
+            for img in frames(packet):
+                jobs.append(pool.submit(cv2.imwrite, str(out / f"{n}.png"), img, params))
+                n += 1
+                if len(jobs) > 8:
+                    jobs.pop(0).result()
+        for j in jobs:
+            j.result()
+    return n / (time.perf_counter() - start), n
+
+
 def ghlog_extract(path, out, fmt):
     start = time.perf_counter()
     subprocess.run([BIN / "ghlog", "extract", path, "-o", out, "--format", fmt, "--overwrite", "-q"], check=True,
@@ -119,13 +157,15 @@ def main():
     results = {"extract": [], "pseudolabel": []}
     for r in range(a.repeat):
         ref, n_ref = pyav_decode(log)
+        ref_png, _ = pyav_extract(log, work / "pyav-png")
         layer, n_layer = ghlog_decode_only(log)
         ours, n = ghlog_extract(log, work / "out", "png")
         ours_jpeg, _ = ghlog_extract(log, work / "out-jpeg", "jpeg")
         assert n == n_ref == n_layer == a.frames, (n, n_ref, n_layer)
-        row = {"pyav_fps": round(ref, 1), "ghlog_decode_fps": round(layer, 1), "ghlog_png_fps": round(ours, 1),
-               "ghlog_jpeg_fps": round(ours_jpeg, 1), "ratio_decode": round(layer / ref, 3),
-               "ratio_png": round(ours / ref, 3), "ratio_jpeg": round(ours_jpeg / ref, 3)}
+        row = {"pyav_fps": round(ref, 1), "pyav_png_fps": round(ref_png, 1), "ghlog_decode_fps": round(layer, 1),
+               "ghlog_png_fps": round(ours, 1), "ghlog_jpeg_fps": round(ours_jpeg, 1),
+               "ratio_decode": round(layer / ref, 3), "ratio_png": round(ours / ref, 3),
+               "ratio_png_same_job": round(ours / ref_png, 3), "ratio_jpeg": round(ours_jpeg / ref, 3)}
         results["extract"].append(row)
         print("extract", json.dumps(row), flush=True)
     if Path(a.models).exists():
@@ -144,7 +184,7 @@ def main():
     else:
         print(f"pseudolabel: skipped, no models config at {a.models} (scripts/import-real-models.sh)")
     summary = {k: statistics.median(r[k] for r in results["extract"])
-               for k in ("ratio_decode", "ratio_png", "ratio_jpeg")}
+               for k in ("ratio_decode", "ratio_png", "ratio_png_same_job", "ratio_jpeg")}
     if results["pseudolabel"]:
         summary["pseudolabel_ratio"] = statistics.median(r["ratio"] for r in results["pseudolabel"])
     print("median", json.dumps(summary))
