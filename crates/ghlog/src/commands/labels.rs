@@ -54,7 +54,12 @@ pub fn export(args: ExportLabelsArgs) -> Result<Outcome, Hinted> {
         ),
         Format::LabelStudio => errln!(
             "  Label Studio: a project with `config.xml` as its labelling config, then import `tasks.json` (images served from `{}` by local file serving)",
-            report.output.parent().map(|p| p.display().to_string()).unwrap_or_default()
+            // A relative `-o` (`-o out`) has the empty path as its parent: the folder it names.
+            std::path::absolute(&report.output)
+                .unwrap_or_else(|_| report.output.clone())
+                .parent()
+                .map(|p| p.display().to_string())
+                .unwrap_or_default()
         ),
     }
     Ok(Outcome::Ok)

@@ -324,3 +324,33 @@ fn a_real_label_studio_server_round_trips_an_edited_annotation() {
     let report: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
     assert_eq!(report["predictions"][0]["counts"]["frames"], 3);
 }
+
+/// `-o` relative to the current folder: the Label Studio hint names the folder the images are
+/// served from, not an empty path.
+#[test]
+fn the_label_studio_hint_names_the_folder_of_a_relative_output() {
+    if !runtime_available() {
+        return;
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let chosen = selected(dir.path(), "2");
+    let o = std::process::Command::new(env!("CARGO_BIN_EXE_ghlog"))
+        .current_dir(dir.path())
+        .args([
+            "export-labels",
+            &s(&chosen),
+            "--format",
+            "label-studio",
+            "-o",
+            "ls",
+        ])
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr).to_string();
+    assert_eq!(o.status.code(), Some(0), "{err}");
+    let root = std::path::absolute(dir.path()).unwrap();
+    assert!(
+        err.contains(&format!("images served from `{}`", root.display())),
+        "{err}"
+    );
+}
