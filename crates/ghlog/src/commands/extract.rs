@@ -98,8 +98,8 @@ fn execute(settings: &ExtractSettings, json: bool) -> Result<(Outcome, serde_jso
     }
     let secs = report.elapsed.as_secs_f64();
     errln!(
-        "extracted {} frames ({:.1} MB) to `{}` in {:.2} s ({:.1} frames/s)",
-        report.frames(),
+        "extracted {} ({:.1} MB) to `{}` in {:.2} s ({:.1} frames/s)",
+        crate::commands::count(report.frames(), "frame"),
         report.bytes_written as f64 / 1e6,
         settings.out.display(),
         secs,
@@ -126,7 +126,10 @@ fn execute(settings: &ExtractSettings, json: bool) -> Result<(Outcome, serde_jso
     }
     let skipped: u64 = report.skipped.values().sum();
     if skipped > 0 {
-        errln!("warning: {skipped} frames could not be decoded and were skipped");
+        errln!(
+            "warning: {} could not be decoded (skipped, each named above)",
+            crate::commands::count(skipped, "frame")
+        );
     }
     Ok((
         if report.warnings.is_empty() {

@@ -56,11 +56,6 @@ fn print_metadata(args: &InfoArgs, name: &str) -> Result<Outcome, Hinted> {
     Ok(Outcome::Ok)
 }
 
-/// `1 chunk`, `2 chunks`.
-fn count(n: u64, what: &str) -> String {
-    format!("{n} {what}{}", if n == 1 { "" } else { "s" })
-}
-
 pub fn run(args: InfoArgs) -> Result<Outcome, Hinted> {
     if let Some(name) = &args.metadata {
         return print_metadata(&args, name);
@@ -93,6 +88,7 @@ pub fn run(args: InfoArgs) -> Result<Outcome, Hinted> {
                 or_none(&f.library)
             );
             let (m, a) = (f.metadata, f.attachments);
+            let count = crate::commands::count;
             let records = format!(
                 "{}, {}",
                 count(m as u64, "metadata record"),

@@ -30,6 +30,11 @@ pub fn log_files(logs: &[std::path::PathBuf]) -> Vec<std::path::PathBuf> {
     }
 }
 
+/// `1 frame`, `2 frames`: a count with its noun.
+pub fn count(n: u64, what: &str) -> String {
+    format!("{n} {what}{}", if n == 1 { "" } else { "s" })
+}
+
 /// Formats a log time as seconds with nanosecond digits.
 pub fn seconds(ns: u64) -> String {
     format!("{}.{:09}", ns / 1_000_000_000, ns % 1_000_000_000)

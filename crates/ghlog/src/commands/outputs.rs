@@ -151,9 +151,9 @@ pub fn finish_bags(plan: &Outputs) -> Result<(), Hinted> {
     for b in &plan.bags {
         ghlog_mcap::bag::write_metadata(&b.input, &b.dir, &b.files).map_err(anyhow::Error::from)?;
         errln!(
-            "bag `{}`: {} files, `{}` written",
+            "bag `{}`: {}, `{}` written",
             b.dir.display(),
-            b.files.len(),
+            crate::commands::count(b.files.len() as u64, "file"),
             ghlog_mcap::bag::METADATA_YAML
         );
     }

@@ -227,8 +227,8 @@ fn print_summary(report: &ghlog_pseudolabel::job::PseudolabelReport) {
     }
     if !report.skipped.is_empty() {
         errln!(
-            "  {} frames could not be decoded (copied without labels; each named below)",
-            report.skipped.len()
+            "  {} could not be decoded (copied without labels; each named below)",
+            crate::commands::count(report.skipped.len() as u64, "frame")
         );
     }
     for t in &report.skipped_topics {

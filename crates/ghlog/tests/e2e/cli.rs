@@ -375,7 +375,7 @@ fn a_bad_frame_is_named_counted_skipped_and_exits_3() {
             && err.contains("bad.mcap"),
         "{err}"
     );
-    assert!(err.contains("1 frames could not be decoded"), "{err}");
+    assert!(err.contains("1 frame could not be decoded"), "{err}");
     assert_eq!(manifest(&out).len(), 2);
 }
 
