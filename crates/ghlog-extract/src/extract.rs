@@ -177,20 +177,27 @@ struct Job {
     message: LogMessage,
     schema: ImageSchema,
     /// The frame of a video message, decoded in log order by its topic's decoder.
-    pixels: Option<DynamicImage>,
+    pixels: Option<VideoFrame>,
     file_name: String,
     slug: String,
 }
 
-/// Whether a message of an image channel is a video access unit (its topic then goes through
-/// its decoder, every message in log order).
-fn is_video(schema: ImageSchema, data: &[u8]) -> bool {
-    match schema.kind {
-        ImageKind::Raw => false,
-        ImageKind::Video => true,
-        ImageKind::Compressed => decode_image(schema, data)
-            .is_ok_and(|m| ghlog_frames::video_codec(&m.payload).is_some()),
-    }
+/// What the manifest needs of a video message, read once on the reader thread: its access
+/// unit goes to the decoder, not on with the message.
+struct VideoTag {
+    /// The message, without its data.
+    message: LogMessage,
+    stamp_ns: i64,
+    frame_id: String,
+    encoding: String,
+}
+
+/// A decoded video frame and its message's fields.
+struct VideoFrame {
+    image: DynamicImage,
+    stamp_ns: i64,
+    frame_id: String,
+    encoding: String,
 }
 
 /// Per-topic state: the file names taken.
@@ -263,24 +270,30 @@ struct Converted<'a> {
 }
 
 fn convert(job: &Job, format: OutputFormat, quality: u8) -> Result<Converted<'_>, DecodeError> {
+    // A video frame is no image file of its own: `keep` writes it as PNG, losslessly.
+    if let Some(v) = &job.pixels {
+        let (bytes, ext) = match format {
+            OutputFormat::Jpeg => (jpeg_bytes(&v.image, quality)?, "jpg"),
+            _ => (png_bytes(&v.image)?, "png"),
+        };
+        return Ok(Converted {
+            bytes: bytes.into(),
+            ext,
+            width: v.image.width(),
+            height: v.image.height(),
+            stamp_ns: v.stamp_ns,
+            frame_id: v.frame_id.clone(),
+            encoding: v.encoding.clone(),
+        });
+    }
     let msg = decode_image(job.schema, &job.message.data)?;
-    let (bytes, ext, width, height) = match (&msg.payload, &job.pixels) {
-        // A video frame is no image file of its own: `keep` writes it as PNG, losslessly.
-        (_, Some(img)) => match format {
-            OutputFormat::Jpeg => (
-                jpeg_bytes(img, quality)?.into(),
-                "jpg",
-                img.width(),
-                img.height(),
-            ),
-            _ => (png_bytes(img)?.into(), "png", img.width(), img.height()),
-        },
-        (ImagePayload::Video { format, .. }, None) => {
+    let (bytes, ext, width, height) = match &msg.payload {
+        ImagePayload::Video { format, .. } => {
             return Err(DecodeError::Video(format!(
                 "a `{format}` access unit reached the converter without its decoder"
             )))
         }
-        (ImagePayload::Raw(raw), None) => {
+        ImagePayload::Raw(raw) => {
             let img = decode_raw(raw)?;
             match format {
                 OutputFormat::Jpeg => (
@@ -292,7 +305,7 @@ fn convert(job: &Job, format: OutputFormat, quality: u8) -> Result<Converted<'_>
                 _ => (png_bytes(&img)?.into(), "png", raw.width, raw.height),
             }
         }
-        (ImagePayload::Compressed { format: fmt, data }, None) => {
+        ImagePayload::Compressed { format: fmt, data } => {
             let kind = sniff_compressed(data);
             match (format, kind) {
                 (OutputFormat::Keep, Some(k))
@@ -510,7 +523,7 @@ pub fn extract(
         // decoding runs beside the conversion of the frames before.
         let video_threads = settings.video_threads;
         scope.spawn(move || {
-            let mut frames: FrameStream<LogMessage> =
+            let mut frames: FrameStream<VideoTag> =
                 FrameStream::new(video_threads, ghlog_mcap::limits::max_pixels());
             let stream = match set_ref.read(filter_ref) {
                 Ok(s) => s,
@@ -522,20 +535,30 @@ pub fn extract(
             for ev in stream {
                 let stop = ev.is_err();
                 let fed = match ev {
-                    Ok(ReadEvent::Message(m)) => match channel_schema(&m.channel) {
-                        Some(schema) if is_video(schema, &m.data) => {
-                            let bytes = m.data.len() as u64;
-                            let data = m.data.clone();
-                            let topic = m.channel.topic.clone();
-                            let channel = m.channel.clone();
-                            let events = match decode_image(schema, &data) {
-                                Ok(msg) => frames.push(&topic, m, &msg.payload),
-                                Err(reason) => vec![FrameEvent::Skipped { tag: m, reason }],
-                            };
-                            Fed::Video {
-                                channel,
-                                bytes,
-                                events,
+                    Ok(ReadEvent::Message(mut m)) => match channel_schema(&m.channel) {
+                        Some(schema) if schema.kind != ImageKind::Raw => {
+                            // Decoded once: a video message's access unit goes to its
+                            // topic's decoder, its fields on with the message.
+                            let data = std::mem::take(&mut m.data);
+                            match ghlog_frames::video_message(schema, &data) {
+                                Some(msg) => {
+                                    let channel = m.channel.clone();
+                                    let tag = VideoTag {
+                                        stamp_ns: msg.stamp.as_nanos(),
+                                        frame_id: msg.frame_id.to_string(),
+                                        encoding: msg.source_encoding().to_string(),
+                                        message: m,
+                                    };
+                                    Fed::Video {
+                                        events: frames.push(&channel.topic, tag, &msg.payload),
+                                        channel,
+                                        bytes: data.len() as u64,
+                                    }
+                                }
+                                None => {
+                                    m.data = data;
+                                    Fed::Read(Ok(ReadEvent::Message(m)))
+                                }
                             }
                         }
                         _ => Fed::Read(Ok(ReadEvent::Message(m))),
@@ -553,7 +576,7 @@ pub fn extract(
         let mut batch: Vec<Job> = Vec::with_capacity(BATCH);
         let mut done = false;
         // Frames ready for the selector: an image message's own, or what a video decoder gave.
-        let mut ready: std::collections::VecDeque<(LogMessage, ImageSchema, Option<DynamicImage>)> =
+        let mut ready: std::collections::VecDeque<(LogMessage, ImageSchema, Option<VideoFrame>)> =
             Default::default();
         let mut before_keyframe: BTreeMap<String, (PathBuf, u64, u64)> = BTreeMap::new();
         while !done || !ready.is_empty() {
@@ -598,7 +621,9 @@ pub fn extract(
                         file_name = format!("{}-{n}", message.log_time);
                         n += 1;
                     }
-                    batch_bytes += message.data.len();
+                    // Decoded video frames count at their pixels' size.
+                    batch_bytes += message.data.len()
+                        + pixels.as_ref().map_or(0, |v| v.image.as_bytes().len());
                     batch.push(Job {
                         message,
                         schema,
@@ -812,20 +837,27 @@ pub fn extract(
     reason = "a message's `file` is its position in `set.files()`, given by the set's own reader"
 )]
 fn video_events(
-    events: Vec<FrameEvent<LogMessage>>,
+    events: Vec<FrameEvent<VideoTag>>,
     set: &LogSet,
-    ready: &mut std::collections::VecDeque<(LogMessage, ImageSchema, Option<DynamicImage>)>,
+    ready: &mut std::collections::VecDeque<(LogMessage, ImageSchema, Option<VideoFrame>)>,
     report: &mut ExtractReport,
     before_keyframe: &mut BTreeMap<String, (PathBuf, u64, u64)>,
 ) {
     for event in events {
         match event {
             FrameEvent::Frame { tag, image } => {
-                if let Some(schema) = channel_schema(&tag.channel) {
-                    ready.push_back((tag, schema, Some(image)));
+                if let Some(schema) = channel_schema(&tag.message.channel) {
+                    let frame = VideoFrame {
+                        image,
+                        stamp_ns: tag.stamp_ns,
+                        frame_id: tag.frame_id,
+                        encoding: tag.encoding,
+                    };
+                    ready.push_back((tag.message, schema, Some(frame)));
                 }
             }
             FrameEvent::BeforeKeyframe { tag } => {
+                let tag = tag.message;
                 let entry = before_keyframe
                     .entry(tag.channel.topic.clone())
                     .or_insert_with(|| {
@@ -834,6 +866,7 @@ fn video_events(
                 entry.1 += 1;
             }
             FrameEvent::Skipped { tag, reason } => {
+                let tag = tag.message;
                 let topic = tag.channel.topic.clone();
                 *report.skipped.entry(topic.clone()).or_default() += 1;
                 report.warnings.push(Warning {
@@ -854,9 +887,9 @@ enum Fed {
     Video {
         channel: Arc<mcap::Channel<'static>>,
         bytes: u64,
-        events: Vec<FrameEvent<LogMessage>>,
+        events: Vec<FrameEvent<VideoTag>>,
     },
-    End(Vec<FrameEvent<LogMessage>>),
+    End(Vec<FrameEvent<VideoTag>>),
 }
 
 /// What a converter did with one frame.

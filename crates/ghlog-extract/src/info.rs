@@ -285,13 +285,10 @@ pub fn inspect(inputs: &[PathBuf]) -> Result<LogInfo, ReadError> {
                     let schema = channel_schema(&m.channel);
                     if let (Some(info), Some(schema)) = (info, schema) {
                         if let Ok(msg) = decode_image(schema, &m.data) {
-                            if let (
-                                Some(Some(codec)),
-                                ImagePayload::Video { data, .. }
-                                | ImagePayload::Compressed { data, .. },
-                            ) = (ghlog_frames::video_codec(&msg.payload), &msg.payload)
+                            if let Some((Some(codec), unit)) =
+                                ghlog_frames::video_unit(&msg.payload)
                             {
-                                probe.push(codec, data, info);
+                                probe.push(codec, unit, info);
                             }
                         }
                     }
@@ -321,23 +318,19 @@ pub fn inspect(inputs: &[PathBuf]) -> Result<LogInfo, ReadError> {
                 Ok(msg) => {
                     info.encoding = Some(msg.source_encoding().to_string());
                     info.content = Some(ghlog_frames::content::content(&msg));
-                    let video = ghlog_frames::video_codec(&msg.payload);
-                    match (&msg.payload, video) {
-                        (_, Some(None)) => {
+                    match (&msg.payload, ghlog_frames::video_unit(&msg.payload)) {
+                        (_, Some((None, _))) => {
                             info.error = Some(format!(
                                 "video format `{}` is none of h264, h265, av1, vp9",
                                 msg.source_encoding()
                             ))
                         }
-                        (
-                            ImagePayload::Video { data, .. }
-                            | ImagePayload::Compressed { data, .. },
-                            Some(Some(codec)),
-                        ) => {
+                        (_, Some((Some(codec), unit))) => {
                             let mut probe = VideoProbe::new(codec);
-                            probe.push(codec, data, &mut info);
+                            probe.push(codec, unit, &mut info);
                             probes.insert(k.clone(), probe);
                         }
+                        // `video_unit` is `Some` for every video payload.
                         (ImagePayload::Video { .. }, None) => {}
                         (ImagePayload::Raw(raw), _) => {
                             info.width = Some(raw.width);

@@ -7,6 +7,8 @@
 
 use std::collections::HashMap;
 
+use crate::video::nal_units;
+
 /// Bits of an RBSP (emulation prevention bytes already removed).
 struct Bits<'a> {
     data: &'a [u8],
@@ -61,30 +63,6 @@ fn rbsp(payload: &[u8]) -> Vec<u8> {
         out.push(b);
     }
     out
-}
-
-/// The NAL units of an Annex B access unit (header byte first).
-fn nal_units(unit: &[u8]) -> impl Iterator<Item = &[u8]> {
-    let mut starts = Vec::new();
-    let mut i = 0;
-    while i + 3 <= unit.len() {
-        if unit[i] == 0 && unit[i + 1] == 0 && unit[i + 2] == 1 {
-            starts.push(i + 3);
-            i += 3;
-        } else {
-            i += 1;
-        }
-    }
-    let ends: Vec<usize> = starts
-        .iter()
-        .skip(1)
-        .map(|&s| s - 3)
-        .chain(std::iter::once(unit.len()))
-        .collect();
-    starts
-        .into_iter()
-        .zip(ends)
-        .filter_map(move |(s, e)| unit.get(s..e.max(s)))
 }
 
 #[derive(Debug, Clone, Copy)]

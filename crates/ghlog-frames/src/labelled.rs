@@ -184,15 +184,11 @@ pub fn read_frames<E: From<LabelledError>>(
                 .entry(base.clone())
                 .or_insert_with(|| topic.to_string());
             // A video camera: every message to its decoder, in log order.
-            if schema.kind != ImageKind::Raw {
-                if let Ok(msg) = decode_image(schema, &m.data) {
-                    if crate::video_codec(&msg.payload).is_some() {
-                        let tag = (topic.to_string(), base, m.log_time);
-                        let events = video.push(topic, tag, &msg.payload);
-                        video_frames(events, &mut cameras);
-                        continue;
-                    }
-                }
+            if let Some(msg) = crate::video_message(schema, &m.data) {
+                let tag = (topic.to_string(), base, m.log_time);
+                let events = video.push(topic, tag, &msg.payload);
+                video_frames(events, &mut cameras);
+                continue;
             }
             // A raw and a compressed twin at one log time: the raw one, as pseudolabel labels.
             let key = (base, m.log_time);

@@ -54,9 +54,35 @@ pub fn decode_payload(payload: &ImagePayload<'_>) -> Result<DynamicImage, Decode
 /// codec, `None` inside when its `format` names none ghlog knows) and for a `CompressedImage`
 /// whose `format` names a video codec (`h264`, `h265`).
 pub fn video_codec(payload: &ImagePayload<'_>) -> Option<Option<video::VideoCodec>> {
+    video_unit(payload).map(|(codec, _)| codec)
+}
+
+/// A video payload's codec (as [`video_codec`]) and its access unit.
+pub fn video_unit<'p>(
+    payload: &'p ImagePayload<'_>,
+) -> Option<(Option<video::VideoCodec>, &'p [u8])> {
     match payload {
-        ImagePayload::Video { format, .. } => Some(video::VideoCodec::from_format(format)),
-        ImagePayload::Compressed { format, .. } => video::VideoCodec::from_format(format).map(Some),
+        ImagePayload::Video { format, data } => {
+            Some((video::VideoCodec::from_format(format), data))
+        }
+        ImagePayload::Compressed { format, data } => {
+            video::VideoCodec::from_format(format).map(|c| (Some(c), data.as_ref()))
+        }
         ImagePayload::Raw(_) => None,
     }
+}
+
+/// A message of an image channel decoded when it is a video access unit (its topic then goes
+/// through its decoder, every message in log order); `None` for an image message or one that
+/// does not decode (its own error is reported where it is decoded as an image).
+pub fn video_message(
+    schema: ghlog_mcap::image_msg::ImageSchema,
+    data: &[u8],
+) -> Option<ghlog_mcap::image_msg::ImageMessage<'_>> {
+    if schema.kind == ghlog_mcap::image_msg::ImageKind::Raw {
+        return None;
+    }
+    ghlog_mcap::image_msg::decode_image(schema, data)
+        .ok()
+        .filter(|m| video_codec(&m.payload).is_some())
 }

@@ -4,11 +4,11 @@
 
 use std::collections::{BTreeMap, BTreeSet};
 
-use ghlog_mcap::image_msg::{channel_schema, decode_image, ImageKind};
+use ghlog_mcap::image_msg::{channel_schema, ImageKind};
 use ghlog_mcap::read::{ChannelPredicate, LogSet, ReadEvent, ReadFilter};
 use ghlog_mcap::ReadError;
 
-use crate::video_codec;
+use crate::{video_message, video_unit};
 
 /// The first window read back from the start, in nanoseconds; each next one is four times
 /// as long (a keyframe interval of 10 s is found in the third read).
@@ -57,20 +57,11 @@ pub fn decode_from(
             let ReadEvent::Message(m) = ev? else {
                 continue;
             };
-            let Some(schema) = channel_schema(&m.channel) else {
+            let Some(msg) = channel_schema(&m.channel).and_then(|s| video_message(s, &m.data))
+            else {
                 continue;
             };
-            let Ok(msg) = decode_image(schema, &m.data) else {
-                continue;
-            };
-            let key = match (&msg.payload, video_codec(&msg.payload)) {
-                (
-                    ghlog_mcap::image_msg::ImagePayload::Video { data, .. }
-                    | ghlog_mcap::image_msg::ImagePayload::Compressed { data, .. },
-                    Some(Some(codec)),
-                ) => codec.is_keyframe(data),
-                _ => false,
-            };
+            let key = matches!(video_unit(&msg.payload), Some((Some(codec), unit)) if codec.is_keyframe(unit));
             if key {
                 keyframes.insert(m.channel.topic.clone(), m.log_time);
             }

@@ -10,7 +10,7 @@ use image::DynamicImage;
 use ghlog_mcap::image_msg::ImagePayload;
 use ghlog_mcap::DecodeError;
 
-use crate::video::{VideoCodec, VideoDecoder, VideoEvent};
+use crate::video::{VideoDecoder, VideoEvent};
 
 /// A frame, or why a message gave none, with the caller's tag of the message.
 #[derive(Debug)]
@@ -68,15 +68,11 @@ impl<T> FrameStream<T> {
 
     /// The next message of `topic` (every message of a video topic, in log order).
     pub fn push(&mut self, topic: &str, tag: T, payload: &ImagePayload<'_>) -> Vec<FrameEvent<T>> {
-        let Some(codec) = crate::video_codec(payload) else {
+        let Some((codec, data)) = crate::video_unit(payload) else {
             return vec![match crate::decode_payload(payload) {
                 Ok(image) => FrameEvent::Frame { tag, image },
                 Err(reason) => FrameEvent::Skipped { tag, reason },
             }];
-        };
-        let data = match payload {
-            ImagePayload::Video { data, .. } | ImagePayload::Compressed { data, .. } => data,
-            ImagePayload::Raw(raw) => &raw.data,
         };
         let Some(codec) = codec else {
             let format = payload_format(payload);
@@ -129,17 +125,6 @@ impl<T> FrameStream<T> {
             }
         }
         self.resolve(events)
-    }
-
-    /// The codec of each video topic seen so far.
-    pub fn video_topics(&self) -> Vec<(String, VideoCodec)> {
-        let mut t: Vec<(String, VideoCodec)> = self
-            .decoders
-            .iter()
-            .filter_map(|(topic, d)| d.as_ref().ok().map(|d| (topic.clone(), d.codec())))
-            .collect();
-        t.sort();
-        t
     }
 
     fn resolve(&mut self, events: Vec<VideoEvent>) -> Vec<FrameEvent<T>> {

@@ -10,9 +10,7 @@ use std::sync::mpsc::{Receiver, SyncSender};
 
 use ghlog_infer::config::Source;
 use ghlog_labels::topic::label_base;
-use ghlog_mcap::image_msg::{
-    classify, decode_image, encode_image, Family, ImageMessage, ImageSchema,
-};
+use ghlog_mcap::image_msg::{classify, decode_image, encode_image, Family, ImageSchema};
 use ghlog_mcap::read::{RecordEvent, RecordReader};
 use ghlog_mcap::write::LogWriter;
 use mcap::records::{MessageHeader, Record};
@@ -343,7 +341,7 @@ pub(crate) fn copy_and_label(
             if let Some((topic, schema)) = cameras.get(&header.channel_id) {
                 // A video topic: every message to its decoder, in log order; its frames are
                 // selected and labelled as they come out.
-                if let Some(m) = video_message(*schema, &data) {
+                if let Some(m) = ghlog_frames::video_message(*schema, &data) {
                     let tag = VideoTag {
                         topic: topic.clone(),
                         family: w.settings.encoding.unwrap_or(schema.family),
@@ -408,16 +406,6 @@ pub(crate) fn copy_and_label(
         w.write_oldest()?;
     }
     Ok(())
-}
-
-/// A camera message's frame when it is a video access unit.
-fn video_message(schema: ImageSchema, data: &[u8]) -> Option<ImageMessage<'_>> {
-    if schema.kind == ghlog_mcap::image_msg::ImageKind::Raw {
-        return None;
-    }
-    decode_image(schema, data)
-        .ok()
-        .filter(|m| ghlog_frames::video_codec(&m.payload).is_some())
 }
 
 /// What the writer keeps of a video message until its topic's decoder gives its frame.

@@ -8,26 +8,10 @@ pub enum ReviewError {
     /// A log cannot be read.
     #[error(transparent)]
     Read(#[from] ghlog_mcap::ReadError),
-    /// A message of a log cannot be decoded.
-    #[error("`{}`: topic `{topic}` at log time {log_time_ns}: {reason}", path.display())]
-    Frame {
-        /// The log.
-        path: PathBuf,
-        /// The topic.
-        topic: String,
-        /// The message's log time.
-        log_time_ns: u64,
-        /// Why.
-        reason: String,
-    },
-    /// A log holds no labels of the kind asked for.
-    #[error("`{}` has no `<camera>/{label}` topic: is it the output of `ghlog {label}`?", path.display())]
-    NoLabels {
-        /// The log.
-        path: PathBuf,
-        /// The label name (`pseudolabel`).
-        label: String,
-    },
+    /// A labelled log's frames cannot be read (a message that does not decode, no labels of the
+    /// kind asked for): the frame layer's reader says which.
+    #[error(transparent)]
+    Labelled(#[from] ghlog_frames::labelled::LabelledError),
     /// Two inputs disagree on the target classes.
     #[error("`{}` labels the classes {theirs}, but `{}` labels {ours}: select from logs of one models config", second.display(), first.display())]
     Classes {
@@ -54,25 +38,4 @@ pub enum ReviewError {
         /// What is wrong with it.
         reason: String,
     },
-}
-
-impl From<ghlog_frames::labelled::LabelledError> for ReviewError {
-    fn from(e: ghlog_frames::labelled::LabelledError) -> Self {
-        use ghlog_frames::labelled::LabelledError;
-        match e {
-            LabelledError::Read(e) => ReviewError::Read(e),
-            LabelledError::Frame {
-                path,
-                topic,
-                log_time_ns,
-                reason,
-            } => ReviewError::Frame {
-                path,
-                topic,
-                log_time_ns,
-                reason,
-            },
-            LabelledError::NoLabels { path, label } => ReviewError::NoLabels { path, label },
-        }
-    }
 }

@@ -17,6 +17,7 @@ use crate::criteria::{self, Criteria, Weights};
 use crate::error::ReviewError;
 use crate::frames::{log_labels, read_frames, LabelledFrame};
 use crate::pick::{pick, Candidate};
+use ghlog_frames::labelled::LabelledError;
 
 /// The manifest of the chosen frames.
 pub const MANIFEST: &str = "manifest.jsonl";
@@ -249,12 +250,13 @@ pub fn run(settings: &SelectSettings, progress: &Progress) -> Result<SelectRepor
             };
             let c = &out[k];
             let Some(img) = f.camera else {
-                return Err(ReviewError::Frame {
+                return Err(LabelledError::Frame {
                     path: log.clone(),
                     topic: c.topic.clone(),
                     log_time_ns: c.log_time_ns,
                     reason: "the camera frame of these labels is not in the log".into(),
-                });
+                }
+                .into());
             };
             save_png(
                 &settings.output.join(&c.image),

@@ -52,10 +52,12 @@ pub fn run(args: SelectArgs) -> Result<Outcome, Hinted> {
             e,
             "pass `--overwrite` to write into it anyway, or choose another `-o`",
         ),
-        ReviewError::NoLabels { .. } => Hinted::with_hint(
-            e,
-            "`ghlog select` ranks the frames of `ghlog pseudolabel` output logs",
-        ),
+        ReviewError::Labelled(ghlog_frames::labelled::LabelledError::NoLabels { .. }) => {
+            Hinted::with_hint(
+                e,
+                "`ghlog select` ranks the frames of `ghlog pseudolabel` output logs",
+            )
+        }
         other => other.into(),
     })?;
     if args.json {
