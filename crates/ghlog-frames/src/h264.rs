@@ -7,7 +7,7 @@
 
 use std::collections::HashMap;
 
-use crate::video::nal_units;
+use crate::annexb::nal_units;
 
 /// Bits of an RBSP (emulation prevention bytes already removed).
 struct Bits<'a> {

@@ -17,6 +17,7 @@
 //! ```
 #![deny(missing_docs)]
 
+mod annexb;
 pub mod compressed;
 pub mod content;
 pub mod encoding;
