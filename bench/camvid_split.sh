@@ -66,11 +66,10 @@ else
   for f in "$DATA"/labels/train_*/*.png; do
     ln -sf "$(realpath "$f")" "$OUT/train-labels/$(basename "$f")"
   done
-  # The schedule that fits a 2-core CPU in about an hour and a half: ESPNetv2 s=2.0 at 480x256
-  # (ghlog train's defaults), 2 rounds of 1 epoch (46 steps of 8 images each), the label update
-  # before round 2.
+  # The recipe, `ghlog train`'s defaults (`--schedule recipe`, docs/experiments.md, "The recipe
+  # search"): ESPNetv2 s=2.0 at 480x256, 5 rounds of 1 epoch (46 steps of 8 images each), the
+  # label update after round 4, Adam at a fixed 5e-4.
   "$BIN" experiment --spec bench/camvid-split.json "${common[@]}" \
     --train "$DATA"/train_0001TP.mcap "$DATA"/train_0006R0.mcap "$DATA"/train_0016E5.mcap \
-    --train-gt "$OUT/train-labels" \
-    --train-opt rounds=2 --train-opt epochs=1 --train-opt update-after=1 -o "$OUT/study"
+    --train-gt "$OUT/train-labels" -o "$OUT/study"
 fi

@@ -59,6 +59,10 @@ pub trait Steps {
     fn segment(&mut self, args: &[String]) -> Result<Pass, StepError>;
     /// `ghlog train ARGS`.
     fn train(&mut self, args: &[String]) -> Result<Trained, StepError>;
+    /// Checks the arguments of `ghlog COMMAND ARGS` as that command would before it runs
+    /// (its parser and its settings' checks), reading nothing: a study's plan asks it of
+    /// every cell before the first pass.
+    fn check(&mut self, command: &str, args: &[String]) -> Result<(), StepError>;
     /// A line of progress.
     fn note(&mut self, line: &str);
 }
@@ -191,6 +195,42 @@ struct LabelSet {
     seconds: f64,
 }
 
+/// Every cell's commands checked before anything runs, with the arguments the cell will run
+/// them with (the paths standing in for the files the study makes): a misspelt or out-of-range
+/// option fails the plan, naming its cell, instead of that cell after the sources' passes.
+fn check_cells(
+    req: &Request,
+    cells: &[Cell],
+    steps: &mut dyn Steps,
+) -> Result<(), ExperimentError> {
+    let refused = |cell: &Cell, command: &str, e: StepError| ExperimentError::Spec {
+        origin: req.origin.clone(),
+        reason: format!("cell `{}`: its `ghlog {command}` options: {e}", cell.name),
+    };
+    let models = display(&req.models);
+    for cell in cells {
+        if !cell.pseudolabel.is_empty() {
+            let mut args = vec!["LOG.mcap".into(), "--models".into(), models.clone()];
+            args.extend(["-o".into(), "OUT.mcap".into()]);
+            args.extend(argv(&cell.pseudolabel));
+            args.extend(req.infer_args.iter().cloned());
+            steps
+                .check("pseudolabel", &args)
+                .map_err(|e| refused(cell, "pseudolabel", e))?;
+        }
+        if matches!(cell.kind, CellKind::Trained | CellKind::Supervised) {
+            let mut args = vec!["DATA".into(), "-o".into(), "OUT".into()];
+            args.extend(["--val".into(), display(&req.gt)]);
+            args.extend(argv(&cell.train));
+            args.extend(req.train_args.iter().cloned());
+            steps
+                .check("train", &args)
+                .map_err(|e| refused(cell, "train", e))?;
+        }
+    }
+    Ok(())
+}
+
 /// Runs the study (this shard's cells); returns its results, also written into the study's
 /// directory with the table.
 pub fn run(req: &Request, steps: &mut dyn Steps) -> Result<Results, ExperimentError> {
@@ -227,6 +267,8 @@ pub fn run(req: &Request, steps: &mut dyn Steps) -> Result<Results, ExperimentEr
             marks: vec![false; req.spec.columns.len()],
         });
     }
+
+    check_cells(req, &cells, steps)?;
 
     // Digests of everything the cells depend on.
     steps.note("hashing the inputs");

@@ -179,6 +179,15 @@ const OWN_TRAIN: &[&str] = &[
     "hz",
 ];
 
+/// The options of `ghlog COMMAND` that a study sets itself (a cell may not).
+pub fn own_options(command: &str) -> &'static [&'static str] {
+    match command {
+        "pseudolabel" => OWN_PSEUDOLABEL,
+        "train" => OWN_TRAIN,
+        _ => &[],
+    }
+}
+
 /// Parses a spec file's text.
 pub fn parse(text: &str, origin: &str) -> Result<Spec, ExperimentError> {
     serde_json::from_str(text).map_err(|e| ExperimentError::Spec {

@@ -141,7 +141,7 @@ fn notes(r: &Results) -> String {
         None => {
             let shared = shared_train_options(r);
             if shared.is_empty() {
-                out.push_str("Trained with `ghlog train`'s defaults, the paper's schedule (unless a cell sets its own).\n\n");
+                out.push_str("Trained with `ghlog train`'s defaults, its recipe schedule (`--schedule recipe`; unless a cell sets its own).\n\n");
             } else {
                 out.push_str(&format!(
                     "Trained with `ghlog train`'s defaults and `{}` in every trained cell (a cell's own settings in results.json).\n\n",
@@ -156,9 +156,7 @@ fn notes(r: &Results) -> String {
             f.path,
             &f.sha256[..f.sha256.len().min(16)]
         )),
-        None => out.push_str(
-            "The trained cells start from random weights (no `--init`; the paper starts from a pretrained model).\n\n",
-        ),
+        None => out.push_str(&init_note(r)),
     }
     if let Some(f) = &r.inputs.train_gt {
         out.push_str(&format!(
@@ -183,6 +181,43 @@ fn notes(r: &Results) -> String {
     out.push_str(&format!("Wall time {:.0} s.\n\n", r.wall_s));
     out.push_str(&timings(r));
     out
+}
+
+/// Where the trained cells start from when the study has no `--init`: their own `init`
+/// option (`--train-opt init=W`, the spec's or a cell's), or random weights.
+fn init_note(r: &Results) -> String {
+    let trained: Vec<&CellResult> = r
+        .cells
+        .iter()
+        .filter(|c| c.kind != CellKind::NoAdapt)
+        .collect();
+    let init = |c: &CellResult| {
+        c.train
+            .get("init")
+            .and_then(|v| v.as_str())
+            .map(str::to_string)
+    };
+    let from: Vec<(String, String)> = trained
+        .iter()
+        .filter_map(|c| init(c).map(|w| (c.name.clone(), w)))
+        .collect();
+    let all_same = from.len() == trained.len()
+        && from
+            .windows(2)
+            .all(|w| w.first().map(|a| &a.1) == w.get(1).map(|b| &b.1));
+    match from.first() {
+        Some((_, w)) if all_same => format!(
+            "The trained cells start from the pretrained weights `{w}`, the classifiers fresh (their `init` option).\n\n"
+        ),
+        Some(_) => format!(
+            "Cells with their own `init` start from those weights ({}); the others from random weights.\n\n",
+            from.iter()
+                .map(|(c, w)| format!("{c}: `{w}`"))
+                .collect::<Vec<_>>()
+                .join(", ")
+        ),
+        None => "The trained cells start from random weights (no `--init`; the paper starts from a pretrained model).\n\n".into(),
+    }
 }
 
 /// The training options every trained cell has (`--train-opt`, `--init`, the spec's).

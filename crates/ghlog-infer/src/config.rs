@@ -212,6 +212,16 @@ pub enum ConfigError {
         #[source]
         source: std::io::Error,
     },
+    /// A file that is not a models config at all.
+    #[error("`{path}` is {what}, not a models config (a JSON file naming each source's model, its input and its classes' mapping); {fix}")]
+    NotAConfig {
+        /// The file.
+        path: PathBuf,
+        /// What it is.
+        what: &'static str,
+        /// What to do.
+        fix: &'static str,
+    },
     /// Not valid JSON for the schema.
     #[error("models config `{path}` is invalid: {reason}")]
     Parse {
@@ -284,11 +294,33 @@ pub enum ConfigError {
 impl ModelsConfig {
     /// Reads a config file.
     pub fn read(path: &Path) -> Result<Self, ConfigError> {
-        let text = fs_err::read_to_string(path).map_err(|source| ConfigError::Read {
+        let bytes = fs_err::read(path).map_err(|source| ConfigError::Read {
             path: path.to_path_buf(),
             source,
         })?;
-        serde_json::from_str(&text).map_err(|e| ConfigError::Parse {
+        let not = |what, fix| ConfigError::NotAConfig {
+            path: path.to_path_buf(),
+            what,
+            fix,
+        };
+        if looks_like_onnx(&bytes) {
+            return Err(not(
+                "an ONNX model",
+                "write a models config that names it (`ghlog model import` writes one with the ONNX), or pass a model `ghlog train` wrote to `ghlog segment --model`",
+            ));
+        }
+        if bytes.starts_with(b"PK\x03\x04")
+            || bytes.get(8) == Some(&b'{') && !bytes.starts_with(b"{")
+        {
+            return Err(not(
+                "a weights file",
+                "`ghlog model import` makes ONNX and a models config from weights",
+            ));
+        }
+        let Ok(text) = std::str::from_utf8(&bytes) else {
+            return Err(not("not text", "pass the models config's JSON file"));
+        };
+        serde_json::from_str(text).map_err(|e| ConfigError::Parse {
             path: path.to_path_buf(),
             reason: e.to_string(),
         })
@@ -431,6 +463,16 @@ impl ModelsConfig {
     }
 }
 
+/// Whether a file starting with `head` can be an ONNX `ModelProto`: its first byte is the key
+/// of one of its fields, 1 ir_version (0x08), 2..6 strings (0x12..0x32), 7 graph (0x3a) or 8
+/// opset_import (0x42).
+pub fn looks_like_onnx(head: &[u8]) -> bool {
+    matches!(
+        head.first(),
+        Some(0x08 | 0x12 | 0x1a | 0x22 | 0x28 | 0x32 | 0x3a | 0x42)
+    )
+}
+
 /// An ONNX file is a protobuf `ModelProto`; its first field is almost always `ir_version`
 /// (field 1, varint: byte 0x08). Anything else (a PyTorch zip, safetensors, text) is refused
 /// here with a clear message instead of failing inside ONNX Runtime.
@@ -476,12 +518,7 @@ fn check_onnx_file(name: &str, path: &Path) -> Result<(), ConfigError> {
             "it is a zip archive, e.g. a PyTorch checkpoint: export it to ONNX first",
         ));
     }
-    // Field keys of ModelProto: 1 ir_version (0x08), 2..6 strings (0x12..0x32), 7 graph (0x3a),
-    // 8 opset_import (0x42).
-    if !matches!(
-        head[0],
-        0x08 | 0x12 | 0x1a | 0x22 | 0x28 | 0x32 | 0x3a | 0x42
-    ) {
+    if !looks_like_onnx(&head) {
         return Err(not_onnx(&format!(
             "it starts with byte 0x{:02x}, not an ONNX ModelProto field",
             head[0]

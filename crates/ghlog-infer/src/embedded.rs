@@ -19,6 +19,16 @@ pub enum EmbeddedError {
     /// The model has no such metadata (it was not written by `ghlog train`).
     #[error("`{0}` carries no `ghlog.models_config` metadata (its input size, normalisation and classes)")]
     Missing(PathBuf),
+    /// The path is not an ONNX file: a directory, nothing, or another kind of file.
+    #[error("`{}` {what}: `--model` takes the `target.onnx` that `ghlog train` wrote{}", path.display(), inside.as_ref().map(|p| format!(" (here: `{}`)", p.display())).unwrap_or_default())]
+    NotAModel {
+        /// The path.
+        path: PathBuf,
+        /// What it is.
+        what: &'static str,
+        /// The trained model inside it, for a training directory.
+        inside: Option<PathBuf>,
+    },
     /// The metadata is not a models config of one source.
     #[error("`{path}`: metadata `ghlog.models_config` {reason}")]
     Invalid {
@@ -29,9 +39,35 @@ pub enum EmbeddedError {
     },
 }
 
+/// Checks that `model` is a file that can be an ONNX model, before ONNX Runtime is asked (a
+/// directory, a missing path or another kind of file is named as what it is).
+pub fn check_model_path(model: &Path) -> Result<(), EmbeddedError> {
+    let not = |what, inside| EmbeddedError::NotAModel {
+        path: model.to_path_buf(),
+        what,
+        inside,
+    };
+    if model.is_dir() {
+        let inside = model.join("target.onnx");
+        return Err(not("is a directory", inside.is_file().then_some(inside)));
+    }
+    if !model.exists() {
+        return Err(not("does not exist", None));
+    }
+    let mut head = [0u8; 1];
+    if std::fs::File::open(model)
+        .and_then(|mut f| std::io::Read::read(&mut f, &mut head))
+        .is_ok_and(|n| n == 1 && !crate::config::looks_like_onnx(&head))
+    {
+        return Err(not("is not an ONNX model", None));
+    }
+    Ok(())
+}
+
 /// Reads the models config of a trained model (ONNX Runtime must be initialised), with its one
 /// source pointing at the file as given, whatever it was called when it was trained.
 pub fn embedded_config(model: &Path) -> Result<ModelsConfig, EmbeddedError> {
+    check_model_path(model)?;
     let text = model_metadata(model, MODELS_CONFIG_KEY)?
         .ok_or_else(|| EmbeddedError::Missing(model.to_path_buf()))?;
     let invalid = |reason: String| EmbeddedError::Invalid {

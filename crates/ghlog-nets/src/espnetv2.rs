@@ -16,17 +16,28 @@ const R_LIM: [usize; 5] = [13, 11, 9, 9, 7];
 /// The input's width and height must be multiples of this.
 pub const MULTIPLE: usize = 32;
 
-/// Encoder widths `[level1, level2, level3, level4]` for a network scale `s` (EdgeNets'
+/// Encoder widths `[level1, level2, level3, level4]` by network scale (EdgeNets'
 /// `espnetv2_config`).
+const WIDTHS: [(f32, [usize; 4]); 5] = [
+    (0.5, [16, 32, 64, 128]),
+    (1.0, [32, 64, 128, 256]),
+    (1.25, [32, 80, 160, 320]),
+    (1.5, [32, 96, 192, 384]),
+    (2.0, [32, 128, 256, 512]),
+];
+
+/// The network scales there are.
+pub const SCALES: [f32; 5] = [
+    WIDTHS[0].0,
+    WIDTHS[1].0,
+    WIDTHS[2].0,
+    WIDTHS[3].0,
+    WIDTHS[4].0,
+];
+
+/// Encoder widths `[level1, level2, level3, level4]` for a network scale `s`.
 pub fn encoder_widths(s: f32) -> Option<[usize; 4]> {
-    let table: [(f32, [usize; 4]); 5] = [
-        (0.5, [16, 32, 64, 128]),
-        (1.0, [32, 64, 128, 256]),
-        (1.25, [32, 80, 160, 320]),
-        (1.5, [32, 96, 192, 384]),
-        (2.0, [32, 128, 256, 512]),
-    ];
-    table
+    WIDTHS
         .iter()
         .find(|(k, _)| (k - s).abs() < 1e-6)
         .map(|(_, w)| *w)

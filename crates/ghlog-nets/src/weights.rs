@@ -47,6 +47,15 @@ impl FileKind {
                 "not a weights file (an ONNX model? `ghlog model import` makes ONNX from weights)"
                     .into(),
             )
+        } else if matches!(
+            bytes.iter().find(|b| !b.is_ascii_whitespace()),
+            Some(b'{') | Some(b'[')
+        ) {
+            FileKind::Other(
+                "a JSON file, not weights (a models config goes to `--models`; the weights are \
+                 the `.safetensors` or `.pth` file beside it)"
+                    .into(),
+            )
         } else if bytes.is_empty() {
             FileKind::Other("an empty file".into())
         } else {
@@ -248,6 +257,21 @@ impl Weights {
             });
         }
         Ok(self.tensors)
+    }
+
+    /// How many of the parameters whose keys start with `prefix` the checkpoint lacks or has
+    /// in another shape (0: it fills them all).
+    pub fn mismatched(&self, params: &BTreeMap<String, Param>, prefix: &str) -> usize {
+        params
+            .iter()
+            .filter(|(k, p)| {
+                k.starts_with(prefix)
+                    && self
+                        .tensors
+                        .get(*k)
+                        .is_none_or(|(shape, _)| *shape != p.shape)
+            })
+            .count()
     }
 
     /// Partial loading, for fine-tuning (PyTorch's `strict=False` with a report): a parameter

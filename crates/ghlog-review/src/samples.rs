@@ -40,9 +40,13 @@ fn bad(path: &Path, reason: impl std::fmt::Display) -> ReviewError {
     }
 }
 
-/// Reads `dir/manifest.jsonl` and the classes (`classes` overrides those the directory names).
+/// Reads `dir/manifest.jsonl` and the classes (`classes` overrides those the directory names);
+/// `dir` may also be the manifest itself.
 pub fn read_samples(dir: &Path, classes: Option<&[String]>) -> Result<Samples, ReviewError> {
-    let manifest = dir.join("manifest.jsonl");
+    let (dir, manifest) = match dir.parent() {
+        Some(parent) if dir.is_file() => (parent, dir.to_path_buf()),
+        _ => (dir, dir.join("manifest.jsonl")),
+    };
     let text = std::fs::read_to_string(&manifest).map_err(|e| bad(&manifest, e))?;
     let mut samples = Vec::new();
     for (n, line) in text

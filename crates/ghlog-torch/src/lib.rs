@@ -165,6 +165,10 @@ impl Engine for TorchEngine {
         self.net.parameters().map(|(_, t)| t.numel()).sum()
     }
 
+    fn set_lr(&mut self, lr: f64) {
+        self.adam.lr = lr;
+    }
+
     fn step(&mut self, b: &Batch, weighting: bool) -> Result<StepFigures, TrainError> {
         guard("training step", || -> Result<StepFigures, TrainError> {
             let t0 = Instant::now();

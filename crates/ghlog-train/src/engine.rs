@@ -134,6 +134,8 @@ pub trait Engine {
     fn name(&self) -> &'static str;
     /// Trainable parameters.
     fn parameters(&self) -> usize;
+    /// Sets Adam's learning rate for the steps that follow.
+    fn set_lr(&mut self, lr: f64);
     /// One step: forward (train mode), the paper's loss (eq. 6-7), backward, Adam.
     fn step(&mut self, batch: &Batch, weighting: bool) -> Result<StepFigures, TrainError>;
     /// Eval-mode softmax (and decoder features at the input size when `want_feat`).

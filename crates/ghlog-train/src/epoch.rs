@@ -88,7 +88,13 @@ pub(crate) fn run_epoch(
                 }
             }
         });
+        let steps_per_epoch = chunks.len();
+        let run_steps = opts.rounds * opts.epochs * steps_per_epoch;
         for (k, _) in chunks.iter().enumerate() {
+            engine.set_lr(
+                opts.lr_schedule
+                    .rate(opts.lr, e * steps_per_epoch + k, run_steps),
+            );
             let t0 = Instant::now();
             let Ok((b, made)) = rx.recv() else {
                 return Err(TrainError::Loader);

@@ -30,18 +30,27 @@ pub enum TrainError {
     #[error(transparent)]
     Output(#[from] ghlog_output::OutputError),
     /// `--init` weights that do not fit the encoder at this scale.
-    #[error("{}: the checkpoint does not fit an ESPNetv2 encoder at scale {scale} ({loaded} tensors loaded, {missing} encoder tensors missing or of another shape, first: {first})", path.display())]
+    #[error(
+        "`{}` does not fit an ESPNetv2 encoder at `--scale {scale}`: {missing} of its encoder tensors are missing or of another shape (the first, `{first_key}`: {first_why}); {}",
+        path.display(),
+        match fits {
+            Some(s) => format!("they are the weights of an ESPNetv2 at scale {s}: pass `--scale {s}`"),
+            None => "they fit no ESPNetv2 scale ghlog trains (0.5, 1, 1.25, 1.5, 2): `--init` takes an ESPNetv2 (EdgeNets or MS2PL key names), such as a source model's weights".into(),
+        }
+    )]
     InitMismatch {
         /// The weights.
         path: PathBuf,
         /// The network scale.
         scale: f32,
-        /// Tensors loaded.
-        loaded: usize,
         /// Encoder tensors missing or of another shape.
         missing: usize,
         /// The first of them.
-        first: String,
+        first_key: String,
+        /// Why it does not fit.
+        first_why: String,
+        /// The scale the weights fit, if one does.
+        fits: Option<f32>,
     },
     /// The training set is empty.
     #[error("the training data holds no sample")]
@@ -76,6 +85,16 @@ pub enum TrainError {
     /// Rounds, epochs or batch of 0.
     #[error("rounds, epochs and batch size must be at least 1")]
     EmptySchedule,
+    /// A setting outside the values it can take.
+    #[error("`{option} {value}` {must}")]
+    Setting {
+        /// The option, as `ghlog train` spells it.
+        option: &'static str,
+        /// Its value.
+        value: String,
+        /// What it must be.
+        must: &'static str,
+    },
     /// `keep: best` without a validation set to pick by.
     #[error("keeping the best round needs a validation set (`--val`): the rounds are compared by its mIoU")]
     KeepBestWithoutVal,

@@ -24,6 +24,7 @@ pub mod proto;
 pub mod relabel;
 pub mod remote;
 mod report;
+mod schedule;
 pub mod train;
 mod validation;
 

@@ -9,6 +9,7 @@ use serde::{Deserialize, Serialize};
 use crate::data::Augment;
 use crate::error::TrainError;
 use crate::proto::UpdateRule;
+pub use crate::schedule::LrSchedule;
 
 /// When the pseudo-labels are updated (paper section 5.4).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -51,8 +52,11 @@ pub struct TrainOptions {
     pub epochs: usize,
     /// Images per step.
     pub batch: usize,
-    /// Adam learning rate (fixed).
+    /// Adam's learning rate (at the start, with a decaying `lr_schedule`).
     pub lr: f64,
+    /// How the learning rate moves over the run (a job written before it: fixed).
+    #[serde(default)]
+    pub lr_schedule: LrSchedule,
     /// Seed of the initialisation, the shuffles and the augmentation.
     pub seed: u64,
     /// Label update strategy.
@@ -76,18 +80,20 @@ pub struct TrainOptions {
 
 impl Default for TrainOptions {
     fn default() -> Self {
+        let schedule = crate::schedule::Schedule::default().settings();
         Self {
             scale: 2.0,
             width: 480,
             height: 256,
             init: None,
-            rounds: 10,
-            epochs: 5,
+            rounds: schedule.rounds,
+            epochs: schedule.epochs,
             batch: 8,
             lr: 5e-4,
+            lr_schedule: schedule.lr_schedule,
             seed: 0,
             update: UpdateStrategy::Once,
-            update_after: 3,
+            update_after: schedule.update_after,
             loss_weighting: true,
             rule: UpdateRule::default(),
             augment: Augment::default(),
@@ -113,7 +119,9 @@ impl TrainOptions {
     }
 
     /// Checks that the options can work, before anything is read: an input ESPNetv2 can take
-    /// (multiples of 32) and a schedule of at least one round, epoch and image per batch.
+    /// (multiples of 32), a schedule of at least one round, epoch and image per batch, and
+    /// every rate, threshold and normalisation within the values it can take. `ghlog train`
+    /// and a study's plan (`ghlog experiment`) both ask it.
     pub fn validate(&self) -> Result<(), TrainError> {
         if self.width == 0
             || self.height == 0
@@ -127,6 +135,49 @@ impl TrainOptions {
         }
         if self.rounds == 0 || self.epochs == 0 || self.batch == 0 {
             return Err(TrainError::EmptySchedule);
+        }
+        let bad = |option: &'static str, value: String, must: &'static str| {
+            Err(TrainError::Setting {
+                option,
+                value,
+                must,
+            })
+        };
+        if !(self.lr > 0.0 && self.lr.is_finite()) {
+            return bad("--lr", self.lr.to_string(), "must be positive");
+        }
+        let rule = &self.rule;
+        for (option, v) in [
+            ("--confidence", rule.confidence.unwrap_or(0.0)),
+            ("--alpha", rule.alpha),
+        ] {
+            if !(0.0..1.0).contains(&v) {
+                return bad(option, v.to_string(), "must be within 0..1");
+            }
+        }
+        if !(rule.tau > 0.0 && rule.tau.is_finite()) {
+            return bad("--tau", rule.tau.to_string(), "must be positive");
+        }
+        if !(self.augment.zoom_max >= 1.0 && self.augment.zoom_max.is_finite()) {
+            return bad(
+                "--zoom-max",
+                self.augment.zoom_max.to_string(),
+                "must be at least 1",
+            );
+        }
+        if self.mean.iter().chain(&self.std).any(|x| !x.is_finite()) {
+            return bad(
+                "--mean/--std",
+                format!("{:?} / {:?}", self.mean, self.std),
+                "must be finite",
+            );
+        }
+        if self.std.iter().any(|x| *x <= 0.0) {
+            return bad(
+                "--std",
+                format!("{:?}", self.std),
+                "values must be positive",
+            );
         }
         Ok(())
     }

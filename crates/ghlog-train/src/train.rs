@@ -32,8 +32,9 @@ use ghlog_labels::LabelMap;
 
 pub use crate::device::TrainDevice;
 pub use crate::error::TrainError;
-pub use crate::options::{Keep, TrainJob, TrainOptions, UpdateStrategy};
+pub use crate::options::{Keep, LrSchedule, TrainJob, TrainOptions, UpdateStrategy};
 pub use crate::report::{EpochRecord, KeptRound, Progress, RoundRecord, TrainReport};
+pub use crate::schedule::{Schedule, ScheduleSettings};
 
 use crate::checkpoint::{
     load_labels, round_dir, save_png_atomic, write_json_atomic, BestRound, Checkpoint,
@@ -90,6 +91,18 @@ pub use ghlog_infer::embedded::MODELS_CONFIG_KEY;
 pub const CLASSIFIER_PREFIXES: [&str; 2] =
     ["bu_dec_l4.merge_layer.3.", "aux_decoder.merge_layer.3."];
 
+/// The key prefix of the encoder's tensors, which `--init` must fill.
+const ENCODER_PREFIX: &str = "base_net.";
+
+/// The ESPNetv2 scale whose encoder `w` fills, if one does.
+fn fitting_scale(w: &Weights, classes: usize) -> Option<f32> {
+    espnetv2::SCALES.into_iter().find(|&scale| {
+        Arch::EspNetV2 { scale, aux: true }
+            .params(classes)
+            .is_ok_and(|params| w.mismatched(&params, ENCODER_PREFIX) == 0)
+    })
+}
+
 /// The network's starting `state_dict`: EdgeNets' fresh draws under the seed, with the
 /// pretrained tensors of `init` (all but the classifiers) over them.
 pub fn initial_state(
@@ -103,7 +116,23 @@ pub fn initial_state(
     let params = arch.params(classes)?;
     let (weights, report) = match &opts.init {
         Some(p) => {
-            let (t, r) = Weights::open(p)?.partial(&params, &CLASSIFIER_PREFIXES, opts.seed);
+            let w = Weights::open(p)?;
+            let (t, r) = w.partial(&params, &CLASSIFIER_PREFIXES, opts.seed);
+            let encoder_fresh: Vec<&(String, String)> = r
+                .fresh
+                .iter()
+                .filter(|(k, _)| k.starts_with(ENCODER_PREFIX))
+                .collect();
+            if let Some((key, why)) = encoder_fresh.first() {
+                return Err(TrainError::InitMismatch {
+                    path: p.to_path_buf(),
+                    scale: opts.scale,
+                    missing: encoder_fresh.len(),
+                    first_key: key.clone(),
+                    first_why: why.clone(),
+                    fits: fitting_scale(&w, classes),
+                });
+            }
             (t, Some(r))
         }
         None => (
@@ -111,26 +140,6 @@ pub fn initial_state(
             None,
         ),
     };
-
-    if let (Some(r), Some(p)) = (&report, &opts.init) {
-        let encoder_fresh = r
-            .fresh
-            .iter()
-            .filter(|(k, _)| k.starts_with("base_net."))
-            .count();
-        if r.loaded == 0 || encoder_fresh > 0 {
-            return Err(TrainError::InitMismatch {
-                path: p.to_path_buf(),
-                scale: opts.scale,
-                loaded: r.loaded,
-                missing: encoder_fresh,
-                first: format!(
-                    "{:?}",
-                    r.fresh.iter().find(|(k, _)| k.starts_with("base_net."))
-                ),
-            });
-        }
-    }
     let start = Start {
         config: espnetv2::Config::new(opts.scale, true, classes),
         weights,
@@ -158,11 +167,28 @@ pub fn models_config(classes: &[String], model_file: &str, input: InputSpec) -> 
 
 /// Runs (or, with `resume`, continues) a training job on the engine `make` builds, reporting
 /// progress to `progress`.
+pub fn train_with(
+    job: &TrainJob,
+    resume: bool,
+    make: &mut MakeEngine,
+    progress: &mut dyn FnMut(&Progress),
+) -> Result<TrainReport, TrainError> {
+    // A run that fails before its first checkpoint leaves no output directory it made (a
+    // later command would read it as an empty run); one with a checkpoint stays for
+    // `--resume`.
+    let made = !job.out.exists();
+    let result = run_job(job, resume, make, progress);
+    if result.is_err() && made && !job.out.join("checkpoint.json").exists() {
+        let _ = fs_err::remove_dir_all(&job.out);
+    }
+    result
+}
+
 #[allow(
     clippy::indexing_slicing,
     reason = "`hand` holds positions in `ds.samples`, and `relabel` gives one label grid per sample"
 )]
-pub fn train_with(
+fn run_job(
     job: &TrainJob,
     resume: bool,
     make: &mut MakeEngine,

@@ -373,6 +373,24 @@ pub enum UpdateArg {
     EveryRound,
 }
 
+/// `ghlog train --schedule`.
+#[derive(Clone, Copy, ValueEnum, PartialEq, Eq)]
+pub enum ScheduleArg {
+    /// The recipe measured on the CamVid split (docs/experiments.md).
+    Recipe,
+    /// The paper's schedule.
+    Paper,
+}
+
+/// `ghlog train --lr-schedule`.
+#[derive(Clone, Copy, ValueEnum, PartialEq, Eq)]
+pub enum LrScheduleArg {
+    /// The same rate throughout (the paper's).
+    Fixed,
+    /// Half a cosine from `--lr` to zero over the run's steps.
+    Cosine,
+}
+
 /// `ghlog train --keep`.
 #[derive(Clone, Copy, ValueEnum, PartialEq, Eq)]
 pub enum KeepArg {
@@ -424,27 +442,38 @@ pub struct TrainArgs {
     /// Input normalisation std, RGB (default ImageNet's).
     #[arg(long, value_name = "R,G,B", value_delimiter = ',')]
     pub std: Option<Vec<f32>>,
-    /// Rounds.
-    #[arg(long, default_value_t = 10)]
-    pub rounds: usize,
-    /// Epochs per round.
-    #[arg(long, default_value_t = 5)]
-    pub epochs: usize,
+    /// The schedule: `recipe` (the best measured on the CamVid split, docs/experiments.md:
+    /// 5 rounds of 1 epoch, the label update after round 4, a fixed rate) or `paper` (10 rounds
+    /// of 5 epochs, the update after round 3, a fixed rate). `--rounds`, `--epochs`,
+    /// `--update-after` and `--lr-schedule` override it.
+    #[arg(long, value_enum, default_value_t = ScheduleArg::Recipe)]
+    pub schedule: ScheduleArg,
+    /// Rounds (default: the schedule's).
+    #[arg(long)]
+    pub rounds: Option<usize>,
+    /// Epochs per round (default: the schedule's).
+    #[arg(long)]
+    pub epochs: Option<usize>,
     /// Images per step.
     #[arg(long, default_value_t = 8)]
     pub batch: usize,
-    /// Adam learning rate (fixed).
+    /// Adam learning rate (at the start, with `--lr-schedule cosine`).
     #[arg(long, default_value_t = 5e-4)]
     pub lr: f64,
+    /// How the learning rate moves: `fixed` (the paper's), or `cosine` from `--lr` to zero
+    /// over the run's steps (default: the schedule's).
+    #[arg(long, value_enum)]
+    pub lr_schedule: Option<LrScheduleArg>,
     /// Seed of the initialisation, shuffles and augmentation (a run is a function of it).
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
     /// Pseudo-label update strategy.
     #[arg(long, value_enum, default_value_t = UpdateArg::Once)]
     pub update: UpdateArg,
-    /// First round trained on updated labels.
-    #[arg(long, default_value_t = 3)]
-    pub update_after: usize,
+    /// Rounds trained before the label update (`--update once`: the update comes before round
+    /// N + 1; default: the schedule's).
+    #[arg(long)]
+    pub update_after: Option<usize>,
     /// Plain cross entropy instead of the uncertainty-weighted loss (eq. 7).
     #[arg(long)]
     pub no_loss_weighting: bool,

@@ -9,6 +9,7 @@
 mod output;
 mod cli;
 mod commands;
+mod interrupt;
 mod progress;
 
 use std::process::ExitCode;
@@ -94,6 +95,7 @@ fn main() -> ExitCode {
     ghlog_mcap::limits::set_max_pixels(args.max_pixels);
     progress::set_quiet(args.quiet);
     progress::set_verbose(args.verbose);
+    interrupt::install(&args.command);
     let result = match args.command {
         cli::Command::Info(a) => commands::info::run(a),
         cli::Command::Completions(a) => {

@@ -6,7 +6,7 @@
 use std::path::PathBuf;
 
 use anyhow::anyhow;
-use clap::Parser;
+use clap::{CommandFactory, Parser};
 use ghlog_experiment::error::StepError;
 use ghlog_experiment::results::{Results, RoundValidation};
 use ghlog_experiment::run::{Pass, Request, Steps, Trained};
@@ -26,9 +26,32 @@ fn parse(command: &str, args: &[String]) -> Result<Command, StepError> {
         .into_iter()
         .map(String::from)
         .chain(args.iter().cloned());
-    Cli::try_parse_from(argv)
-        .map(|c| c.command)
-        .map_err(|e| e.to_string().trim_end().into())
+    Cli::try_parse_from(argv).map(|c| c.command).map_err(|e| {
+        let mut text = e.to_string().trim_end().to_string();
+        if e.kind() == clap::error::ErrorKind::UnknownArgument {
+            text.push_str(&format!(
+                "\n`ghlog {command}` takes: {}",
+                known_options(command).join(", ")
+            ));
+        }
+        text.into()
+    })
+}
+
+/// The long options of `ghlog COMMAND` that a study's cell may set (those `ghlog experiment`
+/// sets itself left out).
+fn known_options(command: &str) -> Vec<String> {
+    let own = spec::own_options(command);
+    Cli::command()
+        .find_subcommand(command)
+        .map(|c| {
+            c.get_arguments()
+                .filter_map(|a| a.get_long())
+                .filter(|l| !own.contains(l) && !["help", "keep"].contains(l))
+                .map(|l| format!("`{l}`"))
+                .collect()
+        })
+        .unwrap_or_default()
 }
 
 /// The command's error with its causes (its hint is for a user typing the command, not for a
@@ -97,6 +120,16 @@ impl Steps for InProcess {
                 })
                 .collect(),
         })
+    }
+
+    fn check(&mut self, command: &str, args: &[String]) -> Result<(), StepError> {
+        match parse(command, args) {
+            Ok(Command::Train(a)) => crate::commands::train::options(&a)
+                .map(drop)
+                .map_err(|e| e.error.to_string().into()),
+            Ok(_) => Ok(()),
+            Err(e) => Err(e),
+        }
     }
 
     fn note(&mut self, line: &str) {
@@ -195,7 +228,7 @@ pub fn run(args: ExperimentArgs) -> Result<Outcome, Hinted> {
     };
     if args.init.is_none() && !train_opts.contains_key("init") {
         errln!(
-            "warning: every trained cell starts from random weights: the paper starts the target \
+            "note: every trained cell starts from random weights: the paper starts the target \
              model from a pretrained segmentation model; `--init WEIGHTS.safetensors` (an \
              ESPNetv2, e.g. the Cityscapes s=2.0 of README.md's source models) starts every cell from it"
         );

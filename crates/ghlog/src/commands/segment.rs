@@ -26,6 +26,7 @@ pub fn execute_args(
             "with `--manifest`, outputs go to each log's manifest directory: drop the log, `-o` and `--export`"
         )));
     }
+    ghlog_infer::embedded::check_model_path(&args.model).map_err(Hinted::from)?;
     init_runtime(args.run.ort_lib.as_deref(), args.run.threads).map_err(|e| {
         Hinted::with_hint(
             e,

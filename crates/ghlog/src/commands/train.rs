@@ -8,34 +8,20 @@ use anyhow::anyhow;
 use ghlog_train::data::Augment;
 use ghlog_train::proto::UpdateRule;
 use ghlog_train::remote::{ErrorKind, Message, Request, TRAINER_EXE};
-use ghlog_train::train::{Keep, Progress, TrainJob, TrainOptions, TrainReport, UpdateStrategy};
+use ghlog_train::train::{
+    Keep, LrSchedule, Progress, Schedule, TrainJob, TrainOptions, TrainReport, UpdateStrategy,
+};
 
-use crate::cli::{KeepArg, TrainArgs, UpdateArg};
+use crate::cli::{KeepArg, LrScheduleArg, ScheduleArg, TrainArgs, UpdateArg};
 use crate::{Hinted, Outcome};
 
-fn options(args: &TrainArgs) -> Result<TrainOptions, Hinted> {
+/// The job's options from the command line, checked by [`TrainOptions::validate`].
+pub(crate) fn options(args: &TrainArgs) -> Result<TrainOptions, Hinted> {
     let (width, height) = (args.input.width, args.input.height);
-    for (name, v) in [("--confidence", args.confidence), ("--alpha", args.alpha)] {
-        if !(0.0..1.0).contains(&v) {
-            return Err(Hinted::usage(anyhow!("`{name} {v}` must be within 0..1")));
-        }
-    }
-    if args.tau <= 0.0 || !args.tau.is_finite() {
-        return Err(Hinted::usage(anyhow!(
-            "`--tau {}` must be positive",
-            args.tau
-        )));
-    }
-    if args.zoom_max < 1.0 {
-        return Err(Hinted::usage(anyhow!(
-            "`--zoom-max {}` must be at least 1",
-            args.zoom_max
-        )));
-    }
     let three = |name: &str, v: &Option<Vec<f32>>, default: [f32; 3]| -> Result<[f32; 3], Hinted> {
         match v.as_deref() {
             None => Ok(default),
-            Some([a, b, c]) if [a, b, c].iter().all(|x| x.is_finite()) => Ok([*a, *b, *c]),
+            Some([a, b, c]) => Ok([*a, *b, *c]),
             Some(other) => Err(Hinted::usage(anyhow!(
                 "`--{name}` needs three numbers R,G,B, got {other:?}"
             ))),
@@ -46,34 +32,35 @@ fn options(args: &TrainArgs) -> Result<TrainOptions, Hinted> {
             "`--keep best` compares the rounds by their validation mIoU: give the hand labels with `--val`"
         )));
     }
+    let schedule = match args.schedule {
+        ScheduleArg::Recipe => Schedule::Recipe,
+        ScheduleArg::Paper => Schedule::Paper,
+    }
+    .settings();
     let defaults = TrainOptions::default();
     let mean = three("mean", &args.mean, defaults.mean)?;
     let std = three("std", &args.std, defaults.std)?;
-    if std.iter().any(|x| *x <= 0.0) {
-        return Err(Hinted::usage(anyhow!("`--std` values must be positive")));
-    }
-    if !(args.lr > 0.0 && args.lr.is_finite()) {
-        return Err(Hinted::usage(anyhow!(
-            "`--lr {}` must be positive",
-            args.lr
-        )));
-    }
-    Ok(TrainOptions {
+    let options = TrainOptions {
         scale: args.scale,
         width,
         height,
         init: args.init.clone(),
-        rounds: args.rounds,
-        epochs: args.epochs,
+        rounds: args.rounds.unwrap_or(schedule.rounds),
+        epochs: args.epochs.unwrap_or(schedule.epochs),
         batch: args.batch,
         lr: args.lr,
+        lr_schedule: match args.lr_schedule {
+            None => schedule.lr_schedule,
+            Some(LrScheduleArg::Fixed) => LrSchedule::Fixed,
+            Some(LrScheduleArg::Cosine) => LrSchedule::Cosine,
+        },
         seed: args.seed,
         update: match args.update {
             UpdateArg::Initial => UpdateStrategy::Initial,
             UpdateArg::Once => UpdateStrategy::Once,
             UpdateArg::EveryRound => UpdateStrategy::EveryRound,
         },
-        update_after: args.update_after,
+        update_after: args.update_after.unwrap_or(schedule.update_after),
         loss_weighting: !args.no_loss_weighting,
         rule: UpdateRule {
             denoise: !args.no_denoising,
@@ -91,11 +78,14 @@ fn options(args: &TrainArgs) -> Result<TrainOptions, Hinted> {
             KeepArg::Last => Keep::Last,
             KeepArg::Best => Keep::Best,
         },
-    })
+    };
+    options.validate().map_err(Hinted::usage)?;
+    Ok(options)
 }
 
-/// What `ghlog train` says when it starts from random weights.
-const RANDOM_INIT_WARNING: &str = "training from random weights: the paper starts the target \
+/// What `ghlog train` notes when it starts from random weights (a choice, not a fault: a note
+/// once the inputs are read, not a warning).
+const RANDOM_INIT_NOTE: &str = "training from random weights: the paper starts the target \
      model from a pretrained segmentation model, and from random weights a short run stays far \
      below its pseudo-labels; pass `--init WEIGHTS.safetensors`, an ESPNetv2 of the same `--scale` \
      (for instance the Cityscapes ESPNetv2 s=2.0 of README.md's source models), to start from it";
@@ -191,14 +181,17 @@ fn train_in_trainer(
 const RESUME_HINT: &str = "`ghlog train ... --resume` continues after the last complete epoch";
 
 pub fn run(args: TrainArgs) -> Result<Outcome, Hinted> {
-    if args.init.is_none() && !args.resume {
-        errln!("warning: {RANDOM_INIT_WARNING}");
-    }
-    execute(args).map(|(o, _)| o)
+    train(args, true).map(|(o, _)| o)
 }
 
-/// [`run`], also giving the report (`ghlog experiment` trains its cells through it).
+/// [`run`], also giving the report: how `ghlog experiment` trains its cells (the study notes
+/// random weights once for all of them).
 pub fn execute(args: TrainArgs) -> Result<(Outcome, TrainReport), Hinted> {
+    train(args, false)
+}
+
+/// The run, noting a start from random weights when `note_random` (once its inputs are read).
+fn train(args: TrainArgs, note_random: bool) -> Result<(Outcome, TrainReport), Hinted> {
     let options = options(&args)?;
     let job = TrainJob {
         data: args.data.clone(),
@@ -229,6 +222,9 @@ pub fn execute(args: TrainArgs) -> Result<(Outcome, TrainReport), Hinted> {
                 errln!(
                     "  {hand_labelled} of them with hand labels in place of their pseudo-labels"
                 );
+            }
+            if note_random && init.is_none() && !args.resume {
+                errln!("note: {RANDOM_INIT_NOTE}");
             }
             if let Some(r) = init {
                 errln!(

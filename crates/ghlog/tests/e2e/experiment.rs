@@ -707,16 +707,41 @@ fn init_weights_and_the_supervised_row_are_keyed_tabled_and_timed() {
     let o = ghlog(&refs);
     assert_eq!(code(&o), 2, "{}", stderr(&o));
     assert!(stderr(&o).contains("held out"), "{}", stderr(&o));
-    // Without --init the study says, once, that its cells start from random weights.
+    // Without --init the study notes, once, that its cells start from random weights (a
+    // choice, not a warning).
     let plain = spec_argv(&d, &no_adapt_spec(dir), &d.train, &dir.join("plain"));
     let console = run_ok(&plain);
     assert_eq!(
         console
-            .matches("warning: every trained cell starts from random weights")
+            .matches("note: every trained cell starts from random weights")
             .count(),
         1,
         "{console}"
     );
+    // A misspelt or out-of-range cell option fails the plan before any pass, naming the cell,
+    // the option and (misspelt) the options there are.
+    for (train, needle) in [
+        (r#"{"epochz": 1}"#, "`epochs`"),
+        (r#"{"lr": "-1"}"#, "`--lr -1` must be positive"),
+        (r#"{"alpha": 1.5}"#, "`--alpha 1.5` must be within 0..1"),
+    ] {
+        let spec = dir.join("typo.json");
+        let text = format!(r#"{{"study": "t", "cells": [{{"name": "typo", "train": {train}}}]}}"#);
+        std::fs::write(&spec, text).unwrap();
+        let out = dir.join("typo");
+        let args = spec_argv(&d, &spec, &d.train, &out);
+        let o = ghlog(&args.iter().map(String::as_str).collect::<Vec<_>>());
+        assert_eq!(code(&o), 1, "{train}: {}", stderr(&o));
+        let err = stderr(&o);
+        assert!(
+            err.contains("cell `typo`") && err.contains(needle),
+            "{train}: {err}"
+        );
+        assert!(
+            !out.join("sources").exists(),
+            "{train}: the sources' pass ran"
+        );
+    }
 }
 
 /// `bench/camvid_split.sh --quick` on the CamVid split of the test data (skipped, saying so,

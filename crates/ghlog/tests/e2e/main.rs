@@ -13,6 +13,7 @@ mod common;
 mod doubt_maps;
 mod experiment;
 mod faults;
+mod first_hour;
 mod fleet;
 mod interop;
 mod mcap_conformance;

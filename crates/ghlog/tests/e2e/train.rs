@@ -15,7 +15,7 @@ use ghlog_fixtures::{write_labels, write_log, FrameEncoding, LogSpec};
 use ghlog_mcap::image_msg::Family;
 
 /// A generated log, its hand labels and the pseudo-label dataset of the three test models.
-fn dataset(dir: &Path, frames: u32) -> (PathBuf, PathBuf, PathBuf) {
+pub(crate) fn dataset(dir: &Path, frames: u32) -> (PathBuf, PathBuf, PathBuf) {
     let log = dir.join("greenhouse.mcap");
     let spec = LogSpec::new(Family::Ros2, FrameEncoding::Png)
         .frames(frames)
@@ -109,8 +109,10 @@ fn segment_miou(log: &Path, model: &Path, gt: &Path, dir: &Path) -> f64 {
     miou(&scored.stdout, "segment")
 }
 
-const SMALL: [&str; 8] = [
-    "--scale", "0.5", "--input", "96x64", "--lr", "2e-3", "--batch", "4",
+/// A small network and input, on the paper's schedule (a fixed rate, the update after round
+/// 3) under each test's own rounds and epochs: what these tests were measured with.
+const SMALL: [&str; 10] = [
+    "--scale", "0.5", "--input", "96x64", "--lr", "2e-3", "--batch", "4", "--schedule", "paper",
 ];
 
 #[test]
@@ -685,14 +687,17 @@ fn keep_best_exports_the_best_validated_round_and_says_so() {
     let argv: Vec<&str> = args.iter().map(String::as_str).collect();
     let trained = ghlog(&argv);
     let console = String::from_utf8_lossy(&trained.stderr);
-    // No --init: said once, as a warning, and the run still succeeds.
+    // No --init: said once, as a note (a choice, not a warning), and the run succeeds with
+    // exit 0 and no warning in its report.
     assert_eq!(
         console
-            .matches("warning: training from random weights")
+            .matches("note: training from random weights")
             .count(),
         1,
         "{console}"
     );
+    assert!(!console.contains("warning:"), "{console}");
+    assert_eq!(trained.status.code(), Some(0), "{console}");
     let report: serde_json::Value = serde_json::from_slice(&trained.stdout).unwrap();
     let vals: Vec<f64> = report["rounds"]
         .as_array()

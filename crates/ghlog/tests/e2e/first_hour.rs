@@ -1,0 +1,153 @@
+//! A newcomer's mistakes answered in their terms, each with its message and exit code: weights
+//! of another scale, a JSON file as weights, an ONNX model as a models config, a training
+//! directory as `--model`, training from random weights (a note, not a warning) and a failed
+//! run that leaves no output directory behind; Ctrl-C and SIGTERM say what is kept and how to
+//! continue, with exit code 130.
+
+use std::path::Path;
+use std::process::{Command, Stdio};
+use std::time::Duration;
+
+use crate::common::{expect, ghlog, runtime_available, s, stderr};
+use crate::train::dataset;
+
+/// Fresh ESPNetv2 weights at `scale` (3 classes), as safetensors.
+fn weights(path: &Path, scale: f32) {
+    let opts = ghlog_train::train::TrainOptions {
+        scale,
+        ..Default::default()
+    };
+    let (start, _) = ghlog_train::train::initial_state(&opts, 3).unwrap();
+    std::fs::write(
+        path,
+        ghlog_nets::weights::safetensors_bytes(&start.weights).unwrap(),
+    )
+    .unwrap();
+}
+
+const SMALL: [&str; 6] = ["--input", "96x64", "--rounds", "1", "--epochs", "1"];
+
+#[test]
+fn mistakes_are_answered_in_the_users_terms() {
+    if !runtime_available() {
+        eprintln!("SKIPPED: no ONNX Runtime for the test models");
+        return;
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let d = |n: &str| dir.path().join(n);
+    let (log, _, ds) = dataset(dir.path(), 3);
+    let train = |out: &str, extra: &[&str]| {
+        let mut args = vec!["train".to_string(), s(&ds), "-o".into(), s(&d(out))];
+        args.extend(SMALL.iter().map(|a| a.to_string()));
+        args.extend(extra.iter().map(|a| a.to_string()));
+        ghlog(&args.iter().map(String::as_str).collect::<Vec<_>>())
+    };
+
+    // Weights of scale 2 given to a network of scale 0.5: the fix is named, and the failed run
+    // leaves no output directory.
+    weights(&d("s2.safetensors"), 2.0);
+    let o = train(
+        "run-scale",
+        &["--init", &s(&d("s2.safetensors")), "--scale", "0.5"],
+    );
+    expect(
+        &o,
+        1,
+        "they are the weights of an ESPNetv2 at scale 2: pass `--scale 2`",
+    );
+    assert!(
+        !d("run-scale").exists(),
+        "a failed run left its output directory"
+    );
+
+    // A JSON file as weights.
+    std::fs::write(d("keys.json"), "{\"base_net.level1\": 1}\n").unwrap();
+    let o = train("run-json", &["--init", &s(&d("keys.json"))]);
+    expect(&o, 1, "a JSON file, not weights");
+    assert!(!d("run-json").exists());
+
+    // Without `--init`: a note once the inputs are read, exit 0, no warning.
+    let o = train("run-random", &["--scale", "0.5", "--json"]);
+    expect(&o, 0, "note: training from random weights");
+    assert!(!stderr(&o).contains("warning:"), "{}", stderr(&o));
+    let report: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(report["warnings"], serde_json::json!([]));
+    // A missing input is named before anything else is said, and nothing is made.
+    let o = ghlog(&["train", &s(&d("nosuch")), "-o", &s(&d("run-nosuch"))]);
+    assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
+    assert!(!stderr(&o).contains("random weights"), "{}", stderr(&o));
+    assert!(!d("run-nosuch").exists());
+
+    // An ONNX model given as the models config.
+    let onnx = d("models").join("camvid.onnx");
+    assert!(onnx.is_file());
+    let o = ghlog(&[
+        "pseudolabel",
+        &s(&log),
+        "--models",
+        &s(&onnx),
+        "-o",
+        &s(&d("p.mcap")),
+    ]);
+    expect(&o, 1, "is an ONNX model, not a models config");
+    assert!(
+        stderr(&o).contains("`ghlog model import`"),
+        "{}",
+        stderr(&o)
+    );
+
+    // A training directory as `--model`: the file inside it is named.
+    let o = ghlog(&[
+        "segment",
+        &s(&log),
+        "--model",
+        &s(&d("run-random")),
+        "-o",
+        &s(&d("seg.mcap")),
+    ]);
+    expect(
+        &o,
+        1,
+        "is a directory: `--model` takes the `target.onnx` that `ghlog train` wrote",
+    );
+    assert!(
+        stderr(&o).contains(&s(&d("run-random").join("target.onnx"))),
+        "{}",
+        stderr(&o)
+    );
+}
+
+#[test]
+fn an_interrupt_says_what_is_kept_and_how_to_continue() {
+    if !runtime_available() {
+        eprintln!("SKIPPED: no ONNX Runtime for the test models");
+        return;
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let (_, _, ds) = dataset(dir.path(), 3);
+    for signal in ["INT", "TERM"] {
+        let out = dir.path().join(format!("run-{signal}"));
+        let child = Command::new(env!("CARGO_BIN_EXE_ghlog"))
+            .args(["train", &s(&ds), "-o", &s(&out), "--scale", "0.5"])
+            .args(["--input", "96x64", "--rounds", "1000"])
+            .stdout(Stdio::null())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap();
+        // Once it is training (its first line is out after the data is read).
+        std::thread::sleep(Duration::from_secs(2));
+        let killed = Command::new("kill")
+            .args([format!("-{signal}"), child.id().to_string()])
+            .status()
+            .unwrap();
+        assert!(killed.success());
+        let o = child.wait_with_output().unwrap();
+        let err = stderr(&o);
+        assert_eq!(o.status.code(), Some(130), "SIG{signal}: {err}");
+        assert!(
+            err.contains("interrupted: ghlog stopped")
+                && err.contains("the same command with `--resume` continues"),
+            "SIG{signal}: {err}"
+        );
+    }
+}
