@@ -112,7 +112,16 @@ fn segment_miou(log: &Path, model: &Path, gt: &Path, dir: &Path) -> f64 {
 /// A small network and input, on the paper's schedule (a fixed rate, the update after round
 /// 3) under each test's own rounds and epochs: what these tests were measured with.
 const SMALL: [&str; 10] = [
-    "--scale", "0.5", "--input", "96x64", "--lr", "2e-3", "--batch", "4", "--schedule", "paper",
+    "--scale",
+    "0.5",
+    "--input",
+    "96x64",
+    "--lr",
+    "2e-3",
+    "--batch",
+    "4",
+    "--schedule",
+    "paper",
 ];
 
 #[test]
