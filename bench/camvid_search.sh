@@ -99,7 +99,7 @@ import json, pathlib, sys
 row, seconds, fusion, opts = pathlib.Path(sys.argv[1]), int(sys.argv[2]), sys.argv[3], sys.argv[4]
 report = json.loads((row / "train.json.out").read_text())
 test = json.loads((row / "test.json").read_text())
-miou = test["predictions"][0]["metrics"]["miou"]
+miou = test["predictions"][0]["miou"]
 curve = [r.get("val_miou") for r in report.get("rounds", [])]
 out = {"name": row.name, "fusion": fusion, "options": opts, "train_seconds": seconds,
        "kept": report.get("kept"), "val_curve": curve, "test_miou": miou}

@@ -681,6 +681,39 @@ fn info_reports_counts_range_and_image_topics() {
 }
 
 #[test]
+fn info_reports_several_recordings_one_by_one_with_a_total() {
+    // Two 10 Hz recordings an hour apart: each keeps its own rate and duration (a merged
+    // timeline would give 0.01 Hz over an hour), then the total.
+    let dir = tempfile::tempdir().unwrap();
+    let mut spec = LogSpec::new(Family::Ros2, FrameEncoding::Raw("rgb8"))
+        .frames(10)
+        .size(16, 12);
+    spec.status_topic = false;
+    let a = dir.path().join("a.mcap");
+    write_log(&a, &spec).unwrap();
+    spec.start_ns += 3_600_000_000_000;
+    let b = dir.path().join("b.mcap");
+    write_log(&b, &spec).unwrap();
+    let o = ghlog(&["info", a.to_str().unwrap(), b.to_str().unwrap()]);
+    assert_eq!(code(&o), 0, "{}", stderr(&o));
+    let text = String::from_utf8_lossy(&o.stdout);
+    assert!(
+        text.contains("recording 1 of 2: ") && text.contains("recording 2 of 2: "),
+        "{text}"
+    );
+    assert_eq!(text.matches("(0.900 s), 10 messages").count(), 2, "{text}");
+    assert_eq!(text.matches("10.00 Hz").count(), 2, "{text}");
+    assert!(
+        text.contains("total    2 recordings, 20 messages, 1.800 s recorded"),
+        "{text}"
+    );
+    let o = ghlog(&["info", a.to_str().unwrap(), b.to_str().unwrap(), "--json"]);
+    let info: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(info["total"]["recordings"], 2);
+    assert_eq!(info["recordings"][1]["info"]["message_count"], 10);
+}
+
+#[test]
 fn info_shows_the_header_chunks_rates_and_rfc3339_times() {
     let dir = tempfile::tempdir().unwrap();
     let spec = LogSpec::new(Family::Ros2, FrameEncoding::Jpeg)

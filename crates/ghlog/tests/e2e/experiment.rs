@@ -722,7 +722,7 @@ fn init_weights_and_the_supervised_row_are_keyed_tabled_and_timed() {
     // the option and (misspelt) the options there are.
     for (train, needle) in [
         (r#"{"epochz": 1}"#, "`epochs`"),
-        (r#"{"lr": "-1"}"#, "`--lr -1` must be positive"),
+        (r#"{"lr": 0}"#, "`--lr 0` must be positive"),
         (r#"{"alpha": 1.5}"#, "`--alpha 1.5` must be within 0..1"),
     ] {
         let spec = dir.join("typo.json");

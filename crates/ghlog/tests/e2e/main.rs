@@ -16,6 +16,7 @@ mod faults;
 mod first_hour;
 mod fleet;
 mod interop;
+mod licences;
 mod mcap_conformance;
 mod pseudolabel;
 mod pytorch_weights;

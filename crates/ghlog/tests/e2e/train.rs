@@ -410,7 +410,8 @@ fn init_from_pretrained_weights_loads_everything_but_the_classifiers() {
     assert_eq!(bad.status.code(), Some(1));
     let err = String::from_utf8_lossy(&bad.stderr);
     assert!(
-        err.contains("does not fit an ESPNetv2 encoder at scale 1"),
+        err.contains("does not fit an ESPNetv2 encoder at `--scale 1`")
+            && err.contains("pass `--scale 2`"),
         "{err}"
     );
 }
