@@ -245,3 +245,19 @@ pub fn labelled(dir: &Path, name: &str, frames: u32, seed: u64) -> PathBuf {
     assert_eq!(code(&o), 0, "{}", stderr(&o));
     out
 }
+
+/// Fresh ESPNetv2 weights (3 classes) at `scale` under `seed`, as safetensors, as `ghlog train
+/// --init` reads them.
+pub fn fresh_weights(path: &Path, scale: f32, seed: u64) {
+    let opts = ghlog_train::train::TrainOptions {
+        scale,
+        seed,
+        ..Default::default()
+    };
+    let (start, _) = ghlog_train::train::initial_state(&opts, 3).unwrap();
+    std::fs::write(
+        path,
+        ghlog_nets::weights::safetensors_bytes(&start.weights).unwrap(),
+    )
+    .unwrap();
+}

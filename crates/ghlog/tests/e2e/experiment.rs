@@ -586,17 +586,7 @@ fn the_ray_driver_spreads_a_studys_cells_and_merges_them() {
 
 /// Fresh ESPNetv2 weights (s=0.5, 3 classes) as `ghlog train --init` reads them.
 fn weights(path: &Path, seed: u64) {
-    let opts = ghlog_train::train::TrainOptions {
-        scale: 0.5,
-        seed,
-        ..Default::default()
-    };
-    let (start, _) = ghlog_train::train::initial_state(&opts, 3).unwrap();
-    std::fs::write(
-        path,
-        ghlog_nets::weights::safetensors_bytes(&start.weights).unwrap(),
-    )
-    .unwrap();
+    crate::common::fresh_weights(path, 0.5, seed);
 }
 
 #[test]

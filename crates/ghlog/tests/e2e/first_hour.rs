@@ -4,26 +4,11 @@
 //! run that leaves no output directory behind; Ctrl-C and SIGTERM say what is kept and how to
 //! continue, with exit code 130.
 
-use std::path::Path;
 use std::process::{Command, Stdio};
 use std::time::Duration;
 
-use crate::common::{expect, ghlog, runtime_available, s, stderr};
+use crate::common::{expect, fresh_weights, ghlog, runtime_available, s, stderr};
 use crate::train::dataset;
-
-/// Fresh ESPNetv2 weights at `scale` (3 classes), as safetensors.
-fn weights(path: &Path, scale: f32) {
-    let opts = ghlog_train::train::TrainOptions {
-        scale,
-        ..Default::default()
-    };
-    let (start, _) = ghlog_train::train::initial_state(&opts, 3).unwrap();
-    std::fs::write(
-        path,
-        ghlog_nets::weights::safetensors_bytes(&start.weights).unwrap(),
-    )
-    .unwrap();
-}
 
 const SMALL: [&str; 6] = ["--input", "96x64", "--rounds", "1", "--epochs", "1"];
 
@@ -45,7 +30,7 @@ fn mistakes_are_answered_in_the_users_terms() {
 
     // Weights of scale 2 given to a network of scale 0.5: the fix is named, and the failed run
     // leaves no output directory.
-    weights(&d("s2.safetensors"), 2.0);
+    fresh_weights(&d("s2.safetensors"), 2.0, 0);
     let o = train(
         "run-scale",
         &["--init", &s(&d("s2.safetensors")), "--scale", "0.5"],
