@@ -74,4 +74,7 @@ if ! pkg-config --exists $ffmpeg_libs 2>/dev/null || ! ldconfig -p 2>/dev/null |
     exit 1
   fi
 fi
+# Every crate of the lock file, for every platform: the licence test reads them all
+# (`cargo metadata --offline`), not only those this machine builds.
+cargo fetch --locked --quiet
 cargo build --release --quiet --workspace

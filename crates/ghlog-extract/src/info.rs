@@ -42,6 +42,8 @@ pub struct FileInfo {
     pub path: PathBuf,
     /// Size in bytes.
     pub size: u64,
+    /// Its storage format: `mcap`, `ros2-sqlite3` (a ROS 2 bag's `.db3`) or `ros1-bag`.
+    pub format: String,
     /// Whether it has a summary with a chunk index (otherwise it was scanned).
     pub indexed: bool,
     /// The header's profile (`ros2`, `ros1`; empty when none).
@@ -423,6 +425,10 @@ pub fn inspect(inputs: &[PathBuf]) -> Result<LogInfo, ReadError> {
         files.push(FileInfo {
             path: f.path().to_path_buf(),
             size: f.size(),
+            format: f
+                .foreign()
+                .map_or("mcap", ghlog_mcap::foreign::Kind::format)
+                .to_string(),
             indexed: f.is_indexed(),
             profile: f.profile().to_string(),
             library: f.library().to_string(),

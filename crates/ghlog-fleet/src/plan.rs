@@ -32,7 +32,7 @@ fn mcap_files(p: &Path, out: &mut Vec<PathBuf>) -> Result<(), FleetError> {
         for c in children {
             if c.is_dir() {
                 mcap_files(&c, out)?;
-            } else if c.extension().is_some_and(|e| e == "mcap") {
+            } else if ghlog_mcap::inputs::is_log_name(&c) {
                 // ghlog's outputs found in a folder are never planned as inputs.
                 match ghlog_mcap::inputs::written_by_ghlog(&c) {
                     Some(job) => {

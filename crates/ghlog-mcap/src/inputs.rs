@@ -1,12 +1,13 @@
-//! Logs as a user names them: MCAP files, rosbag2 bag directories (one recording split into
-//! files, in the order of its `metadata.yaml`) and folders of logs, searched recursively: each
-//! `.mcap` file of a folder by name, then each of its sub-folders by name (a bag directory as
+//! Logs as a user names them: log files (MCAP, a ROS 2 bag's `.db3`, a ROS 1 `.bag`,
+//! [`crate::foreign`]), rosbag2 bag directories (one recording split into files, in the order of
+//! its `metadata.yaml`, in MCAP or sqlite3 storage) and folders of logs, searched recursively:
+//! each log file of a folder by name, then each of its sub-folders by name (a bag directory as
 //! one recording, any other folder searched in turn; folders whose name starts with `.` are
 //! not). Files that ghlog wrote (known by their `ghlog.<job>` metadata record, not by their
 //! name) are left out of a folder that holds other logs, so a run's output is never read as its
-//! input; a file named on its own, and a folder of ghlog's outputs alone (an output bag), are
-//! read. Logs in a folder that ghlog cannot read (a ROS 2 `.db3` bag, a ROS 1 `.bag`) are left
-//! out with a note saying how to convert them.
+//! input; a file named on its own, and a folder of ghlog's outputs alone (an output bag, a
+//! run's `-o` folder), are read. A bag file that rosbag2 compressed whole (`.mcap.zstd`, `.db3.zstd`) is left out with
+//! a note saying how to decompress it.
 
 use std::path::{Path, PathBuf};
 
@@ -30,18 +31,25 @@ pub struct LeftOut {
     /// The file.
     pub path: PathBuf,
     /// The ghlog job that wrote it (`pseudolabel`, `segmentation`), or for a log ghlog does
-    /// not read, what it is (`ros2-sqlite3`, `ros1`).
+    /// not read, what it is (`zstd`: a bag file compressed whole).
     pub job: String,
 }
 
-/// What a log file that is not MCAP is, from its name: a ROS 2 sqlite3 bag's `.db3`, a ROS 1
-/// `.bag`.
+/// The extensions of the log files a folder is searched for.
+pub const LOG_EXTENSIONS: [&str; 3] = ["mcap", "db3", "bag"];
+
+/// Whether a path names a log file by its extension (`.mcap`, `.db3`, `.bag`).
+pub fn is_log_name(path: &Path) -> bool {
+    path.extension()
+        .and_then(|e| e.to_str())
+        .is_some_and(|e| LOG_EXTENSIONS.contains(&e))
+}
+
+/// What a log file that ghlog does not read is, from its name: a bag file that rosbag2
+/// compressed whole (`compression_mode: file`).
 fn other_log_kind(path: &Path) -> Option<&'static str> {
-    match path.extension()?.to_str()? {
-        "db3" => Some("ros2-sqlite3"),
-        "bag" => Some("ros1"),
-        _ => None,
-    }
+    let name = path.file_name()?.to_str()?;
+    (name.ends_with(".mcap.zstd") || name.ends_with(".db3.zstd")).then_some("zstd")
 }
 
 impl LeftOut {
@@ -49,13 +57,8 @@ impl LeftOut {
     pub fn note(&self) -> String {
         let path = self.path.display();
         match self.job.as_str() {
-            "ros2-sqlite3" => format!(
-                "note: `{path}` left out: a ROS 2 bag in sqlite3 storage; ghlog reads MCAP (convert the bag directory `{}` with `ros2 bag convert`, output `storage_id: mcap`, or with rosbags' `rosbags-convert`)",
-                self.path.parent().unwrap_or(Path::new(".")).display()
-            ),
-            "ros1" => format!(
-                "note: `{path}` left out: a ROS 1 bag; ghlog reads MCAP (convert it: `mcap convert {path} {}.mcap`, or with rosbags' `rosbags-convert`)",
-                self.path.with_extension("").display()
+            "zstd" => format!(
+                "note: `{path}` left out: a bag file compressed whole with zstd; decompress it first (`zstd -d {path}`, or `ros2 bag decompress` on its bag directory)"
             ),
             job => format!(
                 "note: `{path}` left out: it is an output of `ghlog {}` (name it on its own to read it)",
@@ -125,6 +128,19 @@ fn expand_with(inputs: &[PathBuf], leave_out_outputs: bool) -> Result<Inputs, Re
         }
         let (before, notes) = (out.recordings.len(), out.left_out.len());
         expand_dir(input, true, leave_out_outputs, &mut out)?;
+        let outputs_only = out.recordings.len() == before
+            && out
+                .left_out
+                .get(notes..)
+                .unwrap_or_default()
+                .iter()
+                .any(|l| other_log_kind(&l.path).is_none());
+        if outputs_only {
+            // A folder of ghlog's outputs alone (a run's `-o` folder): those are what was
+            // named.
+            out.left_out.truncate(notes);
+            expand_dir(input, true, false, &mut out)?;
+        }
         if out.recordings.len() == before {
             let other = out
                 .left_out
@@ -174,7 +190,7 @@ fn expand_dir(
             if !hidden {
                 subdirs.push(p);
             }
-        } else if p.extension().is_some_and(|e| e == "mcap") && p.is_file() {
+        } else if is_log_name(&p) && p.is_file() {
             match leave_out_outputs.then(|| written_by_ghlog(&p)).flatten() {
                 Some(job) => outputs.push(LeftOut { path: p, job }),
                 None => files.push(p),

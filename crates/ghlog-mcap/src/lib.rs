@@ -26,6 +26,9 @@
 #![cfg_attr(not(test), warn(clippy::indexing_slicing))]
 
 pub mod bag;
+pub mod bag_record;
+pub mod bounds;
+pub mod foreign;
 pub mod image_msg;
 pub mod inputs;
 pub mod label_msg;
@@ -33,10 +36,12 @@ pub mod limits;
 pub mod progress;
 pub mod protobuf;
 pub mod read;
+pub mod ros1_bag;
 pub mod ros_wire;
 pub mod scan;
 pub mod schemas;
 pub mod select;
+pub mod sqlite_bag;
 pub mod time;
 pub mod write;
 
@@ -172,13 +177,13 @@ pub enum ReadError {
         #[source]
         source: std::io::Error,
     },
-    /// A directory given as input holds no `.mcap` file (in it or in its sub-folders).
-    #[error("directory `{path}` holds no `.mcap` file, nor do its sub-folders{}", .other.as_ref().map(|o| format!("; {o}")).unwrap_or_default())]
+    /// A directory given as input holds no log file (in it or in its sub-folders).
+    #[error("directory `{path}` holds no log file (`.mcap`, `.db3` or ROS 1 `.bag`), nor do its sub-folders{}", .other.as_ref().map(|o| format!("; {o}")).unwrap_or_default())]
     EmptyDirectory {
         /// The directory.
         path: PathBuf,
-        /// What it holds instead that ghlog does not read (a `.db3` or ROS 1 bag), with how to
-        /// convert it.
+        /// What it holds instead that ghlog does not read (a bag file compressed whole), with
+        /// how to make it readable.
         other: Option<String>,
     },
     /// The file is not MCAP.
@@ -219,6 +224,23 @@ pub enum ReadError {
         path: PathBuf,
         /// What it is.
         kind: &'static str,
+    },
+    /// A ROS 2 bag's sqlite3 database that SQLite cannot read.
+    #[error("`{path}` (a ROS 2 bag in sqlite3 storage) cannot be read")]
+    Sqlite {
+        /// The file.
+        path: PathBuf,
+        /// What SQLite reported.
+        #[source]
+        source: rusqlite::Error,
+    },
+    /// A ROS bag (sqlite3 storage or ROS 1) whose contents do not hold up.
+    #[error("`{path}` is not a readable ROS bag: {reason}")]
+    Bag {
+        /// The file.
+        path: PathBuf,
+        /// What is wrong.
+        reason: String,
     },
     /// An I/O error while reading.
     #[error("read error in `{path}`")]

@@ -15,7 +15,8 @@ use mcap::records::{op, Record};
 use mcap::sans_io::summary_reader::{SummaryReadEvent, SummaryReader};
 use mcap::{Channel, McapError, Schema, Summary};
 
-use crate::scan::{ends_with_magic, read_up_to, record_limit, Scan, Scanned};
+use crate::bounds::{read_up_to, record_limit};
+use crate::scan::{ends_with_magic, Scan, Scanned};
 use crate::ReadError;
 
 /// A metadata record's key-value pairs.
@@ -41,6 +42,8 @@ pub struct LogFile {
     /// The metadata and attachment records of the data section, found by walking its record
     /// chain (files with a summary; others are scanned when asked).
     top_level: Option<TopLevel>,
+    /// What the file is when it is not MCAP.
+    foreign: Option<crate::foreign::Kind>,
 }
 
 /// Where the data section's metadata and attachment records are: (offset, length of the body).
@@ -100,6 +103,9 @@ impl LogFile {
         let mut magic = [0u8; 8];
         let got = read_up_to(&mut file, &mut magic).map_err(io_err)?;
         if got < 8 || magic != mcap::MAGIC {
+            if let Some(kind) = crate::foreign::Kind::of(file.file_mut()).map_err(io_err)? {
+                return Self::open_foreign(path, size, kind);
+            }
             let head: Vec<String> = magic
                 .get(..got)
                 .unwrap_or_default()
@@ -176,12 +182,36 @@ impl LogFile {
             profile,
             library,
             top_level,
+            foreign: None,
         })
     }
 
     /// Why the file's summary or chunk index was not used (it is read by a linear scan), if so.
     pub fn damage(&self) -> Option<&str> {
         self.damage.as_deref()
+    }
+
+    /// A `.db3` or ROS 1 bag: checked by opening its reader (its tables, its index), read by a
+    /// scan as an MCAP file without a summary is, with no warning for that.
+    fn open_foreign(path: &Path, size: u64, kind: crate::foreign::Kind) -> Result<Self, ReadError> {
+        crate::foreign::Records::open(path, kind)?;
+        Ok(Self {
+            path: path.to_path_buf(),
+            size,
+            summary: None,
+            complete: true,
+            damage: None,
+            data_end: None,
+            profile: kind.profile().to_string(),
+            library: String::new(),
+            top_level: None,
+            foreign: Some(kind),
+        })
+    }
+
+    /// What the file is when it is not MCAP (a `.db3`, a ROS 1 bag); `None` for MCAP.
+    pub fn foreign(&self) -> Option<crate::foreign::Kind> {
+        self.foreign
     }
 
     /// Whether the file ends with the MCAP magic (a recording cut short does not).

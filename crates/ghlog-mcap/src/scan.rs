@@ -18,20 +18,8 @@ use mcap::records::{op, Record};
 use mcap::sans_io::linear_reader::{LinearReadEvent, LinearReader, LinearReaderOptions};
 use mcap::McapError;
 
+use crate::bounds::{read_up_to, record_limit};
 use crate::ReadError;
-
-/// No record is longer than this, whatever the file.
-const RECORD_LENGTH_CAP: u64 = 1 << 30;
-/// Records inside compressed chunks may be longer than a small file (a flat image compresses
-/// well): up to this much is allowed whatever the file's size.
-const COMPRESSED_ALLOWANCE: u64 = 64 << 20;
-
-/// The longest record a file of `size` bytes can hold: its size (or, for the records that
-/// compressed chunks expand to, 64 MiB if that is more), never more than 1 GiB. A length field
-/// beyond that is corruption, reported before anything is allocated.
-pub fn record_limit(size: u64) -> usize {
-    usize::try_from(size.clamp(COMPRESSED_ALLOWANCE, RECORD_LENGTH_CAP)).unwrap_or(usize::MAX)
-}
 
 /// What a scan yields.
 #[derive(Debug)]
@@ -81,6 +69,8 @@ pub struct Scan<R = std::io::BufReader<std::fs::File>> {
     end: u64,
     span: Span,
     done: bool,
+    /// A log that is not MCAP (a `.db3`, a ROS 1 bag), read as the records it holds.
+    foreign: Option<crate::foreign::Records>,
 }
 
 /// One chunk record in memory and the reader of its records.
@@ -126,13 +116,21 @@ pub fn ends_with_magic(file: &mut std::fs::File, size: u64) -> std::io::Result<b
 }
 
 impl Scan {
-    /// Starts scanning a file (its magic is checked by the scan).
+    /// Starts scanning a file (its magic is checked by the scan; a ROS 2 `.db3` or a ROS 1 bag
+    /// is read as the records it holds, [`crate::foreign`]).
     pub fn open(path: &Path) -> Result<Self, ReadError> {
         let size = crate::require_file(path)?;
         let mut file = std::fs::File::open(path).map_err(|source| ReadError::Open {
             path: path.to_path_buf(),
             source,
         })?;
+        let foreign = crate::foreign::Kind::of(&mut file)
+            .map_err(|source| ReadError::Io {
+                path: path.to_path_buf(),
+                source,
+            })?
+            .map(|kind| crate::foreign::Records::open(path, kind))
+            .transpose()?;
         let complete = ends_with_magic(&mut file, size).map_err(|source| ReadError::Io {
             path: path.to_path_buf(),
             source,
@@ -152,6 +150,7 @@ impl Scan {
             end: size,
             span: Span::File { complete },
             done: false,
+            foreign,
         })
     }
 }
@@ -181,6 +180,7 @@ impl<R: Read> Scan<R> {
             end: at.saturating_add(len),
             span: Span::Chunk { at },
             done: false,
+            foreign: None,
         })
     }
 
@@ -195,6 +195,13 @@ impl<R: Read> Scan<R> {
         &mut self,
         mut keep: impl FnMut(u8, &[u8]) -> bool,
     ) -> Result<Option<Scanned>, ReadError> {
+        if let Some(records) = &mut self.foreign {
+            return Ok(match records.next(&mut keep)? {
+                Some(crate::bag_record::Item::Record(r)) => Some(Scanned::Record(r)),
+                Some(crate::bag_record::Item::Truncated(at)) => Some(Scanned::Truncated(at)),
+                None => None,
+            });
+        }
         loop {
             if self.done {
                 return Ok(None);
@@ -448,18 +455,4 @@ fn cut_uncompressed_chunk(bytes: &mut Vec<u8>, fit: usize) {
     if let Some(crc) = bytes.get_mut(33..37) {
         crc.copy_from_slice(&[0; 4]);
     }
-}
-
-/// Reads until `buf` is full or the file ends.
-pub fn read_up_to(file: &mut impl Read, buf: &mut [u8]) -> std::io::Result<usize> {
-    let mut got = 0;
-    while let Some(rest) = buf.get_mut(got..).filter(|r| !r.is_empty()) {
-        match file.read(rest) {
-            Ok(0) => break,
-            Ok(n) => got += n,
-            Err(e) if e.kind() == std::io::ErrorKind::Interrupted => continue,
-            Err(e) => return Err(e),
-        }
-    }
-    Ok(got)
 }

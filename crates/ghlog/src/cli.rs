@@ -330,7 +330,7 @@ pub struct SelectArgs {
 
 #[derive(Args)]
 pub struct PlanArgs {
-    /// MCAP files, or directories searched for them.
+    /// Log files (MCAP, ROS 2 `.db3`, ROS 1 `.bag`), or directories searched for them.
     #[arg(required = true)]
     pub logs: Vec<PathBuf>,
     /// The manifest to write (JSON lines).
@@ -557,7 +557,8 @@ fn parse_size(s: &str) -> Result<Size, String> {
 
 #[derive(Args)]
 pub struct SegmentArgs {
-    /// Input logs, never modified: MCAP files, bag directories, folders of logs.
+    /// Input logs, never modified: MCAP, ROS 2 `.db3` and ROS 1 `.bag` files, bag directories,
+    /// folders of logs.
     #[arg(required_unless_present = "manifest", value_name = "LOG")]
     pub logs: Vec<PathBuf>,
     #[command(flatten)]
@@ -767,8 +768,8 @@ pub struct PipelineArgs {
 
 #[derive(Args)]
 pub struct PseudolabelArgs {
-    /// Input logs, never modified: MCAP files, bag directories (a split bag is one recording),
-    /// folders of logs.
+    /// Input logs, never modified: MCAP, ROS 2 `.db3` and ROS 1 `.bag` files, bag directories
+    /// (a split bag is one recording), folders of logs.
     #[arg(required_unless_present = "manifest", value_name = "LOG")]
     pub logs: Vec<PathBuf>,
     #[command(flatten)]
@@ -901,7 +902,8 @@ pub struct ScoreOutputs {
 
 #[derive(Args)]
 pub struct InfoArgs {
-    /// MCAP files or directories of them (a split bag), read as one timeline.
+    /// Log files (MCAP, ROS 2 `.db3`, ROS 1 `.bag`), bag directories, folders of logs: each
+    /// recording reported, then the total.
     #[arg(required = true)]
     pub logs: Vec<PathBuf>,
     /// Print JSON instead of a table.
@@ -925,7 +927,8 @@ pub enum FormatArg {
 
 #[derive(Args)]
 pub struct ExtractArgs {
-    /// MCAP files or directories of them (a split bag), read as one timeline.
+    /// Log files (MCAP, ROS 2 `.db3`, ROS 1 `.bag`) or directories of them (a split bag),
+    /// read as one timeline.
     #[arg(required_unless_present = "manifest")]
     pub logs: Vec<PathBuf>,
     #[command(flatten)]

@@ -161,10 +161,11 @@ fn print_text(info: &ghlog_extract::info::LogInfo) {
             "file     {} ({} bytes, {})",
             f.path.display(),
             f.size,
-            if f.indexed {
-                "indexed"
-            } else {
-                "no index: scanned"
+            match f.format.as_str() {
+                "ros2-sqlite3" => "a ROS 2 bag in sqlite3 storage",
+                "ros1-bag" => "a ROS 1 bag",
+                _ if f.indexed => "indexed",
+                _ => "no index: scanned",
             }
         );
         let or_none = |s: &str| {

@@ -51,6 +51,16 @@ fn name(p: &Path) -> String {
         .unwrap_or_else(|| "log".into())
 }
 
+/// The name of an output bag's file for an input bag's file: the same name, as MCAP (a `.db3`
+/// bag's `x_0.db3` gives `x_0.mcap`).
+fn bag_file_name(p: &Path) -> String {
+    if p.extension().is_some_and(|e| e == "mcap") {
+        name(p)
+    } else {
+        format!("{}.mcap", stem(p))
+    }
+}
+
 /// The folder an input's default output goes to: beside it, or beside its bag directory.
 fn default_dir(input: &Path) -> PathBuf {
     let at = ghlog_mcap::bag::bag_of(input).unwrap_or(input);
@@ -99,7 +109,7 @@ pub fn plan(
                 .map(Path::to_path_buf)
                 .unwrap_or_else(|| default_dir(&path));
             let dir = parent.join(format!("{}.{suffix}", name(&path)));
-            let outputs: Vec<PathBuf> = files.iter().map(|f| dir.join(name(f))).collect();
+            let outputs: Vec<PathBuf> = files.iter().map(|f| dir.join(bag_file_name(f))).collect();
             for (f, o) in files.iter().zip(&outputs) {
                 plan.runs.push(Run {
                     input: f.clone(),

@@ -20,6 +20,8 @@ const ALLOWED: &[&str] = &[
     "CC0-1.0",
     "Unlicense",
     "WTFPL",
+    // libbz2-rs-sys (ROS 1 bags' bz2 chunks): bzip2's own BSD-style licence.
+    "bzip2-1.0.6",
 ];
 
 /// Whether an SPDX expression (`A OR B`, `A AND B`, `(A OR B) AND C`, the old `A/B`) can be

@@ -18,6 +18,7 @@ mod fleet;
 mod interop;
 mod licences;
 mod mcap_conformance;
+mod other_storages;
 mod pseudolabel;
 mod pytorch_weights;
 mod reading_layouts;

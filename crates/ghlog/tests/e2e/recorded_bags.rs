@@ -389,9 +389,9 @@ fn a_default_run_of_a_jpeg_log_stays_near_the_input_size() {
 }
 
 /// A folder of recordings as a robot's disk holds them: bag directories and MCAP files in
-/// sub-folders, read recursively, each bag as one recording; a ROS 2 sqlite3 bag or a ROS 1
-/// bag in it is left out with a note saying how to convert it, and a folder of those alone is
-/// an error that says the same.
+/// sub-folders, read recursively, each bag as one recording; a bag file compressed whole
+/// (`.mcap.zstd`) is left out with a note saying how to decompress it, and a folder of those
+/// alone is an error that says the same.
 #[test]
 fn a_folder_of_bag_directories_and_files_is_read_recursively() {
     let Some((dir, _py, bag, _models)) = setup("a_folder_of_bag_directories") else {
@@ -405,7 +405,7 @@ fn a_folder_of_bag_directories_and_files_is_read_recursively() {
     )
     .frames(3);
     ghlog_fixtures::write_log(&extra, &spec).unwrap();
-    std::fs::write(dir.path().join("day2/old_0.db3"), b"SQLite format 3\0").unwrap();
+    std::fs::write(dir.path().join("day2/old_0.mcap.zstd"), b"(\xb5/\xfd").unwrap();
     let o = ghlog(&["info", &s(dir.path())]);
     assert_eq!(code(&o), 0, "{}", stderr(&o));
     let out = String::from_utf8(o.stdout.clone()).unwrap();
@@ -423,18 +423,18 @@ fn a_folder_of_bag_directories_and_files_is_read_recursively() {
     );
     let err = stderr(&o);
     assert!(
-        err.contains("old_0.db3` left out: a ROS 2 bag in sqlite3 storage")
-            && err.contains("ros2 bag convert"),
+        err.contains("old_0.mcap.zstd` left out: a bag file compressed whole with zstd")
+            && err.contains("ros2 bag decompress"),
         "{err}"
     );
-    // A folder holding only a sqlite3 bag: an error naming it and the way to convert it.
-    let db3 = dir.path().join("db3_bag");
-    std::fs::create_dir_all(&db3).unwrap();
-    std::fs::write(db3.join("db3_bag_0.db3"), b"SQLite format 3\0").unwrap();
-    let o = ghlog(&["info", &s(&db3)]);
+    // A folder holding only a compressed bag file: an error naming it and the way forward.
+    let zstd = dir.path().join("zstd_bag");
+    std::fs::create_dir_all(&zstd).unwrap();
+    std::fs::write(zstd.join("zstd_bag_0.db3.zstd"), b"(\xb5/\xfd").unwrap();
+    let o = ghlog(&["info", &s(&zstd)]);
     assert_eq!(code(&o), 1, "{}", stderr(&o));
     assert!(
-        stderr(&o).contains("holds no `.mcap` file") && stderr(&o).contains("sqlite3 storage"),
+        stderr(&o).contains("holds no log file") && stderr(&o).contains("zstd -d"),
         "{}",
         stderr(&o)
     );
