@@ -6,6 +6,7 @@
 //! `ghlog-fleet`).
 
 use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
 
@@ -13,6 +14,31 @@ use serde::{Deserialize, Serialize};
 pub const SAMPLES_FILE: &str = "manifest.jsonl";
 /// The export's description file, relative to its directory.
 pub const INFO_FILE: &str = "dataset.json";
+
+/// The exports a folder holds: the folder itself when it is one (it holds [`SAMPLES_FILE`]),
+/// else every export found in its sub-folders, searched by name and recursively (folders named
+/// `.*` are not): so the folder given to `--export`, which holds one export per recording when
+/// several were labelled, reads as all of them. Empty when there is none.
+pub fn exports_in(dir: &Path) -> Vec<PathBuf> {
+    if dir.join(SAMPLES_FILE).is_file() {
+        return vec![dir.to_path_buf()];
+    }
+    let Ok(entries) = std::fs::read_dir(dir) else {
+        return Vec::new();
+    };
+    let mut subdirs: Vec<PathBuf> = entries
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| {
+            p.is_dir()
+                && !p
+                    .file_name()
+                    .and_then(|n| n.to_str())
+                    .is_some_and(|n| n.starts_with('.'))
+        })
+        .collect();
+    subdirs.sort();
+    subdirs.iter().flat_map(|d| exports_in(d)).collect()
+}
 
 /// One training sample of an export: a frame and its pseudo-label.
 #[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]

@@ -236,6 +236,16 @@ fn list_files(
         }
     };
     match src {
+        FrameSource::Dir(dir)
+            if !ghlog_labels::dataset::exports_in(dir).is_empty() && !holds_png(dir) =>
+        {
+            // An export, or the folder given to `--export` (one export per recording): their
+            // sample lists, whose `file` is the label.
+            for export in ghlog_labels::dataset::exports_in(dir) {
+                let manifest = export.join(ghlog_labels::dataset::SAMPLES_FILE);
+                manifest_files(src, &manifest, &mut add)?;
+            }
+        }
         FrameSource::Dir(dir) => {
             let mut paths = Vec::new();
             for entry in fs_err::read_dir(dir).map_err(|e| source_err(src, e))? {
@@ -259,33 +269,49 @@ fn list_files(
                 }
             }
         }
-        FrameSource::Manifest(manifest) => {
-            let text = fs_err::read_to_string(manifest).map_err(|e| source_err(src, e))?;
-            let base = manifest.parent().unwrap_or(Path::new("."));
-            for (i, line) in text
-                .lines()
-                .enumerate()
-                .filter(|(_, l)| !l.trim().is_empty())
-            {
-                let v: serde_json::Value =
-                    serde_json::from_str(line).map_err(|e| ScoreError::Source {
-                        what: format!("{} line {}", src.describe(), i + 1),
-                        source: Box::new(e),
-                    })?;
-                let t = v.get("log_time_ns").and_then(serde_json::Value::as_u64);
-                let file = v.get("file").and_then(serde_json::Value::as_str);
-                let (Some(t), Some(file)) = (t, file) else {
-                    return Err(ScoreError::Source {
-                        what: format!("{} line {}", src.describe(), i + 1),
-                        source: "a manifest line needs `log_time_ns` and `file`".into(),
-                    });
-                };
-                add(t, base.join(file))?;
-            }
-        }
+        FrameSource::Manifest(manifest) => manifest_files(src, manifest, &mut add)?,
         FrameSource::Mcap { .. } => {}
     }
     Ok(out)
+}
+
+/// Whether a folder holds a `.png` file (a folder of label PNGs, not of exports).
+fn holds_png(dir: &Path) -> bool {
+    std::fs::read_dir(dir).is_ok_and(|entries| {
+        entries
+            .filter_map(Result::ok)
+            .any(|e| e.path().extension().is_some_and(|x| x == "png"))
+    })
+}
+
+/// The frames of a manifest (JSON lines with `log_time_ns` and `file`), handed to `add`.
+fn manifest_files(
+    src: &FrameSource,
+    manifest: &Path,
+    add: &mut impl FnMut(u64, PathBuf) -> Result<(), ScoreError>,
+) -> Result<(), ScoreError> {
+    let text = fs_err::read_to_string(manifest).map_err(|e| source_err(src, e))?;
+    let base = manifest.parent().unwrap_or(Path::new("."));
+    for (i, line) in text
+        .lines()
+        .enumerate()
+        .filter(|(_, l)| !l.trim().is_empty())
+    {
+        let v: serde_json::Value = serde_json::from_str(line).map_err(|e| ScoreError::Source {
+            what: format!("{} line {}", src.describe(), i + 1),
+            source: Box::new(e),
+        })?;
+        let t = v.get("log_time_ns").and_then(serde_json::Value::as_u64);
+        let file = v.get("file").and_then(serde_json::Value::as_str);
+        let (Some(t), Some(file)) = (t, file) else {
+            return Err(ScoreError::Source {
+                what: format!("{} line {}", src.describe(), i + 1),
+                source: "a manifest line needs `log_time_ns` and `file`".into(),
+            });
+        };
+        add(t, base.join(file))?;
+    }
+    Ok(())
 }
 
 fn read_png(

@@ -74,10 +74,14 @@ fn data_err(path: &Path, reason: impl std::fmt::Display) -> DataError {
     }
 }
 
-/// Reads several datasets as one training set, in order: each as [`load`] reads it, and a
-/// folder of pseudo-label MCAPs (a bag directory `ghlog pseudolabel` wrote, or any folder of
-/// them) as its files, in the bag's order. Their classes must agree; two frames of one name
-/// (one topic at one log time) are an error naming both datasets.
+/// Reads several datasets as one training set, in order: each as [`load`] reads it, a folder
+/// of exports (the folder given to `pseudolabel --export`, one export per recording) as its
+/// exports ([`ghlog_labels::dataset::exports_in`]), and a folder of pseudo-label MCAPs (a bag
+/// directory `ghlog pseudolabel` wrote, or any folder of them) as its files, in the bag's
+/// order. Their classes must agree. Frame names are a topic and a log time; where two datasets
+/// hold a frame of one name (two simulated runs whose clocks start at zero, two robots with the
+/// same topics), every frame's name is prefixed with its dataset's (`<dataset>__<frame>`), so
+/// both are trained on.
 pub fn load_all(
     paths: &[PathBuf],
     classes: Option<&[String]>,
@@ -85,38 +89,45 @@ pub fn load_all(
 ) -> Result<Dataset, DataError> {
     let mut parts = Vec::new();
     for p in paths {
-        let export = p.join(ghlog_labels::dataset::SAMPLES_FILE).is_file();
-        if p.is_dir() && !export {
+        if !p.exists() {
+            return Err(data_err(p, "does not exist"));
+        }
+        let exports = ghlog_labels::dataset::exports_in(p);
+        if p.is_dir() && exports.is_empty() {
             let found = ghlog_mcap::inputs::expand_all(std::slice::from_ref(p))
                 .map_err(|e| data_err(p, e))?;
             parts.extend(found.files());
+        } else if p.is_dir() {
+            parts.extend(exports);
         } else {
             parts.push(p.clone());
         }
     }
-    let mut all: Option<Dataset> = None;
-    let mut names: std::collections::HashMap<String, PathBuf> = Default::default();
+    let mut loaded = Vec::new();
     for p in &parts {
-        let ds = load(p, classes, selection)?;
-        for s in &ds.samples {
-            if let Some(other) = names.insert(s.name.clone(), p.clone()) {
-                return Err(DataError {
-                    path: p.clone(),
-                    at: Some(s.log_time_ns),
-                    reason: format!(
-                        "frame `{}` is also in `{}`: one topic at one log time in two datasets",
-                        s.name,
-                        other.display()
-                    ),
-                });
+        loaded.push((p.clone(), load(p, classes, selection)?));
+    }
+    let mut seen = std::collections::HashSet::new();
+    let clash = loaded
+        .iter()
+        .flat_map(|(_, ds)| ds.samples.iter())
+        .any(|s| !seen.insert(s.name.clone()));
+    if clash {
+        let labels = part_labels(&parts);
+        for ((_, ds), label) in loaded.iter_mut().zip(labels) {
+            for s in &mut ds.samples {
+                s.name = format!("{label}__{}", s.name);
             }
         }
+    }
+    let mut all: Option<Dataset> = None;
+    for (p, ds) in loaded {
         match &mut all {
             None => all = Some(ds),
             Some(a) => {
                 if a.classes != ds.classes {
                     return Err(data_err(
-                        p,
+                        &p,
                         format!(
                             "its classes are {}, those of `{}` {}",
                             ds.classes.join(", "),
@@ -135,6 +146,29 @@ pub fn load_all(
     Ok(ds)
 }
 
+/// A name for each dataset, unique among them: its file or folder name without `.mcap` (and
+/// without `.pseudo`), then `-2`, `-3` where two share one.
+fn part_labels(parts: &[PathBuf]) -> Vec<String> {
+    let mut used: std::collections::HashMap<String, usize> = Default::default();
+    parts
+        .iter()
+        .map(|p| {
+            let base = p
+                .file_name()
+                .map(|n| n.to_string_lossy().into_owned())
+                .unwrap_or_else(|| "data".into());
+            let base = base.trim_end_matches(".mcap").trim_end_matches(".pseudo");
+            let n = used.entry(base.to_string()).or_insert(0);
+            *n += 1;
+            if *n == 1 {
+                base.to_string()
+            } else {
+                format!("{base}-{n}")
+            }
+        })
+        .collect()
+}
+
 /// Reads a dataset: a directory written by `ghlog pseudolabel --export`, or a pseudo-label
 /// MCAP (`ghlog pseudolabel`'s output log). `classes` overrides the class names the dataset
 /// records (needed for an MCAP without ghlog's metadata).
@@ -143,6 +177,13 @@ pub fn load(
     classes: Option<&[String]>,
     selection: &FrameSelection,
 ) -> Result<Dataset, DataError> {
+    if !path.exists() {
+        return Err(data_err(path, "does not exist"));
+    }
+    if path.is_dir() && !path.join(ghlog_labels::dataset::SAMPLES_FILE).is_file() {
+        // A folder of exports or of pseudo-label MCAPs.
+        return load_all(&[path.to_path_buf()], classes, selection);
+    }
     let mut ds = if path.is_dir() {
         if !selection.is_all() {
             return Err(data_err(

@@ -136,3 +136,72 @@ fn an_interrupt_says_what_is_kept_and_how_to_continue() {
         );
     }
 }
+
+/// Two simulated runs (clocks from zero: one topic at the same log times in both) labelled with
+/// one `--export`: the folder given to `--export` is one dataset for `train`, both runs'
+/// frames trained on; `score --pred NAME=DIR` reads an export; a dataset path that does not
+/// exist is called that.
+#[test]
+fn the_export_folder_of_two_simulated_runs_is_one_dataset() {
+    if !runtime_available() {
+        eprintln!("SKIPPED: no ONNX Runtime for the test models");
+        return;
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let d = |n: &str| dir.path().join(n);
+    let models = ghlog_fixtures::models::write_test_models(&d("models")).unwrap();
+    for (name, seed) in [("sim_a", 1), ("sim_b", 2)] {
+        let mut spec = ghlog_fixtures::LogSpec::new(
+            ghlog_mcap::image_msg::Family::Ros2,
+            ghlog_fixtures::FrameEncoding::Raw("rgb8"),
+        )
+        .frames(3)
+        .size(96, 72);
+        spec.seed = seed;
+        ghlog_fixtures::write_log(&d(&format!("{name}.mcap")), &spec).unwrap();
+    }
+    let (ds, out) = (d("ds"), d("out"));
+    let o = ghlog(&[
+        "pseudolabel",
+        &s(&d("sim_a.mcap")),
+        &s(&d("sim_b.mcap")),
+        "--models",
+        &s(&models),
+        "-o",
+        &s(&out),
+        "--export",
+        &s(&ds),
+    ]);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    let times = |export: &str| {
+        std::fs::read_to_string(ds.join(export).join("manifest.jsonl"))
+            .unwrap()
+            .lines()
+            .map(|l| serde_json::from_str::<serde_json::Value>(l).unwrap()["log_time_ns"].clone())
+            .collect::<Vec<_>>()
+    };
+    assert_eq!(times("sim_a"), times("sim_b"), "the same log times");
+    let (ds_arg, run_arg) = (s(&ds), s(&d("run")));
+    let mut args = vec!["train", ds_arg.as_str(), "-o", run_arg.as_str()];
+    args.extend(SMALL);
+    args.extend(["--scale", "0.5"]);
+    let o = ghlog(&args);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    assert!(stderr(&o).contains("6 training frames"), "{}", stderr(&o));
+    // An export as a prediction, scored against its own labels.
+    let export = s(&ds.join("sim_a"));
+    let o = ghlog(&[
+        "score",
+        "--gt",
+        &export,
+        "--pred",
+        &format!("a={export}"),
+        "--json",
+    ]);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(v["predictions"][0]["counts"]["frames"], 3, "{v}");
+    assert_eq!(v["predictions"][0]["miou"], 1.0, "{v}");
+    let o = ghlog(&["train", &s(&d("nosuch")), "-o", &s(&d("run-nosuch"))]);
+    expect(&o, 1, "does not exist");
+}
