@@ -333,6 +333,7 @@ pub fn run_with_progress(
             other => other.to_json().to_string(),
         },
     );
+    report.agreement = report.agreement_counts.figures(&config.target_classes);
     if settings.min_confidence.is_set() {
         report.survival = survival_table(&report, &config.target_classes, &how.thresholds);
         meta.insert(

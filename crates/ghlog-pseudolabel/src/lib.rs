@@ -16,6 +16,7 @@
 // (docs/reliability.md); tests may index.
 #![cfg_attr(not(test), warn(clippy::indexing_slicing))]
 
+pub mod agreement;
 pub mod cameras;
 mod error;
 mod export;

@@ -70,6 +70,12 @@ pub struct PseudolabelReport {
     /// The sums behind `survival`, per target class: (without thresholds, kept).
     #[serde(skip)]
     pub survival_counts: Vec<(u64, u64)>,
+    /// How far the sources agree on the frames run through the models (`null` with one
+    /// source, as in `segment`).
+    pub agreement: Option<crate::agreement::Agreement>,
+    /// The sums behind `agreement`.
+    #[serde(skip)]
+    pub agreement_counts: crate::agreement::AgreementCounts,
     /// Labelled share of all pixels of the labelled frames (a fraction; `ghlog score`'s
     /// coverage is the labelled share of the hand-labelled pixels).
     pub coverage: f64,

@@ -178,6 +178,9 @@ impl<'a> LabelWriter<'a> {
             self.out.write(&header, data)?;
         }
         self.count_labels(&f.topic, &fl.fused);
+        let preds: Vec<&[u8]> = fl.sources.iter().map(Vec::as_slice).collect();
+        let n_targets = self.report.pixel_counts.len().saturating_sub(1);
+        self.report.agreement_counts.add(&preds, n_targets);
         if let Some(toll) = &fl.survival {
             let total = &mut self.report.survival_counts;
             total.resize(toll.len(), (0, 0));

@@ -33,13 +33,25 @@ pub enum FrameSource {
 }
 
 impl FrameSource {
-    /// Parses `PATH` or `LOG.mcap:TOPIC`.
+    /// Parses `PATH`, `LOG.mcap:TOPIC`, or `LOG:/TOPIC` for a bag directory or another log file
+    /// (`.db3`, `.bag`).
     pub fn parse(spec: &str) -> FrameSource {
         if let Some((path, topic)) = spec.split_once(".mcap:") {
             return FrameSource::Mcap {
                 path: PathBuf::from(format!("{path}.mcap")),
                 topic: topic.to_string(),
             };
+        }
+        // `BAG_DIR:/topic`, `run.db3:/topic`, `run.bag:/topic`: a log named with a topic (a
+        // ROS topic starts with `/`).
+        if let Some((path, topic)) = spec.split_once(":/") {
+            let log = Path::new(path);
+            if ghlog_mcap::bag::is_bag(log) || ghlog_mcap::inputs::is_log_name(log) {
+                return FrameSource::Mcap {
+                    path: log.to_path_buf(),
+                    topic: format!("/{topic}"),
+                };
+            }
         }
         let p = PathBuf::from(spec);
         if p.extension().is_some_and(|e| e == "jsonl") {

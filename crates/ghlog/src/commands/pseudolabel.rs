@@ -256,6 +256,18 @@ fn print_summary(report: &ghlog_pseudolabel::job::PseudolabelReport) {
         "  coverage {:.1}%: the share of all pixels of these frames given a target class (`ghlog score`'s coverage is the same share of the hand-labelled pixels only)",
         report.coverage * 100.0
     );
+    if let Some(a) = &report.agreement {
+        let classes: Vec<String> = a
+            .classes
+            .iter()
+            .filter_map(|c| Some(format!("{} {:.0}%", c.class, c.agreement? * 100.0)))
+            .collect();
+        errln!(
+            "  the sources agree on {:.1}% of the pixels (by class: {})",
+            a.overall * 100.0,
+            classes.join(", ")
+        );
+    }
     for (topic, n) in &report.frames {
         let written = report
             .topics_written
@@ -373,6 +385,10 @@ pub fn execute(
             "warning: `{}` is truncated after byte {at}; every complete message before the cut was labelled and copied",
             settings.input.display()
         );
+        warned = true;
+    }
+    if let Some(w) = report.agreement.as_ref().and_then(|a| a.warning()) {
+        errln!("warning: `{}`: {w}", settings.input.display());
         warned = true;
     }
     Ok((

@@ -67,19 +67,20 @@ fn settings(args: &ScoreArgs) -> Result<ScoreSettings, Hinted> {
                 "`--pred {p}`: names must be non-empty and distinct"
             )));
         }
-        if path.ends_with(".mcap") {
+        let log = std::path::Path::new(path);
+        if ghlog_mcap::inputs::is_log_name(log) || ghlog_mcap::bag::is_bag(log) {
             return Err(Hinted::usage(anyhow::anyhow!(
                 "`--pred {p}` names a log without a topic: use `{name}={path}:TOPIC`, where TOPIC is one of its label topics: {}",
-                label_topics(std::path::Path::new(path))
+                label_topics(log)
             )));
         }
         let src = FrameSource::parse(path);
         if let FrameSource::Mcap { path: log, .. } = &src {
             if !log.exists() {
-                return Err(Hinted::usage(anyhow::anyhow!(
-                    "`--pred {p}`: `{}` does not exist",
-                    log.display()
-                )));
+                // A missing input is exit 1, as in every command.
+                return Err(
+                    anyhow::anyhow!("`--pred {p}`: `{}` does not exist", log.display()).into(),
+                );
             }
         }
         preds.push((name.to_string(), src));

@@ -205,3 +205,66 @@ fn the_export_folder_of_two_simulated_runs_is_one_dataset() {
     let o = ghlog(&["train", &s(&d("nosuch")), "-o", &s(&d("run-nosuch"))]);
     expect(&o, 1, "does not exist");
 }
+
+/// Sources that do not fit the camera: the run warns with the figures and the way forward (exit
+/// 3); sources that agree are not warned about. Here the Cityscapes test source's plant and
+/// ground are swapped in its `to_target`, so the sources agree on neither.
+#[test]
+fn sources_that_disagree_on_the_camera_are_a_warning_with_the_way_forward() {
+    if !runtime_available() {
+        eprintln!("SKIPPED: no ONNX Runtime for the test models");
+        return;
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let d = |n: &str| dir.path().join(n);
+    let models = ghlog_fixtures::models::write_test_models(&d("models")).unwrap();
+    let log = d("field.mcap");
+    let spec = ghlog_fixtures::LogSpec::new(
+        ghlog_mcap::image_msg::Family::Ros2,
+        ghlog_fixtures::FrameEncoding::Jpeg,
+    )
+    .frames(3);
+    ghlog_fixtures::write_log(&log, &spec).unwrap();
+    let mut config: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&models).unwrap()).unwrap();
+    for src in config["sources"].as_array_mut().unwrap() {
+        if src["name"] == "cityscapes" {
+            src["to_target"] = serde_json::json!({
+                "road": "plant", "sidewalk": "plant", "terrain": "plant", "vegetation": "ground"
+            });
+        }
+    }
+    let swapped = d("models/swapped.json");
+    std::fs::write(&swapped, config.to_string()).unwrap();
+    let run = |models: &std::path::Path, out: &str| {
+        let o = ghlog(&[
+            "pseudolabel",
+            &s(&log),
+            "--models",
+            &s(models),
+            "-o",
+            &s(&d(out)),
+            "--json",
+        ]);
+        let report: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap_or_default();
+        (o, report)
+    };
+    let (o, report) = run(&swapped, "swapped.mcap");
+    assert_eq!(o.status.code(), Some(3), "{}", stderr(&o));
+    let err = stderr(&o);
+    assert!(
+        err.contains("warning")
+            && err.contains("do not fit this camera")
+            && err.contains("ghlog select"),
+        "{err}"
+    );
+    assert_eq!(report["agreement"]["low"], true, "{report}");
+    let (o, report) = run(&models, "fit.mcap");
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    assert!(!stderr(&o).contains("warning"), "{}", stderr(&o));
+    assert_eq!(report["agreement"]["low"], false, "{report}");
+    assert!(
+        report["agreement"]["overall"].as_f64().unwrap() > 0.4,
+        "{report}"
+    );
+}

@@ -94,7 +94,18 @@ fn sqlite3_and_ros1_bags_are_labelled_as_their_mcap_recording_is() {
     let mut args = vec!["pseudolabel".to_string(), s(&reference)];
     args.extend(inputs.iter().map(|p| s(p)));
     let out = d.join("out");
-    args.extend(["--models", &s(&models), "-o", &s(&out)].map(String::from));
+    let export = d.join("export");
+    args.extend(
+        [
+            "--models",
+            &s(&models),
+            "-o",
+            &s(&out),
+            "--export",
+            &s(&export),
+        ]
+        .map(String::from),
+    );
     let o = ghlog(&args.iter().map(String::as_str).collect::<Vec<_>>());
     assert_eq!(code(&o), 0, "{}", stderr(&o));
     assert!(!stderr(&o).contains("warning"), "{}", stderr(&o));
@@ -124,6 +135,25 @@ fn sqlite3_and_ros1_bags_are_labelled_as_their_mcap_recording_is() {
         "{meta}"
     );
     assert!(out.join("db3_bag.pseudo/db3_bag.mcap").is_file());
+    // Scored against the MCAP bag's exported labels (its first file: 5 frames), an output bag
+    // directory named with its topic, and a ROS 1 bag's output.
+    let topic = format!("{COLOUR}/pseudolabel");
+    let o = ghlog(&[
+        "score",
+        "--gt",
+        &s(&export.join("robot_bag_0")),
+        "--pred",
+        &format!("db3={}:{topic}", s(&out.join("db3_bag.pseudo"))),
+        "--pred",
+        &format!("ros1={}:{topic}", s(&out.join("camera_lz4.pseudo.mcap"))),
+        "--json",
+    ]);
+    assert_eq!(code(&o), 0, "{}", stderr(&o));
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    for p in v["predictions"].as_array().unwrap() {
+        assert_eq!(p["counts"]["frames"], 5, "{p}");
+        assert_eq!(p["miou"], 1.0, "{p}");
+    }
 }
 
 #[test]

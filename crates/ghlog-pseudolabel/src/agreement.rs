@@ -1,0 +1,218 @@
+//! How far the sources agree on a log, and when that is too little to train on.
+//!
+//! Per pixel of the frames run through the models, each source's prediction converted to the
+//! target classes: the pixel is *agreed* when every source gives it the same target class. Per
+//! target class, the pixels that some source gives it and those that every source does: their
+//! ratio is how far the sources agree on that class. Sources that fit the camera agree on most
+//! of it; sources that do not (a top-down field camera, for models trained on street scenes)
+//! agree on little, and their fused labels are then no training data: that is a warning with
+//! the figures and the way forward (docs/commands.md gives the measurements behind
+//! [`LOW_AGREEMENT`]).
+
+use serde::Serialize;
+
+use ghlog_labels::IGNORE;
+
+/// Below this share of agreed pixels the sources are said not to fit the camera. On the four
+/// CamVid logs, where the sources are right (80.5-85.1 mIoU on the test log), the share is
+/// 0.65-0.75 ([`FIT_RANGE`], docs/commands.md); on synthetic greenhouse scenes that the
+/// sources were not trained for, 0.24.
+pub const LOW_AGREEMENT: f64 = 0.4;
+/// The lowest and highest share of agreed pixels measured on the CamVid logs (the warning
+/// quotes them).
+pub const FIT_RANGE: (f64, f64) = (0.65, 0.75);
+/// Below this agreement on one class (of a class some source gives at least
+/// [`MIN_CLASS_SHARE`] of the pixels) the sources are said not to fit it: on the CamVid logs
+/// the lowest class agreement is 0.375 (artificial objects); on the synthetic scenes plant is
+/// 0.03 and ground 0.0.
+pub const LOW_CLASS_AGREEMENT: f64 = 0.15;
+/// The share of the pixels some source must give a class for its agreement to count.
+pub const MIN_CLASS_SHARE: f64 = 0.01;
+
+/// The sums behind [`Agreement`], over the frames run through the models.
+#[derive(Debug, Clone, Default)]
+pub struct AgreementCounts {
+    /// Pixels seen.
+    pub pixels: u64,
+    /// Pixels every source gives one target class.
+    pub agreed: u64,
+    /// Per target class: (pixels some source gives it, pixels every source gives it).
+    pub classes: Vec<(u64, u64)>,
+}
+
+impl AgreementCounts {
+    /// Adds one frame's predictions (each source's, as target class ids; [`IGNORE`] where a
+    /// source has no target class). One source has nothing to agree with: nothing is counted.
+    pub fn add(&mut self, preds: &[&[u8]], n_targets: usize) {
+        let Some((first, rest)) = preds.split_first() else {
+            return;
+        };
+        if rest.is_empty() {
+            return;
+        }
+        self.classes.resize(n_targets, (0, 0));
+        self.pixels += first.len() as u64;
+        let mut seen = vec![false; n_targets];
+        for (i, &a) in first.iter().enumerate() {
+            let mut same = true;
+            seen.iter_mut().for_each(|s| *s = false);
+            if let Some(s) = seen.get_mut(usize::from(a)) {
+                *s = true;
+            }
+            for p in rest {
+                let b = p.get(i).copied().unwrap_or(IGNORE);
+                same &= b == a;
+                if let Some(s) = seen.get_mut(usize::from(b)) {
+                    *s = true;
+                }
+            }
+            let agreed = same && usize::from(a) < n_targets;
+            self.agreed += u64::from(agreed);
+            for (c, (some, _)) in seen.iter().zip(self.classes.iter_mut()) {
+                *some += u64::from(*c);
+            }
+            if let Some((_, all)) = self.classes.get_mut(usize::from(a)).filter(|_| agreed) {
+                *all += 1;
+            }
+        }
+    }
+
+    /// The figures, `None` when fewer than two sources ran (or no frame did).
+    pub fn figures(&self, classes: &[String]) -> Option<Agreement> {
+        if self.pixels == 0 {
+            return None;
+        }
+        let overall = self.agreed as f64 / self.pixels as f64;
+        let classes: Vec<ClassAgreement> = classes
+            .iter()
+            .zip(&self.classes)
+            .map(|(class, &(some, all))| {
+                let agreement = (some > 0).then(|| all as f64 / some as f64);
+                ClassAgreement {
+                    class: class.clone(),
+                    some,
+                    all,
+                    agreement,
+                    low: some as f64 >= MIN_CLASS_SHARE * self.pixels as f64
+                        && agreement.is_some_and(|a| a < LOW_CLASS_AGREEMENT),
+                }
+            })
+            .collect();
+        Some(Agreement {
+            overall,
+            low: overall < LOW_AGREEMENT || classes.iter().any(|c| c.low),
+            threshold: LOW_AGREEMENT,
+            classes,
+        })
+    }
+}
+
+/// How far the sources agree on a run's frames.
+#[derive(Debug, Clone, Serialize)]
+pub struct Agreement {
+    /// The share of pixels every source gives one target class.
+    pub overall: f64,
+    /// `overall` is under `threshold`, or a class's agreement is low: the sources do not fit
+    /// this camera (a warning).
+    pub low: bool,
+    /// [`LOW_AGREEMENT`].
+    pub threshold: f64,
+    /// Per target class.
+    pub classes: Vec<ClassAgreement>,
+}
+
+/// How far the sources agree on one class.
+#[derive(Debug, Clone, Serialize)]
+pub struct ClassAgreement {
+    /// The target class.
+    pub class: String,
+    /// Pixels some source gives it.
+    pub some: u64,
+    /// Pixels every source gives it.
+    pub all: u64,
+    /// `all / some` (`null` when no source gave the class a pixel).
+    pub agreement: Option<f64>,
+    /// Under [`LOW_CLASS_AGREEMENT`], for a class some source gives at least
+    /// [`MIN_CLASS_SHARE`] of the pixels.
+    pub low: bool,
+}
+
+impl Agreement {
+    /// The warning a run prints when the agreement is low, with the figures and what to do.
+    pub fn warning(&self) -> Option<String> {
+        if !self.low {
+            return None;
+        }
+        let per_class: Vec<String> = self
+            .classes
+            .iter()
+            .map(|c| match c.agreement {
+                Some(a) if c.low => format!(
+                    "{} {:.0}% (under {:.0}%)",
+                    c.class,
+                    a * 100.0,
+                    LOW_CLASS_AGREEMENT * 100.0
+                ),
+                Some(a) => format!("{} {:.0}%", c.class, a * 100.0),
+                None => format!("{} (no source gives it)", c.class),
+            })
+            .collect();
+        Some(format!(
+            "the sources agree on {:.1}% of the pixels ({:.0}-{:.0}% where they fit the camera; a warning under {:.0}%), by class: {}: they do not fit this camera, and labels fused from them are no training data. Check them on a few hand-labelled frames: `ghlog select` some, label them, `ghlog score` the sources (`--keep-sources`) on them, and train on hand labels where none fits (`ghlog train --labels`)",
+            self.overall * 100.0,
+            FIT_RANGE.0 * 100.0,
+            FIT_RANGE.1 * 100.0,
+            self.threshold * 100.0,
+            per_class.join(", ")
+        ))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used)]
+    use super::*;
+
+    #[test]
+    fn pixels_are_agreed_where_every_source_gives_one_target_class() {
+        let mut c = AgreementCounts::default();
+        let a = [0, 1, 2, IGNORE];
+        let b = [0, 2, 2, IGNORE];
+        c.add(&[&a, &b], 3);
+        // Pixel 0: both plant; 1: plant and ground differ; 2: both ground; 3: no class.
+        assert_eq!((c.pixels, c.agreed), (4, 2));
+        assert_eq!(c.classes, vec![(1, 1), (1, 0), (2, 1)]);
+        let f = c.figures(&["p".into(), "o".into(), "g".into()]).unwrap();
+        assert_eq!(f.overall, 0.5);
+        assert_eq!(f.classes[2].agreement, Some(0.5));
+        // `o`: one source gives it a quarter of the pixels, no two agree on it.
+        assert!(f.low && f.classes[1].low && !f.classes[0].low);
+        // Every source agreeing on every class: no warning.
+        let mut fit = AgreementCounts::default();
+        fit.add(&[&a, &a], 3);
+        let f = fit.figures(&["p".into(), "o".into(), "g".into()]).unwrap();
+        assert!(!f.low && f.warning().is_none());
+        // One source: nothing to agree with.
+        let mut one = AgreementCounts::default();
+        one.add(&[&a], 3);
+        assert!(one.figures(&[]).is_none());
+        // Little agreement: a warning naming the figures.
+        let mut low = AgreementCounts::default();
+        low.add(&[&[0, 0, 1, 2], &[1, 2, 0, 2]], 3);
+        let f = low.figures(&["p".into(), "o".into(), "g".into()]).unwrap();
+        assert!(f.low);
+        let w = f.warning().unwrap();
+        assert!(w.contains("25.0%") && w.contains("g 50%"), "{w}");
+        // Agreement overall, none on one class that some source gives: a warning for it.
+        let mut class = AgreementCounts::default();
+        let a: Vec<u8> = [vec![2u8; 18], vec![0, 0]].concat();
+        let b: Vec<u8> = [vec![2u8; 18], vec![1, 1]].concat();
+        class.add(&[&a, &b], 3);
+        let f = class
+            .figures(&["p".into(), "o".into(), "g".into()])
+            .unwrap();
+        assert_eq!(f.overall, 0.9);
+        assert!(f.low && f.classes[0].low && !f.classes[2].low);
+        assert!(f.warning().unwrap().contains("p 0% (under 15%)"));
+    }
+}
