@@ -13,7 +13,8 @@ use serde::Serialize;
 
 use ghlog_labels::IGNORE;
 
-/// Below this share of agreed pixels the sources are said not to fit the camera. On the four
+/// Below this share of agreed pixels the sources are said not to fit the camera (the default of
+/// `--min-agreement`). On the four
 /// CamVid logs, where the sources are right (80.5-85.1 mIoU on the test log), the share is
 /// 0.65-0.75 ([`FIT_RANGE`], docs/commands.md); on synthetic greenhouse scenes that the
 /// sources were not trained for, 0.24.
@@ -22,9 +23,10 @@ pub const LOW_AGREEMENT: f64 = 0.4;
 /// quotes them).
 pub const FIT_RANGE: (f64, f64) = (0.65, 0.75);
 /// Below this agreement on one class (of a class some source gives at least
-/// [`MIN_CLASS_SHARE`] of the pixels) the sources are said not to fit it: on the CamVid logs
-/// the lowest class agreement is 0.375 (artificial objects); on the synthetic scenes plant is
-/// 0.03 and ground 0.0.
+/// [`MIN_CLASS_SHARE`] of the pixels) the warning names the class: on the CamVid logs the
+/// lowest class agreement is 0.375 (artificial objects); on the synthetic scenes plant is 0.03
+/// and ground 0.0. A class alone does not warn: on synthetic test scenes whose sources agree
+/// on 69% of the pixels, a thin class was at 7%.
 pub const LOW_CLASS_AGREEMENT: f64 = 0.15;
 /// The share of the pixels some source must give a class for its agreement to count.
 pub const MIN_CLASS_SHARE: f64 = 0.01;
@@ -77,8 +79,9 @@ impl AgreementCounts {
         }
     }
 
-    /// The figures, `None` when fewer than two sources ran (or no frame did).
-    pub fn figures(&self, classes: &[String]) -> Option<Agreement> {
+    /// The figures, `None` when fewer than two sources ran (or no frame did); `threshold`: the
+    /// share of agreed pixels under which they are low (0: never).
+    pub fn figures(&self, classes: &[String], threshold: f64) -> Option<Agreement> {
         if self.pixels == 0 {
             return None;
         }
@@ -100,8 +103,8 @@ impl AgreementCounts {
             .collect();
         Some(Agreement {
             overall,
-            low: overall < LOW_AGREEMENT || classes.iter().any(|c| c.low),
-            threshold: LOW_AGREEMENT,
+            low: overall < threshold,
+            threshold,
             classes,
         })
     }
@@ -112,10 +115,10 @@ impl AgreementCounts {
 pub struct Agreement {
     /// The share of pixels every source gives one target class.
     pub overall: f64,
-    /// `overall` is under `threshold`, or a class's agreement is low: the sources do not fit
-    /// this camera (a warning).
+    /// `overall` is under `threshold`: the sources do not fit this camera (a warning, which
+    /// names the classes of low agreement).
     pub low: bool,
-    /// [`LOW_AGREEMENT`].
+    /// The share under which it warns (`--min-agreement`, [`LOW_AGREEMENT`] by default).
     pub threshold: f64,
     /// Per target class.
     pub classes: Vec<ClassAgreement>,
@@ -182,37 +185,40 @@ mod tests {
         // Pixel 0: both plant; 1: plant and ground differ; 2: both ground; 3: no class.
         assert_eq!((c.pixels, c.agreed), (4, 2));
         assert_eq!(c.classes, vec![(1, 1), (1, 0), (2, 1)]);
-        let f = c.figures(&["p".into(), "o".into(), "g".into()]).unwrap();
+        let f = c
+            .figures(&["p".into(), "o".into(), "g".into()], LOW_AGREEMENT)
+            .unwrap();
         assert_eq!(f.overall, 0.5);
         assert_eq!(f.classes[2].agreement, Some(0.5));
-        // `o`: one source gives it a quarter of the pixels, no two agree on it.
-        assert!(f.low && f.classes[1].low && !f.classes[0].low);
+        // `o`: one source gives it a quarter of the pixels, no two agree on it; half the pixels
+        // agreed is no warning.
+        assert!(!f.low && f.classes[1].low && !f.classes[0].low);
         // Every source agreeing on every class: no warning.
         let mut fit = AgreementCounts::default();
         fit.add(&[&a, &a], 3);
-        let f = fit.figures(&["p".into(), "o".into(), "g".into()]).unwrap();
+        let f = fit
+            .figures(&["p".into(), "o".into(), "g".into()], LOW_AGREEMENT)
+            .unwrap();
         assert!(!f.low && f.warning().is_none());
         // One source: nothing to agree with.
         let mut one = AgreementCounts::default();
         one.add(&[&a], 3);
-        assert!(one.figures(&[]).is_none());
+        assert!(one.figures(&[], LOW_AGREEMENT).is_none());
         // Little agreement: a warning naming the figures.
         let mut low = AgreementCounts::default();
         low.add(&[&[0, 0, 1, 2], &[1, 2, 0, 2]], 3);
-        let f = low.figures(&["p".into(), "o".into(), "g".into()]).unwrap();
+        let f = low
+            .figures(&["p".into(), "o".into(), "g".into()], LOW_AGREEMENT)
+            .unwrap();
         assert!(f.low);
         let w = f.warning().unwrap();
         assert!(w.contains("25.0%") && w.contains("g 50%"), "{w}");
-        // Agreement overall, none on one class that some source gives: a warning for it.
-        let mut class = AgreementCounts::default();
-        let a: Vec<u8> = [vec![2u8; 18], vec![0, 0]].concat();
-        let b: Vec<u8> = [vec![2u8; 18], vec![1, 1]].concat();
-        class.add(&[&a, &b], 3);
-        let f = class
-            .figures(&["p".into(), "o".into(), "g".into()])
+        // Pixels 0-2 each given two classes, none agreed: plant is named as low.
+        assert!(w.contains("p 0% (under 15%)"), "{w}");
+        // `--min-agreement 0`: never low.
+        let f = low
+            .figures(&["p".into(), "o".into(), "g".into()], 0.0)
             .unwrap();
-        assert_eq!(f.overall, 0.9);
-        assert!(f.low && f.classes[0].low && !f.classes[2].low);
-        assert!(f.warning().unwrap().contains("p 0% (under 15%)"));
+        assert!(!f.low && f.warning().is_none());
     }
 }

@@ -333,7 +333,9 @@ pub fn run_with_progress(
             other => other.to_json().to_string(),
         },
     );
-    report.agreement = report.agreement_counts.figures(&config.target_classes);
+    report.agreement = report
+        .agreement_counts
+        .figures(&config.target_classes, settings.min_agreement);
     if settings.min_confidence.is_set() {
         report.survival = survival_table(&report, &config.target_classes, &how.thresholds);
         meta.insert(

@@ -33,6 +33,9 @@ pub struct PseudolabelSettings {
     pub reliability_metric: ghlog_fuse::ReliabilityMetric,
     /// Weighted fusion: the least support a label needs (0..1).
     pub min_support: f32,
+    /// Warn when the sources agree on less than this share of the pixels
+    /// ([`crate::agreement`]); 0 turns the check off.
+    pub min_agreement: f64,
     /// Also write the training dataset here.
     pub export: Option<PathBuf>,
     /// Family of the label channels (default: the camera's).
@@ -147,6 +150,7 @@ impl PseudolabelSettings {
             reliability: None,
             reliability_metric: Default::default(),
             min_support: 0.5,
+            min_agreement: crate::agreement::LOW_AGREEMENT,
             export: None,
             encoding: None,
             batch: 1,

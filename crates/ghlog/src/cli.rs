@@ -425,7 +425,7 @@ pub struct TrainArgs {
     /// Class names, ids 0, 1, ... (default: the dataset's).
     #[arg(long, value_delimiter = ',')]
     pub classes: Option<Vec<String>>,
-    /// Pretrained weights to start from (safetensors with EdgeNets / MS2PL key names, e.g. an
+    /// Pretrained weights to start from (safetensors or a PyTorch `.pth`, with EdgeNets / MS2PL key names, e.g. an
     /// ESPNetv2 of `ghlog model import`'s sources); the classifiers start fresh.
     #[arg(long, value_name = "WEIGHTS")]
     pub init: Option<PathBuf>,
@@ -795,6 +795,11 @@ pub struct PseudolabelArgs {
     /// classes not named: none). The report's `survival` gives, per class, what it removed.
     #[arg(long, value_name = "T|CLASS=T,..")]
     pub min_confidence: Option<ghlog_pseudolabel::job::MinConfidence>,
+    /// Warn (exit 3) when the sources agree on less than this share of the pixels: they do not
+    /// fit the camera (docs/commands.md has the figures the default was chosen by); 0 turns
+    /// the check off.
+    #[arg(long, value_name = "SHARE", default_value_t = ghlog_pseudolabel::agreement::LOW_AGREEMENT)]
+    pub min_agreement: f64,
     /// Also write each source's converted prediction as `T/source/<name>`.
     #[arg(long)]
     pub keep_sources: bool,

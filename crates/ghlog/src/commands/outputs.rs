@@ -156,6 +156,47 @@ pub fn create_dirs(plan: &Outputs) -> Result<(), Hinted> {
     Ok(())
 }
 
+/// The folders the runs of `plan` may create that do not exist yet: each output's folder, each
+/// export folder, and the missing folders above them, deepest first.
+pub fn missing_dirs(plan: &Outputs) -> Vec<PathBuf> {
+    let mut dirs = std::collections::BTreeSet::new();
+    let wanted = plan.runs.iter().flat_map(|r| {
+        r.output
+            .parent()
+            .map(Path::to_path_buf)
+            .into_iter()
+            .chain(r.export.clone())
+    });
+    for d in wanted {
+        let mut at = Some(d.as_path());
+        while let Some(p) = at.filter(|p| !p.as_os_str().is_empty() && !p.exists()) {
+            dirs.insert(p.to_path_buf());
+            at = p.parent();
+        }
+    }
+    let mut dirs: Vec<PathBuf> = dirs.into_iter().collect();
+    dirs.sort_by_key(|d| std::cmp::Reverse(d.components().count()));
+    dirs
+}
+
+/// Removes those of `dirs` (deepest first) that hold no file, only empty folders if any: a
+/// failed run leaves no folder it made and did not fill (they did not exist before it, so
+/// nothing else is in them).
+pub fn remove_empty(dirs: &[PathBuf]) {
+    fn holds_no_file(d: &Path) -> bool {
+        std::fs::read_dir(d).is_ok_and(|entries| {
+            entries
+                .filter_map(Result::ok)
+                .all(|e| e.file_type().is_ok_and(|t| t.is_dir()) && holds_no_file(&e.path()))
+        })
+    }
+    for d in dirs {
+        if d.is_dir() && holds_no_file(d) {
+            let _ = std::fs::remove_dir_all(d);
+        }
+    }
+}
+
 /// Writes each output bag's `metadata.yaml`, once its files are written.
 pub fn finish_bags(plan: &Outputs) -> Result<(), Hinted> {
     for b in &plan.bags {

@@ -92,6 +92,12 @@ pub(crate) fn settings(
             "`--fusion weighted` and `--reliability FILE` go together (the file: `ghlog score --reliability-out FILE` on hand-labelled frames)"
         )));
     }
+    if !(0.0..=1.0).contains(&args.min_agreement) {
+        return Err(Hinted::usage(anyhow::anyhow!(
+            "`--min-agreement {}` must be within 0..1",
+            args.min_agreement
+        )));
+    }
     if !(0.0..=1.0).contains(&args.min_support) {
         return Err(Hinted::usage(anyhow::anyhow!(
             "`--min-support {}` must be within 0..1",
@@ -107,6 +113,7 @@ pub(crate) fn settings(
             ReliabilityMetricArg::Iou => ghlog_fuse::ReliabilityMetric::Iou,
         },
         min_support: args.min_support,
+        min_agreement: args.min_agreement,
         min_confidence: args.min_confidence.clone().unwrap_or_default(),
         keep_sources: args.keep_sources,
         maps: args.maps,
@@ -166,17 +173,23 @@ pub(crate) fn run_all(
     json: bool,
     settings: impl Fn(&crate::commands::outputs::Run) -> Result<PseudolabelSettings, Hinted>,
 ) -> Result<(Outcome, Vec<ghlog_pseudolabel::job::PseudolabelReport>), Hinted> {
-    crate::commands::outputs::create_dirs(outputs)?;
-    let mut outcome = Outcome::Ok;
-    let mut reports = Vec::with_capacity(outputs.runs.len());
-    for r in &outputs.runs {
-        let (o, report) = execute(&settings(r)?, false)?;
-        if matches!(o, Outcome::Warnings) {
-            outcome = Outcome::Warnings;
+    let made = crate::commands::outputs::missing_dirs(outputs);
+    let run = || -> Result<_, Hinted> {
+        crate::commands::outputs::create_dirs(outputs)?;
+        let mut outcome = Outcome::Ok;
+        let mut reports = Vec::with_capacity(outputs.runs.len());
+        for r in &outputs.runs {
+            let (o, report) = execute(&settings(r)?, false)?;
+            if matches!(o, Outcome::Warnings) {
+                outcome = Outcome::Warnings;
+            }
+            reports.push(report);
         }
-        reports.push(report);
-    }
-    crate::commands::outputs::finish_bags(outputs)?;
+        crate::commands::outputs::finish_bags(outputs)?;
+        Ok((outcome, reports))
+    };
+    let (outcome, reports) =
+        run().inspect_err(|_| crate::commands::outputs::remove_empty(&made))?;
     if json {
         match reports.as_slice() {
             [one] => outln!("{}", serde_json::to_string_pretty(one)?),

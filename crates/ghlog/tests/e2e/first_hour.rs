@@ -204,6 +204,22 @@ fn the_export_folder_of_two_simulated_runs_is_one_dataset() {
     assert_eq!(v["predictions"][0]["miou"], 1.0, "{v}");
     let o = ghlog(&["train", &s(&d("nosuch")), "-o", &s(&d("run-nosuch"))]);
     expect(&o, 1, "does not exist");
+    // A failed run leaves no folder it made: a topic that is not there, into new folders.
+    let o = ghlog(&[
+        "pseudolabel",
+        &s(&d("sim_a.mcap")),
+        &s(&d("sim_b.mcap")),
+        "--models",
+        &s(&models),
+        "--topic",
+        "/nosuch",
+        "-o",
+        &s(&d("failed/out")),
+        "--export",
+        &s(&d("failed-ds")),
+    ]);
+    expect(&o, 1, "no image topic");
+    assert!(!d("failed").exists() && !d("failed-ds").exists());
 }
 
 /// Sources that do not fit the camera: the run warns with the figures and the way forward (exit
@@ -267,4 +283,68 @@ fn sources_that_disagree_on_the_camera_are_a_warning_with_the_way_forward() {
         report["agreement"]["overall"].as_f64().unwrap() > 0.4,
         "{report}"
     );
+}
+
+/// The README's quick start, run as written on a generated bag directory: its `ghlog` lines are
+/// read from README.md, its placeholders (the user's bag, models, labels, weights) replaced by
+/// generated ones, and only flags that make training short appended to `train`. A README line
+/// this test cannot place, or a command that fails, fails it.
+#[test]
+fn the_readme_quick_start_runs_as_written() {
+    if !runtime_available() {
+        eprintln!("SKIPPED: no ONNX Runtime for the test models");
+        return;
+    }
+    let readme = std::fs::read_to_string(crate::common::workspace().join("README.md")).unwrap();
+    let start = readme.find("## Quick start").expect("a quick start");
+    let block = &readme[start..];
+    let block = &block[block.find("```sh").unwrap() + 5..];
+    let block = &block[..block.find("```").unwrap()];
+    let commands: Vec<&str> = block
+        .lines()
+        .map(|l| l.split(" #").next().unwrap().trim())
+        .filter(|l| l.starts_with("ghlog "))
+        .collect();
+    assert!(commands.len() >= 5, "{commands:?}");
+
+    let dir = tempfile::tempdir().unwrap();
+    let d = |n: &str| dir.path().join(n);
+    // `my_bag/`: a bag directory of one generated log, its hand labels as `my_labels/`.
+    let spec = ghlog_fixtures::LogSpec::new(
+        ghlog_mcap::image_msg::Family::Ros2,
+        ghlog_fixtures::FrameEncoding::Jpeg,
+    )
+    .frames(4);
+    std::fs::create_dir_all(d("my_bag")).unwrap();
+    let labels = ghlog_fixtures::write_log(&d("my_bag/my_bag_0.mcap"), &spec).unwrap();
+    let bag_yaml = |file: &str| {
+        format!("rosbag2_bagfile_information:\n  version: 5\n  storage_identifier: mcap\n  relative_file_paths:\n  - {file}\n")
+    };
+    std::fs::write(d("my_bag/metadata.yaml"), bag_yaml("my_bag_0.mcap")).unwrap();
+    ghlog_fixtures::write_labels(&d("my_labels"), &labels).unwrap();
+    std::fs::create_dir_all(d("models")).unwrap();
+    let models = ghlog_fixtures::models::write_test_models(&d("models/real")).unwrap();
+    assert_eq!(models, d("models/real/models.json"));
+    fresh_weights(&d("espnetv2_s_2.0_city_512x256.pth"), 0.5, 0);
+    std::fs::create_dir_all(d("other_bag")).unwrap();
+    ghlog_fixtures::write_log(&d("other_bag/other_bag_0.mcap"), &spec).unwrap();
+    std::fs::write(d("other_bag/metadata.yaml"), bag_yaml("other_bag_0.mcap")).unwrap();
+
+    for line in commands {
+        let mut args: Vec<String> = line.split_whitespace().skip(1).map(String::from).collect();
+        if args[0] == "train" {
+            // Weights of scale 0.5 (the README's are s=2.0), a short run.
+            args.extend(SMALL.iter().map(|a| a.to_string()));
+            args.extend(["--scale".into(), "0.5".into()]);
+        }
+        let o = Command::new(env!("CARGO_BIN_EXE_ghlog"))
+            .args(&args)
+            .current_dir(dir.path())
+            .output()
+            .unwrap();
+        assert_eq!(o.status.code(), Some(0), "`{line}`: {}", stderr(&o));
+    }
+    assert!(d("my_bag.pseudo/metadata.yaml").is_file());
+    assert!(d("run/target.onnx").is_file());
+    assert!(d("other_bag.segment").is_dir());
 }

@@ -699,6 +699,11 @@ fn ros2_tools_read_the_output_of_a_rosbag2_log() {
             encoding,
             "-o",
             out.to_str().unwrap(),
+            // The interop frames are patterns the test models were not made for (their
+            // sources agree on 31% of the pixels): this test is about the readers, not that
+            // warning.
+            "--min-agreement",
+            "0",
         ]));
         let o = Command::new(&py)
             .arg(&interop)
