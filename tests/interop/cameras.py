@@ -5,7 +5,7 @@
 third-party decoder gives for each message (keyed `<log>|<log_time_ns>`):
 
 - raw driver encodings (ROS 2 `sensor_msgs/msg/Image`, written by rosbags): Bayer (8 and 16 bit),
-  `yuv422` (UYVY), `yuv422_yuy2` (YUYV), NV12, NV21, 16-bit colour; expected: OpenCV's `cvtColor`
+  `yuv422` (UYVY), `yuv422_yuy2` (YUYV), NV12, NV21, 16-bit colour (with alpha too); expected: OpenCV's `cvtColor`
   with the codes `cv_bridge` uses;
 - video (`foxglove.CompressedVideo` by foxglove-sdk, protobuf; ROS 2
   `foxglove_msgs/msg/CompressedVideo` by rosbags): streams made by FFmpeg's encoders through
@@ -114,11 +114,19 @@ def raw_case(encoding, rgb):
         stored = wide if encoding == "rgb16" else wide[:, :, ::-1]
         # Big endian, as a driver on a big-endian host writes it (`is_bigendian` 1).
         return stored.astype(">u2").tobytes(), w * 6, True, wide
+    if encoding in ("rgba16", "bgra16"):
+        # Alpha kept (a 16-bit RGBA PNG), here not constant, so it is seen to be.
+        wide = rgb.astype(np.uint16) * 257
+        rgba = np.dstack([wide, 65535 - wide[:, :, 1]])
+        stored = rgba if encoding == "rgba16" else cv2.cvtColor(rgba, cv2.COLOR_RGBA2BGRA)
+        want = stored if encoding == "rgba16" else cv2.cvtColor(stored, cv2.COLOR_BGRA2RGBA)
+        # Little endian this time (`is_bigendian` 0).
+        return stored.astype("<u2").tobytes(), w * 8, False, want
     raise SystemExit(f"unknown encoding {encoding}")
 
 
 RAW = ["bayer_rggb8", "bayer_bggr8", "bayer_gbrg8", "bayer_grbg8", "bayer_rggb16", "bayer_gbrg16",
-       "yuv422", "yuv422_yuy2", "nv12", "nv21", "rgb16", "bgr16"]
+       "yuv422", "yuv422_yuy2", "nv12", "nv21", "rgb16", "bgr16", "rgba16", "bgra16"]
 
 
 def write_raw(out, expected, cases):
@@ -370,6 +378,8 @@ def read_png(path):
     import cv2
 
     img = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+    if img.ndim == 3 and img.shape[2] == 4:
+        return cv2.cvtColor(img, cv2.COLOR_BGRA2RGBA)
     return img[:, :, ::-1] if img.ndim == 3 else img
 
 
