@@ -189,20 +189,34 @@ impl Records {
     /// Reads the next page of message ids.
     fn fill(&mut self) -> Result<(), ReadError> {
         let (ts, id) = self.after.unwrap_or((i64::MIN, i64::MIN));
-        let query = if self.by_time {
-            "SELECT id, topic_id, timestamp FROM messages \
-             WHERE timestamp >= ?1 AND (timestamp > ?1 OR id > ?2) \
-             ORDER BY timestamp, id LIMIT ?3"
+        let row = |r: &rusqlite::Row<'_>| Ok((r.get(0)?, r.get(1)?, r.get(2)?));
+        let rows = if self.by_time {
+            let mut s = self
+                .db
+                .prepare_cached(
+                    "SELECT id, topic_id, timestamp FROM messages \
+                     WHERE timestamp >= ?1 AND (timestamp > ?1 OR id > ?2) \
+                     ORDER BY timestamp, id LIMIT ?3",
+                )
+                .map_err(|e| self.sql(e))?;
+            let rows = s
+                .query_map([ts, id, PAGE], row)
+                .map_err(|e| self.sql(e))?
+                .collect::<Result<VecDeque<(i64, i64, i64)>, _>>();
+            rows
         } else {
-            "SELECT id, topic_id, timestamp FROM messages WHERE ?1 = ?1 AND id > ?2 \
-             ORDER BY id LIMIT ?3"
+            let mut s = self
+                .db
+                .prepare_cached(
+                    "SELECT id, topic_id, timestamp FROM messages WHERE id > ?1 ORDER BY id LIMIT ?2",
+                )
+                .map_err(|e| self.sql(e))?;
+            let rows = s
+                .query_map([id, PAGE], row)
+                .map_err(|e| self.sql(e))?
+                .collect::<Result<VecDeque<(i64, i64, i64)>, _>>();
+            rows
         };
-        let mut s = self.db.prepare_cached(query).map_err(|e| self.sql(e))?;
-        let rows = s
-            .query_map([ts, id, PAGE], |r| Ok((r.get(0)?, r.get(1)?, r.get(2)?)))
-            .map_err(|e| self.sql(e))?
-            .collect::<Result<VecDeque<(i64, i64, i64)>, _>>();
-        drop(s);
         self.page = rows.map_err(|e| self.sql(e))?;
         if let Some((id, _, ts)) = self.page.back() {
             self.after = Some((*ts, *id));
