@@ -45,6 +45,20 @@ pub fn is_log_name(path: &Path) -> bool {
         .is_some_and(|e| LOG_EXTENSIONS.contains(&e))
 }
 
+/// Whether a path is named like a bag that is not MCAP (`.db3`, `.bag`).
+fn is_foreign_name(path: &Path) -> bool {
+    path.extension().is_some_and(|e| e == "db3" || e == "bag")
+}
+
+/// Whether a `.db3` or `.bag` file is one, by its first bytes.
+fn is_bag_file(path: &Path) -> bool {
+    is_foreign_name(path)
+        && path.is_file()
+        && std::fs::File::open(path)
+            .and_then(|mut f| crate::foreign::Kind::of(&mut f))
+            .is_ok_and(|k| k.is_some())
+}
+
 /// What a log file that ghlog does not read is, from its name: a bag file that rosbag2
 /// compressed whole (`compression_mode: file`).
 fn other_log_kind(path: &Path) -> Option<&'static str> {
@@ -53,10 +67,18 @@ fn other_log_kind(path: &Path) -> Option<&'static str> {
 }
 
 impl LeftOut {
+    /// Whether it is one of ghlog's outputs (not a log ghlog cannot read).
+    pub fn is_output(&self) -> bool {
+        matches!(self.job.as_str(), "pseudolabel" | "segmentation")
+    }
+
     /// The note a command prints for it.
     pub fn note(&self) -> String {
         let path = self.path.display();
         match self.job.as_str() {
+            "not-a-bag" => format!(
+                "note: `{path}` left out: named like a ROS bag, but it is neither a ROS 2 sqlite3 database nor a ROS 1 bag"
+            ),
             "zstd" => format!(
                 "note: `{path}` left out: a bag file compressed whole with zstd; decompress it first (`zstd -d {path}`, or `ros2 bag decompress` on its bag directory)"
             ),
@@ -134,7 +156,7 @@ fn expand_with(inputs: &[PathBuf], leave_out_outputs: bool) -> Result<Inputs, Re
                 .get(notes..)
                 .unwrap_or_default()
                 .iter()
-                .any(|l| other_log_kind(&l.path).is_none());
+                .any(LeftOut::is_output);
         if outputs_only {
             // A folder of ghlog's outputs alone (a run's `-o` folder): those are what was
             // named.
@@ -147,12 +169,11 @@ fn expand_with(inputs: &[PathBuf], leave_out_outputs: bool) -> Result<Inputs, Re
                 .get(notes..)
                 .unwrap_or_default()
                 .iter()
-                .find_map(|l| {
-                    other_log_kind(&l.path).map(|_| {
-                        l.note()
-                            .trim_start_matches("note: ")
-                            .replacen(" left out: ", " is ", 1)
-                    })
+                .find(|l| !l.is_output())
+                .map(|l| {
+                    l.note()
+                        .trim_start_matches("note: ")
+                        .replacen(" left out: ", " is ", 1)
                 });
             return Err(ReadError::EmptyDirectory {
                 path: input.clone(),
@@ -190,11 +211,17 @@ fn expand_dir(
             if !hidden {
                 subdirs.push(p);
             }
-        } else if is_log_name(&p) && p.is_file() {
+        } else if is_log_name(&p) && p.is_file() && !is_foreign_name(&p) || is_bag_file(&p) {
             match leave_out_outputs.then(|| written_by_ghlog(&p)).flatten() {
                 Some(job) => outputs.push(LeftOut { path: p, job }),
                 None => files.push(p),
             }
+        } else if is_foreign_name(&p) && p.is_file() {
+            // Named like a bag, but its first bytes are neither SQLite's nor `#ROSBAG`.
+            out.left_out.push(LeftOut {
+                path: p,
+                job: "not-a-bag".to_string(),
+            });
         } else if let Some(kind) = other_log_kind(&p).filter(|_| p.is_file()) {
             out.left_out.push(LeftOut {
                 path: p,

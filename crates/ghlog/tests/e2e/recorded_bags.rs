@@ -390,7 +390,8 @@ fn a_default_run_of_a_jpeg_log_stays_near_the_input_size() {
 
 /// A folder of recordings as a robot's disk holds them: bag directories and MCAP files in
 /// sub-folders, read recursively, each bag as one recording; a bag file compressed whole
-/// (`.mcap.zstd`) is left out with a note saying how to decompress it, and a folder of those
+/// (`.mcap.zstd`) is left out with a note saying how to decompress it, a `.bag` that is no bag
+/// with a note saying so, and a folder of those
 /// alone is an error that says the same.
 #[test]
 fn a_folder_of_bag_directories_and_files_is_read_recursively() {
@@ -406,6 +407,8 @@ fn a_folder_of_bag_directories_and_files_is_read_recursively() {
     .frames(3);
     ghlog_fixtures::write_log(&extra, &spec).unwrap();
     std::fs::write(dir.path().join("day2/old_0.mcap.zstd"), b"(\xb5/\xfd").unwrap();
+    // Named like a bag, but not one: left out with a note, the folder still read.
+    std::fs::write(dir.path().join("day2/gear.bag"), b"a bag of spare parts").unwrap();
     let o = ghlog(&["info", &s(dir.path())]);
     assert_eq!(code(&o), 0, "{}", stderr(&o));
     let out = String::from_utf8(o.stdout.clone()).unwrap();
@@ -424,7 +427,8 @@ fn a_folder_of_bag_directories_and_files_is_read_recursively() {
     let err = stderr(&o);
     assert!(
         err.contains("old_0.mcap.zstd` left out: a bag file compressed whole with zstd")
-            && err.contains("ros2 bag decompress"),
+            && err.contains("ros2 bag decompress")
+            && err.contains("gear.bag` left out: named like a ROS bag"),
         "{err}"
     );
     // A folder holding only a compressed bag file: an error naming it and the way forward.
