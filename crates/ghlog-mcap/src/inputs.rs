@@ -211,7 +211,7 @@ fn expand_dir(
             if !hidden {
                 subdirs.push(p);
             }
-        } else if is_log_name(&p) && p.is_file() && !is_foreign_name(&p) || is_bag_file(&p) {
+        } else if (p.extension().is_some_and(|e| e == "mcap") && p.is_file()) || is_bag_file(&p) {
             match leave_out_outputs.then(|| written_by_ghlog(&p)).flatten() {
                 Some(job) => outputs.push(LeftOut { path: p, job }),
                 None => files.push(p),

@@ -434,36 +434,27 @@ impl Records {
             if self.done {
                 return Ok(None);
             }
-            if let Some((bytes, mut cursor, at)) = self.chunk.take() {
+            // The next record: the current chunk's, else the next top-level one.
+            let (r, at) = if let Some((bytes, mut cursor, at)) = self.chunk.take() {
                 let r =
                     record_in(&bytes, &mut cursor).map_err(|reason| self.corrupt(at, reason))?;
                 let Some(r) = r else { continue };
                 self.chunk = Some((bytes, cursor, at));
-                match r.op() {
-                    Some(ros1_op::CONNECTION) => self.connection(&r)?,
-                    Some(ros1_op::MESSAGE_DATA) => {
-                        let (header, data) = self.message(r, at)?;
-                        if keep(op::MESSAGE, &message_head(&header)) {
-                            return Ok(Some(Item::Record(Record::Message {
-                                header,
-                                data: data.into(),
-                            })));
-                        }
+                (r, at)
+            } else {
+                let at = self.pos;
+                let Some(r) = self.top_record()? else {
+                    self.done = true;
+                    if self.cut {
+                        return Ok(Some(Item::Truncated(self.pos.min(self.size))));
                     }
-                    _ => {}
-                }
-                continue;
-            }
-            let at = self.pos;
-            let Some(r) = self.top_record()? else {
-                self.done = true;
-                if self.cut {
-                    return Ok(Some(Item::Truncated(self.pos.min(self.size))));
-                }
-                return Ok(None);
+                    return Ok(None);
+                };
+                (r, at)
             };
             match r.op() {
-                Some(ros1_op::CHUNK) => {
+                // Chunks are top-level records only.
+                Some(ros1_op::CHUNK) if self.chunk.is_none() => {
                     let bytes = self.expand(&r, at)?;
                     self.chunk = Some((bytes, 0, at));
                 }

@@ -261,3 +261,21 @@ pub fn fresh_weights(path: &Path, scale: f32, seed: u64) {
     )
     .unwrap();
 }
+
+/// Every file under `p` (or `p` itself when it is a file), sorted, with its SHA-256: what a
+/// test compares to see that an input was left as it was.
+pub fn digests(p: &Path) -> Vec<(PathBuf, String)> {
+    let mut files = if p.is_dir() {
+        walk(p)
+    } else {
+        vec![p.to_path_buf()]
+    };
+    files.sort();
+    files
+        .into_iter()
+        .map(|f| {
+            let d = ghlog_output::digest::sha256_file(&f).unwrap();
+            (f, d)
+        })
+        .collect()
+}

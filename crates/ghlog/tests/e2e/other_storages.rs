@@ -40,23 +40,6 @@ fn bags(test: &str) -> Option<Bags> {
     Some(Bags { dir, py, paths })
 }
 
-/// Every file under `p` (or `p` itself) with its SHA-256.
-fn digest(p: &Path) -> Vec<(PathBuf, String)> {
-    let mut files = if p.is_dir() {
-        walk(p)
-    } else {
-        vec![p.to_path_buf()]
-    };
-    files.sort();
-    files
-        .into_iter()
-        .map(|f| {
-            let d = ghlog_output::digest::sha256_file(&f).unwrap();
-            (f, d)
-        })
-        .collect()
-}
-
 /// The label messages of an output as rosbags reads them: stamp to SHA-256 of the class ids.
 fn labels(py: &Path, log: &Path) -> BTreeMap<String, String> {
     let o = Command::new(py)
@@ -90,7 +73,7 @@ fn sqlite3_and_ros1_bags_are_labelled_as_their_mcap_recording_is() {
     let reference = d.join("mcap/robot_bag");
     let names = ["db3", "humble_db3", "none", "bz2", "lz4"];
     let inputs: Vec<PathBuf> = names.iter().map(|n| b.get(n)).collect();
-    let before: Vec<_> = inputs.iter().map(|p| digest(p)).collect();
+    let before: Vec<_> = inputs.iter().map(|p| crate::common::digests(p)).collect();
     let mut args = vec!["pseudolabel".to_string(), s(&reference)];
     args.extend(inputs.iter().map(|p| s(p)));
     let out = d.join("out");
@@ -110,7 +93,7 @@ fn sqlite3_and_ros1_bags_are_labelled_as_their_mcap_recording_is() {
     assert_eq!(code(&o), 0, "{}", stderr(&o));
     assert!(!stderr(&o).contains("warning"), "{}", stderr(&o));
     for (p, was) in inputs.iter().zip(&before) {
-        assert_eq!(&digest(p), was, "{} changed", p.display());
+        assert_eq!(&crate::common::digests(p), was, "{} changed", p.display());
     }
     let want = labels(&b.py, &out.join("robot_bag.pseudo"));
     assert_eq!(want.len(), 10, "{want:?}");

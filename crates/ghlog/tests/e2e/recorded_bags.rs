@@ -31,18 +31,6 @@ fn recorded(dir: &Path, py: &Path, extra: &[&str]) -> (PathBuf, PathBuf) {
     (dir.join("robot_bag"), models)
 }
 
-fn digest(dir: &Path) -> Vec<(PathBuf, String)> {
-    let mut files = crate::common::walk(dir);
-    files.sort();
-    files
-        .into_iter()
-        .map(|f| {
-            let d = ghlog_output::digest::sha256_file(&f).unwrap();
-            (f, d)
-        })
-        .collect()
-}
-
 fn json(o: &std::process::Output) -> serde_json::Value {
     assert_eq!(code(o), 0, "{}", stderr(o));
     serde_json::from_slice(&o.stdout).unwrap()
@@ -64,7 +52,7 @@ fn a_split_bag_directory_is_labelled_into_a_bag_that_rosbags_reads() {
     let Some((dir, py, bag, models)) = setup("a_split_bag_directory_is_labelled") else {
         return;
     };
-    let before = digest(&bag);
+    let before = crate::common::digests(&bag);
     let o = ghlog(&["pseudolabel", &s(&bag), "--models", &s(&models), "--json"]);
     let reports = json(&o);
     let err = stderr(&o);
@@ -79,7 +67,11 @@ fn a_split_bag_directory_is_labelled_into_a_bag_that_rosbags_reads() {
             out.join(format!("robot_bag_{i}.mcap"))
         );
     }
-    assert_eq!(digest(&bag), before, "the input bag changed");
+    assert_eq!(
+        crate::common::digests(&bag),
+        before,
+        "the input bag changed"
+    );
     // rosbags reads the output bag through its metadata.yaml: every input message and the
     // labels, as PNG class ids.
     let check = r#"
@@ -233,7 +225,7 @@ print(sorted(ids))
     let o = ghlog(&["pseudolabel", &s(&one), "--models", &s(&models)]);
     assert_eq!(code(&o), 0, "{}", stderr(&o));
     assert!(dir.path().join("robot_bag_1.pseudo.mcap").is_file());
-    assert_eq!(digest(&bag), before);
+    assert_eq!(crate::common::digests(&bag), before);
 }
 
 #[test]
