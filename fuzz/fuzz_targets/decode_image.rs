@@ -18,10 +18,10 @@ fuzz_target!(|data: &[u8]| {
     if let Ok(msg) = decode_image(ImageSchema { family, kind }, bytes) {
         match &msg.payload {
             ImagePayload::Raw(raw) => {
-                let _ = decode_raw(raw);
+                let _ = decode_raw(raw, ghlog_frames::Limits::default());
             }
             ImagePayload::Compressed { data, format } => {
-                let _ = decode_compressed(data, format);
+                let _ = decode_compressed(data, format, ghlog_frames::Limits::default());
             }
             // A video access unit through the real decoder (FFmpeg's H.264, as the first
             // byte picks it): errors, never a crash.

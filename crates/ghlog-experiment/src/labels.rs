@@ -4,6 +4,7 @@
 //! `labels/`, the frames shared with the pass's export) and, for the test logs'
 //! hand-labelled frames, as `<log_time_ns>.png` label files to score.
 
+use ghlog_mcap::limits::Limits;
 use std::collections::BTreeSet;
 use std::path::{Path, PathBuf};
 
@@ -44,12 +45,14 @@ fn fused_frames(
     mcap: &Path,
     sources: &[String],
     fusion: Fusion,
+    limits: Limits,
     each: &mut dyn FnMut(Fused<'_>) -> Result<(), ExperimentError>,
 ) -> Result<(), ExperimentError> {
     let mut failure: Option<ExperimentError> = None;
     let read = ghlog_review::frames::read_frames::<ghlog_review::error::ReviewError>(
         mcap,
         "pseudolabel",
+        limits,
         &mut |_, _| false,
         &mut |f| {
             let preds: Vec<&[u8]> = match sources
@@ -144,13 +147,14 @@ pub fn write_dataset(
     sources: &[String],
     fusion: Fusion,
     classes: &[String],
+    limits: Limits,
 ) -> Result<u64, ExperimentError> {
     let labels = dir.join("labels");
     fs_err::create_dir_all(&labels).map_err(|e| ExperimentError::write(&labels, e))?;
     let mut lines = Vec::new();
     let mut pixel_counts = vec![0u64; classes.len() + 1];
     for (i, pass) in passes.iter().enumerate() {
-        fused_frames(&pass.mcap, sources, fusion, &mut |f| {
+        fused_frames(&pass.mcap, sources, fusion, limits, &mut |f| {
             let (topic, t, w, h, ids) = (f.topic, f.log_time_ns, f.width, f.height, f.ids);
             let slug = topic_slug(topic);
             let image = SampleLine::new(&slug, t).image;
@@ -209,10 +213,11 @@ pub fn write_scored(
     sources: &[String],
     fusion: Fusion,
     times: &BTreeSet<u64>,
+    limits: Limits,
 ) -> Result<u64, ExperimentError> {
     fs_err::create_dir_all(dir).map_err(|e| ExperimentError::write(dir, e))?;
     let mut n = 0;
-    fused_frames(mcap, sources, fusion, &mut |f| {
+    fused_frames(mcap, sources, fusion, limits, &mut |f| {
         let t = f.log_time_ns;
         if times.contains(&t) {
             save_png(&dir.join(format!("{t}.png")), f.width, f.height, f.ids)?;

@@ -107,6 +107,8 @@ pub struct Request {
     pub allow_overlap: bool,
     /// Run the cells `k % count == index` only.
     pub shard: Option<(usize, usize)>,
+    /// The largest frame or label image read (`--max-pixels`), by the study and its commands.
+    pub limits: ghlog_mcap::limits::Limits,
 }
 
 fn digest_of(value: &impl Serialize) -> String {
@@ -147,6 +149,26 @@ fn write_json(path: &Path, value: &impl Serialize) -> Result<(), ExperimentError
 
 fn read_json<T: for<'de> Deserialize<'de>>(path: &Path) -> Option<T> {
     serde_json::from_str(&std::fs::read_to_string(path).ok()?).ok()
+}
+
+/// The one export a pseudolabel run of one log wrote with `--export dir` (`dir/<log>/`).
+fn the_export(dir: &Path) -> Result<PathBuf, ExperimentError> {
+    match ghlog_labels::dataset::exports_in(dir).as_slice() {
+        [one] => Ok(one.clone()),
+        other => Err(ExperimentError::read(
+            dir,
+            format!("{} exports where one log's was expected", other.len()),
+        )),
+    }
+}
+
+/// `export` (an export under `dir`) as seen from a folder `up` levels below `dir`'s parent:
+/// `../`s, `dir`'s name, then the export's path in `dir`.
+fn export_from(up: usize, dir: &Path, export: &Path) -> PathBuf {
+    let mut rel: PathBuf = std::iter::repeat_n("..", up).collect();
+    rel.push(dir.file_name().unwrap_or_default());
+    rel.push(export.strip_prefix(dir).unwrap_or(export));
+    rel
 }
 
 /// The log times of an export directory's samples.
@@ -522,6 +544,7 @@ impl Study<'_> {
                         p
                     }
                 };
+                let export = the_export(&export)?;
                 let sp = SourcePass {
                     key,
                     dir,
@@ -554,9 +577,7 @@ impl Study<'_> {
         fs_err::create_dir_all(&dir).map_err(|e| ExperimentError::write(&dir, e))?;
         let mut lines = Vec::new();
         for t in &self.test {
-            let rel = PathBuf::from("..")
-                .join(t.dir.file_name().unwrap_or_default())
-                .join("export");
+            let rel = export_from(1, &t.dir, &t.export);
             for mut s in read_samples(&t.export)? {
                 s.image = rel.join(&s.image).to_string_lossy().into_owned();
                 s.label = rel.join(&s.label).to_string_lossy().into_owned();
@@ -797,6 +818,7 @@ impl Study<'_> {
                 gt_colors: None,
                 strict: false,
                 per_frame: false,
+                limits: self.req.limits,
             };
             let report =
                 ghlog_score::job::score(&settings).map_err(|source| ExperimentError::Score {
@@ -862,15 +884,28 @@ impl Study<'_> {
                 mcap: p.mcap.clone(),
                 // data/ is three levels below the study directory.
                 images_from_labels: PathBuf::from("../../../sources")
-                    .join(p.dir.file_name().unwrap_or_default())
-                    .join("export"),
+                    .join(export_from(0, &p.dir, &p.export)),
             })
             .collect();
-        write_dataset(&data, &passes, &cell.sources, fusion, &self.classes)?;
+        write_dataset(
+            &data,
+            &passes,
+            &cell.sources,
+            fusion,
+            &self.classes,
+            self.req.limits,
+        )?;
         let mut preds = Vec::new();
         for (j, p) in self.test.iter().enumerate() {
             let out = dir.join(format!("test{j}"));
-            write_scored(&out, &p.mcap, &cell.sources, fusion, &self.gt_times)?;
+            write_scored(
+                &out,
+                &p.mcap,
+                &cell.sources,
+                fusion,
+                &self.gt_times,
+                self.req.limits,
+            )?;
             preds.push(FrameSource::Dir(out));
         }
         let score = self.score(&cell.name, &preds)?;
@@ -935,16 +970,17 @@ impl Study<'_> {
         };
         let mut lines = Vec::new();
         for (i, log) in req.train.iter().enumerate() {
-            let export = dir.join(format!("train{i}"));
+            let exports = dir.join(format!("train{i}"));
             run(
                 &mut *self.steps,
                 log,
                 &dir.join(format!("train{i}.mcap")),
-                Some(&export),
+                Some(&exports),
                 &req.train_selection,
             )?;
+            let export = the_export(&exports)?;
             for mut s in read_samples(&export)? {
-                let rel = PathBuf::from("..").join(format!("train{i}"));
+                let rel = export_from(1, &exports, &export);
                 s.image = rel.join(&s.image).to_string_lossy().into_owned();
                 // The log's index in the label's name keeps two logs' frames apart.
                 let name = Path::new(&s.label)

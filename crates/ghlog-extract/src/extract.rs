@@ -11,6 +11,7 @@ use ghlog_frames::compressed::{decode_compressed, sniff_compressed, CompressedFo
 use ghlog_frames::raw::decode_raw;
 use ghlog_frames::stream::{FrameEvent, FrameStream};
 use ghlog_mcap::image_msg::{channel_schema, decode_image, ImageKind, ImagePayload, ImageSchema};
+use ghlog_mcap::limits::Limits;
 use ghlog_mcap::read::{LogMessage, LogSet, ReadEvent, ReadFilter};
 use ghlog_mcap::{DecodeError, ReadError};
 use image::DynamicImage;
@@ -59,6 +60,8 @@ pub struct ExtractSettings {
     pub overwrite: bool,
     /// Threads of each video decoder (0: FFmpeg chooses).
     pub video_threads: usize,
+    /// The largest frame decoded (`--max-pixels`).
+    pub limits: Limits,
 }
 
 /// Why extraction stopped.
@@ -269,7 +272,12 @@ struct Converted<'a> {
     encoding: String,
 }
 
-fn convert(job: &Job, format: OutputFormat, quality: u8) -> Result<Converted<'_>, DecodeError> {
+fn convert(
+    job: &Job,
+    format: OutputFormat,
+    quality: u8,
+    limits: Limits,
+) -> Result<Converted<'_>, DecodeError> {
     // A video frame is no image file of its own: `keep` writes it as PNG, losslessly.
     if let Some(v) = &job.pixels {
         let (bytes, ext) = match format {
@@ -294,7 +302,7 @@ fn convert(job: &Job, format: OutputFormat, quality: u8) -> Result<Converted<'_>
             )))
         }
         ImagePayload::Raw(raw) => {
-            let img = decode_raw(raw)?;
+            let img = decode_raw(raw, limits)?;
             match format {
                 OutputFormat::Jpeg => (
                     jpeg_bytes(&img, quality)?.into(),
@@ -314,7 +322,7 @@ fn convert(job: &Job, format: OutputFormat, quality: u8) -> Result<Converted<'_>
                     (data.clone(), k.extension(), w, h)
                 }
                 (OutputFormat::Jpeg, _) => {
-                    let img = decode_compressed(data, fmt)?;
+                    let img = decode_compressed(data, fmt, limits)?;
                     (
                         jpeg_bytes(&img, quality)?.into(),
                         "jpg",
@@ -323,7 +331,7 @@ fn convert(job: &Job, format: OutputFormat, quality: u8) -> Result<Converted<'_>
                     )
                 }
                 _ => {
-                    let img = decode_compressed(data, fmt)?;
+                    let img = decode_compressed(data, fmt, limits)?;
                     (png_bytes(&img)?.into(), "png", img.width(), img.height())
                 }
             }
@@ -521,10 +529,9 @@ pub fn extract(
         let filter_ref = &filter;
         // The reader thread also decodes the video topics (every message, in log order), so
         // decoding runs beside the conversion of the frames before.
-        let video_threads = settings.video_threads;
+        let (video_threads, limits) = (settings.video_threads, settings.limits);
         scope.spawn(move || {
-            let mut frames: FrameStream<VideoTag> =
-                FrameStream::new(video_threads, ghlog_mcap::limits::max_pixels());
+            let mut frames: FrameStream<VideoTag> = FrameStream::new(video_threads, limits);
             let stream = match set_ref.read(filter_ref) {
                 Ok(s) => s,
                 Err(e) => {
@@ -712,8 +719,8 @@ pub fn extract(
             }
             let results: Vec<Outcome> = batch
                 .par_iter()
-                .map(
-                    |job| match convert(job, settings.format, settings.jpeg_quality) {
+                .map(|job| {
+                    match convert(job, settings.format, settings.jpeg_quality, settings.limits) {
                         Ok(c) => {
                             let path = settings
                                 .out
@@ -725,8 +732,8 @@ pub fn extract(
                             }
                         }
                         Err(e) => Outcome::Skipped(e),
-                    },
-                )
+                    }
+                })
                 .collect();
             for (job, result) in batch.iter().zip(results) {
                 let topic = job.message.channel.topic.clone();

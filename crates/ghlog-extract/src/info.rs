@@ -1,5 +1,6 @@
 //! `ghlog info`: channels, schemas, encodings, counts, time range, and which topics are images.
 
+use ghlog_mcap::limits::Limits;
 use std::collections::{BTreeMap, HashMap};
 use std::path::PathBuf;
 use std::sync::Arc;
@@ -130,9 +131,9 @@ struct VideoProbe {
 }
 
 impl VideoProbe {
-    fn new(codec: VideoCodec) -> Self {
+    fn new(codec: VideoCodec, limits: Limits) -> Self {
         VideoProbe {
-            decoder: VideoDecoder::new(codec, 1, ghlog_mcap::limits::max_pixels()).ok(),
+            decoder: VideoDecoder::new(codec, 1, limits).ok(),
             seen: 0,
             keyframes: Vec::new(),
             done: false,
@@ -194,7 +195,7 @@ fn key_of(c: &mcap::Channel<'_>) -> Key {
 
 /// Describes the logs. Counts and time range come from the summaries when every file has one;
 /// otherwise the files are scanned. Image topics are described by their first message.
-pub fn inspect(inputs: &[PathBuf]) -> Result<LogInfo, ReadError> {
+pub fn inspect(inputs: &[PathBuf], limits: Limits) -> Result<LogInfo, ReadError> {
     let set = LogSet::open(inputs)?;
     let mut warnings = Vec::new();
     let mut counts: BTreeMap<Key, u64> = BTreeMap::new();
@@ -328,7 +329,7 @@ pub fn inspect(inputs: &[PathBuf]) -> Result<LogInfo, ReadError> {
                             ))
                         }
                         (_, Some((Some(codec), unit))) => {
-                            let mut probe = VideoProbe::new(codec);
+                            let mut probe = VideoProbe::new(codec, limits);
                             probe.push(codec, unit, &mut info);
                             probes.insert(k.clone(), probe);
                         }

@@ -13,7 +13,8 @@ fn main() {
     let log = std::path::PathBuf::from(&args[1]);
     let threads: usize = args.get(2).map_or(0, |t| t.parse().unwrap());
     let set = LogSet::open(&[log]).unwrap();
-    let mut stream: FrameStream<u64> = FrameStream::new(threads, u64::MAX);
+    let mut stream: FrameStream<u64> =
+        FrameStream::new(threads, ghlog_frames::Limits::new(u64::MAX));
     let start = std::time::Instant::now();
     let mut frames = 0u64;
     let mut count = |events: Vec<FrameEvent<u64>>| {

@@ -3,7 +3,7 @@
 
 use image::DynamicImage;
 
-use ghlog_mcap::limits::{check_size, max_pixels};
+use ghlog_mcap::limits::Limits;
 use ghlog_mcap::DecodeError;
 
 /// A compressed payload's file type, from its magic bytes (the `format` string of messages is
@@ -96,17 +96,21 @@ pub fn compressed_dimensions(data: &[u8], format: &str) -> Result<(u32, u32), De
 }
 
 /// Decodes a compressed payload to pixels.
-pub fn decode_compressed(data: &[u8], format: &str) -> Result<DynamicImage, DecodeError> {
+pub fn decode_compressed(
+    data: &[u8],
+    format: &str,
+    limits: Limits,
+) -> Result<DynamicImage, DecodeError> {
     let data = image_file(data, format);
     let kind = sniff_compressed(data).ok_or_else(|| unknown_compressed(data, format))?;
     let (width, height) = compressed_dimensions(data, format)?;
-    check_size(width, height)?;
+    limits.check_size(width, height)?;
     let mut reader =
         image::ImageReader::with_format(std::io::Cursor::new(data), kind.image_format());
     // Frames from outside: the decoder's allocation capped too (16-bit RGBA at the limit).
-    let mut limits = image::Limits::default();
-    limits.max_alloc = Some(max_pixels().saturating_mul(8));
-    reader.limits(limits);
+    let mut alloc = image::Limits::default();
+    alloc.max_alloc = Some(limits.max_pixels.saturating_mul(8));
+    reader.limits(alloc);
     reader.decode().map_err(codec_error)
 }
 
@@ -126,7 +130,7 @@ mod tests {
             Some(CompressedFormat::Webp)
         );
         assert_eq!(sniff_compressed(b"GIF89a"), None);
-        let err = decode_compressed(b"GIF89a", "gif").unwrap_err();
+        let err = decode_compressed(b"GIF89a", "gif", Limits::default()).unwrap_err();
         assert!(err.to_string().contains("47 49 46"), "{err}");
     }
 
@@ -139,6 +143,9 @@ mod tests {
         img.write_to(&mut std::io::Cursor::new(&mut png), image::ImageFormat::Png)
             .unwrap();
         assert_eq!(compressed_dimensions(&png, "png").unwrap(), (3, 2));
-        assert_eq!(decode_compressed(&png, "png").unwrap(), img);
+        assert_eq!(
+            decode_compressed(&png, "png", Limits::default()).unwrap(),
+            img
+        );
     }
 }

@@ -16,8 +16,8 @@ use ghlog_labels::topic::{is_label_topic, label_base};
 use ghlog_mcap::image_msg::{decode_image, ImageKind, ImageSchema};
 use ghlog_mcap::read::{image_messages, LogSet, ReadFilter};
 
-use crate::decode_payload;
 use crate::stream::{FrameEvent, FrameStream};
+use crate::{decode_payload, Limits};
 
 /// One labelled camera frame.
 #[derive(Debug, Clone)]
@@ -84,17 +84,18 @@ struct Parts {
 
 /// Reads the labelled frames of `path` in order, calling `each` on every one; `camera(base,
 /// log time)` says which frames need their camera image (it is asked once a frame, in order).
-/// Returns the warnings (a cut or damaged file).
+/// Frames larger than `limits` allow are refused. Returns the warnings (a cut or damaged
+/// file).
 pub fn read_frames<E: From<LabelledError>>(
     path: &Path,
     label: &str,
+    limits: Limits,
     camera: &mut dyn FnMut(&str, u64) -> bool,
     each: &mut dyn FnMut(LabelledFrame) -> Result<(), E>,
 ) -> Result<Vec<String>, E> {
     let set = LogSet::open(&[path.to_path_buf()]).map_err(LabelledError::from)?;
     let filter = ReadFilter::images();
-    let mut video: FrameStream<(String, String, u64)> =
-        FrameStream::new(1, ghlog_mcap::limits::max_pixels());
+    let mut video: FrameStream<(String, String, u64)> = FrameStream::new(1, limits);
     let label_sfx = format!("/{label}");
     let conf_sfx = format!("/{label}/confidence");
     let mut warnings = Vec::new();
@@ -135,7 +136,7 @@ pub fn read_frames<E: From<LabelledError>>(
                 Camera::Message(schema, bytes) => {
                     let msg =
                         decode_image(schema, &bytes).map_err(|e| bad(&topic, t, e.to_string()))?;
-                    decode_payload(&msg.payload)
+                    decode_payload(&msg.payload, limits)
                         .map_err(|e| bad(&topic, t, e.to_string()))?
                         .to_rgb8()
                 }
@@ -202,7 +203,7 @@ pub fn read_frames<E: From<LabelledError>>(
         };
         let msg =
             decode_image(schema, &m.data).map_err(|e| bad(topic, m.log_time, e.to_string()))?;
-        let map = ghlog_mcap::label_msg::decode_label_message(&msg)
+        let map = ghlog_mcap::label_msg::decode_label_message(&msg, limits)
             .map_err(|e| bad(topic, m.log_time, e.to_string()))?;
         let t = m.log_time;
         if let Some(prev) = open.insert(base.to_string(), t).filter(|&p| p != t) {

@@ -4,7 +4,7 @@
 //! shows ([`content`]).
 //!
 //! ```
-//! use ghlog_frames::decode_payload;
+//! use ghlog_frames::{decode_payload, Limits};
 //! use ghlog_mcap::image_msg::{ImagePayload, RawImage};
 //! use std::borrow::Cow;
 //!
@@ -13,7 +13,7 @@
 //!     width: 2, height: 2, encoding: Cow::Borrowed("bayer_rggb8"),
 //!     is_bigendian: false, step: 2, data: Cow::Borrowed(&[9, 9, 9, 9]),
 //! });
-//! assert_eq!(decode_payload(&payload).unwrap().to_rgb8().into_raw(), vec![9; 12]);
+//! assert_eq!(decode_payload(&payload, Limits::default()).unwrap().to_rgb8().into_raw(), vec![9; 12]);
 //! ```
 #![deny(missing_docs)]
 
@@ -32,11 +32,15 @@ pub mod video;
 use image::DynamicImage;
 
 use ghlog_mcap::image_msg::ImagePayload;
+pub use ghlog_mcap::limits::Limits;
 use ghlog_mcap::DecodeError;
 
 /// Decodes an image message's payload, raw or compressed, to pixels. A video access unit
 /// cannot be decoded on its own: it needs its topic's decoder ([`stream::FrameStream`]).
-pub fn decode_payload(payload: &ImagePayload<'_>) -> Result<DynamicImage, DecodeError> {
+pub fn decode_payload(
+    payload: &ImagePayload<'_>,
+    limits: Limits,
+) -> Result<DynamicImage, DecodeError> {
     if let Some(codec) = video_codec(payload) {
         return Err(DecodeError::Video(format!(
             "a {} access unit is decoded with the frames of its topic before it",
@@ -44,9 +48,9 @@ pub fn decode_payload(payload: &ImagePayload<'_>) -> Result<DynamicImage, Decode
         )));
     }
     match payload {
-        ImagePayload::Raw(raw) => raw::decode_raw(raw),
+        ImagePayload::Raw(raw) => raw::decode_raw(raw, limits),
         ImagePayload::Compressed { data, format } | ImagePayload::Video { format, data } => {
-            compressed::decode_compressed(data, format)
+            compressed::decode_compressed(data, format, limits)
         }
     }
 }

@@ -5,6 +5,7 @@
 use image::{DynamicImage, ImageBuffer, Luma, LumaA, Rgb, Rgba};
 
 use ghlog_mcap::image_msg::RawImage;
+use ghlog_mcap::limits::Limits;
 use ghlog_mcap::DecodeError;
 
 use crate::encoding::{BayerPattern, Depth, Encoding, Layout, Order, SemiPlanar, Yuv422Order};
@@ -12,8 +13,8 @@ use crate::encoding::{BayerPattern, Depth, Encoding, Layout, Order, SemiPlanar, 
 /// The encoding of a raw image, with its rows and planes checked against the data: the
 /// encoding must be one ghlog converts, `step` must hold a row of `width` pixels and the data
 /// every row (and chroma plane).
-pub fn checked_encoding(raw: &RawImage<'_>) -> Result<Encoding, DecodeError> {
-    ghlog_mcap::limits::check_size(raw.width, raw.height)?;
+pub fn checked_encoding(raw: &RawImage<'_>, limits: Limits) -> Result<Encoding, DecodeError> {
+    limits.check_size(raw.width, raw.height)?;
     let unsupported = || DecodeError::UnsupportedEncoding {
         encoding: raw.encoding.to_string(),
         supported: crate::encoding::DECODABLE,
@@ -46,8 +47,8 @@ pub fn checked_encoding(raw: &RawImage<'_>) -> Result<Encoding, DecodeError> {
 
 /// Converts a raw image to pixels: colour as RGB(A), 8 or 16 bit as stored; Bayer demosaiced;
 /// YUV converted to 8-bit RGB; single channels kept single.
-pub fn decode_raw(raw: &RawImage<'_>) -> Result<DynamicImage, DecodeError> {
-    let enc = checked_encoding(raw)?;
+pub fn decode_raw(raw: &RawImage<'_>, limits: Limits) -> Result<DynamicImage, DecodeError> {
+    let enc = checked_encoding(raw, limits)?;
     let (w, h) = (raw.width as usize, raw.height as usize);
     let step = raw.step as usize;
     let rows = Rows {
@@ -356,7 +357,7 @@ mod tests {
         let data = [
             1, 2, 3, 4, 5, 6, 0xee, 0xee, 7, 8, 9, 10, 11, 12, 0xee, 0xee,
         ];
-        let img = decode_raw(&raw("bgr8", 2, 2, 8, &data, false)).unwrap();
+        let img = decode_raw(&raw("bgr8", 2, 2, 8, &data, false), Limits::default()).unwrap();
         assert_eq!(
             img.to_rgb8().into_raw(),
             vec![3, 2, 1, 6, 5, 4, 9, 8, 7, 12, 11, 10]
@@ -366,19 +367,19 @@ mod tests {
     #[test]
     fn bgra8_swaps_red_and_blue_only() {
         let data = [10, 20, 30, 40];
-        let img = decode_raw(&raw("bgra8", 1, 1, 4, &data, false)).unwrap();
+        let img = decode_raw(&raw("bgra8", 1, 1, 4, &data, false), Limits::default()).unwrap();
         assert_eq!(img.as_rgba8().unwrap().as_raw(), &vec![30, 20, 10, 40]);
     }
 
     #[test]
     fn sixteen_bit_honours_endianness_and_colour_order() {
         let data = [0x01, 0x02, 0x03, 0x04];
-        let le = decode_raw(&raw("mono16", 2, 1, 4, &data, false)).unwrap();
+        let le = decode_raw(&raw("mono16", 2, 1, 4, &data, false), Limits::default()).unwrap();
         assert_eq!(le.as_luma16().unwrap().as_raw(), &vec![0x0201, 0x0403]);
-        let be = decode_raw(&raw("16UC1", 2, 1, 4, &data, true)).unwrap();
+        let be = decode_raw(&raw("16UC1", 2, 1, 4, &data, true), Limits::default()).unwrap();
         assert_eq!(be.as_luma16().unwrap().as_raw(), &vec![0x0102, 0x0304]);
         let bgr = [0, 1, 0, 2, 0, 3];
-        let img = decode_raw(&raw("bgr16", 1, 1, 6, &bgr, true)).unwrap();
+        let img = decode_raw(&raw("bgr16", 1, 1, 6, &bgr, true), Limits::default()).unwrap();
         assert_eq!(img.as_rgb16().unwrap().as_raw(), &vec![3, 2, 1]);
     }
 
@@ -388,21 +389,25 @@ mod tests {
         // Y=81 U=90 V=240 is BT.601 red: R = 1.164*65 + 1.596*112 = 254.4, G = 1.164*65 -
         // 0.813*112 - 0.391*(-38) = 0.3, B = 75.7 + 2.018*(-38) = -1.0.
         let uyvy = [128, 16, 128, 235, 90, 81, 240, 81];
-        let img = decode_raw(&raw("yuv422", 4, 1, 8, &uyvy, false)).unwrap();
+        let img = decode_raw(&raw("yuv422", 4, 1, 8, &uyvy, false), Limits::default()).unwrap();
         assert_eq!(
             img.to_rgb8().into_raw(),
             vec![0, 0, 0, 255, 255, 255, 254, 0, 0, 254, 0, 0]
         );
         let yuyv = [16, 128, 235, 128, 81, 90, 81, 240];
-        let same = decode_raw(&raw("yuv422_yuy2", 4, 1, 8, &yuyv, false)).unwrap();
+        let same = decode_raw(
+            &raw("yuv422_yuy2", 4, 1, 8, &yuyv, false),
+            Limits::default(),
+        )
+        .unwrap();
         assert_eq!(same, img);
         // NV21: V before U in the chroma plane; NV12 the other way round.
         let nv21 = [81, 81, 81, 81, 240, 90];
-        let red = decode_raw(&raw("nv21", 2, 2, 2, &nv21, false)).unwrap();
+        let red = decode_raw(&raw("nv21", 2, 2, 2, &nv21, false), Limits::default()).unwrap();
         assert_eq!(red.to_rgb8().into_raw(), [254, 0, 0].repeat(4));
         let nv12 = [81, 81, 81, 81, 90, 240];
         assert_eq!(
-            decode_raw(&raw("nv12", 2, 2, 2, &nv12, false)).unwrap(),
+            decode_raw(&raw("nv12", 2, 2, 2, &nv12, false), Limits::default()).unwrap(),
             red
         );
     }
@@ -411,7 +416,7 @@ mod tests {
     fn bayer_keeps_each_sample_and_interpolates_the_rest() {
         // A flat grey mosaic demosaics to flat grey whatever the pattern.
         for e in ["bayer_rggb8", "bayer_bggr8", "bayer_gbrg8", "bayer_grbg8"] {
-            let img = decode_raw(&raw(e, 4, 4, 4, &[77; 16], false)).unwrap();
+            let img = decode_raw(&raw(e, 4, 4, 4, &[77; 16], false), Limits::default()).unwrap();
             assert_eq!(img.to_rgb8().into_raw(), vec![77; 48], "{e}");
         }
         // RGGB 4x4 with red 200, green 100, blue 50: the inner pixels are exact.
@@ -421,29 +426,40 @@ mod tests {
                 mosaic[y * 4 + x] = [200, 100, 100, 50][(y % 2) * 2 + x % 2];
             }
         }
-        let img = decode_raw(&raw("bayer_rggb8", 4, 4, 4, &mosaic, false)).unwrap();
+        let img = decode_raw(
+            &raw("bayer_rggb8", 4, 4, 4, &mosaic, false),
+            Limits::default(),
+        )
+        .unwrap();
         assert_eq!(img.to_rgb8().into_raw(), [200, 100, 50].repeat(16));
         // 16-bit keeps 16 bits.
         let wide: Vec<u8> = [1000u16; 4].iter().flat_map(|v| v.to_le_bytes()).collect();
-        let img = decode_raw(&raw("bayer_bggr16", 2, 2, 4, &wide, false)).unwrap();
+        let img = decode_raw(
+            &raw("bayer_bggr16", 2, 2, 4, &wide, false),
+            Limits::default(),
+        )
+        .unwrap();
         assert_eq!(img.as_rgb16().unwrap().as_raw(), &vec![1000; 12]);
     }
 
     #[test]
     fn layouts_that_do_not_fit_the_data_are_errors() {
-        let err = decode_raw(&raw("nv12", 2, 2, 2, &[0; 5], false)).unwrap_err();
+        let err = decode_raw(&raw("nv12", 2, 2, 2, &[0; 5], false), Limits::default()).unwrap_err();
         assert!(
             matches!(err, DecodeError::DataTooShort { expected: 6, .. }),
             "{err:?}"
         );
-        let err = decode_raw(&raw("yuv422", 3, 1, 4, &[0; 8], false)).unwrap_err();
+        let err =
+            decode_raw(&raw("yuv422", 3, 1, 4, &[0; 8], false), Limits::default()).unwrap_err();
         assert!(
             matches!(err, DecodeError::StepTooSmall { row: 8, .. }),
             "{err:?}"
         );
-        let err = decode_raw(&raw("32FC1", 1, 1, 4, &[0; 4], false)).unwrap_err();
+        let err =
+            decode_raw(&raw("32FC1", 1, 1, 4, &[0; 4], false), Limits::default()).unwrap_err();
         assert!(err.to_string().contains("32FC1"), "{err}");
-        let err = decode_raw(&raw("bayer_xyzw8", 1, 1, 1, &[0], false)).unwrap_err();
+        let err =
+            decode_raw(&raw("bayer_xyzw8", 1, 1, 1, &[0], false), Limits::default()).unwrap_err();
         assert!(err.to_string().contains("bayer_xyzw8"), "{err}");
     }
 }

@@ -10,6 +10,8 @@ use image::DynamicImage;
 use ghlog_mcap::image_msg::ImagePayload;
 use ghlog_mcap::DecodeError;
 
+use crate::Limits;
+
 use crate::video::{VideoDecoder, VideoEvent};
 
 /// A frame, or why a message gave none, with the caller's tag of the message.
@@ -42,7 +44,7 @@ pub struct FrameStream<T> {
     tags: HashMap<i64, T>,
     next_id: i64,
     threads: usize,
-    max_pixels: u64,
+    limits: Limits,
 }
 
 impl<T> std::fmt::Debug for FrameStream<T> {
@@ -55,21 +57,21 @@ impl<T> std::fmt::Debug for FrameStream<T> {
 
 impl<T> FrameStream<T> {
     /// A stream whose video decoders use up to `threads` threads each (0: FFmpeg chooses) and
-    /// refuse frames of more than `max_pixels`.
-    pub fn new(threads: usize, max_pixels: u64) -> Self {
+    /// refuse frames larger than `limits` allow, as the image decoders do.
+    pub fn new(threads: usize, limits: Limits) -> Self {
         FrameStream {
             decoders: HashMap::new(),
             tags: HashMap::new(),
             next_id: 0,
             threads,
-            max_pixels,
+            limits,
         }
     }
 
     /// The next message of `topic` (every message of a video topic, in log order).
     pub fn push(&mut self, topic: &str, tag: T, payload: &ImagePayload<'_>) -> Vec<FrameEvent<T>> {
         let Some((codec, data)) = crate::video_unit(payload) else {
-            return vec![match crate::decode_payload(payload) {
+            return vec![match crate::decode_payload(payload, self.limits) {
                 Ok(image) => FrameEvent::Frame { tag, image },
                 Err(reason) => FrameEvent::Skipped { tag, reason },
             }];
@@ -83,9 +85,9 @@ impl<T> FrameStream<T> {
                 )),
             }];
         };
-        let (threads, max_pixels) = (self.threads, self.max_pixels);
+        let (threads, limits) = (self.threads, self.limits);
         let decoder = self.decoders.entry(topic.to_string()).or_insert_with(|| {
-            VideoDecoder::new(codec, threads, max_pixels).map_err(|e| e.to_string())
+            VideoDecoder::new(codec, threads, limits).map_err(|e| e.to_string())
         });
         let decoder = match decoder {
             Ok(d) if d.codec() == codec => d,

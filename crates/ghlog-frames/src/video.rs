@@ -167,6 +167,7 @@ mod ffmpeg_decoder {
     use image::RgbImage;
 
     use super::{VideoCodec, VideoError, VideoEvent};
+    use crate::Limits;
 
     /// The decoder of one video topic.
     pub struct VideoDecoder {
@@ -190,7 +191,7 @@ mod ffmpeg_decoder {
         in_flight: VecDeque<i64>,
         /// Why decoding stopped at the last damage, for the messages until the next keyframe.
         damage: Option<String>,
-        max_pixels: u64,
+        limits: Limits,
     }
 
     impl std::fmt::Debug for VideoDecoder {
@@ -204,8 +205,8 @@ mod ffmpeg_decoder {
 
     impl VideoDecoder {
         /// A decoder for `codec`, using up to `threads` threads (0: FFmpeg chooses), refusing
-        /// frames of more than `max_pixels`.
-        pub fn new(codec: VideoCodec, threads: usize, max_pixels: u64) -> Result<Self, VideoError> {
+        /// frames larger than `limits` allow.
+        pub fn new(codec: VideoCodec, threads: usize, limits: Limits) -> Result<Self, VideoError> {
             static INIT: std::sync::Once = std::sync::Once::new();
             INIT.call_once(|| {
                 let _ = ffmpeg::init();
@@ -243,7 +244,7 @@ mod ffmpeg_decoder {
                 draining: false,
                 in_flight: VecDeque::new(),
                 damage: None,
-                max_pixels,
+                limits,
             })
         }
 
@@ -375,10 +376,7 @@ mod ffmpeg_decoder {
 
         fn convert_to_rgb(&mut self, frame: &ffmpeg::frame::Video) -> Result<RgbImage, String> {
             let (w, h, format) = (frame.width(), frame.height(), frame.format());
-            ghlog_mcap::limits::check_size(w, h).map_err(|e| e.to_string())?;
-            if u64::from(w) * u64::from(h) > self.max_pixels {
-                return Err(format!("{w}x{h} is more than {} pixels", self.max_pixels));
-            }
+            self.limits.check_size(w, h).map_err(|e| e.to_string())?;
             let stale = !matches!(&self.scaler, Some((f, sw, sh, _)) if *f == format && *sw == w && *sh == h);
             if stale {
                 let scaler = ffmpeg::software::scaling::Context::get(
@@ -421,6 +419,7 @@ mod ffmpeg_decoder {
 #[cfg(not(feature = "video"))]
 mod without_video {
     use super::{VideoCodec, VideoError, VideoEvent};
+    use crate::Limits;
 
     /// The decoder of one video topic: in a build without FFmpeg, none can be made.
     #[derive(Debug)]
@@ -433,7 +432,7 @@ mod without_video {
         pub fn new(
             codec: VideoCodec,
             _threads: usize,
-            _max_pixels: u64,
+            _limits: Limits,
         ) -> Result<Self, VideoError> {
             Err(VideoError::NotBuilt(codec))
         }
@@ -490,7 +489,7 @@ mod tests {
     #[cfg(feature = "video")]
     #[test]
     fn garbage_is_damage_not_a_panic() {
-        let mut d = VideoDecoder::new(VideoCodec::H264, 1, 1 << 26).unwrap();
+        let mut d = VideoDecoder::new(VideoCodec::H264, 1, crate::Limits::new(1 << 26)).unwrap();
         // Not a keyframe: nothing decoded yet.
         assert!(matches!(
             d.push(1, &[0, 0, 1, 0x41, 1, 2, 3])[..],

@@ -21,13 +21,16 @@ pub enum MessageLabelError {
 
 /// A label map from an image message of a log (raw mono8 / 8UC1, or a PNG payload whose colour
 /// pixels, having no colour table, are refused).
-pub fn decode_label_message(msg: &ImageMessage<'_>) -> Result<LabelMap, MessageLabelError> {
+pub fn decode_label_message(
+    msg: &ImageMessage<'_>,
+    limits: crate::limits::Limits,
+) -> Result<LabelMap, MessageLabelError> {
     match &msg.payload {
         ImagePayload::Raw(raw) => {
             if raw.encoding != "mono8" && raw.encoding != "8UC1" {
                 return Err(MessageLabelError::Encoding(raw.encoding.to_string()));
             }
-            crate::limits::check_size(raw.width, raw.height)?;
+            limits.check_size(raw.width, raw.height)?;
             raw.check_layout()?;
             let (w, h, step) = (raw.width as usize, raw.height as usize, raw.step as usize);
             let mut ids = Vec::with_capacity(w * h);
@@ -41,10 +44,9 @@ pub fn decode_label_message(msg: &ImageMessage<'_>) -> Result<LabelMap, MessageL
             })
         }
         ImagePayload::Video { format, .. } => Err(MessageLabelError::Encoding(format.to_string())),
-        ImagePayload::Compressed { data, .. } => Ok(ghlog_labels::png::decode_ids(
-            data,
-            crate::limits::max_pixels(),
-        )?),
+        ImagePayload::Compressed { data, .. } => {
+            Ok(ghlog_labels::png::decode_ids(data, limits.max_pixels)?)
+        }
     }
 }
 
@@ -52,6 +54,7 @@ pub fn decode_label_message(msg: &ImageMessage<'_>) -> Result<LabelMap, MessageL
 mod tests {
     use super::*;
     use crate::image_msg::{RawImage, Stamp};
+    use crate::limits::Limits;
     use std::borrow::Cow;
 
     fn raw(
@@ -76,13 +79,28 @@ mod tests {
 
     #[test]
     fn raw_mono8_rows_skip_their_padding_and_other_encodings_are_named() {
-        let m = decode_label_message(&raw("mono8", 2, 3, &[1, 2, 9, 3, 4, 9])).unwrap();
+        let any = Limits::default();
+        let m = decode_label_message(&raw("mono8", 2, 3, &[1, 2, 9, 3, 4, 9]), any).unwrap();
         assert_eq!((m.width, m.height, m.ids), (2, 2, vec![1, 2, 3, 4]));
-        let err = decode_label_message(&raw("rgb8", 2, 6, &[0; 12])).unwrap_err();
+        let err = decode_label_message(&raw("rgb8", 2, 6, &[0; 12]), any).unwrap_err();
         assert!(err.to_string().contains("`rgb8`"), "{err}");
         assert!(matches!(
-            decode_label_message(&raw("8UC1", 2, 2, &[1, 2])),
+            decode_label_message(&raw("8UC1", 2, 2, &[1, 2]), any),
             Err(MessageLabelError::Raw(_))
         ));
+    }
+
+    #[test]
+    fn the_limit_passed_is_the_one_checked() {
+        let msg = raw("mono8", 2, 2, &[1, 2, 3, 4]);
+        assert!(decode_label_message(&msg, Limits::new(4)).is_ok());
+        let err = decode_label_message(&msg, Limits::new(3)).unwrap_err();
+        assert!(
+            matches!(
+                err,
+                MessageLabelError::Raw(crate::DecodeError::TooLarge { limit: 3, .. })
+            ),
+            "{err}"
+        );
     }
 }

@@ -59,9 +59,11 @@ fn undecodable(payload: &ghlog_mcap::image_msg::ImagePayload<'_>) -> Option<Stri
                 ImagePayload::Raw(raw) => raw.encoding.as_ref(),
             }
         )),
-        (_, Some(Some(codec))) => ghlog_frames::video::VideoDecoder::new(codec, 1, 1)
-            .err()
-            .map(|e| e.to_string()),
+        (_, Some(Some(codec))) => {
+            ghlog_frames::video::VideoDecoder::new(codec, 1, ghlog_frames::Limits::new(1))
+                .err()
+                .map(|e| e.to_string())
+        }
         (ImagePayload::Raw(raw), None) => {
             let known = ghlog_frames::encoding::Encoding::parse(&raw.encoding);
             (!known.is_some_and(|e| e.decodable())).then(|| {

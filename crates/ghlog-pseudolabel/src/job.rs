@@ -231,7 +231,8 @@ pub fn run_with_progress(
     let result = std::thread::scope(|scope| -> Result<(Duration, u64), PseudolabelError> {
         let sources_ref = &sources;
         // Decoder: camera message -> RGB frame -> one input tensor per source.
-        scope.spawn(move || decode_stage(dec_rx, inf_tx, sources_ref));
+        let limits = settings.limits;
+        scope.spawn(move || decode_stage(dec_rx, inf_tx, sources_ref, limits));
         // Inference: batches through every model.
         let needs = how.needs();
         let infer = scope.spawn(move || infer_stage(inf_rx, post_tx, models, batch, needs));

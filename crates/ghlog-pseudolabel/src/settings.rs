@@ -47,6 +47,8 @@ pub struct PseudolabelSettings {
     /// Threads of each video decoder (0: FFmpeg chooses). One by default: a frame decodes in
     /// about a millisecond and the models need the cores.
     pub video_threads: usize,
+    /// The largest frame decoded (`--max-pixels`).
+    pub limits: ghlog_frames::Limits,
     /// The runtime library (`--ort-lib`).
     pub ort_lib: Option<PathBuf>,
     /// Execution provider.
@@ -156,6 +158,7 @@ impl PseudolabelSettings {
             batch: 1,
             threads: 0,
             video_threads: 1,
+            limits: Default::default(),
             ort_lib: None,
             device: Default::default(),
             overwrite: false,

@@ -5,7 +5,7 @@ use std::borrow::Cow;
 use std::sync::mpsc::{Receiver, SyncSender};
 use std::time::Duration;
 
-use ghlog_frames::decode_payload;
+use ghlog_frames::{decode_payload, Limits};
 use ghlog_infer::config::Source;
 use ghlog_infer::process::preprocess;
 use ghlog_infer::runtime::{InferError, SourceModel};
@@ -22,7 +22,7 @@ pub(crate) fn rgb8(img: image::DynamicImage) -> Vec<u8> {
     }
 }
 
-pub(crate) fn decode_frame(msg: ToDecode) -> Result<Frame, String> {
+pub(crate) fn decode_frame(msg: ToDecode, limits: Limits) -> Result<Frame, String> {
     let (seq, topic, family, schema, log_time, publish_time, data) = match msg {
         ToDecode::Decoded(frame) => return Ok(frame),
         ToDecode::Message {
@@ -36,7 +36,7 @@ pub(crate) fn decode_frame(msg: ToDecode) -> Result<Frame, String> {
         } => (seq, topic, family, schema, log_time, publish_time, data),
     };
     let m = decode_image(schema, &data).map_err(|e| e.to_string())?;
-    let img = decode_payload(&m.payload).map_err(|e| e.to_string())?;
+    let img = decode_payload(&m.payload, limits).map_err(|e| e.to_string())?;
     let (width, height) = (img.width(), img.height());
     if width == 0 || height == 0 {
         return Err("the image is empty".into());
@@ -135,6 +135,7 @@ pub(crate) fn decode_stage(
     rx: Receiver<ToDecode>,
     tx: SyncSender<Result<Prepared, (u64, String)>>,
     sources: &[Source],
+    limits: Limits,
 ) {
     yield_to_models();
     for msg in rx {
@@ -142,7 +143,7 @@ pub(crate) fn decode_stage(
             ToDecode::Message { seq, .. } => *seq,
             ToDecode::Decoded(frame) => frame.seq,
         };
-        let item = decode_frame(msg).map(|frame| {
+        let item = decode_frame(msg, limits).map(|frame| {
             let inputs = sources
                 .iter()
                 .map(|s| {

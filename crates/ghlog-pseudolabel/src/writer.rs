@@ -270,7 +270,8 @@ impl<'a> LabelWriter<'a> {
         let ids = decode_image(schema, &label)
             .map_err(|e| e.to_string())
             .and_then(|msg| {
-                ghlog_mcap::label_msg::decode_label_message(&msg).map_err(|e| e.to_string())
+                ghlog_mcap::label_msg::decode_label_message(&msg, self.settings.limits)
+                    .map_err(|e| e.to_string())
             })
             .map_err(|e| PseudolabelError::Internal(format!("resumed label message: {e}")))?;
         self.count_labels(topic, &ids.ids);
@@ -292,7 +293,7 @@ pub(crate) fn copy_and_label(
     let mut seq = 0u64;
     let mut dec_tx = Some(dec_tx);
     let mut frames: FrameStream<VideoTag> =
-        FrameStream::new(w.settings.video_threads, ghlog_mcap::limits::max_pixels());
+        FrameStream::new(w.settings.video_threads, w.settings.limits);
     loop {
         // Keep the pipeline full, but write labels as soon as the oldest frame's are ready.
         while w.waiting.len() >= IN_FLIGHT {

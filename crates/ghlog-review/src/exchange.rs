@@ -43,6 +43,8 @@ pub struct ExportSettings {
     pub image_url: Option<String>,
     /// Write into a directory that holds files.
     pub overwrite: bool,
+    /// The largest label image read (`--max-pixels`).
+    pub limits: ghlog_mcap::limits::Limits,
 }
 
 /// What an export wrote.
@@ -85,9 +87,13 @@ fn write(path: &Path, bytes: &[u8], overwrite: bool) -> Result<(), ReviewError> 
 }
 
 /// A sample's label ids and size, checked against its image's size.
-fn sample_label(s: &Sample, classes: usize) -> Result<(u32, u32, Vec<u8>, Vec<u8>), ReviewError> {
+fn sample_label(
+    s: &Sample,
+    classes: usize,
+    limits: ghlog_mcap::limits::Limits,
+) -> Result<(u32, u32, Vec<u8>, Vec<u8>), ReviewError> {
     let bytes = std::fs::read(&s.label).map_err(|e| annotation(&s.label, e))?;
-    let label = ghlog_labels::png::decode_ids(&bytes, ghlog_mcap::limits::max_pixels())
+    let label = ghlog_labels::png::decode_ids(&bytes, limits.max_pixels)
         .map_err(|e| annotation(&s.label, e))?;
     let image = std::fs::read(&s.image).map_err(|e| annotation(&s.image, e))?;
     let (iw, ih) = image::ImageReader::new(std::io::Cursor::new(&image))
@@ -143,7 +149,7 @@ pub fn export_labels(
         .clone()
         .unwrap_or_else(|| format!("/data/local-files/?d={dir_name}/"));
     for s in &set.samples {
-        let (w, h, ids, image) = sample_label(s, n)?;
+        let (w, h, ids, image) = sample_label(s, n, settings.limits)?;
         let ext = s
             .image
             .extension()

@@ -1,7 +1,8 @@
 //! The frames an export of labels starts from: a `ghlog select` directory or a `ghlog
 //! pseudolabel --export` directory, both a `manifest.jsonl` of lines with `image`, `label`
 //! (paths relative to the directory) and `log_time_ns`, and the class names in `report.json`
-//! or `dataset.json`.
+//! or `dataset.json`. The folder given to `--export`, which holds one export per log, reads as
+//! all of them.
 
 use std::path::{Path, PathBuf};
 
@@ -41,8 +42,70 @@ fn bad(path: &Path, reason: impl std::fmt::Display) -> ReviewError {
 }
 
 /// Reads `dir/manifest.jsonl` and the classes (`classes` overrides those the directory names);
-/// `dir` may also be the manifest itself.
+/// `dir` may also be the manifest itself, or a folder of exports (`--export DIR`, one
+/// `DIR/<log>/` per log), read in name order as one set. Their classes must agree; where two
+/// hold a frame of one name (two simulated runs, two robots), every frame's name is prefixed
+/// with its export's folder (`<folder>__<frame>`), as `ghlog train` names them.
 pub fn read_samples(dir: &Path, classes: Option<&[String]>) -> Result<Samples, ReviewError> {
+    if dir.is_dir() && !dir.join(ghlog_labels::dataset::SAMPLES_FILE).is_file() {
+        let exports = ghlog_labels::dataset::exports_in(dir);
+        if !exports.is_empty() {
+            return read_exports(dir, &exports, classes);
+        }
+    }
+    read_one(dir, classes)
+}
+
+fn read_exports(
+    dir: &Path,
+    exports: &[PathBuf],
+    classes: Option<&[String]>,
+) -> Result<Samples, ReviewError> {
+    let mut parts: Vec<(PathBuf, Samples)> = Vec::with_capacity(exports.len());
+    for e in exports {
+        let part = read_one(e, classes)?;
+        if let Some((first, set)) = parts.first() {
+            if set.classes != part.classes {
+                return Err(bad(
+                    e,
+                    format!(
+                        "its classes ({}) are not those of `{}` ({}); pass `--classes` to name them",
+                        part.classes.join(", "),
+                        first.display(),
+                        set.classes.join(", ")
+                    ),
+                ));
+            }
+        }
+        parts.push((e.clone(), part));
+    }
+    let mut seen = std::collections::HashSet::new();
+    let clash = parts
+        .iter()
+        .flat_map(|(_, p)| &p.samples)
+        .any(|s| !seen.insert(s.name.clone()));
+    let classes = parts
+        .first()
+        .map(|(_, p)| p.classes.clone())
+        .unwrap_or_default();
+    let mut samples = Vec::new();
+    for (e, part) in parts {
+        let folder = e
+            .strip_prefix(dir)
+            .unwrap_or(&e)
+            .to_string_lossy()
+            .replace(['/', '\\'], "_");
+        samples.extend(part.samples.into_iter().map(|mut s| {
+            if clash {
+                s.name = format!("{folder}__{}", s.name);
+            }
+            s
+        }));
+    }
+    Ok(Samples { samples, classes })
+}
+
+fn read_one(dir: &Path, classes: Option<&[String]>) -> Result<Samples, ReviewError> {
     let (dir, manifest) = match dir.parent() {
         Some(parent) if dir.is_file() => (parent, dir.to_path_buf()),
         _ => (dir, dir.join("manifest.jsonl")),

@@ -44,6 +44,8 @@ pub struct SelectSettings {
     pub random: Option<u64>,
     /// Write into a directory that holds files.
     pub overwrite: bool,
+    /// The largest frame decoded (`--max-pixels`).
+    pub limits: ghlog_mcap::limits::Limits,
 }
 
 /// A chosen frame, as its manifest line.
@@ -204,7 +206,13 @@ pub fn run(settings: &SelectSettings, progress: &Progress) -> Result<SelectRepor
             progress.tick();
             Ok(())
         };
-        let w = read_frames(log, &settings.label, &mut |_, _| flicker, &mut each)?;
+        let w = read_frames(
+            log,
+            &settings.label,
+            settings.limits,
+            &mut |_, _| flicker,
+            &mut each,
+        )?;
         warnings.extend(w.into_iter().map(|w| format!("`{}`: {w}", log.display())));
     }
     let min_gap_ns = (settings.min_gap_s.max(0.0) * 1e9).round() as u64;
@@ -270,7 +278,13 @@ pub fn run(settings: &SelectSettings, progress: &Progress) -> Result<SelectRepor
                 settings.overwrite,
             )?)
         };
-        read_frames(log, &settings.label, &mut camera, &mut each)?;
+        read_frames(
+            log,
+            &settings.label,
+            settings.limits,
+            &mut camera,
+            &mut each,
+        )?;
     }
     let mut manifest = String::new();
     for c in &out {

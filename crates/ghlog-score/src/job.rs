@@ -95,6 +95,8 @@ pub struct ScoreSettings {
     pub strict: bool,
     /// Keep per-frame figures.
     pub per_frame: bool,
+    /// The largest label frame read (`--max-pixels`).
+    pub limits: ghlog_mcap::limits::Limits,
 }
 
 /// Why scoring failed.
@@ -332,15 +334,16 @@ fn read_png(
     path: &Path,
     colors: Option<&ColorTable>,
     ignore: u8,
+    limits: ghlog_mcap::limits::Limits,
 ) -> Result<Decoded, ScoreError> {
     let bytes = fs_err::read(path).map_err(|e| source_err(src, e))?;
-    ghlog_labels::png::decode(&bytes, colors, ignore, ghlog_mcap::limits::max_pixels()).map_err(
-        |e| ScoreError::Frame {
+    ghlog_labels::png::decode(&bytes, colors, ignore, limits.max_pixels).map_err(|e| {
+        ScoreError::Frame {
             what: format!("`{}`", path.display()),
             log_time: t,
             reason: e.to_string(),
-        },
-    )
+        }
+    })
 }
 
 /// Frames of a prediction, loaded in batches by log time.
@@ -441,10 +444,13 @@ pub fn score(settings: &ScoreSettings) -> Result<ScoreReport, ScoreError> {
                     &gt_files[&t],
                     settings.gt_colors.as_ref(),
                     settings.ignore,
+                    settings.limits,
                 )?;
                 let (gt, unknown_colors) = (gt.map, gt.unknown_colors);
                 let p = match &pred {
-                    PredFrames::Files(f) => read_png(src, t, &f[&t], None, settings.ignore)?.map,
+                    PredFrames::Files(f) => {
+                        read_png(src, t, &f[&t], None, settings.ignore, settings.limits)?.map
+                    }
                     PredFrames::Mcap(f, schema) => {
                         let bad = |reason: String| ScoreError::Frame {
                             what: src.describe(),
@@ -452,7 +458,8 @@ pub fn score(settings: &ScoreSettings) -> Result<ScoreReport, ScoreError> {
                             reason,
                         };
                         let msg = decode_image(*schema, &f[&t]).map_err(|e| bad(e.to_string()))?;
-                        decode_label_message(&msg).map_err(|e| bad(e.to_string()))?
+                        decode_label_message(&msg, settings.limits)
+                            .map_err(|e| bad(e.to_string()))?
                     }
                 };
                 let mut resized = false;

@@ -81,8 +81,11 @@ pub(crate) fn load_labels(
         .map(|s| {
             let p = dir.join(format!("{}.png", s.name));
             let bytes = fs_err::read(&p).map_err(|e| ck_err(&p, e))?;
-            let g = ghlog_labels::png::decode_ids(&bytes, ghlog_mcap::limits::max_pixels())
-                .map_err(|e| ck_err(&p, e))?;
+            let g = ghlog_labels::png::decode_ids(
+                &bytes,
+                u64::from(opts.width) * u64::from(opts.height),
+            )
+            .map_err(|e| ck_err(&p, e))?;
             if (g.width, g.height) != (opts.width, opts.height) {
                 return Err(ck_err(&p, "updated label of another size than the input"));
             }

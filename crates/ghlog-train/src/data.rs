@@ -9,6 +9,7 @@ use ghlog_frames::compressed::decode_compressed;
 use ghlog_frames::labelled::{read_frames, LabelledError, LabelledFrame};
 use ghlog_infer::config::InputSpec;
 use ghlog_infer::process::preprocess;
+use ghlog_mcap::limits::Limits;
 use ghlog_mcap::read::{LogFile, LogSet};
 use ghlog_mcap::select::{FrameSelection, Selector, Verdict};
 use ghlog_output::name::topic_slug;
@@ -86,6 +87,7 @@ pub fn load_all(
     paths: &[PathBuf],
     classes: Option<&[String]>,
     selection: &FrameSelection,
+    limits: Limits,
 ) -> Result<Dataset, DataError> {
     let mut parts = Vec::new();
     for p in paths {
@@ -105,7 +107,7 @@ pub fn load_all(
     }
     let mut loaded = Vec::new();
     for p in &parts {
-        loaded.push((p.clone(), load(p, classes, selection)?));
+        loaded.push((p.clone(), load(p, classes, selection, limits)?));
     }
     let mut seen = std::collections::HashSet::new();
     let clash = loaded
@@ -176,13 +178,14 @@ pub fn load(
     path: &Path,
     classes: Option<&[String]>,
     selection: &FrameSelection,
+    limits: Limits,
 ) -> Result<Dataset, DataError> {
     if !path.exists() {
         return Err(data_err(path, "does not exist"));
     }
     if path.is_dir() && !path.join(ghlog_labels::dataset::SAMPLES_FILE).is_file() {
         // A folder of exports or of pseudo-label MCAPs.
-        return load_all(&[path.to_path_buf()], classes, selection);
+        return load_all(&[path.to_path_buf()], classes, selection, limits);
     }
     let mut ds = if path.is_dir() {
         if !selection.is_all() {
@@ -192,9 +195,9 @@ pub fn load(
                  an export directory holds the frames its `pseudolabel --export` run selected",
             ));
         }
-        load_export(path)?
+        load_export(path, limits)?
     } else if path.extension().is_some_and(|e| e == "mcap") {
-        load_mcap(path, selection)?
+        load_mcap(path, selection, limits)?
     } else {
         return Err(data_err(
             path,
@@ -236,9 +239,9 @@ pub fn load(
     Ok(ds)
 }
 
-fn decode_png_rgb(path: &Path) -> Result<RgbFrame, DataError> {
+fn decode_png_rgb(path: &Path, limits: Limits) -> Result<RgbFrame, DataError> {
     let bytes = fs_err::read(path).map_err(|e| data_err(path, e))?;
-    let img = decode_compressed(&bytes, "png").map_err(|e| data_err(path, e))?;
+    let img = decode_compressed(&bytes, "png", limits).map_err(|e| data_err(path, e))?;
     let rgb = img.to_rgb8();
     Ok(RgbFrame {
         width: rgb.width(),
@@ -247,17 +250,20 @@ fn decode_png_rgb(path: &Path) -> Result<RgbFrame, DataError> {
     })
 }
 
-fn decode_png_label(path: &Path) -> Result<LabelMap, DataError> {
+fn decode_png_label(path: &Path, limits: Limits) -> Result<LabelMap, DataError> {
     let bytes = fs_err::read(path).map_err(|e| data_err(path, e))?;
-    ghlog_labels::png::decode_ids(&bytes, ghlog_mcap::limits::max_pixels())
-        .map_err(|e| data_err(path, e))
+    ghlog_labels::png::decode_ids(&bytes, limits.max_pixels).map_err(|e| data_err(path, e))
 }
 
 /// Replaces the labels of the samples that `labels` (hand labels: a directory of
 /// `<log_time_ns>.png` or a manifest, as `ghlog import-labels` writes) has a label for, matched
 /// by log time; returns the indices of those samples. A label of another size than its frame,
 /// or a log time several samples share, is an error naming the file.
-pub fn override_labels(ds: &mut Dataset, labels: &Path) -> Result<Vec<usize>, DataError> {
+pub fn override_labels(
+    ds: &mut Dataset,
+    labels: &Path,
+    limits: Limits,
+) -> Result<Vec<usize>, DataError> {
     let src = ghlog_score::job::FrameSource::parse(&labels.display().to_string());
     let files = ghlog_score::job::label_files(&src).map_err(|e| data_err(labels, e))?;
     let mut out = Vec::new();
@@ -283,7 +289,7 @@ pub fn override_labels(ds: &mut Dataset, labels: &Path) -> Result<Vec<usize>, Da
                 })
             }
         };
-        let grid = decode_png_label(&file)?;
+        let grid = decode_png_label(&file, limits)?;
         let Some(s) = ds.samples.get_mut(i) else {
             continue;
         };
@@ -303,7 +309,7 @@ pub fn override_labels(ds: &mut Dataset, labels: &Path) -> Result<Vec<usize>, Da
     Ok(out)
 }
 
-fn load_export(dir: &Path) -> Result<Dataset, DataError> {
+fn load_export(dir: &Path, limits: Limits) -> Result<Dataset, DataError> {
     use ghlog_labels::dataset::{DatasetInfo, SampleLine, INFO_FILE, SAMPLES_FILE};
     let info_path = dir.join(INFO_FILE);
     let classes = match fs_err::read_to_string(&info_path) {
@@ -339,8 +345,8 @@ fn load_export(dir: &Path) -> Result<Dataset, DataError> {
         samples.push(Sample {
             name,
             log_time_ns: t,
-            image: decode_png_rgb(&image_path)?,
-            label: decode_png_label(&label_path)?,
+            image: decode_png_rgb(&image_path, limits)?,
+            label: decode_png_label(&label_path, limits)?,
         });
     }
     samples.sort_by(|a, b| a.name.cmp(&b.name));
@@ -352,7 +358,11 @@ fn load_export(dir: &Path) -> Result<Dataset, DataError> {
     })
 }
 
-fn load_mcap(path: &Path, selection: &FrameSelection) -> Result<Dataset, DataError> {
+fn load_mcap(
+    path: &Path,
+    selection: &FrameSelection,
+    limits: Limits,
+) -> Result<Dataset, DataError> {
     let classes = LogFile::open(path)
         .and_then(|f| f.metadata("ghlog.pseudolabel"))
         .map_err(|e| data_err(path, e))?
@@ -402,7 +412,7 @@ fn load_mcap(path: &Path, selection: &FrameSelection) -> Result<Dataset, DataErr
         Ok(())
     };
     let warnings =
-        read_frames(path, "pseudolabel", &mut camera, &mut each).map_err(|e| match e {
+        read_frames(path, "pseudolabel", limits, &mut camera, &mut each).map_err(|e| match e {
             LabelledError::Frame {
                 path,
                 topic,

@@ -216,4 +216,7 @@ pub struct TrainJob {
     /// export directory is taken whole).
     #[serde(default)]
     pub selection: ghlog_mcap::select::FrameSelection,
+    /// The largest frame or label image read (`--max-pixels`).
+    #[serde(default)]
+    pub limits: ghlog_mcap::limits::Limits,
 }

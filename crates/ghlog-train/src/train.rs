@@ -228,9 +228,14 @@ fn run_job(
     } else {
         None
     };
-    let mut ds = data::load_all(&job.data, job.classes.as_deref(), &job.selection)?;
+    let mut ds = data::load_all(
+        &job.data,
+        job.classes.as_deref(),
+        &job.selection,
+        job.limits,
+    )?;
     let hand = match &job.labels {
-        Some(dir) => data::override_labels(&mut ds, dir)?,
+        Some(dir) => data::override_labels(&mut ds, dir, job.limits)?,
         None => Vec::new(),
     };
     let classes = ds.classes.clone();

@@ -17,6 +17,8 @@ pub(crate) struct Validation {
     gt: ghlog_score::job::FrameSource,
     /// (log time, frame) pairs with a hand label.
     frames: Vec<(u64, data::RgbFrame)>,
+    /// The largest label read.
+    limits: ghlog_mcap::limits::Limits,
 }
 
 impl Validation {
@@ -33,7 +35,7 @@ pub(crate) fn validation(job: &TrainJob, ds: &Dataset) -> Result<Option<Validati
     let gt = ghlog_score::job::FrameSource::parse(&val.display().to_string());
     let times = ghlog_score::job::label_times(&gt)?;
     let pool: Vec<(u64, data::RgbFrame)> = match &job.val_frames {
-        Some(p) => data::load(p, Some(&ds.classes), &Default::default())?
+        Some(p) => data::load(p, Some(&ds.classes), &Default::default(), job.limits)?
             .samples
             .into_iter()
             .map(|s| (s.log_time_ns, s.image))
@@ -60,7 +62,11 @@ pub(crate) fn validation(job: &TrainJob, ds: &Dataset) -> Result<Option<Validati
             labels: val.to_path_buf(),
         });
     }
-    Ok(Some(Validation { gt, frames }))
+    Ok(Some(Validation {
+        gt,
+        frames,
+        limits: job.limits,
+    }))
 }
 
 #[allow(
@@ -111,6 +117,7 @@ pub(crate) fn validate(
         gt_colors: None,
         strict: false,
         per_frame: false,
+        limits: v.limits,
     })?;
     report
         .predictions

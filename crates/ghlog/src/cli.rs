@@ -575,7 +575,8 @@ pub struct SegmentArgs {
     /// `pseudolabel`).
     #[arg(long = "topic", value_name = "GLOB")]
     pub topics: Vec<String>,
-    /// Also write the frames and label PNGs to DIR (as `ghlog pseudolabel --export`).
+    /// Also write the frames and label PNGs of each input file to `DIR/<file stem>/` (as
+    /// `ghlog pseudolabel --export`).
     #[arg(long, value_name = "DIR")]
     pub export: Option<PathBuf>,
     /// Also write `T/segmentation/confidence` (mono8, the model's max softmax probability x
@@ -820,7 +821,8 @@ pub struct PseudolabelArgs {
     /// `T/pseudolabel/confidence` (mono8, the fused label's confidence x 255).
     #[arg(long)]
     pub maps: bool,
-    /// Also write the training dataset (frames, pseudo-label PNGs, manifest) to DIR.
+    /// Also write the training dataset (frames, pseudo-label PNGs, manifest) of each input
+    /// file to `DIR/<file stem>/`; `ghlog train DIR` reads them all.
     #[arg(long, value_name = "DIR")]
     pub export: Option<PathBuf>,
     #[command(flatten)]

@@ -92,12 +92,12 @@ impl Hinted {
 
 fn main() -> ExitCode {
     let args = cli::Cli::parse();
-    ghlog_mcap::limits::set_max_pixels(args.max_pixels);
+    let limits = ghlog_mcap::limits::Limits::new(args.max_pixels);
     progress::set_quiet(args.quiet);
     progress::set_verbose(args.verbose);
     interrupt::install(&args.command);
     let result = match args.command {
-        cli::Command::Info(a) => commands::info::run(a),
+        cli::Command::Info(a) => commands::info::run(a, limits),
         cli::Command::Completions(a) => {
             let mut cmd = <cli::Cli as clap::CommandFactory>::command();
             let mut script = Vec::new();
@@ -105,18 +105,18 @@ fn main() -> ExitCode {
             out!("{}", String::from_utf8_lossy(&script));
             Ok(Outcome::Ok)
         }
-        cli::Command::Extract(a) => commands::extract::run(a),
-        cli::Command::Score(a) => commands::score::run(a),
+        cli::Command::Extract(a) => commands::extract::run(a, limits),
+        cli::Command::Score(a) => commands::score::run(a, limits),
         cli::Command::Plan(a) => commands::fleet::plan(a),
-        cli::Command::Pseudolabel(a) => commands::pseudolabel::run(a),
+        cli::Command::Pseudolabel(a) => commands::pseudolabel::run(a, limits),
         cli::Command::Model(cli::ModelCommand::Import(a)) => commands::model::import(a),
-        cli::Command::Train(a) => commands::train::run(a),
-        cli::Command::Segment(a) => commands::segment::run(a),
-        cli::Command::Select(a) => commands::select::run(a),
-        cli::Command::ExportLabels(a) => commands::labels::export(a),
+        cli::Command::Train(a) => commands::train::run(a, limits),
+        cli::Command::Segment(a) => commands::segment::run(a, limits),
+        cli::Command::Select(a) => commands::select::run(a, limits),
+        cli::Command::ExportLabels(a) => commands::labels::export(a, limits),
         cli::Command::ImportLabels(a) => commands::labels::import(a),
         cli::Command::Layout(a) => commands::layout::run(a),
-        cli::Command::Experiment(a) => commands::experiment::run(a),
+        cli::Command::Experiment(a) => commands::experiment::run(a, limits),
     };
     match result {
         Ok(Outcome::Ok) => ExitCode::SUCCESS,

@@ -78,11 +78,12 @@ fn mutated_image_messages_never_panic() {
                     decoded += 1;
                     match &msg.payload {
                         ImagePayload::Raw(raw) => {
-                            let _ = decode_raw(raw);
+                            let _ = decode_raw(raw, ghlog_frames::Limits::default());
                         }
                         ImagePayload::Compressed { data, format }
                         | ImagePayload::Video { data, format } => {
-                            let _ = decode_compressed(data, format);
+                            let _ =
+                                decode_compressed(data, format, ghlog_frames::Limits::default());
                         }
                     }
                 }

@@ -17,7 +17,10 @@ use crate::cli::{Cli, Command, ExperimentArgs, ExperimentCommand};
 use crate::{Hinted, Outcome};
 
 /// The commands, in this process.
-struct InProcess;
+struct InProcess {
+    /// `--max-pixels`, for every command the study runs.
+    limits: ghlog_mcap::limits::Limits,
+}
 
 /// `ghlog COMMAND ARGS` parsed by the command line's own parser (clap's message, without its
 /// trailing blank lines, when a cell's arguments are refused).
@@ -73,8 +76,12 @@ impl Steps for InProcess {
         )
         .map_err(failed)?;
         let (_, reports) = crate::commands::pseudolabel::run_all(&outputs, false, |r| {
-            let mut s =
-                crate::commands::pseudolabel::settings(&a, r.input.clone(), r.output.clone())?;
+            let mut s = crate::commands::pseudolabel::settings(
+                &a,
+                r.input.clone(),
+                r.output.clone(),
+                self.limits,
+            )?;
             s.export = r.export.clone();
             Ok(s)
         })
@@ -95,7 +102,7 @@ impl Steps for InProcess {
         let Command::Segment(a) = parse("segment", args)? else {
             return Err("not a segment command".into());
         };
-        let (_, report) = crate::commands::segment::execute_args(a).map_err(failed)?;
+        let (_, report) = crate::commands::segment::execute_args(a, self.limits).map_err(failed)?;
         Ok(Pass {
             frames: report.map(|r| r.frames).unwrap_or_default(),
             seconds: 0.0,
@@ -106,7 +113,7 @@ impl Steps for InProcess {
         let Command::Train(a) = parse("train", args)? else {
             return Err("not a train command".into());
         };
-        let (_, report) = crate::commands::train::execute(a).map_err(failed)?;
+        let (_, report) = crate::commands::train::execute(a, self.limits).map_err(failed)?;
         Ok(Trained {
             onnx: report.onnx,
             validation: report
@@ -173,7 +180,7 @@ fn print(results: &Results, json: bool) -> Result<(), Hinted> {
     Ok(())
 }
 
-pub fn run(args: ExperimentArgs) -> Result<Outcome, Hinted> {
+pub fn run(args: ExperimentArgs, limits: ghlog_mcap::limits::Limits) -> Result<Outcome, Hinted> {
     if let Some(ExperimentCommand::Merge(m)) = args.command {
         let results = ghlog_experiment::run::merge_dirs(&m.dirs, &m.out).map_err(hint)?;
         print(&results, m.json)?;
@@ -256,8 +263,9 @@ pub fn run(args: ExperimentArgs) -> Result<Outcome, Hinted> {
         train_args: vec!["--threads".to_string(), args.threads.to_string()],
         allow_overlap: args.allow_overlap,
         shard,
+        limits,
     };
-    let results = ghlog_experiment::run::run(&req, &mut InProcess).map_err(hint)?;
+    let results = ghlog_experiment::run::run(&req, &mut InProcess { limits }).map_err(hint)?;
     print(&results, args.json)?;
     errln!(
         "study `{}`: {} cells ({} from earlier runs) in {:.0} s; table in `{}`",

@@ -12,6 +12,7 @@ fn settings(
     args: &ExtractArgs,
     inputs: Vec<std::path::PathBuf>,
     out: std::path::PathBuf,
+    limits: ghlog_mcap::limits::Limits,
 ) -> Result<ExtractSettings, Hinted> {
     let sel = crate::commands::selection(&args.select);
     Ok(ExtractSettings {
@@ -31,10 +32,11 @@ fn settings(
         overwrite: args.overwrite,
         // FFmpeg's own choice (frame threads, one per core): decoding is the extraction's work.
         video_threads: 0,
+        limits,
     })
 }
 
-pub fn run(args: ExtractArgs) -> Result<Outcome, Hinted> {
+pub fn run(args: ExtractArgs, limits: ghlog_mcap::limits::Limits) -> Result<Outcome, Hinted> {
     if let Some(entries) = shard(&args.shard)? {
         if !args.logs.is_empty() || args.out.is_some() {
             return Err(Hinted::usage(anyhow::anyhow!(
@@ -42,7 +44,7 @@ pub fn run(args: ExtractArgs) -> Result<Outcome, Hinted> {
             )));
         }
         // Everything but the input and output that decides the frames written.
-        let probe = settings(&args, Vec::new(), std::path::PathBuf::new())?;
+        let probe = settings(&args, Vec::new(), std::path::PathBuf::new(), limits)?;
         let job = ghlog_fleet::settings_digest(&(
             &probe.topics,
             probe.start,
@@ -53,7 +55,7 @@ pub fn run(args: ExtractArgs) -> Result<Outcome, Hinted> {
             probe.jpeg_quality,
         ));
         return run_shard("extract", &job, &entries, |e| {
-            let mut s = settings(&args, vec![e.path.clone()], e.output.join("frames"))?;
+            let mut s = settings(&args, vec![e.path.clone()], e.output.join("frames"), limits)?;
             // A killed shard leaves no record; its partial frames are rewritten.
             s.overwrite = true;
             let (outcome, report) = execute(&s, false)?;
@@ -68,6 +70,7 @@ pub fn run(args: ExtractArgs) -> Result<Outcome, Hinted> {
         &args,
         crate::commands::log_files(&args.logs),
         args.out.clone().unwrap_or_default(),
+        limits,
     )?;
     execute(&settings, args.json).map(|(o, _)| o)
 }

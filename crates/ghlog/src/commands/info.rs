@@ -56,7 +56,7 @@ fn print_metadata(args: &InfoArgs, name: &str) -> Result<Outcome, Hinted> {
     Ok(Outcome::Ok)
 }
 
-pub fn run(args: InfoArgs) -> Result<Outcome, Hinted> {
+pub fn run(args: InfoArgs, limits: ghlog_mcap::limits::Limits) -> Result<Outcome, Hinted> {
     if let Some(name) = &args.metadata {
         return print_metadata(&args, name);
     }
@@ -67,7 +67,7 @@ pub fn run(args: InfoArgs) -> Result<Outcome, Hinted> {
     };
     if recordings.len() < 2 {
         // One recording (or an input the read reports).
-        let info = inspect(&crate::commands::log_files(&args.logs)).map_err(read_error)?;
+        let info = inspect(&crate::commands::log_files(&args.logs), limits).map_err(read_error)?;
         if args.json {
             outln!("{}", serde_json::to_string_pretty(&info)?);
         } else {
@@ -83,7 +83,7 @@ pub fn run(args: InfoArgs) -> Result<Outcome, Hinted> {
     }
     let mut infos = Vec::new();
     for (path, files) in &recordings {
-        infos.push((path, inspect(files).map_err(read_error)?));
+        infos.push((path, inspect(files, limits).map_err(read_error)?));
     }
     let messages: u64 = infos.iter().map(|(_, i)| i.message_count).sum();
     let duration: f64 = infos

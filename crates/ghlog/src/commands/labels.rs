@@ -25,7 +25,10 @@ fn hint(e: ReviewError) -> Hinted {
     }
 }
 
-pub fn export(args: ExportLabelsArgs) -> Result<Outcome, Hinted> {
+pub fn export(
+    args: ExportLabelsArgs,
+    limits: ghlog_mcap::limits::Limits,
+) -> Result<Outcome, Hinted> {
     let settings = ExportSettings {
         input: args.dir.clone(),
         output: args.out.clone(),
@@ -33,6 +36,7 @@ pub fn export(args: ExportLabelsArgs) -> Result<Outcome, Hinted> {
         classes: args.classes.clone(),
         image_url: args.image_url.clone(),
         overwrite: args.overwrite,
+        limits,
     };
     let progress = std::sync::Arc::new(ghlog_mcap::progress::Progress::default());
     let meter = crate::progress::Meter::start("export-labels", progress.clone());

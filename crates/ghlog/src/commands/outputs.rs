@@ -2,7 +2,9 @@
 //! and `-o FILE` as before; several logs, a folder or a bag directory into `-o DIR` (one
 //! output per input file; a bag directory's outputs make a bag directory with its own
 //! `metadata.yaml`). Without `-o`, each output goes beside its input, and never into a bag
-//! directory: a file of a bag gets its output beside the bag.
+//! directory: a file of a bag gets its output beside the bag. `--export DIR` writes one
+//! export per input file, `DIR/<file stem>/`, whatever the inputs: one layout for a file, a
+//! bag and a folder, which `train`, `score` and `export-labels` read as `DIR` or one export.
 
 use std::path::{Path, PathBuf};
 
@@ -90,10 +92,12 @@ pub fn plan(
             Some(o) => o.to_path_buf(),
             None => default_dir(&input).join(format!("{}.{suffix}.mcap", stem(&input))),
         };
+        // One layout for every input: the export of a log is `DIR/<log>/`.
+        let export = export.map(|e| e.join(stem(&input)));
         plan.runs.push(Run {
             input,
             output,
-            export: export.map(Path::to_path_buf),
+            export,
         });
         return Ok(plan);
     }

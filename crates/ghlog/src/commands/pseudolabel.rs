@@ -56,6 +56,7 @@ pub fn family(e: EncodingArg) -> Family {
 pub(crate) fn with_pipeline(
     settings: PseudolabelSettings,
     run: &PipelineArgs,
+    limits: ghlog_mcap::limits::Limits,
 ) -> Result<PseudolabelSettings, Hinted> {
     Ok(PseudolabelSettings {
         encoding: run.encoding.map(family),
@@ -77,6 +78,7 @@ pub(crate) fn with_pipeline(
             ViewFormatArg::None => ViewFormat::None,
         },
         view_quality: run.view_quality,
+        limits,
         ..settings
     })
 }
@@ -85,6 +87,7 @@ pub(crate) fn settings(
     args: &PseudolabelArgs,
     input: PathBuf,
     output: PathBuf,
+    limits: ghlog_mcap::limits::Limits,
 ) -> Result<PseudolabelSettings, Hinted> {
     let weighted = matches!(args.fusion, FusionArg::Weighted);
     if weighted != args.reliability.is_some() {
@@ -120,10 +123,10 @@ pub(crate) fn settings(
         export: args.export.clone(),
         ..PseudolabelSettings::new(input, output, args.models.clone())
     };
-    with_pipeline(settings, &args.run)
+    with_pipeline(settings, &args.run, limits)
 }
 
-pub fn run(args: PseudolabelArgs) -> Result<Outcome, Hinted> {
+pub fn run(args: PseudolabelArgs, limits: ghlog_mcap::limits::Limits) -> Result<Outcome, Hinted> {
     if let Some(entries) = shard(&args.shard)? {
         if !args.logs.is_empty() || args.out.is_some() || args.export.is_some() {
             return Err(Hinted::usage(anyhow::anyhow!(
@@ -134,13 +137,18 @@ pub fn run(args: PseudolabelArgs) -> Result<Outcome, Hinted> {
         // before any log is touched (exit 1, not a per-log failure).
         let mut job = String::new();
         if let Some(first) = entries.first() {
-            let s = settings(&args, first.path.clone(), first.output.join("check"))?;
+            let s = settings(
+                &args,
+                first.path.clone(),
+                first.output.join("check"),
+                limits,
+            )?;
             ghlog_pseudolabel::job::check_models(&s).map_err(hint)?;
             job = ghlog_pseudolabel::job::job_digest(&s).map_err(hint)?;
         }
         return run_shard("pseudolabel", &job, &entries, |e| {
             let name = format!("{}.pseudo.mcap", stem(e));
-            let mut s = settings(&args, e.path.clone(), e.output.join(&name))?;
+            let mut s = settings(&args, e.path.clone(), e.output.join(&name), limits)?;
             // A killed shard leaves no record: its log is redone, from the last complete frame.
             s.overwrite = true;
             s.resume = true;
@@ -159,7 +167,7 @@ pub fn run(args: PseudolabelArgs) -> Result<Outcome, Hinted> {
         "pseudo",
     )?;
     run_all(&outputs, args.run.json, |r| {
-        let mut s = settings(&args, r.input.clone(), r.output.clone())?;
+        let mut s = settings(&args, r.input.clone(), r.output.clone(), limits)?;
         s.export = r.export.clone();
         Ok(s)
     })

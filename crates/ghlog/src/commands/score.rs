@@ -1,6 +1,7 @@
 //! `ghlog score`.
 
 use ghlog_labels::colors::parse_color_table;
+use ghlog_mcap::limits::Limits;
 use ghlog_score::job::{score, FrameSource, ScoreSettings};
 use ghlog_score::report;
 
@@ -35,7 +36,7 @@ fn label_topics(log: &Path) -> String {
     }
 }
 
-fn settings(args: &ScoreArgs) -> Result<ScoreSettings, Hinted> {
+fn settings(args: &ScoreArgs, limits: Limits) -> Result<ScoreSettings, Hinted> {
     if args.classes.is_empty() || args.classes.iter().any(|c| c.trim().is_empty()) {
         return Err(Hinted::usage(anyhow::anyhow!(
             "`--classes` needs class names separated by commas (e.g. `plant,artificial_object,ground`), without empty names"
@@ -108,6 +109,7 @@ fn settings(args: &ScoreArgs) -> Result<ScoreSettings, Hinted> {
         gt_colors,
         strict: args.strict,
         per_frame: args.per_frame,
+        limits,
     })
 }
 
@@ -238,11 +240,11 @@ fn merge(args: &ScoreMergeArgs) -> Result<Outcome, Hinted> {
     })
 }
 
-pub fn run(args: ScoreArgs) -> Result<Outcome, Hinted> {
+pub fn run(args: ScoreArgs, limits: Limits) -> Result<Outcome, Hinted> {
     if let Some(ScoreCommand::Merge(m)) = &args.command {
         return merge(m);
     }
-    let settings = settings(&args)?;
+    let settings = settings(&args, limits)?;
     let files = ReportFiles::of(&args.out);
     let mut inputs: Vec<PathBuf> = args.gt.iter().cloned().collect();
     inputs.extend(args.preds.iter().map(|p| {

@@ -12,13 +12,14 @@ use crate::commands::fleet::{run_shard, shard, stem, LogResult};
 use crate::commands::pseudolabel::{execute, hint, run_all, with_pipeline};
 use crate::{Hinted, Outcome};
 
-pub fn run(args: SegmentArgs) -> Result<Outcome, Hinted> {
-    execute_args(args).map(|(o, _)| o)
+pub fn run(args: SegmentArgs, limits: ghlog_mcap::limits::Limits) -> Result<Outcome, Hinted> {
+    execute_args(args, limits).map(|(o, _)| o)
 }
 
 /// [`run`], also giving the report of a single log's run (`None` with `--manifest`).
 pub fn execute_args(
     args: SegmentArgs,
+    limits: ghlog_mcap::limits::Limits,
 ) -> Result<(Outcome, Option<ghlog_pseudolabel::job::PseudolabelReport>), Hinted> {
     let entries = shard(&args.shard)?;
     if entries.is_some() && (!args.logs.is_empty() || args.out.is_some() || args.export.is_some()) {
@@ -50,6 +51,7 @@ pub fn execute_args(
             ..PseudolabelSettings::new(PathBuf::new(), PathBuf::new(), args.model.clone())
         },
         &args.run,
+        limits,
     )?;
     let settings =
         |input: PathBuf, output: PathBuf, overwrite: bool, resume: bool| PseudolabelSettings {

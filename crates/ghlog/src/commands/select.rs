@@ -9,7 +9,7 @@ use ghlog_review::select::{run as select, SelectSettings};
 use crate::cli::SelectArgs;
 use crate::{Hinted, Outcome};
 
-pub fn run(args: SelectArgs) -> Result<Outcome, Hinted> {
+pub fn run(args: SelectArgs, limits: ghlog_mcap::limits::Limits) -> Result<Outcome, Hinted> {
     if args.count == 0 {
         return Err(Hinted::usage(anyhow::anyhow!(
             "`--count 0` chooses nothing"
@@ -25,7 +25,7 @@ pub fn run(args: SelectArgs) -> Result<Outcome, Hinted> {
     let mut inputs = crate::commands::log_files(&args.logs);
     let mut overwrite = args.overwrite;
     if let Some(models) = &args.models {
-        inputs = pseudolabel_first(&args, &inputs, models)?;
+        inputs = pseudolabel_first(&args, &inputs, models, limits)?;
         // The directory was new or empty; what is in it now is this run's.
         overwrite = true;
     }
@@ -42,6 +42,7 @@ pub fn run(args: SelectArgs) -> Result<Outcome, Hinted> {
         },
         random: args.random,
         overwrite,
+        limits,
     };
     let progress = Arc::new(Progress::default());
     let meter = crate::progress::Meter::start("select", progress.clone());
@@ -109,6 +110,7 @@ fn pseudolabel_first(
     args: &SelectArgs,
     logs: &[std::path::PathBuf],
     models: &std::path::Path,
+    limits: ghlog_mcap::limits::Limits,
 ) -> Result<Vec<std::path::PathBuf>, Hinted> {
     let holds_files = std::fs::read_dir(&args.out).is_ok_and(|mut rd| rd.next().is_some());
     if holds_files && !args.overwrite {
@@ -138,6 +140,7 @@ fn pseudolabel_first(
             keep_sources: true,
             maps: true,
             overwrite: args.overwrite,
+            limits,
             ..ghlog_pseudolabel::job::PseudolabelSettings::new(
                 log.clone(),
                 output.clone(),

@@ -180,18 +180,25 @@ fn train_in_trainer(
 
 const RESUME_HINT: &str = "`ghlog train ... --resume` continues after the last complete epoch";
 
-pub fn run(args: TrainArgs) -> Result<Outcome, Hinted> {
-    train(args, true).map(|(o, _)| o)
+pub fn run(args: TrainArgs, limits: ghlog_mcap::limits::Limits) -> Result<Outcome, Hinted> {
+    train(args, true, limits).map(|(o, _)| o)
 }
 
 /// [`run`], also giving the report: how `ghlog experiment` trains its cells (the study notes
 /// random weights once for all of them).
-pub fn execute(args: TrainArgs) -> Result<(Outcome, TrainReport), Hinted> {
-    train(args, false)
+pub fn execute(
+    args: TrainArgs,
+    limits: ghlog_mcap::limits::Limits,
+) -> Result<(Outcome, TrainReport), Hinted> {
+    train(args, false, limits)
 }
 
 /// The run, noting a start from random weights when `note_random` (once its inputs are read).
-fn train(args: TrainArgs, note_random: bool) -> Result<(Outcome, TrainReport), Hinted> {
+fn train(
+    args: TrainArgs,
+    note_random: bool,
+    limits: ghlog_mcap::limits::Limits,
+) -> Result<(Outcome, TrainReport), Hinted> {
     let options = options(&args)?;
     let job = TrainJob {
         data: args.data.clone(),
@@ -202,6 +209,7 @@ fn train(args: TrainArgs, note_random: bool) -> Result<(Outcome, TrainReport), H
         out: args.out.clone(),
         options,
         selection: crate::commands::selection(&args.select),
+        limits,
     };
     let total = job.options.rounds * job.options.epochs;
     const STEP_EVERY: Duration = Duration::from_secs(10);

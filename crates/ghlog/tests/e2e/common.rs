@@ -60,6 +60,19 @@ pub fn label_png(path: &Path) -> image::GrayImage {
 }
 
 /// A path as a string argument.
+/// The one export that `--export dir` of one log wrote: `dir/<log stem>/`, the layout for every
+/// input.
+pub fn only_export(dir: &Path, stem: &str) -> PathBuf {
+    let found = ghlog_labels::dataset::exports_in(dir);
+    assert_eq!(
+        found,
+        vec![dir.join(stem)],
+        "the exports in {}",
+        dir.display()
+    );
+    dir.join(stem)
+}
+
 pub fn s(p: &Path) -> String {
     p.to_str().unwrap().to_string()
 }
@@ -184,7 +197,9 @@ pub fn raw_topics(path: &Path) -> RawTopics {
         // Label images and views ghlog writes compressed (PNG ids, JPEG views): their pixels.
         if let ghlog_mcap::image_msg::ImagePayload::Compressed { .. } = &msg.payload {
             if ghlog_labels::topic::is_label_topic(&m.channel.topic) {
-                let img = ghlog_frames::decode_payload(&msg.payload).unwrap();
+                let img =
+                    ghlog_frames::decode_payload(&msg.payload, ghlog_frames::Limits::default())
+                        .unwrap();
                 let (w, h) = (img.width(), img.height());
                 let px = match img.color() {
                     image::ColorType::L8 => img.into_luma8().into_raw(),

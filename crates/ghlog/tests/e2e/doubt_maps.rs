@@ -157,7 +157,8 @@ fn agreement_counts_the_agreeing_sources_and_confidence_marks_exactly_the_labels
         }
         assert!(labelled > 0, "{fusion}: nothing labelled");
         // `ghlog train` reads such a log as its frames and labels: the maps are no cameras.
-        let ds = ghlog_train::data::load(&out, None, &Default::default()).unwrap();
+        let ds =
+            ghlog_train::data::load(&out, None, &Default::default(), Default::default()).unwrap();
         assert_eq!(ds.samples.len(), 4, "{fusion}");
         for sample in &ds.samples {
             assert_eq!(sample.label.ids, fused[&sample.log_time_ns].2, "{fusion}");

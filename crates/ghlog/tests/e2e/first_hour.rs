@@ -202,6 +202,31 @@ fn the_export_folder_of_two_simulated_runs_is_one_dataset() {
     let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
     assert_eq!(v["predictions"][0]["counts"]["frames"], 3, "{v}");
     assert_eq!(v["predictions"][0]["miou"], 1.0, "{v}");
+    // The folder as the frames to annotate: both runs, their frames' names kept apart.
+    let o = ghlog(&[
+        "export-labels",
+        &s(&ds),
+        "--format",
+        "cvat",
+        "-o",
+        &s(&d("cvat")),
+        "--json",
+    ]);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(v["frames"], 6, "{v}");
+    let masks: Vec<String> = std::fs::read_dir(d("cvat").join("SegmentationClass"))
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .collect();
+    assert_eq!(masks.len(), 6, "{masks:?}");
+    for run in ["sim_a__", "sim_b__"] {
+        assert_eq!(
+            masks.iter().filter(|m| m.starts_with(run)).count(),
+            3,
+            "{masks:?}"
+        );
+    }
     let o = ghlog(&["train", &s(&d("nosuch")), "-o", &s(&d("run-nosuch"))]);
     expect(&o, 1, "does not exist");
     // A failed run leaves no folder it made: a topic that is not there, into new folders.

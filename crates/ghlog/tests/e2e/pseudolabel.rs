@@ -322,6 +322,8 @@ fn foxglove_cameras_get_foxglove_labels_and_the_export_is_complete() {
         "foxglove.CompressedImage"
     );
     assert_eq!(label.1.message_encoding, "protobuf");
+    let stem = log.file_stem().unwrap().to_string_lossy().into_owned();
+    let export = crate::common::only_export(&export, &stem);
     let lines: Vec<serde_json::Value> = std::fs::read_to_string(export.join("manifest.jsonl"))
         .unwrap()
         .lines()

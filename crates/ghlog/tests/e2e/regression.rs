@@ -707,7 +707,9 @@ fn export_never_writes_into_a_non_empty_directory() {
     let dir = tempfile::tempdir().unwrap();
     let log = small_log(dir.path(), "a.mcap", 2);
     let models = write_test_models(&dir.path().join("models")).unwrap();
-    let export = dir.path().join("hand");
+    // The folder given to `--export` holds an export of this log already (`hand/a/`).
+    let exports = dir.path().join("hand");
+    let export = exports.join("a");
     std::fs::create_dir_all(export.join("labels")).unwrap();
     std::fs::write(export.join("labels/1.png"), b"hand label").unwrap();
     std::fs::write(export.join("manifest.jsonl"), b"mine\n").unwrap();
@@ -719,7 +721,7 @@ fn export_never_writes_into_a_non_empty_directory() {
         "-o",
         &s(&dir.path().join("p.mcap")),
         "--export",
-        &s(&export),
+        &s(&exports),
     ]);
     expect(&o, 1, "not empty");
     assert_eq!(
@@ -1270,7 +1272,8 @@ fn the_export_manifest_lists_only_this_runs_frames() {
     let dir = tempfile::tempdir().unwrap();
     let a = log(dir.path(), "a.mcap", 3, 1);
     let models = write_test_models(&dir.path().join("models")).unwrap();
-    let export = dir.path().join("ds");
+    let exports = dir.path().join("ds");
+    let export = exports.join("a");
     std::fs::create_dir_all(export.join("labels")).unwrap();
     std::fs::create_dir_all(export.join("images")).unwrap();
     // A stale sample of an earlier run.
@@ -1284,7 +1287,7 @@ fn the_export_manifest_lists_only_this_runs_frames() {
         "-o",
         &s(&dir.path().join("p.mcap")),
         "--export",
-        &s(&export),
+        &s(&exports),
         "--overwrite",
     ]);
     assert_eq!(code(&o), 0, "{}", stderr(&o));
@@ -1435,7 +1438,13 @@ fn train_reports_a_cut_pseudo_label_log_instead_of_ignoring_it() {
     let classes: Vec<String> = ["plant", "artificial_object", "ground"]
         .map(String::from)
         .to_vec();
-    let ds = ghlog_train::data::load(&cut, Some(&classes), &Default::default()).unwrap();
+    let ds = ghlog_train::data::load(
+        &cut,
+        Some(&classes),
+        &Default::default(),
+        Default::default(),
+    )
+    .unwrap();
     assert!(!ds.samples.is_empty());
     assert!(
         ds.warnings.iter().any(|w| w.contains("truncated")),

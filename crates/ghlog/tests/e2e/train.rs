@@ -35,7 +35,7 @@ pub(crate) fn dataset(dir: &Path, frames: u32) -> (PathBuf, PathBuf, PathBuf) {
         "--export",
         &s(&ds),
     ]);
-    (log, gt, ds)
+    (log, gt, crate::common::only_export(&ds, "greenhouse"))
 }
 
 /// Gives a fifth of the labelled 8x8 blocks of every label PNG a wrong class (deterministic).
