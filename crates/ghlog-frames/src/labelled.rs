@@ -56,7 +56,7 @@ pub enum LabelledError {
         /// The message's log time.
         log_time_ns: u64,
         /// Why.
-        reason: String,
+        reason: FrameFault,
     },
     /// The log holds no labels of the kind asked for.
     #[error("`{}` has no `<camera>/{label}` topic: is it the output of `ghlog {label}`?", path.display())]
@@ -68,11 +68,37 @@ pub enum LabelledError {
     },
 }
 
+/// Why one message of a labelled log gives no frame or label.
+#[derive(Debug, thiserror::Error)]
+pub enum FrameFault {
+    /// The camera message, or a label message's image, does not decode.
+    #[error(transparent)]
+    Decode(#[from] ghlog_mcap::DecodeError),
+    /// A label message is no label image.
+    #[error(transparent)]
+    Label(#[from] ghlog_mcap::label_msg::MessageLabelError),
+    /// Labels whose camera frame is not in the log, where it was asked for.
+    #[error("the camera frame of these labels is not in the log")]
+    NoCamera,
+    /// A frame's label messages disagree in size.
+    #[error("{width}x{height} but the frame's labels are {label_width}x{label_height}")]
+    SizeMismatch {
+        /// This message's size.
+        width: u32,
+        /// This message's size.
+        height: u32,
+        /// The frame's first label's.
+        label_width: u32,
+        /// The frame's first label's.
+        label_height: u32,
+    },
+}
+
 /// A camera message waiting for its labels: still encoded, or a video frame already decoded
 /// (or why its decoder gave none).
 enum Camera {
     Message(ImageSchema, Vec<u8>),
-    Decoded(Result<image::RgbImage, String>),
+    Decoded(Result<image::RgbImage, ghlog_mcap::DecodeError>),
 }
 
 #[derive(Default)]
@@ -105,7 +131,7 @@ pub fn read_frames<E: From<LabelledError>>(
     let mut cameras: BTreeMap<(String, u64), (String, Camera)> = BTreeMap::new();
     let mut camera_topic: HashMap<String, String> = HashMap::new();
     let mut any = false;
-    let bad = |topic: &str, t: u64, reason: String| LabelledError::Frame {
+    let bad = |topic: &str, t: u64, reason: FrameFault| LabelledError::Frame {
         path: path.to_path_buf(),
         topic: topic.to_string(),
         log_time_ns: t,
@@ -134,13 +160,12 @@ pub fn read_frames<E: From<LabelledError>>(
         let image = match cam {
             Some((topic, cam)) if camera(&base, t) => Some(match cam {
                 Camera::Message(schema, bytes) => {
-                    let msg =
-                        decode_image(schema, &bytes).map_err(|e| bad(&topic, t, e.to_string()))?;
+                    let msg = decode_image(schema, &bytes).map_err(|e| bad(&topic, t, e.into()))?;
                     decode_payload(&msg.payload, limits)
-                        .map_err(|e| bad(&topic, t, e.to_string()))?
+                        .map_err(|e| bad(&topic, t, e.into()))?
                         .to_rgb8()
                 }
-                Camera::Decoded(frame) => frame.map_err(|reason| bad(&topic, t, reason))?,
+                Camera::Decoded(frame) => frame.map_err(|reason| bad(&topic, t, reason.into()))?,
             }),
             _ => None,
         };
@@ -201,10 +226,9 @@ pub fn read_frames<E: From<LabelledError>>(
             }
             continue;
         };
-        let msg =
-            decode_image(schema, &m.data).map_err(|e| bad(topic, m.log_time, e.to_string()))?;
+        let msg = decode_image(schema, &m.data).map_err(|e| bad(topic, m.log_time, e.into()))?;
         let map = ghlog_mcap::label_msg::decode_label_message(&msg, limits)
-            .map_err(|e| bad(topic, m.log_time, e.to_string()))?;
+            .map_err(|e| bad(topic, m.log_time, e.into()))?;
         let t = m.log_time;
         if let Some(prev) = open.insert(base.to_string(), t).filter(|&p| p != t) {
             let key = (base.to_string(), prev);
@@ -216,12 +240,13 @@ pub fn read_frames<E: From<LabelledError>>(
         let size = (map.width, map.height);
         if let Some((w, h, _)) = &parts.label {
             if (*w, *h) != size {
-                return Err(bad(
-                    topic,
-                    t,
-                    format!("{}x{} but the frame's labels are {w}x{h}", size.0, size.1),
-                )
-                .into());
+                let fault = FrameFault::SizeMismatch {
+                    width: size.0,
+                    height: size.1,
+                    label_width: *w,
+                    label_height: *h,
+                };
+                return Err(bad(topic, t, fault).into());
             }
         }
         match part {
@@ -257,7 +282,7 @@ fn video_frames(
     for event in events {
         let ((topic, base, t), frame) = match event {
             FrameEvent::Frame { tag, image } => (tag, Ok(image.to_rgb8())),
-            FrameEvent::Skipped { tag, reason } => (tag, Err(reason.to_string())),
+            FrameEvent::Skipped { tag, reason } => (tag, Err(reason)),
             // No picture: its labels, if any, pair with no camera image.
             FrameEvent::BeforeKeyframe { .. } => continue,
         };

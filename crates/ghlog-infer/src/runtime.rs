@@ -38,7 +38,7 @@ pub enum InferError {
         /// The model.
         path: PathBuf,
         /// Why.
-        reason: String,
+        reason: Cause,
     },
     /// The model's input or output does not fit the config.
     #[error("source `{source_name}`: {what}: expected {expected}, the model has {actual}")]
@@ -58,8 +58,35 @@ pub enum InferError {
         /// The source.
         source_name: String,
         /// Why.
-        reason: String,
+        reason: Cause,
     },
+}
+
+/// Why a session could not be made or run: ONNX Runtime's own error, kept as it is, or what
+/// ghlog found.
+#[derive(Debug, thiserror::Error)]
+pub enum Cause {
+    /// ONNX Runtime's error.
+    #[error(transparent)]
+    Ort(#[from] ort::Error),
+    /// The runtime was never loaded ([`init_runtime`] first).
+    #[error("ONNX Runtime is not loaded")]
+    NotLoaded,
+    /// The CUDA execution provider did not start.
+    #[error("CUDA execution provider: {0}")]
+    Cuda(ort::Error),
+    /// `--device cuda` in a build without it.
+    #[error("this build has no CUDA execution provider (build with `--features cuda`)")]
+    NoCuda,
+    /// The run gave no output of the model's output name.
+    #[error("no output `{0}`")]
+    NoOutput(String),
+    /// The output is not `[n, classes, height, width]`.
+    #[error("output shape {0:?}")]
+    OutputShape(Vec<usize>),
+    /// The output has no pixels or no classes.
+    #[error("the model's output has no pixels (0x0) or no classes")]
+    EmptyOutput,
 }
 
 /// Why the runtime could not be loaded, kept as data (a path may hold any character).
@@ -196,19 +223,17 @@ impl Device {
 /// The custom metadata value `key` of an ONNX file (`metadata_props`), or `None` when the
 /// model has none under that key. Needs [`init_runtime`] first.
 pub fn model_metadata(path: &Path, key: &str) -> Result<Option<String>, InferError> {
-    let err = |reason: String| InferError::Session {
+    let err = |reason: Cause| InferError::Session {
         source_name: "model".into(),
         path: path.to_path_buf(),
         reason,
     };
     let Some(Ok((_, _, env))) = RUNTIME.get() else {
-        return Err(err("ONNX Runtime is not loaded".into()));
+        return Err(err(Cause::NotLoaded));
     };
-    let mut builder = Session::builder(env).map_err(|e| err(e.to_string()))?;
-    let session = builder
-        .commit_from_file(path)
-        .map_err(|e| err(e.to_string()))?;
-    let meta = session.metadata().map_err(|e| err(e.to_string()))?;
+    let mut builder = Session::builder(env).map_err(|e| err(e.into()))?;
+    let session = builder.commit_from_file(path).map_err(|e| err(e.into()))?;
+    let meta = session.metadata().map_err(|e| err(e.into()))?;
     Ok(meta.custom(key))
 }
 
@@ -257,34 +282,29 @@ impl SourceModel {
     /// [`SourceModel::load`] on a device. CUDA is required, not tried: a session that cannot
     /// use it is an error, never a silent fall-back to the CPU.
     pub fn load_on(source: Source, device: Device) -> Result<Self, InferError> {
-        let err = |reason: String| InferError::Session {
+        let err = |reason: Cause| InferError::Session {
             source_name: source.name.clone(),
             path: source.model.clone(),
             reason,
         };
         let Some(Ok((_, _, env))) = RUNTIME.get() else {
-            return Err(err("ONNX Runtime is not loaded".into()));
+            return Err(err(Cause::NotLoaded));
         };
-        let builder = Session::builder(env).map_err(|e| err(e.to_string()))?;
+        let builder = Session::builder(env).map_err(|e| err(e.into()))?;
         let builder = match device {
             Device::Cpu => builder,
             #[cfg(feature = "cuda")]
             Device::Cuda => builder
                 .with_execution_providers([ort::ep::CUDA::default().build().error_on_failure()])
-                .map_err(|e| err(format!("CUDA execution provider: {e}")))?,
+                .map_err(|e| err(Cause::Cuda(ort::Error::from(e))))?,
             #[cfg(not(feature = "cuda"))]
-            Device::Cuda => {
-                return Err(err(
-                    "this build has no CUDA execution provider (build with `--features cuda`)"
-                        .into(),
-                ))
-            }
+            Device::Cuda => return Err(err(Cause::NoCuda)),
         };
         let session = builder
             .with_optimization_level(ort::session::builder::GraphOptimizationLevel::Level3)
-            .map_err(|e| err(e.to_string()))?
+            .map_err(|e| err(ort::Error::from(e).into()))?
             .commit_from_file(&source.model)
-            .map_err(|e| err(e.to_string()))?;
+            .map_err(|e| err(e.into()))?;
         let shape_err = |what: &str, expected: String, actual: String| InferError::Shape {
             source_name: source.name.clone(),
             what: what.to_string(),
@@ -418,38 +438,27 @@ impl SourceModel {
             self.source.input.width as usize,
             self.source.input.height as usize,
         );
-        let run_err = |e: ort::Error| InferError::Run {
+        let run_err = |reason: Cause| InferError::Run {
             source_name: self.source.name.clone(),
-            reason: e.to_string(),
+            reason,
         };
-        let tensor = TensorRef::from_array_view(([n, 3, h, w], batch)).map_err(run_err)?;
+        let tensor =
+            TensorRef::from_array_view(([n, 3, h, w], batch)).map_err(|e| run_err(e.into()))?;
         let started = std::time::Instant::now();
         let outputs = self
             .session
             .run(ort::inputs![self.input_name.as_str() => tensor])
-            .map_err(|e| InferError::Run {
-                source_name: self.source.name.clone(),
-                reason: e.to_string(),
-            })?;
+            .map_err(|e| run_err(e.into()))?;
         let took = started.elapsed();
         let value = outputs
             .get(&self.output_name)
-            .ok_or_else(|| InferError::Run {
-                source_name: self.source.name.clone(),
-                reason: format!("no output `{}`", self.output_name),
-            })?;
+            .ok_or_else(|| run_err(Cause::NoOutput(self.output_name.clone())))?;
         let (shape, data) = value
             .try_extract_tensor::<f32>()
-            .map_err(|e| InferError::Run {
-                source_name: self.source.name.clone(),
-                reason: e.to_string(),
-            })?;
+            .map_err(|e| run_err(e.into()))?;
         let dims: Vec<usize> = shape.iter().map(|&d| d.max(0) as usize).collect();
         let [bn, c, oh, ow] = dims[..] else {
-            return Err(InferError::Run {
-                source_name: self.source.name.clone(),
-                reason: format!("output shape {dims:?}"),
-            });
+            return Err(run_err(Cause::OutputShape(dims)));
         };
         if bn != n || c != self.source.classes.len() || data.len() != bn * c * oh * ow {
             return Err(InferError::Shape {

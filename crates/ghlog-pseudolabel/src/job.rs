@@ -224,8 +224,8 @@ pub fn run_with_progress(
     // the writer while the writer waits on the pipeline.
     let batch = settings.batch.max(1);
     let (dec_tx, dec_rx) = sync_channel::<ToDecode>(2);
-    let (inf_tx, inf_rx) = sync_channel::<Result<Prepared, (u64, String)>>(batch + 1);
-    let (post_tx, post_rx) = sync_channel::<Result<Inferred, (u64, String)>>(batch);
+    let (inf_tx, inf_rx) = sync_channel::<Result<Prepared, crate::messages::Failed>>(batch + 1);
+    let (post_tx, post_rx) = sync_channel::<Result<Inferred, crate::messages::Failed>>(batch);
     let (lab_tx, lab_rx) = sync_channel::<Labels>(IN_FLIGHT);
 
     let result = std::thread::scope(|scope| -> Result<(Duration, u64), PseudolabelError> {
@@ -249,9 +249,9 @@ pub fn run_with_progress(
                             result: Ok(postprocess(inf, sources_ref, how, n_targets)),
                         }
                     }
-                    Err((seq, reason)) => Labels {
-                        seq,
-                        result: Err(reason),
+                    Err(failed) => Labels {
+                        seq: failed.seq,
+                        result: Err(failed.error),
                     },
                 };
                 if lab_tx.send(labels).is_err() {

@@ -17,6 +17,14 @@ pub(crate) struct Frame {
     pub(crate) rgb: Vec<u8>,
 }
 
+/// A camera message of the pipeline that gave no frame, in its place (`seq`): skipped with its
+/// reason, which the report gives in words.
+#[derive(Debug)]
+pub(crate) struct Failed {
+    pub(crate) seq: u64,
+    pub(crate) error: ghlog_mcap::DecodeError,
+}
+
 pub(crate) struct Prepared {
     pub(crate) frame: Frame,
     pub(crate) inputs: Vec<Vec<f32>>,

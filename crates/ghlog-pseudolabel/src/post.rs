@@ -64,7 +64,7 @@ pub(crate) fn reduce(
 /// Labels for one frame, or why there are none.
 pub(crate) struct Labels {
     pub(crate) seq: u64,
-    pub(crate) result: Result<FrameLabels, String>,
+    pub(crate) result: Result<FrameLabels, ghlog_mcap::DecodeError>,
 }
 
 pub(crate) struct FrameLabels {

@@ -10,9 +10,10 @@ use ghlog_infer::config::Source;
 use ghlog_infer::process::preprocess;
 use ghlog_infer::runtime::{InferError, SourceModel};
 use ghlog_mcap::image_msg::{decode_image, ImageMessage, ImagePayload, RawImage};
+use ghlog_mcap::DecodeError;
 
 use crate::error::PseudolabelError;
-use crate::messages::{Frame, Inferred, Prepared, SourceOutput, ToDecode};
+use crate::messages::{Failed, Frame, Inferred, Prepared, SourceOutput, ToDecode};
 use crate::post::{reduce, BadOutput, Needs};
 
 pub(crate) fn rgb8(img: image::DynamicImage) -> Vec<u8> {
@@ -22,7 +23,7 @@ pub(crate) fn rgb8(img: image::DynamicImage) -> Vec<u8> {
     }
 }
 
-pub(crate) fn decode_frame(msg: ToDecode, limits: Limits) -> Result<Frame, String> {
+pub(crate) fn decode_frame(msg: ToDecode, limits: Limits) -> Result<Frame, DecodeError> {
     let (seq, topic, family, schema, log_time, publish_time, data) = match msg {
         ToDecode::Decoded(frame) => return Ok(frame),
         ToDecode::Message {
@@ -35,11 +36,11 @@ pub(crate) fn decode_frame(msg: ToDecode, limits: Limits) -> Result<Frame, Strin
             data,
         } => (seq, topic, family, schema, log_time, publish_time, data),
     };
-    let m = decode_image(schema, &data).map_err(|e| e.to_string())?;
-    let img = decode_payload(&m.payload, limits).map_err(|e| e.to_string())?;
+    let m = decode_image(schema, &data)?;
+    let img = decode_payload(&m.payload, limits)?;
     let (width, height) = (img.width(), img.height());
     if width == 0 || height == 0 {
-        return Err("the image is empty".into());
+        return Err(DecodeError::Empty { width, height });
     }
     Ok(Frame {
         seq,
@@ -133,7 +134,7 @@ pub(crate) fn yield_to_models() {
 
 pub(crate) fn decode_stage(
     rx: Receiver<ToDecode>,
-    tx: SyncSender<Result<Prepared, (u64, String)>>,
+    tx: SyncSender<Result<Prepared, Failed>>,
     sources: &[Source],
     limits: Limits,
 ) {
@@ -154,15 +155,18 @@ pub(crate) fn decode_stage(
                 .collect();
             Prepared { frame, inputs }
         });
-        if tx.send(item.map_err(|e| (seq, e))).is_err() {
+        if tx
+            .send(item.map_err(|error| Failed { seq, error }))
+            .is_err()
+        {
             return;
         }
     }
 }
 
 pub(crate) fn infer_stage(
-    rx: Receiver<Result<Prepared, (u64, String)>>,
-    tx: SyncSender<Result<Inferred, (u64, String)>>,
+    rx: Receiver<Result<Prepared, Failed>>,
+    tx: SyncSender<Result<Inferred, Failed>>,
     mut models: Vec<SourceModel>,
     batch: usize,
     needs: Needs,
@@ -210,7 +214,7 @@ pub(crate) fn infer_stage(
 fn run_batch(
     models: &mut [SourceModel],
     pending: &mut Vec<Prepared>,
-    tx: &SyncSender<Result<Inferred, (u64, String)>>,
+    tx: &SyncSender<Result<Inferred, Failed>>,
     needs: Needs,
     (inference, inferred): (&mut Duration, &mut u64),
 ) -> Result<(), PseudolabelError> {
@@ -241,7 +245,7 @@ fn run_batch(
                 },
                 BadOutput::Empty => PseudolabelError::Infer(InferError::Run {
                     source_name: model.source.name.clone(),
-                    reason: "the model's output has no pixels (0x0) or no classes".into(),
+                    reason: ghlog_infer::runtime::Cause::EmptyOutput,
                 }),
             })?;
             frame.push(out);

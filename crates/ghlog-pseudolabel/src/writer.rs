@@ -122,7 +122,7 @@ impl<'a> LabelWriter<'a> {
                 self.report.skipped.push(SkippedFrame {
                     topic,
                     log_time_ns: log_time,
-                    reason,
+                    reason: reason.to_string(),
                 });
                 return Ok(());
             }

@@ -17,7 +17,7 @@ use crate::criteria::{self, Criteria, Weights};
 use crate::error::ReviewError;
 use crate::frames::{log_labels, read_frames, LabelledFrame};
 use crate::pick::{pick, Candidate};
-use ghlog_frames::labelled::LabelledError;
+use ghlog_frames::labelled::{FrameFault, LabelledError};
 
 /// The manifest of the chosen frames.
 pub const MANIFEST: &str = "manifest.jsonl";
@@ -262,7 +262,7 @@ pub fn run(settings: &SelectSettings, progress: &Progress) -> Result<SelectRepor
                     path: log.clone(),
                     topic: c.topic.clone(),
                     log_time_ns: c.log_time_ns,
-                    reason: "the camera frame of these labels is not in the log".into(),
+                    reason: FrameFault::NoCamera,
                 }
                 .into());
             };
