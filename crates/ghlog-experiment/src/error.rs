@@ -55,6 +55,14 @@ pub enum ExperimentError {
         /// Why.
         reason: String,
     },
+    /// An input the study names is not there.
+    #[error("`{}` ({what}) does not exist", path.display())]
+    Missing {
+        /// The path given.
+        path: PathBuf,
+        /// Which input (`--models`, `--train`, ...).
+        what: &'static str,
+    },
     /// The output directory holds something else.
     #[error("`{0}` holds files that are not a ghlog experiment's; choose a new or empty directory (or the `-o` of an earlier run of the study to resume it)")]
     NotAnExperiment(PathBuf),

@@ -253,11 +253,52 @@ fn check_cells(
     Ok(())
 }
 
+/// Refuses a study whose inputs are not there, before it notes, creates or runs anything.
+pub fn check_inputs(req: &Request) -> Result<(), ExperimentError> {
+    let named = [("--models", Some(&req.models)), ("--gt", Some(&req.gt))]
+        .into_iter()
+        .chain(req.train.iter().map(|p| ("--train", Some(p))))
+        .chain(req.test.iter().map(|p| ("--test", Some(p))))
+        .chain([
+            ("--init", req.init.as_ref()),
+            ("--train-gt", req.train_gt.as_ref()),
+        ]);
+    for (what, path) in named {
+        if let Some(path) = path.filter(|p| !p.exists()) {
+            return Err(ExperimentError::Missing {
+                path: path.clone(),
+                what,
+            });
+        }
+    }
+    Ok(())
+}
+
 /// Runs the study (this shard's cells); returns its results, also written into the study's
-/// directory with the table.
+/// directory with the table. A run that fails before any cell ran leaves no study directory
+/// it made.
 pub fn run(req: &Request, steps: &mut dyn Steps) -> Result<Results, ExperimentError> {
+    check_inputs(req)?;
+    let made = !req.out.exists();
+    let result = run_checked(req, steps);
+    if result.is_err() && made && holds_only_marker(&req.out) {
+        let _ = std::fs::remove_file(req.out.join(MARKER));
+        let _ = std::fs::remove_dir(&req.out);
+    }
+    result
+}
+
+/// Whether `dir` holds nothing but the study marker.
+fn holds_only_marker(dir: &Path) -> bool {
+    std::fs::read_dir(dir).is_ok_and(|entries| {
+        entries
+            .filter_map(Result::ok)
+            .all(|e| e.file_name() == std::ffi::OsStr::new(MARKER))
+    })
+}
+
+fn run_checked(req: &Request, steps: &mut dyn Steps) -> Result<Results, ExperimentError> {
     let started = Instant::now();
-    prepare_dir(&req.out)?;
     let config =
         ModelsConfig::read(&req.models).map_err(|e| ExperimentError::read(&req.models, e))?;
     let config_dir = req
@@ -291,6 +332,7 @@ pub fn run(req: &Request, steps: &mut dyn Steps) -> Result<Results, ExperimentEr
     }
 
     check_cells(req, &cells, steps)?;
+    prepare_dir(&req.out)?;
 
     // Digests of everything the cells depend on.
     steps.note("hashing the inputs");

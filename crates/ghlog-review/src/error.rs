@@ -30,6 +30,9 @@ pub enum ReviewError {
     /// The output directory holds files.
     #[error("output directory `{}` is not empty (pass `--overwrite` to write into it)", .0.display())]
     NotEmpty(PathBuf),
+    /// An input that is not there.
+    #[error("`{}` does not exist", .0.display())]
+    Missing(PathBuf),
     /// An annotation file (a manifest, a CVAT or Label Studio export) is wrong.
     #[error("`{}`: {reason}", path.display())]
     Annotation {

@@ -270,6 +270,9 @@ pub fn import_labels(
     settings: &ImportSettings,
     progress: &ghlog_mcap::progress::Progress,
 ) -> Result<ImportReport, ReviewError> {
+    if !settings.input.exists() {
+        return Err(ReviewError::Missing(settings.input.clone()));
+    }
     check_output(
         &settings.output,
         std::slice::from_ref(&settings.input),

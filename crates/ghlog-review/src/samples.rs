@@ -47,6 +47,9 @@ fn bad(path: &Path, reason: impl std::fmt::Display) -> ReviewError {
 /// hold a frame of one name (two simulated runs, two robots), every frame's name is prefixed
 /// with its export's folder (`<folder>__<frame>`), as `ghlog train` names them.
 pub fn read_samples(dir: &Path, classes: Option<&[String]>) -> Result<Samples, ReviewError> {
+    if !dir.exists() {
+        return Err(ReviewError::Missing(dir.to_path_buf()));
+    }
     if dir.is_dir() && !dir.join(ghlog_labels::dataset::SAMPLES_FILE).is_file() {
         let exports = ghlog_labels::dataset::exports_in(dir);
         if !exports.is_empty() {

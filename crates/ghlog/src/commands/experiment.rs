@@ -233,13 +233,7 @@ pub fn run(args: ExperimentArgs, limits: ghlog_mcap::limits::Limits) -> Result<O
             ))
         })?),
     };
-    if args.init.is_none() && !train_opts.contains_key("init") {
-        errln!(
-            "note: every trained cell starts from random weights: the paper starts the target \
-             model from a pretrained segmentation model; `--init WEIGHTS.safetensors` (an \
-             ESPNetv2, e.g. the Cityscapes s=2.0 of README.md's source models) starts every cell from it"
-        );
-    }
+    let random_weights = args.init.is_none() && !train_opts.contains_key("init");
     let mut infer_args = vec!["--threads".to_string(), args.threads.to_string()];
     if let Some(lib) = &args.ort_lib {
         infer_args.extend(["--ort-lib".to_string(), lib.display().to_string()]);
@@ -265,6 +259,15 @@ pub fn run(args: ExperimentArgs, limits: ghlog_mcap::limits::Limits) -> Result<O
         shard,
         limits,
     };
+    // The inputs first: a study that cannot run says so before any note.
+    ghlog_experiment::run::check_inputs(&req).map_err(hint)?;
+    if random_weights {
+        errln!(
+            "note: every trained cell starts from random weights: the paper starts the target \
+             model from a pretrained segmentation model; `--init WEIGHTS.safetensors` (an \
+             ESPNetv2, e.g. the Cityscapes s=2.0 of README.md's source models) starts every cell from it"
+        );
+    }
     let results = ghlog_experiment::run::run(&req, &mut InProcess { limits }).map_err(hint)?;
     print(&results, args.json)?;
     errln!(

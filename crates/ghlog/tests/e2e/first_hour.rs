@@ -62,6 +62,42 @@ fn mistakes_are_answered_in_the_users_terms() {
     assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
     assert!(!stderr(&o).contains("random weights"), "{}", stderr(&o));
     assert!(!d("run-nosuch").exists());
+    // The same in the commands that read annotations and in a study: the input by its name.
+    for (args, needle) in [
+        (
+            vec!["export-labels", "nosuch", "--format", "cvat", "-o", "el"],
+            "`nosuch` does not exist",
+        ),
+        (
+            vec!["import-labels", "nosuch", "--format", "cvat", "-o", "il"],
+            "`nosuch` does not exist",
+        ),
+    ] {
+        let mut args: Vec<String> = args.iter().map(|a| a.to_string()).collect();
+        let out = args.pop().unwrap();
+        args.push(s(&d(&out)));
+        let o = ghlog(&args.iter().map(String::as_str).collect::<Vec<_>>());
+        expect(&o, 1, needle);
+        assert!(!d(&out).exists(), "{out} was made");
+    }
+    let o = ghlog(&[
+        "experiment",
+        "fusion",
+        "--models",
+        &s(&d("models").join("models.json")),
+        "--train",
+        &s(&log),
+        "--test",
+        &s(&log),
+        "--gt",
+        &s(&d("nosuch")),
+        "-o",
+        &s(&d("study")),
+        "--quick",
+    ]);
+    expect(&o, 1, "(--gt) does not exist");
+    assert!(!stderr(&o).contains("random weights"), "{}", stderr(&o));
+    assert!(!d("study").exists(), "the failed study left its directory");
 
     // An ONNX model given as the models config.
     let onnx = d("models").join("camvid.onnx");
