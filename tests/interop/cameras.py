@@ -10,7 +10,8 @@ third-party decoder gives for each message (keyed `<log>|<log_time_ns>`):
 - video (`foxglove.CompressedVideo` by foxglove-sdk, protobuf; ROS 2
   `foxglove_msgs/msg/CompressedVideo` by rosbags): streams made by FFmpeg's encoders through
   PyAV (x264 High and Constrained Baseline, x265 Main, SVT-AV1, libvpx VP9, a 1080p stream, a
-  stream with B-frames, a recording that starts mid-GOP, a damaged packet); expected: FFmpeg's
+  stream with B-frames, a recording that starts mid-GOP, a damaged packet, a lost H.264 and a
+  lost H.265 P-frame); expected: FFmpeg's
   own decode of the same packets (PyAV, `to_ndarray("rgb24")`), each frame at the log time of
   the message its picture came in.
 
@@ -324,6 +325,9 @@ def write_video(out, expected, cases):
             variants["h264_damaged"] = damaged
             # A lost P-frame (message 13 never recorded): FFmpeg conceals it; ghlog must not.
             variants["h264_missing"] = [p if k != 13 else None for k, p in enumerate(packets)]
+        if name == "h265_main":
+            # A lost P-frame in H.265: FFmpeg 5.1 makes the missing picture up; ghlog must not.
+            variants["h265_missing"] = [p if k != 13 else None for k, p in enumerate(packets)]
         if name == "h264_main":
             # The same stream in the other encodings Foxglove defines it, and as a
             # CompressedImage whose format says h264.
@@ -342,7 +346,7 @@ def write_video(out, expected, cases):
                 for k in range(first_key):
                     ref.pop(k, None)
                 case.update(frames=len(pk) - first_key, notes=1)
-            if vname == "h264_missing":
+            if vname in ("h264_missing", "h265_missing"):
                 # The frames after the gap up to the next keyframe (14..19) are skipped.
                 for k in range(14, 20):
                     ref.pop(k, None)

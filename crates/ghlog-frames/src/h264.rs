@@ -8,62 +8,7 @@
 use std::collections::HashMap;
 
 use crate::annexb::nal_units;
-
-/// Bits of an RBSP (emulation prevention bytes already removed).
-struct Bits<'a> {
-    data: &'a [u8],
-    at: usize,
-}
-
-impl Bits<'_> {
-    fn bit(&mut self) -> Option<u32> {
-        let byte = *self.data.get(self.at / 8)?;
-        let b = (byte >> (7 - self.at % 8)) & 1;
-        self.at += 1;
-        Some(u32::from(b))
-    }
-
-    fn bits(&mut self, n: u32) -> Option<u32> {
-        let mut v = 0u32;
-        for _ in 0..n {
-            v = (v << 1) | self.bit()?;
-        }
-        Some(v)
-    }
-
-    /// `ue(v)`.
-    fn ue(&mut self) -> Option<u32> {
-        let mut zeros = 0;
-        while self.bit()? == 0 {
-            zeros += 1;
-            if zeros > 31 {
-                return None;
-            }
-        }
-        Some((1u32 << zeros) - 1 + self.bits(zeros)?)
-    }
-
-    /// `se(v)`.
-    fn se(&mut self) -> Option<i64> {
-        let k = i64::from(self.ue()?);
-        Some(if k % 2 == 1 { (k + 1) / 2 } else { -(k / 2) })
-    }
-}
-
-/// The RBSP of a NAL unit's payload: `00 00 03` loses its `03`.
-fn rbsp(payload: &[u8]) -> Vec<u8> {
-    let mut out = Vec::with_capacity(payload.len());
-    let mut zeros = 0;
-    for &b in payload {
-        if zeros >= 2 && b == 3 {
-            zeros = 0;
-            continue;
-        }
-        zeros = if b == 0 { zeros + 1 } else { 0 };
-        out.push(b);
-    }
-    out
-}
+use crate::bits::{rbsp, Bits};
 
 #[derive(Debug, Clone, Copy)]
 struct Sps {
@@ -151,7 +96,7 @@ impl FrameNumTracker {
             };
             let (ref_idc, kind) = ((header >> 5) & 3, header & 0x1f);
             let data = rbsp(payload);
-            let mut r = Bits { data: &data, at: 0 };
+            let mut r = Bits::new(&data);
             match kind {
                 7 => {
                     if let Some((id, sps)) = parse_sps(&mut r) {
@@ -201,29 +146,5 @@ impl FrameNumTracker {
     /// Forgets the stream (after damage: the next keyframe starts anew).
     pub fn reset(&mut self) {
         self.prev_ref = None;
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn exp_golomb_codes_and_emulation_prevention() {
-        // 1 -> 0, 010 -> 1, 011 -> 2, 00100 -> 3; se: 010 -> 1, 011 -> -1.
-        let mut r = Bits {
-            data: &[0b1010_0110, 0b0100_0000],
-            at: 0,
-        };
-        assert_eq!(
-            (r.ue(), r.ue(), r.ue(), r.ue()),
-            (Some(0), Some(1), Some(2), Some(3))
-        );
-        let mut r = Bits {
-            data: &[0b0100_1100],
-            at: 0,
-        };
-        assert_eq!((r.se(), r.se()), (Some(1), Some(-1)));
-        assert_eq!(rbsp(&[0, 0, 3, 1, 0, 0, 3, 0]), vec![0, 0, 1, 0, 0, 0]);
     }
 }

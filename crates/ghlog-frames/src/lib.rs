@@ -18,11 +18,15 @@
 #![deny(missing_docs)]
 
 mod annexb;
+#[cfg(feature = "video")]
+mod bits;
 pub mod compressed;
 pub mod content;
 pub mod encoding;
 #[cfg(feature = "video")]
 mod h264;
+#[cfg(feature = "video")]
+mod h265;
 pub mod labelled;
 pub mod raw;
 pub mod seek;

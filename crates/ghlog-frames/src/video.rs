@@ -185,6 +185,8 @@ mod ffmpeg_decoder {
         synced: bool,
         /// H.264's `frame_num`, to notice a lost reference picture.
         frame_num: crate::h264::FrameNumTracker,
+        /// H.265's reference picture sets, to notice a lost reference picture.
+        references: crate::h265::ReferenceTracker,
         /// Inside `lose_sync`'s drain (a corrupt frame there does not drain again).
         draining: bool,
         /// Ids sent and not yet given back, in the order sent.
@@ -241,6 +243,7 @@ mod ffmpeg_decoder {
                 rgb: ffmpeg::frame::Video::empty(),
                 synced: false,
                 frame_num: Default::default(),
+                references: Default::default(),
                 draining: false,
                 in_flight: VecDeque::new(),
                 damage: None,
@@ -285,15 +288,24 @@ mod ffmpeg_decoder {
                 self.damage = None;
             }
             // A lost reference picture, which FFmpeg would conceal without a word.
-            if self.codec == VideoCodec::H264 {
-                if let Err((expected, found)) = self.frame_num.check(unit) {
-                    let reason = format!(
+            let missing = match self.codec {
+                VideoCodec::H264 => self.frame_num.check(unit).err().map(|(expected, found)| {
+                    format!(
                         "a reference picture before it is missing (its frame_num is {found}, the next would be {expected})"
-                    );
-                    self.lose_sync(reason.clone(), true, &mut events);
-                    events.push(VideoEvent::Damaged { id, reason });
-                    return events;
-                }
+                    )
+                }),
+                VideoCodec::H265 => self.references.check(unit).err().map(|m| {
+                    format!(
+                        "a reference picture before it is missing (picture order count {} refers to {}, which was not in the stream)",
+                        m.picture, m.missing
+                    )
+                }),
+                _ => None,
+            };
+            if let Some(reason) = missing {
+                self.lose_sync(reason.clone(), true, &mut events);
+                events.push(VideoEvent::Damaged { id, reason });
+                return events;
             }
             let mut packet = ffmpeg::Packet::copy(unit);
             packet.set_pts(Some(id));
@@ -364,6 +376,7 @@ mod ffmpeg_decoder {
             }
             self.decoder.flush();
             self.frame_num.reset();
+            self.references.reset();
             for id in self.in_flight.drain(..) {
                 events.push(VideoEvent::Damaged {
                     id,
