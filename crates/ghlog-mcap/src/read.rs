@@ -106,22 +106,9 @@ impl LogFile {
             if let Some(kind) = crate::foreign::Kind::of(file.file_mut()).map_err(io_err)? {
                 return Self::open_foreign(path, size, kind);
             }
-            let head: Vec<String> = magic
-                .get(..got)
-                .unwrap_or_default()
-                .iter()
-                .map(|b| format!("{b:02x}"))
-                .collect();
             return Err(ReadError::NotMcap {
                 path: path.to_path_buf(),
-                reason: if got == 0 {
-                    "the file is empty".into()
-                } else {
-                    format!(
-                        "it starts with `{}`, not the MCAP magic `89 4d 43 41 50 30 0d 0a`",
-                        head.join(" ")
-                    )
-                },
+                reason: not_a_log(magic.get(..got).unwrap_or_default()),
             });
         }
         let complete = ends_with_magic(file.file_mut(), size).map_err(io_err)?;
@@ -420,6 +407,47 @@ fn check_header(file: &mut std::fs::File, size: u64) -> Result<(String, String),
     let profile = text(0);
     let library = text(4 + profile.len());
     Ok((profile, library))
+}
+
+/// Whether bytes read as text: UTF-8 (a character cut at the end allowed) without control
+/// characters but whitespace.
+fn is_text(head: &[u8]) -> bool {
+    let text = match std::str::from_utf8(head) {
+        Ok(t) => t,
+        Err(e) if e.error_len().is_none() => head
+            .get(..e.valid_up_to())
+            .and_then(|h| std::str::from_utf8(h).ok())
+            .unwrap_or_default(),
+        Err(_) => return false,
+    };
+    !text.is_empty()
+        && text
+            .chars()
+            .all(|c| !c.is_control() || c.is_ascii_whitespace())
+}
+
+/// What a file that is no log is, from its first bytes, in words a user knows: a compressed
+/// file to unpack, an image or text given by mistake; else its bytes.
+fn not_a_log(head: &[u8]) -> String {
+    const LOGS: &str = "ghlog reads MCAP files, ROS 2 bags (`.db3`) and ROS 1 `.bag` files";
+    let what = match head {
+        [] => return "the file is empty".into(),
+        [0x28, 0xb5, 0x2f, 0xfd, ..] => {
+            "zstd-compressed (rosbag2 file compression): decompress it first (`zstd -d FILE`)"
+        }
+        [0x1f, 0x8b, ..] => "gzip-compressed: decompress it first (`gunzip FILE`)",
+        [b'P', b'K', 3, 4, ..] => "a ZIP archive: unpack it first",
+        [0x89, b'P', b'N', b'G', ..] | [0xff, 0xd8, 0xff, ..] => "an image, not a log",
+        _ if is_text(head) => "a text file, not a log",
+        _ => {
+            let bytes: Vec<String> = head.iter().map(|b| format!("{b:02x}")).collect();
+            return format!(
+                "it starts with `{}`, not the MCAP magic `89 4d 43 41 50 30 0d 0a`; {LOGS}",
+                bytes.join(" ")
+            );
+        }
+    };
+    format!("it is {what}; {LOGS}")
 }
 
 /// Walks the data section's records by their length fields alone (one 9-byte read per record:
@@ -1353,6 +1381,30 @@ impl RecordReader {
                 self.ended = true;
                 Ok((!self.complete).then_some(RecordEvent::Truncated(self.size)))
             }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_file_that_is_no_log_is_named_for_what_it_is() {
+        for (head, needle) in [
+            (&b""[..], "the file is empty"),
+            (&b"# Video "[..], "a text file"),
+            (&b"{\"a\": \xc3"[..], "a text file"),
+            (&[0x28, 0xb5, 0x2f, 0xfd, 0, 0, 0, 0][..], "zstd -d"),
+            (&[0x1f, 0x8b, 8, 0, 0, 0, 0, 0][..], "gunzip"),
+            (&[0x89, b'P', b'N', b'G', 13, 10, 26, 10][..], "an image"),
+            (
+                &[0, 1, 2, 3, 0xfe, 5, 6, 7][..],
+                "`00 01 02 03 fe 05 06 07`",
+            ),
+        ] {
+            let reason = not_a_log(head);
+            assert!(reason.contains(needle), "{head:?}: {reason}");
         }
     }
 }

@@ -397,13 +397,21 @@ fn bad_input_fails_with_its_own_clear_error() {
     let o = ghlog(&["info", &s(&d("notes.txt"))]);
     assert_eq!(code(&o), 1);
     assert!(
-        stderr(&o).contains("is not an MCAP file") && stderr(&o).contains("68 65 6c 6c 6f"),
+        stderr(&o).contains("is not an MCAP file") && stderr(&o).contains("a text file, not a log"),
         "{}",
         stderr(&o)
     );
     std::fs::write(d("empty.mcap"), "").unwrap();
     let o = ghlog(&["info", &s(&d("empty.mcap"))]);
     assert!(stderr(&o).contains("the file is empty"), "{}", stderr(&o));
+    // Other binary bytes are shown as they are.
+    std::fs::write(d("blob.mcap"), [0u8, 1, 2, 3, 0xfe, 5, 6, 7, 8]).unwrap();
+    let o = ghlog(&["info", &s(&d("blob.mcap"))]);
+    assert!(
+        stderr(&o).contains("00 01 02 03 fe 05 06 07"),
+        "{}",
+        stderr(&o)
+    );
     // CRC mismatch.
     let mut spec = LogSpec::new(Family::Ros2, FrameEncoding::Raw("rgb8"))
         .frames(4)
