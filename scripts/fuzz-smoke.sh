@@ -20,7 +20,8 @@ flags="--cfg fuzzing -Cpasses=sancov-module -Cllvm-args=-sanitizer-coverage-leve
 host=$(rustc -vV | sed -n 's/^host: //p')
 RUSTFLAGS="$flags" CARGO_TARGET_DIR=target/fuzz \
   cargo build --release --quiet --manifest-path fuzz/Cargo.toml --bins --target "$host"
-# Seeds: small valid logs of every family and encoding, and label PNGs (grey, palette, RGB), made
+# Seeds: small valid logs of every family and encoding and of the other storages, and label PNGs
+# (grey, palette, RGB), made
 # anew each run, and an empty corpus for each target: the same inputs every run.
 work=$(mktemp -d)
 trap 'rm -rf "$work"' EXIT
@@ -29,6 +30,15 @@ cargo run --release --quiet -p ghlog-fixtures -- --out "$seeds/gen" --all --fram
 mkdir -p "$seeds/logs" "$seeds/labels"
 find "$seeds/gen" -name '*.mcap' -exec cp {} "$seeds/logs/" \;
 find "$seeds/gen" -name '*.png' | sort | head -20 | xargs -I{} cp {} "$seeds/labels/"
+# The other storages every reader takes (sniffed by their first bytes whatever their name): ROS 1
+# bags (plain, bz2, lz4 chunks, one cut short) and ROS 2 sqlite3 files, one frame each, written by
+# rosbags (the project's .venv; without it the seeds are MCAP only, said so).
+if .venv/bin/python -c 'import rosbags' 2>/dev/null; then
+  .venv/bin/python tests/interop/other_bags.py write "$seeds/bags" 1 >/dev/null
+  find "$seeds/bags" \( -name '*.bag' -o -name '*.db3' \) -exec cp {} "$seeds/logs/" \;
+else
+  echo "fuzz: no .venv with rosbags (bash scripts/setup.sh): seeds without ROS 1 and sqlite3 bags"
+fi
 for t in "${targets[@]}"; do
   case $t in
     label_png) seed=$seeds/labels ;;
@@ -41,8 +51,10 @@ for t in "${targets[@]}"; do
   echo "fuzz $t: $n inputs"
   # The MCAP limits of docs/fuzzing.md: a huge declared string length is a large *virtual*
   # reservation in the mcap crate, not a crash.
+  # An input that runs 10 s is a hang (every target does an input in milliseconds): a failure
+  # with its input, not a stalled CI.
   "target/fuzz/$host/release/$t" "$corpus" "$seed" -runs="$n" -seed=1 -max_len=65536 \
-    -rss_limit_mb=6000 -malloc_limit_mb=4300 \
+    -rss_limit_mb=6000 -malloc_limit_mb=4300 -timeout=10 \
     -artifact_prefix="fuzz/artifacts/$t/" -print_final_stats=1 2>"target/fuzz/$t.log" \
     || { tail -40 "target/fuzz/$t.log" >&2; echo "fuzz $t found a crash: fuzz/artifacts/$t/" >&2; exit 1; }
   grep -E "^stat::number_of_executed_units" "target/fuzz/$t.log" | sed "s/^/  /"

@@ -23,10 +23,11 @@ fuzz_target!(|data: &[u8]| {
             ImagePayload::Compressed { data, format } => {
                 let _ = decode_compressed(data, format, ghlog_frames::Limits::default());
             }
-            // A video access unit through the real decoder (FFmpeg's H.264, as the first
-            // byte picks it): errors, never a crash.
+            // A video access unit through the real decoder and ghlog's header checks (H.264
+            // or H.265, as the first byte picks it): errors, never a crash.
             ImagePayload::Video { data, .. } => {
-                if let Ok(mut d) = VideoDecoder::new(VideoCodec::H264, 1, 1 << 22) {
+                let codec = if pick & 16 == 0 { VideoCodec::H264 } else { VideoCodec::H265 };
+                if let Ok(mut d) = VideoDecoder::new(codec, 1, ghlog_frames::Limits::new(1 << 22)) {
                     let _ = d.push(0, data);
                     let _ = d.finish();
                 }

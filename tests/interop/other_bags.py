@@ -1,7 +1,9 @@
 """Bags in the storages that are not MCAP, written by rosbags, and their outputs read back.
 
 Usage:
-  other_bags.py write OUT_DIR   writes the bags below, prints one JSON line of their paths
+  other_bags.py write OUT_DIR [FRAMES]
+                                writes the bags below (10 frames unless given), prints one
+                                JSON line of their paths
   other_bags.py labels LOG      prints one JSON line: for each label message of
                                 /camera/color/image_raw/pseudolabel read by rosbags, its
                                 header stamp (ns) and the SHA-256 of its class ids
@@ -169,4 +171,6 @@ def cmd_labels(log):
 
 
 if __name__ == "__main__":
+    if len(sys.argv) > 3:
+        FRAMES = int(sys.argv[3])
     {"write": cmd_write, "labels": cmd_labels}[sys.argv[1]](Path(sys.argv[2]))

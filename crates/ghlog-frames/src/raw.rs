@@ -98,19 +98,19 @@ pub fn decode_raw(raw: &RawImage<'_>, limits: Limits) -> Result<DynamicImage, De
             }
         }
         Layout::Yuv422(order) => {
-            let mut rgb = Vec::with_capacity(w * h * 3);
-            for y in 0..h {
+            // Where a 4-byte group holds its two lumas and its chroma pair.
+            let (iy0, iu, iy1, iv) = match order {
+                Yuv422Order::Uyvy => (1, 0, 3, 2),
+                Yuv422Order::Yuyv => (0, 1, 2, 3),
+            };
+            let mut rgb = vec![0u8; w * h * 3];
+            for (y, out) in rgb.chunks_exact_mut(w * 3).enumerate() {
                 let line = rows.row(y, w.div_ceil(2) * 4)?;
-                for (x, quad) in line.chunks_exact(4).enumerate() {
-                    let [a, b, c, d] = [quad[0], quad[1], quad[2], quad[3]];
-                    let (y0, u, y1, v) = match order {
-                        Yuv422Order::Uyvy => (b, a, d, c),
-                        Yuv422Order::Yuyv => (a, b, c, d),
-                    };
-                    let uv = Chroma::new(u, v);
-                    rgb.extend_from_slice(&uv.rgb(y0));
-                    if 2 * x + 1 < w {
-                        rgb.extend_from_slice(&uv.rgb(y1));
+                for (quad, px) in line.chunks_exact(4).zip(out.chunks_mut(6)) {
+                    let uv = Chroma::new(quad[iu], quad[iv]);
+                    uv.write(quad[iy0], &mut px[..3]);
+                    if let Some(second) = px.get_mut(3..6) {
+                        uv.write(quad[iy1], second);
                     }
                 }
             }
@@ -125,28 +125,30 @@ pub fn decode_raw(raw: &RawImage<'_>, limits: Limits) -> Result<DynamicImage, De
                     step
                 },
             };
-            let mut rgb = Vec::with_capacity(w * h * 3);
-            for y in 0..h {
+            // NV21 stores V before U.
+            let (iu, iv) = if kind == SemiPlanar::Nv21 { (1, 0) } else { (0, 1) };
+            let mut rgb = vec![0u8; w * h * 3];
+            for (y, out) in rgb.chunks_exact_mut(w * 3).enumerate() {
                 let luma = rows.row(y, w)?;
-                let (cy, cw) = match kind {
-                    SemiPlanar::Nv24 => (y, w * 2),
-                    _ => (y / 2, w.div_ceil(2) * 2),
-                };
-                let uv_row = chroma.row(cy, cw)?;
-                for (x, &l) in luma.iter().enumerate() {
-                    let at = match kind {
-                        SemiPlanar::Nv24 => x * 2,
-                        _ => (x / 2) * 2,
-                    };
-                    let (first, second) = (
-                        uv_row.get(at).copied().unwrap_or(128),
-                        uv_row.get(at + 1).copied().unwrap_or(128),
-                    );
-                    let uv = match kind {
-                        SemiPlanar::Nv21 => Chroma::new(second, first),
-                        _ => Chroma::new(first, second),
-                    };
-                    rgb.extend_from_slice(&uv.rgb(l));
+                if kind == SemiPlanar::Nv24 {
+                    // A chroma pair a pixel.
+                    let uv_row = chroma.row(y, w * 2)?;
+                    for ((px, &l), uv) in out.chunks_exact_mut(3).zip(luma).zip(uv_row.chunks_exact(2)) {
+                        Chroma::new(uv[iu], uv[iv]).write(l, px);
+                    }
+                } else {
+                    // A chroma pair for each 2x2 block.
+                    let uv_row = chroma.row(y / 2, w.div_ceil(2) * 2)?;
+                    for ((px, l), uv) in out
+                        .chunks_mut(6)
+                        .zip(luma.chunks(2))
+                        .zip(uv_row.chunks_exact(2))
+                    {
+                        let c = Chroma::new(uv[iu], uv[iv]);
+                        for (p, &l) in px.chunks_exact_mut(3).zip(l) {
+                            c.write(l, p);
+                        }
+                    }
                 }
             }
             DynamicImage::ImageRgb8(buffer(raw, rgb)?)
@@ -246,6 +248,28 @@ const CUG: i32 = -409_993;
 const CVG: i32 = -852_492;
 const CVR: i32 = 1_673_527;
 
+/// `max(Y - 16, 0) * CY` for each luma.
+const LUMA: [i32; 256] = {
+    let mut t = [0i32; 256];
+    let mut i = 16;
+    while i < 256 {
+        t[i] = (i as i32 - 16) * CY;
+        i += 1;
+    }
+    t
+};
+
+/// `clamp(v, 0, 255)` for `v + 512` in `0..1024` (the sums above shift into -260..482).
+const SATURATE: [u8; 1024] = {
+    let mut t = [0u8; 1024];
+    let mut i = 512;
+    while i < 1024 {
+        t[i] = if i - 512 > 255 { 255 } else { (i - 512) as u8 };
+        i += 1;
+    }
+    t
+};
+
 impl Chroma {
     fn new(u: u8, v: u8) -> Self {
         let (u, v) = (i32::from(u) - 128, i32::from(v) - 128);
@@ -257,10 +281,14 @@ impl Chroma {
         }
     }
 
-    fn rgb(self, luma: u8) -> [u8; 3] {
-        let y = (i32::from(luma) - 16).max(0) * CY;
-        let sat = |v: i32| (v >> SHIFT).clamp(0, 255) as u8;
-        [sat(y + self.r), sat(y + self.g), sat(y + self.b)]
+    /// The RGB of `luma` with this chroma, into `px` (3 bytes). Saturation is a table lookup,
+    /// not a branch: camera noise makes a branch on it unpredictable.
+    fn write(self, luma: u8, px: &mut [u8]) {
+        let y = LUMA[usize::from(luma)];
+        let sat = |v: i32| SATURATE[((v >> SHIFT) + 512) as usize & 1023];
+        if let [r, g, b] = px {
+            (*r, *g, *b) = (sat(y + self.r), sat(y + self.g), sat(y + self.b));
+        }
     }
 }
 
@@ -280,6 +308,65 @@ fn filter_colour(pattern: BayerPattern, x: usize, y: usize) -> usize {
 /// the mean of the four beside it and the third colour of the four diagonal ones (rounded
 /// half up); the one-pixel border repeats its inner neighbour, as OpenCV's does.
 fn demosaic_bilinear(s: &[u16], w: usize, h: usize, pattern: BayerPattern) -> Vec<u16> {
+    if w < 3 || h < 3 || s.len() < w * h {
+        return demosaic_any(s, w, h, pattern);
+    }
+    let mut out = vec![0u16; w * h * 3];
+    // The inner pixels, whose neighbours are all inside: row by row, the colours of a row
+    // alternating with the column's parity.
+    for y in 1..h - 1 {
+        let (up, mid, down) = (
+            &s[(y - 1) * w..y * w],
+            &s[y * w..(y + 1) * w],
+            &s[(y + 1) * w..(y + 2) * w],
+        );
+        let own = [filter_colour(pattern, 0, y), filter_colour(pattern, 1, y)];
+        // At a green pixel: the colour of its row neighbours and of its column neighbours.
+        let across = [filter_colour(pattern, 1, y), filter_colour(pattern, 0, y)];
+        let along = [filter_colour(pattern, 0, y + 1), filter_colour(pattern, 1, y + 1)];
+        let row = &mut out[y * w * 3..(y + 1) * w * 3];
+        for x in 1..w - 1 {
+            let px = &mut row[x * 3..x * 3 + 3];
+            let o = own[x % 2];
+            px[o] = mid[x];
+            let (l, r, u, d) = (
+                u32::from(mid[x - 1]),
+                u32::from(mid[x + 1]),
+                u32::from(up[x]),
+                u32::from(down[x]),
+            );
+            if o == 1 {
+                px[across[x % 2]] = ((l + r + 1) >> 1) as u16;
+                px[along[x % 2]] = ((u + d + 1) >> 1) as u16;
+            } else {
+                let diagonal = u32::from(up[x - 1])
+                    + u32::from(up[x + 1])
+                    + u32::from(down[x - 1])
+                    + u32::from(down[x + 1]);
+                px[1] = ((l + r + u + d + 2) >> 2) as u16;
+                px[2 - o] = ((diagonal + 2) >> 2) as u16;
+            }
+        }
+    }
+    repeat_border(&mut out, w, h);
+    out
+}
+
+/// The one-pixel border repeats its inner neighbour, as OpenCV's demosaic does (`w`, `h` at
+/// least 3).
+fn repeat_border(out: &mut [u16], w: usize, h: usize) {
+    for y in 0..h {
+        let row = y * w * 3;
+        out.copy_within(row + 3..row + 6, row);
+        out.copy_within(row + (w - 2) * 3..row + (w - 1) * 3, row + (w - 1) * 3);
+    }
+    out.copy_within(w * 3..w * 6, 0);
+    out.copy_within((h - 2) * w * 3..(h - 1) * w * 3, (h - 1) * w * 3);
+}
+
+/// [`demosaic_bilinear`] for any size, mirroring at the edges: the frames too small for the
+/// inner loop.
+fn demosaic_any(s: &[u16], w: usize, h: usize, pattern: BayerPattern) -> Vec<u16> {
     // Mirrored without repeating the edge (-1 -> 1), which keeps the mosaic's parity.
     let at = |x: isize, y: isize| -> u32 {
         let reflect = |i: isize, n: usize| -> usize {
@@ -317,13 +404,7 @@ fn demosaic_bilinear(s: &[u16], w: usize, h: usize, pattern: BayerPattern) -> Ve
         }
     }
     if w >= 3 && h >= 3 {
-        for y in 0..h {
-            let row = y * w * 3;
-            out.copy_within(row + 3..row + 6, row);
-            out.copy_within(row + (w - 2) * 3..row + (w - 1) * 3, row + (w - 1) * 3);
-        }
-        out.copy_within(w * 3..w * 6, 0);
-        out.copy_within((h - 2) * w * 3..(h - 1) * w * 3, (h - 1) * w * 3);
+        repeat_border(&mut out, w, h);
     }
     out
 }
@@ -461,5 +542,23 @@ mod tests {
         let err =
             decode_raw(&raw("bayer_xyzw8", 1, 1, 1, &[0], false), Limits::default()).unwrap_err();
         assert!(err.to_string().contains("bayer_xyzw8"), "{err}");
+    }
+
+    #[test]
+    fn the_inner_loop_demosaics_as_the_mirrored_one() {
+        let (w, h) = (7, 5);
+        let mosaic: Vec<u16> = (0..w * h).map(|i| ((i * 37 + 11) % 251) as u16).collect();
+        for pattern in [
+            BayerPattern::Rggb,
+            BayerPattern::Bggr,
+            BayerPattern::Gbrg,
+            BayerPattern::Grbg,
+        ] {
+            assert_eq!(
+                demosaic_bilinear(&mosaic, w, h, pattern),
+                demosaic_any(&mosaic, w, h, pattern),
+                "{pattern:?}"
+            );
+        }
     }
 }

@@ -218,6 +218,24 @@ impl Records {
             rows
         };
         self.page = rows.map_err(|e| self.sql(e))?;
+        // Each page starts after the last: a damaged index that gives a message again (or out
+        // of order) would read the log forever. The keys must rise strictly.
+        let mut last = self.after;
+        for &(id, _, ts) in &self.page {
+            let key = if self.by_time { (ts, id) } else { (i64::MIN, id) };
+            if last.is_some_and(|l| {
+                let l = if self.by_time { l } else { (i64::MIN, l.1) };
+                key <= l
+            }) {
+                return Err(ReadError::Bag {
+                    path: self.path.clone(),
+                    reason: format!(
+                        "the `messages` table is damaged: its index gives message {id} (timestamp {ts}) out of order or again"
+                    ),
+                });
+            }
+            last = Some((ts, id));
+        }
         if let Some((id, _, ts)) = self.page.back() {
             self.after = Some((*ts, *id));
         } else {
