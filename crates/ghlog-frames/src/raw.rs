@@ -126,14 +126,22 @@ pub fn decode_raw(raw: &RawImage<'_>, limits: Limits) -> Result<DynamicImage, De
                 },
             };
             // NV21 stores V before U.
-            let (iu, iv) = if kind == SemiPlanar::Nv21 { (1, 0) } else { (0, 1) };
+            let (iu, iv) = if kind == SemiPlanar::Nv21 {
+                (1, 0)
+            } else {
+                (0, 1)
+            };
             let mut rgb = vec![0u8; w * h * 3];
             for (y, out) in rgb.chunks_exact_mut(w * 3).enumerate() {
                 let luma = rows.row(y, w)?;
                 if kind == SemiPlanar::Nv24 {
                     // A chroma pair a pixel.
                     let uv_row = chroma.row(y, w * 2)?;
-                    for ((px, &l), uv) in out.chunks_exact_mut(3).zip(luma).zip(uv_row.chunks_exact(2)) {
+                    for ((px, &l), uv) in out
+                        .chunks_exact_mut(3)
+                        .zip(luma)
+                        .zip(uv_row.chunks_exact(2))
+                    {
                         Chroma::new(uv[iu], uv[iv]).write(l, px);
                     }
                 } else {
@@ -323,7 +331,10 @@ fn demosaic_bilinear(s: &[u16], w: usize, h: usize, pattern: BayerPattern) -> Ve
         let own = [filter_colour(pattern, 0, y), filter_colour(pattern, 1, y)];
         // At a green pixel: the colour of its row neighbours and of its column neighbours.
         let across = [filter_colour(pattern, 1, y), filter_colour(pattern, 0, y)];
-        let along = [filter_colour(pattern, 0, y + 1), filter_colour(pattern, 1, y + 1)];
+        let along = [
+            filter_colour(pattern, 0, y + 1),
+            filter_colour(pattern, 1, y + 1),
+        ];
         let row = &mut out[y * w * 3..(y + 1) * w * 3];
         for x in 1..w - 1 {
             let px = &mut row[x * 3..x * 3 + 3];

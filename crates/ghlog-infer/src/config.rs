@@ -288,7 +288,44 @@ pub enum ConfigError {
     },
     /// Anything else wrong with the config.
     #[error("models config: {0}")]
-    Invalid(String),
+    Invalid(#[from] Invalid),
+}
+
+/// What else can be wrong with a models config, each in the config's terms.
+#[derive(Debug, thiserror::Error, PartialEq, Eq)]
+pub enum Invalid {
+    /// No target classes, or more than ids allow.
+    #[error("`target_classes` needs 1 to 254 names (it has {0})")]
+    TargetCount(usize),
+    /// `other` named as a target class.
+    #[error("`other` is not a target class; it is the label of everything else")]
+    OtherIsTarget,
+    /// A target class named twice.
+    #[error("`target_classes` names `{0}` twice; class names must be unique")]
+    DuplicateTarget(String),
+    /// An empty (or blank) target class name.
+    #[error("`target_classes` holds an empty name (`{0}`)")]
+    EmptyTarget(String),
+    /// No source models.
+    #[error("`sources` is empty")]
+    NoSources,
+    /// A source name used twice, or made of other characters.
+    #[error("source name `{0}` must be unique and made of letters, digits, `_` and `-`")]
+    SourceName(String),
+    /// A zero input size, scale or std.
+    #[error("source `{0}`: input size, scale and std must be non-zero")]
+    ZeroInput(String),
+    /// A source without its class list.
+    #[error("source `{0}` has no `classes` and no `preset`")]
+    NoClasses(String),
+    /// More classes than byte ids hold.
+    #[error("source `{source_name}` has {count} classes; at most 255 are supported (ids 0..254)")]
+    TooManyClasses {
+        /// The source.
+        source_name: String,
+        /// Its classes.
+        count: usize,
+    },
 }
 
 impl ModelsConfig {
@@ -331,14 +368,10 @@ impl ModelsConfig {
     /// against `base` (the config file's directory).
     pub fn validate(&self, base: &Path) -> Result<Vec<Source>, ConfigError> {
         if self.target_classes.is_empty() || self.target_classes.len() > 254 {
-            return Err(ConfigError::Invalid(
-                "`target_classes` needs 1 to 254 names".into(),
-            ));
+            return Err(Invalid::TargetCount(self.target_classes.len()).into());
         }
         if self.target_classes.iter().any(|t| t == "other") {
-            return Err(ConfigError::Invalid(
-                "`other` is not a target class; it is the label of everything else".into(),
-            ));
+            return Err(Invalid::OtherIsTarget.into());
         }
         let mut seen = std::collections::BTreeSet::new();
         if let Some(dup) = self
@@ -346,17 +379,13 @@ impl ModelsConfig {
             .iter()
             .find(|t| !seen.insert(t.as_str()))
         {
-            return Err(ConfigError::Invalid(format!(
-                "`target_classes` names `{dup}` twice; class names must be unique"
-            )));
+            return Err(Invalid::DuplicateTarget(dup.clone()).into());
         }
         if let Some(bad) = self.target_classes.iter().find(|t| t.trim().is_empty()) {
-            return Err(ConfigError::Invalid(format!(
-                "`target_classes` holds an empty name (`{bad}`)"
-            )));
+            return Err(Invalid::EmptyTarget(bad.clone()).into());
         }
         if self.sources.is_empty() {
-            return Err(ConfigError::Invalid("`sources` is empty".into()));
+            return Err(Invalid::NoSources.into());
         }
         let mut names = std::collections::BTreeSet::new();
         let mut out = Vec::new();
@@ -367,20 +396,14 @@ impl ModelsConfig {
                     .chars()
                     .all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '-');
             if bad_name || !names.insert(s.name.clone()) {
-                return Err(ConfigError::Invalid(format!(
-                    "source name `{}` must be unique and made of letters, digits, `_` and `-`",
-                    s.name
-                )));
+                return Err(Invalid::SourceName(s.name.clone()).into());
             }
             if s.input.width == 0
                 || s.input.height == 0
                 || s.input.scale == 0.0
                 || s.input.std.contains(&0.0)
             {
-                return Err(ConfigError::Invalid(format!(
-                    "source `{}`: input size, scale and std must be non-zero",
-                    s.name
-                )));
+                return Err(Invalid::ZeroInput(s.name.clone()).into());
             }
             let preset = match &s.preset {
                 Some(p) => Some(preset(p).ok_or_else(|| ConfigError::UnknownPreset {
@@ -392,23 +415,18 @@ impl ModelsConfig {
             let classes: Vec<String> = if s.classes.is_empty() {
                 match preset {
                     Some(p) => p.classes.iter().map(|c| c.to_string()).collect(),
-                    None => {
-                        return Err(ConfigError::Invalid(format!(
-                            "source `{}` has no `classes` and no `preset`",
-                            s.name
-                        )))
-                    }
+                    None => return Err(Invalid::NoClasses(s.name.clone()).into()),
                 }
             } else {
                 s.classes.clone()
             };
             // Class ids are bytes and 255 is "unlabelled": at most 255 classes.
             if classes.len() > 255 {
-                return Err(ConfigError::Invalid(format!(
-                    "source `{}` has {} classes; at most 255 are supported (ids 0..254)",
-                    s.name,
-                    classes.len()
-                )));
+                return Err(Invalid::TooManyClasses {
+                    source_name: s.name.clone(),
+                    count: classes.len(),
+                }
+                .into());
             }
             let mut mapping: BTreeMap<String, String> = BTreeMap::new();
             if let Some(p) = preset {
@@ -576,6 +594,51 @@ mod tests {
         for p in PRESETS {
             assert_eq!(p.classes.len(), p.targets.len(), "{}", p.name);
         }
+    }
+
+    #[test]
+    fn an_invalid_config_says_what_in_its_own_variant() {
+        let dir = tempfile::tempdir().unwrap();
+        onnx_file(dir.path());
+        let source = serde_json::json!({ "name": "s", "model": "m.onnx", "preset": "cityscapes",
+            "input": { "width": 4, "height": 4 } });
+        let with = |targets: serde_json::Value, sources: serde_json::Value| {
+            serde_json::from_value::<ModelsConfig>(serde_json::json!({
+                "target_classes": targets, "sources": sources,
+            }))
+            .unwrap()
+            .validate(dir.path())
+            .unwrap_err()
+        };
+        let invalid = |e: ConfigError| match e {
+            ConfigError::Invalid(i) => i,
+            other => panic!("{other}"),
+        };
+        let one = serde_json::json!([source.clone()]);
+        assert_eq!(
+            invalid(with(serde_json::json!([]), one.clone())),
+            Invalid::TargetCount(0)
+        );
+        assert_eq!(
+            invalid(with(serde_json::json!(["plant", "plant"]), one.clone())),
+            Invalid::DuplicateTarget("plant".into())
+        );
+        assert_eq!(
+            invalid(with(serde_json::json!(["plant", "other"]), one)),
+            Invalid::OtherIsTarget
+        );
+        assert_eq!(
+            invalid(with(serde_json::json!(["plant"]), serde_json::json!([]))),
+            Invalid::NoSources
+        );
+        let e = with(
+            serde_json::json!(["plant", "artificial_object", "ground"]),
+            serde_json::json!([source.clone(), source]),
+        );
+        assert_eq!(
+            e.to_string(),
+            "models config: source name `s` must be unique and made of letters, digits, `_` and `-`"
+        );
     }
 
     #[test]

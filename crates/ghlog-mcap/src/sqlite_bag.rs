@@ -222,7 +222,11 @@ impl Records {
         // of order) would read the log forever. The keys must rise strictly.
         let mut last = self.after;
         for &(id, _, ts) in &self.page {
-            let key = if self.by_time { (ts, id) } else { (i64::MIN, id) };
+            let key = if self.by_time {
+                (ts, id)
+            } else {
+                (i64::MIN, id)
+            };
             if last.is_some_and(|l| {
                 let l = if self.by_time { l } else { (i64::MIN, l.1) };
                 key <= l
