@@ -9,19 +9,7 @@ use serde::{Deserialize, Serialize};
 use crate::data::Augment;
 use crate::error::TrainError;
 use crate::proto::UpdateRule;
-pub use crate::schedule::LrSchedule;
-
-/// When the pseudo-labels are updated (paper section 5.4).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "kebab-case")]
-pub enum UpdateStrategy {
-    /// Never: the initial pseudo-labels throughout.
-    Initial,
-    /// Once, before round `update_after` (default: after three rounds).
-    Once,
-    /// Before every round from `update_after` on.
-    EveryRound,
-}
+pub use crate::schedule::{LrSchedule, UpdateStrategy};
 
 /// Which round's weights become the trained model.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
@@ -92,7 +80,7 @@ impl Default for TrainOptions {
             lr: 5e-4,
             lr_schedule: schedule.lr_schedule,
             seed: 0,
-            update: UpdateStrategy::Once,
+            update: schedule.update,
             update_after: schedule.update_after,
             loss_weighting: true,
             rule: UpdateRule::default(),

@@ -443,8 +443,8 @@ pub struct TrainArgs {
     #[arg(long, value_name = "R,G,B", value_delimiter = ',')]
     pub std: Option<Vec<f32>>,
     /// The schedule: `recipe` (the best measured on the CamVid split, docs/experiments.md:
-    /// 5 rounds of 1 epoch, the label update after round 4, a fixed rate) or `paper` (10 rounds
-    /// of 5 epochs, the update after round 3, a fixed rate). `--rounds`, `--epochs`,
+    /// 5 rounds of 1 epoch, no label update, a fixed rate) or `paper` (10 rounds of 5 epochs,
+    /// the update after round 3, a fixed rate). `--rounds`, `--epochs`, `--update`,
     /// `--update-after` and `--lr-schedule` override it.
     #[arg(long, value_enum, default_value_t = ScheduleArg::Recipe)]
     pub schedule: ScheduleArg,
@@ -467,11 +467,11 @@ pub struct TrainArgs {
     /// Seed of the initialisation, shuffles and augmentation (a run is a function of it).
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
-    /// Pseudo-label update strategy.
-    #[arg(long, value_enum, default_value_t = UpdateArg::Once)]
-    pub update: UpdateArg,
+    /// Pseudo-label update strategy (default: the schedule's).
+    #[arg(long, value_enum)]
+    pub update: Option<UpdateArg>,
     /// Rounds trained before the label update (`--update once`: the update comes before round
-    /// N + 1; default: the schedule's).
+    /// N + 1; default: the schedule's). Given without `--update`, it asks for `--update once`.
     #[arg(long)]
     pub update_after: Option<usize>,
     /// Plain cross entropy instead of the uncertainty-weighted loss (eq. 7).

@@ -56,9 +56,12 @@ pub(crate) fn options(args: &TrainArgs) -> Result<TrainOptions, Hinted> {
         },
         seed: args.seed,
         update: match args.update {
-            UpdateArg::Initial => UpdateStrategy::Initial,
-            UpdateArg::Once => UpdateStrategy::Once,
-            UpdateArg::EveryRound => UpdateStrategy::EveryRound,
+            // `--update-after N` alone asks for the update after round N.
+            None if args.update_after.is_some() => UpdateStrategy::Once,
+            None => schedule.update,
+            Some(UpdateArg::Initial) => UpdateStrategy::Initial,
+            Some(UpdateArg::Once) => UpdateStrategy::Once,
+            Some(UpdateArg::EveryRound) => UpdateStrategy::EveryRound,
         },
         update_after: args.update_after.unwrap_or(schedule.update_after),
         loss_weighting: !args.no_loss_weighting,
