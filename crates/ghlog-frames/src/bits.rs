@@ -49,11 +49,20 @@ impl Bits<'_> {
     }
 }
 
-/// The RBSP of a NAL unit's payload: `00 00 03` loses its `03`.
+/// How much of a NAL unit's RBSP the header checks read: the parameter set fields and slice
+/// headers they parse lie in its first bytes (a slice header's reference picture sets take at
+/// most a few hundred), so a picture's slice data is never copied. A header cut here does not
+/// parse, which the checks leave to FFmpeg.
+const HEADER_BYTES: usize = 1024;
+
+/// The first [`HEADER_BYTES`] of the RBSP of a NAL unit's payload: `00 00 03` loses its `03`.
 pub(crate) fn rbsp(payload: &[u8]) -> Vec<u8> {
-    let mut out = Vec::with_capacity(payload.len());
+    let mut out = Vec::with_capacity(payload.len().min(HEADER_BYTES));
     let mut zeros = 0;
     for &b in payload {
+        if out.len() == HEADER_BYTES {
+            break;
+        }
         if zeros >= 2 && b == 3 {
             zeros = 0;
             continue;

@@ -17,8 +17,8 @@ pub const INFO_FILE: &str = "dataset.json";
 
 /// The exports a folder holds: the folder itself when it is one (it holds [`SAMPLES_FILE`]),
 /// else every export found in its sub-folders, searched by name and recursively (folders named
-/// `.*` are not): so the folder given to `--export`, which holds one export per recording when
-/// several were labelled, reads as all of them. Empty when there is none.
+/// `.*` are not): so the folder given to `--export`, which holds one export per recording
+/// (`DIR/<stem>/`), reads as all of them. Empty when there is none.
 pub fn exports_in(dir: &Path) -> Vec<PathBuf> {
     if dir.join(SAMPLES_FILE).is_file() {
         return vec![dir.to_path_buf()];

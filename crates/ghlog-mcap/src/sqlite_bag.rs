@@ -220,17 +220,12 @@ impl Records {
         self.page = rows.map_err(|e| self.sql(e))?;
         // Each page starts after the last: a damaged index that gives a message again (or out
         // of order) would read the log forever. The keys must rise strictly.
+        // The page's order: (timestamp, id) through the index, else id alone.
+        let by_time = self.by_time;
+        let key = |(ts, id): (i64, i64)| if by_time { (ts, id) } else { (0, id) };
         let mut last = self.after;
         for &(id, _, ts) in &self.page {
-            let key = if self.by_time {
-                (ts, id)
-            } else {
-                (i64::MIN, id)
-            };
-            if last.is_some_and(|l| {
-                let l = if self.by_time { l } else { (i64::MIN, l.1) };
-                key <= l
-            }) {
+            if last.is_some_and(|l| key((ts, id)) <= key(l)) {
                 return Err(ReadError::Bag {
                     path: self.path.clone(),
                     reason: format!(
