@@ -67,7 +67,7 @@ else
     ln -sf "$(realpath "$f")" "$OUT/train-labels/$(basename "$f")"
   done
   # The recipe, `ghlog train`'s defaults (`--schedule recipe`, docs/experiments.md, "The recipe
-  # search"): ESPNetv2 s=2.0 at 480x256, 5 rounds of 1 epoch (46 steps of 8 images each), no
+  # search"): ESPNetv2 s=2.0 at 480x256, 10 rounds of 1 epoch (46 steps of 8 images each), no
   # label update (measured better than one), Adam at a fixed 5e-4.
   "$BIN" experiment --spec bench/camvid-split.json "${common[@]}" \
     --train "$DATA"/train_0001TP.mcap "$DATA"/train_0006R0.mcap "$DATA"/train_0016E5.mcap \

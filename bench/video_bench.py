@@ -161,11 +161,14 @@ def main():
         layer, n_layer = ghlog_decode_only(log)
         ours, n = ghlog_extract(log, work / "out", "png")
         ours_jpeg, _ = ghlog_extract(log, work / "out-jpeg", "jpeg")
-        assert n == n_ref == n_layer == a.frames, (n, n_ref, n_layer)
+        ours_pnm, n_pnm = ghlog_extract(log, work / "out-pnm", "pnm")
+        assert n == n_ref == n_layer == n_pnm == a.frames, (n, n_ref, n_layer, n_pnm)
         row = {"pyav_fps": round(ref, 1), "pyav_png_fps": round(ref_png, 1), "ghlog_decode_fps": round(layer, 1),
                "ghlog_png_fps": round(ours, 1), "ghlog_jpeg_fps": round(ours_jpeg, 1),
+               "ghlog_pnm_fps": round(ours_pnm, 1),
                "ratio_decode": round(layer / ref, 3), "ratio_png": round(ours / ref, 3),
-               "ratio_png_same_job": round(ours / ref_png, 3), "ratio_jpeg": round(ours_jpeg / ref, 3)}
+               "ratio_png_same_job": round(ours / ref_png, 3), "ratio_jpeg": round(ours_jpeg / ref, 3),
+               "ratio_pnm": round(ours_pnm / ref, 3)}
         results["extract"].append(row)
         print("extract", json.dumps(row), flush=True)
     if Path(a.models).exists():
@@ -184,7 +187,7 @@ def main():
     else:
         print(f"pseudolabel: skipped, no models config at {a.models} (scripts/import-real-models.sh)")
     summary = {k: statistics.median(r[k] for r in results["extract"])
-               for k in ("ratio_decode", "ratio_png", "ratio_png_same_job", "ratio_jpeg")}
+               for k in ("ratio_decode", "ratio_png", "ratio_png_same_job", "ratio_jpeg", "ratio_pnm")}
     if results["pseudolabel"]:
         summary["pseudolabel_ratio"] = statistics.median(r["ratio"] for r in results["pseudolabel"])
     print("median", json.dumps(summary))

@@ -15,6 +15,9 @@ Written in OUT_DIR, each with the same 10 frames (record_bag.py's scene, 96x72 a
 - db3_bag/         a rosbag2 bag in sqlite3 storage (`db3_bag.db3`, `metadata.yaml`), as
                    ROS 2 Iron and later write it (a `message_definitions` table)
 - humble_db3_bag/  the same without message definitions, as Humble writes it
+- zstd_db3_bag/, zstd_mcap_bag/   rosbag2 bags in sqlite3 and MCAP storage whose messages are
+                   each compressed with zstd (`ros2 bag record --compression-mode message
+                   --compression-format zstd`)
 - camera_none.bag, camera_bz2.bag, camera_lz4.bag   ROS 1 bags, chunks plain, bz2, lz4
 - camera_cut.bag   camera_none.bag cut short (its recorder killed: no index)
 """
@@ -73,14 +76,19 @@ def messages(ts):
     return out
 
 
-def write_db3(bag, definitions=True):
+def write_db3(bag, definitions=True, storage="sqlite3", per_message_zstd=False):
     from rosbags.rosbag2 import StoragePlugin, Writer
+    from rosbags.rosbag2.writer import CompressionFormat, CompressionMode
     from rosbags.typesys import Stores, get_typestore
 
     ts = get_typestore(Stores.ROS2_HUMBLE)
     if bag.exists():
         shutil.rmtree(bag)
-    with Writer(bag, version=8, storage_plugin=StoragePlugin.SQLITE3) as w:
+    plugin = {"sqlite3": StoragePlugin.SQLITE3, "mcap": StoragePlugin.MCAP}[storage]
+    w = Writer(bag, version=8, storage_plugin=plugin)
+    if per_message_zstd:
+        w.set_compression(CompressionMode.MESSAGE, CompressionFormat.ZSTD)
+    with w:
         conns = {}
         for topic, ty, msg, t in messages(ts):
             if topic not in conns:
@@ -126,7 +134,10 @@ def cmd_write(out):
     out.mkdir(parents=True, exist_ok=True)
     write_db3(out / "db3_bag")
     write_db3(out / "humble_db3_bag", definitions=False)
-    paths = {"db3": str(out / "db3_bag"), "humble_db3": str(out / "humble_db3_bag")}
+    write_db3(out / "zstd_db3_bag", per_message_zstd=True)
+    write_db3(out / "zstd_mcap_bag", storage="mcap", per_message_zstd=True)
+    paths = {"db3": str(out / "db3_bag"), "humble_db3": str(out / "humble_db3_bag"),
+             "zstd_db3": str(out / "zstd_db3_bag"), "zstd_mcap": str(out / "zstd_mcap_bag")}
     for c in ["none", "bz2", "lz4"]:
         write_ros1(out / f"camera_{c}.bag", c)
         paths[c] = str(out / f"camera_{c}.bag")

@@ -29,6 +29,9 @@ pub enum OutputFormat {
     Png,
     /// JPEG: JPEG payloads byte for byte, everything else encoded at `jpeg_quality` (lossy).
     Jpeg,
+    /// Uncompressed Netpbm, lossless and the quickest to write: PGM (`.pgm`) for grey frames,
+    /// PPM (`.ppm`) for colour (alpha dropped), 16-bit frames with 16-bit samples.
+    Pnm,
 }
 
 use ghlog_mcap::select::{FrameSelection, Selector, Verdict};
@@ -247,6 +250,52 @@ fn png_bytes(img: &DynamicImage) -> Result<Vec<u8>, DecodeError> {
     Ok(out)
 }
 
+/// A decoded frame as Netpbm: `P5` (grey) or `P6` (colour), maxval 255 or, for 16-bit frames,
+/// 65535 with big-endian samples (as Netpbm defines them).
+fn pnm_bytes(img: &DynamicImage) -> (Vec<u8>, &'static str) {
+    let (w, h) = (img.width(), img.height());
+    let (magic, ext, max, samples): (&str, _, u32, Cow<'_, [u8]>) = match img {
+        DynamicImage::ImageLuma8(g) => ("P5", "pgm", 255, Cow::Borrowed(g.as_raw())),
+        DynamicImage::ImageRgb8(c) => ("P6", "ppm", 255, Cow::Borrowed(c.as_raw())),
+        DynamicImage::ImageLuma16(g) => (
+            "P5",
+            "pgm",
+            65535,
+            g.as_raw().iter().flat_map(|v| v.to_be_bytes()).collect(),
+        ),
+        DynamicImage::ImageRgb16(_) | DynamicImage::ImageRgba16(_) => (
+            "P6",
+            "ppm",
+            65535,
+            img.to_rgb16()
+                .as_raw()
+                .iter()
+                .flat_map(|v| v.to_be_bytes())
+                .collect(),
+        ),
+        DynamicImage::ImageLumaA8(_) => ("P5", "pgm", 255, img.to_luma8().into_raw().into()),
+        _ => ("P6", "ppm", 255, img.to_rgb8().into_raw().into()),
+    };
+    let header = format!("{magic}\n{w} {h}\n{max}\n");
+    let mut out = Vec::with_capacity(header.len() + samples.len());
+    out.extend_from_slice(header.as_bytes());
+    out.extend_from_slice(&samples);
+    (out, ext)
+}
+
+/// A decoded frame written in `format` (`keep` and `png`: PNG).
+fn encoded(
+    img: &DynamicImage,
+    format: OutputFormat,
+    quality: u8,
+) -> Result<(Vec<u8>, &'static str), DecodeError> {
+    Ok(match format {
+        OutputFormat::Jpeg => (jpeg_bytes(img, quality)?, "jpg"),
+        OutputFormat::Pnm => pnm_bytes(img),
+        OutputFormat::Keep | OutputFormat::Png => (png_bytes(img)?, "png"),
+    })
+}
+
 fn jpeg_bytes(img: &DynamicImage, quality: u8) -> Result<Vec<u8>, DecodeError> {
     let mut out = Vec::new();
     let img = match img {
@@ -280,10 +329,7 @@ fn convert(
 ) -> Result<Converted<'_>, DecodeError> {
     // A video frame is no image file of its own: `keep` writes it as PNG, losslessly.
     if let Some(v) = &job.pixels {
-        let (bytes, ext) = match format {
-            OutputFormat::Jpeg => (jpeg_bytes(&v.image, quality)?, "jpg"),
-            _ => (png_bytes(&v.image)?, "png"),
-        };
+        let (bytes, ext) = encoded(&v.image, format, quality)?;
         return Ok(Converted {
             bytes: bytes.into(),
             ext,
@@ -303,15 +349,8 @@ fn convert(
         }
         ImagePayload::Raw(raw) => {
             let img = decode_raw(raw, limits)?;
-            match format {
-                OutputFormat::Jpeg => (
-                    jpeg_bytes(&img, quality)?.into(),
-                    "jpg",
-                    raw.width,
-                    raw.height,
-                ),
-                _ => (png_bytes(&img)?.into(), "png", raw.width, raw.height),
-            }
+            let (bytes, ext) = encoded(&img, format, quality)?;
+            (bytes.into(), ext, raw.width, raw.height)
         }
         ImagePayload::Compressed { format: fmt, data } => {
             let kind = sniff_compressed(data);
@@ -321,18 +360,10 @@ fn convert(
                     let (w, h) = ghlog_frames::compressed::compressed_dimensions(data, fmt)?;
                     (data.clone(), k.extension(), w, h)
                 }
-                (OutputFormat::Jpeg, _) => {
-                    let img = decode_compressed(data, fmt, limits)?;
-                    (
-                        jpeg_bytes(&img, quality)?.into(),
-                        "jpg",
-                        img.width(),
-                        img.height(),
-                    )
-                }
                 _ => {
                     let img = decode_compressed(data, fmt, limits)?;
-                    (png_bytes(&img)?.into(), "png", img.width(), img.height())
+                    let (bytes, ext) = encoded(&img, format, quality)?;
+                    (bytes.into(), ext, img.width(), img.height())
                 }
             }
         }
@@ -992,5 +1023,43 @@ mod schema_tests {
             };
             assert!(ok, "{key}: {v} is not {ty}");
         }
+    }
+}
+
+#[cfg(test)]
+mod pnm_tests {
+    use super::pnm_bytes;
+    use image::{DynamicImage, ImageBuffer, Luma, Rgb, Rgba};
+
+    #[test]
+    fn netpbm_files_are_a_header_then_the_samples_big_endian_when_16_bit() {
+        let rgb = DynamicImage::ImageRgb8(
+            ImageBuffer::<Rgb<u8>, _>::from_raw(2, 1, vec![1, 2, 3, 4, 5, 6]).unwrap(),
+        );
+        assert_eq!(
+            pnm_bytes(&rgb),
+            (
+                [b"P6\n2 1\n255\n".as_slice(), &[1, 2, 3, 4, 5, 6]].concat(),
+                "ppm"
+            )
+        );
+        let grey16 = DynamicImage::ImageLuma16(
+            ImageBuffer::<Luma<u16>, _>::from_raw(1, 2, vec![0x0102, 0xfffe]).unwrap(),
+        );
+        assert_eq!(
+            pnm_bytes(&grey16),
+            (
+                [b"P5\n1 2\n65535\n".as_slice(), &[1, 2, 0xff, 0xfe]].concat(),
+                "pgm"
+            )
+        );
+        // Alpha is dropped.
+        let rgba = DynamicImage::ImageRgba8(
+            ImageBuffer::<Rgba<u8>, _>::from_raw(1, 1, vec![7, 8, 9, 10]).unwrap(),
+        );
+        assert_eq!(
+            pnm_bytes(&rgba),
+            ([b"P6\n1 1\n255\n".as_slice(), &[7, 8, 9]].concat(), "ppm")
+        );
     }
 }

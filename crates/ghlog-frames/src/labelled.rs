@@ -1,8 +1,8 @@
 //! The frames of a labelled log (the output of `ghlog pseudolabel` or `segment`) read with
 //! their labels, once for every command that needs the pair (`select`, `export-labels`,
 //! training from a log, the studies): per camera frame its fused labels, the sources'
-//! predictions (`T/source/*`, with `--keep-sources`), its confidence map (`--maps`) and, where
-//! asked, the camera image. A frame's label messages are written together, so a frame is
+//! predictions (`T/source/*`, with `--keep-sources`), its confidence map (`--maps`), its soft
+//! targets (`--fusion soft`) and, where asked, the camera image. A frame's label messages are written together, so a frame is
 //! complete when the next frame's label messages of its camera begin (or at the end); camera
 //! messages wait for their labels (at most the frames in flight) and those of frames without
 //! labels are dropped: memory holds a few frames, not the log. A video camera's messages all
@@ -36,6 +36,8 @@ pub struct LabelledFrame {
     pub sources: BTreeMap<String, Vec<u8>>,
     /// The confidence map (0-255), with `--maps`.
     pub confidence: Option<Vec<u8>>,
+    /// The soft targets, with `--fusion soft`.
+    pub soft: Option<ghlog_labels::SoftTargets>,
     /// The camera frame, where asked and present.
     pub camera: Option<image::RgbImage>,
 }
@@ -106,6 +108,7 @@ struct Parts {
     label: Option<(u32, u32, Vec<u8>)>,
     sources: BTreeMap<String, Vec<u8>>,
     confidence: Option<Vec<u8>>,
+    soft: Option<ghlog_labels::SoftTargets>,
 }
 
 /// Reads the labelled frames of `path` in order, calling `each` on every one; `camera(base,
@@ -124,6 +127,7 @@ pub fn read_frames<E: From<LabelledError>>(
     let mut video: FrameStream<(String, String, u64)> = FrameStream::new(1, limits);
     let label_sfx = format!("/{label}");
     let conf_sfx = format!("/{label}/confidence");
+    let soft_sfx = format!("/{label}/{}", ghlog_labels::topic::DISTRIBUTION);
     let mut warnings = Vec::new();
     let mut groups: BTreeMap<(String, u64), Parts> = BTreeMap::new();
     // The time of each base's frame whose label messages are being read.
@@ -181,6 +185,7 @@ pub fn read_frames<E: From<LabelledError>>(
             fused,
             sources: parts.sources,
             confidence: parts.confidence,
+            soft: parts.soft,
             camera: image,
         })
     };
@@ -191,12 +196,15 @@ pub fn read_frames<E: From<LabelledError>>(
         enum Part {
             Label,
             Confidence,
+            Soft,
             Source(String),
         }
         let (base, part) = if let Some(b) = topic.strip_suffix(&label_sfx) {
             (b, Part::Label)
         } else if let Some(b) = topic.strip_suffix(&conf_sfx) {
             (b, Part::Confidence)
+        } else if let Some(b) = topic.strip_suffix(&soft_sfx) {
+            (b, Part::Soft)
         } else if let Some((b, name)) = topic
             .rsplit_once("/source/")
             .filter(|(_, n)| !n.contains('/'))
@@ -227,9 +235,22 @@ pub fn read_frames<E: From<LabelledError>>(
             continue;
         };
         let msg = decode_image(schema, &m.data).map_err(|e| bad(topic, m.log_time, e.into()))?;
-        let map = ghlog_mcap::label_msg::decode_label_message(&msg, limits)
-            .map_err(|e| bad(topic, m.log_time, e.into()))?;
         let t = m.log_time;
+        // A soft-target message has a size as a label message has, and the targets beside it.
+        let (map, soft) = if matches!(part, Part::Soft) {
+            let soft = ghlog_mcap::label_msg::decode_soft_targets(&msg, limits)
+                .map_err(|e| bad(topic, t, e.into()))?;
+            let size = ghlog_labels::LabelMap {
+                width: soft.width,
+                height: soft.height,
+                ids: Vec::new(),
+            };
+            (size, Some(soft))
+        } else {
+            let map = ghlog_mcap::label_msg::decode_label_message(&msg, limits)
+                .map_err(|e| bad(topic, t, e.into()))?;
+            (map, None)
+        };
         if let Some(prev) = open.insert(base.to_string(), t).filter(|&p| p != t) {
             let key = (base.to_string(), prev);
             if let Some(parts) = groups.remove(&key) {
@@ -255,6 +276,7 @@ pub fn read_frames<E: From<LabelledError>>(
                 parts.label = Some((map.width, map.height, map.ids));
             }
             Part::Confidence => parts.confidence = Some(map.ids),
+            Part::Soft => parts.soft = soft,
             Part::Source(name) => {
                 parts.sources.insert(name, map.ids);
             }

@@ -253,10 +253,13 @@ pub struct SoftSource<'a> {
 
 /// Soft fusion over `classes` target classes for `pixels` pixels; see the crate docs for the
 /// formula. Writes the fused distribution's maximum into `confidence` where given (0 where
-/// unlabelled). Returns the source weights used.
+/// unlabelled), and into `distribution` where given the soft target of every labelled pixel:
+/// `Q` renormalised to sum 1 and quantised to 0-255 (`round(255 Q(c) / sum_c' Q(c'))`),
+/// interleaved `[pixels, classes]`, all zero where the pixel is unlabelled. Returns the source
+/// weights used.
 #[allow(
     clippy::indexing_slicing,
-    reason = "every source's `probs` is `[to_target.len(), pixels]`, `q` is `[classes, pixels]` and only targets below `classes` are written, and `confidence` has `pixels` entries"
+    reason = "every source's `probs` is `[to_target.len(), pixels]`, `q` is `[classes, pixels]` and only targets below `classes` are written, `confidence` has `pixels` entries and `distribution` `pixels * classes`"
 )]
 pub fn fuse_soft(
     sources: &[SoftSource<'_>],
@@ -265,6 +268,7 @@ pub fn fuse_soft(
     thresholds: &[f32],
     out: &mut [u8],
     mut confidence: Option<&mut [f32]>,
+    mut distribution: Option<&mut [u8]>,
 ) -> Vec<f64> {
     let eps = 1e-6;
     let ln_c = (classes.max(2) as f64).ln();
@@ -308,16 +312,18 @@ pub fn fuse_soft(
         qs.push(q);
     }
     let wsum: f64 = weights.iter().sum();
+    let mut fused = vec![0f64; classes];
     for (i, o) in out.iter_mut().enumerate().take(pixels) {
         let mut best = IGNORE;
         let mut best_v = 0f64;
-        for c in 0..classes {
+        for (c, slot) in fused.iter_mut().enumerate() {
             let v: f64 = qs
                 .iter()
                 .zip(&weights)
                 .map(|(q, w)| w * f64::from(q[c * pixels + i]))
                 .sum::<f64>()
                 / wsum;
+            *slot = v;
             if v > best_v {
                 best_v = v;
                 best = c as u8;
@@ -327,6 +333,16 @@ pub fn fuse_soft(
         *o = if keep { best } else { IGNORE };
         if let Some(c) = confidence.as_deref_mut() {
             c[i] = if keep { best_v as f32 } else { 0.0 };
+        }
+        if let Some(d) = distribution.as_deref_mut() {
+            let total: f64 = fused.iter().sum();
+            for (c, &v) in fused.iter().enumerate() {
+                d[i * classes + c] = if keep {
+                    (255.0 * v / total).round() as u8
+                } else {
+                    0
+                };
+            }
         }
     }
     weights
@@ -444,7 +460,16 @@ mod tests {
         };
         let mut out = [9; 2];
         let mut conf = [9f32; 2];
-        let w = fuse_soft(&[sa, sb], 2, 2, &[], &mut out, Some(&mut conf));
+        let mut dist = [9u8; 4];
+        let w = fuse_soft(
+            &[sa, sb],
+            2,
+            2,
+            &[],
+            &mut out,
+            Some(&mut conf),
+            Some(&mut dist),
+        );
         // q_A: px0 (2/3, 1/3), px1 (0.5, 0.5); q_B: px0 (0.8, 0.2), px1 (0.1, 0.9).
         let h = |p: f64| -(p * p.ln() + (1.0 - p) * (1.0 - p).ln()) / 2f64.ln();
         let wa = 1.0 / (1e-6 + (h(2.0 / 3.0) + h(0.5)) / 2.0);
@@ -458,6 +483,13 @@ mod tests {
         let q0 = (wa * 2.0 / 3.0 + wb * 0.8) / (wa + wb);
         let q1 = (wa * 0.5 + wb * 0.9) / (wa + wb);
         assert!((f64::from(conf[0]) - q0).abs() < 1e-5 && (f64::from(conf[1]) - q1).abs() < 1e-5);
+        // Both sources put all their mass on the target classes, so Q sums to 1 and the soft
+        // targets are Q itself, quantised: px0 (q0, 1 - q0), px1 (1 - q1, q1).
+        let u8_of = |v: f64| (255.0 * v).round() as u8;
+        assert_eq!(
+            dist,
+            [u8_of(q0), u8_of(1.0 - q0), u8_of(1.0 - q1), u8_of(q1)]
+        );
         // A threshold of class 1 above the fused maximum leaves that pixel unlabelled (and its
         // confidence 0), class 0's pixel keeps its label.
         fuse_soft(
@@ -467,9 +499,12 @@ mod tests {
             &[0.0, (q1 + 0.01) as f32],
             &mut out,
             Some(&mut conf),
+            Some(&mut dist),
         );
         assert_eq!(out, [0, I]);
         assert_eq!(conf[1], 0.0);
+        // The unlabelled pixel has no soft target.
+        assert_eq!(&dist[2..], &[0, 0]);
     }
 
     #[test]
@@ -482,8 +517,11 @@ mod tests {
             to_target: &[0, 1, I],
         };
         let mut out = [9; 3];
-        fuse_soft(&[s], 2, 3, &[], &mut out, None);
+        let mut dist = [9u8; 6];
+        fuse_soft(&[s], 2, 3, &[], &mut out, None, Some(&mut dist));
         assert_eq!(out, [1, 0, I]);
+        // One source's Q is its own renormalised scores: px0 (0.1, 0.8) / 0.9, px1 a tie.
+        assert_eq!(dist, [28, 227, 128, 128, 0, 0]);
     }
 
     #[test]

@@ -23,7 +23,7 @@ pub mod palette;
 pub mod png;
 pub mod topic;
 
-pub use map::LabelMap;
+pub use map::{LabelMap, SoftTargets};
 
 /// The id of a pixel without a target class: "other" (every source said so) or unlabelled (the
 /// sources disagree, or a vote was not confident). Fusion writes it, scoring and training leave

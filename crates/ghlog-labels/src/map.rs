@@ -31,6 +31,20 @@ impl LabelMap {
     }
 }
 
+/// Soft targets: per pixel a class distribution quantised to 0-255 a class (all zero where
+/// unlabelled), interleaved `[height, width, classes]` as a ROS `8UC<classes>` image holds it.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct SoftTargets {
+    /// Columns.
+    pub width: u32,
+    /// Rows.
+    pub height: u32,
+    /// Classes a pixel.
+    pub classes: usize,
+    /// `width * height * classes` values.
+    pub values: Vec<u8>,
+}
+
 /// The source pixel each of `dst` destination pixels takes in a nearest-neighbour resize from
 /// `src` pixels (pixel centres: destination `i` samples source `(i + 0.5) * src / dst`).
 pub fn nearest_index(src: usize, dst: usize) -> Vec<usize> {

@@ -7,14 +7,20 @@ pub fn label_base(topic: &str) -> &str {
     topic.strip_suffix("/compressed").unwrap_or(topic)
 }
 
+/// The last part of the topic of a labels' soft targets (`<base>/pseudolabel/distribution`,
+/// with soft fusion).
+pub const DISTRIBUTION: &str = "distribution";
+
 /// Whether a topic is one ghlog writes labels on (`<base>/pseudolabel`, `<base>/segmentation`,
 /// their `/color` overlays, their doubt maps `/agreement`, `/agreement/color`, `/confidence`,
-/// `<base>/source/<name>` and its `/color` overlay): such an image topic is not a camera.
+/// the soft targets `/distribution`, `<base>/source/<name>` and its `/color` overlay): such an
+/// image topic is not a camera.
 pub fn is_label_topic(topic: &str) -> bool {
     let t = topic.strip_suffix("/color").unwrap_or(topic);
     let t = t
         .strip_suffix("/agreement")
         .or_else(|| topic.strip_suffix("/confidence"))
+        .or_else(|| topic.strip_suffix("/distribution"))
         .unwrap_or(t);
     t.ends_with("/pseudolabel")
         || t.ends_with("/segmentation")
@@ -38,6 +44,8 @@ pub fn describe_label_topic(topic: &str) -> Option<&'static str> {
         "ghlog's doubt map: how many sources agree, per pixel"
     } else if topic.ends_with("/confidence") {
         "ghlog's doubt map: the fused confidence, per pixel (0-255)"
+    } else if topic.ends_with("/distribution") {
+        "ghlog's soft targets: the fused class distribution, per pixel (0-255 a class)"
     } else if source && topic.ends_with("/color") {
         "a source model's labels over the frame, a colour view"
     } else if source {
@@ -61,6 +69,7 @@ mod tests {
         assert!(d("/cam/pseudolabel/color").contains("colour view"));
         assert!(d("/cam/pseudolabel/agreement").contains("how many sources agree"));
         assert!(d("/cam/pseudolabel/confidence").contains("fused confidence"));
+        assert!(d("/cam/pseudolabel/distribution").starts_with("ghlog's soft targets"));
         assert!(d("/cam/source/camvid").starts_with("a source model's labels"));
         assert!(d("/cam/source/camvid/color").contains("source model's labels over"));
         assert_eq!(describe_label_topic("/cam/image_raw"), None);
@@ -74,6 +83,7 @@ mod tests {
             "/cam/pseudolabel/agreement",
             "/cam/pseudolabel/agreement/color",
             "/cam/pseudolabel/confidence",
+            "/cam/pseudolabel/distribution",
             "/cam/segmentation/confidence",
             "/cam/source/camvid",
             "/cam/source/camvid/color",

@@ -23,6 +23,41 @@ pub fn bag_of(file: &Path) -> Option<&Path> {
     file.parent().filter(|d| is_bag(d))
 }
 
+/// How a log file stores its messages' bytes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Payloads {
+    /// As serialized.
+    #[default]
+    Plain,
+    /// Each message compressed on its own as a zstd frame: a rosbag2 bag recorded with
+    /// `--compression-mode message` (zstd is the format rosbag2 compresses with).
+    Zstd,
+}
+
+/// How the messages of the log `file` are stored: [`Payloads::Zstd`] where the bag directory it
+/// lies in says `compression_mode: message` with `compression_format: zstd` in its
+/// `metadata.yaml`, else [`Payloads::Plain`].
+pub fn payloads_of(file: &Path) -> Payloads {
+    let Some(dir) = bag_of(file) else {
+        return Payloads::Plain;
+    };
+    let Ok(text) = std::fs::read_to_string(dir.join(METADATA_YAML)) else {
+        return Payloads::Plain;
+    };
+    let Ok(doc) = serde_yaml::from_str::<Value>(&text) else {
+        return Payloads::Plain;
+    };
+    let info = at(&doc, &["rosbag2_bagfile_information"]);
+    let field = |key: &str| {
+        info.and_then(|i| at(i, &[key])?.as_str())
+            .map(str::to_ascii_lowercase)
+    };
+    match (field("compression_mode"), field("compression_format")) {
+        (Some(mode), Some(format)) if mode == "message" && format == "zstd" => Payloads::Zstd,
+        _ => Payloads::Plain,
+    }
+}
+
 /// The files `metadata.yaml` lists (`relative_file_paths`, else `files[].path`), in its order;
 /// empty when it lists none or cannot be read (the directory's files are then taken by name).
 pub fn listed_files(dir: &Path) -> Vec<PathBuf> {

@@ -3,7 +3,7 @@
 
 use crate::image_msg::{ImageMessage, ImagePayload};
 use ghlog_labels::png::LabelError;
-use ghlog_labels::LabelMap;
+use ghlog_labels::{LabelMap, SoftTargets};
 
 /// Why a label message cannot be used.
 #[derive(Debug, thiserror::Error)]
@@ -11,6 +11,9 @@ pub enum MessageLabelError {
     /// A raw message that is not 8-bit single channel.
     #[error("label message encoding `{0}` is not mono8 / 8UC1")]
     Encoding(String),
+    /// A soft-target message that is not raw `8UC<classes>`.
+    #[error("soft-target message encoding `{0}` is not raw `8UC<classes>` (one 8-bit channel a target class)")]
+    SoftEncoding(String),
     /// A raw message whose size or rows are wrong.
     #[error(transparent)]
     Raw(#[from] crate::DecodeError),
@@ -48,6 +51,42 @@ pub fn decode_label_message(
             Ok(ghlog_labels::png::decode_ids(data, limits.max_pixels)?)
         }
     }
+}
+
+/// Soft targets from a raw `8UC<classes>` image message (`<camera>/pseudolabel/distribution`).
+pub fn decode_soft_targets(
+    msg: &ImageMessage<'_>,
+    limits: crate::limits::Limits,
+) -> Result<SoftTargets, MessageLabelError> {
+    let wrong = |found: &str| MessageLabelError::SoftEncoding(found.to_string());
+    let (raw, classes) = match &msg.payload {
+        ImagePayload::Raw(raw) => {
+            let classes = raw
+                .encoding
+                .strip_prefix("8UC")
+                .and_then(|n| n.parse::<usize>().ok())
+                .filter(|&n| (1..=usize::from(u8::MAX)).contains(&n))
+                .ok_or_else(|| wrong(&raw.encoding))?;
+            (raw, classes)
+        }
+        ImagePayload::Video { format, .. } | ImagePayload::Compressed { format, .. } => {
+            return Err(wrong(format))
+        }
+    };
+    limits.check_size(raw.width, raw.height)?;
+    raw.check_layout()?;
+    let (w, h, step) = (raw.width as usize, raw.height as usize, raw.step as usize);
+    let row = w * classes;
+    let mut values = Vec::with_capacity(row * h);
+    for y in 0..h {
+        values.extend_from_slice(ghlog_labels::png::bytes_at(&raw.data, y * step, row)?);
+    }
+    Ok(SoftTargets {
+        width: raw.width,
+        height: raw.height,
+        classes,
+        values,
+    })
 }
 
 #[cfg(test)]
@@ -88,6 +127,24 @@ mod tests {
             decode_label_message(&raw("8UC1", 2, 2, &[1, 2]), any),
             Err(MessageLabelError::Raw(_))
         ));
+    }
+
+    #[test]
+    fn soft_targets_are_8uc_classes_rows_without_padding() {
+        let any = Limits::default();
+        let msg = raw("8UC2", 1, 3, &[10, 245, 9, 255, 0, 9]);
+        let s = decode_soft_targets(&msg, any).unwrap();
+        assert_eq!((s.width, s.height, s.classes), (1, 2, 2));
+        assert_eq!(s.values, vec![10, 245, 255, 0]);
+        for bad in ["mono8", "8UC0", "8UCx", "16UC2"] {
+            let err = decode_soft_targets(&raw(bad, 1, 3, &[0; 6]), any).unwrap_err();
+            assert!(
+                err.to_string().contains(&format!("`{bad}` is not raw")),
+                "{err}"
+            );
+        }
+        // A row shorter than its classes need.
+        assert!(decode_soft_targets(&raw("8UC2", 2, 2, &[1, 2, 3, 4]), any).is_err());
     }
 
     #[test]

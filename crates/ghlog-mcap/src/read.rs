@@ -44,6 +44,8 @@ pub struct LogFile {
     top_level: Option<TopLevel>,
     /// What the file is when it is not MCAP.
     foreign: Option<crate::foreign::Kind>,
+    /// How its messages' bytes are stored (a rosbag2 bag may compress each message).
+    payloads: crate::bag::Payloads,
 }
 
 /// Where the data section's metadata and attachment records are: (offset, length of the body).
@@ -170,6 +172,7 @@ impl LogFile {
             library,
             top_level,
             foreign: None,
+            payloads: crate::bag::payloads_of(path),
         })
     }
 
@@ -193,6 +196,7 @@ impl LogFile {
             library: String::new(),
             top_level: None,
             foreign: Some(kind),
+            payloads: crate::bag::payloads_of(path),
         })
     }
 
@@ -1147,7 +1151,12 @@ impl<'a> FileStream<'a> {
                 path: path.clone(),
                 source,
             })?;
-        let mut scan = Scan::chunk(path, &mut self.file, self.log.size, at, chunk.chunk_length)?;
+        let mut scan = Scan::chunk(
+            path,
+            &mut self.file,
+            [self.log.size, at, chunk.chunk_length],
+            self.log.payloads,
+        )?;
         let (index, filter) = (self.index, &self.filter);
         let Mode::Indexed {
             schemas,

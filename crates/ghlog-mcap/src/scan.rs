@@ -18,6 +18,7 @@ use mcap::records::{op, Record};
 use mcap::sans_io::linear_reader::{LinearReadEvent, LinearReader, LinearReaderOptions};
 use mcap::McapError;
 
+use crate::bag::Payloads;
 use crate::bounds::{read_up_to, record_limit};
 use crate::ReadError;
 
@@ -71,6 +72,8 @@ pub struct Scan<R = std::io::BufReader<std::fs::File>> {
     done: bool,
     /// A log that is not MCAP (a `.db3`, a ROS 1 bag), read as the records it holds.
     foreign: Option<crate::foreign::Records>,
+    /// How its messages' bytes are stored (a rosbag2 bag may compress each message).
+    payloads: Payloads,
 }
 
 /// One chunk record in memory and the reader of its records.
@@ -100,6 +103,21 @@ enum Raw {
     Record(Record<'static>),
     Chunk(Vec<u8>),
     DataEnd,
+}
+
+/// A zstd frame decompressed, refused past `limit` bytes (read in a stream: a frame that claims
+/// a huge size costs only what it really expands to, up to the limit).
+fn unzstd(data: &[u8], limit: usize) -> Result<Vec<u8>, String> {
+    let decoder = zstd::stream::read::Decoder::new(data).map_err(|e| e.to_string())?;
+    let mut out = Vec::new();
+    decoder
+        .take(limit as u64 + 1)
+        .read_to_end(&mut out)
+        .map_err(|e| e.to_string())?;
+    if out.len() > limit {
+        return Err(format!("it expands past {limit} bytes"));
+    }
+    Ok(out)
 }
 
 /// Whether a file of `size` bytes ends with the MCAP magic.
@@ -151,6 +169,7 @@ impl Scan {
             span: Span::File { complete },
             done: false,
             foreign,
+            payloads: crate::bag::payloads_of(path),
         })
     }
 }
@@ -158,8 +177,14 @@ impl Scan {
 impl<R: Read> Scan<R> {
     /// Scans the chunk record of `len` bytes at offset `at` of the `size`-byte file at `path`,
     /// read from `file`, which must stand at `at`: its CRC is checked and its records are
-    /// yielded decompressed.
-    pub fn chunk(path: &Path, file: R, size: u64, at: u64, len: u64) -> Result<Self, ReadError> {
+    /// yielded decompressed (and its messages' bytes, where `payloads` says they are stored
+    /// compressed).
+    pub fn chunk(
+        path: &Path,
+        file: R,
+        [size, at, len]: [u64; 3],
+        payloads: Payloads,
+    ) -> Result<Self, ReadError> {
         let limit = record_limit(size);
         if usize::try_from(len).map_or(true, |l| l > limit) {
             return Err(ReadError::Mcap {
@@ -181,6 +206,7 @@ impl<R: Read> Scan<R> {
             span: Span::Chunk { at },
             done: false,
             foreign: None,
+            payloads,
         })
     }
 
@@ -190,8 +216,35 @@ impl<R: Read> Scan<R> {
     }
 
     /// The next record for which `keep(opcode, body)` holds (others are passed over without a
-    /// copy); `None` at the data end.
+    /// copy), a message with its bytes as serialized (decompressed where the bag compressed
+    /// each message); `None` at the data end.
     pub fn next_record(
+        &mut self,
+        keep: impl FnMut(u8, &[u8]) -> bool,
+    ) -> Result<Option<Scanned>, ReadError> {
+        let next = self.next_stored(keep)?;
+        let Some(Scanned::Record(Record::Message { header, data })) = next else {
+            return Ok(next);
+        };
+        let data = match self.payloads {
+            Payloads::Plain => data,
+            Payloads::Zstd => {
+                let bytes = unzstd(&data, self.limit).map_err(|reason| ReadError::Corrupt {
+                    path: self.path.clone(),
+                    offset: self.fed,
+                    reason: format!(
+                        "the message on channel {} at log time {} does not decompress (the bag's `metadata.yaml` says each message is zstd-compressed): {reason}",
+                        header.channel_id, header.log_time
+                    ),
+                })?;
+                std::borrow::Cow::Owned(bytes)
+            }
+        };
+        Ok(Some(Scanned::Record(Record::Message { header, data })))
+    }
+
+    /// [`Scan::next_record`] with messages' bytes as the file stores them.
+    fn next_stored(
         &mut self,
         mut keep: impl FnMut(u8, &[u8]) -> bool,
     ) -> Result<Option<Scanned>, ReadError> {

@@ -73,6 +73,9 @@ pub(crate) struct FrameLabels {
     pub(crate) sources: Vec<Vec<u8>>,
     /// With `--maps`: the frame's doubt maps.
     pub(crate) maps: Option<DoubtMaps>,
+    /// With soft fusion: per labelled pixel its soft target, the fused distribution
+    /// quantised to 0-255, interleaved `[pixels, classes]` (0 where unlabelled).
+    pub(crate) distribution: Option<Vec<u8>>,
     /// With thresholds: per target class, the pixels fused without thresholds and those of
     /// them still of that class with them.
     pub(crate) survival: Option<Vec<(u64, u64)>>,
@@ -161,6 +164,7 @@ pub(crate) fn postprocess(
     let thresholds = &how.thresholds;
     let mut confidence = how.maps.then(|| vec![0f32; pixels]);
     let mut toll = None;
+    let mut distribution = None;
     match how.fusion {
         Fusion::Unanimity | Fusion::Majority | Fusion::Weighted => {
             let fuse = |thresholds: &[f32], out: &mut [u8]| match how.fusion {
@@ -197,18 +201,30 @@ pub(crate) fn postprocess(
             // Thresholds do not change the weights or the distribution: fuse once without
             // them, then drop the labels below their class's threshold.
             let mut q = vec![0f32; pixels];
-            fuse_soft(&soft, n_targets, pixels, &[], &mut fused, Some(&mut q));
+            let mut dist = vec![0u8; pixels * n_targets];
+            fuse_soft(
+                &soft,
+                n_targets,
+                pixels,
+                &[],
+                &mut fused,
+                Some(&mut q),
+                Some(&mut dist),
+            );
             if how.thresholded() {
                 let before = fused.clone();
-                for (l, v) in fused.iter_mut().zip(q.iter_mut()) {
+                let targets = dist.chunks_exact_mut(n_targets.max(1));
+                for ((l, v), d) in fused.iter_mut().zip(q.iter_mut()).zip(targets) {
                     let t = thresholds.get(usize::from(*l)).copied().unwrap_or(0.0);
                     if *l != IGNORE && *v < t {
                         *l = IGNORE;
                         *v = 0.0;
+                        d.fill(0);
                     }
                 }
                 toll = Some(survival(&before, &fused, n_targets));
             }
+            distribution = Some(dist);
             if let Some(c) = confidence.as_mut() {
                 *c = q;
             }
@@ -230,6 +246,7 @@ pub(crate) fn postprocess(
         fused,
         sources: converted,
         maps,
+        distribution,
         survival: toll,
     }
 }

@@ -5,14 +5,20 @@ use ghlog_infer::config::Source;
 
 use crate::settings::PseudolabelSettings;
 
+pub(crate) use ghlog_labels::topic::DISTRIBUTION;
+
 /// The topic suffixes of a frame's label messages (appended to the camera's label base):
-/// `/<name>`, `/<name>/color`; with maps `/<name>/agreement`, `/<name>/agreement/color`,
+/// `/<name>`, `/<name>/color`; with soft fusion `/<name>/distribution` (the soft targets,
+/// always raw `8UC<classes>`); with maps `/<name>/agreement`, `/<name>/agreement/color`,
 /// `/<name>/confidence`; with `keep_sources` `/source/<source>` and its overlay
 /// `/source/<source>/color` for each source; the `/color` views only when the run writes
 /// them.
 pub(crate) fn frame_suffixes(settings: &PseudolabelSettings, sources: &[Source]) -> Vec<String> {
     let name = &settings.label_name;
     let mut out = vec![format!("/{name}"), format!("/{name}/color")];
+    if settings.fusion == ghlog_fuse::Fusion::Soft {
+        out.push(format!("/{name}/{DISTRIBUTION}"));
+    }
     if settings.maps {
         for map in ["agreement", "agreement/color", "confidence"] {
             out.push(format!("/{name}/{map}"));

@@ -22,7 +22,7 @@ use crate::post::Labels;
 use crate::report::{PseudolabelReport, SkippedFrame};
 use crate::resume::{CachedFrame, Partial};
 use crate::settings::PseudolabelSettings;
-use crate::stages::image_message;
+use crate::stages::{distribution_message, image_message};
 use ghlog_frames::stream::{FrameEvent, FrameStream};
 
 /// Frames whose labels the writer waits for: more would buffer more decoded frames.
@@ -148,6 +148,9 @@ impl<'a> LabelWriter<'a> {
             &|| ghlog_labels::overlay::fused_overlay(&f.rgb, &fl.fused, &fl.sources),
             &mut messages,
         );
+        if let Some(d) = &fl.distribution {
+            messages.push(encode_image(f.family, &distribution_message(f, d)));
+        }
         if let Some(maps) = &fl.maps {
             messages.push(mono(&maps.agreement));
             view(
@@ -214,6 +217,8 @@ impl<'a> LabelWriter<'a> {
         for sfx in &self.suffixes {
             let kind = if sfx.ends_with("/color") {
                 view_kind.unwrap_or(label_kind)
+            } else if sfx.ends_with(crate::topics::DISTRIBUTION) {
+                crate::stages::ImageOut::Raw.kind()
             } else {
                 label_kind
             };

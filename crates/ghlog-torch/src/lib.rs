@@ -173,7 +173,7 @@ impl Engine for TorchEngine {
         guard("training step", || -> Result<StepFigures, TrainError> {
             let t0 = Instant::now();
             let x = tensor(&b.x, &[b.n, 3, b.h, b.w], self.device);
-            let targets = Targets::new(&b.labels, b.n, b.h, b.w, self.device);
+            let targets = Targets::new(&b.labels, b.soft.as_deref(), [b.n, b.h, b.w], self.device);
             let o = self.net.forward(&x, true)?;
             let aux = o.aux.ok_or(TrainError::NoOutput("auxiliary output"))?;
             self.sync();

@@ -276,6 +276,7 @@ fn batch(n: usize, h: usize, w: usize) -> Batch {
     Batch {
         x: noise(n * 3 * h * w, 5),
         labels,
+        soft: None,
         n,
         h,
         w,

@@ -14,7 +14,7 @@ use ghlog_mcap::read::{LogFile, LogSet};
 use ghlog_mcap::select::{FrameSelection, Selector, Verdict};
 use ghlog_output::name::topic_slug;
 
-use ghlog_labels::{LabelMap, IGNORE};
+use ghlog_labels::{LabelMap, SoftTargets, IGNORE};
 use ghlog_nets::rng::Rng;
 
 /// An RGB frame, 3 bytes per pixel, row-major.
@@ -39,6 +39,9 @@ pub struct Sample {
     pub image: RgbFrame,
     /// Its pseudo-label.
     pub label: LabelMap,
+    /// Its soft targets, at the label's size, where the log has them (`--fusion soft`; never
+    /// for a hand label).
+    pub soft: Option<SoftTargets>,
 }
 
 /// Frames, labels and the class names (ids are positions).
@@ -304,6 +307,7 @@ pub fn override_labels(
             });
         }
         s.label = grid;
+        s.soft = None;
         out.push(i);
     }
     Ok(out)
@@ -347,6 +351,7 @@ fn load_export(dir: &Path, limits: Limits) -> Result<Dataset, DataError> {
             log_time_ns: t,
             image: decode_png_rgb(&image_path, limits)?,
             label: decode_png_label(&label_path, limits)?,
+            soft: None,
         });
     }
     samples.sort_by(|a, b| a.name.cmp(&b.name));
@@ -408,6 +413,7 @@ fn load_mcap(
                 height: f.height,
                 ids: f.fused,
             },
+            soft: f.soft,
         });
         Ok(())
     };
@@ -460,7 +466,8 @@ impl Default for Augment {
 /// One training input: a crop of `sample` (drawn from `rng`) normalised as `spec` into `x`
 /// (`[3, H, W]`) and its label resampled into `y` (`[H, W]`). The label may have another
 /// resolution than the frame (updated labels are kept at the input size); both are cropped at
-/// the same relative window.
+/// the same relative window. Returns the label pixel each output pixel took (flip included),
+/// so that what lies beside the label (soft targets) is resampled as it is.
 #[allow(
     clippy::indexing_slicing,
     reason = "the crop window lies in the image (`x0 + cw <= width`, `y0 + ch <= height`), `lx`, `ly` are clamped into the label grid, and `oy < h`, `ox < w` index the `w * h` output"
@@ -473,7 +480,7 @@ pub fn augmented(
     rng: &mut Rng,
     x: &mut [f32],
     y: &mut [u8],
-) {
+) -> Vec<u32> {
     let z = 1.0 + (aug.zoom_max.max(1.0) - 1.0) * rng.uniform();
     let f = 1.0 / z;
     let (fx, fy) = (rng.uniform() * (1.0 - f), rng.uniform() * (1.0 - f));
@@ -495,13 +502,16 @@ pub fn augmented(
     let (lw, lh) = (label.width as f32, label.height as f32);
     let (lx0, ly0) = (x0 as f32 / iw * lw, y0 as f32 / ih * lh);
     let (lcw, lch) = (cw as f32 / iw * lw, ch as f32 / ih * lh);
+    let mut taken = vec![0u32; w * h];
     for oy in 0..h {
         let ly = (ly0 + (oy as f32 + 0.5) / h as f32 * lch) as usize;
         let ly = ly.min(label.height as usize - 1);
         for ox in 0..w {
             let lx = (lx0 + (ox as f32 + 0.5) / w as f32 * lcw) as usize;
             let lx = lx.min(label.width as usize - 1);
-            y[oy * w + ox] = label.ids[ly * label.width as usize + lx];
+            let at = ly * label.width as usize + lx;
+            y[oy * w + ox] = label.ids[at];
+            taken[oy * w + ox] = at as u32;
         }
     }
     if flip {
@@ -513,7 +523,11 @@ pub fn augmented(
         for row in y.chunks_exact_mut(w) {
             row.reverse();
         }
+        for row in taken.chunks_exact_mut(w) {
+            row.reverse();
+        }
     }
+    taken
 }
 
 #[cfg(test)]
@@ -604,7 +618,7 @@ mod tests {
         for seed in 0..40 {
             let mut x = vec![0.0; (3 * w * h) as usize];
             let mut y = vec![0; (w * h) as usize];
-            augmented(
+            let taken = augmented(
                 &image,
                 &label,
                 &spec(w, h),
@@ -613,6 +627,11 @@ mod tests {
                 &mut x,
                 &mut y,
             );
+            // The pixels taken are those the labels came from, flips included (soft targets
+            // are resampled by them).
+            for (&at, &c) in taken.iter().zip(&y) {
+                assert_eq!(label.ids[at as usize], c);
+            }
             // Column labels are monotonic along a row, up or down, and the image follows.
             let row = &y[..w as usize];
             let up = row.windows(2).all(|p| p[0] <= p[1]);

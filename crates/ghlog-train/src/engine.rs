@@ -13,13 +13,16 @@ use ghlog_nets::fresh::Tensors;
 use crate::error::TrainError;
 
 /// A batch of training inputs: normalised images `[n, 3, h, w]` and pseudo-labels `[n, h, w]`
-/// (`ghlog_labels::IGNORE` where unlabelled).
+/// (`ghlog_labels::IGNORE` where unlabelled), with soft targets `[n, C, h, w]` (each labelled
+/// pixel's distribution, summing to 1) where the run trains on them.
 #[derive(Debug, Clone)]
 pub struct Batch {
     /// Images, row-major.
     pub x: Vec<f32>,
     /// Label ids, row-major.
     pub labels: Vec<u8>,
+    /// Soft targets, row-major (`--targets soft`).
+    pub soft: Option<Vec<f32>>,
     /// Images in the batch.
     pub n: usize,
     /// Height.
@@ -136,7 +139,8 @@ pub trait Engine {
     fn parameters(&self) -> usize;
     /// Sets Adam's learning rate for the steps that follow.
     fn set_lr(&mut self, lr: f64);
-    /// One step: forward (train mode), the paper's loss (eq. 6-7), backward, Adam.
+    /// One step: forward (train mode), the paper's loss (eq. 6-7; with the batch's soft targets
+    /// their cross entropy in place of the label's), backward, Adam.
     fn step(&mut self, batch: &Batch, weighting: bool) -> Result<StepFigures, TrainError>;
     /// Eval-mode softmax (and decoder features at the input size when `want_feat`).
     fn eval(&self, images: Images, want_feat: bool) -> Result<EvalOut, TrainError>;

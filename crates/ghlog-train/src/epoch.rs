@@ -15,7 +15,9 @@ use crate::report::{EpochRecord, Progress};
 use ghlog_labels::LabelMap;
 use ghlog_nets::rng::stream;
 
-/// Builds a batch: the augmented crops of `chunk` for epoch `e`, labels from `labels`.
+/// Builds a batch: the augmented crops of `chunk` for epoch `e`, labels from `labels`, and
+/// with `soft` the soft targets of the samples that have them (the others' labels as
+/// certainties).
 #[allow(
     clippy::indexing_slicing,
     reason = "`chunk` holds positions in `ds.samples` (one label grid each in `labels`); `k < n` indexes the `n` crops of `x` and `y`"
@@ -24,6 +26,7 @@ fn batch(
     ds: &Dataset,
     labels: &[LabelMap],
     opts: &TrainOptions,
+    soft: bool,
     e: usize,
     chunk: &[usize],
 ) -> Batch {
@@ -31,12 +34,15 @@ fn batch(
     let (w, h) = (opts.width as usize, opts.height as usize);
     let plane = w * h;
     let n = chunk.len();
+    let classes = ds.classes.len();
     let mut x = vec![0.0f32; n * 3 * plane];
     let mut y = vec![IGNORE; n * plane];
+    let mut targets = soft.then(|| vec![0.0f32; n * classes * plane]);
     for (k, &i) in chunk.iter().enumerate() {
         let mut rng = stream(opts.seed, &[2, e as u64, i as u64]);
-        data::augmented(
-            &ds.samples[i].image,
+        let sample = &ds.samples[i];
+        let taken = data::augmented(
+            &sample.image,
             &labels[i],
             &spec,
             &opts.augment,
@@ -44,20 +50,67 @@ fn batch(
             &mut x[k * 3 * plane..(k + 1) * 3 * plane],
             &mut y[k * plane..(k + 1) * plane],
         );
+        if let Some(t) = targets.as_mut() {
+            let out = &mut t[k * classes * plane..(k + 1) * classes * plane];
+            soft_targets(
+                sample.soft.as_ref(),
+                &taken,
+                &y[k * plane..(k + 1) * plane],
+                classes,
+                out,
+            );
+        }
     }
     Batch {
         x,
         labels: y,
+        soft: targets,
         n,
         h,
         w,
     }
 }
 
+/// One crop's soft targets `[classes, pixels]`: the distribution at the pixel each output pixel
+/// `taken` from the label, renormalised to sum 1, or where the sample has none (a hand label)
+/// its label's class with certainty; 0 where unlabelled.
+#[allow(
+    clippy::indexing_slicing,
+    reason = "`taken` and `labels` have the crop's pixels, `out` `classes` planes of them, and the taken pixels lie in the label grid the soft targets share (checked when the run starts)"
+)]
+fn soft_targets(
+    soft: Option<&ghlog_labels::SoftTargets>,
+    taken: &[u32],
+    labels: &[u8],
+    classes: usize,
+    out: &mut [f32],
+) {
+    let pixels = labels.len();
+    for (p, (&at, &label)) in taken.iter().zip(labels).enumerate() {
+        if label == IGNORE {
+            continue;
+        }
+        match soft {
+            Some(s) => {
+                let q = &s.values[at as usize * classes..(at as usize + 1) * classes];
+                let total: f32 = q.iter().map(|&v| f32::from(v)).sum();
+                if total > 0.0 {
+                    for (c, &v) in q.iter().enumerate() {
+                        out[c * pixels + p] = f32::from(v) / total;
+                    }
+                }
+            }
+            None if usize::from(label) < classes => out[usize::from(label) * pixels + p] = 1.0,
+            None => {}
+        }
+    }
+}
+
 /// Batches prepared ahead of the step on a thread of their own.
 const BATCHES_AHEAD: usize = 2;
 
-/// Runs epoch `e` (counted over all rounds, from 0) on `engine` with the current `labels`,
+/// Runs epoch `e` (counted over all rounds, from 0) on `engine` with the current `labels` (and
+/// with `soft` the samples' soft targets),
 /// reporting each step to `progress`; the record's `seconds` and `checkpoint_seconds` are the
 /// caller's to fill (they include the checkpoint).
 pub(crate) fn run_epoch(
@@ -65,6 +118,7 @@ pub(crate) fn run_epoch(
     ds: &Dataset,
     labels: &[LabelMap],
     opts: &TrainOptions,
+    soft: bool,
     e: usize,
     progress: &mut dyn FnMut(&Progress),
 ) -> Result<EpochRecord, TrainError> {
@@ -82,7 +136,7 @@ pub(crate) fn run_epoch(
         scope.spawn(move || {
             for chunk in chunks_ref {
                 let t = Instant::now();
-                let b = batch(ds_ref, labels_ref, opts, e, chunk);
+                let b = batch(ds_ref, labels_ref, opts, soft, e, chunk);
                 if tx.send((b, t.elapsed())).is_err() {
                     return;
                 }
@@ -144,4 +198,30 @@ pub(crate) fn run_epoch(
         loader_seconds: times[5].as_secs_f64(),
         checkpoint_seconds: 0.0,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn soft_targets_are_renormalised_where_taken_and_hand_labels_are_certain() {
+        // A 3x1 label grid with 2 classes: pixel 0 (51, 204), pixel 1 (100, 100), pixel 2
+        // unlabelled. The crop takes pixels 1, 0, 2.
+        let soft = ghlog_labels::SoftTargets {
+            width: 3,
+            height: 1,
+            classes: 2,
+            values: vec![51, 204, 100, 100, 0, 0],
+        };
+        let taken = [1, 0, 2];
+        let labels = [0, 1, IGNORE];
+        let mut out = [0.0f32; 6];
+        soft_targets(Some(&soft), &taken, &labels, 2, &mut out);
+        assert_eq!(out, [0.5, 0.2, 0.0, 0.5, 0.8, 0.0]);
+        // Without soft targets (a hand label): the label's class, certain.
+        let mut out = [0.0f32; 6];
+        soft_targets(None, &taken, &labels, 2, &mut out);
+        assert_eq!(out, [1.0, 0.0, 0.0, 0.0, 1.0, 0.0]);
+    }
 }

@@ -71,6 +71,16 @@ pub enum TrainError {
         /// A frame in both.
         log_time_ns: u64,
     },
+    /// `--targets soft` on frames without them.
+    #[error("the frame at log time {log_time_ns} in {} has no soft targets for its {classes} classes (`<camera>/pseudolabel/distribution`, which `ghlog pseudolabel --fusion soft` writes into its log; an export holds hard labels only): make the labels with `--fusion soft`, or train with `--targets hard`", data.iter().map(|p| format!("`{}`", p.display())).collect::<Vec<_>>().join(", "))]
+    NoSoftTargets {
+        /// The training data.
+        data: Vec<PathBuf>,
+        /// The first frame without them.
+        log_time_ns: u64,
+        /// The dataset's classes.
+        classes: usize,
+    },
     /// Validation scored nothing.
     #[error("validation produced no score")]
     NoValidationScore,

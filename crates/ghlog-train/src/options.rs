@@ -23,6 +23,19 @@ pub enum Keep {
     Best,
 }
 
+/// What the network learns from at each labelled pixel.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Targets {
+    /// The pseudo-label's class (the paper's cross entropy).
+    #[default]
+    Hard,
+    /// The fused class distribution (MS2PL's soft targets, `ghlog pseudolabel --fusion soft`):
+    /// the cross entropy with it in place of the class. Hand-labelled frames and labels after
+    /// an update are their class's certainty.
+    Soft,
+}
+
 /// Everything that determines the result of a training run (compared on `--resume`).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct TrainOptions {
@@ -64,6 +77,9 @@ pub struct TrainOptions {
     /// Which round's weights are exported.
     #[serde(default)]
     pub keep: Keep,
+    /// Hard labels or soft targets (a job written before them: hard).
+    #[serde(default)]
+    pub targets: Targets,
 }
 
 impl Default for TrainOptions {
@@ -88,6 +104,7 @@ impl Default for TrainOptions {
             mean: [0.485, 0.456, 0.406],
             std: [0.229, 0.224, 0.225],
             keep: Keep::Last,
+            targets: Targets::Hard,
         }
     }
 }

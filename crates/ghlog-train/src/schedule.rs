@@ -85,12 +85,13 @@ impl Schedule {
 }
 
 /// The recipe (docs/experiments.md, "The recipe search"): on the CamVid split, majority labels,
-/// five rounds of one epoch at a fixed rate without the label update gave 86.4 and 86.3 mIoU on
-/// the test log at seeds 0 and 1 (validation still rising at round 5: 88.5, 88.9), against
-/// 85.9 and 85.0 with the update after round 4 and 81.9 with it after round 2; a cosine decay
-/// did no better. `update_after` is where `--update once` puts the update.
+/// ten rounds of one epoch at a fixed rate without the label update gave 87.0 and 87.8 mIoU on
+/// the test log at seeds 0 and 1 (five rounds: 86.4 and 86.3; validation still rising at round
+/// 10), against 85.9 and 85.0 for five rounds with the update after round 4 and 81.9 with it
+/// after round 2; a cosine decay did no better, nor did soft targets. `update_after` is where
+/// `--update once` puts the update.
 const RECIPE: ScheduleSettings = ScheduleSettings {
-    rounds: 5,
+    rounds: 10,
     epochs: 1,
     update: UpdateStrategy::Initial,
     update_after: 4,
@@ -103,7 +104,11 @@ mod tests {
 
     #[test]
     fn the_recipe_has_no_label_update_and_the_paper_its_one() {
-        assert_eq!(Schedule::Recipe.settings().update, UpdateStrategy::Initial);
+        let recipe = Schedule::Recipe.settings();
+        assert_eq!(
+            (recipe.rounds, recipe.epochs, recipe.update),
+            (10, 1, UpdateStrategy::Initial)
+        );
         let paper = Schedule::Paper.settings();
         assert_eq!(
             (paper.rounds, paper.epochs, paper.update, paper.update_after),

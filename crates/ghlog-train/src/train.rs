@@ -32,7 +32,7 @@ use ghlog_labels::LabelMap;
 
 pub use crate::device::TrainDevice;
 pub use crate::error::TrainError;
-pub use crate::options::{Keep, LrSchedule, TrainJob, TrainOptions, UpdateStrategy};
+pub use crate::options::{Keep, LrSchedule, Targets, TrainJob, TrainOptions, UpdateStrategy};
 pub use crate::report::{EpochRecord, KeptRound, Progress, RoundRecord, TrainReport};
 pub use crate::schedule::{Schedule, ScheduleSettings};
 
@@ -165,6 +165,34 @@ pub fn models_config(classes: &[String], model_file: &str, input: InputSpec) -> 
     }
 }
 
+/// Refuses `--targets soft` where a frame not hand-labelled has no soft targets for the
+/// dataset's classes at its label's size.
+fn check_soft_targets(
+    ds: &data::Dataset,
+    hand: &[usize],
+    data: &[PathBuf],
+) -> Result<(), TrainError> {
+    let classes = ds.classes.len();
+    let fits = |s: &crate::data::Sample| {
+        s.soft.as_ref().is_some_and(|t| {
+            t.classes == classes && (t.width, t.height) == (s.label.width, s.label.height)
+        })
+    };
+    let missing = ds
+        .samples
+        .iter()
+        .enumerate()
+        .find(|(i, s)| !hand.contains(i) && !fits(s));
+    match missing {
+        Some((_, s)) => Err(TrainError::NoSoftTargets {
+            data: data.to_vec(),
+            log_time_ns: s.log_time_ns,
+            classes,
+        }),
+        None => Ok(()),
+    }
+}
+
 /// Runs (or, with `resume`, continues) a training job on the engine `make` builds, reporting
 /// progress to `progress`.
 pub fn train_with(
@@ -239,6 +267,9 @@ fn run_job(
         None => Vec::new(),
     };
     let classes = ds.classes.clone();
+    if opts.targets == Targets::Soft {
+        check_soft_targets(&ds, &hand, &job.data)?;
+    }
     let val = validation(job, &ds)?;
     if let (Some(v), Some(labels)) = (&val, &job.labels) {
         let trained: Vec<u64> = hand.iter().map(|&i| ds.samples[i].log_time_ns).collect();
@@ -325,7 +356,9 @@ fn run_job(
         }
         // One epoch: its record, then the validation and the checkpoint.
         let started = Instant::now();
-        let mut record = run_epoch(engine.as_mut(), &ds, &labels, opts, e, progress)?;
+        // Soft targets are the sources': labels the model updated are its own classes.
+        let soft = opts.targets == Targets::Soft && ck.labels_round.is_none();
+        let mut record = run_epoch(engine.as_mut(), &ds, &labels, opts, soft, e, progress)?;
         let trained = Instant::now();
         let round_record = if epoch + 1 == opts.epochs {
             let metrics = match &val {

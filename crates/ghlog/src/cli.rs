@@ -391,6 +391,15 @@ pub enum LrScheduleArg {
     Cosine,
 }
 
+/// `ghlog train --targets`.
+#[derive(Clone, Copy, ValueEnum, PartialEq, Eq)]
+pub enum TargetsArg {
+    /// The pseudo-label's class at each pixel (the paper's).
+    Hard,
+    /// The fused class distribution (MS2PL), which `ghlog pseudolabel --fusion soft` writes.
+    Soft,
+}
+
 /// `ghlog train --keep`.
 #[derive(Clone, Copy, ValueEnum, PartialEq, Eq)]
 pub enum KeepArg {
@@ -443,7 +452,7 @@ pub struct TrainArgs {
     #[arg(long, value_name = "R,G,B", value_delimiter = ',')]
     pub std: Option<Vec<f32>>,
     /// The schedule: `recipe` (the best measured on the CamVid split, docs/experiments.md:
-    /// 5 rounds of 1 epoch, no label update, a fixed rate) or `paper` (10 rounds of 5 epochs,
+    /// 10 rounds of 1 epoch, no label update, a fixed rate) or `paper` (10 rounds of 5 epochs,
     /// the update after round 3, a fixed rate). `--rounds`, `--epochs`, `--update`,
     /// `--update-after` and `--lr-schedule` override it.
     #[arg(long, value_enum, default_value_t = ScheduleArg::Recipe)]
@@ -474,6 +483,12 @@ pub struct TrainArgs {
     /// N + 1; default: the schedule's). Given without `--update`, it asks for `--update once`.
     #[arg(long)]
     pub update_after: Option<usize>,
+    /// What the loss compares the network with: `hard`, the pseudo-label's class (the paper's),
+    /// or `soft`, the fused class distribution (MS2PL's soft targets: a pseudo-label log of
+    /// `ghlog pseudolabel --fusion soft`; the uncertainty weighting applies as to hard labels;
+    /// hand labels and updated labels stay hard).
+    #[arg(long, value_enum, default_value_t = TargetsArg::Hard)]
+    pub targets: TargetsArg,
     /// Plain cross entropy instead of the uncertainty-weighted loss (eq. 7).
     #[arg(long)]
     pub no_loss_weighting: bool,
@@ -930,6 +945,9 @@ pub enum FormatArg {
     Png,
     /// JPEG (JPEG payloads byte for byte, everything else encoded, lossy).
     Jpeg,
+    /// Uncompressed Netpbm (`.ppm` colour, `.pgm` grey; lossless, the quickest to write, about
+    /// 6 MB a 1080p colour frame).
+    Pnm,
 }
 
 #[derive(Args)]

@@ -27,6 +27,7 @@ fn settings(
             FormatArg::Keep => OutputFormat::Keep,
             FormatArg::Png => OutputFormat::Png,
             FormatArg::Jpeg => OutputFormat::Jpeg,
+            FormatArg::Pnm => OutputFormat::Pnm,
         },
         jpeg_quality: args.jpeg_quality,
         overwrite: args.overwrite,

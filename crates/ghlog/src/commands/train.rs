@@ -9,10 +9,11 @@ use ghlog_train::data::Augment;
 use ghlog_train::proto::UpdateRule;
 use ghlog_train::remote::{ErrorKind, Message, Request, TRAINER_EXE};
 use ghlog_train::train::{
-    Keep, LrSchedule, Progress, Schedule, TrainJob, TrainOptions, TrainReport, UpdateStrategy,
+    Keep, LrSchedule, Progress, Schedule, Targets, TrainJob, TrainOptions, TrainReport,
+    UpdateStrategy,
 };
 
-use crate::cli::{KeepArg, LrScheduleArg, ScheduleArg, TrainArgs, UpdateArg};
+use crate::cli::{KeepArg, LrScheduleArg, ScheduleArg, TargetsArg, TrainArgs, UpdateArg};
 use crate::{Hinted, Outcome};
 
 /// The job's options from the command line, checked by [`TrainOptions::validate`].
@@ -80,6 +81,10 @@ pub(crate) fn options(args: &TrainArgs) -> Result<TrainOptions, Hinted> {
         keep: match args.keep {
             KeepArg::Last => Keep::Last,
             KeepArg::Best => Keep::Best,
+        },
+        targets: match args.targets {
+            TargetsArg::Hard => Targets::Hard,
+            TargetsArg::Soft => Targets::Soft,
         },
     };
     options.validate().map_err(Hinted::usage)?;

@@ -129,18 +129,19 @@ fn raw_encodings_and_video_extract_as_opencv_and_ffmpeg_decode_them() {
 
     // `--start` inside a group of pictures (keyframes at 0, 10, 20): the frames from 1.3 s on,
     // decoded from the keyframe at 1.0 s (found through the index: the messages before it are
-    // not read), the same pixels as the full extraction's.
+    // not read), the same pixels as the full extraction's. Written as uncompressed PPM
+    // (`--format pnm`): OpenCV reads them as the same pixels as the full extraction's PNGs.
     let extract_json = |out: &Path, extra: &[&str]| -> serde_json::Value {
         let log = s(&logs.join("h264_high.mcap"));
         let out = s(out);
-        let mut args = vec!["extract", &log, "-o", &out, "--format", "png", "--json"];
+        let mut args = vec!["extract", &log, "-o", &out, "--json"];
         args.extend_from_slice(extra);
         serde_json::from_slice(&ghlog_ok(&args).stdout).unwrap()
     };
     let part = tmp.path().join("part");
-    let whole = extract_json(&tmp.path().join("whole"), &[]);
+    let whole = extract_json(&tmp.path().join("whole"), &["--format", "png"]);
     let start = (START + 13 * STEP).to_string();
-    let report = extract_json(&part, &["--start", &start]);
+    let report = extract_json(&part, &["--format", "pnm", "--start", &start]);
     assert_eq!(report["written"]["/camera/video"], 12, "{report}");
     let (read, all) = (
         report["bytes_read"].as_u64().unwrap(),
@@ -151,13 +152,37 @@ fn raw_encodings_and_video_extract_as_opencv_and_ffmpeg_decode_them() {
         read < all * 7 / 10 && read > all / 3,
         "{read} of {all} bytes read"
     );
+    let mut pairs = Vec::new();
     for k in 13..25u64 {
         let t = START + k * STEP;
-        let file = |d: &Path| d.join("camera_video").join(format!("{t}.png"));
-        let full = std::fs::read(file(&out.join("h264_high"))).unwrap();
-        assert_eq!(std::fs::read(file(&part)).unwrap(), full, "frame {k}");
+        let file = |d: &Path, ext: &str| s(&d.join("camera_video").join(format!("{t}.{ext}")));
+        pairs.push(file(&part, "ppm"));
+        pairs.push(file(&out.join("h264_high"), "png"));
     }
+    let o = Command::new(&py)
+        .args(["-c", SAME_PIXELS])
+        .args(&pairs)
+        .output()
+        .unwrap();
+    let text = String::from_utf8_lossy(&o.stdout);
+    assert!(
+        o.status.success(),
+        "{text}{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    assert_eq!(text.trim(), "12 equal", "{text}");
 }
+
+/// OpenCV reads pairs of image files given as arguments and counts those with equal pixels.
+const SAME_PIXELS: &str = r#"
+import sys, cv2, numpy as np
+f = sys.argv[1:]
+equal = 0
+for a, b in zip(f[::2], f[1::2]):
+    x, y = cv2.imread(a, cv2.IMREAD_UNCHANGED), cv2.imread(b, cv2.IMREAD_UNCHANGED)
+    equal += int(x is not None and y is not None and x.shape == y.shape and np.array_equal(x, y))
+print(f"{equal} equal")
+"#;
 
 #[test]
 fn video_frames_are_labelled_at_their_own_messages_log_times() {

@@ -1,6 +1,7 @@
 //! Bags in the storages that are not MCAP, written by rosbags (`tests/interop/other_bags.py`):
 //! a ROS 2 bag in sqlite3 storage as Iron and later write it (with message definitions) and as
-//! Humble does (without), and ROS 1 bags with plain, bz2 and lz4 chunks. ghlog reads them as it
+//! Humble does (without), bags in both storages whose messages are each zstd-compressed
+//! (`--compression-mode message`), and ROS 1 bags with plain, bz2 and lz4 chunks. ghlog reads them as it
 //! reads MCAP: the same frames give the same labels as the MCAP bag of `record_bag.py`, the
 //! outputs are MCAP that rosbags reads back, the inputs are left as they were.
 //!
@@ -71,7 +72,15 @@ fn sqlite3_and_ros1_bags_are_labelled_as_their_mcap_recording_is() {
         .unwrap();
     assert!(o.status.success(), "{}", stderr(&o));
     let reference = d.join("mcap/robot_bag");
-    let names = ["db3", "humble_db3", "none", "bz2", "lz4"];
+    let names = [
+        "db3",
+        "humble_db3",
+        "zstd_db3",
+        "zstd_mcap",
+        "none",
+        "bz2",
+        "lz4",
+    ];
     let inputs: Vec<PathBuf> = names.iter().map(|n| b.get(n)).collect();
     let before: Vec<_> = inputs.iter().map(|p| crate::common::digests(p)).collect();
     let mut args = vec!["pseudolabel".to_string(), s(&reference)];
@@ -101,6 +110,8 @@ fn sqlite3_and_ros1_bags_are_labelled_as_their_mcap_recording_is() {
     let outputs = [
         out.join("db3_bag.pseudo"),
         out.join("humble_db3_bag.pseudo"),
+        out.join("zstd_db3_bag.pseudo"),
+        out.join("zstd_mcap_bag.pseudo"),
         out.join("camera_none.pseudo.mcap"),
         out.join("camera_bz2.pseudo.mcap"),
         out.join("camera_lz4.pseudo.mcap"),
@@ -147,6 +158,8 @@ fn info_says_what_storage_a_bag_is_and_reads_it_whole() {
     for (name, format, schema) in [
         ("db3", "ros2-sqlite3", "sensor_msgs/msg/Image"),
         ("humble_db3", "ros2-sqlite3", "sensor_msgs/msg/Image"),
+        ("zstd_db3", "ros2-sqlite3", "sensor_msgs/msg/Image"),
+        ("zstd_mcap", "mcap", "sensor_msgs/msg/Image"),
         ("bz2", "ros1-bag", "sensor_msgs/Image"),
         ("lz4", "ros1-bag", "sensor_msgs/Image"),
     ] {

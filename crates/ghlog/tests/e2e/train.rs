@@ -771,3 +771,112 @@ fn keep_best_exports_the_best_validated_round_and_says_so() {
     assert!(String::from_utf8_lossy(&o.stderr).contains("--val"));
     assert!(!dir.join("t2").exists());
 }
+
+/// What mcap-ros2-support (a third-party reader) finds on the soft-target topic of a
+/// pseudo-label log: per message its encoding, and per labelled pixel whether its values sum
+/// to 255 (within rounding) and the label's class has their largest value.
+const READ_SOFT_TARGETS: &str = r#"
+import sys, io, json, numpy as np
+from PIL import Image
+from mcap.reader import make_reader
+from mcap_ros2.decoder import DecoderFactory
+labels, soft = {}, {}
+with open(sys.argv[1], "rb") as f:
+    for _, ch, m, msg in make_reader(f, decoder_factories=[DecoderFactory()]).iter_decoded_messages():
+        if ch.topic.endswith("/pseudolabel"):
+            labels[m.log_time] = np.array(Image.open(io.BytesIO(bytes(msg.data))))
+        elif ch.topic.endswith("/pseudolabel/distribution"):
+            k = int(msg.encoding[3:])
+            a = np.frombuffer(bytes(msg.data), np.uint8).reshape(msg.height, msg.step)
+            soft[m.log_time] = (msg.encoding, a[:, : msg.width * k].reshape(msg.height, msg.width, k))
+out = {"frames": len(soft), "encodings": sorted({e for e, _ in soft.values()}), "sum_off": 0, "argmax_off": 0, "unlabelled_nonzero": 0, "labelled": 0}
+for t, (_, q) in soft.items():
+    lab = labels[t]
+    on = lab != 255
+    out["labelled"] += int(on.sum())
+    out["sum_off"] += int((np.abs(q.sum(-1).astype(int) - 255)[on] > 2).sum())
+    ql = np.take_along_axis(q, lab.clip(0, q.shape[-1] - 1)[..., None], -1)[..., 0]
+    out["argmax_off"] += int((ql != q.max(-1))[on].sum())
+    out["unlabelled_nonzero"] += int((q.sum(-1)[~on] > 0).sum())
+print(json.dumps(out))
+"#;
+
+#[test]
+fn soft_targets_train_from_a_soft_fusion_log_and_are_refused_where_there_are_none() {
+    if !runtime_available() {
+        return;
+    }
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path();
+    let (log, _, _) = dataset(dir, 6);
+    let soft = dir.join("soft.mcap");
+    let models = dir.join("models/models.json");
+    ghlog(&[
+        "pseudolabel",
+        &s(&log),
+        "--models",
+        &s(&models),
+        "--fusion",
+        "soft",
+        "-o",
+        &s(&soft),
+    ]);
+    // A third-party reader finds the soft targets beside the labels: `8UC3` (three target
+    // classes), each labelled pixel's distribution summing to 255 with the label's class its
+    // largest, nothing where unlabelled.
+    if let Some(py) = crate::common::tool_python(".venv", "mcap_ros2") {
+        let o = Command::new(py)
+            .args(["-c", READ_SOFT_TARGETS, &s(&soft)])
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+        assert_eq!(v["frames"], 6, "{v}");
+        assert_eq!(v["encodings"], serde_json::json!(["8UC3"]), "{v}");
+        assert!(v["labelled"].as_u64().unwrap() > 0, "{v}");
+        for k in ["sum_off", "argmax_off", "unlabelled_nonzero"] {
+            assert_eq!(v[k], 0, "{k}: {v}");
+        }
+    }
+    let train = |data: &Path, out: &str| {
+        Command::new(env!("CARGO_BIN_EXE_ghlog"))
+            .args([
+                "train",
+                &s(data),
+                "--targets",
+                "soft",
+                "-o",
+                &s(&dir.join(out)),
+                "--rounds",
+                "1",
+                "--epochs",
+                "1",
+                "--scale",
+                "0.5",
+                "--input",
+                "64x32",
+                "--batch",
+                "3",
+                "--json",
+            ])
+            .current_dir(workspace())
+            .output()
+            .unwrap()
+    };
+    let o = train(&soft, "t");
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let report: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    let loss = report["history"][0]["loss"].as_f64().unwrap();
+    assert!(loss.is_finite() && loss > 0.0, "{report}");
+    let ck: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("t/checkpoint.json")).unwrap())
+            .unwrap();
+    assert_eq!(ck["job"]["options"]["targets"], "soft");
+    // Hard labels have no soft targets: refused before training, naming the log, the frame and
+    // the way to make them.
+    let o = train(&dir.join("pseudo.mcap"), "t2");
+    crate::common::expect(&o, 1, "pseudo.mcap");
+    crate::common::expect(&o, 1, "has no soft targets for its 3 classes");
+    crate::common::expect(&o, 1, "--fusion soft");
+    assert!(!dir.join("t2/checkpoint.json").exists());
+}
