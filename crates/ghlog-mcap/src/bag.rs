@@ -1,7 +1,8 @@
 //! rosbag2 bag directories (what `ros2 bag record` writes): a `metadata.yaml` and the bag's
-//! files, one recording split into several. The file order is read from `metadata.yaml`; an
-//! output bag gets its own `metadata.yaml`, made from the input's with the output's topics,
-//! counts, times and files, so that `ros2 bag info` and `rosbags` read it.
+//! files, one recording split into several. What is read of an input bag's `metadata.yaml` is
+//! [`crate::bag_dir`]'s; an output bag gets its own `metadata.yaml`, made here from the input's
+//! with the output's topics, counts, times and files, so that `ros2 bag info` and `rosbags`
+//! read it.
 
 use std::path::{Path, PathBuf};
 
@@ -10,86 +11,8 @@ use serde_yaml::{Mapping, Value};
 use crate::read::LogFile;
 use crate::ReadError;
 
-/// The name of a bag directory's description.
-pub const METADATA_YAML: &str = "metadata.yaml";
-
-/// Whether a directory is a rosbag2 bag (it holds `metadata.yaml`).
-pub fn is_bag(dir: &Path) -> bool {
-    dir.join(METADATA_YAML).is_file()
-}
-
-/// The bag directory a file lies in, if it lies in one.
-pub fn bag_of(file: &Path) -> Option<&Path> {
-    file.parent().filter(|d| is_bag(d))
-}
-
-/// How a log file stores its messages' bytes.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
-pub enum Payloads {
-    /// As serialized.
-    #[default]
-    Plain,
-    /// Each message compressed on its own as a zstd frame: a rosbag2 bag recorded with
-    /// `--compression-mode message` (zstd is the format rosbag2 compresses with).
-    Zstd,
-}
-
-/// How the messages of the log `file` are stored: [`Payloads::Zstd`] where the bag directory it
-/// lies in says `compression_mode: message` with `compression_format: zstd` in its
-/// `metadata.yaml`, else [`Payloads::Plain`].
-pub fn payloads_of(file: &Path) -> Payloads {
-    let Some(dir) = bag_of(file) else {
-        return Payloads::Plain;
-    };
-    let Ok(text) = std::fs::read_to_string(dir.join(METADATA_YAML)) else {
-        return Payloads::Plain;
-    };
-    let Ok(doc) = serde_yaml::from_str::<Value>(&text) else {
-        return Payloads::Plain;
-    };
-    let info = at(&doc, &["rosbag2_bagfile_information"]);
-    let field = |key: &str| {
-        info.and_then(|i| at(i, &[key])?.as_str())
-            .map(str::to_ascii_lowercase)
-    };
-    match (field("compression_mode"), field("compression_format")) {
-        (Some(mode), Some(format)) if mode == "message" && format == "zstd" => Payloads::Zstd,
-        _ => Payloads::Plain,
-    }
-}
-
-/// The files `metadata.yaml` lists (`relative_file_paths`, else `files[].path`), in its order;
-/// empty when it lists none or cannot be read (the directory's files are then taken by name).
-pub fn listed_files(dir: &Path) -> Vec<PathBuf> {
-    let Ok(text) = std::fs::read_to_string(dir.join(METADATA_YAML)) else {
-        return Vec::new();
-    };
-    let Ok(doc) = serde_yaml::from_str::<Value>(&text) else {
-        return Vec::new();
-    };
-    let info = at(&doc, &["rosbag2_bagfile_information"]);
-    let from_paths = info
-        .and_then(|i| at(i, &["relative_file_paths"])?.as_sequence())
-        .map(|s| s.iter().filter_map(Value::as_str).collect::<Vec<_>>())
-        .unwrap_or_default();
-    let names = if from_paths.is_empty() {
-        info.and_then(|i| at(i, &["files"])?.as_sequence())
-            .map(|s| {
-                s.iter()
-                    .filter_map(|f| at(f, &["path"])?.as_str())
-                    .collect()
-            })
-            .unwrap_or_default()
-    } else {
-        from_paths
-    };
-    names
-        .into_iter()
-        // Names only: a path that leaves the directory is not the bag's.
-        .filter(|n| Path::new(n).components().count() == 1)
-        .map(|n| dir.join(n))
-        .collect()
-}
+use crate::bag_dir::at;
+pub use crate::bag_dir::{bag_of, is_bag, listed_files, payloads_of, Payloads, METADATA_YAML};
 
 /// Why an output bag's `metadata.yaml` could not be written.
 #[derive(Debug, thiserror::Error)]
@@ -109,11 +32,6 @@ pub enum BagError {
     /// The description could not be written.
     #[error(transparent)]
     Write(#[from] ghlog_output::OutputError),
-}
-
-/// `v[k1][k2]...`, without indexing (a missing key is `None`).
-fn at<'v>(v: &'v Value, keys: &[&str]) -> Option<&'v Value> {
-    keys.iter().try_fold(v, |v, k| v.get(*k))
 }
 
 fn ns(v: u64) -> Value {

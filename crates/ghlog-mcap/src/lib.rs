@@ -26,6 +26,7 @@
 #![cfg_attr(not(test), warn(clippy::indexing_slicing))]
 
 pub mod bag;
+pub mod bag_dir;
 pub mod bag_record;
 pub mod bounds;
 pub mod foreign;

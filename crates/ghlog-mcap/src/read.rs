@@ -45,7 +45,7 @@ pub struct LogFile {
     /// What the file is when it is not MCAP.
     foreign: Option<crate::foreign::Kind>,
     /// How its messages' bytes are stored (a rosbag2 bag may compress each message).
-    payloads: crate::bag::Payloads,
+    payloads: crate::bag_dir::Payloads,
 }
 
 /// Where the data section's metadata and attachment records are: (offset, length of the body).
@@ -172,7 +172,7 @@ impl LogFile {
             library,
             top_level,
             foreign: None,
-            payloads: crate::bag::payloads_of(path),
+            payloads: crate::bag_dir::payloads_of(path),
         })
     }
 
@@ -196,7 +196,7 @@ impl LogFile {
             library: String::new(),
             top_level: None,
             foreign: Some(kind),
-            payloads: crate::bag::payloads_of(path),
+            payloads: crate::bag_dir::payloads_of(path),
         })
     }
 

@@ -18,7 +18,7 @@ use mcap::records::{op, Record};
 use mcap::sans_io::linear_reader::{LinearReadEvent, LinearReader, LinearReaderOptions};
 use mcap::McapError;
 
-use crate::bag::Payloads;
+use crate::bag_dir::Payloads;
 use crate::bounds::{read_up_to, record_limit};
 use crate::ReadError;
 
@@ -169,7 +169,7 @@ impl Scan {
             span: Span::File { complete },
             done: false,
             foreign,
-            payloads: crate::bag::payloads_of(path),
+            payloads: crate::bag_dir::payloads_of(path),
         })
     }
 }
