@@ -20,8 +20,9 @@ P=demo/run.pseudo.mcap
   --pred "camvid=$P:/camera/image_raw/source/camvid" \
   --pred "cityscapes=$P:/camera/image_raw/source/cityscapes" \
   --pred "forest=$P:/camera/image_raw/source/forest" --plot demo/score.png
-# Train a small target model on the pseudo-labels (a short CPU run; the paper's schedule is
-# `ghlog train demo/dataset -o DIR` with its defaults), run it over the log and score it. The
+# Train a small target model on the pseudo-labels (a short CPU run; `ghlog train`'s defaults
+# are the recipe measured on CamVid, docs/experiments.md, and `--schedule paper` the paper's),
+# run it over the log and score it. The
 # paper starts the target from a pretrained model: with GHLOG_INIT set to the Cityscapes
 # ESPNetv2 weights (README.md, "Source models") the demo does too, at their scale s=2.0;
 # without, it trains from random weights and `ghlog train` says so.
