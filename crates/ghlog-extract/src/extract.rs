@@ -227,8 +227,8 @@ impl ExtractError {
     }
 }
 
-fn write_atomic(path: &Path, bytes: &[u8], overwrite: bool) -> Result<(), ExtractError> {
-    ghlog_output::write_file(path, bytes, overwrite).map_err(|e| ExtractError::Write {
+fn write_atomic(path: &Path, parts: &[&[u8]], overwrite: bool) -> Result<(), ExtractError> {
+    ghlog_output::write_file_parts(path, parts, overwrite).map_err(|e| ExtractError::Write {
         path: path.to_path_buf(),
         source: std::io::Error::other(e),
     })
@@ -250,49 +250,62 @@ fn png_bytes(img: &DynamicImage) -> Result<Vec<u8>, DecodeError> {
     Ok(out)
 }
 
+/// A frame's file: `head` then `body` (a Netpbm header and the frame's own samples, which are
+/// not copied; for other formats `head` is empty).
+struct Encoded<'a> {
+    head: Vec<u8>,
+    body: Cow<'a, [u8]>,
+    ext: &'static str,
+}
+
 /// A decoded frame as Netpbm: `P5` (grey) or `P6` (colour), maxval 255 or, for 16-bit frames,
-/// 65535 with big-endian samples (as Netpbm defines them).
-fn pnm_bytes(img: &DynamicImage) -> (Vec<u8>, &'static str) {
+/// 65535 with big-endian samples (as Netpbm defines them). 8-bit grey and RGB frames are their
+/// own samples.
+fn pnm(img: Cow<'_, DynamicImage>) -> Encoded<'_> {
     let (w, h) = (img.width(), img.height());
-    let (magic, ext, max, samples): (&str, _, u32, Cow<'_, [u8]>) = match img {
-        DynamicImage::ImageLuma8(g) => ("P5", "pgm", 255, Cow::Borrowed(g.as_raw())),
-        DynamicImage::ImageRgb8(c) => ("P6", "ppm", 255, Cow::Borrowed(c.as_raw())),
-        DynamicImage::ImageLuma16(g) => (
-            "P5",
-            "pgm",
-            65535,
-            g.as_raw().iter().flat_map(|v| v.to_be_bytes()).collect(),
-        ),
-        DynamicImage::ImageRgb16(_) | DynamicImage::ImageRgba16(_) => (
-            "P6",
-            "ppm",
-            65535,
-            img.to_rgb16()
-                .as_raw()
-                .iter()
-                .flat_map(|v| v.to_be_bytes())
-                .collect(),
-        ),
+    let be = |v: &[u16]| -> Vec<u8> { v.iter().flat_map(|s| s.to_be_bytes()).collect() };
+    let (magic, ext, max, body): (&str, _, u32, Cow<'_, [u8]>) = match &*img {
+        DynamicImage::ImageLuma8(_) | DynamicImage::ImageRgb8(_) => {
+            let (magic, ext) = if matches!(&*img, DynamicImage::ImageLuma8(_)) {
+                ("P5", "pgm")
+            } else {
+                ("P6", "ppm")
+            };
+            let body = match img {
+                Cow::Borrowed(i) => Cow::Borrowed(i.as_bytes()),
+                Cow::Owned(i) => Cow::Owned(i.into_bytes()),
+            };
+            (magic, ext, 255, body)
+        }
+        DynamicImage::ImageLuma16(g) => ("P5", "pgm", 65535, be(g.as_raw()).into()),
+        DynamicImage::ImageRgb16(_) | DynamicImage::ImageRgba16(_) => {
+            ("P6", "ppm", 65535, be(img.to_rgb16().as_raw()).into())
+        }
         DynamicImage::ImageLumaA8(_) => ("P5", "pgm", 255, img.to_luma8().into_raw().into()),
         _ => ("P6", "ppm", 255, img.to_rgb8().into_raw().into()),
     };
-    let header = format!("{magic}\n{w} {h}\n{max}\n");
-    let mut out = Vec::with_capacity(header.len() + samples.len());
-    out.extend_from_slice(header.as_bytes());
-    out.extend_from_slice(&samples);
-    (out, ext)
+    Encoded {
+        head: format!("{magic}\n{w} {h}\n{max}\n").into_bytes(),
+        body,
+        ext,
+    }
 }
 
 /// A decoded frame written in `format` (`keep` and `png`: PNG).
 fn encoded(
-    img: &DynamicImage,
+    img: Cow<'_, DynamicImage>,
     format: OutputFormat,
     quality: u8,
-) -> Result<(Vec<u8>, &'static str), DecodeError> {
+) -> Result<Encoded<'_>, DecodeError> {
+    let whole = |bytes: Vec<u8>, ext| Encoded {
+        head: Vec::new(),
+        body: bytes.into(),
+        ext,
+    };
     Ok(match format {
-        OutputFormat::Jpeg => (jpeg_bytes(img, quality)?, "jpg"),
-        OutputFormat::Pnm => pnm_bytes(img),
-        OutputFormat::Keep | OutputFormat::Png => (png_bytes(img)?, "png"),
+        OutputFormat::Jpeg => whole(jpeg_bytes(&img, quality)?, "jpg"),
+        OutputFormat::Pnm => pnm(img),
+        OutputFormat::Keep | OutputFormat::Png => whole(png_bytes(&img)?, "png"),
     })
 }
 
@@ -309,11 +322,10 @@ fn jpeg_bytes(img: &DynamicImage, quality: u8) -> Result<Vec<u8>, DecodeError> {
     Ok(out)
 }
 
-/// The converted frame: file bytes (borrowed from the message when kept as they are),
-/// extension and manifest fields.
+/// The converted frame: the file (its bytes borrowed from the message when kept as they are),
+/// and manifest fields.
 struct Converted<'a> {
-    bytes: Cow<'a, [u8]>,
-    ext: &'static str,
+    file: Encoded<'a>,
     width: u32,
     height: u32,
     stamp_ns: i64,
@@ -329,10 +341,8 @@ fn convert(
 ) -> Result<Converted<'_>, DecodeError> {
     // A video frame is no image file of its own: `keep` writes it as PNG, losslessly.
     if let Some(v) = &job.pixels {
-        let (bytes, ext) = encoded(&v.image, format, quality)?;
         return Ok(Converted {
-            bytes: bytes.into(),
-            ext,
+            file: encoded(Cow::Borrowed(&v.image), format, quality)?,
             width: v.image.width(),
             height: v.image.height(),
             stamp_ns: v.stamp_ns,
@@ -341,7 +351,7 @@ fn convert(
         });
     }
     let msg = decode_image(job.schema, &job.message.data)?;
-    let (bytes, ext, width, height) = match &msg.payload {
+    let (file, width, height) = match &msg.payload {
         ImagePayload::Video { format, .. } => {
             return Err(DecodeError::Video(format!(
                 "a `{format}` access unit reached the converter without its decoder"
@@ -349,8 +359,11 @@ fn convert(
         }
         ImagePayload::Raw(raw) => {
             let img = decode_raw(raw, limits)?;
-            let (bytes, ext) = encoded(&img, format, quality)?;
-            (bytes.into(), ext, raw.width, raw.height)
+            (
+                encoded(Cow::Owned(img), format, quality)?,
+                raw.width,
+                raw.height,
+            )
         }
         ImagePayload::Compressed { format: fmt, data } => {
             let kind = sniff_compressed(data);
@@ -358,19 +371,23 @@ fn convert(
                 (OutputFormat::Keep, Some(k))
                 | (OutputFormat::Jpeg, Some(k @ CompressedFormat::Jpeg)) => {
                     let (w, h) = ghlog_frames::compressed::compressed_dimensions(data, fmt)?;
-                    (data.clone(), k.extension(), w, h)
+                    let file = Encoded {
+                        head: Vec::new(),
+                        body: data.clone(),
+                        ext: k.extension(),
+                    };
+                    (file, w, h)
                 }
                 _ => {
                     let img = decode_compressed(data, fmt, limits)?;
-                    let (bytes, ext) = encoded(&img, format, quality)?;
-                    (bytes.into(), ext, img.width(), img.height())
+                    let (w, h) = (img.width(), img.height());
+                    (encoded(Cow::Owned(img), format, quality)?, w, h)
                 }
             }
         }
     };
     Ok(Converted {
-        bytes,
-        ext,
+        file,
         width,
         height,
         stamp_ns: msg.stamp.as_nanos(),
@@ -756,8 +773,9 @@ pub fn extract(
                             let path = settings
                                 .out
                                 .join(&job.slug)
-                                .join(format!("{}.{}", job.file_name, c.ext));
-                            match write_atomic(&path, &c.bytes, settings.overwrite) {
+                                .join(format!("{}.{}", job.file_name, c.file.ext));
+                            let parts = [c.file.head.as_slice(), &c.file.body];
+                            match write_atomic(&path, &parts, settings.overwrite) {
                                 Ok(()) => Outcome::Written(c),
                                 Err(e) => Outcome::Failed(e),
                             }
@@ -770,7 +788,7 @@ pub fn extract(
                 let topic = job.message.channel.topic.clone();
                 match result {
                     Outcome::Written(c) => {
-                        let n = c.bytes.len() as u64;
+                        let n = (c.file.head.len() + c.file.body.len()) as u64;
                         let line = FrameLine {
                             topic: topic.clone(),
                             log_time_ns: job.message.log_time,
@@ -780,7 +798,7 @@ pub fn extract(
                             width: c.width,
                             height: c.height,
                             encoding: c.encoding,
-                            file: format!("{}/{}.{}", job.slug, job.file_name, c.ext),
+                            file: format!("{}/{}.{}", job.slug, job.file_name, c.file.ext),
                             source: set.files()[job.message.file].path().display().to_string(),
                         };
                         let text =
@@ -1028,38 +1046,34 @@ mod schema_tests {
 
 #[cfg(test)]
 mod pnm_tests {
-    use super::pnm_bytes;
+    use super::pnm;
     use image::{DynamicImage, ImageBuffer, Luma, Rgb, Rgba};
+    use std::borrow::Cow;
+
+    fn file(img: &DynamicImage) -> (Vec<u8>, &'static str, bool) {
+        let e = pnm(Cow::Borrowed(img));
+        let borrowed = matches!(e.body, Cow::Borrowed(_));
+        ([e.head, e.body.into_owned()].concat(), e.ext, borrowed)
+    }
 
     #[test]
     fn netpbm_files_are_a_header_then_the_samples_big_endian_when_16_bit() {
+        // 8-bit colour: the frame's own samples, not a copy.
         let rgb = DynamicImage::ImageRgb8(
             ImageBuffer::<Rgb<u8>, _>::from_raw(2, 1, vec![1, 2, 3, 4, 5, 6]).unwrap(),
         );
-        assert_eq!(
-            pnm_bytes(&rgb),
-            (
-                [b"P6\n2 1\n255\n".as_slice(), &[1, 2, 3, 4, 5, 6]].concat(),
-                "ppm"
-            )
-        );
+        let want = [b"P6\n2 1\n255\n".as_slice(), &[1, 2, 3, 4, 5, 6]].concat();
+        assert_eq!(file(&rgb), (want, "ppm", true));
         let grey16 = DynamicImage::ImageLuma16(
             ImageBuffer::<Luma<u16>, _>::from_raw(1, 2, vec![0x0102, 0xfffe]).unwrap(),
         );
-        assert_eq!(
-            pnm_bytes(&grey16),
-            (
-                [b"P5\n1 2\n65535\n".as_slice(), &[1, 2, 0xff, 0xfe]].concat(),
-                "pgm"
-            )
-        );
+        let want = [b"P5\n1 2\n65535\n".as_slice(), &[1, 2, 0xff, 0xfe]].concat();
+        assert_eq!(file(&grey16), (want, "pgm", false));
         // Alpha is dropped.
         let rgba = DynamicImage::ImageRgba8(
             ImageBuffer::<Rgba<u8>, _>::from_raw(1, 1, vec![7, 8, 9, 10]).unwrap(),
         );
-        assert_eq!(
-            pnm_bytes(&rgba),
-            ([b"P6\n1 1\n255\n".as_slice(), &[7, 8, 9]].concat(), "ppm")
-        );
+        let want = [b"P6\n1 1\n255\n".as_slice(), &[7, 8, 9]].concat();
+        assert_eq!(file(&rgba), (want, "ppm", false));
     }
 }

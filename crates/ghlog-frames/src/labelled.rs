@@ -236,20 +236,15 @@ pub fn read_frames<E: From<LabelledError>>(
         };
         let msg = decode_image(schema, &m.data).map_err(|e| bad(topic, m.log_time, e.into()))?;
         let t = m.log_time;
-        // A soft-target message has a size as a label message has, and the targets beside it.
-        let (map, soft) = if matches!(part, Part::Soft) {
+        // A frame's label messages, its soft targets among them, share one size.
+        let (size, ids, soft) = if matches!(part, Part::Soft) {
             let soft = ghlog_mcap::label_msg::decode_soft_targets(&msg, limits)
                 .map_err(|e| bad(topic, t, e.into()))?;
-            let size = ghlog_labels::LabelMap {
-                width: soft.width,
-                height: soft.height,
-                ids: Vec::new(),
-            };
-            (size, Some(soft))
+            ((soft.width, soft.height), Vec::new(), Some(soft))
         } else {
             let map = ghlog_mcap::label_msg::decode_label_message(&msg, limits)
                 .map_err(|e| bad(topic, t, e.into()))?;
-            (map, None)
+            ((map.width, map.height), map.ids, None)
         };
         if let Some(prev) = open.insert(base.to_string(), t).filter(|&p| p != t) {
             let key = (base.to_string(), prev);
@@ -258,7 +253,6 @@ pub fn read_frames<E: From<LabelledError>>(
             }
         }
         let parts = groups.entry((base.to_string(), t)).or_default();
-        let size = (map.width, map.height);
         if let Some((w, h, _)) = &parts.label {
             if (*w, *h) != size {
                 let fault = FrameFault::SizeMismatch {
@@ -273,12 +267,12 @@ pub fn read_frames<E: From<LabelledError>>(
         match part {
             Part::Label => {
                 any = true;
-                parts.label = Some((map.width, map.height, map.ids));
+                parts.label = Some((size.0, size.1, ids));
             }
-            Part::Confidence => parts.confidence = Some(map.ids),
+            Part::Confidence => parts.confidence = Some(ids),
             Part::Soft => parts.soft = soft,
             Part::Source(name) => {
-                parts.sources.insert(name, map.ids);
+                parts.sources.insert(name, ids);
             }
         }
     }

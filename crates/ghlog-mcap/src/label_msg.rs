@@ -1,7 +1,7 @@
 //! Label maps from image messages of a log: raw mono8 / 8UC1 messages, or a label PNG payload
 //! (`ghlog_labels::png::decode`), at most `--max-pixels` pixels.
 
-use crate::image_msg::{ImageMessage, ImagePayload};
+use crate::image_msg::{ImageMessage, ImagePayload, RawImage};
 use ghlog_labels::png::LabelError;
 use ghlog_labels::{LabelMap, SoftTargets};
 
@@ -33,17 +33,10 @@ pub fn decode_label_message(
             if raw.encoding != "mono8" && raw.encoding != "8UC1" {
                 return Err(MessageLabelError::Encoding(raw.encoding.to_string()));
             }
-            limits.check_size(raw.width, raw.height)?;
-            raw.check_layout()?;
-            let (w, h, step) = (raw.width as usize, raw.height as usize, raw.step as usize);
-            let mut ids = Vec::with_capacity(w * h);
-            for y in 0..h {
-                ids.extend_from_slice(ghlog_labels::png::bytes_at(&raw.data, y * step, w)?);
-            }
             Ok(LabelMap {
                 width: raw.width,
                 height: raw.height,
-                ids,
+                ids: packed_rows(raw, 1, limits)?,
             })
         }
         ImagePayload::Video { format, .. } => Err(MessageLabelError::Encoding(format.to_string())),
@@ -51,6 +44,24 @@ pub fn decode_label_message(
             Ok(ghlog_labels::png::decode_ids(data, limits.max_pixels)?)
         }
     }
+}
+
+/// The rows of a raw image of `channels` bytes a pixel, without their padding, at most
+/// `limits` pixels.
+fn packed_rows(
+    raw: &RawImage<'_>,
+    channels: usize,
+    limits: crate::limits::Limits,
+) -> Result<Vec<u8>, MessageLabelError> {
+    limits.check_size(raw.width, raw.height)?;
+    raw.check_layout()?;
+    let (h, step) = (raw.height as usize, raw.step as usize);
+    let row = raw.width as usize * channels;
+    let mut out = Vec::with_capacity(row * h);
+    for y in 0..h {
+        out.extend_from_slice(ghlog_labels::png::bytes_at(&raw.data, y * step, row)?);
+    }
+    Ok(out)
 }
 
 /// Soft targets from a raw `8UC<classes>` image message (`<camera>/pseudolabel/distribution`).
@@ -73,19 +84,11 @@ pub fn decode_soft_targets(
             return Err(wrong(format))
         }
     };
-    limits.check_size(raw.width, raw.height)?;
-    raw.check_layout()?;
-    let (w, h, step) = (raw.width as usize, raw.height as usize, raw.step as usize);
-    let row = w * classes;
-    let mut values = Vec::with_capacity(row * h);
-    for y in 0..h {
-        values.extend_from_slice(ghlog_labels::png::bytes_at(&raw.data, y * step, row)?);
-    }
     Ok(SoftTargets {
         width: raw.width,
         height: raw.height,
         classes,
-        values,
+        values: packed_rows(raw, classes, limits)?,
     })
 }
 

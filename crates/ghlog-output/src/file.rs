@@ -139,13 +139,21 @@ pub fn publish(tmp: &Path, dest: &Path, overwrite: bool) -> Result<(), OutputErr
 
 /// Writes a whole file atomically: complete under its name, or not there at all.
 pub fn write_file(dest: &Path, bytes: &[u8], overwrite: bool) -> Result<(), OutputError> {
+    write_file_parts(dest, &[bytes], overwrite)
+}
+
+/// [`write_file`] of the concatenation of `parts` (a header and a buffer it would otherwise
+/// be copied beside).
+pub fn write_file_parts(dest: &Path, parts: &[&[u8]], overwrite: bool) -> Result<(), OutputError> {
     if !overwrite && dest.exists() {
         return Err(OutputError::Exists(dest.to_path_buf()));
     }
     let mut t = TempFile::create(dest, "")?;
-    t.file()
-        .write_all(bytes)
-        .map_err(|e| OutputError::io(dest, e))?;
+    for part in parts {
+        t.file()
+            .write_all(part)
+            .map_err(|e| OutputError::io(dest, e))?;
+    }
     t.publish(overwrite).map(|_| ())
 }
 

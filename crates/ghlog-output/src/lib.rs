@@ -26,7 +26,7 @@ pub mod name;
 pub mod stale;
 
 pub use dest::{check_dest, refuse_input, same_file};
-pub use file::{publish, temp_name, write_file, write_file_in_dir, TempFile};
+pub use file::{publish, temp_name, write_file, write_file_in_dir, write_file_parts, TempFile};
 pub use image::{pixels_png_bytes, png_bytes, rgb_jpeg_bytes, write_png};
 pub use stale::{partials_of, partials_tagged, remove_stale, remove_stale_in};
 

@@ -847,18 +847,9 @@ fn soft_targets_train_from_a_soft_fusion_log_and_are_refused_where_there_are_non
                 "soft",
                 "-o",
                 &s(&dir.join(out)),
-                "--rounds",
-                "1",
-                "--epochs",
-                "1",
-                "--scale",
-                "0.5",
-                "--input",
-                "64x32",
-                "--batch",
-                "3",
-                "--json",
             ])
+            .args(SMALL)
+            .args(["--rounds", "1", "--epochs", "1", "--json"])
             .current_dir(workspace())
             .output()
             .unwrap()
