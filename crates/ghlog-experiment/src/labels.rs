@@ -53,7 +53,7 @@ fn fused_frames(
         mcap,
         "pseudolabel",
         limits,
-        &mut |_, _| false,
+        ghlog_review::frames::Cameras::None,
         &mut |f| {
             let preds: Vec<&[u8]> = match sources
                 .iter()

@@ -578,6 +578,7 @@ pub fn extract(
         // The reader thread also decodes the video topics (every message, in log order), so
         // decoding runs beside the conversion of the frames before.
         let (video_threads, limits) = (settings.video_threads, settings.limits);
+        let first = selection.start_ns.unwrap_or(0);
         scope.spawn(move || {
             let mut frames: FrameStream<VideoTag> = FrameStream::new(video_threads, limits);
             let stream = match set_ref.read(filter_ref) {
@@ -596,6 +597,13 @@ pub fn extract(
                             // topic's decoder, its fields on with the message.
                             let data = std::mem::take(&mut m.data);
                             match ghlog_frames::video_message(schema, &data) {
+                                // Before the range (read from the keyframe before it): decoded
+                                // only as the reference of the frames in it.
+                                Some(msg) if m.log_time < first => Fed::Video {
+                                    events: frames.skip(&m.channel.topic, &msg.payload),
+                                    channel: m.channel.clone(),
+                                    bytes: data.len() as u64,
+                                },
                                 Some(msg) => {
                                     let channel = m.channel.clone();
                                     let tag = VideoTag {

@@ -147,7 +147,7 @@ impl VideoProbe {
         }
         if info.width.is_none() {
             if let Some(d) = self.decoder.as_mut() {
-                let mut events = d.push(self.seen as i64, unit);
+                let mut events = d.push(self.seen as i64, unit, true);
                 if !events.iter().any(|e| matches!(e, VideoEvent::Frame { .. }))
                     && !self.keyframes.is_empty()
                 {

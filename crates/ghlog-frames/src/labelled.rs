@@ -7,9 +7,11 @@
 //! messages wait for their labels (at most the frames in flight) and those of frames without
 //! labels are dropped: memory holds a few frames, not the log. A video camera's messages all
 //! go through its decoder in log order ([`crate::stream::FrameStream`]), so its frames pair
-//! with their labels as an image camera's do.
+//! with their labels as an image camera's do; only the frames whose image can be asked for
+//! are decoded (and those they refer to): those with labels (found by a read of the label
+//! topics at the first video message) that [`Cameras`] may want.
 
-use std::collections::{BTreeMap, HashMap};
+use std::collections::{BTreeMap, HashMap, HashSet};
 use std::path::{Path, PathBuf};
 
 use ghlog_labels::topic::{is_label_topic, label_base};
@@ -111,17 +113,43 @@ struct Parts {
     soft: Option<ghlog_labels::SoftTargets>,
 }
 
-/// Reads the labelled frames of `path` in order, calling `each` on every one; `camera(base,
-/// log time)` says which frames need their camera image (it is asked once a frame, in order).
+/// Which frames of a labelled log need their camera image.
+pub enum Cameras<'a> {
+    /// None: no camera message is decoded.
+    None,
+    /// Those for which this says so (of the label base and log time), whenever it is asked: a
+    /// video frame it does not want is not decoded unless a wanted one refers to it.
+    Where(&'a dyn Fn(&str, u64) -> bool),
+    /// Asked once a frame with labels, in order (a selection that counts what it took).
+    Asked(&'a mut dyn FnMut(&str, u64) -> bool),
+}
+
+impl std::fmt::Debug for Cameras<'_> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            Cameras::None => "Cameras::None",
+            Cameras::Where(_) => "Cameras::Where",
+            Cameras::Asked(_) => "Cameras::Asked",
+        })
+    }
+}
+
+/// Reads the labelled frames of `path` in order, calling `each` on every one, with the camera
+/// images that `camera` asks for.
 /// Frames larger than `limits` allow are refused. Returns the warnings (a cut or damaged
 /// file).
 pub fn read_frames<E: From<LabelledError>>(
     path: &Path,
     label: &str,
     limits: Limits,
-    camera: &mut dyn FnMut(&str, u64) -> bool,
+    mut camera: Cameras<'_>,
     each: &mut dyn FnMut(LabelledFrame) -> Result<(), E>,
 ) -> Result<Vec<String>, E> {
+    let wants_cameras = !matches!(camera, Cameras::None);
+    let only = match &camera {
+        Cameras::Where(f) => Some(*f),
+        _ => None,
+    };
     let set = LogSet::open(&[path.to_path_buf()]).map_err(LabelledError::from)?;
     let filter = ReadFilter::images();
     let mut video: FrameStream<(String, String, u64)> = FrameStream::new(1, limits);
@@ -135,6 +163,9 @@ pub fn read_frames<E: From<LabelledError>>(
     let mut cameras: BTreeMap<(String, u64), (String, Camera)> = BTreeMap::new();
     let mut camera_topic: HashMap<String, String> = HashMap::new();
     let mut any = false;
+    // The labelled frames' (label base, log time), read at the first video message.
+    let mut labelled: Option<HashSet<(String, u64)>> = None;
+    let empty = HashSet::new();
     let bad = |topic: &str, t: u64, reason: FrameFault| LabelledError::Frame {
         path: path.to_path_buf(),
         topic: topic.to_string(),
@@ -162,15 +193,26 @@ pub fn read_frames<E: From<LabelledError>>(
         let cam = cameras.remove(&(base.clone(), t));
         let cam_topic = cam.as_ref().map(|(topic, _)| topic.clone());
         let image = match cam {
-            Some((topic, cam)) if camera(&base, t) => Some(match cam {
-                Camera::Message(schema, bytes) => {
-                    let msg = decode_image(schema, &bytes).map_err(|e| bad(&topic, t, e.into()))?;
-                    decode_payload(&msg.payload, limits)
-                        .map_err(|e| bad(&topic, t, e.into()))?
-                        .to_rgb8()
-                }
-                Camera::Decoded(frame) => frame.map_err(|reason| bad(&topic, t, reason.into()))?,
-            }),
+            Some((topic, cam))
+                if match &mut camera {
+                    Cameras::None => false,
+                    Cameras::Where(f) => f(&base, t),
+                    Cameras::Asked(f) => f(&base, t),
+                } =>
+            {
+                Some(match cam {
+                    Camera::Message(schema, bytes) => {
+                        let msg =
+                            decode_image(schema, &bytes).map_err(|e| bad(&topic, t, e.into()))?;
+                        decode_payload(&msg.payload, limits)
+                            .map_err(|e| bad(&topic, t, e.into()))?
+                            .to_rgb8()
+                    }
+                    Camera::Decoded(frame) => {
+                        frame.map_err(|reason| bad(&topic, t, reason.into()))?
+                    }
+                })
+            }
             _ => None,
         };
         // The camera labelled (of a raw and a compressed twin, the one at this log time).
@@ -217,11 +259,26 @@ pub fn read_frames<E: From<LabelledError>>(
             camera_topic
                 .entry(base.clone())
                 .or_insert_with(|| topic.to_string());
-            // A video camera: every message to its decoder, in log order.
+            // A video camera: every message to its decoder, in log order; decoded only where
+            // the frame has labels, or a frame with labels refers to it.
             if let Some(msg) = crate::video_message(schema, &m.data) {
-                let tag = (topic.to_string(), base, m.log_time);
-                let events = video.push(topic, tag, &msg.payload);
+                let labelled = match &labelled {
+                    Some(times) => times,
+                    None if wants_cameras => labelled
+                        .insert(labelled_times(&set, &label_sfx).map_err(LabelledError::from)?),
+                    None => &empty,
+                };
+                let wanted = labelled.contains(&(base.clone(), m.log_time))
+                    && only.is_none_or(|f| f(&base, m.log_time));
+                let events = if wanted {
+                    video.push(topic, (topic.to_string(), base, m.log_time), &msg.payload)
+                } else {
+                    video.skip(topic, &msg.payload)
+                };
                 video_frames(events, &mut cameras);
+                continue;
+            }
+            if !wants_cameras {
                 continue;
             }
             // A raw and a compressed twin at one log time: the raw one, as pseudolabel labels.
@@ -288,6 +345,29 @@ pub fn read_frames<E: From<LabelledError>>(
         .into());
     }
     Ok(warnings)
+}
+
+/// The (label base, log time) of every frame of `set` with labels (`<base>{label_sfx}`).
+fn labelled_times(
+    set: &LogSet,
+    label_sfx: &str,
+) -> Result<HashSet<(String, u64)>, ghlog_mcap::ReadError> {
+    let sfx = label_sfx.to_string();
+    let filter = ReadFilter {
+        channels: Some(std::sync::Arc::new(move |c: &mcap::Channel<'_>| {
+            c.topic.ends_with(&sfx)
+        })),
+        ..ReadFilter::default()
+    };
+    let mut times = HashSet::new();
+    for ev in set.read(&filter)? {
+        if let ghlog_mcap::read::ReadEvent::Message(m) = ev? {
+            if let Some(base) = m.channel.topic.strip_suffix(label_sfx) {
+                times.insert((base.to_string(), m.log_time));
+            }
+        }
+    }
+    Ok(times)
 }
 
 /// Keeps what a video decoder gave for the frames' labels to find.

@@ -2,6 +2,11 @@
 //! order asks. An image message gives its frame at once; a video message goes to its topic's
 //! decoder, and its frame (or the reason it has none) comes back when the decoder gives it,
 //! with the caller's tag of that message, so a frame is never paired with another message.
+//!
+//! A video message the caller wants no frame of (outside its time range) is [`FrameStream::skip`]ped:
+//! it is held, not decoded, until a wanted message needs it as a reference, and dropped at its
+//! topic's next keyframe. So a start late in a log decodes from the keyframe before it, and
+//! damage outside the range is never decoded, nor warned about.
 
 use std::collections::HashMap;
 
@@ -12,7 +17,7 @@ use ghlog_mcap::DecodeError;
 
 use crate::Limits;
 
-use crate::video::{VideoDecoder, VideoEvent};
+use crate::video::{VideoCodec, VideoDecoder, VideoEvent};
 
 /// A frame, or why a message gave none, with the caller's tag of the message.
 #[derive(Debug)]
@@ -38,9 +43,22 @@ pub enum FrameEvent<T> {
     },
 }
 
+/// The most bytes of skipped messages held for a topic since its last keyframe: beyond it they
+/// are decoded (without converting their frames), so memory stays bounded whatever the
+/// keyframe interval.
+const HELD_BYTES: usize = 64 << 20;
+
+/// The skipped messages of a topic since its last keyframe, not yet decoded.
+#[derive(Default)]
+struct Held {
+    units: Vec<(VideoCodec, Vec<u8>)>,
+    bytes: usize,
+}
+
 /// The decoders of the video topics of one read, and the tags of the messages in them.
 pub struct FrameStream<T> {
     decoders: HashMap<String, Result<VideoDecoder, String>>,
+    held: HashMap<String, Held>,
     tags: HashMap<i64, T>,
     next_id: i64,
     threads: usize,
@@ -61,6 +79,7 @@ impl<T> FrameStream<T> {
     pub fn new(threads: usize, limits: Limits) -> Self {
         FrameStream {
             decoders: HashMap::new(),
+            held: HashMap::new(),
             tags: HashMap::new(),
             next_id: 0,
             threads,
@@ -85,39 +104,84 @@ impl<T> FrameStream<T> {
                 )),
             }];
         };
+        // The skipped messages this one may refer to, decoded first (their frames unconverted).
+        let mut events = self.decode_held(topic);
+        let id = self.next_id;
+        self.next_id += 1;
+        match self.decoder(topic, codec) {
+            Ok(decoder) => {
+                events.extend(decoder.push(id, data, true));
+                self.tags.insert(id, tag);
+            }
+            Err(reason) => {
+                let mut out = self.resolve(events);
+                out.push(FrameEvent::Skipped {
+                    tag,
+                    reason: DecodeError::Video(reason),
+                });
+                return out;
+            }
+        }
+        self.resolve(events)
+    }
+
+    /// The next message of `topic` when the caller wants no frame of it: held until a later
+    /// [`FrameStream::push`] of the topic needs it (dropped at the topic's next keyframe, decoded
+    /// without a frame once the held messages pass `HELD_BYTES`, 64 MiB). An image message needs
+    /// nothing. Returns the frames of earlier messages that decoding it gave.
+    pub fn skip(&mut self, topic: &str, payload: &ImagePayload<'_>) -> Vec<FrameEvent<T>> {
+        let Some((Some(codec), data)) = crate::video_unit(payload) else {
+            return Vec::new();
+        };
+        let held = self.held.entry(topic.to_string()).or_default();
+        if codec.is_keyframe(data) {
+            *held = Held::default();
+        }
+        held.bytes += data.len();
+        held.units.push((codec, data.to_vec()));
+        if held.bytes <= HELD_BYTES {
+            return Vec::new();
+        }
+        let events = self.decode_held(topic);
+        self.resolve(events)
+    }
+
+    /// Decodes the messages held for `topic`, converting none of their frames.
+    fn decode_held(&mut self, topic: &str) -> Vec<VideoEvent> {
+        let mut events = Vec::new();
+        for (codec, unit) in self.held.remove(topic).map(|h| h.units).unwrap_or_default() {
+            let id = self.next_id;
+            self.next_id += 1;
+            if let Ok(decoder) = self.decoder(topic, codec) {
+                events.extend(decoder.push(id, &unit, false));
+            }
+        }
+        events
+    }
+
+    /// The decoder of `topic`, made for `codec` at its first message; why there is none, or
+    /// why `codec` is not its codec.
+    fn decoder(&mut self, topic: &str, codec: VideoCodec) -> Result<&mut VideoDecoder, String> {
         let (threads, limits) = (self.threads, self.limits);
         let decoder = self.decoders.entry(topic.to_string()).or_insert_with(|| {
             VideoDecoder::new(codec, threads, limits).map_err(|e| e.to_string())
         });
-        let decoder = match decoder {
-            Ok(d) if d.codec() == codec => d,
-            Ok(d) => {
-                let reason = format!(
+        if let Ok(d) = decoder {
+            if d.codec() != codec {
+                return Err(format!(
                     "the topic changed codec from {} to {} mid-stream",
                     d.codec().as_str(),
                     codec.as_str()
-                );
-                return vec![FrameEvent::Skipped {
-                    tag,
-                    reason: DecodeError::Video(reason),
-                }];
+                ));
             }
-            Err(e) => {
-                return vec![FrameEvent::Skipped {
-                    tag,
-                    reason: DecodeError::Video(e.clone()),
-                }]
-            }
-        };
-        let id = self.next_id;
-        self.next_id += 1;
-        self.tags.insert(id, tag);
-        let events = decoder.push(id, data);
-        self.resolve(events)
+        }
+        decoder.as_mut().map_err(|e| e.clone())
     }
 
     /// The frames the decoders still hold, at the end of the read.
     pub fn finish(&mut self) -> Vec<FrameEvent<T>> {
+        // Skipped messages no wanted one came after: never decoded.
+        self.held.clear();
         let mut events = Vec::new();
         let mut topics: Vec<String> = self.decoders.keys().cloned().collect();
         topics.sort();
@@ -129,6 +193,7 @@ impl<T> FrameStream<T> {
         self.resolve(events)
     }
 
+    /// The events with their tags; a skipped message's id has none, and its events are dropped.
     fn resolve(&mut self, events: Vec<VideoEvent>) -> Vec<FrameEvent<T>> {
         events
             .into_iter()

@@ -189,8 +189,9 @@ mod ffmpeg_decoder {
         references: crate::h265::ReferenceTracker,
         /// Inside `lose_sync`'s drain (a corrupt frame there does not drain again).
         draining: bool,
-        /// Ids sent and not yet given back, in the order sent.
-        in_flight: VecDeque<i64>,
+        /// Ids sent and not yet given back, in the order sent, each with whether its frame is
+        /// wanted (converted and given back) or only decoded for the frames after it.
+        in_flight: VecDeque<(i64, bool)>,
         /// Why decoding stopped at the last damage, for the messages until the next keyframe.
         damage: Option<String>,
         limits: Limits,
@@ -271,7 +272,9 @@ mod ffmpeg_decoder {
         }
 
         /// Feeds the next access unit of the topic; returns what became of it and of earlier ones.
-        pub fn push(&mut self, id: i64, unit: &[u8]) -> Vec<VideoEvent> {
+        /// `wanted`: its frame is converted and given back; otherwise it is only decoded, as a
+        /// reference of the frames after it, and no event names it.
+        pub fn push(&mut self, id: i64, unit: &[u8], wanted: bool) -> Vec<VideoEvent> {
             let mut events = Vec::new();
             if !self.synced {
                 if !self.codec.is_keyframe(unit) {
@@ -310,7 +313,7 @@ mod ffmpeg_decoder {
             let mut packet = ffmpeg::Packet::copy(unit);
             packet.set_pts(Some(id));
             packet.set_dts(None);
-            self.in_flight.push_back(id);
+            self.in_flight.push_back((id, wanted));
             if let Err(e) = self.decoder.send_packet(&packet) {
                 self.lose_sync(
                     format!("the decoder refused the packet: {e}"),
@@ -329,7 +332,7 @@ mod ffmpeg_decoder {
             if self.decoder.send_eof().is_ok() {
                 self.receive(&mut events);
             }
-            for id in self.in_flight.drain(..) {
+            for (id, _) in self.in_flight.drain(..) {
                 events.push(VideoEvent::Damaged {
                     id,
                     reason: "the decoder gave no frame for it".into(),
@@ -343,10 +346,10 @@ mod ffmpeg_decoder {
             while self.decoder.receive_frame(&mut frame).is_ok() {
                 let Some(id) = frame.pts() else { continue };
                 // Frames come in presentation order (B-frames), each with its own packet's id.
-                let Some(at) = self.in_flight.iter().position(|&i| i == id) else {
+                let Some(at) = self.in_flight.iter().position(|&(i, _)| i == id) else {
                     continue;
                 };
-                self.in_flight.remove(at);
+                let wanted = self.in_flight.remove(at).is_some_and(|(_, w)| w);
                 if frame.is_corrupt() {
                     events.push(VideoEvent::Damaged {
                         id,
@@ -354,6 +357,9 @@ mod ffmpeg_decoder {
                     });
                     self.lose_sync("a frame before it was corrupt".into(), false, events);
                     return;
+                }
+                if !wanted {
+                    continue;
                 }
                 match self.convert_to_rgb(&frame) {
                     Ok(image) => events.push(VideoEvent::Frame { id, image }),
@@ -377,7 +383,7 @@ mod ffmpeg_decoder {
             self.decoder.flush();
             self.frame_num.reset();
             self.references.reset();
-            for id in self.in_flight.drain(..) {
+            for (id, _) in self.in_flight.drain(..) {
                 events.push(VideoEvent::Damaged {
                     id,
                     reason: reason.clone(),
@@ -461,7 +467,7 @@ mod without_video {
         }
 
         /// Nothing is decoded.
-        pub fn push(&mut self, _id: i64, _unit: &[u8]) -> Vec<VideoEvent> {
+        pub fn push(&mut self, _id: i64, _unit: &[u8], _wanted: bool) -> Vec<VideoEvent> {
             Vec::new()
         }
 
@@ -505,7 +511,7 @@ mod tests {
         let mut d = VideoDecoder::new(VideoCodec::H264, 1, crate::Limits::new(1 << 26)).unwrap();
         // Not a keyframe: nothing decoded yet.
         assert!(matches!(
-            d.push(1, &[0, 0, 1, 0x41, 1, 2, 3])[..],
+            d.push(1, &[0, 0, 1, 0x41, 1, 2, 3], true)[..],
             [VideoEvent::BeforeKeyframe { id: 1 }]
         ));
         // An "IDR" of noise: refused or no frame, never a panic; every id comes back.
@@ -514,11 +520,15 @@ mod tests {
             .iter()
             .enumerate()
         {
-            ids.extend(d.push(i as i64 + 2, unit).into_iter().map(|e| match e {
-                VideoEvent::Frame { id, .. }
-                | VideoEvent::Damaged { id, .. }
-                | VideoEvent::BeforeKeyframe { id } => id,
-            }));
+            ids.extend(
+                d.push(i as i64 + 2, unit, true)
+                    .into_iter()
+                    .map(|e| match e {
+                        VideoEvent::Frame { id, .. }
+                        | VideoEvent::Damaged { id, .. }
+                        | VideoEvent::BeforeKeyframe { id } => id,
+                    }),
+            );
         }
         ids.extend(d.finish().into_iter().map(|e| match e {
             VideoEvent::Frame { id, .. }

@@ -1100,12 +1100,23 @@ impl<'a> FileStream<'a> {
             else {
                 return Ok(None);
             };
-            if let Some(m) = ready.pop_front() {
-                return Ok(Some(m));
-            }
-            if let Some(e) = failed.take() {
-                chunks.clear();
-                return Err(e);
+            // Chunks may overlap in time (a writer that writes a frame's labels after later
+            // frames, as ghlog's own outputs do): a chunk that starts at or before the next
+            // message queued is merged in first, so messages come in log time order.
+            let merge_next = failed.is_none()
+                && chunks.front().is_some_and(|c| {
+                    ready
+                        .front()
+                        .is_none_or(|m| c.message_start_time <= m.log_time)
+                });
+            if !merge_next {
+                if let Some(m) = ready.pop_front() {
+                    return Ok(Some(m));
+                }
+                if let Some(e) = failed.take() {
+                    chunks.clear();
+                    return Err(e);
+                }
             }
             let Some(chunk) = chunks.pop_front() else {
                 if let Some((offset, reason)) = self.log.data_end.clone() {
@@ -1125,14 +1136,20 @@ impl<'a> FileStream<'a> {
     }
 
     /// Reads one chunk record, lets the linear reader check its CRC and decompress it, and
-    /// queues its wanted messages sorted by log time.
+    /// merges its wanted messages into those queued, by log time (ties: the earlier chunk's
+    /// first, then the chunk's own order).
     fn load_chunk(&mut self, chunk: &mcap::records::ChunkIndex) -> Result<(), ReadError> {
         let mut found = Vec::new();
         let result = self.read_chunk(chunk, &mut found);
         // The messages before a fault come first, like in a linear scan.
         found.sort_by_key(|m| m.log_time);
         if let Mode::Indexed { ready, failed, .. } = &mut self.mode {
+            let overlaps = matches!((ready.back(), found.first()), (Some(a), Some(b)) if b.log_time < a.log_time);
             ready.extend(found);
+            if overlaps {
+                // A stable sort: equal log times keep the order they were queued in.
+                ready.make_contiguous().sort_by_key(|m| m.log_time);
+            }
             *failed = result.err();
         }
         Ok(())

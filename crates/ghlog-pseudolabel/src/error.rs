@@ -21,6 +21,19 @@ pub enum PseudolabelError {
     /// The output cannot be written.
     #[error(transparent)]
     Write(#[from] WriteError),
+    /// A setting outside the values it can take.
+    #[error("`{option} {value}` {must}")]
+    Setting {
+        /// The option, as `ghlog pseudolabel` spells it.
+        option: &'static str,
+        /// Its value.
+        value: String,
+        /// What it must be.
+        must: &'static str,
+    },
+    /// Weighted fusion without its reliability file, or the file without weighted fusion.
+    #[error("`--fusion weighted` and `--reliability FILE` go together (the file: `ghlog score --reliability-out FILE` on hand-labelled frames)")]
+    WeightedNeedsReliability,
     /// The output exists.
     #[error("output `{0}` exists")]
     OutputExists(PathBuf),

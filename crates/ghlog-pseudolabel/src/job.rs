@@ -80,6 +80,7 @@ pub fn run_with_progress(
 ) -> Result<PseudolabelReport, PseudolabelError> {
     let started = Instant::now();
     // Everything that can be checked before a frame is read, is.
+    settings.validate()?;
     let globs: Vec<globset::GlobMatcher> = settings
         .topics
         .iter()

@@ -1,11 +1,13 @@
-//! What one run is asked to do: its settings, validated by the caller (the binary) before the
-//! job starts.
+//! What one run is asked to do: its settings, checked by [`PseudolabelSettings::validate`]
+//! before anything is read (by the job, by `ghlog pseudolabel` and by a study's plan).
 
 use std::path::PathBuf;
 
 use ghlog_fuse::Fusion;
 use ghlog_infer::config::ModelsConfig;
 use ghlog_mcap::image_msg::Family;
+
+use crate::error::PseudolabelError;
 
 /// Validated settings of a run.
 #[derive(Debug, Clone)]
@@ -133,6 +135,43 @@ impl ViewFormat {
 pub const VIEW_JPEG_QUALITY: u8 = 50;
 
 impl PseudolabelSettings {
+    /// Checks that the settings can work, reading nothing: weighted fusion with its
+    /// reliability file (and the file only with it), and every share within 0..1.
+    /// `ghlog pseudolabel`, a study's plan (`ghlog experiment`) and [`crate::job::run`] ask it.
+    pub fn validate(&self) -> Result<(), PseudolabelError> {
+        if (self.fusion == Fusion::Weighted) != self.reliability.is_some() {
+            return Err(PseudolabelError::WeightedNeedsReliability);
+        }
+        for (option, within, value) in [
+            (
+                "--min-support",
+                (0.0..=1.0).contains(&self.min_support),
+                self.min_support.to_string(),
+            ),
+            (
+                "--min-agreement",
+                (0.0..=1.0).contains(&self.min_agreement),
+                self.min_agreement.to_string(),
+            ),
+        ] {
+            if !within {
+                return Err(PseudolabelError::Setting {
+                    option,
+                    value,
+                    must: "must be within 0..1",
+                });
+            }
+        }
+        if self.batch == 0 {
+            return Err(PseudolabelError::Setting {
+                option: "--batch",
+                value: "0".into(),
+                must: "must be at least 1",
+            });
+        }
+        Ok(())
+    }
+
     /// The settings of `ghlog pseudolabel INPUT --models MODELS -o OUTPUT` with every other
     /// option at its default (unanimity, no thresholds, no maps or sources, the camera's
     /// family, batch 1, one thread per core, the CPU, every frame).
@@ -278,6 +317,58 @@ impl MinConfidence {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn settings_are_refused_outside_the_values_they_can_take() {
+        let base = PseudolabelSettings::new("in.mcap".into(), "out.mcap".into(), "m.json".into());
+        assert!(base.validate().is_ok());
+        let refused = |s: PseudolabelSettings| s.validate().err().map(|e| e.to_string());
+        let weighted = PseudolabelSettings {
+            fusion: Fusion::Weighted,
+            ..base.clone()
+        };
+        assert_eq!(
+            refused(weighted.clone()).as_deref(),
+            Some(
+                PseudolabelError::WeightedNeedsReliability
+                    .to_string()
+                    .as_str()
+            )
+        );
+        let file = Some(PathBuf::from("reliability.json"));
+        assert!(PseudolabelSettings {
+            reliability: file.clone(),
+            ..weighted
+        }
+        .validate()
+        .is_ok());
+        assert!(PseudolabelSettings {
+            reliability: file,
+            ..base.clone()
+        }
+        .validate()
+        .is_err());
+        assert_eq!(
+            refused(PseudolabelSettings {
+                min_agreement: 1.5,
+                ..base.clone()
+            })
+            .as_deref(),
+            Some("`--min-agreement 1.5` must be within 0..1")
+        );
+        assert_eq!(
+            refused(PseudolabelSettings {
+                min_support: -0.1,
+                ..base.clone()
+            })
+            .as_deref(),
+            Some("`--min-support -0.1` must be within 0..1")
+        );
+        assert_eq!(
+            refused(PseudolabelSettings { batch: 0, ..base }).as_deref(),
+            Some("`--batch 0` must be at least 1")
+        );
+    }
 
     #[test]
     fn min_confidence_is_one_threshold_or_one_per_named_class() {

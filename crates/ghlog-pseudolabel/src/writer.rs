@@ -351,6 +351,18 @@ pub(crate) fn copy_and_label(
                 // A video topic: every message to its decoder, in log order; its frames are
                 // selected and labelled as they come out.
                 if let Some(m) = ghlog_frames::video_message(*schema, &data) {
+                    // Outside the time range: decoded only if a frame in it needs it.
+                    if w.selector
+                        .as_ref()
+                        .is_some_and(|s| !s.in_range(header.log_time))
+                    {
+                        w.report.unselected_frames += 1;
+                        let events = frames.skip(topic, &m.payload);
+                        if !video_frames(events, w, &dec_tx, &mut seq)? {
+                            break;
+                        }
+                        continue;
+                    }
                     let tag = VideoTag {
                         topic: topic.clone(),
                         family: w.settings.encoding.unwrap_or(schema.family),

@@ -8,7 +8,7 @@ use ghlog_mcap::read::LogFile;
 
 use crate::error::ReviewError;
 
-pub use ghlog_frames::labelled::{read_frames, LabelledFrame};
+pub use ghlog_frames::labelled::{read_frames, Cameras, LabelledFrame};
 
 /// What a log's metadata record says about its labels.
 #[derive(Debug, Clone, Default)]

@@ -15,7 +15,7 @@ use serde::Serialize;
 
 use crate::criteria::{self, Criteria, Weights};
 use crate::error::ReviewError;
-use crate::frames::{log_labels, read_frames, LabelledFrame};
+use crate::frames::{log_labels, read_frames, Cameras, LabelledFrame};
 use crate::pick::{pick, Candidate};
 use ghlog_frames::labelled::{FrameFault, LabelledError};
 
@@ -206,13 +206,12 @@ pub fn run(settings: &SelectSettings, progress: &Progress) -> Result<SelectRepor
             progress.tick();
             Ok(())
         };
-        let w = read_frames(
-            log,
-            &settings.label,
-            settings.limits,
-            &mut |_, _| flicker,
-            &mut each,
-        )?;
+        // The camera images only for the flicker score.
+        let camera = match flicker {
+            true => Cameras::Where(&|_, _| true),
+            false => Cameras::None,
+        };
+        let w = read_frames(log, &settings.label, settings.limits, camera, &mut each)?;
         warnings.extend(w.into_iter().map(|w| format!("`{}`: {w}", log.display())));
     }
     let min_gap_ns = (settings.min_gap_s.max(0.0) * 1e9).round() as u64;
@@ -251,7 +250,7 @@ pub fn run(settings: &SelectSettings, progress: &Progress) -> Result<SelectRepor
         if wanted.is_empty() {
             continue;
         }
-        let mut camera = |base: &str, t: u64| wanted.contains_key(&(base.to_string(), t));
+        let camera = |base: &str, t: u64| wanted.contains_key(&(base.to_string(), t));
         let mut each = |f: LabelledFrame| -> Result<(), ReviewError> {
             let Some(&k) = wanted.get(&(label_base(&f.topic).to_string(), f.log_time_ns)) else {
                 return Ok(());
@@ -282,7 +281,7 @@ pub fn run(settings: &SelectSettings, progress: &Progress) -> Result<SelectRepor
             log,
             &settings.label,
             settings.limits,
-            &mut camera,
+            Cameras::Where(&camera),
             &mut each,
         )?;
     }

@@ -6,7 +6,7 @@
 use std::path::{Path, PathBuf};
 
 use ghlog_frames::compressed::decode_compressed;
-use ghlog_frames::labelled::{read_frames, LabelledError, LabelledFrame};
+use ghlog_frames::labelled::{read_frames, Cameras, LabelledError, LabelledFrame};
 use ghlog_infer::config::InputSpec;
 use ghlog_infer::process::preprocess;
 use ghlog_mcap::limits::Limits;
@@ -417,24 +417,30 @@ fn load_mcap(
         });
         Ok(())
     };
-    let warnings =
-        read_frames(path, "pseudolabel", limits, &mut camera, &mut each).map_err(|e| match e {
-            LabelledError::Frame {
-                path,
-                topic,
-                log_time_ns,
-                reason,
-            } => DataError {
-                path,
-                at: Some(log_time_ns),
-                reason: format!("topic `{topic}`: {reason}"),
-            },
-            LabelledError::NoLabels { .. } => data_err(
-                path,
-                "no `<camera>/pseudolabel` topic: is this the output of `ghlog pseudolabel`?",
-            ),
-            LabelledError::Read(e) => data_err(path, e),
-        })?;
+    let warnings = read_frames(
+        path,
+        "pseudolabel",
+        limits,
+        Cameras::Asked(&mut camera),
+        &mut each,
+    )
+    .map_err(|e| match e {
+        LabelledError::Frame {
+            path,
+            topic,
+            log_time_ns,
+            reason,
+        } => DataError {
+            path,
+            at: Some(log_time_ns),
+            reason: format!("topic `{topic}`: {reason}"),
+        },
+        LabelledError::NoLabels { .. } => data_err(
+            path,
+            "no `<camera>/pseudolabel` topic: is this the output of `ghlog pseudolabel`?",
+        ),
+        LabelledError::Read(e) => data_err(path, e),
+    })?;
     samples.sort_by(|a, b| a.name.cmp(&b.name));
     Ok(Dataset {
         classes,

@@ -281,3 +281,59 @@ fn read_write_read_round_trip_is_identical() {
     let (b, _, _) = read_all(&[dst], &ReadFilter::default());
     assert_eq!(a, b);
 }
+
+/// Chunks that overlap in time (a writer that writes a frame's labels a few frames late, as
+/// ghlog's own outputs do) are merged: an indexed read gives every message in log time order,
+/// ties in the order written, as the mcap library's own reader does.
+#[test]
+fn overlapping_chunks_are_read_in_log_time_order() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("overlap.mcap");
+    {
+        let options = mcap::WriteOptions::new().chunk_size(Some(256));
+        let mut w = options
+            .create(std::io::BufWriter::new(
+                std::fs::File::create(&path).unwrap(),
+            ))
+            .unwrap();
+        let camera = w
+            .add_channel(0, "/camera", "raw", &BTreeMap::new())
+            .unwrap();
+        let labels = w
+            .add_channel(0, "/labels", "raw", &BTreeMap::new())
+            .unwrap();
+        let mut write = |channel_id: u16, t: u64| {
+            let header = mcap::records::MessageHeader {
+                channel_id,
+                sequence: t as u32,
+                log_time: t,
+                publish_time: t,
+            };
+            w.write_to_known_channel(&header, &[channel_id as u8; 100])
+                .unwrap();
+        };
+        // The labels of frame k are written after frame k + 5.
+        for k in 0..40u64 {
+            write(camera, k);
+            if k >= 5 {
+                write(labels, k - 5);
+            }
+        }
+        for k in 35..40u64 {
+            write(labels, k);
+        }
+        w.finish().unwrap();
+    }
+    assert!(LogSet::open(std::slice::from_ref(&path)).unwrap().files()[0].is_indexed());
+    let (messages, warnings, error) = read_all(&[path], &ReadFilter::default());
+    assert_eq!((warnings.len(), error), (0, None));
+    let order: Vec<(u64, &str)> = messages
+        .iter()
+        .map(|(topic, t, _)| (*t, topic.as_str()))
+        .collect();
+    let mut want: Vec<(u64, &str)> = (0..40u64)
+        .flat_map(|k| [(k, "/camera"), (k, "/labels")])
+        .collect();
+    want.sort();
+    assert_eq!(order, want);
+}

@@ -134,6 +134,14 @@ impl Steps for InProcess {
             Ok(Command::Train(a)) => crate::commands::train::options(&a)
                 .map(drop)
                 .map_err(|e| e.error.to_string().into()),
+            Ok(Command::Pseudolabel(a)) => crate::commands::pseudolabel::settings(
+                &a,
+                "LOG.mcap".into(),
+                "OUT.mcap".into(),
+                self.limits,
+            )
+            .map(drop)
+            .map_err(|e| e.error.to_string().into()),
             Ok(_) => Ok(()),
             Err(e) => Err(e),
         }

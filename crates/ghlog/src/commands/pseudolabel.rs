@@ -89,24 +89,6 @@ pub(crate) fn settings(
     output: PathBuf,
     limits: ghlog_mcap::limits::Limits,
 ) -> Result<PseudolabelSettings, Hinted> {
-    let weighted = matches!(args.fusion, FusionArg::Weighted);
-    if weighted != args.reliability.is_some() {
-        return Err(Hinted::usage(anyhow::anyhow!(
-            "`--fusion weighted` and `--reliability FILE` go together (the file: `ghlog score --reliability-out FILE` on hand-labelled frames)"
-        )));
-    }
-    if !(0.0..=1.0).contains(&args.min_agreement) {
-        return Err(Hinted::usage(anyhow::anyhow!(
-            "`--min-agreement {}` must be within 0..1",
-            args.min_agreement
-        )));
-    }
-    if !(0.0..=1.0).contains(&args.min_support) {
-        return Err(Hinted::usage(anyhow::anyhow!(
-            "`--min-support {}` must be within 0..1",
-            args.min_support
-        )));
-    }
     let settings = PseudolabelSettings {
         topics: args.topics.clone(),
         fusion: fusion(args.fusion),
@@ -123,7 +105,9 @@ pub(crate) fn settings(
         export: args.export.clone(),
         ..PseudolabelSettings::new(input, output, args.models.clone())
     };
-    with_pipeline(settings, &args.run, limits)
+    let settings = with_pipeline(settings, &args.run, limits)?;
+    settings.validate().map_err(Hinted::usage)?;
+    Ok(settings)
 }
 
 pub fn run(args: PseudolabelArgs, limits: ghlog_mcap::limits::Limits) -> Result<Outcome, Hinted> {

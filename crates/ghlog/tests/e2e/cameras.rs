@@ -248,6 +248,20 @@ fn video_frames_are_labelled_at_their_own_messages_log_times() {
     let mut want = at(0..13);
     want.extend(at(20..25));
     assert_eq!(times, want);
+    // Outside the time range the damage is never decoded, so it is no warning: before it
+    // (`--end` at frame 12) and from the keyframe after it (`--start` at frame 20).
+    for (range, want) in [("--end", 0..13), ("--start", 20..25)] {
+        let first = if range == "--end" { 12 } else { 20 };
+        let bound = (START + first * STEP).to_string();
+        let (o, times) = label("h264_damaged", &[range, &bound, "--overwrite"]);
+        assert_eq!(code(&o), 0, "{range}: {}", stderr(&o));
+        assert!(
+            !stderr(&o).contains("could not be decoded"),
+            "{}",
+            stderr(&o)
+        );
+        assert_eq!(times, at(want), "{range}");
+    }
     // `info` on the output: ghlog's own topics described as what they hold, not as cameras.
     let labelled = tmp.path().join("h264_high.pseudo.mcap");
     let info = String::from_utf8(ghlog_ok(&["info", &s(&labelled)]).stdout).unwrap();

@@ -710,13 +710,28 @@ fn init_weights_and_the_supervised_row_are_keyed_tabled_and_timed() {
     );
     // A misspelt or out-of-range cell option fails the plan before any pass, naming the cell,
     // the option and (misspelt) the options there are.
-    for (train, needle) in [
-        (r#"{"epochz": 1}"#, "`epochs`"),
-        (r#"{"lr": 0}"#, "`--lr 0` must be positive"),
-        (r#"{"alpha": 1.5}"#, "`--alpha 1.5` must be within 0..1"),
+    for (command, train, needle) in [
+        ("train", r#"{"epochz": 1}"#, "`epochs`"),
+        ("train", r#"{"lr": 0}"#, "`--lr 0` must be positive"),
+        (
+            "train",
+            r#"{"alpha": 1.5}"#,
+            "`--alpha 1.5` must be within 0..1",
+        ),
+        (
+            "pseudolabel",
+            r#"{"min-agreement": 1.5}"#,
+            "`--min-agreement 1.5` must be within 0..1",
+        ),
+        (
+            "pseudolabel",
+            r#"{"fusion": "weighted"}"#,
+            "`--fusion weighted` and `--reliability FILE` go together",
+        ),
     ] {
         let spec = dir.join("typo.json");
-        let text = format!(r#"{{"study": "t", "cells": [{{"name": "typo", "train": {train}}}]}}"#);
+        let text =
+            format!(r#"{{"study": "t", "cells": [{{"name": "typo", "{command}": {train}}}]}}"#);
         std::fs::write(&spec, text).unwrap();
         let out = dir.join("typo");
         let args = spec_argv(&d, &spec, &d.train, &out);
