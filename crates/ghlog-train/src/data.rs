@@ -6,7 +6,7 @@
 use std::path::{Path, PathBuf};
 
 use ghlog_frames::compressed::decode_compressed;
-use ghlog_frames::labelled::{read_frames, Cameras, LabelledError, LabelledFrame};
+use ghlog_frames::labelled::{read_frames, Cameras, FrameFault, LabelledError, LabelledFrame};
 use ghlog_infer::config::InputSpec;
 use ghlog_infer::process::preprocess;
 use ghlog_mcap::limits::Limits;
@@ -58,23 +58,86 @@ pub struct Dataset {
     pub warnings: Vec<String>,
 }
 
-/// Why a dataset cannot be read.
-#[derive(Debug, thiserror::Error)]
-#[error("{}{}: {reason}", path.display(), at.map(|t| format!(" (log time {t})")).unwrap_or_default())]
+/// Why a dataset cannot be read: the file, the frame, and what is wrong (whose own causes
+/// are this error's causes).
+#[derive(Debug)]
 pub struct DataError {
     /// The file.
     pub path: PathBuf,
     /// The frame's log time, where one frame is at fault.
     pub at: Option<u64>,
-    /// Why.
-    pub reason: String,
+    /// Why (boxed: the error stays small on the happy path's `Result`).
+    pub reason: Box<DataFault>,
 }
 
-fn data_err(path: &Path, reason: impl std::fmt::Display) -> DataError {
+impl std::fmt::Display for DataError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "{}", self.path.display())?;
+        if let Some(t) = self.at {
+            write!(f, " (log time {t})")?;
+        }
+        write!(f, ": {}", self.reason)
+    }
+}
+
+impl std::error::Error for DataError {
+    fn source(&self) -> Option<&(dyn std::error::Error + 'static)> {
+        // The reason is in the message already; its causes are not.
+        std::error::Error::source(self.reason.as_ref())
+    }
+}
+
+/// What is wrong with a dataset's file, with the cause where a library gave one.
+#[derive(Debug, thiserror::Error)]
+pub enum DataFault {
+    /// What ghlog found wrong, in words.
+    #[error("{0}")]
+    Invalid(String),
+    /// The file cannot be read.
+    #[error(transparent)]
+    Io(#[from] std::io::Error),
+    /// A JSON file does not parse.
+    #[error(transparent)]
+    Json(#[from] serde_json::Error),
+    /// The log cannot be read.
+    #[error(transparent)]
+    Read(#[from] ghlog_mcap::ReadError),
+    /// An image does not decode.
+    #[error(transparent)]
+    Decode(#[from] ghlog_mcap::DecodeError),
+    /// A label image does not decode.
+    #[error(transparent)]
+    Label(#[from] ghlog_labels::png::LabelError),
+    /// The hand labels cannot be listed.
+    #[error(transparent)]
+    HandLabels(#[from] ghlog_score::job::ScoreError),
+    /// A frame of a labelled log, or its labels, cannot be read.
+    #[error("topic `{topic}`: {reason}")]
+    Frame {
+        /// The topic.
+        topic: String,
+        /// Why (in the message, so not a cause of its own).
+        reason: FrameFault,
+    },
+}
+
+impl From<String> for DataFault {
+    fn from(s: String) -> Self {
+        DataFault::Invalid(s)
+    }
+}
+
+impl From<&str> for DataFault {
+    fn from(s: &str) -> Self {
+        DataFault::Invalid(s.to_string())
+    }
+}
+
+fn data_err(path: &Path, reason: impl Into<DataFault>) -> DataError {
     DataError {
         path: path.to_path_buf(),
         at: None,
-        reason: reason.to_string(),
+        reason: Box::new(reason.into()),
     }
 }
 
@@ -201,6 +264,13 @@ pub fn load(
         load_export(path, limits)?
     } else if path.extension().is_some_and(|e| e == "mcap") {
         load_mcap(path, selection, limits)?
+    } else if path.file_name().is_some_and(|n| {
+        n == ghlog_labels::dataset::SAMPLES_FILE || n == ghlog_labels::dataset::INFO_FILE
+    }) {
+        return Err(data_err(
+            path,
+            "the list of an export's frames, not the export: pass its folder",
+        ));
     } else {
         return Err(data_err(
             path,
@@ -230,12 +300,12 @@ pub fn load(
             return Err(DataError {
                 path: ds.source.clone(),
                 at: Some(s.log_time_ns),
-                reason: format!(
+                reason: Box::new(DataFault::Invalid(format!(
                     "frame `{}` has label id {bad}, but the dataset has {n} classes ({}) and \
                      ignore {IGNORE}",
                     s.name,
                     ds.classes.join(", ")
-                ),
+                ))),
             });
         }
     }
@@ -243,7 +313,7 @@ pub fn load(
 }
 
 fn decode_png_rgb(path: &Path, limits: Limits) -> Result<RgbFrame, DataError> {
-    let bytes = fs_err::read(path).map_err(|e| data_err(path, e))?;
+    let bytes = std::fs::read(path).map_err(|e| data_err(path, e))?;
     let img = decode_compressed(&bytes, "png", limits).map_err(|e| data_err(path, e))?;
     let rgb = img.to_rgb8();
     Ok(RgbFrame {
@@ -254,7 +324,7 @@ fn decode_png_rgb(path: &Path, limits: Limits) -> Result<RgbFrame, DataError> {
 }
 
 fn decode_png_label(path: &Path, limits: Limits) -> Result<LabelMap, DataError> {
-    let bytes = fs_err::read(path).map_err(|e| data_err(path, e))?;
+    let bytes = std::fs::read(path).map_err(|e| data_err(path, e))?;
     ghlog_labels::png::decode_ids(&bytes, limits.max_pixels).map_err(|e| data_err(path, e))
 }
 
@@ -285,10 +355,10 @@ pub fn override_labels(
                 return Err(DataError {
                     path: file,
                     at: Some(t),
-                    reason: format!(
+                    reason: Box::new(DataFault::Invalid(format!(
                         "{} frames of the dataset have this log time (several cameras): which one it labels cannot be told",
                         at.len()
-                    ),
+                    ))),
                 })
             }
         };
@@ -300,10 +370,10 @@ pub fn override_labels(
             return Err(DataError {
                 path: file,
                 at: Some(t),
-                reason: format!(
+                reason: Box::new(DataFault::Invalid(format!(
                     "the label is {}x{} but frame `{}` is {}x{}",
                     grid.width, grid.height, s.name, s.image.width, s.image.height
-                ),
+                ))),
             });
         }
         s.label = grid;
@@ -325,7 +395,7 @@ fn load_export(dir: &Path, limits: Limits) -> Result<Dataset, DataError> {
         Err(_) => Vec::new(),
     };
     let manifest = dir.join(SAMPLES_FILE);
-    let text = fs_err::read_to_string(&manifest).map_err(|e| data_err(&manifest, e))?;
+    let text = std::fs::read_to_string(&manifest).map_err(|e| data_err(&manifest, e))?;
     let mut samples = Vec::new();
     for (i, line) in text.lines().enumerate() {
         if line.trim().is_empty() {
@@ -433,7 +503,7 @@ fn load_mcap(
         } => DataError {
             path,
             at: Some(log_time_ns),
-            reason: format!("topic `{topic}`: {reason}"),
+            reason: Box::new(DataFault::Frame { topic, reason }),
         },
         LabelledError::NoLabels { .. } => data_err(
             path,

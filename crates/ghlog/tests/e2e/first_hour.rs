@@ -224,6 +224,19 @@ fn the_export_folder_of_two_simulated_runs_is_one_dataset() {
     let o = ghlog(&args);
     assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
     assert!(stderr(&o).contains("6 training frames"), "{}", stderr(&o));
+    // An export's list of frames given for the export: its folder is what to pass.
+    let manifest = s(&ds.join("sim_a").join("manifest.jsonl"));
+    let run2 = s(&d("run2"));
+    let mut args = vec!["train", manifest.as_str(), "-o", run2.as_str()];
+    args.extend(SMALL);
+    let o = ghlog(&args);
+    assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
+    assert!(
+        stderr(&o).contains("the list of an export's frames, not the export: pass its folder"),
+        "{}",
+        stderr(&o)
+    );
+    assert!(!d("run2").exists(), "a failed run leaves no output");
     // An export as a prediction, scored against its own labels.
     let export = s(&ds.join("sim_a"));
     let o = ghlog(&[
