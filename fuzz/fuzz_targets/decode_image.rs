@@ -28,7 +28,7 @@ fuzz_target!(|data: &[u8]| {
             ImagePayload::Video { data, .. } => {
                 let codec = if pick & 16 == 0 { VideoCodec::H264 } else { VideoCodec::H265 };
                 if let Ok(mut d) = VideoDecoder::new(codec, 1, ghlog_frames::Limits::new(1 << 22)) {
-                    let _ = d.push(0, data);
+                    let _ = d.push(0, data, true);
                     let _ = d.finish();
                 }
             }
