@@ -578,9 +578,12 @@ pub fn extract(
         // The reader thread also decodes the video topics (every message, in log order), so
         // decoding runs beside the conversion of the frames before.
         let (video_threads, limits) = (settings.video_threads, settings.limits);
-        let first = selection.start_ns.unwrap_or(0);
         scope.spawn(move || {
             let mut frames: FrameStream<VideoTag> = FrameStream::new(video_threads, limits);
+            // A video message is judged as it is read, in log order (the order the selection
+            // counts in; a decoder gives B-frames in another): a frame the selection leaves
+            // out is decoded only as the reference of one it takes.
+            let mut video_selector = Selector::new(selection);
             let stream = match set_ref.read(filter_ref) {
                 Ok(s) => s,
                 Err(e) => {
@@ -596,13 +599,16 @@ pub fn extract(
                             // Decoded once: a video message's access unit goes to its
                             // topic's decoder, its fields on with the message.
                             let data = std::mem::take(&mut m.data);
-                            match ghlog_frames::video_message(schema, &data) {
-                                // Before the range (read from the keyframe before it): decoded
-                                // only as the reference of the frames in it.
-                                Some(msg) if m.log_time < first => Fed::Video {
+                            let msg = ghlog_frames::video_message(schema, &data);
+                            let verdict = msg
+                                .as_ref()
+                                .map(|_| video_selector.judge(&m.channel.topic, m.log_time));
+                            match msg {
+                                Some(msg) if verdict != Some(Verdict::Keep) => Fed::Video {
                                     events: frames.skip(&m.channel.topic, &msg.payload),
                                     channel: m.channel.clone(),
                                     bytes: data.len() as u64,
+                                    subsampled: verdict == Some(Verdict::Subsampled),
                                 },
                                 Some(msg) => {
                                     let channel = m.channel.clone();
@@ -616,6 +622,7 @@ pub fn extract(
                                         events: frames.push(&channel.topic, tag, &msg.payload),
                                         channel,
                                         bytes: data.len() as u64,
+                                        subsampled: false,
                                     }
                                 }
                                 None => {
@@ -649,7 +656,12 @@ pub fn extract(
                 if let Some((message, schema, pixels)) = ready.pop_front() {
                     let topic = message.channel.topic.clone();
                     let state = states.entry(topic.clone()).or_default();
-                    match selector.judge(&topic, message.log_time) {
+                    // A video frame was judged as its message was read.
+                    let verdict = match pixels {
+                        Some(_) => Verdict::Keep,
+                        None => selector.judge(&topic, message.log_time),
+                    };
+                    match verdict {
                         Verdict::Keep => {}
                         Verdict::Subsampled => {
                             report.subsampled += 1;
@@ -705,7 +717,9 @@ pub fn extract(
                         channel,
                         bytes,
                         events,
+                        subsampled,
                     }) => {
+                        report.subsampled += u64::from(subsampled);
                         seen_channels
                             .entry(channel.topic.clone())
                             .or_insert_with(|| describe(&channel));
@@ -952,6 +966,8 @@ enum Fed {
         channel: Arc<mcap::Channel<'static>>,
         bytes: u64,
         events: Vec<FrameEvent<VideoTag>>,
+        /// The selection's rate or stride left this message out (judged as it was read).
+        subsampled: bool,
     },
     End(Vec<FrameEvent<VideoTag>>),
 }

@@ -3,10 +3,10 @@
 //! decoder, and its frame (or the reason it has none) comes back when the decoder gives it,
 //! with the caller's tag of that message, so a frame is never paired with another message.
 //!
-//! A video message the caller wants no frame of (outside its time range) is [`FrameStream::skip`]ped:
-//! it is held, not decoded, until a wanted message needs it as a reference, and dropped at its
-//! topic's next keyframe. So a start late in a log decodes from the keyframe before it, and
-//! damage outside the range is never decoded, nor warned about.
+//! A video message the caller wants no frame of (its selection leaves it out) is
+//! [`FrameStream::skip`]ped: it is held, not decoded, until a wanted message needs it as a
+//! reference, and dropped at its topic's next keyframe. So a start late in a log decodes from
+//! the keyframe before it, and damage in frames nobody wants is never decoded, nor warned about.
 
 use std::collections::HashMap;
 

@@ -351,11 +351,13 @@ pub(crate) fn copy_and_label(
                 // A video topic: every message to its decoder, in log order; its frames are
                 // selected and labelled as they come out.
                 if let Some(m) = ghlog_frames::video_message(*schema, &data) {
-                    // Outside the time range: decoded only if a frame in it needs it.
-                    if w.selector
-                        .as_ref()
-                        .is_some_and(|s| !s.in_range(header.log_time))
-                    {
+                    // Judged as it is read, in log order (the order the selection counts
+                    // in, as for an image topic; a decoder gives B-frames in another): a frame
+                    // left out is decoded only as the reference of one taken.
+                    let taken = w.selector.as_mut().is_none_or(|s| {
+                        s.judge(topic, header.log_time) == ghlog_mcap::select::Verdict::Keep
+                    });
+                    if !taken {
                         w.report.unselected_frames += 1;
                         let events = frames.skip(topic, &m.payload);
                         if !video_frames(events, w, &dec_tx, &mut seq)? {
@@ -463,14 +465,7 @@ fn video_frames(
                 continue;
             }
         };
-        let taken = w
-            .selector
-            .as_mut()
-            .is_none_or(|s| s.judge(&tag.topic, tag.log_time) == ghlog_mcap::select::Verdict::Keep);
-        if !taken {
-            w.report.unselected_frames += 1;
-            continue;
-        }
+        // Taken: its message was judged as it was read.
         let key = (
             label_base(&tag.topic).to_string(),
             tag.log_time,

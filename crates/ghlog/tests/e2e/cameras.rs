@@ -152,11 +152,20 @@ fn raw_encodings_and_video_extract_as_opencv_and_ffmpeg_decode_them() {
         read < all * 7 / 10 && read > all / 3,
         "{read} of {all} bytes read"
     );
+    // Every 5th frame: judged on the messages as they are read, decoding the others only as
+    // references (not converted, not written).
+    let strided = tmp.path().join("every");
+    let report = extract_json(&strided, &["--format", "pnm", "--every", "5"]);
+    assert_eq!(report["written"]["/camera/video"], 5, "{report}");
+    assert_eq!(report["subsampled"], 20, "{report}");
     let mut pairs = Vec::new();
-    for k in 13..25u64 {
+    let picked = (13..25u64)
+        .map(|k| (k, &part))
+        .chain((0..25u64).step_by(5).map(|k| (k, &strided)));
+    for (k, dir) in picked {
         let t = START + k * STEP;
         let file = |d: &Path, ext: &str| s(&d.join("camera_video").join(format!("{t}.{ext}")));
-        pairs.push(file(&part, "ppm"));
+        pairs.push(file(dir, "ppm"));
         pairs.push(file(&out.join("h264_high"), "png"));
     }
     let o = Command::new(&py)
@@ -170,7 +179,7 @@ fn raw_encodings_and_video_extract_as_opencv_and_ffmpeg_decode_them() {
         "{text}{}",
         String::from_utf8_lossy(&o.stderr)
     );
-    assert_eq!(text.trim(), "12 equal", "{text}");
+    assert_eq!(text.trim(), "17 equal", "{text}");
 }
 
 /// OpenCV reads pairs of image files given as arguments and counts those with equal pixels.
@@ -248,6 +257,17 @@ fn video_frames_are_labelled_at_their_own_messages_log_times() {
     let mut want = at(0..13);
     want.extend(at(20..25));
     assert_eq!(times, want);
+    // A stride or rate is judged on the messages as they are read, in log order, as on an
+    // image topic: every 5th frame is frames 0, 5, 10, 15, 20, with B-frames too (their
+    // pictures leave the decoder in another order), and the one inside the damage (15) is a
+    // warning, not replaced by a later frame.
+    let every = |frames: &[u64]| -> Vec<u64> { frames.iter().map(|k| START + k * STEP).collect() };
+    let (o, times) = label("h264_bframes", &["--every", "5", "--overwrite"]);
+    assert_eq!(code(&o), 0, "{}", stderr(&o));
+    assert_eq!(times, every(&[0, 5, 10, 15]));
+    let (o, times) = label("h264_damaged", &["--every", "5", "--overwrite"]);
+    assert_eq!(code(&o), 3, "{}", stderr(&o));
+    assert_eq!(times, every(&[0, 5, 10, 20]));
     // Outside the time range the damage is never decoded, so it is no warning: before it
     // (`--end` at frame 12) and from the keyframe after it (`--start` at frame 20).
     for (range, want) in [("--end", 0..13), ("--start", 20..25)] {
