@@ -163,9 +163,8 @@ pub fn read_frames<E: From<LabelledError>>(
     let mut cameras: BTreeMap<(String, u64), (String, Camera)> = BTreeMap::new();
     let mut camera_topic: HashMap<String, String> = HashMap::new();
     let mut any = false;
-    // The labelled frames' (label base, log time), read at the first video message.
-    let mut labelled: Option<HashSet<(String, u64)>> = None;
-    let empty = HashSet::new();
+    // The log times of each label base's labelled frames, read at the first video message.
+    let mut labelled: Option<HashMap<String, HashSet<u64>>> = None;
     let bad = |topic: &str, t: u64, reason: FrameFault| LabelledError::Frame {
         path: path.to_path_buf(),
         topic: topic.to_string(),
@@ -262,14 +261,15 @@ pub fn read_frames<E: From<LabelledError>>(
             // A video camera: every message to its decoder, in log order; decoded only where
             // the frame has labels, or a frame with labels refers to it.
             if let Some(msg) = crate::video_message(schema, &m.data) {
-                let labelled = match &labelled {
-                    Some(times) => times,
-                    None if wants_cameras => labelled
-                        .insert(labelled_times(&set, &label_sfx).map_err(LabelledError::from)?),
-                    None => &empty,
+                let wanted = wants_cameras && {
+                    let times = match &labelled {
+                        Some(times) => times,
+                        None => labelled
+                            .insert(labelled_times(&set, &label_sfx).map_err(LabelledError::from)?),
+                    };
+                    times.get(&base).is_some_and(|ts| ts.contains(&m.log_time))
+                        && only.is_none_or(|f| f(&base, m.log_time))
                 };
-                let wanted = labelled.contains(&(base.clone(), m.log_time))
-                    && only.is_none_or(|f| f(&base, m.log_time));
                 let events = if wanted {
                     video.push(topic, (topic.to_string(), base, m.log_time), &msg.payload)
                 } else {
@@ -347,11 +347,11 @@ pub fn read_frames<E: From<LabelledError>>(
     Ok(warnings)
 }
 
-/// The (label base, log time) of every frame of `set` with labels (`<base>{label_sfx}`).
+/// The log times of the frames of `set` with labels (`<base>{label_sfx}`), by label base.
 fn labelled_times(
     set: &LogSet,
     label_sfx: &str,
-) -> Result<HashSet<(String, u64)>, ghlog_mcap::ReadError> {
+) -> Result<HashMap<String, HashSet<u64>>, ghlog_mcap::ReadError> {
     let sfx = label_sfx.to_string();
     let filter = ReadFilter {
         channels: Some(std::sync::Arc::new(move |c: &mcap::Channel<'_>| {
@@ -359,11 +359,14 @@ fn labelled_times(
         })),
         ..ReadFilter::default()
     };
-    let mut times = HashSet::new();
+    let mut times: HashMap<String, HashSet<u64>> = HashMap::new();
     for ev in set.read(&filter)? {
         if let ghlog_mcap::read::ReadEvent::Message(m) = ev? {
             if let Some(base) = m.channel.topic.strip_suffix(label_sfx) {
-                times.insert((base.to_string(), m.log_time));
+                times
+                    .entry(base.to_string())
+                    .or_default()
+                    .insert(m.log_time);
             }
         }
     }

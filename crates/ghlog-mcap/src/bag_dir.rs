@@ -35,13 +35,7 @@ pub enum Payloads {
 /// lies in says `compression_mode: message` with `compression_format: zstd` in its
 /// `metadata.yaml`, else [`Payloads::Plain`].
 pub fn payloads_of(file: &Path) -> Payloads {
-    let Some(dir) = bag_of(file) else {
-        return Payloads::Plain;
-    };
-    let Ok(text) = std::fs::read_to_string(dir.join(METADATA_YAML)) else {
-        return Payloads::Plain;
-    };
-    let Ok(doc) = serde_yaml::from_str::<Value>(&text) else {
+    let Some(doc) = bag_of(file).and_then(metadata) else {
         return Payloads::Plain;
     };
     let info = at(&doc, &["rosbag2_bagfile_information"]);
@@ -58,10 +52,7 @@ pub fn payloads_of(file: &Path) -> Payloads {
 /// The files `metadata.yaml` lists (`relative_file_paths`, else `files[].path`), in its order;
 /// empty when it lists none or cannot be read (the directory's files are then taken by name).
 pub fn listed_files(dir: &Path) -> Vec<PathBuf> {
-    let Ok(text) = std::fs::read_to_string(dir.join(METADATA_YAML)) else {
-        return Vec::new();
-    };
-    let Ok(doc) = serde_yaml::from_str::<Value>(&text) else {
+    let Some(doc) = metadata(dir) else {
         return Vec::new();
     };
     let info = at(&doc, &["rosbag2_bagfile_information"]);
@@ -86,6 +77,12 @@ pub fn listed_files(dir: &Path) -> Vec<PathBuf> {
         .filter(|n| Path::new(n).components().count() == 1)
         .map(|n| dir.join(n))
         .collect()
+}
+
+/// A bag directory's `metadata.yaml`, parsed; `None` where it cannot be read or parsed.
+fn metadata(dir: &Path) -> Option<Value> {
+    let text = std::fs::read_to_string(dir.join(METADATA_YAML)).ok()?;
+    serde_yaml::from_str(&text).ok()
 }
 
 /// `v[k1][k2]...`, without indexing (a missing key is `None`).

@@ -114,20 +114,23 @@ pub(crate) fn image_message(
 
 /// The soft-target message of a frame: its distribution `[pixels, classes]`, raw
 /// `8UC<classes>` (the ROS encoding of `classes` 8-bit channels), whatever the label format.
-pub(crate) fn distribution_message(frame: &Frame, distribution: &[u8]) -> ImageMessage<'static> {
+pub(crate) fn distribution_message<'a>(
+    frame: &'a Frame,
+    distribution: &'a [u8],
+) -> ImageMessage<'a> {
     let (w, h) = (frame.width, frame.height);
     let pixels = (w as usize * h as usize).max(1);
     let classes = distribution.len() / pixels;
     ImageMessage {
         stamp: frame.stamp,
-        frame_id: Cow::Owned(frame.frame_id.clone()),
+        frame_id: Cow::Borrowed(&frame.frame_id),
         payload: ImagePayload::Raw(RawImage {
             width: w,
             height: h,
             encoding: Cow::Owned(format!("8UC{classes}")),
             is_bigendian: false,
             step: w * classes as u32,
-            data: Cow::Owned(distribution.to_vec()),
+            data: Cow::Borrowed(distribution),
         }),
     }
 }

@@ -348,15 +348,14 @@ pub(crate) fn copy_and_label(
         w.out.copy(&record)?;
         if let Record::Message { header, data } = record {
             if let Some((topic, schema)) = cameras.get(&header.channel_id) {
-                // A video topic: every message to its decoder, in log order; its frames are
-                // selected and labelled as they come out.
+                // Every camera message is judged as it is read, in log order (the order the
+                // selection counts in; a decoder gives B-frames in another).
+                let taken = w.selector.as_mut().is_none_or(|s| {
+                    s.judge(topic, header.log_time) == ghlog_mcap::select::Verdict::Keep
+                });
+                // A video topic: every message to its decoder, in log order; a frame left out
+                // is decoded only as the reference of one taken.
                 if let Some(m) = ghlog_frames::video_message(*schema, &data) {
-                    // Judged as it is read, in log order (the order the selection counts
-                    // in, as for an image topic; a decoder gives B-frames in another): a frame
-                    // left out is decoded only as the reference of one taken.
-                    let taken = w.selector.as_mut().is_none_or(|s| {
-                        s.judge(topic, header.log_time) == ghlog_mcap::select::Verdict::Keep
-                    });
                     if !taken {
                         w.report.unselected_frames += 1;
                         let events = frames.skip(topic, &m.payload);
@@ -379,9 +378,6 @@ pub(crate) fn copy_and_label(
                     }
                     continue;
                 }
-                let taken = w.selector.as_mut().is_none_or(|s| {
-                    s.judge(topic, header.log_time) == ghlog_mcap::select::Verdict::Keep
-                });
                 if !taken {
                     // Copied above, unchanged; no labels.
                     w.report.unselected_frames += 1;

@@ -539,11 +539,23 @@ impl Default for Augment {
     }
 }
 
+/// Where [`augmented`] writes a crop: the normalised image `[3, H, W]`, its label `[H, W]`
+/// and, where given, the label pixel each crop pixel took `[H, W]`.
+#[derive(Debug)]
+pub struct Crop<'a> {
+    /// The image.
+    pub x: &'a mut [f32],
+    /// The label.
+    pub y: &'a mut [u8],
+    /// The label pixels taken.
+    pub taken: Option<&'a mut [u32]>,
+}
+
 /// One training input: a crop of `sample` (drawn from `rng`) normalised as `spec` into `x`
 /// (`[3, H, W]`) and its label resampled into `y` (`[H, W]`). The label may have another
 /// resolution than the frame (updated labels are kept at the input size); both are cropped at
-/// the same relative window. Returns the label pixel each output pixel took (flip included),
-/// so that what lies beside the label (soft targets) is resampled as it is.
+/// the same relative window. With `taken`, also the label pixel each output pixel took (flip
+/// included), so that what lies beside the label (soft targets) is resampled as it is.
 #[allow(
     clippy::indexing_slicing,
     reason = "the crop window lies in the image (`x0 + cw <= width`, `y0 + ch <= height`), `lx`, `ly` are clamped into the label grid, and `oy < h`, `ox < w` index the `w * h` output"
@@ -554,9 +566,9 @@ pub fn augmented(
     spec: &InputSpec,
     aug: &Augment,
     rng: &mut Rng,
-    x: &mut [f32],
-    y: &mut [u8],
-) -> Vec<u32> {
+    out: Crop<'_>,
+) {
+    let Crop { x, y, mut taken } = out;
     let z = 1.0 + (aug.zoom_max.max(1.0) - 1.0) * rng.uniform();
     let f = 1.0 / z;
     let (fx, fy) = (rng.uniform() * (1.0 - f), rng.uniform() * (1.0 - f));
@@ -578,7 +590,6 @@ pub fn augmented(
     let (lw, lh) = (label.width as f32, label.height as f32);
     let (lx0, ly0) = (x0 as f32 / iw * lw, y0 as f32 / ih * lh);
     let (lcw, lch) = (cw as f32 / iw * lw, ch as f32 / ih * lh);
-    let mut taken = vec![0u32; w * h];
     for oy in 0..h {
         let ly = (ly0 + (oy as f32 + 0.5) / h as f32 * lch) as usize;
         let ly = ly.min(label.height as usize - 1);
@@ -587,7 +598,9 @@ pub fn augmented(
             let lx = lx.min(label.width as usize - 1);
             let at = ly * label.width as usize + lx;
             y[oy * w + ox] = label.ids[at];
-            taken[oy * w + ox] = at as u32;
+            if let Some(t) = taken.as_deref_mut() {
+                t[oy * w + ox] = at as u32;
+            }
         }
     }
     if flip {
@@ -599,11 +612,12 @@ pub fn augmented(
         for row in y.chunks_exact_mut(w) {
             row.reverse();
         }
-        for row in taken.chunks_exact_mut(w) {
-            row.reverse();
+        if let Some(t) = taken {
+            for row in t.chunks_exact_mut(w) {
+                row.reverse();
+            }
         }
     }
-    taken
 }
 
 #[cfg(test)]
@@ -648,8 +662,11 @@ mod tests {
             &spec(4, 2),
             &aug,
             &mut Rng::new(1),
-            &mut x,
-            &mut y,
+            Crop {
+                x: &mut x,
+                y: &mut y,
+                taken: None,
+            },
         );
         assert_eq!(y, label.ids);
         assert!((x[3] - 3.0 / 255.0).abs() < 1e-6);
@@ -665,8 +682,11 @@ mod tests {
             &spec(4, 2),
             &aug,
             &mut Rng::new(1),
-            &mut x,
-            &mut y,
+            Crop {
+                x: &mut x,
+                y: &mut y,
+                taken: None,
+            },
         );
         assert_eq!(y, vec![0, 0, 1, 1, 0, 0, 1, 1]);
     }
@@ -694,14 +714,18 @@ mod tests {
         for seed in 0..40 {
             let mut x = vec![0.0; (3 * w * h) as usize];
             let mut y = vec![0; (w * h) as usize];
-            let taken = augmented(
+            let mut taken = vec![0u32; (w * h) as usize];
+            augmented(
                 &image,
                 &label,
                 &spec(w, h),
                 &aug,
                 &mut Rng::new(seed),
-                &mut x,
-                &mut y,
+                Crop {
+                    x: &mut x,
+                    y: &mut y,
+                    taken: Some(&mut taken),
+                },
             );
             // The pixels taken are those the labels came from, flips included (soft targets
             // are resampled by them).

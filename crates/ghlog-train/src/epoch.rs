@@ -38,23 +38,28 @@ fn batch(
     let mut x = vec![0.0f32; n * 3 * plane];
     let mut y = vec![IGNORE; n * plane];
     let mut targets = soft.then(|| vec![0.0f32; n * classes * plane]);
+    // The label pixel each crop pixel took, for the soft targets only (reused crop to crop).
+    let mut taken = soft.then(|| vec![0u32; plane]);
     for (k, &i) in chunk.iter().enumerate() {
         let mut rng = stream(opts.seed, &[2, e as u64, i as u64]);
         let sample = &ds.samples[i];
-        let taken = data::augmented(
+        data::augmented(
             &sample.image,
             &labels[i],
             &spec,
             &opts.augment,
             &mut rng,
-            &mut x[k * 3 * plane..(k + 1) * 3 * plane],
-            &mut y[k * plane..(k + 1) * plane],
+            data::Crop {
+                x: &mut x[k * 3 * plane..(k + 1) * 3 * plane],
+                y: &mut y[k * plane..(k + 1) * plane],
+                taken: taken.as_deref_mut(),
+            },
         );
-        if let Some(t) = targets.as_mut() {
+        if let (Some(t), Some(taken)) = (targets.as_mut(), taken.as_deref()) {
             let out = &mut t[k * classes * plane..(k + 1) * classes * plane];
             soft_targets(
                 sample.soft.as_ref(),
-                &taken,
+                taken,
                 &y[k * plane..(k + 1) * plane],
                 classes,
                 out,
