@@ -40,6 +40,32 @@ pub fn exports_in(dir: &Path) -> Vec<PathBuf> {
     subdirs.iter().flat_map(|d| exports_in(d)).collect()
 }
 
+/// The names of recordings read together, one a path (an export folder, a pseudo-label MCAP):
+/// its file name less `.mcap` and `.pseudo`, and `-2`, `-3`, ... where two are named alike.
+/// `ghlog train` prefixes a frame's name with it where names clash (`<recording>__<frame>`),
+/// `export-labels` names the annotation tool's frames so, and `import-labels` writes each
+/// recording's hand labels into a folder of this name, which `train --labels` matches.
+pub fn recording_names(parts: &[PathBuf]) -> Vec<String> {
+    let mut used: std::collections::HashMap<String, usize> = Default::default();
+    parts
+        .iter()
+        .map(|p| {
+            let base = p
+                .file_name()
+                .map(|n| n.to_string_lossy().into_owned())
+                .unwrap_or_else(|| "data".into());
+            let base = base.trim_end_matches(".mcap").trim_end_matches(".pseudo");
+            let n = used.entry(base.to_string()).or_insert(0);
+            *n += 1;
+            if *n == 1 {
+                base.to_string()
+            } else {
+                format!("{base}-{n}")
+            }
+        })
+        .collect()
+}
+
 /// One training sample of an export: a frame and its pseudo-label.
 #[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]

@@ -159,6 +159,7 @@ pub fn export_labels(
         frames_lines.push_str(
             &serde_json::json!({
                 "name": s.name, "log_time_ns": s.log_time_ns, "topic": s.topic, "log": s.log,
+                "recording": s.recording,
             })
             .to_string(),
         );
@@ -187,6 +188,7 @@ pub fn export_labels(
                         "ghlog_log_time_ns": s.log_time_ns,
                         "ghlog_topic": s.topic,
                         "ghlog_log": s.log,
+                        "ghlog_recording": s.recording,
                     },
                     "predictions": [{
                         "model_version": "ghlog-pseudolabel",
@@ -252,6 +254,9 @@ pub struct ImportReport {
     pub frames: usize,
     /// Tasks or images without a mask to import, by name.
     pub skipped: Vec<String>,
+    /// The recordings whose labels went to folders of their own (`OUT/<recording>/`), where
+    /// the frames are of several.
+    pub recordings: Vec<String>,
     /// The output directory.
     pub output: PathBuf,
 }
@@ -260,6 +265,8 @@ pub struct ImportReport {
 struct Imported {
     name: String,
     log_time_ns: u64,
+    /// Its recording, where the export's frames are of several.
+    recording: Option<String>,
     width: u32,
     height: u32,
     ids: Vec<u8>,
@@ -284,47 +291,90 @@ pub fn import_labels(
             import_label_studio(&settings.input, &settings.classes, settings.predictions)?
         }
     };
-    let mut by_time: BTreeMap<u64, &str> = BTreeMap::new();
-    let mut manifest = String::new();
+    // Frames of several recordings (an export of several, whose log times may coincide):
+    // each recording's labels in a folder of its name, `OUT/<recording>/<log_time_ns>.png`.
+    let recordings: std::collections::BTreeSet<&str> = frames
+        .iter()
+        .filter_map(|f| f.recording.as_deref())
+        .collect();
+    let folder_of = |f: &Imported| {
+        (recordings.len() > 1)
+            .then(|| f.recording.clone())
+            .flatten()
+            .unwrap_or_default()
+    };
+    let mut by_time: BTreeMap<(String, u64), &str> = BTreeMap::new();
+    let mut manifests: BTreeMap<String, String> = BTreeMap::new();
     progress.expect(frames.len() as u64);
     for f in &frames {
         progress.tick();
-        if let Some(other) = by_time.insert(f.log_time_ns, &f.name) {
+        let folder = folder_of(f);
+        if folder.contains(['/', '\\']) || folder == "." || folder == ".." {
             return Err(annotation(
                 &settings.input,
                 format!(
-                    "`{other}` and `{}` are both of log time {}: labels are matched by log time, so import them into separate directories",
-                    f.name, f.log_time_ns
+                    "frame `{}`: its recording `{folder}` is not a folder name",
+                    f.name
+                ),
+            ));
+        }
+        if let Some(other) = by_time.insert((folder.clone(), f.log_time_ns), &f.name) {
+            return Err(annotation(
+                &settings.input,
+                format!(
+                    "`{other}` and `{}` are both of log time {}: labels are matched by log time, so import them into separate directories{}",
+                    f.name,
+                    f.log_time_ns,
+                    if recordings.is_empty() {
+                        format!(" (frames of several recordings: with the export's `{FRAMES}` beside the masks, each recording's labels go to a folder of its own)")
+                    } else {
+                        String::new()
+                    }
                 ),
             ));
         }
         let file = format!("{}.png", f.log_time_ns);
-        let path = settings.output.join(&file);
+        let path = settings.output.join(&folder).join(&file);
         ghlog_labels::png::write(&path, (f.width, f.height), &f.ids, settings.overwrite)?;
+        let manifest = manifests.entry(folder).or_default();
         manifest.push_str(
             &serde_json::json!({"log_time_ns": f.log_time_ns, "file": file, "name": f.name})
                 .to_string(),
         );
         manifest.push('\n');
     }
-    write(
-        &settings.output.join("manifest.jsonl"),
-        manifest.as_bytes(),
-        settings.overwrite,
-    )?;
+    if manifests.is_empty() {
+        manifests.insert(String::new(), String::new());
+    }
+    for (folder, manifest) in &manifests {
+        write(
+            &settings.output.join(folder).join("manifest.jsonl"),
+            manifest.as_bytes(),
+            settings.overwrite,
+        )?;
+    }
     Ok(ImportReport {
         frames: frames.len(),
         skipped,
+        recordings: manifests.into_keys().filter(|k| !k.is_empty()).collect(),
         output: settings.output.clone(),
     })
 }
 
-/// The log time of a frame name: the export's `ghlog-frames.jsonl`, else the name's end.
-fn name_time(names: &BTreeMap<String, u64>, name: &str, file: &Path) -> Result<u64, ReviewError> {
+/// What the export said of a frame (`ghlog-frames.jsonl`): its log time and recording.
+type Listed = BTreeMap<String, (u64, Option<String>)>;
+
+/// The log time and recording of a frame name: the export's `ghlog-frames.jsonl`, else the
+/// name's end (and no recording).
+fn name_time(
+    names: &Listed,
+    name: &str,
+    file: &Path,
+) -> Result<(u64, Option<String>), ReviewError> {
     names
         .get(name)
-        .copied()
-        .or_else(|| time_of_name(name))
+        .cloned()
+        .or_else(|| Some((time_of_name(name)?, None)))
         .ok_or_else(|| {
             annotation(
                 file,
@@ -333,16 +383,20 @@ fn name_time(names: &BTreeMap<String, u64>, name: &str, file: &Path) -> Result<u
         })
 }
 
-fn frame_names(dir: &Path) -> BTreeMap<String, u64> {
+fn frame_names(dir: &Path) -> Listed {
     let Ok(text) = std::fs::read_to_string(dir.join(FRAMES)) else {
         return BTreeMap::new();
     };
     text.lines()
         .filter_map(|l| serde_json::from_str::<serde_json::Value>(l).ok())
         .filter_map(|v| {
+            let recording = v
+                .get("recording")
+                .and_then(serde_json::Value::as_str)
+                .map(str::to_string);
             Some((
                 v.get("name")?.as_str()?.to_string(),
-                v.get("log_time_ns")?.as_u64()?,
+                (v.get("log_time_ns")?.as_u64()?, recording),
             ))
         })
         .collect()
@@ -408,8 +462,10 @@ fn import_cvat(
                 ));
             }
         }
+        let (log_time_ns, recording) = name_time(&names, &stem, &mask)?;
         out.push(Imported {
-            log_time_ns: name_time(&names, &stem, &mask)?,
+            log_time_ns,
+            recording,
             name: stem,
             width,
             height,
@@ -458,13 +514,15 @@ fn import_label_studio(
             skipped.push(name);
             continue;
         };
+        let recording = data["ghlog_recording"].as_str().map(str::to_string);
         let log_time_ns = match data["ghlog_log_time_ns"].as_u64() {
             Some(t) => t,
-            None => name_time(&BTreeMap::new(), &name, file)?,
+            None => name_time(&BTreeMap::new(), &name, file)?.0,
         };
         out.push(Imported {
             name,
             log_time_ns,
+            recording,
             width,
             height,
             ids,

@@ -23,6 +23,9 @@ pub struct Sample {
     pub topic: Option<String>,
     /// Its log, where the manifest says.
     pub log: Option<String>,
+    /// Its recording's export folder, where the frames are of several (a folder of exports):
+    /// `import-labels` writes each recording's labels into a folder of this name.
+    pub recording: Option<String>,
 }
 
 /// The samples and class names of a directory.
@@ -45,7 +48,8 @@ fn bad(path: &Path, reason: impl std::fmt::Display) -> ReviewError {
 /// `dir` may also be the manifest itself, or a folder of exports (`--export DIR`, one
 /// `DIR/<log>/` per log), read in name order as one set. Their classes must agree; where two
 /// hold a frame of one name (two simulated runs, two robots), every frame's name is prefixed
-/// with its export's folder (`<folder>__<frame>`), as `ghlog train` names them.
+/// with its recording's name (`<recording>__<frame>`,
+/// [`ghlog_labels::dataset::recording_names`]), as `ghlog train` names them.
 pub fn read_samples(dir: &Path, classes: Option<&[String]>) -> Result<Samples, ReviewError> {
     if !dir.exists() {
         return Err(ReviewError::Missing(dir.to_path_buf()));
@@ -53,17 +57,13 @@ pub fn read_samples(dir: &Path, classes: Option<&[String]>) -> Result<Samples, R
     if dir.is_dir() && !dir.join(ghlog_labels::dataset::SAMPLES_FILE).is_file() {
         let exports = ghlog_labels::dataset::exports_in(dir);
         if !exports.is_empty() {
-            return read_exports(dir, &exports, classes);
+            return read_exports(&exports, classes);
         }
     }
     read_one(dir, classes)
 }
 
-fn read_exports(
-    dir: &Path,
-    exports: &[PathBuf],
-    classes: Option<&[String]>,
-) -> Result<Samples, ReviewError> {
+fn read_exports(exports: &[PathBuf], classes: Option<&[String]>) -> Result<Samples, ReviewError> {
     let mut parts: Vec<(PathBuf, Samples)> = Vec::with_capacity(exports.len());
     for e in exports {
         let part = read_one(e, classes)?;
@@ -92,15 +92,15 @@ fn read_exports(
         .map(|(_, p)| p.classes.clone())
         .unwrap_or_default();
     let mut samples = Vec::new();
-    for (e, part) in parts {
-        let folder = e
-            .strip_prefix(dir)
-            .unwrap_or(&e)
-            .to_string_lossy()
-            .replace(['/', '\\'], "_");
+    let several = exports.len() > 1;
+    let names = ghlog_labels::dataset::recording_names(exports);
+    for ((_, part), folder) in parts.into_iter().zip(names) {
         samples.extend(part.samples.into_iter().map(|mut s| {
             if clash {
                 s.name = format!("{folder}__{}", s.name);
+            }
+            if several {
+                s.recording = Some(folder.clone());
             }
             s
         }));
@@ -153,6 +153,7 @@ fn read_one(dir: &Path, classes: Option<&[String]>) -> Result<Samples, ReviewErr
             log_time_ns,
             topic: text("topic").map(str::to_string),
             log: text("log").map(str::to_string),
+            recording: None,
         });
     }
     let classes = match classes {

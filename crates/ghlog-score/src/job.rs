@@ -159,6 +159,18 @@ pub enum ScoreError {
         /// The second.
         second: PathBuf,
     },
+    /// Labels of several recordings (a folder each) with frames at one log time.
+    #[error("`{}` holds the labels of several recordings, a folder each, with frames at one log time ({log_time}: `{}` and `{}`); frames are matched by log time, so score each prediction against the folder of its recording (`--gt {}`)", dir.display(), first.display(), second.display(), recording_folder(dir, first).display())]
+    SeveralRecordings {
+        /// The folder given.
+        dir: PathBuf,
+        /// The log time.
+        log_time: u64,
+        /// The first file.
+        first: PathBuf,
+        /// The second, in another folder.
+        second: PathBuf,
+    },
     /// No frame in common.
     #[error("prediction `{name}` shares no log time with the ground truth ({pred} prediction frames, {gt} labels)")]
     NoOverlap {
@@ -169,6 +181,14 @@ pub enum ScoreError {
         /// Label frames.
         gt: usize,
     },
+}
+
+/// The folder under `dir` that holds `file` (the folder of its recording).
+fn recording_folder(dir: &Path, file: &Path) -> PathBuf {
+    file.strip_prefix(dir)
+        .ok()
+        .and_then(|rel| rel.components().next())
+        .map_or_else(|| file.to_path_buf(), |c| dir.join(c))
 }
 
 /// Figures of one frame, with `--per-frame`.
@@ -238,6 +258,17 @@ fn list_files(
 ) -> Result<BTreeMap<u64, PathBuf>, ScoreError> {
     let mut out: BTreeMap<u64, PathBuf> = BTreeMap::new();
     let mut add = |t: u64, path: PathBuf| match out.get(&t) {
+        Some(first) if first.parent() != path.parent() && matches!(src, FrameSource::Dir(_)) => {
+            Err(ScoreError::SeveralRecordings {
+                dir: match src {
+                    FrameSource::Dir(d) => d.clone(),
+                    _ => PathBuf::new(),
+                },
+                log_time: t,
+                first: first.clone(),
+                second: path,
+            })
+        }
         Some(first) => Err(ScoreError::DuplicateTime {
             what: src.describe(),
             log_time: t,

@@ -35,6 +35,9 @@ pub struct Sample {
     pub name: String,
     /// Log time of the camera message.
     pub log_time_ns: u64,
+    /// The recording it is of: its dataset's name among those read together
+    /// ([`ghlog_labels::dataset::recording_names`]), which `--labels` folders are matched by.
+    pub recording: String,
     /// The frame.
     pub image: RgbFrame,
     /// Its pseudo-label.
@@ -180,12 +183,13 @@ pub fn load_all(
         .iter()
         .flat_map(|(_, ds)| ds.samples.iter())
         .any(|s| !seen.insert(s.name.clone()));
-    if clash {
-        let labels = part_labels(&parts);
-        for ((_, ds), label) in loaded.iter_mut().zip(labels) {
-            for s in &mut ds.samples {
+    let labels = ghlog_labels::dataset::recording_names(&parts);
+    for ((_, ds), label) in loaded.iter_mut().zip(labels) {
+        for s in &mut ds.samples {
+            if clash {
                 s.name = format!("{label}__{}", s.name);
             }
+            s.recording.clone_from(&label);
         }
     }
     let mut all: Option<Dataset> = None;
@@ -216,27 +220,6 @@ pub fn load_all(
 
 /// A name for each dataset, unique among them: its file or folder name without `.mcap` (and
 /// without `.pseudo`), then `-2`, `-3` where two share one.
-fn part_labels(parts: &[PathBuf]) -> Vec<String> {
-    let mut used: std::collections::HashMap<String, usize> = Default::default();
-    parts
-        .iter()
-        .map(|p| {
-            let base = p
-                .file_name()
-                .map(|n| n.to_string_lossy().into_owned())
-                .unwrap_or_else(|| "data".into());
-            let base = base.trim_end_matches(".mcap").trim_end_matches(".pseudo");
-            let n = used.entry(base.to_string()).or_insert(0);
-            *n += 1;
-            if *n == 1 {
-                base.to_string()
-            } else {
-                format!("{base}-{n}")
-            }
-        })
-        .collect()
-}
-
 /// Reads a dataset: a directory written by `ghlog pseudolabel --export`, or a pseudo-label
 /// MCAP (`ghlog pseudolabel`'s output log). `classes` overrides the class names the dataset
 /// records (needed for an MCAP without ghlog's metadata).
@@ -337,29 +320,65 @@ pub fn override_labels(
     labels: &Path,
     limits: Limits,
 ) -> Result<Vec<usize>, DataError> {
-    let src = ghlog_score::job::FrameSource::parse(&labels.display().to_string());
-    let files = ghlog_score::job::label_files(&src).map_err(|e| data_err(labels, e))?;
+    let sets = hand_label_sets(labels)?;
+    if sets.iter().all(|(r, _)| r.is_some())
+        && !sets.is_empty()
+        && !sets
+            .iter()
+            .any(|(r, _)| ds.samples.iter().any(|s| Some(&s.recording) == r.as_ref()))
+    {
+        let mut ours: Vec<&str> = ds.samples.iter().map(|s| s.recording.as_str()).collect();
+        ours.dedup();
+        return Err(data_err(
+            labels,
+            format!(
+                "holds the labels of recordings {} (a folder each), but the training frames are of {}: a folder of labels is matched to the recording of its name",
+                sets.iter().filter_map(|(r, _)| r.as_deref()).collect::<Vec<_>>().join(", "),
+                ours.join(", ")
+            ),
+        ));
+    }
     let mut out = Vec::new();
-    for (t, file) in files {
+    for (t, file, recording) in sets
+        .into_iter()
+        .flat_map(|(r, files)| files.into_iter().map(move |(t, f)| (t, f, r.clone())))
+    {
         let at: Vec<usize> = ds
             .samples
             .iter()
             .enumerate()
-            .filter(|(_, s)| s.log_time_ns == t)
+            .filter(|(_, s)| {
+                s.log_time_ns == t && recording.as_ref().is_none_or(|r| *r == s.recording)
+            })
             .map(|(i, _)| i)
             .collect();
         let i = match at[..] {
             [] => continue,
             [i] => i,
             _ => {
+                let recordings: std::collections::BTreeSet<&str> = at
+                    .iter()
+                    .filter_map(|&i| ds.samples.get(i))
+                    .map(|s| s.recording.as_str())
+                    .collect();
+                let why = if recordings.len() > 1 {
+                    format!(
+                        "frames of {} recordings ({}) have this log time: which one it labels cannot be told; put each recording's labels in a folder of its name (`{}/<recording>/<log_time_ns>.png`, as `ghlog import-labels` writes the labels of an export of several recordings)",
+                        recordings.len(),
+                        recordings.into_iter().collect::<Vec<_>>().join(", "),
+                        labels.display()
+                    )
+                } else {
+                    format!(
+                        "{} frames of the dataset have this log time (several cameras): which one it labels cannot be told",
+                        at.len()
+                    )
+                };
                 return Err(DataError {
                     path: file,
                     at: Some(t),
-                    reason: Box::new(DataFault::Invalid(format!(
-                        "{} frames of the dataset have this log time (several cameras): which one it labels cannot be told",
-                        at.len()
-                    ))),
-                })
+                    reason: Box::new(DataFault::Invalid(why)),
+                });
             }
         };
         let grid = decode_png_label(&file, limits)?;
@@ -383,6 +402,64 @@ pub fn override_labels(
     Ok(out)
 }
 
+/// Hand labels by recording: `None` for labels of any recording, matched by log time alone;
+/// `Some(name)` for the labels in a folder of that recording's name (`LABELS/<recording>/`, as
+/// `import-labels` writes an export of several recordings), where `LABELS` holds no label of
+/// its own.
+type HandLabelSets = Vec<(Option<String>, std::collections::BTreeMap<u64, PathBuf>)>;
+
+fn hand_label_sets(labels: &Path) -> Result<HandLabelSets, DataError> {
+    use ghlog_score::job::{label_files, FrameSource};
+    let own = |p: &Path| {
+        p.join(ghlog_labels::dataset::SAMPLES_FILE).is_file()
+            || std::fs::read_dir(p).is_ok_and(|rd| {
+                rd.filter_map(Result::ok)
+                    .any(|e| e.path().extension().is_some_and(|x| x == "png"))
+            })
+    };
+    let mut folders: Vec<PathBuf> = Vec::new();
+    if labels.is_dir() && !own(labels) {
+        if let Ok(rd) = std::fs::read_dir(labels) {
+            folders = rd
+                .filter_map(|e| e.ok().map(|e| e.path()))
+                .filter(|p| {
+                    p.is_dir()
+                        && !p
+                            .file_name()
+                            .and_then(|n| n.to_str())
+                            .is_some_and(|n| n.starts_with('.'))
+                        && own(p)
+                })
+                .collect();
+            folders.sort();
+        }
+    }
+    if folders.is_empty() {
+        let src = FrameSource::parse(&labels.display().to_string());
+        return Ok(vec![(
+            None,
+            label_files(&src).map_err(|e| data_err(labels, e))?,
+        )]);
+    }
+    let names = ghlog_labels::dataset::recording_names(&folders);
+    folders
+        .into_iter()
+        .zip(names)
+        .map(|(dir, name)| {
+            let files =
+                label_files(&FrameSource::Dir(dir.clone())).map_err(|e| data_err(&dir, e))?;
+            Ok((Some(name), files))
+        })
+        .collect()
+}
+
+/// The recording a dataset read alone is of.
+fn recording_of(path: &Path) -> String {
+    ghlog_labels::dataset::recording_names(&[path.to_path_buf()])
+        .pop()
+        .unwrap_or_default()
+}
+
 fn load_export(dir: &Path, limits: Limits) -> Result<Dataset, DataError> {
     use ghlog_labels::dataset::{DatasetInfo, SampleLine, INFO_FILE, SAMPLES_FILE};
     let info_path = dir.join(INFO_FILE);
@@ -396,6 +473,7 @@ fn load_export(dir: &Path, limits: Limits) -> Result<Dataset, DataError> {
     };
     let manifest = dir.join(SAMPLES_FILE);
     let text = std::fs::read_to_string(&manifest).map_err(|e| data_err(&manifest, e))?;
+    let recording = recording_of(dir);
     let mut samples = Vec::new();
     for (i, line) in text.lines().enumerate() {
         if line.trim().is_empty() {
@@ -419,6 +497,7 @@ fn load_export(dir: &Path, limits: Limits) -> Result<Dataset, DataError> {
         samples.push(Sample {
             name,
             log_time_ns: t,
+            recording: recording.clone(),
             image: decode_png_rgb(&image_path, limits)?,
             label: decode_png_label(&label_path, limits)?,
             soft: None,
@@ -463,6 +542,7 @@ fn load_mcap(
     // options takes from the label topic. The frames and their labels come from the frame
     // layer's one reader of the pair (`ghlog_frames::labelled`), video cameras included.
     let mut selector = Selector::new(resolved);
+    let recording = recording_of(path);
     let mut samples = Vec::new();
     let mut camera = |base: &str, t: u64| selector.judge(base, t) == Verdict::Keep;
     let mut each = |f: LabelledFrame| -> Result<(), LabelledError> {
@@ -473,6 +553,7 @@ fn load_mcap(
         samples.push(Sample {
             name: format!("{}_{}", topic_slug(&f.topic), f.log_time_ns),
             log_time_ns: f.log_time_ns,
+            recording: recording.clone(),
             image: RgbFrame {
                 width: img.width(),
                 height: img.height(),

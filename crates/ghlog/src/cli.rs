@@ -266,7 +266,8 @@ pub struct ImportLabelsArgs {
     /// The annotation tool.
     #[arg(long, value_enum)]
     pub format: AnnotationFormat,
-    /// Output directory of `<log_time_ns>.png` labels and a manifest (new or empty).
+    /// Output directory of `<log_time_ns>.png` labels and a manifest (new or empty); frames of
+    /// several recordings go to a folder each, `OUT/<recording>/`.
     #[arg(short, long = "output", visible_alias = "out")]
     pub out: PathBuf,
     /// Target class names, ids 0, 1, 2, ... in order.
@@ -426,7 +427,8 @@ pub struct TrainArgs {
     /// training data's frames with the same log times).
     #[arg(long, value_name = "DATA")]
     pub val_frames: Option<PathBuf>,
-    /// Hand labels (`ghlog import-labels` output: `<log_time_ns>.png` or a manifest) that
+    /// Hand labels (`ghlog import-labels` output: `<log_time_ns>.png` or a manifest, or a
+    /// folder per recording, `LABELS/<recording>/`, matched to the recording of its name) that
     /// replace the pseudo-labels of their frames and are kept through the label updates; a frame
     /// also in `--val` is refused.
     #[arg(long, value_name = "LABELS")]

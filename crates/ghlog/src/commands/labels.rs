@@ -91,6 +91,14 @@ pub fn import(args: ImportLabelsArgs) -> Result<Outcome, Hinted> {
         report.frames,
         report.output.display()
     );
+    if !report.recordings.is_empty() {
+        errln!(
+            "  frames of {} recordings, each in a folder of its own ({}): `ghlog train --labels {}` matches each to its recording; `ghlog score --gt` takes one of them",
+            report.recordings.len(),
+            report.recordings.join(", "),
+            report.output.display()
+        );
+    }
     if !report.skipped.is_empty() {
         errln!(
             "warning: {} frames have no mask to import (not annotated): {}",

@@ -276,6 +276,73 @@ fn the_export_folder_of_two_simulated_runs_is_one_dataset() {
             "{masks:?}"
         );
     }
+    // The masks back (as exported): each run's labels in a folder of its own, at the same
+    // log times, and training on both matches each folder to its run.
+    let hand = d("hand");
+    let o = ghlog(&[
+        "import-labels",
+        &s(&d("cvat")),
+        "--format",
+        "cvat",
+        "-o",
+        &s(&hand),
+        "--json",
+    ]);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(
+        v["recordings"],
+        serde_json::json!(["sim_a", "sim_b"]),
+        "{v}"
+    );
+    let pngs = |dir: &std::path::Path| {
+        let mut names: Vec<String> = std::fs::read_dir(dir)
+            .unwrap()
+            .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+            .filter(|n| n.ends_with(".png"))
+            .collect();
+        names.sort();
+        names
+    };
+    let stamps = |export: &str| -> Vec<String> {
+        times(export).iter().map(|t| format!("{t}.png")).collect()
+    };
+    assert_eq!(pngs(&hand.join("sim_a")), stamps("sim_a"));
+    assert_eq!(pngs(&hand.join("sim_b")), stamps("sim_b"));
+    let (hand_arg, run3) = (s(&hand), s(&d("run3")));
+    let mut args = vec![
+        "train",
+        ds_arg.as_str(),
+        "-o",
+        run3.as_str(),
+        "--labels",
+        hand_arg.as_str(),
+    ];
+    args.extend(SMALL);
+    args.extend(["--scale", "0.5"]);
+    let o = ghlog(&args);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    assert!(
+        stderr(&o).contains("6 of them with hand labels"),
+        "{}",
+        stderr(&o)
+    );
+    // Scored, a run's labels are those of its own folder; the folder of both is refused.
+    let o = ghlog(&["score", "--gt", &hand_arg, "--pred", &format!("a={export}")]);
+    expect(&o, 1, "holds the labels of several recordings");
+    assert!(stderr(&o).contains("sim_a"), "{}", stderr(&o));
+    let o = ghlog(&[
+        "score",
+        "--gt",
+        &s(&hand.join("sim_a")),
+        "--pred",
+        &format!("a={export}"),
+        "--json",
+    ]);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(v["predictions"][0]["counts"]["frames"], 3, "{v}");
+    assert_eq!(v["predictions"][0]["miou"], 1.0, "{v}");
     let o = ghlog(&["train", &s(&d("nosuch")), "-o", &s(&d("run-nosuch"))]);
     expect(&o, 1, "does not exist");
     // A failed run leaves no folder it made: a topic that is not there, into new folders.
