@@ -16,6 +16,15 @@ pub enum ExperimentError {
         /// What is wrong.
         reason: String,
     },
+    /// A spec file that is not valid JSON of the spec schema.
+    #[error("study spec {origin} is not valid JSON of the spec schema (`schemas/experiment-spec.schema.json`)")]
+    SpecJson {
+        /// The file.
+        origin: String,
+        /// Why not.
+        #[source]
+        source: serde_json::Error,
+    },
     /// The test data overlaps the training data.
     #[error("{0}")]
     Overlap(String),

@@ -190,9 +190,9 @@ pub fn own_options(command: &str) -> &'static [&'static str] {
 
 /// Parses a spec file's text.
 pub fn parse(text: &str, origin: &str) -> Result<Spec, ExperimentError> {
-    serde_json::from_str(text).map_err(|e| ExperimentError::Spec {
+    serde_json::from_str(text).map_err(|source| ExperimentError::SpecJson {
         origin: origin.to_string(),
-        reason: e.to_string(),
+        source,
     })
 }
 
@@ -526,10 +526,16 @@ mod tests {
                 "held out",
             ),
         ] {
-            let err = parse(text, "x")
+            let e = parse(text, "x")
                 .and_then(|s| expand(&s, "x", &src, &Options::new()))
-                .expect_err(text)
-                .to_string();
+                .expect_err(text);
+            // The message with its causes, as the binary prints them.
+            let mut err = e.to_string();
+            let mut cause = std::error::Error::source(&e);
+            while let Some(c) = cause {
+                err = format!("{err}: {c}");
+                cause = c.source();
+            }
             assert!(err.contains(needle), "{text}: {err}");
         }
     }

@@ -112,12 +112,13 @@ pub enum ExtractError {
         image_topics: Vec<String>,
     },
     /// A bad glob.
-    #[error("`--topic {pattern}` is not a valid glob: {reason}")]
+    #[error("`--topic {pattern}` is not a valid glob")]
     BadGlob {
         /// The glob.
         pattern: String,
         /// Why.
-        reason: String,
+        #[source]
+        source: globset::Error,
     },
 }
 
@@ -430,9 +431,9 @@ pub fn extract(
         let glob = globset::GlobBuilder::new(pattern)
             .literal_separator(false)
             .build()
-            .map_err(|e| ExtractError::BadGlob {
+            .map_err(|source| ExtractError::BadGlob {
                 pattern: pattern.clone(),
-                reason: e.to_string(),
+                source,
             })?;
         globs.push((pattern.clone(), glob.compile_matcher()));
     }

@@ -29,14 +29,15 @@ pub enum FleetError {
     #[error("no `.mcap` file in {0}")]
     NoLogs(String),
     /// A manifest line does not parse.
-    #[error("manifest `{path}` line {line}: {reason}")]
+    #[error("manifest `{path}` line {line} is not a manifest entry")]
     BadManifest {
         /// The manifest.
         path: PathBuf,
         /// Its line (1-based).
         line: usize,
         /// What is wrong.
-        reason: String,
+        #[source]
+        source: serde_json::Error,
     },
     /// The manifest would replace an MCAP log.
     #[error("`{}` is an MCAP log: ghlog never writes a manifest over a log, even with `--overwrite` (did the shell expand `-o logs/*.mcap`?)", .0.display())]

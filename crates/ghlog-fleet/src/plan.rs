@@ -144,10 +144,10 @@ pub fn read_manifest(path: &Path) -> Result<Vec<Entry>, FleetError> {
         .enumerate()
         .filter(|(_, l)| !l.trim().is_empty())
         .map(|(i, l)| {
-            serde_json::from_str::<Entry>(l).map_err(|e| FleetError::BadManifest {
+            serde_json::from_str::<Entry>(l).map_err(|source| FleetError::BadManifest {
                 path: path.to_path_buf(),
                 line: i + 1,
-                reason: e.to_string(),
+                source,
             })
         })
         .collect()

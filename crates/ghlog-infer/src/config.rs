@@ -223,12 +223,13 @@ pub enum ConfigError {
         fix: &'static str,
     },
     /// Not valid JSON for the schema.
-    #[error("models config `{path}` is invalid: {reason}")]
+    #[error("models config `{path}` is not valid JSON of the models config schema")]
     Parse {
         /// The file.
         path: PathBuf,
         /// Why.
-        reason: String,
+        #[source]
+        source: serde_json::Error,
     },
     /// A source's model file is missing.
     #[error("source `{source_name}`: model file `{path}` does not exist")]
@@ -357,9 +358,9 @@ impl ModelsConfig {
         let Ok(text) = std::str::from_utf8(&bytes) else {
             return Err(not("not text", "pass the models config's JSON file"));
         };
-        serde_json::from_str(text).map_err(|e| ConfigError::Parse {
+        serde_json::from_str(text).map_err(|source| ConfigError::Parse {
             path: path.to_path_buf(),
-            reason: e.to_string(),
+            source,
         })
     }
 

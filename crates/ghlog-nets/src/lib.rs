@@ -54,6 +54,17 @@ pub enum ModelError {
     /// An output could not be written.
     #[error(transparent)]
     Output(#[from] ghlog_output::OutputError),
+    /// A weights file its reader refuses (a safetensors file, a PyTorch checkpoint).
+    #[error("`{}` is not a readable {what}", path.display())]
+    WeightsFormat {
+        /// The file.
+        path: PathBuf,
+        /// What it was read as.
+        what: &'static str,
+        /// The reader's reason.
+        #[source]
+        source: Box<dyn std::error::Error + Send + Sync>,
+    },
     /// The weights file is malformed.
     #[error("{}: not a usable weights file: {reason}", path.display())]
     Weights {
@@ -130,8 +141,14 @@ pub enum ModelError {
     #[error("the network's tensors do not fit its layers: {0}")]
     Layout(String),
     /// The safetensors serialisation failed.
-    #[error("writing safetensors: {0}")]
-    Serialize(String),
+    #[error("writing safetensors failed{}", tensor.as_ref().map(|k| format!(" (tensor `{k}`)")).unwrap_or_default())]
+    Serialize {
+        /// The tensor, where one is at fault.
+        tensor: Option<String>,
+        /// Why.
+        #[source]
+        source: safetensors::SafeTensorError,
+    },
 }
 
 impl ModelError {

@@ -126,7 +126,11 @@ impl Weights {
                 Some(k) => pytorch_reader::PytorchReader::with_top_level_key(path, k),
             })
             .map_err(|_| bad("not a readable PyTorch checkpoint (its pickle is malformed)".into()))?
-            .map_err(|e| bad(format!("not a readable PyTorch checkpoint: {e}")))
+            .map_err(|e| ModelError::WeightsFormat {
+                path: path.to_path_buf(),
+                what: "PyTorch checkpoint",
+                source: Box::new(e),
+            })
         };
         let mut reader = guarded(None)?;
         let keys = reader.keys();
@@ -145,7 +149,11 @@ impl Weights {
             } else {
                 key
             };
-            let raw = t.read().map_err(|e| bad(e.to_string()))?;
+            let raw = t.read().map_err(|e| ModelError::WeightsFormat {
+                path: path.to_path_buf(),
+                what: "PyTorch checkpoint",
+                source: Box::new(e),
+            })?;
             let values: Vec<f32> = match t.dtype() {
                 pytorch_reader::DType::F32 => crate::npy::f32s_le(&raw),
                 pytorch_reader::DType::F64 => raw
@@ -181,7 +189,11 @@ impl Weights {
             path: path.to_path_buf(),
             reason,
         };
-        let st = SafeTensors::deserialize(bytes).map_err(|e| bad(e.to_string()))?;
+        let st = SafeTensors::deserialize(bytes).map_err(|e| ModelError::WeightsFormat {
+            path: path.to_path_buf(),
+            what: "safetensors file",
+            source: Box::new(e),
+        })?;
         let mut tensors = BTreeMap::new();
         let all = st.tensors();
         let strip = !all.is_empty() && all.iter().all(|(k, _)| k.starts_with("module."));
@@ -338,8 +350,14 @@ pub fn safetensors_bytes(tensors: &Tensors) -> Result<Vec<u8>, ModelError> {
         .map(|(k, shape, b)| {
             safetensors::tensor::TensorView::new(Dtype::F32, shape.clone(), b)
                 .map(|v| (k.clone(), v))
-                .map_err(|e| ModelError::Serialize(format!("tensor `{k}`: {e}")))
+                .map_err(|source| ModelError::Serialize {
+                    tensor: Some(k.clone()),
+                    source,
+                })
         })
         .collect::<Result<Vec<_>, _>>()?;
-    safetensors::serialize(views, None).map_err(|e| ModelError::Serialize(e.to_string()))
+    safetensors::serialize(views, None).map_err(|source| ModelError::Serialize {
+        tensor: None,
+        source,
+    })
 }

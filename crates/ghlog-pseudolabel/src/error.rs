@@ -106,6 +106,24 @@ pub enum PseudolabelError {
         /// Why.
         reason: String,
     },
+    /// The reliability file cannot be read.
+    #[error("cannot read the reliability file `{}`", path.display())]
+    ReliabilityIo {
+        /// The file.
+        path: PathBuf,
+        /// Why.
+        #[source]
+        source: std::io::Error,
+    },
+    /// The reliability file is not one.
+    #[error("`{}` is not a reliability file (`ghlog score --reliability-out` writes them)", path.display())]
+    ReliabilityJson {
+        /// The file.
+        path: PathBuf,
+        /// Why.
+        #[source]
+        source: serde_json::Error,
+    },
     /// A bad glob.
     #[error("`--topic {0}` is not a valid glob")]
     BadGlob(String),

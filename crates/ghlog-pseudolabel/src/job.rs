@@ -465,12 +465,15 @@ fn weights(
         path: path.clone(),
         reason,
     };
-    let text = std::fs::read_to_string(path).map_err(|e| bad(e.to_string()))?;
-    let r: ghlog_fuse::Reliability = serde_json::from_str(&text).map_err(|e| {
-        bad(format!(
-            "not a reliability file (`ghlog score --reliability-out`): {e}"
-        ))
+    let text = std::fs::read_to_string(path).map_err(|source| PseudolabelError::ReliabilityIo {
+        path: path.clone(),
+        source,
     })?;
+    let r: ghlog_fuse::Reliability =
+        serde_json::from_str(&text).map_err(|source| PseudolabelError::ReliabilityJson {
+            path: path.clone(),
+            source,
+        })?;
     if r.classes != classes {
         return Err(bad(format!(
             "its classes are {}, the models config's {}",

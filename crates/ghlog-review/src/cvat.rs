@@ -57,7 +57,7 @@ pub fn read_labelmap(
         path: path.to_path_buf(),
         reason,
     };
-    let text = std::fs::read_to_string(path).map_err(|e| bad(e.to_string()))?;
+    let text = std::fs::read_to_string(path).map_err(|e| ReviewError::io(path, e))?;
     let mut out = HashMap::new();
     for (n, line) in text.lines().enumerate() {
         let line = line.trim();
@@ -110,10 +110,7 @@ pub fn read_class_mask(
     colours: &HashMap<[u8; 3], Option<u8>>,
 ) -> Result<(u32, u32, Vec<u8>), ReviewError> {
     let img = image::open(path)
-        .map_err(|e| ReviewError::Annotation {
-            path: path.to_path_buf(),
-            reason: e.to_string(),
-        })?
+        .map_err(|e| ReviewError::image(path, e))?
         .to_rgb8();
     let (w, h) = img.dimensions();
     let mut ids = Vec::with_capacity(w as usize * h as usize);

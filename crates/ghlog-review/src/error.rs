@@ -1,6 +1,6 @@
 //! Why a review job stopped, each cause its own variant.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 /// Why the job stopped.
 #[derive(Debug, thiserror::Error)]
@@ -33,6 +33,46 @@ pub enum ReviewError {
     /// An input that is not there.
     #[error("`{}` does not exist", .0.display())]
     Missing(PathBuf),
+    /// A file that cannot be read.
+    #[error("cannot read `{}`", path.display())]
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// Why.
+        #[source]
+        source: std::io::Error,
+    },
+    /// A frame or a mask that does not decode as an image.
+    #[error("`{}` does not decode as an image", path.display())]
+    Image {
+        /// The file.
+        path: PathBuf,
+        /// Why.
+        #[source]
+        source: image::ImageError,
+    },
+    /// A pseudo-label that is not a class-id label PNG.
+    #[error("`{}` is not a class-id label PNG", path.display())]
+    Label {
+        /// The file.
+        path: PathBuf,
+        /// Why.
+        #[source]
+        source: ghlog_labels::png::LabelError,
+    },
+    /// A JSON file (or a line of a JSON-lines file) that does not parse as what it must be.
+    #[error("`{}`{}: not {what}", path.display(), line.map(|n| format!(" line {n}")).unwrap_or_default())]
+    Json {
+        /// The file.
+        path: PathBuf,
+        /// The line, in a JSON-lines file.
+        line: Option<usize>,
+        /// What it must be.
+        what: &'static str,
+        /// Why not.
+        #[source]
+        source: serde_json::Error,
+    },
     /// An annotation file (a manifest, a CVAT or Label Studio export) is wrong.
     #[error("`{}`: {reason}", path.display())]
     Annotation {
@@ -41,4 +81,37 @@ pub enum ReviewError {
         /// What is wrong with it.
         reason: String,
     },
+}
+
+impl ReviewError {
+    /// A file that cannot be read.
+    pub(crate) fn io(path: &Path, source: std::io::Error) -> Self {
+        Self::Io {
+            path: path.to_path_buf(),
+            source,
+        }
+    }
+
+    /// A file that does not decode as an image.
+    pub(crate) fn image(path: &Path, source: image::ImageError) -> Self {
+        Self::Image {
+            path: path.to_path_buf(),
+            source,
+        }
+    }
+
+    /// JSON (at `line` of a JSON-lines file) that is not `what`.
+    pub(crate) fn json(
+        path: &Path,
+        line: Option<usize>,
+        what: &'static str,
+        source: serde_json::Error,
+    ) -> Self {
+        Self::Json {
+            path: path.to_path_buf(),
+            line,
+            what,
+            source,
+        }
+    }
 }

@@ -92,15 +92,19 @@ fn sample_label(
     classes: usize,
     limits: ghlog_mcap::limits::Limits,
 ) -> Result<(u32, u32, Vec<u8>, Vec<u8>), ReviewError> {
-    let bytes = std::fs::read(&s.label).map_err(|e| annotation(&s.label, e))?;
-    let label = ghlog_labels::png::decode_ids(&bytes, limits.max_pixels)
-        .map_err(|e| annotation(&s.label, e))?;
-    let image = std::fs::read(&s.image).map_err(|e| annotation(&s.image, e))?;
+    let bytes = std::fs::read(&s.label).map_err(|e| ReviewError::io(&s.label, e))?;
+    let label = ghlog_labels::png::decode_ids(&bytes, limits.max_pixels).map_err(|source| {
+        ReviewError::Label {
+            path: s.label.clone(),
+            source,
+        }
+    })?;
+    let image = std::fs::read(&s.image).map_err(|e| ReviewError::io(&s.image, e))?;
     let (iw, ih) = image::ImageReader::new(std::io::Cursor::new(&image))
         .with_guessed_format()
-        .map_err(|e| annotation(&s.image, e))?
+        .map_err(|e| ReviewError::io(&s.image, e))?
         .into_dimensions()
-        .map_err(|e| annotation(&s.image, e))?;
+        .map_err(|e| ReviewError::image(&s.image, e))?;
     if (label.width, label.height) != (iw, ih) {
         return Err(annotation(
             &s.label,
@@ -418,7 +422,7 @@ fn import_cvat(
             .collect(),
         Err(_) => {
             let masks = dir.join("SegmentationClass");
-            let rd = std::fs::read_dir(&masks).map_err(|e| annotation(&masks, e))?;
+            let rd = std::fs::read_dir(&masks).map_err(|e| ReviewError::io(&masks, e))?;
             rd.flatten()
                 .filter_map(|e| {
                     let p = e.path();
@@ -451,7 +455,8 @@ fn import_cvat(
                     .find(|p| p.file_stem().is_some_and(|s| s.to_string_lossy() == stem))
             })
         {
-            let (iw, ih) = image::image_dimensions(&img).map_err(|e| annotation(&img, e))?;
+            let (iw, ih) =
+                image::image_dimensions(&img).map_err(|e| ReviewError::image(&img, e))?;
             if (iw, ih) != (width, height) {
                 return Err(annotation(
                     &mask,
@@ -480,11 +485,13 @@ fn import_label_studio(
     classes: &[String],
     predictions: bool,
 ) -> Result<(Vec<Imported>, Vec<String>), ReviewError> {
-    let text = std::fs::read_to_string(file).map_err(|e| annotation(file, e))?;
+    let text = std::fs::read_to_string(file).map_err(|e| ReviewError::io(file, e))?;
     let tasks: Vec<serde_json::Value> = serde_json::from_str(&text).map_err(|e| {
-        annotation(
+        ReviewError::json(
             file,
-            format!("not a Label Studio JSON export (a list of tasks): {e}"),
+            None,
+            "a Label Studio JSON export (a list of tasks)",
+            e,
         )
     })?;
     let (mut out, mut skipped) = (Vec::new(), Vec::new());

@@ -113,7 +113,7 @@ fn read_one(dir: &Path, classes: Option<&[String]>) -> Result<Samples, ReviewErr
         Some(parent) if dir.is_file() => (parent, dir.to_path_buf()),
         _ => (dir, dir.join("manifest.jsonl")),
     };
-    let text = std::fs::read_to_string(&manifest).map_err(|e| bad(&manifest, e))?;
+    let text = std::fs::read_to_string(&manifest).map_err(|e| ReviewError::io(&manifest, e))?;
     let mut samples = Vec::new();
     for (n, line) in text
         .lines()
@@ -121,7 +121,7 @@ fn read_one(dir: &Path, classes: Option<&[String]>) -> Result<Samples, ReviewErr
         .filter(|(_, l)| !l.trim().is_empty())
     {
         let v: serde_json::Value = serde_json::from_str(line)
-            .map_err(|e| bad(&manifest, format!("line {}: {e}", n + 1)))?;
+            .map_err(|e| ReviewError::json(&manifest, Some(n + 1), "a JSON line", e))?;
         let text = |k: &str| v.get(k).and_then(serde_json::Value::as_str);
         let field = |k: &str| {
             text(k)
@@ -176,7 +176,8 @@ fn named_classes(dir: &Path) -> Result<Vec<String>, ReviewError> {
         let Ok(text) = std::fs::read_to_string(&p) else {
             continue;
         };
-        let v: serde_json::Value = serde_json::from_str(&text).map_err(|e| bad(&p, e))?;
+        let v: serde_json::Value = serde_json::from_str(&text)
+            .map_err(|e| ReviewError::json(&p, None, "a JSON report", e))?;
         if let Some(a) = v.get("classes").and_then(serde_json::Value::as_array) {
             return Ok(a
                 .iter()

@@ -112,14 +112,15 @@ pub enum ScoreError {
         source: Box<dyn std::error::Error + Send + Sync>,
     },
     /// A label frame cannot be decoded.
-    #[error("{what} frame at log time {log_time}: {reason}")]
+    #[error("{what} frame at log time {log_time} does not decode as a label")]
     Frame {
         /// The source.
         what: String,
         /// The frame.
         log_time: u64,
         /// Why.
-        reason: String,
+        #[source]
+        source: Box<dyn std::error::Error + Send + Sync>,
     },
     /// Sizes differ under `--strict`.
     #[error("prediction `{name}` at log time {log_time} is {pw}x{ph} but the label is {gw}x{gh}")]
@@ -372,7 +373,7 @@ fn read_png(
         ScoreError::Frame {
             what: format!("`{}`", path.display()),
             log_time: t,
-            reason: e.to_string(),
+            source: Box::new(e),
         }
     })
 }
@@ -483,14 +484,14 @@ pub fn score(settings: &ScoreSettings) -> Result<ScoreReport, ScoreError> {
                         read_png(src, t, &f[&t], None, settings.ignore, settings.limits)?.map
                     }
                     PredFrames::Mcap(f, schema) => {
-                        let bad = |reason: String| ScoreError::Frame {
-                            what: src.describe(),
-                            log_time: t,
-                            reason,
-                        };
-                        let msg = decode_image(*schema, &f[&t]).map_err(|e| bad(e.to_string()))?;
-                        decode_label_message(&msg, settings.limits)
-                            .map_err(|e| bad(e.to_string()))?
+                        let bad =
+                            |source: Box<dyn std::error::Error + Send + Sync>| ScoreError::Frame {
+                                what: src.describe(),
+                                log_time: t,
+                                source,
+                            };
+                        let msg = decode_image(*schema, &f[&t]).map_err(|e| bad(Box::new(e)))?;
+                        decode_label_message(&msg, settings.limits).map_err(|e| bad(Box::new(e)))?
                     }
                 };
                 let mut resized = false;

@@ -137,8 +137,8 @@ fn read(path: &Path) -> Result<Tensors, TrainError> {
         path: path.to_path_buf(),
         reason: e,
     };
-    let bytes = fs_err::read(path).map_err(|e| bad(e.to_string()))?;
-    let st = SafeTensors::deserialize(&bytes).map_err(|e| bad(e.to_string()))?;
+    let bytes = fs_err::read(path).map_err(|e| ghlog_train::ck_file(path, "read", e))?;
+    let st = SafeTensors::deserialize(&bytes).map_err(|e| ghlog_train::ck_file(path, "read", e))?;
     let mut out = Tensors::new();
     for (k, v) in st.tensors() {
         if v.dtype() != safetensors::Dtype::F32 {

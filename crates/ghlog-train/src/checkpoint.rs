@@ -7,7 +7,7 @@ use std::path::{Path, PathBuf};
 use serde::{Deserialize, Serialize};
 
 use crate::data::Dataset;
-use crate::error::{ck_err, TrainError};
+use crate::error::{ck_err, ck_file, TrainError};
 use crate::options::{TrainJob, TrainOptions};
 use crate::report::{EpochRecord, RoundRecord};
 use crate::write_atomic;
@@ -60,7 +60,7 @@ pub(crate) fn save_png_atomic(path: &Path, l: &LabelMap) -> Result<(), TrainErro
 }
 
 pub(crate) fn write_json_atomic<T: Serialize>(path: &Path, v: &T) -> Result<(), TrainError> {
-    let text = serde_json::to_string_pretty(v).map_err(|e| ck_err(path, e))? + "\n";
+    let text = serde_json::to_string_pretty(v).map_err(|e| ck_file(path, "write", e))? + "\n";
     write_atomic(path, text.as_bytes())?;
     Ok(())
 }
@@ -80,12 +80,12 @@ pub(crate) fn load_labels(
         .iter()
         .map(|s| {
             let p = dir.join(format!("{}.png", s.name));
-            let bytes = fs_err::read(&p).map_err(|e| ck_err(&p, e))?;
+            let bytes = fs_err::read(&p).map_err(|e| ck_file(&p, "read", e))?;
             let g = ghlog_labels::png::decode_ids(
                 &bytes,
                 u64::from(opts.width) * u64::from(opts.height),
             )
-            .map_err(|e| ck_err(&p, e))?;
+            .map_err(|e| ck_file(&p, "read", e))?;
             if (g.width, g.height) != (opts.width, opts.height) {
                 return Err(ck_err(&p, "updated label of another size than the input"));
             }

@@ -26,6 +26,17 @@ pub enum TrainError {
         /// Why.
         reason: String,
     },
+    /// A checkpoint file (or a file of the run's directory) cannot be read, written or parsed.
+    #[error("cannot {action} `{}`", path.display())]
+    CheckpointFile {
+        /// The file.
+        path: PathBuf,
+        /// What was done: `read`, `write`, `parse`, `create`.
+        action: &'static str,
+        /// Why not.
+        #[source]
+        source: Box<dyn std::error::Error + Send + Sync>,
+    },
     /// An output could not be written.
     #[error(transparent)]
     Output(#[from] ghlog_output::OutputError),
@@ -62,6 +73,17 @@ pub enum TrainError {
         frames: PathBuf,
         /// The labels.
         labels: PathBuf,
+    },
+    /// Validation labels matched by log time to training frames of several recordings that
+    /// share the time: which recording they label cannot be told.
+    #[error("the validation label of log time {log_time_ns} in `{}` matches frames of {} recordings ({}) at that time: validation labels are matched by log time, so pass `--val-frames` with the recording they label", labels.display(), recordings.len(), recordings.join(", "))]
+    ValidationAmbiguous {
+        /// The labels.
+        labels: PathBuf,
+        /// The time.
+        log_time_ns: u64,
+        /// The recordings with a frame at it.
+        recordings: Vec<String>,
     },
     /// A hand label trained on (`labels`) is also a validation label.
     #[error("the frame at log time {log_time_ns} has a hand label in `{}` (trained on) and a validation label: validation would score labels the model was trained on; keep the two sets apart", labels.display())]
@@ -164,6 +186,19 @@ pub enum TrainError {
         /// Epoch.
         epoch: usize,
     },
+}
+
+/// A run-directory file that cannot be read, written or parsed (`action`), with the cause.
+pub fn ck_file(
+    path: &Path,
+    action: &'static str,
+    source: impl std::error::Error + Send + Sync + 'static,
+) -> TrainError {
+    TrainError::CheckpointFile {
+        path: path.to_path_buf(),
+        action,
+        source: Box::new(source),
+    }
 }
 
 pub(crate) fn ck_err(path: &Path, reason: impl std::fmt::Display) -> TrainError {

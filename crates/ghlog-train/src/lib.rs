@@ -28,7 +28,7 @@ mod schedule;
 pub mod train;
 mod validation;
 
-pub use error::TrainError;
+pub use error::{ck_file, TrainError};
 
 /// Writes a file through a temporary sibling and a rename (`ghlog_output::write_file`).
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), TrainError> {

@@ -40,7 +40,7 @@ use crate::checkpoint::{
     load_labels, round_dir, save_png_atomic, write_json_atomic, BestRound, Checkpoint,
 };
 use crate::epoch::run_epoch;
-use crate::error::ck_err;
+use crate::error::{ck_err, ck_file};
 use crate::relabel::{coverage, relabel};
 use crate::validation::{validate, validation};
 
@@ -233,7 +233,7 @@ fn run_job(
         if !resume {
             return Err(TrainError::RunExists(out.to_path_buf()));
         }
-        let text = fs_err::read_to_string(&ck_path).map_err(|e| ck_err(&ck_path, e))?;
+        let text = fs_err::read_to_string(&ck_path).map_err(|e| ck_file(&ck_path, "read", e))?;
         let version = serde_json::from_str::<serde_json::Value>(&text)
             .ok()
             .and_then(|v| v.get("version")?.as_u64());
@@ -246,7 +246,8 @@ fn run_job(
                 ),
             ));
         }
-        let ck: Checkpoint = serde_json::from_str(&text).map_err(|e| ck_err(&ck_path, e))?;
+        let ck: Checkpoint =
+            serde_json::from_str(&text).map_err(|e| ck_file(&ck_path, "parse", e))?;
         if ck.job != *job {
             let was = serde_json::to_string(&ck.job).unwrap_or_default();
             let now = serde_json::to_string(job).unwrap_or_default();
@@ -281,7 +282,7 @@ fn run_job(
         }
     }
     for d in ["checkpoints", "labels", "val"] {
-        fs_err::create_dir_all(out.join(d)).map_err(|e| ck_err(&out.join(d), e))?;
+        fs_err::create_dir_all(out.join(d)).map_err(|e| ck_file(&out.join(d), "create", e))?;
     }
 
     let (start, init_report) = initial_state(opts, classes.len())?;
@@ -341,7 +342,7 @@ fn run_job(
                     .resize_nearest(updated[i].width, updated[i].height);
             }
             let dir = round_dir(out, "labels", round);
-            fs_err::create_dir_all(&dir).map_err(|e| ck_err(&dir, e))?;
+            fs_err::create_dir_all(&dir).map_err(|e| ck_file(&dir, "create", e))?;
             for (s, l) in ds.samples.iter().zip(&updated) {
                 save_png_atomic(&dir.join(format!("{}.png", s.name)), l)?;
             }
@@ -434,11 +435,13 @@ fn run_job(
     // Export: the kept network (eval mode) with its models config in the metadata.
     let onnx_path = out.join("target.onnx");
     let cfg = models_config(&classes, "target.onnx", spec.clone());
-    let cfg_text = serde_json::to_string_pretty(&cfg).map_err(|e| ck_err(&onnx_path, e))?;
+    let cfg_text =
+        serde_json::to_string_pretty(&cfg).map_err(|e| ck_file(&onnx_path, "write", e))?;
     // The job without its output directory: the same training gives the same bytes anywhere.
     let mut provenance = job.clone();
     provenance.out = PathBuf::new();
-    let provenance = serde_json::to_string(&provenance).map_err(|e| ck_err(&onnx_path, e))?;
+    let provenance =
+        serde_json::to_string(&provenance).map_err(|e| ck_file(&onnx_path, "write", e))?;
     let sd = engine.state_dict()?;
     let arch = Arch::EspNetV2 {
         scale: opts.scale,

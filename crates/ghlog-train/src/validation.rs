@@ -8,7 +8,7 @@ use ghlog_labels::IGNORE;
 use crate::checkpoint::save_png_atomic;
 use crate::data::{self, Dataset};
 use crate::engine::{Engine, Images};
-use crate::error::ck_err;
+use crate::error::ck_file;
 use crate::error::TrainError;
 use crate::options::{TrainJob, TrainOptions};
 use ghlog_labels::LabelMap;
@@ -40,11 +40,28 @@ pub(crate) fn validation(job: &TrainJob, ds: &Dataset) -> Result<Option<Validati
             .into_iter()
             .map(|s| (s.log_time_ns, s.image))
             .collect(),
-        None => ds
-            .samples
-            .iter()
-            .map(|s| (s.log_time_ns, s.image.clone()))
-            .collect(),
+        None => {
+            // The training frames: a label's time must name one recording's frame.
+            for t in &times {
+                let recordings: std::collections::BTreeSet<&str> = ds
+                    .samples
+                    .iter()
+                    .filter(|s| s.log_time_ns == *t)
+                    .map(|s| s.recording.as_str())
+                    .collect();
+                if recordings.len() > 1 {
+                    return Err(TrainError::ValidationAmbiguous {
+                        labels: val.to_path_buf(),
+                        log_time_ns: *t,
+                        recordings: recordings.into_iter().map(str::to_string).collect(),
+                    });
+                }
+            }
+            ds.samples
+                .iter()
+                .map(|s| (s.log_time_ns, s.image.clone()))
+                .collect()
+        }
     };
     let mut frames: Vec<(u64, data::RgbFrame)> = Vec::new();
     for (t, img) in pool {
@@ -80,7 +97,7 @@ pub(crate) fn validate(
     classes: &[String],
     dir: &Path,
 ) -> Result<ghlog_score::confusion::Metrics, TrainError> {
-    fs_err::create_dir_all(dir).map_err(|e| ck_err(dir, e))?;
+    fs_err::create_dir_all(dir).map_err(|e| ck_file(dir, "create", e))?;
     let spec = opts.input();
     let (w, h) = (opts.width as usize, opts.height as usize);
     let plane = w * h;

@@ -155,7 +155,7 @@ impl Steps for InProcess {
 fn hint(e: ExperimentError) -> Hinted {
     match e {
         ExperimentError::Overlap(_) => Hinted::usage(e),
-        ExperimentError::Spec { .. } => Hinted::with_hint(
+        ExperimentError::Spec { .. } | ExperimentError::SpecJson { .. } => Hinted::with_hint(
             e,
             "the spec's fields are in `schemas/experiment-spec.schema.json`; `ghlog experiment --help` lists the named studies",
         ),

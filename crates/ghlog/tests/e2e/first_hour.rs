@@ -327,6 +327,22 @@ fn the_export_folder_of_two_simulated_runs_is_one_dataset() {
         "{}",
         stderr(&o)
     );
+    // Validation labels are matched by log time: against frames of two runs at that time,
+    // which run they label cannot be told, and the run says so before it trains.
+    let (val_arg, run4) = (s(&hand.join("sim_a")), s(&d("run4")));
+    let mut args = vec![
+        "train",
+        ds_arg.as_str(),
+        "-o",
+        run4.as_str(),
+        "--val",
+        val_arg.as_str(),
+    ];
+    args.extend(SMALL);
+    let o = ghlog(&args);
+    expect(&o, 1, "matches frames of 2 recordings (sim_a, sim_b)");
+    assert!(stderr(&o).contains("--val-frames"), "{}", stderr(&o));
+    assert!(!d("run4").exists(), "a failed run leaves no output");
     // Scored, a run's labels are those of its own folder; the folder of both is refused.
     let o = ghlog(&["score", "--gt", &hand_arg, "--pred", &format!("a={export}")]);
     expect(&o, 1, "holds the labels of several recordings");
