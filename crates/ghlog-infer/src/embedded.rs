@@ -29,6 +29,15 @@ pub enum EmbeddedError {
         /// The trained model inside it, for a training directory.
         inside: Option<PathBuf>,
     },
+    /// The metadata does not parse as a models config.
+    #[error("`{}`: metadata `ghlog.models_config` is not a models config", path.display())]
+    Json {
+        /// The model.
+        path: PathBuf,
+        /// Why not.
+        #[source]
+        source: serde_json::Error,
+    },
     /// The metadata is not a models config of one source.
     #[error("`{path}`: metadata `ghlog.models_config` {reason}")]
     Invalid {
@@ -75,7 +84,10 @@ pub fn embedded_config(model: &Path) -> Result<ModelsConfig, EmbeddedError> {
         reason,
     };
     let mut config: ModelsConfig =
-        serde_json::from_str(&text).map_err(|e| invalid(format!("is not a models config: {e}")))?;
+        serde_json::from_str(&text).map_err(|source| EmbeddedError::Json {
+            path: model.to_path_buf(),
+            source,
+        })?;
     if config.sources.len() != 1 {
         return Err(invalid(format!(
             "must name exactly one source, it names {}",

@@ -58,7 +58,7 @@ impl TempFile {
             tmp,
             dest: dest.to_path_buf(),
         };
-        locked.map_err(|e| OutputError::io(dest, std::io::Error::other(e.to_string())))?;
+        locked.map_err(|e| OutputError::io(dest, std::io::Error::from(e)))?;
         Ok(guard)
     }
 

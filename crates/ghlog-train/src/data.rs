@@ -102,6 +102,17 @@ pub enum DataFault {
     /// A JSON file does not parse.
     #[error(transparent)]
     Json(#[from] serde_json::Error),
+    /// A line of the export's sample list is not a sample line.
+    #[error(
+        "line {line} is not a sample line of an export (`schemas/dataset-sample.schema.json`)"
+    )]
+    SampleLine {
+        /// The line (from 1).
+        line: usize,
+        /// Why not.
+        #[source]
+        source: serde_json::Error,
+    },
     /// The log cannot be read.
     #[error(transparent)]
     Read(#[from] ghlog_mcap::ReadError),
@@ -479,13 +490,19 @@ fn load_export(dir: &Path, limits: Limits) -> Result<Dataset, DataError> {
         if line.trim().is_empty() {
             continue;
         }
-        let at = |reason: String| data_err(&manifest, format!("line {}: {reason}", i + 1));
         let SampleLine {
             log_time_ns: t,
             image,
             label,
             ..
-        } = serde_json::from_str(line).map_err(|e| at(e.to_string()))?;
+        } = serde_json::from_str(line).map_err(|source| DataError {
+            path: manifest.clone(),
+            at: None,
+            reason: Box::new(DataFault::SampleLine {
+                line: i + 1,
+                source,
+            }),
+        })?;
         let (image, label) = (image.as_str(), label.as_str());
         let image_path = dir.join(image);
         let label_path = dir.join(label);

@@ -309,6 +309,37 @@ fn the_export_folder_of_two_simulated_runs_is_one_dataset() {
     };
     assert_eq!(pngs(&hand.join("sim_a")), stamps("sim_a"));
     assert_eq!(pngs(&hand.join("sim_b")), stamps("sim_b"));
+    // Label Studio's tasks carry the recording too (`ghlog_recording`): the tasks as exported,
+    // their pre-annotations taken, give the same folders and labels.
+    let o = ghlog(&[
+        "export-labels",
+        &s(&ds),
+        "--format",
+        "label-studio",
+        "-o",
+        &s(&d("ls")),
+    ]);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    let o = ghlog(&[
+        "import-labels",
+        &s(&d("ls").join("tasks.json")),
+        "--format",
+        "label-studio",
+        "--predictions",
+        "-o",
+        &s(&d("hand-ls")),
+    ]);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    for run in ["sim_a", "sim_b"] {
+        assert_eq!(pngs(&d("hand-ls").join(run)), stamps(run));
+        for name in stamps(run) {
+            assert_eq!(
+                std::fs::read(d("hand-ls").join(run).join(&name)).unwrap(),
+                std::fs::read(hand.join(run).join(&name)).unwrap(),
+                "{run}/{name}"
+            );
+        }
+    }
     let (hand_arg, run3) = (s(&hand), s(&d("run3")));
     let mut args = vec![
         "train",
