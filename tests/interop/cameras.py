@@ -325,6 +325,12 @@ def write_video(out, expected, cases):
             variants["h264_damaged"] = damaged
             # A lost P-frame (message 13 never recorded): FFmpeg conceals it; ghlog must not.
             variants["h264_missing"] = [p if k != 13 else None for k, p in enumerate(packets)]
+        if name == "av1":
+            # A lost AV1 unit (message 3 never recorded; SVT-AV1's random access: unit 4 shows
+            # a hidden frame again, unit 5 is the first to show a new frame after the gap). Here
+            # unit 3 is a leaf nothing refers to, but AV1's headers do not say so: the frames from
+            # unit 5 to the keyframe are skipped, as after a lost H.264 reference.
+            variants["av1_missing"] = [p if k != 3 else None for k, p in enumerate(packets)]
         if name == "h265_main":
             # A lost P-frame in H.265: FFmpeg 5.1 makes the missing picture up; ghlog must not.
             variants["h265_missing"] = [p if k != 13 else None for k, p in enumerate(packets)]
@@ -346,6 +352,11 @@ def write_video(out, expected, cases):
                 for k in range(first_key):
                     ref.pop(k, None)
                 case.update(frames=len(pk) - first_key, notes=1)
+            if vname == "av1_missing":
+                # From the first unit whose order hint shows the gap (5) to the keyframe (10).
+                for k in range(5, 10):
+                    ref.pop(k, None)
+                case.update(frames=len(pk) - 1 - 5, skipped=5)
             if vname in ("h264_missing", "h265_missing"):
                 # The frames after the gap up to the next keyframe (14..19) are skipped.
                 for k in range(14, 20):

@@ -1,5 +1,5 @@
-//! The bit reader of H.264 and H.265 headers: exp-Golomb codes of an RBSP (a NAL unit's payload
-//! with its emulation prevention bytes removed).
+//! The bit reader of video headers: H.264's and H.265's exp-Golomb codes of an RBSP (a NAL
+//! unit's payload with its emulation prevention bytes removed), and AV1's plain bit fields.
 
 /// Bits of an RBSP (emulation prevention bytes already removed).
 pub(crate) struct Bits<'a> {

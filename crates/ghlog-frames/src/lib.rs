@@ -19,6 +19,8 @@
 
 mod annexb;
 #[cfg(feature = "video")]
+mod av1;
+#[cfg(feature = "video")]
 mod bits;
 pub mod compressed;
 pub mod content;

@@ -187,6 +187,8 @@ mod ffmpeg_decoder {
         frame_num: crate::h264::FrameNumTracker,
         /// H.265's reference picture sets, to notice a lost reference picture.
         references: crate::h265::ReferenceTracker,
+        /// AV1's order hints of the frames shown, to notice a lost temporal unit.
+        order_hints: crate::av1::OrderHintTracker,
         /// Inside `lose_sync`'s drain (a corrupt frame there does not drain again).
         draining: bool,
         /// Ids sent and not yet given back, in the order sent, each with whether its frame is
@@ -245,6 +247,7 @@ mod ffmpeg_decoder {
                 synced: false,
                 frame_num: Default::default(),
                 references: Default::default(),
+                order_hints: Default::default(),
                 draining: false,
                 in_flight: VecDeque::new(),
                 damage: None,
@@ -301,6 +304,11 @@ mod ffmpeg_decoder {
                     format!(
                         "a reference picture before it is missing (picture order count {} refers to {}, which was not in the stream)",
                         m.picture, m.missing
+                    )
+                }),
+                VideoCodec::Av1 => self.order_hints.check(unit).err().map(|(expected, found)| {
+                    format!(
+                        "a frame before it is missing (it shows order hint {found}, the next would be {expected})"
                     )
                 }),
                 _ => None,
@@ -383,6 +391,7 @@ mod ffmpeg_decoder {
             self.decoder.flush();
             self.frame_num.reset();
             self.references.reset();
+            self.order_hints.reset();
             for (id, _) in self.in_flight.drain(..) {
                 events.push(VideoEvent::Damaged {
                     id,
