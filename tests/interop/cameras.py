@@ -327,10 +327,13 @@ def write_video(out, expected, cases):
             variants["h264_missing"] = [p if k != 13 else None for k, p in enumerate(packets)]
         if name == "av1":
             # A lost AV1 unit (message 3 never recorded; SVT-AV1's random access: unit 4 shows
-            # a hidden frame again, unit 5 is the first to show a new frame after the gap). Here
-            # unit 3 is a leaf nothing refers to, but AV1's headers do not say so: the frames from
-            # unit 5 to the keyframe are skipped, as after a lost H.264 reference.
+            # again the hidden frame of order hint 4, where 3 was due). Here unit 3 is a leaf
+            # nothing refers to, but AV1's headers do not say so: the frames from unit 4 to the
+            # keyframe are skipped, as after a lost H.264 reference.
             variants["av1_missing"] = [p if k != 3 else None for k, p in enumerate(packets)]
+            # A lost unit that held a hidden frame (message 5): unit 6 shows that frame's slot
+            # again, which holds an older frame (FFmpeg would show it: 13.9 dB).
+            variants["av1_lost_hidden"] = [p if k != 5 else None for k, p in enumerate(packets)]
         if name == "h265_main":
             # A lost P-frame in H.265: FFmpeg 5.1 makes the missing picture up; ghlog must not.
             variants["h265_missing"] = [p if k != 13 else None for k, p in enumerate(packets)]
@@ -353,10 +356,14 @@ def write_video(out, expected, cases):
                     ref.pop(k, None)
                 case.update(frames=len(pk) - first_key, notes=1)
             if vname == "av1_missing":
-                # From the first unit whose order hint shows the gap (5) to the keyframe (10).
-                for k in range(5, 10):
+                # From the first unit whose order hint shows the gap (4) to the keyframe (10).
+                for k in range(4, 10):
                     ref.pop(k, None)
-                case.update(frames=len(pk) - 1 - 5, skipped=5)
+                case.update(frames=len(pk) - 1 - 6, skipped=6)
+            if vname == "av1_lost_hidden":
+                for k in range(6, 10):
+                    ref.pop(k, None)
+                case.update(frames=len(pk) - 1 - 4, skipped=4)
             if vname in ("h264_missing", "h265_missing"):
                 # The frames after the gap up to the next keyframe (14..19) are skipped.
                 for k in range(14, 20):

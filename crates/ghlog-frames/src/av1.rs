@@ -1,14 +1,16 @@
 //! A lost AV1 temporal unit, noticed from the order hints of the frames shown: every temporal
 //! unit shows exactly one frame, so in a stream whose sequence header enables order hints, the
-//! frame a unit shows anew has the order hint after the one shown before it (modulo
-//! `2^OrderHintBits`). FFmpeg decodes the units after a lost one against whatever references
-//! it holds, without a word. A unit that shows an earlier hidden frame again
-//! (`show_existing_frame`) carries no order hint: it counts, unchecked.
+//! frame a unit shows has the order hint after the one shown before it (modulo
+//! `2^OrderHintBits`). A frame shown anew carries its order hint; a hidden frame shown again
+//! (`show_existing_frame`) has the order hint of what its reference slot holds, which the
+//! tracker follows through every frame's `refresh_frame_flags`, so a slot the lost unit should
+//! have filled shows up too. FFmpeg decodes the units after a lost one against whatever
+//! references it holds, without a word.
 
 use crate::bits::Bits;
 
 /// What a frame header's fields up to `order_hint` depend on, from the sequence header.
-#[derive(Debug, Clone, Copy)]
+#[derive(Debug, Clone)]
 struct Sequence {
     reduced_still_picture_header: bool,
     /// `decoder_model_info_present_flag && !equal_picture_interval`: a shown frame carries its
@@ -22,6 +24,9 @@ struct Sequence {
     force_integer_mv: u32,
     /// `OrderHintBits`; 0 without order hints.
     order_hint_bits: u32,
+    /// Each operating point's `operating_point_idc` where its decoder model is present, with
+    /// the bits of a `buffer_removal_time`, as a frame header reads them.
+    removal_times: Option<(Vec<Option<u32>>, u32)>,
 }
 
 /// `uvlc()`.
@@ -43,11 +48,13 @@ fn parse_sequence(payload: &[u8]) -> Option<Sequence> {
     let _still_picture = r.bit()?;
     let reduced = r.bit()? == 1;
     let mut presentation_time_bits = None;
+    let mut removal_times = None;
     if reduced {
         let _level = r.bits(5)?;
     } else {
         let mut decoder_model = false;
         let mut buffer_delay_bits = 0;
+        let mut removal_time_bits = 0;
         if r.bit()? == 1 {
             // timing_info
             let _units_in_tick = r.bits(32)?;
@@ -60,7 +67,7 @@ fn parse_sequence(payload: &[u8]) -> Option<Sequence> {
             if decoder_model {
                 buffer_delay_bits = r.bits(5)? + 1;
                 let _units_in_decoding_tick = r.bits(32)?;
-                let _removal_time_bits = r.bits(5)?;
+                removal_time_bits = r.bits(5)? + 1;
                 let time_bits = r.bits(5)? + 1;
                 if !equal_picture_interval {
                     presentation_time_bits = Some(time_bits);
@@ -69,19 +76,26 @@ fn parse_sequence(payload: &[u8]) -> Option<Sequence> {
         }
         let initial_display_delay = r.bit()? == 1;
         let operating_points = r.bits(5)? + 1;
+        let mut ops = Vec::new();
         for _ in 0..operating_points {
-            let _idc = r.bits(12)?;
+            let idc = r.bits(12)?;
             if r.bits(5)? > 7 {
                 let _tier = r.bit()?;
             }
+            let mut model = None;
             if decoder_model && r.bit()? == 1 {
                 let _decoder_buffer_delay = r.bits(buffer_delay_bits)?;
                 let _encoder_buffer_delay = r.bits(buffer_delay_bits)?;
                 let _low_delay = r.bit()?;
+                model = Some(idc);
             }
+            ops.push(model);
             if initial_display_delay && r.bit()? == 1 {
                 let _delay = r.bits(4)?;
             }
+        }
+        if decoder_model {
+            removal_times = Some((ops, removal_time_bits));
         }
     }
     let width_bits = r.bits(4)? + 1;
@@ -129,27 +143,37 @@ fn parse_sequence(payload: &[u8]) -> Option<Sequence> {
         force_screen_content_tools,
         force_integer_mv,
         order_hint_bits,
+        removal_times,
     })
 }
 
-/// What a frame header says of the frame shown.
-enum Shown {
-    /// An earlier frame shown again: no order hint.
-    Existing,
-    /// A new frame shown, with its order hint, and whether it is a key frame.
-    New { order_hint: u32, key: bool },
-    /// A frame decoded but not shown (a hidden reference).
-    Hidden,
+/// What a frame header says.
+enum Header {
+    /// An earlier frame shown again, from this reference slot.
+    Existing { slot: usize },
+    /// A new frame: its order hint, the slots it fills, whether it is shown, and whether it is
+    /// a shown key frame (which starts the count anew).
+    New {
+        order_hint: u32,
+        refresh: u8,
+        shown: bool,
+        key: bool,
+        /// A key frame, shown or not (a hidden one shown again refills every slot).
+        key_type: bool,
+    },
 }
 
-/// A frame header's fields up to `order_hint` (AV1 specification 5.9.2).
-fn parse_frame_header(seq: &Sequence, payload: &[u8]) -> Option<Shown> {
+/// A frame header's fields up to `refresh_frame_flags` (AV1 specification 5.9.2), of an OBU
+/// whose extension gives `layers` (temporal id, spatial id).
+fn parse_frame_header(seq: &Sequence, layers: (u32, u32), payload: &[u8]) -> Option<Header> {
     let mut r = Bits::new(payload);
-    let (frame_type, show_frame) = if seq.reduced_still_picture_header {
-        (0, true)
+    let (frame_type, show_frame, error_resilient) = if seq.reduced_still_picture_header {
+        (0, true, true)
     } else {
         if r.bit()? == 1 {
-            return Some(Shown::Existing);
+            return Some(Header::Existing {
+                slot: r.bits(3)? as usize,
+            });
         }
         let frame_type = r.bits(2)?;
         let show_frame = r.bit()? == 1;
@@ -161,10 +185,12 @@ fn parse_frame_header(seq: &Sequence, payload: &[u8]) -> Option<Shown> {
             let _showable = r.bit()?;
         }
         // SWITCH_FRAME (3), or a shown KEY_FRAME (0), is error resilient without a flag.
-        if !(frame_type == 3 || (frame_type == 0 && show_frame)) {
-            let _error_resilient = r.bit()?;
-        }
-        (frame_type, show_frame)
+        let error_resilient = if frame_type == 3 || (frame_type == 0 && show_frame) {
+            true
+        } else {
+            r.bit()? == 1
+        };
+        (frame_type, show_frame, error_resilient)
     };
     let _disable_cdf_update = r.bit()?;
     let screen_content_tools = match seq.force_screen_content_tools {
@@ -181,30 +207,60 @@ fn parse_frame_header(seq: &Sequence, payload: &[u8]) -> Option<Shown> {
         let _size_override = r.bit()?;
     }
     let order_hint = r.bits(seq.order_hint_bits)?;
-    Some(if show_frame {
-        Shown::New {
-            order_hint,
-            key: frame_type == 0,
+    // KEY_FRAME (0) and INTRA_ONLY_FRAME (2) are intra.
+    let intra = frame_type == 0 || frame_type == 2;
+    if !(intra || error_resilient) {
+        let _primary_ref_frame = r.bits(3)?;
+    }
+    if let Some((ops, bits)) = &seq.removal_times {
+        if r.bit()? == 1 {
+            let (temporal, spatial) = layers;
+            for idc in ops.iter().flatten() {
+                let in_temporal = (idc >> temporal) & 1 == 1;
+                let in_spatial = (idc >> (spatial + 8)) & 1 == 1;
+                if *idc == 0 || (in_temporal && in_spatial) {
+                    let _removal_time = r.bits(*bits)?;
+                }
+            }
         }
+    }
+    let key = frame_type == 0 && show_frame;
+    let refresh = if frame_type == 3 || key {
+        0xff
     } else {
-        Shown::Hidden
+        r.bits(8)? as u8
+    };
+    Some(Header::New {
+        order_hint,
+        refresh,
+        shown: show_frame,
+        key,
+        key_type: frame_type == 0,
     })
 }
 
-/// The OBUs of a temporal unit: type and payload (stops at damage or an OBU without a size,
-/// which runs to the end).
-fn obus(unit: &[u8]) -> impl Iterator<Item = (u8, &[u8])> + '_ {
+/// One OBU of a temporal unit: its type, (temporal id, spatial id), and payload.
+type Obu<'a> = (u8, (u32, u32), &'a [u8]);
+
+/// The OBUs of a temporal unit (stops at damage; an OBU without a size runs to the end).
+fn obus(unit: &[u8]) -> impl Iterator<Item = Obu<'_>> + '_ {
     let mut at = 0usize;
     std::iter::from_fn(move || {
         let header = *unit.get(at)?;
         let kind = (header >> 3) & 0x0f;
         let has_extension = header & 0x04 != 0;
         let has_size = header & 0x02 != 0;
+        let layers = if has_extension {
+            let e = *unit.get(at + 1)?;
+            (u32::from(e >> 5), u32::from((e >> 3) & 3))
+        } else {
+            (0, 0)
+        };
         at += 1 + usize::from(has_extension);
         if !has_size {
             let payload = unit.get(at..)?;
             at = unit.len();
-            return Some((kind, payload));
+            return Some((kind, layers, payload));
         }
         let (mut size, mut shift) = (0u64, 0u32);
         loop {
@@ -222,77 +278,95 @@ fn obus(unit: &[u8]) -> impl Iterator<Item = (u8, &[u8])> + '_ {
         let end = at.checked_add(usize::try_from(size).ok()?)?;
         let payload = unit.get(at..end)?;
         at = end;
-        Some((kind, payload))
+        Some((kind, layers, payload))
     })
 }
 
-/// Follows the order hints of the frames an AV1 stream shows, temporal unit by unit.
+/// A lost unit: the order hint the frame shown should have had, and the one it has (`None`:
+/// it shows a reference slot no frame of the stream filled).
+pub type Missing = (u32, Option<u32>);
+
+/// Follows the order hints of the frames an AV1 stream shows, temporal unit by unit, and
+/// those its eight reference slots hold.
 #[derive(Debug, Default)]
 pub struct OrderHintTracker {
     sequence: Option<Sequence>,
     /// The order hint the next frame shown must have, where it is known.
     next: Option<u32>,
+    /// The order hint of the frame in each reference slot, where the stream filled it, and
+    /// whether it is a key frame.
+    slots: [Option<(u32, bool)>; 8],
 }
 
 impl OrderHintTracker {
-    /// Reads a temporal unit's sequence header and frame headers; `Err` with the expected and
-    /// found order hint when the unit shows a frame that is not the one after the last shown.
-    pub fn check(&mut self, unit: &[u8]) -> Result<(), (u32, u32)> {
-        let mut shown = None;
-        for (kind, payload) in obus(unit) {
+    /// Reads a temporal unit's sequence header and frame headers; `Err` when the frame the unit
+    /// shows is not the one after the last shown.
+    pub fn check(&mut self, unit: &[u8]) -> Result<(), Missing> {
+        for (kind, layers, payload) in obus(unit) {
             match kind {
                 // OBU_SEQUENCE_HEADER
                 1 => self.sequence = parse_sequence(payload),
                 // OBU_FRAME_HEADER, OBU_FRAME (a frame header, then its tiles)
                 3 | 6 => {
-                    let Some(seq) = self.sequence else { continue };
-                    match parse_frame_header(&seq, payload) {
-                        Some(Shown::Hidden) => {}
-                        Some(s) => {
-                            shown = Some((s, seq.order_hint_bits));
-                            break;
-                        }
-                        // Unreadable: FFmpeg's to judge, and the count starts anew.
-                        None => {
-                            self.next = None;
-                            return Ok(());
-                        }
+                    let Some(seq) = &self.sequence else { continue };
+                    let bits = seq.order_hint_bits;
+                    if bits == 0 {
+                        return Ok(());
                     }
+                    let Some(header) = parse_frame_header(seq, layers, payload) else {
+                        // Unreadable: FFmpeg's to judge, and the count starts anew.
+                        self.reset();
+                        return Ok(());
+                    };
+                    let wrap = |h: u32| (h + 1) & ((1u32 << bits) - 1);
+                    let (shown, key) = match header {
+                        Header::Existing { slot } => {
+                            let held = self.slots.get(slot).copied().flatten();
+                            // A hidden key frame shown again refills every slot.
+                            if let Some((_, true)) = held {
+                                self.slots = [held; 8];
+                            }
+                            (held.map(|(h, _)| h), false)
+                        }
+                        Header::New {
+                            order_hint,
+                            refresh,
+                            shown,
+                            key,
+                            key_type,
+                        } => {
+                            for (i, s) in self.slots.iter_mut().enumerate() {
+                                if refresh >> i & 1 == 1 {
+                                    *s = Some((order_hint, key_type));
+                                }
+                            }
+                            if !shown {
+                                continue;
+                            }
+                            (Some(order_hint), key)
+                        }
+                    };
+                    // One frame shown a unit: the rest of the unit is not read.
+                    let expected = self.next;
+                    match (expected, shown) {
+                        (Some(e), found) if !key && found != Some(e) => {
+                            self.reset();
+                            return Err((e, found));
+                        }
+                        _ => self.next = shown.map(wrap),
+                    }
+                    return Ok(());
                 }
                 _ => {}
             }
         }
-        let Some((shown, bits)) = shown else {
-            return Ok(());
-        };
-        if bits == 0 {
-            self.next = None;
-            return Ok(());
-        }
-        let wrap = |h: u32| (h + 1) & ((1u32 << bits) - 1);
-        match shown {
-            Shown::New { order_hint, key } => {
-                let expected = self.next;
-                self.next = Some(wrap(order_hint));
-                match expected {
-                    Some(e) if !key && e != order_hint => {
-                        self.next = None;
-                        Err((e, order_hint))
-                    }
-                    _ => Ok(()),
-                }
-            }
-            Shown::Existing => {
-                self.next = self.next.map(wrap);
-                Ok(())
-            }
-            Shown::Hidden => Ok(()),
-        }
+        Ok(())
     }
 
     /// Forgets the stream (after damage: the next keyframe starts anew).
     pub fn reset(&mut self) {
         self.next = None;
+        self.slots = [None; 8];
     }
 }
 
@@ -315,7 +389,7 @@ mod tests {
     fn obus_split_a_temporal_unit_and_stop_at_a_short_one() {
         // A temporal delimiter (type 2, size 0), then a padding OBU (type 15) of 2 bytes.
         let unit = [0x12, 0x00, 0x7a, 0x02, 0xaa, 0xbb];
-        let got: Vec<(u8, Vec<u8>)> = obus(&unit).map(|(k, p)| (k, p.to_vec())).collect();
+        let got: Vec<(u8, Vec<u8>)> = obus(&unit).map(|(k, _, p)| (k, p.to_vec())).collect();
         assert_eq!(got, vec![(2, vec![]), (15, vec![0xaa, 0xbb])]);
         // A size past the end: no OBU.
         assert_eq!(obus(&[0x7a, 0x05, 0xaa]).count(), 0);

@@ -307,8 +307,12 @@ mod ffmpeg_decoder {
                     )
                 }),
                 VideoCodec::Av1 => self.order_hints.check(unit).err().map(|(expected, found)| {
+                    let shows = match found {
+                        Some(h) => format!("order hint {h}"),
+                        None => "a reference slot no frame of the stream filled".into(),
+                    };
                     format!(
-                        "a frame before it is missing (it shows order hint {found}, the next would be {expected})"
+                        "a frame before it is missing (it shows {shows}, the next would be order hint {expected})"
                     )
                 }),
                 _ => None,

@@ -50,7 +50,7 @@ fn raw_encodings_and_video_extract_as_opencv_and_ffmpeg_decode_them() {
     let (logs, out) = (tmp.path().join("logs"), tmp.path().join("out"));
     run_python(&py, &["write", &s(&logs)]);
     let cases = cases(&logs);
-    assert_eq!(cases.len(), 30, "{:?}", cases.keys());
+    assert_eq!(cases.len(), 31, "{:?}", cases.keys());
     for (name, case) in &cases {
         let path = logs.join(case["path"].as_str().unwrap());
         let o = ghlog(&[
