@@ -310,6 +310,20 @@ def write_video_log(path, writer, fmt, packets):
                 wr.write(conn, t, ts.serialize_cdr(msg, Video.__msgtype__))
 
 
+# The frames a damaged or lost packet reaches: skipped, each with a warning, up to the next
+# keyframe (the rest are FFmpeg's).
+SKIPPED = {
+    # The damaged packet and every frame after it, to the keyframe at 20.
+    "h264_damaged": range(13, 20),
+    # The frames after the lost one.
+    "h264_missing": range(14, 20),
+    "h265_missing": range(14, 20),
+    # From the first unit whose order hint shows the gap (unit 4 shows order hint 4 again).
+    "av1_missing": range(4, 10),
+    "av1_lost_hidden": range(6, 10),
+}
+
+
 def write_video(out, expected, cases):
     fmt_of = {"h264": "h264", "hevc": "h265", "libdav1d": "av1", "vp9": "vp9"}
     for name, (enc, dec, options, (w, h), n, writer) in VIDEO.items():
@@ -355,26 +369,11 @@ def write_video(out, expected, cases):
                 for k in range(first_key):
                     ref.pop(k, None)
                 case.update(frames=len(pk) - first_key, notes=1)
-            if vname == "av1_missing":
-                # From the first unit whose order hint shows the gap (4) to the keyframe (10).
-                for k in range(4, 10):
-                    ref.pop(k, None)
-                case.update(frames=len(pk) - 1 - 6, skipped=6)
-            if vname == "av1_lost_hidden":
-                for k in range(6, 10):
-                    ref.pop(k, None)
-                case.update(frames=len(pk) - 1 - 4, skipped=4)
-            if vname in ("h264_missing", "h265_missing"):
-                # The frames after the gap up to the next keyframe (14..19) are skipped.
-                for k in range(14, 20):
-                    ref.pop(k, None)
-                case.update(frames=len(pk) - 1 - 6, skipped=6)
-            if vname == "h264_damaged":
-                # The damaged packet and every frame after it up to the next keyframe (20)
-                # are skipped, each with a warning; the rest are FFmpeg's.
-                for k in range(13, 20):
-                    ref.pop(k, None)
-                case.update(frames=len(pk) - 7, skipped=7)
+            # Frames the damage reaches, each skipped with a warning, up to the next keyframe.
+            skipped = SKIPPED.get(vname, range(0))
+            for k in skipped:
+                ref.pop(k, None)
+            case.update(frames=case["frames"] - len(skipped), skipped=len(skipped))
             for k, img in ref.items():
                 expected[f"{vname}|{START + k * STEP}"] = img
             cases[vname] = case

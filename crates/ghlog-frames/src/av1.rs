@@ -8,9 +8,10 @@
 //! references it holds, without a word.
 
 use crate::bits::Bits;
+use crate::video::av1_obus as obus;
 
-/// What a frame header's fields up to `order_hint` depend on, from the sequence header.
-#[derive(Debug, Clone)]
+/// What a frame header's fields up to `refresh_frame_flags` depend on, from the sequence header.
+#[derive(Debug)]
 struct Sequence {
     reduced_still_picture_header: bool,
     /// `decoder_model_info_present_flag && !equal_picture_interval`: a shown frame carries its
@@ -152,14 +153,13 @@ enum Header {
     /// An earlier frame shown again, from this reference slot.
     Existing { slot: usize },
     /// A new frame: its order hint, the slots it fills, whether it is shown, and whether it is
-    /// a shown key frame (which starts the count anew).
+    /// a key frame (shown, it starts the count anew; hidden and shown again later, it refills
+    /// every slot).
     New {
         order_hint: u32,
         refresh: u8,
         shown: bool,
         key: bool,
-        /// A key frame, shown or not (a hidden one shown again refills every slot).
-        key_type: bool,
     },
 }
 
@@ -224,8 +224,8 @@ fn parse_frame_header(seq: &Sequence, layers: (u32, u32), payload: &[u8]) -> Opt
             }
         }
     }
-    let key = frame_type == 0 && show_frame;
-    let refresh = if frame_type == 3 || key {
+    let key = frame_type == 0;
+    let refresh = if frame_type == 3 || (key && show_frame) {
         0xff
     } else {
         r.bits(8)? as u8
@@ -235,50 +235,6 @@ fn parse_frame_header(seq: &Sequence, layers: (u32, u32), payload: &[u8]) -> Opt
         refresh,
         shown: show_frame,
         key,
-        key_type: frame_type == 0,
-    })
-}
-
-/// One OBU of a temporal unit: its type, (temporal id, spatial id), and payload.
-type Obu<'a> = (u8, (u32, u32), &'a [u8]);
-
-/// The OBUs of a temporal unit (stops at damage; an OBU without a size runs to the end).
-fn obus(unit: &[u8]) -> impl Iterator<Item = Obu<'_>> + '_ {
-    let mut at = 0usize;
-    std::iter::from_fn(move || {
-        let header = *unit.get(at)?;
-        let kind = (header >> 3) & 0x0f;
-        let has_extension = header & 0x04 != 0;
-        let has_size = header & 0x02 != 0;
-        let layers = if has_extension {
-            let e = *unit.get(at + 1)?;
-            (u32::from(e >> 5), u32::from((e >> 3) & 3))
-        } else {
-            (0, 0)
-        };
-        at += 1 + usize::from(has_extension);
-        if !has_size {
-            let payload = unit.get(at..)?;
-            at = unit.len();
-            return Some((kind, layers, payload));
-        }
-        let (mut size, mut shift) = (0u64, 0u32);
-        loop {
-            let b = *unit.get(at)?;
-            at += 1;
-            size |= u64::from(b & 0x7f) << shift;
-            shift += 7;
-            if b & 0x80 == 0 {
-                break;
-            }
-            if shift > 56 {
-                return None;
-            }
-        }
-        let end = at.checked_add(usize::try_from(size).ok()?)?;
-        let payload = unit.get(at..end)?;
-        at = end;
-        Some((kind, layers, payload))
     })
 }
 
@@ -333,11 +289,10 @@ impl OrderHintTracker {
                             refresh,
                             shown,
                             key,
-                            key_type,
                         } => {
                             for (i, s) in self.slots.iter_mut().enumerate() {
                                 if refresh >> i & 1 == 1 {
-                                    *s = Some((order_hint, key_type));
+                                    *s = Some((order_hint, key));
                                 }
                             }
                             if !shown {

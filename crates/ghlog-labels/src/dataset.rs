@@ -23,6 +23,14 @@ pub fn exports_in(dir: &Path) -> Vec<PathBuf> {
     if dir.join(SAMPLES_FILE).is_file() {
         return vec![dir.to_path_buf()];
     }
+    sub_folders(dir)
+        .iter()
+        .flat_map(|d| exports_in(d))
+        .collect()
+}
+
+/// The sub-folders of a folder, by name, less those named `.*`; empty when it cannot be read.
+pub fn sub_folders(dir: &Path) -> Vec<PathBuf> {
     let Ok(entries) = std::fs::read_dir(dir) else {
         return Vec::new();
     };
@@ -37,7 +45,7 @@ pub fn exports_in(dir: &Path) -> Vec<PathBuf> {
         })
         .collect();
     subdirs.sort();
-    subdirs.iter().flat_map(|d| exports_in(d)).collect()
+    subdirs
 }
 
 /// The names of recordings read together, one a path (an export folder, a pseudo-label MCAP):

@@ -330,7 +330,7 @@ pub fn import_labels(
                     f.name,
                     f.log_time_ns,
                     if recordings.is_empty() {
-                        format!(" (frames of several recordings: with the export's `{FRAMES}` beside the masks, each recording's labels go to a folder of its own)")
+                        format!(" (if they are frames of several recordings, put the export's `{FRAMES}` beside the masks: each recording's labels then go to a folder of its own)")
                     } else {
                         String::new()
                     }

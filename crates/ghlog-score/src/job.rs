@@ -258,25 +258,27 @@ fn list_files(
     ignored: &mut Vec<PathBuf>,
 ) -> Result<BTreeMap<u64, PathBuf>, ScoreError> {
     let mut out: BTreeMap<u64, PathBuf> = BTreeMap::new();
-    let mut add = |t: u64, path: PathBuf| match out.get(&t) {
-        Some(first) if first.parent() != path.parent() && matches!(src, FrameSource::Dir(_)) => {
+    // A folder given: two files of one time in different sub-folders are two recordings'.
+    let folder = match src {
+        FrameSource::Dir(d) => Some(d),
+        _ => None,
+    };
+    let mut add = |t: u64, path: PathBuf| match (out.get(&t), folder) {
+        (Some(first), Some(dir)) if first.parent() != path.parent() => {
             Err(ScoreError::SeveralRecordings {
-                dir: match src {
-                    FrameSource::Dir(d) => d.clone(),
-                    _ => PathBuf::new(),
-                },
+                dir: dir.clone(),
                 log_time: t,
                 first: first.clone(),
                 second: path,
             })
         }
-        Some(first) => Err(ScoreError::DuplicateTime {
+        (Some(first), _) => Err(ScoreError::DuplicateTime {
             what: src.describe(),
             log_time: t,
             first: first.clone(),
             second: path,
         }),
-        None => {
+        (None, _) => {
             out.insert(t, path);
             Ok(())
         }
@@ -322,7 +324,7 @@ fn list_files(
 }
 
 /// Whether a folder holds a `.png` file (a folder of label PNGs, not of exports).
-fn holds_png(dir: &Path) -> bool {
+pub fn holds_png(dir: &Path) -> bool {
     std::fs::read_dir(dir).is_ok_and(|entries| {
         entries
             .filter_map(Result::ok)

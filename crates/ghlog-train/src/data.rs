@@ -229,8 +229,6 @@ pub fn load_all(
     Ok(ds)
 }
 
-/// A name for each dataset, unique among them: its file or folder name without `.mcap` (and
-/// without `.pseudo`), then `-2`, `-3` where two share one.
 /// Reads a dataset: a directory written by `ghlog pseudolabel --export`, or a pseudo-label
 /// MCAP (`ghlog pseudolabel`'s output log). `classes` overrides the class names the dataset
 /// records (needed for an MCAP without ghlog's metadata).
@@ -338,14 +336,14 @@ pub fn override_labels(
             .iter()
             .any(|(r, _)| ds.samples.iter().any(|s| Some(&s.recording) == r.as_ref()))
     {
-        let mut ours: Vec<&str> = ds.samples.iter().map(|s| s.recording.as_str()).collect();
-        ours.dedup();
+        let ours: std::collections::BTreeSet<&str> =
+            ds.samples.iter().map(|s| s.recording.as_str()).collect();
         return Err(data_err(
             labels,
             format!(
                 "holds the labels of recordings {} (a folder each), but the training frames are of {}: a folder of labels is matched to the recording of its name",
                 sets.iter().filter_map(|(r, _)| r.as_deref()).collect::<Vec<_>>().join(", "),
-                ours.join(", ")
+                ours.into_iter().collect::<Vec<_>>().join(", ")
             ),
         ));
     }
@@ -420,31 +418,17 @@ pub fn override_labels(
 type HandLabelSets = Vec<(Option<String>, std::collections::BTreeMap<u64, PathBuf>)>;
 
 fn hand_label_sets(labels: &Path) -> Result<HandLabelSets, DataError> {
-    use ghlog_score::job::{label_files, FrameSource};
-    let own = |p: &Path| {
-        p.join(ghlog_labels::dataset::SAMPLES_FILE).is_file()
-            || std::fs::read_dir(p).is_ok_and(|rd| {
-                rd.filter_map(Result::ok)
-                    .any(|e| e.path().extension().is_some_and(|x| x == "png"))
-            })
+    use ghlog_score::job::{holds_png, label_files, FrameSource};
+    // A folder of labels: a manifest or label PNGs of its own.
+    let own = |p: &Path| p.join(ghlog_labels::dataset::SAMPLES_FILE).is_file() || holds_png(p);
+    let folders: Vec<PathBuf> = if labels.is_dir() && !own(labels) {
+        ghlog_labels::dataset::sub_folders(labels)
+            .into_iter()
+            .filter(|p| own(p))
+            .collect()
+    } else {
+        Vec::new()
     };
-    let mut folders: Vec<PathBuf> = Vec::new();
-    if labels.is_dir() && !own(labels) {
-        if let Ok(rd) = std::fs::read_dir(labels) {
-            folders = rd
-                .filter_map(|e| e.ok().map(|e| e.path()))
-                .filter(|p| {
-                    p.is_dir()
-                        && !p
-                            .file_name()
-                            .and_then(|n| n.to_str())
-                            .is_some_and(|n| n.starts_with('.'))
-                        && own(p)
-                })
-                .collect();
-            folders.sort();
-        }
-    }
     if folders.is_empty() {
         let src = FrameSource::parse(&labels.display().to_string());
         return Ok(vec![(

@@ -239,18 +239,22 @@ fn the_export_folder_of_two_simulated_runs_is_one_dataset() {
     assert!(!d("run2").exists(), "a failed run leaves no output");
     // An export as a prediction, scored against its own labels.
     let export = s(&ds.join("sim_a"));
-    let o = ghlog(&[
-        "score",
-        "--gt",
-        &export,
-        "--pred",
-        &format!("a={export}"),
-        "--json",
-    ]);
-    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
-    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
-    assert_eq!(v["predictions"][0]["counts"]["frames"], 3, "{v}");
-    assert_eq!(v["predictions"][0]["miou"], 1.0, "{v}");
+    // sim_a's pseudo-labels against `gt`: all 3 frames, every pixel as labelled.
+    let scores_exactly = |gt: &str| {
+        let o = ghlog(&[
+            "score",
+            "--gt",
+            gt,
+            "--pred",
+            &format!("a={export}"),
+            "--json",
+        ]);
+        assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+        let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+        assert_eq!(v["predictions"][0]["counts"]["frames"], 3, "{v}");
+        assert_eq!(v["predictions"][0]["miou"], 1.0, "{v}");
+    };
+    scores_exactly(&export);
     // The folder as the frames to annotate: both runs, their frames' names kept apart.
     let o = ghlog(&[
         "export-labels",
@@ -378,18 +382,7 @@ fn the_export_folder_of_two_simulated_runs_is_one_dataset() {
     let o = ghlog(&["score", "--gt", &hand_arg, "--pred", &format!("a={export}")]);
     expect(&o, 1, "holds the labels of several recordings");
     assert!(stderr(&o).contains("sim_a"), "{}", stderr(&o));
-    let o = ghlog(&[
-        "score",
-        "--gt",
-        &s(&hand.join("sim_a")),
-        "--pred",
-        &format!("a={export}"),
-        "--json",
-    ]);
-    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
-    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
-    assert_eq!(v["predictions"][0]["counts"]["frames"], 3, "{v}");
-    assert_eq!(v["predictions"][0]["miou"], 1.0, "{v}");
+    scores_exactly(&s(&hand.join("sim_a")));
     let o = ghlog(&["train", &s(&d("nosuch")), "-o", &s(&d("run-nosuch"))]);
     expect(&o, 1, "does not exist");
     // A failed run leaves no folder it made: a topic that is not there, into new folders.
