@@ -8,7 +8,7 @@
 //! references it holds, without a word.
 
 use crate::bits::Bits;
-use crate::video::av1_obus as obus;
+use crate::obu::obus;
 
 /// What a frame header's fields up to `refresh_frame_flags` depend on, from the sequence header.
 #[derive(Debug)]
@@ -338,15 +338,5 @@ mod tests {
         assert_eq!(uvlc(&mut r), Some(1));
         assert_eq!(uvlc(&mut r), Some(2));
         assert_eq!(uvlc(&mut r), Some(3));
-    }
-
-    #[test]
-    fn obus_split_a_temporal_unit_and_stop_at_a_short_one() {
-        // A temporal delimiter (type 2, size 0), then a padding OBU (type 15) of 2 bytes.
-        let unit = [0x12, 0x00, 0x7a, 0x02, 0xaa, 0xbb];
-        let got: Vec<(u8, Vec<u8>)> = obus(&unit).map(|(k, _, p)| (k, p.to_vec())).collect();
-        assert_eq!(got, vec![(2, vec![]), (15, vec![0xaa, 0xbb])]);
-        // A size past the end: no OBU.
-        assert_eq!(obus(&[0x7a, 0x05, 0xaa]).count(), 0);
     }
 }

@@ -30,6 +30,7 @@ mod h264;
 #[cfg(feature = "video")]
 mod h265;
 pub mod labelled;
+mod obu;
 pub mod raw;
 pub mod seek;
 pub mod stream;

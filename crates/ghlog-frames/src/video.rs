@@ -70,7 +70,7 @@ impl VideoCodec {
         match self {
             VideoCodec::H264 => nal_types(unit).any(|h| h & 0x1f == 5),
             VideoCodec::H265 => nal_types(unit).any(|h| (16..=21).contains(&((h >> 1) & 0x3f))),
-            VideoCodec::Av1 => av1_obus(unit).any(|(t, _, _)| t == 1),
+            VideoCodec::Av1 => crate::obu::obus(unit).any(|(t, _, _)| t == 1),
             VideoCodec::Vp9 => unit.first().is_some_and(|&b| {
                 let profile = ((b >> 5) & 1) | (((b >> 4) & 1) << 1);
                 // Profile 3 has a reserved bit before `show_existing_frame`.
@@ -84,49 +84,6 @@ impl VideoCodec {
 /// The first byte of each NAL unit of an Annex B stream.
 fn nal_types(unit: &[u8]) -> impl Iterator<Item = u8> + '_ {
     crate::annexb::nal_units(unit).filter_map(|nal| nal.first().copied())
-}
-
-/// One OBU of an AV1 temporal unit: its type, (temporal id, spatial id), and payload.
-pub(crate) type Obu<'a> = (u8, (u32, u32), &'a [u8]);
-
-/// The OBUs of an AV1 temporal unit (stops at damage; an OBU without a size runs to the end).
-pub(crate) fn av1_obus(unit: &[u8]) -> impl Iterator<Item = Obu<'_>> + '_ {
-    let mut at = 0usize;
-    std::iter::from_fn(move || {
-        let header = *unit.get(at)?;
-        let kind = (header >> 3) & 0x0f;
-        let has_extension = header & 0x04 != 0;
-        let has_size = header & 0x02 != 0;
-        let layers = if has_extension {
-            let e = *unit.get(at + 1)?;
-            (u32::from(e >> 5), u32::from((e >> 3) & 3))
-        } else {
-            (0, 0)
-        };
-        at += 1 + usize::from(has_extension);
-        if !has_size {
-            let payload = unit.get(at..)?;
-            at = unit.len();
-            return Some((kind, layers, payload));
-        }
-        let (mut size, mut shift) = (0u64, 0u32);
-        loop {
-            let b = *unit.get(at)?;
-            at += 1;
-            size |= u64::from(b & 0x7f) << shift;
-            shift += 7;
-            if b & 0x80 == 0 {
-                break;
-            }
-            if shift > 56 {
-                return None;
-            }
-        }
-        let end = at.checked_add(usize::try_from(size).ok()?)?;
-        let payload = unit.get(at..end)?;
-        at = end;
-        Some((kind, layers, payload))
-    })
 }
 
 /// Why a video decoder could not be made.
