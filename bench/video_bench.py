@@ -5,9 +5,9 @@
    B-frames, `foxglove.CompressedVideo` written by foxglove-sdk) through `ghlog extract` against
    PyAV's own decode-and-convert of the same messages (the Python `mcap` reader, FFmpeg's H.264
    decoder with its default threads, `to_ndarray("rgb24")`: the fastest pure loop at hand, and
-   it writes no files), and against the same job in Python (that loop writing each frame as PNG
-   with OpenCV on two threads). Runs alternate; the ratios of frames/s are given per run and as
-   medians.
+   it writes no files), and against the same jobs in Python (that loop writing each frame as PNG
+   with OpenCV, or as binary PPM as `--format pnm` does, the writes on two threads). Runs
+   alternate; the ratios of frames/s are given per run and as medians.
    The frame layer alone (`ghlog-frames`'s `decode_video` example: the same decode and
    conversion, no files written) is measured beside them, so the cost of writing the frames
    (PNG or JPEG encoding) is seen apart from the decoder's.
@@ -119,6 +119,45 @@ def pyav_extract(path, out):
     return n / (time.perf_counter() - start), n
 
 
+def pyav_pnm(path, out):
+    """Frames/s of `extract --format pnm`'s job in Python: PyAV's decode-and-convert, each frame
+    written as binary PPM (the Netpbm header, then the array's own bytes, to a temporary name
+    renamed into place, as ghlog writes), the writes on a pool of two threads (a file write
+    releases the GIL): the fastest pure loop that does the same job."""
+    import os
+    from concurrent.futures import ThreadPoolExecutor
+
+    import av
+    from mcap.reader import make_reader
+    from mcap_protobuf.decoder import DecoderFactory
+
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+
+    def write(name, img):
+        tmp = out / f".{name}.tmp"
+        with open(tmp, "wb") as f:
+            f.write(b"P6\n%d %d\n255\n" % (img.shape[1], img.shape[0]))
+            f.write(img.data)
+        os.replace(tmp, out / name)
+
+    start = time.perf_counter()
+    dec = av.CodecContext.create("h264", "r")
+    n = 0
+    with ThreadPoolExecutor(2) as pool, open(path, "rb") as f:
+        jobs = []
+        messages = make_reader(f, decoder_factories=[DecoderFactory()]).iter_decoded_messages()
+        for packet in [av.Packet(m.data) for _, _, _, m in messages] + [None]:
+            for fr in dec.decode(packet):
+                jobs.append(pool.submit(write, f"{n}.ppm", fr.to_ndarray(format="rgb24")))
+                n += 1
+                if len(jobs) > 8:
+                    jobs.pop(0).result()
+        for j in jobs:
+            j.result()
+    return n / (time.perf_counter() - start), n
+
+
 def ghlog_extract(path, out, fmt):
     start = time.perf_counter()
     subprocess.run([BIN / "ghlog", "extract", path, "-o", out, "--format", fmt, "--overwrite", "-q"], check=True,
@@ -158,17 +197,19 @@ def main():
     for r in range(a.repeat):
         ref, n_ref = pyav_decode(log)
         ref_png, _ = pyav_extract(log, work / "pyav-png")
+        ref_pnm, n_ref_pnm = pyav_pnm(log, work / "pyav-pnm")
         layer, n_layer = ghlog_decode_only(log)
         ours, n = ghlog_extract(log, work / "out", "png")
         ours_jpeg, _ = ghlog_extract(log, work / "out-jpeg", "jpeg")
         ours_pnm, n_pnm = ghlog_extract(log, work / "out-pnm", "pnm")
-        assert n == n_ref == n_layer == n_pnm == a.frames, (n, n_ref, n_layer, n_pnm)
-        row = {"pyav_fps": round(ref, 1), "pyav_png_fps": round(ref_png, 1), "ghlog_decode_fps": round(layer, 1),
+        assert n == n_ref == n_layer == n_pnm == n_ref_pnm == a.frames, (n, n_ref, n_layer, n_pnm, n_ref_pnm)
+        row = {"pyav_fps": round(ref, 1), "pyav_png_fps": round(ref_png, 1),
+               "pyav_pnm_fps": round(ref_pnm, 1), "ghlog_decode_fps": round(layer, 1),
                "ghlog_png_fps": round(ours, 1), "ghlog_jpeg_fps": round(ours_jpeg, 1),
                "ghlog_pnm_fps": round(ours_pnm, 1),
                "ratio_decode": round(layer / ref, 3), "ratio_png": round(ours / ref, 3),
                "ratio_png_same_job": round(ours / ref_png, 3), "ratio_jpeg": round(ours_jpeg / ref, 3),
-               "ratio_pnm": round(ours_pnm / ref, 3)}
+               "ratio_pnm": round(ours_pnm / ref, 3), "ratio_pnm_same_job": round(ours_pnm / ref_pnm, 3)}
         results["extract"].append(row)
         print("extract", json.dumps(row), flush=True)
     if Path(a.models).exists():
@@ -187,7 +228,8 @@ def main():
     else:
         print(f"pseudolabel: skipped, no models config at {a.models} (scripts/import-real-models.sh)")
     summary = {k: statistics.median(r[k] for r in results["extract"])
-               for k in ("ratio_decode", "ratio_png", "ratio_png_same_job", "ratio_jpeg", "ratio_pnm")}
+               for k in ("ratio_decode", "ratio_png", "ratio_png_same_job", "ratio_jpeg", "ratio_pnm",
+                         "ratio_pnm_same_job")}
     if results["pseudolabel"]:
         summary["pseudolabel_ratio"] = statistics.median(r["ratio"] for r in results["pseudolabel"])
     print("median", json.dumps(summary))

@@ -31,8 +31,10 @@ fn settings(
         },
         jpeg_quality: args.jpeg_quality,
         overwrite: args.overwrite,
-        // FFmpeg's own choice (frame threads, one per core): decoding is the extraction's work.
-        video_threads: 0,
+        // Frame threads, one more than FFmpeg's own choice (a core each, and one): decoding is
+        // the extraction's work, and while frames are written the extra one keeps the cores
+        // busy (docs/benchmarks.md, "Video": 4 against 3 on 2 cores, 69.4 against 66.6 frames/s).
+        video_threads: std::thread::available_parallelism().map_or(0, |n| (n.get() + 2).min(16)),
         limits,
     })
 }
