@@ -9,9 +9,11 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 scale=${1:-1}
-targets=(decode_image read_mcap record_reader label_png)
-# Inputs per target at scale 1 (the MCAP targets run about 2,500 inputs/s, the others 30-90k).
-declare -A runs=([decode_image]=400000 [read_mcap]=15000 [record_reader]=15000 [label_png]=200000)
+targets=(decode_image read_mcap record_reader label_png video_units)
+# Inputs per target at scale 1 (the MCAP targets run about 2,500 inputs/s, video_units about
+# 3,000 (FFmpeg decodes each), the others 30-90k).
+declare -A runs=([decode_image]=400000 [read_mcap]=15000 [record_reader]=15000 [label_png]=200000
+  [video_units]=30000)
 flags="--cfg fuzzing -Cpasses=sancov-module -Cllvm-args=-sanitizer-coverage-level=4 \
 -Cllvm-args=-sanitizer-coverage-inline-8bit-counters -Cllvm-args=-sanitizer-coverage-pc-table \
 -Cllvm-args=-sanitizer-coverage-trace-compares -Cdebug-assertions -Coverflow-checks"
@@ -20,8 +22,8 @@ flags="--cfg fuzzing -Cpasses=sancov-module -Cllvm-args=-sanitizer-coverage-leve
 host=$(rustc -vV | sed -n 's/^host: //p')
 RUSTFLAGS="$flags" CARGO_TARGET_DIR=target/fuzz \
   cargo build --release --quiet --manifest-path fuzz/Cargo.toml --bins --target "$host"
-# Seeds: small valid logs of every family and encoding and of the other storages, and label PNGs
-# (grey, palette, RGB), made
+# Seeds: small valid logs of every family and encoding and of the other storages, label PNGs
+# (grey, palette, RGB) and short video streams, made
 # anew each run, and an empty corpus for each target: the same inputs every run.
 work=$(mktemp -d)
 trap 'rm -rf "$work"' EXIT
@@ -39,10 +41,19 @@ if .venv/bin/python -c 'import rosbags' 2>/dev/null; then
 else
   echo "fuzz: no .venv with rosbags (bash scripts/setup.sh): seeds without ROS 1 and sqlite3 bags"
 fi
+# Short real video streams of each codec, made by FFmpeg's encoders through PyAV (the .venv;
+# without it the video target starts from nothing, said so).
+mkdir -p "$seeds/video"
+if .venv/bin/python -c 'import av' 2>/dev/null; then
+  .venv/bin/python tests/interop/video_seeds.py "$seeds/video" >/dev/null 2>&1
+else
+  echo "fuzz: no .venv with PyAV (bash scripts/setup.sh): video_units without seed streams"
+fi
 for t in "${targets[@]}"; do
   case $t in
     label_png) seed=$seeds/labels ;;
     decode_image) seed=$seeds/labels ;;
+    video_units) seed=$seeds/video ;;
     *) seed=$seeds/logs ;;
   esac
   corpus=$work/corpus/$t

@@ -50,7 +50,7 @@ fn parse_sps(r: &mut Bits<'_>) -> Option<(u32, Sps)> {
             }
         }
     }
-    let log2_max_frame_num = r.ue()? + 4;
+    let log2_max_frame_num = r.ue()?.checked_add(4)?;
     match r.ue()? {
         0 => {
             r.ue()?;

@@ -25,6 +25,14 @@ impl Rps {
     }
 }
 
+/// A picture order count difference of a set, coded less one (`delta_poc_s0_minus1`,
+/// `delta_poc_s1_minus1`, `abs_delta_rps_minus1`): at most 2^15 (7.4.8), so the sums of a set
+/// and of the sets predicted from it stay far inside `i32`.
+fn poc_delta(r: &mut Bits<'_>) -> Option<i32> {
+    let minus1 = r.ue()?;
+    (minus1 < 1 << 15).then(|| i32::try_from(minus1 + 1).ok())?
+}
+
 /// `st_ref_pic_set(idx)` (7.3.7), predicted from an earlier set of `sets` when it says so
 /// (7.4.8). `idx == sets.len()` is the set of a slice header.
 fn parse_rps(r: &mut Bits<'_>, idx: usize, sets: &[Rps]) -> Option<Rps> {
@@ -37,12 +45,12 @@ fn parse_rps(r: &mut Bits<'_>, idx: usize, sets: &[Rps]) -> Option<Rps> {
         let mut rps = Rps::default();
         let mut poc = 0i32;
         for _ in 0..negative {
-            poc -= i32::try_from(r.ue()?).ok()? + 1;
+            poc -= poc_delta(r)?;
             rps.s0.push((poc, r.bit()? == 1));
         }
         poc = 0;
         for _ in 0..positive {
-            poc += i32::try_from(r.ue()?).ok()? + 1;
+            poc += poc_delta(r)?;
             rps.s1.push((poc, r.bit()? == 1));
         }
         return Some(rps);
@@ -54,7 +62,7 @@ fn parse_rps(r: &mut Bits<'_>, idx: usize, sets: &[Rps]) -> Option<Rps> {
     };
     let reference = sets.get(idx.checked_sub(delta_idx)?)?;
     let sign = r.bit()?;
-    let abs = i32::try_from(r.ue()?).ok()? + 1;
+    let abs = poc_delta(r)?;
     let delta_rps = if sign == 1 { -abs } else { abs };
     // Per picture of the reference set (s0, then s1, then the reference picture itself).
     let mut used = Vec::with_capacity(reference.len() + 1);
@@ -176,7 +184,7 @@ fn parse_sps(r: &mut Bits<'_>) -> Option<(u32, Sps)> {
     }
     r.ue()?;
     r.ue()?;
-    let log2_max_poc_lsb = r.ue()? + 4;
+    let log2_max_poc_lsb = r.ue()?.checked_add(4)?;
     if log2_max_poc_lsb > 16 {
         return None;
     }
@@ -544,6 +552,66 @@ mod tests {
         // s1[0] + dRps = 1 > 0 -> s1; dRps itself -1 -> s0; s0 entries -2, -4 -> s0.
         assert_eq!(rps.s0, vec![(-1, true), (-2, true), (-4, false)]);
         assert_eq!(rps.s1, vec![(1, true)]);
+    }
+
+    /// `ue(v)` of `v`, as bits.
+    fn ue_bits(v: u32) -> Vec<u8> {
+        let code = u64::from(v) + 1;
+        let len = 64 - code.leading_zeros();
+        let mut bits = vec![0; len as usize - 1];
+        bits.extend((0..len).rev().map(|i| ((code >> i) & 1) as u8));
+        bits
+    }
+
+    fn packed(bits: &[u8]) -> Vec<u8> {
+        let mut bytes = vec![0u8; bits.len().div_ceil(8)];
+        for (i, b) in bits.iter().enumerate() {
+            bytes[i / 8] |= b << (7 - i % 8);
+        }
+        bytes
+    }
+
+    #[test]
+    fn crash_a48f2b69_a_picture_order_count_difference_past_the_standards_range_is_refused() {
+        // Found by the `video_units` fuzz target: a set's delta_poc_s0_minus1 of 2^31 - 1
+        // overflowed its `+ 1` (a panic under overflow checks; a wrapped count in a release
+        // build). The standard bounds it, and abs_delta_rps_minus1, to 2^15 - 1.
+        let set = |delta: u32| {
+            let mut bits = ue_bits(1); // num_negative_pics
+            bits.extend(ue_bits(0)); // num_positive_pics
+            bits.extend(ue_bits(delta)); // delta_poc_s0_minus1
+            bits.push(1); // used_by_curr_pic_s0_flag
+            packed(&bits)
+        };
+        for delta in [i32::MAX as u32, u32::MAX - 1, 1 << 15] {
+            assert_eq!(
+                parse_rps(&mut Bits::new(&set(delta)), 0, &[]),
+                None,
+                "{delta}"
+            );
+        }
+        let rps = parse_rps(&mut Bits::new(&set((1 << 15) - 1)), 0, &[]).expect("in range");
+        assert_eq!(rps.s0, vec![(-(1 << 15), true)]);
+        // A predicted set's deltaRps too.
+        let reference = Rps {
+            s0: vec![(-1, true)],
+            s1: Vec::new(),
+        };
+        for (abs, ok) in [
+            (i32::MAX as u32, false),
+            (1 << 15, false),
+            ((1 << 15) - 1, true),
+        ] {
+            let mut bits = vec![1, 1, 1]; // predicted, delta_idx_minus1 0, sign
+            bits.extend(ue_bits(abs));
+            bits.extend([1, 1]); // s0[0] used, the reference used
+            let got = parse_rps(
+                &mut Bits::new(&packed(&bits)),
+                1,
+                std::slice::from_ref(&reference),
+            );
+            assert_eq!(got.is_some(), ok, "{abs}");
+        }
     }
 
     #[test]
