@@ -11,7 +11,8 @@ third-party decoder gives for each message (keyed `<log>|<log_time_ns>`):
   `foxglove_msgs/msg/CompressedVideo` by rosbags): streams made by FFmpeg's encoders through
   PyAV (x264 High and Constrained Baseline, x265 Main, SVT-AV1, libvpx VP9, a 1080p stream, a
   stream with B-frames, a recording that starts mid-GOP, a damaged packet, a lost H.264 and a
-  lost H.265 P-frame); expected: FFmpeg's
+  lost H.265 P-frame, x265's open groups of pictures and a recording that starts at one of their
+  CRA keyframes); expected: FFmpeg's
   own decode of the same packets (PyAV, `to_ndarray("rgb24")`), each frame at the log time of
   the message its picture came in.
 
@@ -215,6 +216,10 @@ VIDEO = {
                      "foxglove"),
     "av1": ("libsvtav1", "libdav1d", {"svtav1-params": "keyint=10:scd=0", "preset": "12"}, (320, 240), 12, "foxglove"),
     "vp9": ("libvpx-vp9", "vp9", {"g": "10", "deadline": "realtime", "cpu-used": "8"}, (320, 240), 12, "foxglove"),
+    # x265 with B-frames and open groups of pictures (its default): each keyframe after the
+    # first is a CRA whose leading pictures (RASL) refer to the pictures before it.
+    "h265_open_gop": ("libx265", "hevc", {"x265-params": "keyint=10:min-keyint=10:scenecut=0:bframes=3:open-gop=1:"
+                                                         "repeat-headers=1:log-level=error"}, (320, 240), 60, "foxglove"),
 }
 
 FOXGLOVE_VIDEO_MSG = "builtin_interfaces/Time timestamp\nstring frame_id\nuint8[] data\nstring format\n"
@@ -351,6 +356,10 @@ def write_video(out, expected, cases):
         if name == "h265_main":
             # A lost P-frame in H.265: FFmpeg 5.1 makes the missing picture up; ghlog must not.
             variants["h265_missing"] = [p if k != 13 else None for k, p in enumerate(packets)]
+        if name == "h265_open_gop":
+            # A recording that starts at a CRA (message 7): its RASL pictures refer to pictures
+            # before the recording, and FFmpeg drops them; one note, as before a first keyframe.
+            variants["h265_open_gop_cra_start"] = [None] * 7 + packets[7:]
         if name == "h264_main":
             # The same stream in the other encodings Foxglove defines it, and as a
             # CompressedImage whose format says h264.
@@ -369,6 +378,8 @@ def write_video(out, expected, cases):
                 for k in range(first_key):
                     ref.pop(k, None)
                 case.update(frames=len(pk) - first_key, notes=1)
+            if vname == "h265_open_gop_cra_start":
+                case.update(frames=len(ref), notes=1)
             # Frames the damage reaches, each skipped with a warning, up to the next keyframe.
             skipped = SKIPPED.get(vname, range(0))
             for k in skipped:

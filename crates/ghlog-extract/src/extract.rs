@@ -857,7 +857,7 @@ pub fn extract(
                 topic: Some(topic),
                 log_time_ns: Some(first),
                 message: format!(
-                    "the recording starts between keyframes: its first {count} video frames (up to the first keyframe) are skipped"
+                    "the recording starts inside a group of pictures: its first {count} video frames refer to pictures it does not hold (before its first keyframe, or leading pictures of an open one) and are skipped"
                 ),
             });
         }

@@ -1,5 +1,6 @@
 //! Where the decoding of video topics must begin for frames from a given log time on: at the
-//! last keyframe before it, found through the MCAP index (windows read back from the start
+//! last keyframe before it (the one before that where it is an open H.265 CRA, whose leading
+//! pictures refer past it), found through the MCAP index (windows read back from the start
 //! time, each only the chunks it overlaps), not by reading the log from its beginning.
 
 use std::collections::{BTreeMap, BTreeSet};
@@ -15,7 +16,7 @@ use crate::{video_message, video_unit};
 const FIRST_WINDOW_NS: u64 = 1_000_000_000;
 
 /// The log time from which to read so that every video topic that `selected` picks has its
-/// keyframe before `start`: `start` itself when no video topic does, the logs' first time when
+/// keyframe before `start` (for an open one, the keyframe before it too): `start` itself when no video topic does, the logs' first time when
 /// some topic has no keyframe before `start` (or a file has no index to read windows through).
 pub fn decode_from(
     set: &LogSet,
@@ -51,8 +52,8 @@ pub fn decode_from(
             start_ns: Some(from),
             end_ns: Some(start.saturating_sub(1)),
         };
-        // Per topic, the last keyframe of the window.
-        let mut keyframes: BTreeMap<String, u64> = BTreeMap::new();
+        // Per topic, the keyframes of the window, each with whether it is open.
+        let mut keyframes: BTreeMap<String, Vec<(u64, bool)>> = BTreeMap::new();
         for ev in set.read(&filter)? {
             let ReadEvent::Message(m) = ev? else {
                 continue;
@@ -61,13 +62,27 @@ pub fn decode_from(
             else {
                 continue;
             };
-            let key = matches!(video_unit(&msg.payload), Some((Some(codec), unit)) if codec.is_keyframe(unit));
-            if key {
-                keyframes.insert(m.channel.topic.clone(), m.log_time);
+            if let Some((Some(codec), unit)) = video_unit(&msg.payload) {
+                if codec.is_keyframe(unit) {
+                    keyframes
+                        .entry(m.channel.topic.clone())
+                        .or_default()
+                        .push((m.log_time, codec.is_open_keyframe(unit)));
+                }
             }
         }
-        if keyframes.len() == video.len() {
-            return Ok(keyframes.values().copied().min().unwrap_or(start));
+        // The last keyframe before the start, or the one before it where the last is open:
+        // its leading pictures may be at the start, and refer to the pictures before it.
+        let starts: Vec<u64> = keyframes
+            .values()
+            .filter_map(|k| match k.as_slice() {
+                [.., (t, false)] => Some(*t),
+                [.., (t, _), (_, true)] => Some(*t),
+                _ => None,
+            })
+            .collect();
+        if starts.len() == video.len() {
+            return Ok(starts.into_iter().min().unwrap_or(start));
         }
         if from == log_start {
             return Ok(log_start);

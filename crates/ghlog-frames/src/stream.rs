@@ -7,6 +7,8 @@
 //! [`FrameStream::skip`]ped: it is held, not decoded, until a wanted message needs it as a
 //! reference, and dropped at its topic's next keyframe. So a start late in a log decodes from
 //! the keyframe before it, and damage in frames nobody wants is never decoded, nor warned about.
+//! An open keyframe (an H.265 CRA) drops nothing until its leading pictures have passed, since
+//! they refer to the pictures before it; the decoder then starts anew at it.
 
 use std::collections::HashMap;
 
@@ -53,6 +55,11 @@ const HELD_BYTES: usize = 64 << 20;
 struct Held {
     units: Vec<(VideoCodec, Vec<u8>)>,
     bytes: usize,
+    /// Where in `units` an open keyframe (an H.265 CRA) is whose leading pictures may still
+    /// come: they refer to the units before it, which are kept until a unit ends them.
+    open_at: Option<usize>,
+    /// Messages before the first held one were dropped: the decoder starts anew at it.
+    restart: bool,
 }
 
 /// The decoders of the video topics of one read, and the tags of the messages in them.
@@ -134,7 +141,17 @@ impl<T> FrameStream<T> {
             return Vec::new();
         };
         let held = self.held.entry(topic.to_string()).or_default();
-        if codec.is_keyframe(data) {
+        // An open keyframe's leading pictures have passed: what came before it is needed no
+        // more, and the decoder starts at it.
+        if let Some(at) = held.open_at.filter(|_| codec.ends_leading(data)) {
+            held.units.drain(..at);
+            held.bytes = held.units.iter().map(|(_, u)| u.len()).sum();
+            held.restart |= at > 0;
+            held.open_at = None;
+        }
+        if codec.is_open_keyframe(data) {
+            held.open_at = Some(held.units.len());
+        } else if codec.is_keyframe(data) {
             *held = Held::default();
         }
         held.bytes += data.len();
@@ -149,7 +166,13 @@ impl<T> FrameStream<T> {
     /// Decodes the messages held for `topic`, converting none of their frames.
     fn decode_held(&mut self, topic: &str) -> Vec<VideoEvent> {
         let mut events = Vec::new();
-        for (codec, unit) in self.held.remove(topic).map(|h| h.units).unwrap_or_default() {
+        let held = self.held.remove(topic).unwrap_or_default();
+        if held.restart {
+            if let Some(Ok(decoder)) = self.decoders.get_mut(topic) {
+                events.extend(decoder.restart());
+            }
+        }
+        for (codec, unit) in held.units {
             let id = self.next_id;
             self.next_id += 1;
             if let Ok(decoder) = self.decoder(topic, codec) {

@@ -81,6 +81,37 @@ impl VideoCodec {
     }
 }
 
+impl VideoCodec {
+    /// Whether an access unit is a keyframe the pictures after it may look past: an H.265 CRA
+    /// picture, whose leading pictures (RASL) refer to pictures before it (an open group of
+    /// pictures, as x265 and hardware encoders make with B-frames). Decoding can start there,
+    /// but without those leading pictures.
+    pub fn is_open_keyframe(self, unit: &[u8]) -> bool {
+        self == VideoCodec::H265 && h265_picture(unit) == Some(CRA)
+    }
+
+    /// Whether an access unit is a leading picture that refers past its CRA (an H.265 RASL
+    /// picture): not decodable where decoding started at that CRA.
+    pub fn is_rasl(self, unit: &[u8]) -> bool {
+        self == VideoCodec::H265 && matches!(h265_picture(unit), Some(8 | 9))
+    }
+
+    /// Whether an access unit ends the leading pictures of the keyframe before it: an H.265
+    /// trailing picture or the next keyframe (leading pictures come before every trailing one
+    /// of their keyframe, H.265 7.4.2.2). Every unit does in the other codecs.
+    pub fn ends_leading(self, unit: &[u8]) -> bool {
+        self != VideoCodec::H265 || matches!(h265_picture(unit), Some(0..=5 | 16..=21))
+    }
+}
+
+/// H.265's `CRA_NUT`.
+const CRA: u8 = 21;
+
+/// The NAL unit type of an H.265 access unit's first picture (VCL) NAL unit.
+fn h265_picture(unit: &[u8]) -> Option<u8> {
+    nal_types(unit).map(|h| (h >> 1) & 0x3f).find(|&t| t < 32)
+}
+
 /// The first byte of each NAL unit of an Annex B stream.
 fn nal_types(unit: &[u8]) -> impl Iterator<Item = u8> + '_ {
     crate::annexb::nal_units(unit).filter_map(|nal| nal.first().copied())
@@ -168,6 +199,10 @@ mod ffmpeg_decoder {
         in_flight: VecDeque<(i64, bool)>,
         /// Why decoding stopped at the last damage, for the messages until the next keyframe.
         damage: Option<String>,
+        /// Decoding (re)started at an open keyframe (an H.265 CRA), whose RASL pictures refer
+        /// to pictures it never had: they are not decoded, as the frames before a keyframe
+        /// (with the damage that stopped decoding before, if that was why).
+        leading: Option<Option<String>>,
         limits: Limits,
     }
 
@@ -223,6 +258,7 @@ mod ffmpeg_decoder {
                 draining: false,
                 in_flight: VecDeque::new(),
                 damage: None,
+                leading: None,
                 limits,
             })
         }
@@ -263,7 +299,25 @@ mod ffmpeg_decoder {
                     return events;
                 }
                 self.synced = true;
+                self.leading = self
+                    .codec
+                    .is_open_keyframe(unit)
+                    .then(|| self.damage.take());
                 self.damage = None;
+            } else if let Some(damage) = &self.leading {
+                if self.codec.is_rasl(unit) {
+                    events.push(match damage {
+                        Some(reason) => VideoEvent::Damaged {
+                            id,
+                            reason: reason.clone(),
+                        },
+                        None => VideoEvent::BeforeKeyframe { id },
+                    });
+                    return events;
+                }
+                if self.codec.ends_leading(unit) {
+                    self.leading = None;
+                }
             }
             // A lost reference picture, which FFmpeg would conceal without a word.
             let missing = match self.codec {
@@ -352,6 +406,17 @@ mod ffmpeg_decoder {
             }
         }
 
+        /// Starts the stream anew at the next keyframe, as a start in the middle of a log
+        /// would: the frames in flight are given out first. For the caller that dropped the
+        /// messages before that keyframe (an open keyframe then begins without the pictures
+        /// it followed, and no picture order count is carried across the gap).
+        pub fn restart(&mut self) -> Vec<VideoEvent> {
+            let mut events = Vec::new();
+            self.lose_sync("the decoder gave no frame for it".into(), true, &mut events);
+            self.damage = None;
+            events
+        }
+
         /// Resets the decoder after damage: what is in flight is lost, and so is every message
         /// until the next keyframe.
         /// `drain`: the damage is known to come after every packet sent (a gap seen before
@@ -375,6 +440,7 @@ mod ffmpeg_decoder {
                 });
             }
             self.synced = false;
+            self.leading = None;
             self.damage = Some(format!("{reason}; skipped until the next keyframe"));
         }
 
@@ -458,6 +524,11 @@ mod without_video {
 
         /// Nothing is held.
         pub fn finish(&mut self) -> Vec<VideoEvent> {
+            Vec::new()
+        }
+
+        /// Nothing is held.
+        pub fn restart(&mut self) -> Vec<VideoEvent> {
             Vec::new()
         }
     }

@@ -241,7 +241,7 @@ fn print_summary(report: &ghlog_pseudolabel::job::PseudolabelReport) {
     }
     for (topic, n) in &report.before_first_keyframe {
         errln!(
-            "note: {topic}: the recording starts between keyframes; its first {n} video frames (up to the first keyframe) have no picture to label"
+            "note: {topic}: the recording starts inside a group of pictures; its first {n} video frames refer to pictures it does not hold (before its first keyframe, or leading pictures of an open one) and have no picture to label"
         );
     }
     if report.resumed_frames > 0 {

@@ -3,8 +3,8 @@
 //! codes) decodes them, and video made by FFmpeg's encoders (x264, x265, SVT-AV1, libvpx)
 //! in `foxglove.CompressedVideo` (foxglove-sdk) and ROS 2 `foxglove_msgs` (rosbags) decodes
 //! as FFmpeg decodes it, frame by frame at each message's log time; a recording that starts
-//! between keyframes, a damaged packet, B-frames, 1080p and a start inside a group of
-//! pictures, in `extract`, `info` and `pseudolabel`.
+//! between keyframes, a damaged packet, B-frames, open groups of pictures (H.265 CRA), 1080p
+//! and a start inside a group of pictures, in `extract`, `info` and `pseudolabel`.
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -50,7 +50,7 @@ fn raw_encodings_and_video_extract_as_opencv_and_ffmpeg_decode_them() {
     let (logs, out) = (tmp.path().join("logs"), tmp.path().join("out"));
     run_python(&py, &["write", &s(&logs)]);
     let cases = cases(&logs);
-    assert_eq!(cases.len(), 31, "{:?}", cases.keys());
+    assert_eq!(cases.len(), 33, "{:?}", cases.keys());
     for (name, case) in &cases {
         let path = logs.join(case["path"].as_str().unwrap());
         let o = ghlog(&[
@@ -180,6 +180,51 @@ fn raw_encodings_and_video_extract_as_opencv_and_ffmpeg_decode_them() {
         String::from_utf8_lossy(&o.stderr)
     );
     assert_eq!(text.trim(), "17 equal", "{text}");
+
+    // x265's open groups of pictures: the leading pictures (RASL) after each CRA keyframe
+    // refer to the pictures before it. Every 4th frame, and a start at the first RASL picture
+    // (message 8, after the CRA at 7), give the full extraction's frames, without a warning
+    // (before: `--every 4` wrote frame 8 decoded from the wrong pictures, and the start skipped
+    // frames 8-10 with "the decoder gave no frame for it").
+    let open = s(&logs.join("h265_open_gop.mcap"));
+    let rasl = (START + 8 * STEP).to_string();
+    for (dir, extra, frames) in [
+        (
+            "open-every",
+            ["--every", "4"],
+            (0..60).step_by(4).collect::<Vec<u64>>(),
+        ),
+        ("open-start", ["--start", rasl.as_str()], (8..60).collect()),
+    ] {
+        let d = tmp.path().join(dir);
+        let mut args = vec![
+            "extract",
+            &open,
+            "-o",
+            d.to_str().unwrap(),
+            "--format",
+            "png",
+        ];
+        args.extend(extra);
+        let o = ghlog(&args);
+        assert_eq!(code(&o), 0, "{dir}: {}", stderr(&o));
+        let written: Vec<u64> = std::fs::read_dir(d.join("camera_video"))
+            .unwrap()
+            .filter_map(|e| e.ok()?.path().file_stem()?.to_str()?.parse().ok())
+            .collect::<std::collections::BTreeSet<u64>>()
+            .into_iter()
+            .collect();
+        let want: Vec<u64> = frames.iter().map(|k| START + k * STEP).collect();
+        assert_eq!(written, want, "{dir}");
+        for t in want {
+            let name = format!("camera_video/{t}.png");
+            assert!(
+                std::fs::read(d.join(&name)).unwrap()
+                    == std::fs::read(out.join("h265_open_gop").join(&name)).unwrap(),
+                "{dir}: frame {t} is not the full extraction's"
+            );
+        }
+    }
 }
 
 /// OpenCV reads pairs of image files given as arguments and counts those with equal pixels.
