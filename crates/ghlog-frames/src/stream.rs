@@ -201,6 +201,12 @@ impl<T> FrameStream<T> {
         decoder.as_mut().map_err(|e| e.clone())
     }
 
+    /// Messages given to [`FrameStream::push`] whose frames (or why they have none) have not
+    /// come back yet.
+    pub fn pending(&self) -> usize {
+        self.tags.len()
+    }
+
     /// The frames the decoders still hold, at the end of the read.
     pub fn finish(&mut self) -> Vec<FrameEvent<T>> {
         // Skipped messages no wanted one came after: never decoded.

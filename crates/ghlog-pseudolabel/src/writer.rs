@@ -296,6 +296,9 @@ pub(crate) fn copy_and_label(
     let mut schemas: HashMap<u16, (String, String)> = HashMap::new();
     let mut cameras: HashMap<u16, (String, ImageSchema)> = HashMap::new();
     let mut seq = 0u64;
+    // One camera: its frames' places in the output are their order, whether taken as read or
+    // as decoded, so a resumed frame need not be decoded to be placed (below).
+    let lone_camera = labelled.len() == 1;
     let mut dec_tx = Some(dec_tx);
     let mut frames: FrameStream<VideoTag> =
         FrameStream::new(w.settings.video_threads, w.settings.limits);
@@ -364,9 +367,29 @@ pub(crate) fn copy_and_label(
                         }
                         continue;
                     }
+                    let family = w.settings.encoding.unwrap_or(schema.family);
+                    // Resumed: a frame the killed run labelled, at the place it had there, is
+                    // held, not decoded, while no frame of the camera is in its decoder; so
+                    // decoding starts at the keyframe before the first frame left to label
+                    // (held messages are decoded as references once a frame needs them).
+                    let key = (label_base(topic).to_string(), header.log_time, seq as u32);
+                    if lone_camera && frames.pending() == 0 && w.cache.keys.contains(&key) {
+                        let events = frames.skip(topic, &m.payload);
+                        if !video_frames(events, w, &dec_tx, &mut seq)? {
+                            break;
+                        }
+                        let cached = CachedFrame {
+                            family: Some(family),
+                            ..CachedFrame::default()
+                        };
+                        w.waiting
+                            .push_back((seq, topic.clone(), header.log_time, Some(cached)));
+                        seq += 1;
+                        continue;
+                    }
                     let tag = VideoTag {
                         topic: topic.clone(),
-                        family: w.settings.encoding.unwrap_or(schema.family),
+                        family,
                         log_time: header.log_time,
                         publish_time: header.publish_time,
                         stamp: m.stamp,

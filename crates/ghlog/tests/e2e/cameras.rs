@@ -7,10 +7,11 @@
 //! and a start inside a group of pictures, in `extract`, `info` and `pseudolabel`.
 
 use std::path::{Path, PathBuf};
-use std::process::Command;
+use std::process::{Command, Stdio};
 
 use crate::common::{
-    code, ghlog, ghlog_ok, raw_topics, runtime_available, s, stderr, tool_python, workspace,
+    code, ghlog, ghlog_ok, kill_once_written, raw_topics, runtime_available, s, stderr,
+    tool_python, workspace,
 };
 
 const START: u64 = 1_700_000_000_000_000_000;
@@ -385,4 +386,89 @@ fn video_frames_are_labelled_at_their_own_messages_log_times() {
     );
     assert_eq!(code(&o), 0, "{}", stderr(&o));
     assert_eq!(times, at(13..25));
+}
+
+/// Writes a 400-frame H.264 log (x264, a keyframe every 30 frames) that starts 3 frames into a
+/// group of pictures and has a damaged packet at message 50.
+const LONG_VIDEO: &str = r#"
+import sys
+sys.path.insert(0, sys.argv[2])
+import cameras
+pk = cameras.encode("libx264", [cameras.scene(i, 320, 240) for i in range(400)],
+                    {"x264-params": "keyint=30:min-keyint=30:scenecut=0:bframes=0"})
+pk = [None] * 3 + pk[3:]
+bad = pk[50]
+pk[50] = bad[: len(bad) // 2] + bytes(len(bad) - len(bad) // 2)
+cameras.write_video_log(sys.argv[1], "foxglove", "h264", pk)
+"#;
+
+#[test]
+fn a_killed_run_of_a_video_log_resumes_to_the_uninterrupted_bytes() {
+    if !runtime_available() {
+        return;
+    }
+    let Some(py) = tool_python(".venv", "av, foxglove") else {
+        return;
+    };
+    let tmp = tempfile::tempdir().unwrap();
+    let log = tmp.path().join("long.mcap");
+    let interop = workspace().join("tests/interop");
+    let o = Command::new(&py)
+        .args(["-c", LONG_VIDEO, &s(&log), &s(&interop)])
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let models = ghlog_fixtures::models::write_test_models(&tmp.path().join("models")).unwrap();
+    let run = |out: &Path| -> Vec<String> {
+        [
+            "pseudolabel",
+            &s(&log),
+            "--models",
+            &s(&models),
+            "-o",
+            &s(out),
+        ]
+        .into_iter()
+        .map(str::to_string)
+        .chain(["--resume", "--json", "--threads", "1"].map(str::to_string))
+        .collect()
+    };
+    let whole = tmp.path().join("whole.mcap");
+    let args = run(&whole);
+    let o = ghlog(&args.iter().map(String::as_str).collect::<Vec<_>>());
+    // The damaged packet and the frames after it up to the next keyframe: exit 3.
+    assert_eq!(code(&o), 3, "{}", stderr(&o));
+    let labelled = serde_json::from_slice::<serde_json::Value>(&o.stdout).unwrap()["frames"]
+        ["/camera/video"]
+        .as_u64()
+        .unwrap();
+    // 397 messages, less the 27 before the first keyframe (message 30) and those the damage
+    // spoils (message 50 to the keyframe at 60).
+    assert_eq!(labelled, 397 - 27 - 10);
+    // Killed once its partial output holds a good share of the frames, then resumed: the
+    // resumed frames are placed without being decoded (one camera), from the keyframe before
+    // the first frame left, and the output is the uninterrupted run's, byte for byte.
+    let out = tmp.path().join("long.pseudo.mcap");
+    let args = run(&out);
+    let mut child = Command::new(env!("CARGO_BIN_EXE_ghlog"))
+        .args(&args)
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    let log_size = std::fs::metadata(&log).unwrap().len();
+    kill_once_written(&mut child, tmp.path(), "long.pseudo.mcap", log_size / 2);
+    let o = ghlog(&args.iter().map(String::as_str).collect::<Vec<_>>());
+    assert_eq!(code(&o), 3, "{}", stderr(&o));
+    let report: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    let (resumed, inferred) = (
+        report["resumed_frames"].as_u64().unwrap(),
+        report["inferred_frames"].as_u64().unwrap(),
+    );
+    assert!(resumed > 0, "nothing resumed: {report}");
+    assert_eq!(resumed + inferred, labelled, "{report}");
+    assert!(
+        std::fs::read(&out).unwrap() == std::fs::read(&whole).unwrap(),
+        "the resumed output differs from the uninterrupted run's"
+    );
 }
