@@ -31,6 +31,10 @@ pub const LOW_CLASS_AGREEMENT: f64 = 0.15;
 /// The share of the pixels some source must give a class for its agreement to count.
 pub const MIN_CLASS_SHARE: f64 = 0.01;
 
+/// Up to this many target classes, a frame's counts go through a histogram of per-pixel class
+/// sets (2^12 counters); beyond, pixel by pixel.
+const SET_CLASSES: usize = 12;
+
 /// The sums behind [`Agreement`], over the frames run through the models.
 #[derive(Debug, Clone, Default)]
 pub struct AgreementCounts {
@@ -54,6 +58,48 @@ impl AgreementCounts {
         }
         self.classes.resize(n_targets, (0, 0));
         self.pixels += first.len() as u64;
+        if n_targets <= SET_CLASSES {
+            self.add_by_sets(first, rest, n_targets);
+        } else {
+            self.add_by_pixel(first, rest, n_targets);
+        }
+    }
+
+    /// [`AgreementCounts::add`] through a histogram of each pixel's set of classes given (a bit
+    /// a class): one pass over the pixels, then one over the sets (a 1080p frame costed a
+    /// tenth of a run's cycles with the test models pixel by pixel).
+    fn add_by_sets(&mut self, first: &[u8], rest: &[&[u8]], n_targets: usize) {
+        // A class id's bit (none past the target classes).
+        let mut bits = [0usize; 256];
+        for (c, b) in bits.iter_mut().take(n_targets).enumerate() {
+            *b = 1 << c;
+        }
+        let bit = |c: u8| bits.get(usize::from(c)).copied().unwrap_or(0);
+        let mut sets = vec![0u64; 1 << n_targets];
+        for (i, &a) in first.iter().enumerate() {
+            let (mut set, mut same) = (bit(a), true);
+            for p in rest {
+                let b = p.get(i).copied().unwrap_or(IGNORE);
+                same &= b == a;
+                set |= bit(b);
+            }
+            if let Some(n) = sets.get_mut(set) {
+                *n += 1;
+            }
+            if let Some((_, all)) = self.classes.get_mut(usize::from(a)).filter(|_| same) {
+                *all += 1;
+                self.agreed += 1;
+            }
+        }
+        for (set, &count) in sets.iter().enumerate().filter(|(_, &n)| n > 0) {
+            for (c, (some, _)) in self.classes.iter_mut().enumerate() {
+                *some += count * ((set >> c) & 1) as u64;
+            }
+        }
+    }
+
+    /// [`AgreementCounts::add`] pixel by pixel, for more classes than [`SET_CLASSES`].
+    fn add_by_pixel(&mut self, first: &[u8], rest: &[&[u8]], n_targets: usize) {
         let mut seen = vec![false; n_targets];
         for (i, &a) in first.iter().enumerate() {
             let mut same = true;
@@ -175,6 +221,47 @@ impl Agreement {
 mod tests {
     #![allow(clippy::unwrap_used)]
     use super::*;
+
+    #[test]
+    fn the_class_set_histogram_counts_as_pixel_by_pixel() {
+        // Three sources' pseudo-random predictions: target classes, a class past them, and
+        // IGNORE; the last source's shorter (its missing pixels are IGNORE).
+        let mut x = 12345u32;
+        let mut next = move || {
+            x ^= x << 13;
+            x ^= x >> 17;
+            x ^= x << 5;
+            x
+        };
+        for n in [1usize, 3, 7, 12] {
+            let preds: Vec<Vec<u8>> = (0..3)
+                .map(|k| {
+                    (0..5000 - k * 50)
+                        .map(|_| match (next() % (n as u32 + 2)) as usize {
+                            v if v < n => v as u8,
+                            v if v == n => n as u8,
+                            _ => IGNORE,
+                        })
+                        .collect()
+                })
+                .collect();
+            let refs: Vec<&[u8]> = preds.iter().map(Vec::as_slice).collect();
+            let (first, rest) = refs.split_first().unwrap();
+            let mut by_sets = AgreementCounts {
+                classes: vec![(0, 0); n],
+                ..Default::default()
+            };
+            let mut by_pixel = by_sets.clone();
+            by_sets.add_by_sets(first, rest, n);
+            by_pixel.add_by_pixel(first, rest, n);
+            assert_eq!(
+                (by_sets.agreed, &by_sets.classes),
+                (by_pixel.agreed, &by_pixel.classes),
+                "{n} classes"
+            );
+            assert!(by_sets.agreed > 0 && by_sets.classes.iter().all(|c| c.0 > 0));
+        }
+    }
 
     #[test]
     fn pixels_are_agreed_where_every_source_gives_one_target_class() {
