@@ -456,8 +456,10 @@ fn a_killed_run_of_a_video_log_resumes_to_the_uninterrupted_bytes() {
         .stderr(Stdio::null())
         .spawn()
         .unwrap();
-    let log_size = std::fs::metadata(&log).unwrap().len();
-    kill_once_written(&mut child, tmp.path(), "long.pseudo.mcap", log_size / 2);
+    // At half the whole output: the labels are most of it (a video log is small beside its
+    // labels), so the partial holds labelled frames, not only the copied input's chunks.
+    let whole_size = std::fs::metadata(&whole).unwrap().len();
+    kill_once_written(&mut child, tmp.path(), "long.pseudo.mcap", whole_size / 2);
     let o = ghlog(&args.iter().map(String::as_str).collect::<Vec<_>>());
     assert_eq!(code(&o), 3, "{}", stderr(&o));
     let report: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
