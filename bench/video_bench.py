@@ -83,10 +83,13 @@ def pyav_decode(path):
     return n / (time.perf_counter() - start), n
 
 
-def pyav_extract(path, out):
-    """Frames/s of the same job in Python: PyAV's decode-and-convert, each frame written as PNG
-    by OpenCV (libpng at zlib level 1), the writes on a pool of two threads (they release the
-    GIL), as fast a pure loop as this machine allows."""
+def pyav_extract(path, out, fmt):
+    """Frames/s of the same job in Python: PyAV's decode-and-convert, each frame written by a
+    pool of two threads (file writes and OpenCV release the GIL), as fast a pure loop as this
+    machine allows: `png` by OpenCV (libpng at zlib level 1), `ppm` as `extract --format pnm`
+    writes it (the Netpbm header, then the array's own bytes, to a temporary name renamed into
+    place)."""
+    import os
     from concurrent.futures import ThreadPoolExecutor
 
     import av
@@ -96,51 +99,18 @@ def pyav_extract(path, out):
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    start = time.perf_counter()
-    dec = av.CodecContext.create("h264", "r")
-    n = 0
-    params = [cv2.IMWRITE_PNG_COMPRESSION, 1]
-    with ThreadPoolExecutor(2) as pool, open(path, "rb") as f:
-        jobs = []
 
-        def frames(packet):
-            for fr in dec.decode(packet):
-                yield fr.to_ndarray(format="bgr24")
-
-        messages = make_reader(f, decoder_factories=[DecoderFactory()]).iter_decoded_messages()
-        for packet in [av.Packet(m.data) for _, _, _, m in messages] + [None]:
-            for img in frames(packet):
-                jobs.append(pool.submit(cv2.imwrite, str(out / f"{n}.png"), img, params))
-                n += 1
-                if len(jobs) > 8:
-                    jobs.pop(0).result()
-        for j in jobs:
-            j.result()
-    return n / (time.perf_counter() - start), n
-
-
-def pyav_pnm(path, out):
-    """Frames/s of `extract --format pnm`'s job in Python: PyAV's decode-and-convert, each frame
-    written as binary PPM (the Netpbm header, then the array's own bytes, to a temporary name
-    renamed into place, as ghlog writes), the writes on a pool of two threads (a file write
-    releases the GIL): the fastest pure loop that does the same job."""
-    import os
-    from concurrent.futures import ThreadPoolExecutor
-
-    import av
-    from mcap.reader import make_reader
-    from mcap_protobuf.decoder import DecoderFactory
-
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-
-    def write(name, img):
+    def write_ppm(name, img):
         tmp = out / f".{name}.tmp"
         with open(tmp, "wb") as f:
             f.write(b"P6\n%d %d\n255\n" % (img.shape[1], img.shape[0]))
             f.write(img.data)
         os.replace(tmp, out / name)
 
+    def write_png(name, img):
+        cv2.imwrite(str(out / name), img, [cv2.IMWRITE_PNG_COMPRESSION, 1])
+
+    write, pixels = {"png": (write_png, "bgr24"), "ppm": (write_ppm, "rgb24")}[fmt]
     start = time.perf_counter()
     dec = av.CodecContext.create("h264", "r")
     n = 0
@@ -149,7 +119,7 @@ def pyav_pnm(path, out):
         messages = make_reader(f, decoder_factories=[DecoderFactory()]).iter_decoded_messages()
         for packet in [av.Packet(m.data) for _, _, _, m in messages] + [None]:
             for fr in dec.decode(packet):
-                jobs.append(pool.submit(write, f"{n}.ppm", fr.to_ndarray(format="rgb24")))
+                jobs.append(pool.submit(write, f"{n}.{fmt}", fr.to_ndarray(format=pixels)))
                 n += 1
                 if len(jobs) > 8:
                     jobs.pop(0).result()
@@ -196,8 +166,8 @@ def main():
     results = {"extract": [], "pseudolabel": []}
     for r in range(a.repeat):
         ref, n_ref = pyav_decode(log)
-        ref_png, _ = pyav_extract(log, work / "pyav-png")
-        ref_pnm, n_ref_pnm = pyav_pnm(log, work / "pyav-pnm")
+        ref_png, _ = pyav_extract(log, work / "pyav-png", "png")
+        ref_pnm, n_ref_pnm = pyav_extract(log, work / "pyav-pnm", "ppm")
         layer, n_layer = ghlog_decode_only(log)
         ours, n = ghlog_extract(log, work / "out", "png")
         ours_jpeg, _ = ghlog_extract(log, work / "out-jpeg", "jpeg")

@@ -16,8 +16,9 @@ use crate::{video_message, video_unit};
 const FIRST_WINDOW_NS: u64 = 1_000_000_000;
 
 /// The log time from which to read so that every video topic that `selected` picks has its
-/// keyframe before `start` (for an open one, the keyframe before it too): `start` itself when no video topic does, the logs' first time when
-/// some topic has no keyframe before `start` (or a file has no index to read windows through).
+/// keyframe before `start` (for an open one, the keyframe before it too): `start` itself when
+/// no video topic does, the logs' first time when some topic has no such keyframe before
+/// `start` (or a file has no index to read windows through).
 pub fn decode_from(
     set: &LogSet,
     selected: &ChannelPredicate,

@@ -69,7 +69,7 @@ impl VideoCodec {
     pub fn is_keyframe(self, unit: &[u8]) -> bool {
         match self {
             VideoCodec::H264 => nal_types(unit).any(|h| h & 0x1f == 5),
-            VideoCodec::H265 => nal_types(unit).any(|h| (16..=21).contains(&((h >> 1) & 0x3f))),
+            VideoCodec::H265 => matches!(h265_picture(unit), Some(16..=21)),
             VideoCodec::Av1 => crate::obu::obus(unit).any(|(t, _, _)| t == 1),
             VideoCodec::Vp9 => unit.first().is_some_and(|&b| {
                 let profile = ((b >> 5) & 1) | (((b >> 4) & 1) << 1);
@@ -79,9 +79,7 @@ impl VideoCodec {
             }),
         }
     }
-}
 
-impl VideoCodec {
     /// Whether an access unit is a keyframe the pictures after it may look past: an H.265 CRA
     /// picture, whose leading pictures (RASL) refer to pictures before it (an open group of
     /// pictures, as x265 and hardware encoders make with B-frames). Decoding can start there,

@@ -66,8 +66,8 @@ impl AgreementCounts {
     }
 
     /// [`AgreementCounts::add`] through a histogram of each pixel's set of classes given (a bit
-    /// a class): one pass over the pixels, then one over the sets (a 1080p frame costed a
-    /// tenth of a run's cycles with the test models pixel by pixel).
+    /// a class): one pass over the pixels, then one over the sets (pixel by pixel, a 1080p
+    /// frame cost a tenth of a run's cycles with the test models).
     fn add_by_sets(&mut self, first: &[u8], rest: &[&[u8]], n_targets: usize) {
         // A class id's bit (none past the target classes).
         let mut bits = [0usize; 256];

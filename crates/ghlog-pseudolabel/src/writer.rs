@@ -245,6 +245,24 @@ impl<'a> LabelWriter<'a> {
         }
     }
 
+    /// Whether the killed run labelled the frame of `topic` at `log_time` that takes place
+    /// `seq`: then its labels are queued at that place (written from its partial output, not
+    /// run through the models again) and `seq` moves on.
+    fn resume(&mut self, seq: &mut u64, topic: &str, log_time: u64, family: Family) -> bool {
+        let key = (label_base(topic).to_string(), log_time, *seq as u32);
+        if !self.cache.keys.contains(&key) {
+            return false;
+        }
+        let marker = CachedFrame {
+            family: Some(family),
+            ..CachedFrame::default()
+        };
+        self.waiting
+            .push_back((*seq, topic.to_string(), log_time, Some(marker)));
+        *seq += 1;
+        true
+    }
+
     /// Writes a frame's label messages as a killed run wrote them, and counts them.
     fn write_cached(
         &mut self,
@@ -372,19 +390,15 @@ pub(crate) fn copy_and_label(
                     // held, not decoded, while no frame of the camera is in its decoder; so
                     // decoding starts at the keyframe before the first frame left to label
                     // (held messages are decoded as references once a frame needs them).
-                    let key = (label_base(topic).to_string(), header.log_time, seq as u32);
-                    if lone_camera && frames.pending() == 0 && w.cache.keys.contains(&key) {
+                    if lone_camera
+                        && frames.pending() == 0
+                        && w.resume(&mut seq, topic, header.log_time, family)
+                    {
+                        // Nothing wanted is in the decoder: what holding it gives is no frame.
                         let events = frames.skip(topic, &m.payload);
                         if !video_frames(events, w, &dec_tx, &mut seq)? {
                             break;
                         }
-                        let cached = CachedFrame {
-                            family: Some(family),
-                            ..CachedFrame::default()
-                        };
-                        w.waiting
-                            .push_back((seq, topic.clone(), header.log_time, Some(cached)));
-                        seq += 1;
                         continue;
                     }
                     let tag = VideoTag {
@@ -407,16 +421,8 @@ pub(crate) fn copy_and_label(
                     continue;
                 }
                 let family = w.settings.encoding.unwrap_or(schema.family);
-                let key = (label_base(topic).to_string(), header.log_time, seq as u32);
-                if w.cache.keys.contains(&key) {
-                    // Done by the killed run: its labels are written at the same place.
-                    let c = CachedFrame {
-                        family: Some(family),
-                        ..CachedFrame::default()
-                    };
-                    w.waiting
-                        .push_back((seq, topic.clone(), header.log_time, Some(c)));
-                    seq += 1;
+                // Done by the killed run: its labels are written at the same place.
+                if w.resume(&mut seq, topic, header.log_time, family) {
                     continue;
                 }
                 let msg = ToDecode::Message {
@@ -485,19 +491,7 @@ fn video_frames(
             }
         };
         // Taken: its message was judged as it was read.
-        let key = (
-            label_base(&tag.topic).to_string(),
-            tag.log_time,
-            *seq as u32,
-        );
-        if w.cache.keys.contains(&key) {
-            let c = CachedFrame {
-                family: Some(tag.family),
-                ..CachedFrame::default()
-            };
-            w.waiting
-                .push_back((*seq, tag.topic, tag.log_time, Some(c)));
-            *seq += 1;
+        if w.resume(seq, &tag.topic, tag.log_time, tag.family) {
             continue;
         }
         let (width, height) = (image.width(), image.height());

@@ -7,7 +7,7 @@
 //! and a start inside a group of pictures, in `extract`, `info` and `pseudolabel`.
 
 use std::path::{Path, PathBuf};
-use std::process::{Command, Stdio};
+use std::process::Command;
 
 use crate::common::{
     code, ghlog, ghlog_ok, kill_once_written, raw_topics, runtime_available, s, stderr,
@@ -450,16 +450,10 @@ fn a_killed_run_of_a_video_log_resumes_to_the_uninterrupted_bytes() {
     // the first frame left, and the output is the uninterrupted run's, byte for byte.
     let out = tmp.path().join("long.pseudo.mcap");
     let args = run(&out);
-    let mut child = Command::new(env!("CARGO_BIN_EXE_ghlog"))
-        .args(&args)
-        .stdout(Stdio::null())
-        .stderr(Stdio::null())
-        .spawn()
-        .unwrap();
     // At half the whole output: the labels are most of it (a video log is small beside its
     // labels), so the partial holds labelled frames, not only the copied input's chunks.
     let whole_size = std::fs::metadata(&whole).unwrap().len();
-    kill_once_written(&mut child, tmp.path(), "long.pseudo.mcap", whole_size / 2);
+    kill_once_written(&args, tmp.path(), "long.pseudo.mcap", whole_size / 2);
     let o = ghlog(&args.iter().map(String::as_str).collect::<Vec<_>>());
     assert_eq!(code(&o), 3, "{}", stderr(&o));
     let report: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();

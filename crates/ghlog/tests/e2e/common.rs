@@ -140,10 +140,23 @@ pub fn expect(o: &std::process::Output, want: i32, needle: &str) {
     assert!(err.contains(needle), "expected `{needle}` in: {err}");
 }
 
-/// Kills `child` once a temporary file of its output (`.<name>.*.tmp` in `dir`) holds at least
-/// `bytes` (a killed run with that much written), failing the test when that does not happen
-/// within a minute or the run finishes first.
-pub fn kill_once_written(child: &mut std::process::Child, dir: &Path, name: &str, bytes: u64) {
+/// Runs ghlog with `args` (in the workspace, its output discarded) and kills it once a
+/// temporary file of its output (`.<name>.*.tmp` in `dir`) holds at least `bytes` (a killed run
+/// with that much written), failing the test when that does not happen within a minute or the
+/// run finishes first.
+pub fn kill_once_written<S: AsRef<std::ffi::OsStr>>(
+    args: &[S],
+    dir: &Path,
+    name: &str,
+    bytes: u64,
+) {
+    let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_ghlog"))
+        .args(args)
+        .current_dir(workspace())
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
     let prefix = format!(".{name}.");
     let written = || {
         std::fs::read_dir(dir).unwrap().flatten().any(|e| {

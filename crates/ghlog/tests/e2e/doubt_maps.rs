@@ -6,7 +6,6 @@
 //! the uninterrupted run's bytes.
 
 use std::path::{Path, PathBuf};
-use std::process::{Command, Stdio};
 
 use crate::common::{code, ghlog, kill_once_written, raw_topics, runtime_available, s, stderr};
 use ghlog_fixtures::models::write_test_models;
@@ -280,14 +279,8 @@ fn a_killed_run_with_maps_resumes_to_the_uninterrupted_bytes() {
         "1",
     ]
     .map(str::to_string);
-    let mut child = Command::new(env!("CARGO_BIN_EXE_ghlog"))
-        .args(&args)
-        .stdout(Stdio::null())
-        .stderr(Stdio::null())
-        .spawn()
-        .unwrap();
     let log_size = std::fs::metadata(&log).unwrap().len();
-    kill_once_written(&mut child, dir.path(), "long.pseudo.mcap", log_size / 2);
+    kill_once_written(&args, dir.path(), "long.pseudo.mcap", log_size / 2);
     let args: Vec<&str> = args.iter().map(String::as_str).collect();
     let o = ghlog(&args);
     assert_eq!(code(&o), 0, "{}", stderr(&o));

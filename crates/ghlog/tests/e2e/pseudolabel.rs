@@ -590,22 +590,17 @@ fn a_killed_run_leaves_no_output_file() {
     let log = dir.path().join("long.mcap");
     write_log(&log, &spec).unwrap();
     let out = dir.path().join("long.pseudo.mcap");
-    let mut child = Command::new(env!("CARGO_BIN_EXE_ghlog"))
-        .args([
-            "pseudolabel",
-            log.to_str().unwrap(),
-            "--models",
-            models.to_str().unwrap(),
-            "-o",
-            out.to_str().unwrap(),
-        ])
-        .current_dir(workspace())
-        .stderr(std::process::Stdio::null())
-        .spawn()
-        .unwrap();
+    let killed = [
+        "pseudolabel",
+        log.to_str().unwrap(),
+        "--models",
+        models.to_str().unwrap(),
+        "-o",
+        out.to_str().unwrap(),
+    ];
     // Killed once it has written labelled frames (a temporary file of 1 MiB, not just an
     // opened one).
-    kill_once_written(&mut child, dir.path(), "long.pseudo.mcap", 1 << 20);
+    kill_once_written(&killed, dir.path(), "long.pseudo.mcap", 1 << 20);
     assert!(
         !out.exists(),
         "a killed run left a partial output at the output path"
@@ -841,15 +836,14 @@ fn a_resume_with_another_frame_selection_is_refused() {
         a.extend(extra.iter().map(|s| s.to_string()));
         a
     };
-    let mut child = Command::new(env!("CARGO_BIN_EXE_ghlog"))
-        .args(args(&["--every", "2"]))
-        .current_dir(workspace())
-        .stderr(std::process::Stdio::null())
-        .spawn()
-        .unwrap();
     // Killed once its partial output holds half the log (labels of about 60 frames).
     let log_size = std::fs::metadata(&log).unwrap().len();
-    kill_once_written(&mut child, dir.path(), "long.pseudo.mcap", log_size / 2);
+    kill_once_written(
+        &args(&["--every", "2"]),
+        dir.path(),
+        "long.pseudo.mcap",
+        log_size / 2,
+    );
     // Other frames: refused, naming the options.
     let run = |a: Vec<String>| {
         let a: Vec<&str> = a.iter().map(String::as_str).collect();

@@ -677,15 +677,9 @@ fn resumed_frames_are_not_run_through_the_models_again() {
         "--threads",
         "1",
     ];
-    let mut child = Command::new(env!("CARGO_BIN_EXE_ghlog"))
-        .args(args)
-        .stdout(Stdio::null())
-        .stderr(Stdio::null())
-        .spawn()
-        .unwrap();
     // Kill it once its partial output holds a good share of the frames.
     let log_size = std::fs::metadata(&log).unwrap().len();
-    kill_once_written(&mut child, dir.path(), "long.pseudo.mcap", log_size / 2);
+    kill_once_written(&args, dir.path(), "long.pseudo.mcap", log_size / 2);
     let o = ghlog(&args);
     assert_eq!(code(&o), 0, "{}", stderr(&o));
     let (frames, resumed, inferred) = counts(&o);
